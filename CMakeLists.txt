@@ -1,0 +1,85 @@
+cmake_minimum_required(VERSION 3.25)
+project(clbvh VERSION 0.1.0 DESCRIPTION "BVH build and traversal in OpenCL kernels" LANGUAGES CXX)
+
+include(CTest)  # defines BUILD_TESTING (on by default)
+option(CLBVH_BUILD_TESTS "Build the GoogleTest suite" ${PROJECT_IS_TOP_LEVEL})
+option(CLBVH_BUILD_TOOLS "Build the clbvh command-line tool and its benchmarks" ${PROJECT_IS_TOP_LEVEL})
+option(CLBVH_SANITIZE "Build everything with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(CLBVH_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
+option(CLBVH_INSTALL "Generate the install target" ${PROJECT_IS_TOP_LEVEL})
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+find_package(OpenCL REQUIRED)
+find_package(glm REQUIRED)
+find_package(tinyobjloader REQUIRED)
+find_path(CLBVH_STB_INCLUDE_DIR stb_image_write.h PATH_SUFFIXES stb REQUIRED)
+
+# Warnings for our own targets only (pbrt's pbrt_warnings pattern).
+add_library(clbvh_warnings INTERFACE)
+target_compile_options(clbvh_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
+                       -Wno-sign-conversion)
+if(CLBVH_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# --- kernels embedded as strings at build time --------------------------------------------
+file(GLOB CLBVH_KERNEL_FILES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/kernels/*.cl
+     ${PROJECT_SOURCE_DIR}/kernels/*.h)
+set(CLBVH_EMBEDDED ${PROJECT_BINARY_DIR}/generated/embedded_kernels.cpp)
+add_custom_command(
+  OUTPUT ${CLBVH_EMBEDDED}
+  COMMAND ${CMAKE_COMMAND} -DOUTPUT=${CLBVH_EMBEDDED} -DKERNEL_DIR=${PROJECT_SOURCE_DIR}/kernels
+          -P ${PROJECT_SOURCE_DIR}/cmake/embed_kernels.cmake
+  DEPENDS ${CLBVH_KERNEL_FILES} ${PROJECT_SOURCE_DIR}/cmake/embed_kernels.cmake
+  COMMENT "Embedding OpenCL kernels")
+
+# --- the library ---------------------------------------------------------------------------
+file(GLOB CLBVH_LIB_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/lib/*.cpp
+     ${PROJECT_SOURCE_DIR}/host/*.cpp)
+add_library(clbvh ${CLBVH_LIB_SOURCES} ${CLBVH_EMBEDDED})
+add_library(clbvh::clbvh ALIAS clbvh)
+target_compile_features(clbvh PUBLIC cxx_std_20)
+set_target_properties(clbvh PROPERTIES CXX_EXTENSIONS OFF POSITION_INDEPENDENT_CODE ON
+                                       VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+target_include_directories(clbvh
+  PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/lib/include> $<INSTALL_INTERFACE:include>
+  PRIVATE ${PROJECT_SOURCE_DIR} ${CLBVH_STB_INCLUDE_DIR})
+target_compile_definitions(clbvh PRIVATE CL_HPP_TARGET_OPENCL_VERSION=300
+                           CL_HPP_MINIMUM_OPENCL_VERSION=110 CL_TARGET_OPENCL_VERSION=300
+                           CLBVH_VERSION="${PROJECT_VERSION}")
+target_link_libraries(clbvh PUBLIC glm::glm PRIVATE OpenCL::OpenCL tinyobjloader::tinyobjloader
+                      $<BUILD_INTERFACE:clbvh_warnings>)
+
+# (opencl.hpp of Debian 12 fails to compile with a minimum of 120: it then calls a helper it
+# only defines below 120; 110 keeps the 1.2 API and compiles.)
+# Internal headers (lib/, host/, kernels/types.h) for the in-tree tools and tests.
+add_library(clbvh_internal INTERFACE)
+target_include_directories(clbvh_internal INTERFACE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(clbvh_internal INTERFACE CL_HPP_TARGET_OPENCL_VERSION=300
+                           CL_HPP_MINIMUM_OPENCL_VERSION=110 CL_TARGET_OPENCL_VERSION=300)
+target_link_libraries(clbvh_internal INTERFACE clbvh OpenCL::OpenCL clbvh_warnings)
+
+# --- the command-line tool (info, bench, render) -------------------------------------------
+if(CLBVH_BUILD_TOOLS)
+  file(GLOB CLBVH_TOOL_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tools/*.cpp
+       ${PROJECT_SOURCE_DIR}/benchmarks/*.cpp)
+  add_executable(clbvh_cli ${CLBVH_TOOL_SOURCES})
+  set_target_properties(clbvh_cli PROPERTIES OUTPUT_NAME clbvh)
+  target_include_directories(clbvh_cli SYSTEM PRIVATE ${CLBVH_STB_INCLUDE_DIR})
+  target_link_libraries(clbvh_cli PRIVATE clbvh_internal)
+  target_compile_definitions(clbvh_cli PRIVATE
+    CLBVH_DEFAULT_SCENES_DIR="${PROJECT_SOURCE_DIR}/../shared/scenes")
+endif()
+
+if(CLBVH_BUILD_TESTS AND BUILD_TESTING)
+  add_subdirectory(tests)
+endif()
+
+if(CLBVH_INSTALL)
+  include(cmake/install.cmake)
+endif()

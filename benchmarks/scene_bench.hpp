@@ -1,0 +1,20 @@
+// The scene benchmark behind `clbvh bench` (see benchmarks/README.md for the JSON schema).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "clbvh/clbvh.hpp"
+
+namespace clbvh::bench {
+
+struct BenchArgs {
+  bool quick = false;            // smaller images, fewer configurations, three shared scenes
+  bool skip_shared = false;      // only the embedded scenes
+  std::string shared_scenes;     // folder of OBJ files (../shared/scenes)
+  std::vector<std::string> files;  // explicit OBJ files instead of the default scene list
+};
+
+int run_scene_bench(const BenchArgs& args);
+
+}  // namespace clbvh::bench

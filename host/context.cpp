@@ -1,0 +1,281 @@
+// clbvh::Context and its implementation: device set-up, program build and cache, buffers,
+// launches.
+#include <sstream>
+
+#include "host/context_impl.hpp"
+#include "host/device.hpp"
+#include "host/embedded.hpp"
+
+namespace clbvh {
+namespace detail {
+namespace {
+
+std::string_view embedded(std::string_view name) {
+  for (const auto& file : embedded_files()) {
+    if (file.name == name) return file.source;
+  }
+  throw Error("kernel file kernels/" + std::string(name) + " is not embedded in this build");
+}
+
+std::string device_source(std::string_view file) {
+  // Shared headers first, each opened with #line so build logs name the real file and line.
+  std::string source;
+  for (std::string_view header : {"types.h", "common.h"}) {
+    source += "#line 1 \"" + std::string(header) + "\"\n";
+    source += embedded(header);
+    source += '\n';
+  }
+  source += "#line 1 \"" + std::string(file) + "\"\n";
+  source += embedded(file);
+  return source;
+}
+
+std::string format_bytes(std::size_t bytes) {
+  std::ostringstream out;
+  if (bytes >= (std::size_t{1} << 30)) {
+    out << static_cast<double>(bytes) / static_cast<double>(std::size_t{1} << 30) << " GiB";
+  } else if (bytes >= (std::size_t{1} << 20)) {
+    out << static_cast<double>(bytes) / static_cast<double>(std::size_t{1} << 20) << " MiB";
+  } else {
+    out << bytes << " bytes";
+  }
+  return out.str();
+}
+
+template <cl_int Name>
+auto device_info(const cl::Device& device, std::string_view what) {
+  cl_int code = CL_SUCCESS;
+  auto value = device.getInfo<Name>(&code);
+  check(code, "clGetDeviceInfo", what);
+  return value;
+}
+
+}  // namespace
+
+ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
+  const auto entries = list_devices();
+  const std::string selector = selector_from(options);
+  const char* source = !options.device.empty() ? "ContextOptions::device" : "CLBVH_DEVICE";
+  Choice choice = choose_device(entries, selector, source);
+  platform_ = choice.entry.platform;
+  device_ = choice.entry.device;
+  device_name_ = choice.entry.device_name;
+  platform_name_ = choice.entry.platform_name;
+  type_ = choice.entry.type;
+  reason_ = choice.reason;
+
+  limits_.max_alloc = device_info<CL_DEVICE_MAX_MEM_ALLOC_SIZE>(device_, "reading the alloc limit");
+  limits_.global_mem = device_info<CL_DEVICE_GLOBAL_MEM_SIZE>(device_, "reading the memory size");
+  limits_.local_mem = device_info<CL_DEVICE_LOCAL_MEM_SIZE>(device_, "reading the local memory");
+  limits_.max_work_group =
+      device_info<CL_DEVICE_MAX_WORK_GROUP_SIZE>(device_, "reading the work-group limit");
+  limits_.compute_units = device_info<CL_DEVICE_MAX_COMPUTE_UNITS>(device_, "reading the CUs");
+  const auto fp = device_info<CL_DEVICE_SINGLE_FP_CONFIG>(device_, "reading float caps");
+  limits_.correctly_rounded_divide = (fp & CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT) != 0;
+
+  cl_int code = CL_SUCCESS;
+  context_ = cl::Context(device_, nullptr, nullptr, nullptr, &code);
+  check(code, "clCreateContext", "creating a context on " + device_name_);
+  queue_ = cl::CommandQueue(context_, device_, CL_QUEUE_PROFILING_ENABLE, &code);
+  check(code, "clCreateCommandQueue", "creating a queue on " + device_name_);
+}
+
+std::string ContextImpl::build_options(std::string_view defines) const {
+  // OpenCL C 1.2 so that what a GPU driver rejects fails here too; never fast-relaxed or
+  // finite-math (they break the slab test). Correctly rounded divide where the device offers
+  // it, so 1/d and the Morton scale match the CPU reference bit for bit.
+  std::string opts = "-cl-std=CL1.2";
+  if (limits_.correctly_rounded_divide) opts += " -cl-fp32-correctly-rounded-divide-sqrt";
+  opts += type_ == DeviceType::Gpu ? " -DCLBVH_GPU=1" : " -DCLBVH_GPU=0";
+  if (!defines.empty()) opts += " " + std::string(defines);
+  if (!options_.build_options.empty()) opts += " " + options_.build_options;
+  return opts;
+}
+
+cl::Program& ContextImpl::program(std::string_view file, std::string_view defines) {
+  std::string key = std::string(file) + '\n' + std::string(defines);
+  if (auto it = programs_.find(key); it != programs_.end()) return it->second;
+
+  const std::string source = device_source(file);
+  cl_int code = CL_SUCCESS;
+  cl::Program program(context_, source, false, &code);
+  check(code, "clCreateProgramWithSource", "loading kernels/" + std::string(file));
+  const std::string opts = build_options(defines);
+  code = program.build(std::vector<cl::Device>{device_}, opts.c_str());
+  if (code != CL_SUCCESS) {
+    cl_int log_code = CL_SUCCESS;
+    std::string log = program.getBuildInfo<CL_PROGRAM_BUILD_LOG>(device_, &log_code);
+    throw Error("building kernels/" + std::string(file) + " for " + device_name_ +
+                " failed with " + std::string(error_name(code)) + " (options: " + opts +
+                "); build log:\n" + log);
+  }
+  return programs_.emplace(std::move(key), std::move(program)).first->second;
+}
+
+cl::Kernel& ContextImpl::kernel(std::string_view file, std::string_view name,
+                                std::string_view defines) {
+  std::string key = std::string(file) + '\n' + std::string(defines) + '\n' + std::string(name);
+  if (auto it = kernels_.find(key); it != kernels_.end()) return it->second;
+  cl::Program& prog = program(file, defines);
+  cl_int code = CL_SUCCESS;
+  cl::Kernel k(prog, std::string(name).c_str(), &code);
+  check(code, "clCreateKernel", "creating kernel " + std::string(name) + " of kernels/" +
+                                    std::string(file));
+  return kernels_.emplace(std::move(key), std::move(k)).first->second;
+}
+
+std::size_t ContextImpl::alloc_limit() const {
+  std::size_t limit = limits_.max_alloc;
+  if (options_.max_alloc_bytes != 0 && options_.max_alloc_bytes < limit) {
+    limit = options_.max_alloc_bytes;
+  }
+  return limit;
+}
+
+void ContextImpl::ensure(Buffer& buffer, std::size_t bytes, std::string_view what) {
+  if (bytes <= buffer.capacity && buffer.capacity != 0) return;
+  const std::size_t limit = alloc_limit();
+  if (bytes > limit) {
+    throw Error("allocating " + format_bytes(bytes) + " for " + std::string(what) + " exceeds " +
+                "the largest allocation " + device_name_ + " allows (" + format_bytes(limit) +
+                (limit < limits_.max_alloc ? ", ContextOptions::max_alloc_bytes"
+                                           : ", CL_DEVICE_MAX_MEM_ALLOC_SIZE") +
+                "); use a smaller mesh or a device with more memory");
+  }
+  const std::size_t size = std::max<std::size_t>(bytes, 16);
+  buffer.mem = cl::Buffer();  // release the old allocation first
+  buffer.capacity = 0;
+  cl_int code = CL_SUCCESS;
+  buffer.mem = cl::Buffer(context_, CL_MEM_READ_WRITE, size, nullptr, &code);
+  check(code, "clCreateBuffer", "allocating " + format_bytes(size) + " for " + std::string(what));
+  buffer.capacity = size;
+}
+
+void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t local,
+                         cl::Event* event) {
+  if (items == 0) return;
+  if (local == 0) {
+    throw Error("kernel " + kernel_name(kernel) + ": a local size of 0 is not allowed");
+  }
+  const std::size_t global = round_up(items, local);
+  cl_int code = queue_.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(global),
+                                            cl::NDRange(local), nullptr, event);
+  if (code != CL_SUCCESS) {
+    throw_cl_error(code, "clEnqueueNDRangeKernel",
+                   "launching kernel " + kernel_name(kernel) + " (global " +
+                       std::to_string(global) + ", local " + std::to_string(local) + ")");
+  }
+}
+
+void ContextImpl::write(Buffer& buffer, const void* data, std::size_t bytes,
+                        std::string_view what) {
+  if (bytes == 0) return;
+  check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, 0, bytes, data), "clEnqueueWriteBuffer",
+        "uploading " + std::string(what));
+}
+
+void ContextImpl::read(const Buffer& buffer, void* data, std::size_t bytes,
+                       std::string_view what) {
+  if (bytes == 0) return;
+  check(queue_.enqueueReadBuffer(buffer.mem, CL_TRUE, 0, bytes, data), "clEnqueueReadBuffer",
+        "downloading " + std::string(what));
+}
+
+cl::Event ContextImpl::marker() {
+  cl::Event event;
+  check(queue_.enqueueMarkerWithWaitList(nullptr, &event), "clEnqueueMarkerWithWaitList",
+        "marking a stage boundary");
+  return event;
+}
+
+double ContextImpl::elapsed_ms(const cl::Event& from, const cl::Event& to) {
+  cl_ulong start = 0, end = 0;
+  check(from.getProfilingInfo(CL_PROFILING_COMMAND_END, &start), "clGetEventProfilingInfo",
+        "reading a stage start time");
+  check(to.getProfilingInfo(CL_PROFILING_COMMAND_END, &end), "clGetEventProfilingInfo",
+        "reading a stage end time");
+  return end > start ? static_cast<double>(end - start) * 1e-6 : 0.0;
+}
+
+void ContextImpl::finish(std::string_view what) { check(queue_.finish(), "clFinish", what); }
+
+void ContextImpl::set_arg(cl::Kernel& kernel, cl_uint index, const Buffer& buffer) {
+  check_arg(kernel, index, kernel.setArg(index, buffer.mem));
+}
+
+void ContextImpl::check_arg(cl::Kernel& kernel, cl_uint index, cl_int code) {
+  if (code != CL_SUCCESS) {
+    throw_cl_error(code, "clSetKernelArg",
+                   "setting argument " + std::to_string(index) + " of kernel " +
+                       kernel_name(kernel));
+  }
+}
+
+std::string kernel_name(const cl::Kernel& kernel) {
+  cl_int code = CL_SUCCESS;
+  std::string name = kernel.getInfo<CL_KERNEL_FUNCTION_NAME>(&code);
+  if (code != CL_SUCCESS) return "<unknown>";
+  while (!name.empty() && name.back() == '\0') name.pop_back();
+  return name;
+}
+
+}  // namespace detail
+
+// --- the public Context ----------------------------------------------------------------------
+
+Context::Context() : Context(ContextOptions{}) {}
+Context::Context(const ContextOptions& options)
+    : impl_(std::make_unique<detail::ContextImpl>(options)) {}
+Context::~Context() = default;
+Context::Context(Context&&) noexcept = default;
+Context& Context::operator=(Context&&) noexcept = default;
+
+std::string Context::device_name() const { return impl_->device_name(); }
+std::string Context::platform_name() const { return impl_->platform_name(); }
+DeviceType Context::device_type() const { return impl_->type(); }
+std::string Context::selection_reason() const { return impl_->selection_reason(); }
+
+std::string Context::describe() const {
+  const auto& d = impl_->device();
+  const auto& l = impl_->limits();
+  std::ostringstream out;
+  auto text = [&](auto value) {
+    std::string s = value;
+    while (!s.empty() && s.back() == '\0') s.pop_back();
+    return s;
+  };
+  out << "device:            " << impl_->device_name() << " ("
+      << detail::type_name(impl_->type()) << ")\n"
+      << "platform:          " << impl_->platform_name() << "\n"
+      << "chosen because:    " << impl_->selection_reason() << "\n"
+      << "OpenCL version:    " << text(d.getInfo<CL_DEVICE_VERSION>()) << "\n"
+      << "OpenCL C version:  " << text(d.getInfo<CL_DEVICE_OPENCL_C_VERSION>()) << "\n"
+      << "driver version:    " << text(d.getInfo<CL_DRIVER_VERSION>()) << "\n"
+      << "compute units:     " << l.compute_units << "\n"
+      << "max work-group:    " << l.max_work_group << "\n"
+      << "global memory:     " << detail::format_bytes(l.global_mem) << "\n"
+      << "max allocation:    " << detail::format_bytes(l.max_alloc) << "\n"
+      << "local memory:      " << detail::format_bytes(l.local_mem) << "\n"
+      << "exact fp32 divide: " << (l.correctly_rounded_divide ? "yes" : "no") << "\n"
+      << "kernel options:    " << impl_->build_options("") << "\n";
+  return out.str();
+}
+
+std::string describe_platforms() {
+  const auto entries = detail::list_devices();
+  std::ostringstream out;
+  out << "OpenCL devices found:\n";
+  for (const auto& e : entries) {
+    out << "  [" << e.platform_index << "." << e.device_index << "] " << e.device_name << " ("
+        << detail::type_name(e.type) << ") on " << e.platform_name << "\n";
+  }
+  const std::string selector = detail::selector_from({});
+  const auto choice = detail::choose_device(entries, selector, "CLBVH_DEVICE");
+  out << "a default Context chooses: " << choice.entry.device_name << " (" << choice.reason
+      << ")\n";
+  return out.str();
+}
+
+std::string_view version() { return CLBVH_VERSION; }
+
+}  // namespace clbvh

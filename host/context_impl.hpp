@@ -1,0 +1,151 @@
+// The OpenCL state behind clbvh::Context: device, queue, compiled programs, reusable buffers,
+// and the one launch path every kernel goes through. Algorithms in lib/ use this narrow
+// interface and never create queues or programs themselves.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <span>
+#include <string>
+#include <string_view>
+#include <typeindex>
+#include <vector>
+
+#include "clbvh/clbvh.hpp"
+#include "host/cl.hpp"
+
+namespace clbvh::detail {
+
+/// A device buffer that keeps its allocation across uses: ensure() only reallocates when the
+/// request outgrows it (first-touch allocation is slow on the CPU devices we test on).
+struct Buffer {
+  cl::Buffer mem;
+  std::size_t capacity = 0;  // bytes
+};
+
+/// The limits of the chosen device that the library consults.
+struct DeviceLimits {
+  std::size_t max_alloc = 0;            // CL_DEVICE_MAX_MEM_ALLOC_SIZE, bytes
+  std::size_t global_mem = 0;           // CL_DEVICE_GLOBAL_MEM_SIZE, bytes
+  std::size_t local_mem = 0;            // CL_DEVICE_LOCAL_MEM_SIZE, bytes
+  std::size_t max_work_group = 0;       // CL_DEVICE_MAX_WORK_GROUP_SIZE
+  std::uint32_t compute_units = 0;      // CL_DEVICE_MAX_COMPUTE_UNITS
+  bool correctly_rounded_divide = false;  // CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT
+};
+
+class ContextImpl {
+ public:
+  explicit ContextImpl(const ContextOptions& options);
+
+  const cl::Device& device() const { return device_; }
+  const cl::Context& context() const { return context_; }
+  cl::CommandQueue& queue() { return queue_; }
+  DeviceType type() const { return type_; }
+  const DeviceLimits& limits() const { return limits_; }
+  const std::string& device_name() const { return device_name_; }
+  const std::string& platform_name() const { return platform_name_; }
+  const std::string& selection_reason() const { return reason_; }
+
+  /// The kernel `name` of kernels/<file>, built with `defines` (e.g. "-DKEY_BITS=64") on top of
+  /// the library's fixed options. Programs are built once per (file, defines) and cached; a
+  /// build failure throws Error with the device's build log.
+  cl::Kernel& kernel(std::string_view file, std::string_view name, std::string_view defines = {});
+
+  /// The full option string used to build a program with `defines`.
+  std::string build_options(std::string_view defines) const;
+
+  /// Makes `buffer` hold at least `bytes` (at least 1 byte is allocated), reallocating only
+  /// when it is too small. Throws Error naming `what` if `bytes` exceeds the allocation limit.
+  void ensure(Buffer& buffer, std::size_t bytes, std::string_view what);
+
+  /// The largest allocation this context accepts: the device limit, lowered by
+  /// ContextOptions::max_alloc_bytes.
+  std::size_t alloc_limit() const;
+
+  /// Enqueues `kernel` over `items` work-items in groups of `local` (the global size is rounded
+  /// up to a multiple of `local`; kernels bounds-check against the real count themselves).
+  /// items == 0 enqueues nothing. Failures name the kernel.
+  void launch(cl::Kernel& kernel, std::size_t items, std::size_t local, cl::Event* event = nullptr);
+
+  /// Blocking copies between host memory and a buffer; `what` names the data in errors.
+  void write(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
+  void read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);
+
+  template <class T>
+  void upload(Buffer& buffer, std::span<const T> data, std::string_view what) {
+    ensure(buffer, data.size_bytes(), what);
+    write(buffer, data.data(), data.size_bytes(), what);
+  }
+  template <class T>
+  std::vector<T> download(const Buffer& buffer, std::size_t count, std::string_view what) {
+    std::vector<T> out(count);
+    read(buffer, out.data(), count * sizeof(T), what);
+    return out;
+  }
+
+  /// A marker on the queue; the device time between two markers (CL_PROFILING_COMMAND_END of
+  /// each) is the time of the commands between them. Read after the queue has finished.
+  cl::Event marker();
+  static double elapsed_ms(const cl::Event& from, const cl::Event& to);
+
+  /// Waits for everything enqueued so far.
+  void finish(std::string_view what);
+
+  /// A scratch buffer of this context, shared by every build and query (allocated once, grown
+  /// when needed), e.g. scratch("sort keys").
+  Buffer& scratch(std::string_view name) {
+    auto it = scratch_.find(name);
+    if (it == scratch_.end()) it = scratch_.emplace(std::string(name), Buffer{}).first;
+    return it->second;
+  }
+
+  /// One default-constructed T per context, for stateful helpers such as the radix sorter.
+  template <class T>
+  T& service() {
+    auto& slot = services_[std::type_index(typeid(T))];
+    if (!slot) slot = std::make_shared<T>();
+    return *static_cast<T*>(slot.get());
+  }
+
+  /// Sets the arguments of `kernel` in order; each failure names the kernel and the index.
+  template <class... Args>
+  static void set_args(cl::Kernel& kernel, const Args&... args) {
+    cl_uint index = 0;
+    (set_arg(kernel, index++, args), ...);
+  }
+
+ private:
+  static void set_arg(cl::Kernel& kernel, cl_uint index, const Buffer& buffer);
+  template <class T>
+  static void set_arg(cl::Kernel& kernel, cl_uint index, const T& value) {
+    check_arg(kernel, index, kernel.setArg(index, value));
+  }
+  static void check_arg(cl::Kernel& kernel, cl_uint index, cl_int code);
+
+  cl::Program& program(std::string_view file, std::string_view defines);
+
+  cl::Platform platform_;
+  cl::Device device_;
+  cl::Context context_;
+  cl::CommandQueue queue_;
+  DeviceType type_ = DeviceType::Other;
+  DeviceLimits limits_;
+  std::string device_name_;
+  std::string platform_name_;
+  std::string reason_;
+  ContextOptions options_;
+  std::map<std::string, cl::Program, std::less<>> programs_;  // key: file + '\n' + defines
+  std::map<std::string, cl::Kernel, std::less<>> kernels_;    // key: program key + '\n' + name
+  std::map<std::string, Buffer, std::less<>> scratch_;
+  std::map<std::type_index, std::shared_ptr<void>> services_;
+};
+
+/// The name of a kernel object, for messages.
+std::string kernel_name(const cl::Kernel& kernel);
+
+/// Rounds n up to a multiple of m (m > 0).
+constexpr std::size_t round_up(std::size_t n, std::size_t m) { return (n + m - 1) / m * m; }
+
+}  // namespace clbvh::detail

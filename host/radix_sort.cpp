@@ -1,0 +1,251 @@
+// Dispatch of the radix sort: kernels/radix_sort.cl.
+#include "host/radix_sort.hpp"
+
+#include <algorithm>
+#include <string>
+#include <utility>
+
+namespace clbvh::detail {
+namespace {
+
+constexpr unsigned kMaxBitsPerPass = 8;
+constexpr std::size_t kMaxCount = std::size_t{1} << 31;  // keeps every kernel index in a uint
+constexpr std::size_t kCpuChunkAlign = 16;      // keys; a 64-byte line of uint keys
+constexpr std::size_t kCpuBlocksPerUnit = 8;    // default chunks per compute unit
+constexpr std::size_t kCpuLocal = 1;            // one block per group: groups balance the cores
+constexpr std::size_t kCpuScanLocal = 64;
+constexpr std::size_t kGpuLocal = 128;
+constexpr std::size_t kGpuPerItem = 4;
+constexpr std::size_t kGpuLocalBudget = 32 * 1024;  // bytes per group a default may use
+constexpr std::size_t kScanRounds = 16;  // rounds of `local` entries per multi-group segment
+constexpr std::size_t kSubBins = 16;     // 2^RADIX_SORT_SUB_BITS
+
+const char* const kFile = "radix_sort.cl";
+
+std::size_t kernel_max_local(ContextImpl& ctx, cl::Kernel& kernel) {
+  cl_int code = CL_SUCCESS;
+  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
+  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
+  return std::max<std::size_t>(max, 1);
+}
+
+std::string suffix(unsigned key_bits) { return key_bits == 64 ? "64" : "32"; }
+
+cl::Kernel& key_kernel(ContextImpl& ctx, const char* step, unsigned key_bits) {
+  return ctx.kernel(kFile, std::string("radix_sort_") + step + suffix(key_bits));
+}
+
+// Local memory of one radix_sort_gpu_scatter group, in bytes.
+std::size_t gpu_local_bytes(std::size_t local, std::size_t per_item, unsigned key_bits) {
+  const std::size_t tile = local * per_item;
+  return 2 * tile * (key_bits / 8 + sizeof(cl_uint)) + kSubBins * local * sizeof(cl_uint) +
+         (std::size_t{1} << kMaxBitsPerPass) * sizeof(cl_uint) + local * sizeof(cl_uint);
+}
+
+std::string variant_name(SortVariant variant) {
+  switch (variant) {
+    case SortVariant::Auto: return "Auto";
+    case SortVariant::Cpu: return "Cpu";
+    case SortVariant::Gpu: return "Gpu";
+  }
+  return "SortVariant(" + std::to_string(static_cast<int>(variant)) + ")";
+}
+
+}  // namespace
+
+SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig& config) {
+  if (key_bits != 32 && key_bits != 64) {
+    throw Error("radix sort: keys have 32 or 64 bits, not " + std::to_string(key_bits));
+  }
+  if (config.bits_per_pass > kMaxBitsPerPass) {
+    throw Error("radix sort: bits_per_pass is 1.." + std::to_string(kMaxBitsPerPass) +
+                " (or 0 for the default), not " + std::to_string(config.bits_per_pass));
+  }
+  SortPlan plan;
+  switch (config.variant) {
+    case SortVariant::Auto:
+      plan.variant = ctx.type() == DeviceType::Cpu ? SortVariant::Cpu : SortVariant::Gpu;
+      break;
+    case SortVariant::Cpu:
+    case SortVariant::Gpu:
+      plan.variant = config.variant;
+      break;
+    default:
+      throw Error("radix sort: unknown variant " + variant_name(config.variant));
+  }
+  const bool cpu = plan.variant == SortVariant::Cpu;
+  cl::Kernel& count = key_kernel(ctx, cpu ? "cpu_count" : "gpu_count", key_bits);
+  cl::Kernel& scatter = key_kernel(ctx, cpu ? "cpu_scatter" : "gpu_scatter", key_bits);
+  const std::size_t pass_max = std::min(kernel_max_local(ctx, count), kernel_max_local(ctx, scatter));
+  std::size_t scan_max = kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan"));
+  if (!cpu) {
+    scan_max = std::min({scan_max, kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_reduce")),
+                         kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_apply"))});
+  }
+
+  if (cpu) {
+    plan.bits_per_pass = config.bits_per_pass != 0 ? config.bits_per_pass : 8;
+    plan.local = std::min(config.local != 0 ? config.local : kCpuLocal, pass_max);
+    plan.scan_local = std::min(config.local != 0 ? config.local : kCpuScanLocal, scan_max);
+    plan.blocks = config.blocks != 0
+                      ? config.blocks
+                      : kCpuBlocksPerUnit * std::max<std::size_t>(ctx.limits().compute_units, 1);
+    return plan;
+  }
+
+  plan.bits_per_pass = config.bits_per_pass != 0 ? config.bits_per_pass : 4;
+  plan.local = std::min(config.local != 0 ? config.local : kGpuLocal, pass_max);
+  plan.scan_local = std::min(plan.local, scan_max);
+  plan.blocks = config.blocks != 0 ? config.blocks : kGpuPerItem;
+  const std::size_t device_local = ctx.limits().local_mem;
+  if (config.blocks == 0 && config.local == 0) {
+    // Shrink the default tile until it fits the budget a GPU can afford per group.
+    const std::size_t budget = std::min(kGpuLocalBudget, device_local);
+    while (gpu_local_bytes(plan.local, plan.blocks, key_bits) > budget && plan.blocks > 1) {
+      plan.blocks /= 2;
+    }
+    while (gpu_local_bytes(plan.local, plan.blocks, key_bits) > budget && plan.local > 1) {
+      plan.local /= 2;
+      plan.scan_local = std::min(plan.scan_local, plan.local);
+    }
+  }
+  const std::size_t need = gpu_local_bytes(plan.local, std::min(plan.blocks, kMaxCount), key_bits);
+  if (plan.blocks > kMaxCount || need > device_local) {
+    throw Error("radix sort: a Gpu tile of " + std::to_string(plan.local) + " work-items x " +
+                std::to_string(plan.blocks) + " keys (" + std::to_string(key_bits) +
+                "-bit) needs " + std::to_string(need) + " bytes of local memory; " +
+                ctx.device_name() + " has " + std::to_string(device_local));
+  }
+  return plan;
+}
+
+void RadixSorter::sort(ContextImpl& ctx, Buffer& keys, Buffer& values, std::size_t n,
+                       unsigned key_bits, unsigned significant_bits, const SortConfig& config) {
+  const SortPlan p = plan(ctx, key_bits, config);
+  if (significant_bits > key_bits) {
+    throw Error("radix sort: " + std::to_string(significant_bits) + " significant bits of " +
+                std::to_string(key_bits) + "-bit keys");
+  }
+  if (n >= kMaxCount) {
+    throw Error("radix sort: " + std::to_string(n) + " pairs; at most 2^31 - 1 are supported");
+  }
+  const std::size_t key_bytes = key_bits / 8;
+  if (n > keys.capacity / key_bytes || n > values.capacity / sizeof(cl_uint)) {
+    throw Error("radix sort: " + std::to_string(n) + " pairs, but the buffers hold " +
+                std::to_string(keys.capacity / key_bytes) + " keys and " +
+                std::to_string(values.capacity / sizeof(cl_uint)) + " values");
+  }
+  if (n <= 1 || significant_bits == 0) return;
+
+  ctx.ensure(scratch_keys_, n * key_bytes, "radix sort scratch keys");
+  ctx.ensure(scratch_values_, n * sizeof(cl_uint), "radix sort scratch values");
+  Buffer* src_keys = &keys;
+  Buffer* src_values = &values;
+  if (p.variant == SortVariant::Cpu) {
+    sort_cpu(ctx, src_keys, src_values, n, key_bits, significant_bits, p);
+  } else {
+    sort_gpu(ctx, src_keys, src_values, n, key_bits, significant_bits, p);
+  }
+  if (src_keys != &keys) {  // an odd number of passes left the result in the scratch buffers
+    std::swap(keys, scratch_keys_);
+    std::swap(values, scratch_values_);
+  }
+}
+
+void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std::size_t n,
+                           unsigned key_bits, unsigned significant_bits, const SortPlan& plan) {
+  cl::Kernel& count = key_kernel(ctx, "cpu_count", key_bits);
+  cl::Kernel& scatter = key_kernel(ctx, "cpu_scatter", key_bits);
+  cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
+
+  // Blocks own whole 64-byte lines of keys; every block is non-empty.
+  const std::size_t chunk = round_up((n + plan.blocks - 1) / plan.blocks, kCpuChunkAlign);
+  const std::size_t blocks = (n + chunk - 1) / chunk;
+  const std::size_t table = (std::size_t{1} << plan.bits_per_pass) * blocks;
+  ctx.ensure(counts_, table * sizeof(cl_uint), "radix sort digit counts");
+  ctx.ensure(offsets_, table * sizeof(cl_uint), "radix sort digit offsets");
+
+  Buffer* out_keys = &scratch_keys_;
+  Buffer* out_values = &scratch_values_;
+  for (unsigned shift = 0; shift < significant_bits; shift += plan.bits_per_pass) {
+    const unsigned width = std::min(plan.bits_per_pass, significant_bits - shift);
+    const std::size_t entries = (std::size_t{1} << width) * blocks;
+    ContextImpl::set_args(count, *keys, cl_uint(n), cl_uint(chunk), cl_uint(blocks),
+                          cl_uint(shift), cl_uint(width), counts_);
+    ctx.launch(count, blocks, plan.local);
+    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(entries),
+                          cl::Local(plan.scan_local * sizeof(cl_uint)));
+    ctx.launch(scan, plan.scan_local, plan.scan_local);
+    ContextImpl::set_args(scatter, *keys, *values, *out_keys, *out_values, cl_uint(n),
+                          cl_uint(chunk), cl_uint(blocks), cl_uint(shift), cl_uint(width),
+                          offsets_);
+    ctx.launch(scatter, blocks, plan.local);
+    std::swap(keys, out_keys);
+    std::swap(values, out_values);
+  }
+}
+
+void RadixSorter::sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std::size_t n,
+                           unsigned key_bits, unsigned significant_bits, const SortPlan& plan) {
+  cl::Kernel& count = key_kernel(ctx, "gpu_count", key_bits);
+  cl::Kernel& scatter = key_kernel(ctx, "gpu_scatter", key_bits);
+
+  const std::size_t local = plan.local;
+  const std::size_t tile = local * plan.blocks;
+  const std::size_t groups = (n + tile - 1) / tile;
+  const std::size_t table = (std::size_t{1} << plan.bits_per_pass) * groups;
+  if (table > 0xFFFFFFFFu) {
+    throw Error("radix sort: " + std::to_string(groups) + " tiles of " + std::to_string(tile) +
+                " keys make a digit table too large; use larger tiles");
+  }
+  ctx.ensure(counts_, table * sizeof(cl_uint), "radix sort digit counts");
+  ctx.ensure(offsets_, table * sizeof(cl_uint), "radix sort digit offsets");
+
+  Buffer* out_keys = &scratch_keys_;
+  Buffer* out_values = &scratch_values_;
+  const std::size_t key_bytes = key_bits / 8;
+  for (unsigned shift = 0; shift < significant_bits; shift += plan.bits_per_pass) {
+    const unsigned width = std::min(plan.bits_per_pass, significant_bits - shift);
+    const std::size_t digits = std::size_t{1} << width;
+    ContextImpl::set_args(count, *keys, cl_uint(n), cl_uint(plan.blocks), cl_uint(shift),
+                          cl_uint(width), counts_, cl::Local(digits * sizeof(cl_uint)));
+    ctx.launch(count, groups * local, local);
+    scan_table(ctx, digits * groups, plan.scan_local);
+    ContextImpl::set_args(
+        scatter, *keys, *values, *out_keys, *out_values, cl_uint(n), cl_uint(plan.blocks),
+        cl_uint(shift), cl_uint(width), counts_, offsets_, cl::Local(2 * tile * key_bytes),
+        cl::Local(2 * tile * sizeof(cl_uint)),
+        cl::Local(std::min(kSubBins, digits) * local * sizeof(cl_uint)),
+        cl::Local(digits * sizeof(cl_uint)), cl::Local(local * sizeof(cl_uint)));
+    ctx.launch(scatter, groups * local, local);
+    std::swap(keys, out_keys);
+    std::swap(values, out_values);
+  }
+}
+
+void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t local) {
+  cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
+  const std::size_t segment = local * kScanRounds;
+  if (count <= segment) {  // one group scans it all
+    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(count), cl::Local(local * sizeof(cl_uint)));
+    ctx.launch(scan, local, local);
+    return;
+  }
+  // Reduce segments, scan their sums in one group, then scan each segment from its base.
+  cl::Kernel& reduce = ctx.kernel(kFile, "radix_sort_scan_reduce");
+  cl::Kernel& apply = ctx.kernel(kFile, "radix_sort_scan_apply");
+  const std::size_t segments = (count + segment - 1) / segment;
+  ctx.ensure(partials_, segments * sizeof(cl_uint), "radix sort scan partials");
+  ctx.ensure(partial_offsets_, segments * sizeof(cl_uint), "radix sort scan partials");
+  ContextImpl::set_args(reduce, counts_, cl_uint(count), cl_uint(segment), partials_,
+                        cl::Local(local * sizeof(cl_uint)));
+  ctx.launch(reduce, segments * local, local);
+  ContextImpl::set_args(scan, partials_, partial_offsets_, cl_uint(segments),
+                        cl::Local(local * sizeof(cl_uint)));
+  ctx.launch(scan, local, local);
+  ContextImpl::set_args(apply, counts_, offsets_, cl_uint(count), cl_uint(segment),
+                        partial_offsets_, cl::Local(local * sizeof(cl_uint)));
+  ctx.launch(apply, segments * local, local);
+}
+
+}  // namespace clbvh::detail

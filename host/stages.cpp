@@ -1,0 +1,74 @@
+// Dispatch of the shared stages: kernels/morton.cl.
+#include "host/stages.hpp"
+
+#include <algorithm>
+
+namespace clbvh::detail {
+namespace {
+
+constexpr std::size_t kPartialFloats = 12;
+
+std::size_t clamp_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
+  cl_int code = CL_SUCCESS;
+  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
+  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
+  return std::min(local, max);
+}
+
+}  // namespace
+
+void upload_mesh(ContextImpl& ctx, const Mesh& mesh, DeviceMesh& out) {
+  static_assert(sizeof(glm::vec3) == 12 && sizeof(glm::uvec3) == 12);
+  out.vertex_count = static_cast<std::uint32_t>(mesh.vertices.size());
+  out.prim_count = static_cast<std::uint32_t>(mesh.triangles.size());
+  ctx.upload(out.vertices, std::span<const glm::vec3>(mesh.vertices), "mesh vertices");
+  ctx.upload(out.triangles, std::span<const glm::uvec3>(mesh.triangles), "mesh triangles");
+}
+
+void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, Buffer& bounds,
+                    const BoundsConfig& config) {
+  const bool cpu = ctx.type() == DeviceType::Cpu;
+  cl::Kernel& partial = ctx.kernel("morton.cl", "morton_bounds_partial");
+  cl::Kernel& final = ctx.kernel("morton.cl", "morton_bounds_final");
+  const std::size_t local =
+      clamp_local(ctx, partial, config.local != 0 ? config.local : (cpu ? 16 : 256));
+  const std::size_t final_local = clamp_local(ctx, final, local);
+  // CPU: a few groups per core, each work-item sweeping one contiguous chunk. GPU: enough
+  // groups to fill the device, strided for coalescing.
+  std::size_t groups = config.groups != 0 ? config.groups
+                                          : (cpu ? 4 * std::size_t{ctx.limits().compute_units}
+                                                 : 8 * std::size_t{ctx.limits().compute_units});
+  const std::size_t n = mesh.prim_count;
+  groups = std::clamp<std::size_t>(groups, 1, std::max<std::size_t>(1, (n + local - 1) / local));
+  const std::size_t items = groups * local;
+  const bool chunked = config.chunked >= 0 ? config.chunked != 0 : cpu;
+  const auto per_item = static_cast<cl_uint>((n + items - 1) / items);
+
+  ctx.ensure(partials, groups * kPartialFloats * sizeof(float), "bounds partials");
+  ctx.ensure(bounds, sizeof(SceneBounds), "scene bounds");
+  ContextImpl::set_args(partial, mesh.vertices, mesh.triangles, cl_uint{mesh.prim_count}, per_item,
+                        cl_uint{chunked ? 1u : 0u}, partials,
+                        cl::Local(local * kPartialFloats * sizeof(float)));
+  ctx.launch(partial, items, local);
+  ContextImpl::set_args(final, partials, static_cast<cl_uint>(groups), bounds,
+                        cl::Local(final_local * kPartialFloats * sizeof(float)));
+  ctx.launch(final, final_local, final_local);
+}
+
+void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
+                    unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local) {
+  if (code_bits != 30 && code_bits != 63) {
+    throw Error("Morton codes have 30 or 63 bits, not " + std::to_string(code_bits));
+  }
+  const bool wide = code_bits == 63;
+  cl::Kernel& kernel = ctx.kernel("morton.cl", wide ? "morton_codes63" : "morton_codes30");
+  local = clamp_local(ctx, kernel, local != 0 ? local : 256);
+  const std::size_t n = mesh.prim_count;
+  ctx.ensure(keys, n * (wide ? sizeof(cl_ulong) : sizeof(cl_uint)), "Morton codes");
+  ctx.ensure(values, n * sizeof(cl_uint), "primitive indices");
+  ContextImpl::set_args(kernel, mesh.vertices, mesh.triangles, cl_uint{mesh.prim_count}, bounds,
+                        keys, values);
+  ctx.launch(kernel, n, local);
+}
+
+}  // namespace clbvh::detail

@@ -1,0 +1,237 @@
+// Device helpers shared by every program: one copy of the bit tricks and geometry math.
+// Prepended to every .cl file after types.h.
+#ifndef CLBVH_COMMON_H
+#define CLBVH_COMMON_H
+
+// Intersection and box math must not be contracted into FMAs: PoCL fuses a*b - c*d otherwise,
+// which breaks the exact negation the watertight edge test relies on.
+#pragma OPENCL FP_CONTRACT OFF
+
+// Count trailing zeros: ctz is an OpenCL C 2.0 built-in, so OpenCL C 1.2 builds it from
+// popcount; both give 32 / 64 for a zero argument.
+#if __OPENCL_C_VERSION__ >= 200
+#define clbvh_ctz32(x) ctz(x)
+#define clbvh_ctz64(x) ctz(x)
+#else
+inline uint clbvh_ctz32(uint x) { return popcount((x & (0u - x)) - 1u); }
+inline ulong clbvh_ctz64(ulong x) { return popcount((x & (0ul - x)) - 1ul); }
+#endif
+
+// A vertex of the packed float[3] array (glm::vec3 on the host is 12 bytes, float3 is 16).
+inline float3 load_vertex(__global const float* vertices, uint index) {
+  return vload3(index, vertices);
+}
+
+// --- Rays ------------------------------------------------------------------------------------
+//
+// A ray as the host stores it (clbvh::Ray, 32 bytes): origin.xyz, tmin, dir.xyz, tmax; kernels
+// read it as one float8.
+
+// Whether a ray can hit anything. A ray misses everything by definition (it is not an error)
+// when origin, dir, tmin or tmax holds a NaN, when an origin or dir component is infinite, when
+// dir == 0 (any signs of zero), or when tmin > tmax. Infinite tmin and tmax are fine (tmax =
+// +inf is the usual "no limit"). The same rule as ref::is_degenerate in lib/oracle.cpp.
+inline bool ray_is_valid(float3 org, float tmin, float3 dir, float tmax) {
+  const int3 finite = isfinite(org) & isfinite(dir);
+  if (!(finite.x & finite.y & finite.z)) return false;
+  if (isnan(tmin) || isnan(tmax)) return false;
+  if (dir.x == 0.0f && dir.y == 0.0f && dir.z == 0.0f) return false;
+  return tmin <= tmax;
+}
+
+// x moved `ulps` units in the last place away from zero: madmann91/bvh's add_ulp_magnitude
+// (src/bvh/v2/utils.h). Infinities and NaN stay as they are, and a finite value never steps
+// past infinity into the NaN encodings.
+inline float add_ulp_magnitude(float x, uint ulps) {
+  const uint bits = as_uint(x);
+  const uint magnitude = bits & 0x7fffffffu;
+  if (magnitude >= 0x7f800000u) return x;
+  return as_float((bits & 0x80000000u) | min(magnitude + ulps, 0x7f800000u));
+}
+
+// The box test's interval is the triangle test's widened by a relative 2^-20 (8-16 ulps) at
+// each end. A triangle lying on its box's boundary (a wall's flat box, a vertex at a box
+// corner) is hit at a t that rounds independently of the box's entry distance, so without the
+// slack a box entered at tnear = t + 1 ulp is culled against a closest hit at t, or at the
+// ray's own tmax = t: the triangle in it is then lost where the oracle finds it, which matters
+// most for ties at equal t (won by the smaller index). The slack only costs a few more box
+// visits; the triangle test still checks the exact interval.
+inline float box_widen_up(float t) {
+  const float slack = fabs(t) * 0x1p-20f;
+  return t + slack;
+}
+inline float box_widen_down(float t) {
+  const float slack = fabs(t) * 0x1p-20f;
+  return t - slack;
+}
+
+// What traversal needs of a ray, computed once per ray by make_trace_ray.
+typedef struct TraceRay {
+  float3 org;      // origin
+  float3 inv;      // 1 / dir per axis, correctly rounded (+-inf for a +-0 component)
+  float3 inv_far;  // inv padded by 2 ulps in magnitude, for the far slab planes (Ize 2013)
+  int3 neg;        // sign bit of inv per axis (in the MSB): pick the near and far planes
+  float3 shear;    // watertight test: sx, sy, sz (see make_trace_ray)
+  uint4 perm;      // watertight test: kx, ky, kz, 3 (a shuffle mask of float4)
+  float tmin;      // lower end of the ray's interval, included
+  float tmax;      // upper end of the ray's interval, included
+  float box_tmin;  // tmin widened for the box test (box_widen_down)
+} TraceRay;
+
+// The per-ray constants of both tests. Only meaningful for a valid ray (ray_is_valid).
+//
+// Slab test (Ize 2013, "Robust BVH Ray Traversal", JCGT 2(2); madmann91/bvh node.h
+// intersect_robust): inv = 1 / dir, correctly rounded (the host builds with
+// -cl-fp32-correctly-rounded-divide-sqrt where the device supports it), and for the far planes
+// the same reciprocal widened by 2 ulps so that rounding cannot make a touched box look
+// missed.
+//
+// Watertight triangle test (Woop, Benthin, Wald 2013, "Watertight Ray/Triangle Intersection",
+// JCGT 2(1), section 3), in the order of lib/oracle.cpp's WatertightRay:
+//   kz = 0; if (|d.y| > |d[kz]|) kz = 1; if (|d.z| > |d[kz]|) kz = 2   (ties: lowest axis)
+//   kx = kz + 1 mod 3; ky = kx + 1 mod 3; if (d[kz] < 0) swap(kx, ky)  (keeps the winding)
+//   sx = d[kx] / d[kz];  sy = d[ky] / d[kz];  sz = 1 / d[kz]
+inline TraceRay make_trace_ray(float8 r) {
+  TraceRay ray;
+  ray.org = r.s012;
+  ray.tmin = r.s3;
+  const float3 dir = r.s456;
+  ray.tmax = r.s7;
+  ray.box_tmin = box_widen_down(ray.tmin);
+  ray.inv = 1.0f / dir;
+  ray.inv_far = (float3)(add_ulp_magnitude(ray.inv.x, 2u), add_ulp_magnitude(ray.inv.y, 2u),
+                         add_ulp_magnitude(ray.inv.z, 2u));
+  ray.neg = as_int3(ray.inv);
+
+  const float d[3] = {dir.x, dir.y, dir.z};
+  uint kz = 0;
+  if (fabs(d[1]) > fabs(d[kz])) kz = 1;
+  if (fabs(d[2]) > fabs(d[kz])) kz = 2;
+  uint kx = kz == 2 ? 0 : kz + 1;
+  uint ky = kx == 2 ? 0 : kx + 1;
+  if (d[kz] < 0.0f) {
+    const uint swap = kx;
+    kx = ky;
+    ky = swap;
+  }
+  ray.shear = (float3)(d[kx] / d[kz], d[ky] / d[kz], 1.0f / d[kz]);
+  ray.perm = (uint4)(kx, ky, kz, 3u);
+  return ray;
+}
+
+// --- Boxes -----------------------------------------------------------------------------------
+
+// The robust slab test (Ize 2013) of the box [lo, hi] against the ray on [tmin, tmax] (the
+// caller's widened interval, see above). Per axis the near and far planes are chosen by the
+// sign bit of inv, so a -0 direction component reads its planes in the same order as its
+// reciprocal -inf does (the tinybvh #282 bug). Then
+//   tn = (near - org) * inv,  tf = (far - org) * inv_far,
+//   tnear = fmax(tnear, tn), tfar = fmin(tfar, tf), starting from [tmin, tmax],
+// and the box is hit iff tnear <= tfar; *entry receives tnear. fmin and fmax return the other
+// argument when one is NaN (IEEE minNum/maxNum; so does PoCL, research/pocl.md section 9), so
+// the slab of an axis with a +-0 direction component whose origin lies exactly on one of its
+// planes (0 * inf = NaN) constrains nothing: such a box counts as hit, the conservative answer.
+inline bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float tmin, float tmax,
+                          float* entry) {
+  const float3 near = select(lo, hi, ray->neg);
+  const float3 far = select(hi, lo, ray->neg);
+  const float3 tn = (near - ray->org) * ray->inv;
+  const float3 tf = (far - ray->org) * ray->inv_far;
+  float tnear = tmin;
+  float tfar = tmax;
+  tnear = fmax(tnear, tn.x);
+  tnear = fmax(tnear, tn.y);
+  tnear = fmax(tnear, tn.z);
+  tfar = fmin(tfar, tf.x);
+  tfar = fmin(tfar, tf.y);
+  tfar = fmin(tfar, tf.z);
+  *entry = tnear;
+  return tnear <= tfar;
+}
+
+// --- Triangles -------------------------------------------------------------------------------
+
+// The watertight ray/triangle test (Woop, Benthin, Wald 2013) with the operations of
+// lib/oracle.cpp's intersect_triangle in the same order, each rounded once (contraction is off
+// for this file, see the pragma above; never write mad or fma here), so that with a correctly
+// rounded division the hits are bit-identical to the oracle's:
+//   1. translate:  a' = a - org  (per axis; the same for b, c), then take (kx, ky, kz)
+//   2. shear:      ax = ax - sx * az;  ay = ay - sy * az  (each product rounded first)
+//   3. U = cx * by - cy * bx;  V = ax * cy - ay * cx;  W = bx * ay - by * ax
+//   4. miss if (U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)   (0 counts as inside)
+//   5. det = (U + V) + W; miss if det == 0
+//   6. T = ((U * (sz * az)) + (V * (sz * bz))) + (W * (sz * cz))
+//   7. t = T / det; miss unless tmin <= t <= tmax (both included; a NaN t misses)
+//   8. u = V / det; v = W / det  (the weights of b and c)
+// On a hit returns true and writes t, u, v; otherwise leaves them alone. `tmax` is the upper
+// end to test against (the current closest hit, at most ray->tmax).
+inline bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, float3 c, float tmax,
+                               float* t, float* u, float* v) {
+  // 1. Translate to the origin, then permute into the ray's frame (exact).
+  const float3 ta = a - ray->org;
+  const float3 tb = b - ray->org;
+  const float3 tc = c - ray->org;
+  const float4 pa = shuffle((float4)(ta, 0.0f), ray->perm);
+  const float4 pb = shuffle((float4)(tb, 0.0f), ray->perm);
+  const float4 pc = shuffle((float4)(tc, 0.0f), ray->perm);
+
+  // 2. Shear so that the ray runs along +z.
+  const float sx = ray->shear.x;
+  const float sy = ray->shear.y;
+  const float sx_az = sx * pa.z;
+  const float ax = pa.x - sx_az;
+  const float sy_az = sy * pa.z;
+  const float ay = pa.y - sy_az;
+  const float sx_bz = sx * pb.z;
+  const float bx = pb.x - sx_bz;
+  const float sy_bz = sy * pb.z;
+  const float by = pb.y - sy_bz;
+  const float sx_cz = sx * pc.z;
+  const float cx = pc.x - sx_cz;
+  const float sy_cz = sy * pc.z;
+  const float cy = pc.y - sy_cz;
+
+  // 3. Scaled barycentrics.
+  const float cx_by = cx * by;
+  const float cy_bx = cy * bx;
+  const float edge_u = cx_by - cy_bx;
+  const float ax_cy = ax * cy;
+  const float ay_cx = ay * cx;
+  const float edge_v = ax_cy - ay_cx;
+  const float bx_ay = bx * ay;
+  const float by_ax = by * ax;
+  const float edge_w = bx_ay - by_ax;
+
+  // 4. Mixed signs: outside.
+  const bool any_negative = edge_u < 0.0f || edge_v < 0.0f || edge_w < 0.0f;
+  const bool any_positive = edge_u > 0.0f || edge_v > 0.0f || edge_w > 0.0f;
+  if (any_negative && any_positive) return false;
+
+  // 5. Determinant.
+  const float uv = edge_u + edge_v;
+  const float det = uv + edge_w;
+  if (det == 0.0f) return false;
+
+  // 6. Scaled distance.
+  const float sz = ray->shear.z;
+  const float sz_az = sz * pa.z;
+  const float sz_bz = sz * pb.z;
+  const float sz_cz = sz * pc.z;
+  const float ua = edge_u * sz_az;
+  const float vb = edge_v * sz_bz;
+  const float wc = edge_w * sz_cz;
+  const float uavb = ua + vb;
+  const float scaled_t = uavb + wc;
+
+  // 7. Distance and range check.
+  const float hit_t = scaled_t / det;
+  if (!(ray->tmin <= hit_t && hit_t <= tmax)) return false;
+
+  // 8. Barycentric weights of b and c.
+  *t = hit_t;
+  *u = edge_v / det;
+  *v = edge_w / det;
+  return true;
+}
+
+#endif  // CLBVH_COMMON_H

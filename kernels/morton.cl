@@ -1,0 +1,223 @@
+// Scene and centroid bounds (a two-step parallel reduction) and Morton codes over the centroid
+// box: 30 bits (10 per axis, uint) and 63 bits (21 per axis, ulong). The CPU reference is
+// lib/reference.cpp; both compute the centroid and the quantisation with the same operations
+// in the same order, so the codes match bit for bit.
+
+// The centroid of triangle i, (a + b + c) * (1/3), in this order on both sides.
+inline float3 triangle_centroid(__global const float* vertices, __global const uint* triangles,
+                                uint i, float3* lo, float3* hi) {
+  const uint3 t = vload3(i, triangles);
+  const float3 a = load_vertex(vertices, t.x);
+  const float3 b = load_vertex(vertices, t.y);
+  const float3 c = load_vertex(vertices, t.z);
+  *lo = fmin(fmin(a, b), c);
+  *hi = fmax(fmax(a, b), c);
+  const float3 sum = (a + b) + c;
+  return sum * (1.0f / 3.0f);
+}
+
+typedef struct Partial {
+  float3 scene_lo, scene_hi, centroid_lo, centroid_hi;
+} Partial;
+
+inline Partial empty_partial(void) {
+  Partial p;
+  p.scene_lo = p.centroid_lo = (float3)(INFINITY);
+  p.scene_hi = p.centroid_hi = (float3)(-INFINITY);
+  return p;
+}
+
+inline Partial merge_partial(Partial a, Partial b) {
+  Partial p;
+  p.scene_lo = fmin(a.scene_lo, b.scene_lo);
+  p.scene_hi = fmax(a.scene_hi, b.scene_hi);
+  p.centroid_lo = fmin(a.centroid_lo, b.centroid_lo);
+  p.centroid_hi = fmax(a.centroid_hi, b.centroid_hi);
+  return p;
+}
+
+// 12 floats per partial in global and local memory.
+inline void store_partial(__global float* out, Partial p) {
+  vstore3(p.scene_lo, 0, out);
+  vstore3(p.scene_hi, 1, out);
+  vstore3(p.centroid_lo, 2, out);
+  vstore3(p.centroid_hi, 3, out);
+}
+inline Partial load_partial(__global const float* in) {
+  Partial p;
+  p.scene_lo = vload3(0, in);
+  p.scene_hi = vload3(1, in);
+  p.centroid_lo = vload3(2, in);
+  p.centroid_hi = vload3(3, in);
+  return p;
+}
+inline void store_partial_local(__local float* out, Partial p) {
+  vstore3(p.scene_lo, 0, out);
+  vstore3(p.scene_hi, 1, out);
+  vstore3(p.centroid_lo, 2, out);
+  vstore3(p.centroid_hi, 3, out);
+}
+inline Partial load_partial_local(__local const float* in) {
+  Partial p;
+  p.scene_lo = vload3(0, in);
+  p.scene_hi = vload3(1, in);
+  p.centroid_lo = vload3(2, in);
+  p.centroid_hi = vload3(3, in);
+  return p;
+}
+
+// Tree reduction of one Partial per work-item over the group; any local size (not only powers
+// of two). Returns the group's result in work-item 0.
+inline Partial reduce_group(Partial mine, __local float* scratch) {
+  const uint lid = get_local_id(0);
+  const uint size = get_local_size(0);
+  store_partial_local(scratch + 12 * lid, mine);
+  barrier(CLK_LOCAL_MEM_FENCE);
+  uint stride = 1;
+  while (stride < size) stride <<= 1;
+  for (stride >>= 1; stride > 0; stride >>= 1) {
+    if (lid < stride && lid + stride < size) {
+      mine = merge_partial(mine, load_partial_local(scratch + 12 * (lid + stride)));
+      store_partial_local(scratch + 12 * lid, mine);
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  return mine;
+}
+
+// morton_bounds_partial
+// Index space: items work-items (any local size); work-item g reduces prims
+//   chunked != 0: [g * per_item, (g + 1) * per_item)  (contiguous, for CPU devices)
+//   chunked == 0: g, g + items, g + 2 * items, ...     (strided, coalesced on GPUs)
+// In:  [0] vertices (float[3] each), [1] triangles (uint[3] each), [2] prim_count,
+//      [3] per_item, [4] chunked, [6] scratch (12 floats per work-item of local memory)
+// Out: [5] partials: 12 floats per work-group (scene lo/hi, centroid lo/hi).
+__kernel void morton_bounds_partial(__global const float* vertices,
+                                    __global const uint* triangles, uint prim_count,
+                                    uint per_item, uint chunked, __global float* partials,
+                                    __local float* scratch) {
+  const uint g = get_global_id(0);
+  const uint items = get_global_size(0);
+  Partial mine = empty_partial();
+  for (uint k = 0; k < per_item; ++k) {
+    const ulong index = chunked ? (ulong)g * per_item + k : (ulong)k * items + g;
+    if (index >= prim_count) break;
+    float3 lo, hi;
+    const float3 c = triangle_centroid(vertices, triangles, (uint)index, &lo, &hi);
+    mine.scene_lo = fmin(mine.scene_lo, lo);
+    mine.scene_hi = fmax(mine.scene_hi, hi);
+    mine.centroid_lo = fmin(mine.centroid_lo, c);
+    mine.centroid_hi = fmax(mine.centroid_hi, c);
+  }
+  mine = reduce_group(mine, scratch);
+  if (get_local_id(0) == 0) store_partial(partials + 12 * get_group_id(0), mine);
+}
+
+// morton_bounds_final
+// Index space: one work-group of any size.
+// In:  [0] partials (12 floats each), [1] partial_count, [3] scratch (12 floats per work-item)
+// Out: [2] bounds: one SceneBounds.
+__kernel void morton_bounds_final(__global const float* partials, uint partial_count,
+                                  __global SceneBounds* bounds, __local float* scratch) {
+  const uint lid = get_local_id(0);
+  Partial mine = empty_partial();
+  for (uint i = lid; i < partial_count; i += get_local_size(0)) {
+    mine = merge_partial(mine, load_partial(partials + 12 * i));
+  }
+  mine = reduce_group(mine, scratch);
+  if (lid == 0) store_partial((__global float*)bounds, mine);
+}
+
+// Spreads the low 10 bits of x so that two zeros separate consecutive bits.
+inline uint expand_bits10(uint x) {
+  x &= 0x3FFu;
+  x = (x | (x << 16)) & 0x030000FFu;
+  x = (x | (x << 8)) & 0x0300F00Fu;
+  x = (x | (x << 4)) & 0x030C30C3u;
+  x = (x | (x << 2)) & 0x09249249u;
+  return x;
+}
+
+// Spreads the low 21 bits of x so that two zeros separate consecutive bits.
+inline ulong expand_bits21(ulong x) {
+  x &= 0x1FFFFFul;
+  x = (x | (x << 32)) & 0x1F00000000FFFFul;
+  x = (x | (x << 16)) & 0x1F0000FF0000FFul;
+  x = (x | (x << 8)) & 0x100F00F00F00F00Ful;
+  x = (x | (x << 4)) & 0x10C30C30C30C30C3ul;
+  x = (x | (x << 2)) & 0x1249249249249249ul;
+  return x;
+}
+
+// Per-axis scale cells / extent. A flat axis (extent 0, e.g. a planar scene or one centroid)
+// gets scale 0, so every centroid falls in cell 0 and nothing divides by zero. An extent so
+// small that cells / extent overflows gets FLT_MAX: cells are then clamped below.
+inline float3 morton_scale(float3 lo, float3 hi, float cells) {
+  const float3 extent = hi - lo;
+  float3 scale;
+  scale.x = extent.x > 0.0f ? cells / extent.x : 0.0f;
+  scale.y = extent.y > 0.0f ? cells / extent.y : 0.0f;
+  scale.z = extent.z > 0.0f ? cells / extent.z : 0.0f;
+  return fmin(scale, (float3)(FLT_MAX));
+}
+
+// The cell of centroid c along each axis: floor((c - lo) * scale), clamped to [0, cells - 1].
+inline uint3 morton_cell(float3 c, float3 lo, float3 scale, float cells) {
+  const float3 offset = c - lo;
+  const float3 q = fmin(offset * scale, (float3)(cells - 1.0f));
+  return convert_uint3_rtz(fmax(q, (float3)(0.0f)));
+}
+
+// morton_codes30 / morton_codes63
+// Index space: prim_count work-items (any local size), one per triangle.
+// In:  [0] vertices, [1] triangles, [2] prim_count, [3] bounds (the centroid box is used)
+// Out: [4] keys (uint: x in bit 29, y 28, z 27, ...; ulong: x in bit 62, ...), [5] values = i.
+__kernel void morton_codes30(__global const float* vertices, __global const uint* triangles,
+                             uint prim_count, __global const SceneBounds* bounds,
+                             __global uint* keys, __global uint* values) {
+  const uint i = get_global_id(0);
+  if (i >= prim_count) return;
+  const float3 lo = vload3(0, bounds->centroid_lo);
+  const float3 hi = vload3(0, bounds->centroid_hi);
+  const float cells = 1024.0f;
+  float3 box_lo, box_hi;
+  const float3 c = triangle_centroid(vertices, triangles, i, &box_lo, &box_hi);
+  const uint3 q = morton_cell(c, lo, morton_scale(lo, hi, cells), cells);
+  keys[i] = (expand_bits10(q.x) << 2) | (expand_bits10(q.y) << 1) | expand_bits10(q.z);
+  values[i] = i;
+}
+
+__kernel void morton_codes63(__global const float* vertices, __global const uint* triangles,
+                             uint prim_count, __global const SceneBounds* bounds,
+                             __global ulong* keys, __global uint* values) {
+  const uint i = get_global_id(0);
+  if (i >= prim_count) return;
+  const float3 lo = vload3(0, bounds->centroid_lo);
+  const float3 hi = vload3(0, bounds->centroid_hi);
+  const float cells = 2097152.0f;
+  float3 box_lo, box_hi;
+  const float3 c = triangle_centroid(vertices, triangles, i, &box_lo, &box_hi);
+  const uint3 q = morton_cell(c, lo, morton_scale(lo, hi, cells), cells);
+  keys[i] = (expand_bits21(q.x) << 2) | (expand_bits21(q.y) << 1) | expand_bits21(q.z);
+  values[i] = i;
+}
+
+// morton_count_duplicates
+// Index space: items work-items (any local size); work-item g counts, in the chunk
+// [g * per_item, (g + 1) * per_item) of sorted positions, how many keys equal their successor.
+// In:  [0] sorted keys (uint, or ulong when [1] wide != 0), [2] n, [3] per_item
+// Out: [4] count (one uint, zeroed by the host), incremented once per work-item.
+__kernel void morton_count_duplicates(__global const uint* keys, uint wide, uint n,
+                                      uint per_item, __global uint* count) {
+  const ulong first = (ulong)get_global_id(0) * per_item;
+  if (first >= n) return;
+  const ulong last = min((ulong)n - 1, first + per_item);  // compares k with k + 1 < n
+  uint dups = 0;
+  if (wide) {
+    __global const ulong* keys64 = (__global const ulong*)keys;
+    for (ulong k = first; k < last; ++k) dups += keys64[k] == keys64[k + 1];
+  } else {
+    for (ulong k = first; k < last; ++k) dups += keys[k] == keys[k + 1];
+  }
+  if (dups != 0) atomic_add(count, dups);
+}

@@ -1,0 +1,275 @@
+// Stable LSD radix sort of (key, value) pairs: uint or ulong keys, uint values, 1 to 8 bits per
+// pass. Each pass counts digits per block into a [digit][block] table, scans the table
+// (digit-major, so the scan gives every (digit, block) its first output position), then
+// scatters every block in its input order, which keeps the sort stable. This is the classic
+// portable count / scan / scatter sort (research/algorithms.md section 1.4; Zagha & Blelloch 1991).
+// Nothing here waits on another work-group: the passes synchronise between kernel launches.
+//
+// Two shapes of the same pass (host/radix_sort.cpp picks one):
+//   cpu: a few work-items, each owning one long contiguous chunk with a private histogram.
+//        PoCL runs the work-items of a group one after another on one thread, so this streams
+//        through memory like a host radix sort on each core.
+//   gpu: one work-group per tile of local size x per_item keys; the tile is ranked stably in
+//        local memory (no atomics in the ranking), so writes leave in runs of equal digits.
+// The kernels that touch keys exist for 32-bit and 64-bit keys (suffix 32 / 64), stamped out by
+// RADIX_SORT_KEY_KERNELS below, so a sort never needs its own build options.
+
+#define RADIX_SORT_MAX_DIGITS 256  // 2^8 bins: 8 bits per pass at most
+#define RADIX_SORT_SUB_BITS 4      // the gpu tile ranking splits a digit into 4-bit steps
+
+// ---- work-group helpers (any group size) ------------------------------------------------------
+
+// Exclusive prefix sum of x over the work-group (Hillis-Steele in local memory). Every
+// work-item of the group must call it. tmp holds get_local_size(0) uints; *total receives the
+// sum over the group. Returns the sum of x over the work-items before this one.
+inline uint radix_sort_group_scan(uint x, __local uint* tmp, uint* total) {
+  const uint lid = get_local_id(0);
+  const uint size = get_local_size(0);
+  tmp[lid] = x;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (uint offset = 1; offset < size; offset <<= 1) {
+    const uint add = lid >= offset ? tmp[lid - offset] : 0u;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    tmp[lid] += add;
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  const uint inclusive = tmp[lid];
+  *total = tmp[size - 1];
+  barrier(CLK_LOCAL_MEM_FENCE);  // tmp may be reused at once
+  return inclusive - x;
+}
+
+// In-place exclusive prefix sum of data[0, count) in local memory by the whole work-group:
+// each work-item scans one contiguous run of ceil(count / local size) entries. The caller puts a
+// barrier between writing data and this call; the result is visible to the group on return.
+inline void radix_sort_local_scan(__local uint* data, uint count, __local uint* tmp) {
+  const uint size = get_local_size(0);
+  const uint run = (count + size - 1) / size;
+  const uint begin = min((uint)get_local_id(0) * run, count);
+  const uint end = min(begin + run, count);
+  uint sum = 0;
+  for (uint i = begin; i < end; ++i) sum += data[i];
+  uint total;
+  uint prefix = radix_sort_group_scan(sum, tmp, &total);
+  for (uint i = begin; i < end; ++i) {
+    const uint x = data[i];
+    data[i] = prefix;
+    prefix += x;
+  }
+  barrier(CLK_LOCAL_MEM_FENCE);
+}
+
+// ---- table scans (key-independent) -----------------------------------------------------------
+
+// radix_sort_scan: exclusive prefix sum of a whole table by one work-group.
+// Index space: exactly one work-group, of any size L. Work-item i owns the contiguous run
+//   [i * run, (i + 1) * run) with run = ceil(count / L), so it is correct for any count and L.
+// Inputs: in[0, count). Outputs: out[i] = in[0] + ... + in[i - 1] (out may equal in).
+// Local: tmp, L uints.
+__kernel void radix_sort_scan(__global const uint* in, __global uint* out, uint count,
+                              __local uint* tmp) {
+  const uint size = get_local_size(0);
+  const uint run = (count + size - 1) / size;
+  const uint begin = min((uint)get_local_id(0) * run, count);
+  const uint end = min(begin + run, count);
+  uint sum = 0;
+  for (uint i = begin; i < end; ++i) sum += in[i];
+  uint total;
+  uint prefix = radix_sort_group_scan(sum, tmp, &total);
+  for (uint i = begin; i < end; ++i) {
+    const uint x = in[i];
+    out[i] = prefix;
+    prefix += x;
+  }
+}
+
+// radix_sort_scan_reduce: the sum of each segment of a table (first step of a three-kernel
+// scan for tables too big for one work-group).
+// Index space: one work-group of L items per segment; group g owns in[g * segment, ...).
+// Inputs: in[0, count), segment. Outputs: sums[g] = sum of group g's segment.
+// Local: tmp, L uints.
+__kernel void radix_sort_scan_reduce(__global const uint* in, uint count, uint segment,
+                                     __global uint* sums, __local uint* tmp) {
+  const uint begin = get_group_id(0) * segment;
+  const uint end = min(begin + segment, count);
+  uint sum = 0;
+  for (uint i = begin + get_local_id(0); i < end; i += get_local_size(0)) sum += in[i];
+  uint total;
+  radix_sort_group_scan(sum, tmp, &total);
+  if (get_local_id(0) == 0) sums[get_group_id(0)] = total;
+}
+
+// radix_sort_scan_apply: the exclusive scan of each segment, offset by the scanned segment sums
+// (third step, after radix_sort_scan over the sums).
+// Index space: as radix_sort_scan_reduce; each group walks its segment in rounds of L entries.
+// Inputs: in[0, count), segment, bases[g] = sum of all segments before g.
+// Outputs: out[i] = in[0] + ... + in[i - 1] (out must not equal in). Local: tmp, L uints.
+__kernel void radix_sort_scan_apply(__global const uint* in, __global uint* out, uint count,
+                                    uint segment, __global const uint* bases, __local uint* tmp) {
+  const uint begin = get_group_id(0) * segment;
+  const uint end = min(begin + segment, count);
+  uint base = bases[get_group_id(0)];
+  for (uint round = begin; round < end; round += get_local_size(0)) {
+    const uint i = round + get_local_id(0);
+    const uint x = i < end ? in[i] : 0u;
+    uint total;
+    const uint prefix = radix_sort_group_scan(x, tmp, &total);
+    if (i < end) out[i] = base + prefix;
+    base += total;
+  }
+}
+
+// ---- the key-dependent kernels, once per key type -----------------------------------------------
+//
+// radix_sort_cpu_count<BITS>: digit histograms of contiguous chunks.
+// Index space: one work-item per block, any group size; items >= blocks return. Block b owns
+//   keys [b * chunk, min((b + 1) * chunk, n)); the host makes every block non-empty.
+// Inputs: keys[0, n), the digit (key >> shift) & (2^digit_bits - 1), digit_bits in 1..8.
+// Outputs: table[d * blocks + b] = how many keys of block b have digit d.
+//
+// radix_sort_cpu_scatter<BITS>: each block writes its chunk in order at its scanned offsets.
+// Index space and blocks: as radix_sort_cpu_count.
+// Inputs: keys, values[0, n); offsets = exclusive scan of the count table.
+// Outputs: out_keys, out_values[0, n), stably sorted by the digit.
+//
+// radix_sort_gpu_count<BITS>: digit histograms of tiles, in local memory.
+// Index space: one work-group of L items per tile of tile = L * per_item keys; group g owns keys
+//   [g * tile, min((g + 1) * tile, n)). Items read the tile with stride L (coalesced).
+// Inputs: keys[0, n), shift, digit_bits in 1..8. Outputs: table[d * groups + g] = how many keys
+//   of tile g have digit d. Local: hist, 2^digit_bits uints. The local atomics only count;
+//   their order does not matter.
+//
+// radix_sort_gpu_scatter<BITS>: stable local sort of each tile, then write-out.
+// Index space: as radix_sort_gpu_count.
+// Inputs: keys, values[0, n); table (the count table) and offsets (its exclusive scan).
+// Steps: load the tile into local memory, padding past n with all-ones keys (they rank last in
+//   every step and are never written); sort it stably by the digit, 4 bits at a time: work-item
+//   i counts the digits of its run [i * per_item, (i + 1) * per_item) into column i of a
+//   [bin][item] table, the group scans that table and each item moves its run to the scanned
+//   positions, ping-ponging between two local tiles; finally tile position j with digit d goes
+//   to offsets[d][g] + j - (first tile position of digit d).
+// Outputs: out_keys, out_values[0, n), stably sorted by the digit.
+// Local: tile_keys (2 * tile keys), tile_values (2 * tile uints), counts (2^min(4, digit_bits)
+//   * L uints), starts (2^digit_bits uints), tmp (L uints).
+#define RADIX_SORT_KEY_KERNELS(KEY, BITS)                                                        \
+  __kernel void radix_sort_cpu_count##BITS(__global const KEY* keys, uint n, uint chunk,          \
+                                           uint blocks, uint shift, uint digit_bits,              \
+                                           __global uint* table) {                                \
+    const uint block = get_global_id(0);                                                          \
+    if (block >= blocks) return;                                                                  \
+    const uint digits = 1u << digit_bits;                                                         \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    uint hist[RADIX_SORT_MAX_DIGITS];                                                             \
+    for (uint d = 0; d < digits; ++d) hist[d] = 0;                                                \
+    const uint begin = block * chunk;                                                             \
+    const uint end = min(begin + chunk, n);                                                       \
+    for (uint i = begin; i < end; ++i) ++hist[(uint)((keys[i] >> shift) & mask)];                 \
+    for (uint d = 0; d < digits; ++d) table[d * blocks + block] = hist[d];                        \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_cpu_scatter##BITS(                                                     \
+      __global const KEY* keys, __global const uint* values, __global KEY* out_keys,              \
+      __global uint* out_values, uint n, uint chunk, uint blocks, uint shift, uint digit_bits,    \
+      __global const uint* offsets) {                                                             \
+    const uint block = get_global_id(0);                                                          \
+    if (block >= blocks) return;                                                                  \
+    const uint digits = 1u << digit_bits;                                                         \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    uint pos[RADIX_SORT_MAX_DIGITS];                                                              \
+    for (uint d = 0; d < digits; ++d) pos[d] = offsets[d * blocks + block];                       \
+    const uint begin = block * chunk;                                                             \
+    const uint end = min(begin + chunk, n);                                                       \
+    for (uint i = begin; i < end; ++i) {                                                          \
+      const KEY key = keys[i];                                                                    \
+      const uint p = pos[(uint)((key >> shift) & mask)]++;                                        \
+      out_keys[p] = key;                                                                          \
+      out_values[p] = values[i];                                                                  \
+    }                                                                                             \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_gpu_count##BITS(__global const KEY* keys, uint n, uint per_item,       \
+                                           uint shift, uint digit_bits, __global uint* table,     \
+                                           __local uint* hist) {                                  \
+    const uint lid = get_local_id(0);                                                             \
+    const uint size = get_local_size(0);                                                          \
+    const uint group = get_group_id(0);                                                           \
+    const uint groups = get_num_groups(0);                                                        \
+    const uint digits = 1u << digit_bits;                                                         \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    for (uint d = lid; d < digits; d += size) hist[d] = 0;                                        \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                                 \
+    const uint tile = size * per_item;                                                            \
+    const uint base = group * tile;                                                               \
+    const uint count = min(tile, n - base);                                                       \
+    for (uint j = lid; j < count; j += size) {                                                    \
+      atomic_inc(&hist[(uint)((keys[base + j] >> shift) & mask)]);                                \
+    }                                                                                             \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                                 \
+    for (uint d = lid; d < digits; d += size) table[d * groups + group] = hist[d];                \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_gpu_scatter##BITS(                                                     \
+      __global const KEY* keys, __global const uint* values, __global KEY* out_keys,              \
+      __global uint* out_values, uint n, uint per_item, uint shift, uint digit_bits,              \
+      __global const uint* table, __global const uint* offsets, __local KEY* tile_keys,           \
+      __local uint* tile_values, __local uint* counts, __local uint* starts,                      \
+      __local uint* tmp) {                                                                        \
+    const uint lid = get_local_id(0);                                                             \
+    const uint size = get_local_size(0);                                                          \
+    const uint group = get_group_id(0);                                                           \
+    const uint groups = get_num_groups(0);                                                        \
+    const uint digits = 1u << digit_bits;                                                         \
+    const uint tile = size * per_item;                                                            \
+    const uint base = group * tile;                                                               \
+    const uint count = min(tile, n - base);                                                       \
+    __local KEY* src_keys = tile_keys;                                                            \
+    __local KEY* dst_keys = tile_keys + tile;                                                     \
+    __local uint* src_values = tile_values;                                                       \
+    __local uint* dst_values = tile_values + tile;                                                \
+    for (uint j = lid; j < tile; j += size) {                                                     \
+      src_keys[j] = j < count ? keys[base + j] : (KEY)(~(KEY)0);                                  \
+      src_values[j] = j < count ? values[base + j] : 0u;                                          \
+    }                                                                                             \
+    /* starts[d]: first tile position of digit d, then the shift to its global position */        \
+    for (uint d = lid; d < digits; d += size) starts[d] = table[d * groups + group];              \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                                 \
+    radix_sort_local_scan(starts, digits, tmp);                                                   \
+    for (uint d = lid; d < digits; d += size) {                                                   \
+      starts[d] = offsets[d * groups + group] - starts[d];                                        \
+    }                                                                                             \
+    const uint first = lid * per_item;                                                            \
+    for (uint sub = 0; sub < digit_bits; sub += RADIX_SORT_SUB_BITS) {                            \
+      const uint bins = 1u << min((uint)RADIX_SORT_SUB_BITS, digit_bits - sub);                   \
+      const KEY sub_mask = (KEY)(bins - 1u);                                                      \
+      const uint sub_shift = shift + sub;                                                         \
+      for (uint b = 0; b < bins; ++b) counts[b * size + lid] = 0;                                 \
+      for (uint k = 0; k < per_item; ++k) {                                                       \
+        ++counts[(uint)((src_keys[first + k] >> sub_shift) & sub_mask) * size + lid];             \
+      }                                                                                           \
+      barrier(CLK_LOCAL_MEM_FENCE);                                                               \
+      radix_sort_local_scan(counts, bins * size, tmp);                                            \
+      for (uint k = 0; k < per_item; ++k) {                                                       \
+        const KEY key = src_keys[first + k];                                                      \
+        const uint p = counts[(uint)((key >> sub_shift) & sub_mask) * size + lid]++;              \
+        dst_keys[p] = key;                                                                        \
+        dst_values[p] = src_values[first + k];                                                    \
+      }                                                                                           \
+      barrier(CLK_LOCAL_MEM_FENCE);                                                               \
+      __local KEY* swap_keys = src_keys;                                                          \
+      src_keys = dst_keys;                                                                        \
+      dst_keys = swap_keys;                                                                       \
+      __local uint* swap_values = src_values;                                                     \
+      src_values = dst_values;                                                                    \
+      dst_values = swap_values;                                                                   \
+    }                                                                                             \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    for (uint j = lid; j < count; j += size) {                                                    \
+      const KEY key = src_keys[j];                                                                \
+      const uint p = starts[(uint)((key >> shift) & mask)] + j;                                   \
+      out_keys[p] = key;                                                                          \
+      out_values[p] = src_values[j];                                                              \
+    }                                                                                             \
+  }
+
+RADIX_SORT_KEY_KERNELS(uint, 32)
+RADIX_SORT_KEY_KERNELS(ulong, 64)

@@ -1,0 +1,295 @@
+// Stack-based traversal of the binary BVH (kernels/types.h: BvhNode holds both children's
+// boxes, so one 64-byte fetch tests two boxes): closest hit (trace) and any hit (occluded).
+//
+// Per ray, kernels/common.h gives the robust slab test (Ize 2013, "Robust BVH Ray Traversal",
+// JCGT 2(2)) and the watertight triangle test (Woop, Benthin, Wald 2013, "Watertight
+// Ray/Triangle Intersection", JCGT 2(1)), the latter bit-identical to lib/oracle.cpp.
+//
+// The order of a visit: test both children's boxes against [tmin, closest hit so far];
+// intersect the triangles of hit leaf children at once; of the hit internal children whose
+// entry distance is still within the closest hit, descend into the nearer (entry distance;
+// child 0 on a tie) and push the other; with none, pop. The stack holds node indices only.
+//
+// Two formulations of the same visit (traverse_visit):
+//   plain     one work-item per ray runs its own loop to the end. Best on GPUs.
+//   lockstep  the work-items of a group step together, one visit per step, then a barrier and
+//             a local-memory vote on whether any is still active. PoCL runs the work-items of a
+//             group one after another and a per-work-item loop as scalar code; between two
+//             barriers it runs a region over all work-items at once, keeping many independent
+//             node fetches in flight (research/pocl.md section 5: 1.7-3x in a probe).
+//             The host picks it on CPU devices.
+//
+// Build-time defines (set by the host, part of the program cache key):
+//   STACK_SIZE   entries of the private stack (default 64). The host passes 64 when the tree
+//                has fewer than 64 internal levels, else the depth rounded up to 32: a visit
+//                at internal level L holds at most L - 1 entries and pushes at most one more.
+//   CLBVH_STATS  1: the statistics variant, with one more argument (per-ray counters). The
+//                default build has no counting code.
+//
+// A push that would overflow the stack sets CLBVH_STATUS_STACK_OVERFLOW in the status word and
+// stops that ray (its result is then meaningless; the host raises clbvh::Error). It cannot
+// happen when STACK_SIZE is chosen as above.
+//
+// Tie rule of the closest hit, as ref::trace_brute: the smallest t; among triangles hit at
+// exactly that t (+0 == -0), the smallest caller triangle index (order[]).
+// Miss record, as ref::kNoHit: t = +inf, u = v = 0, prim = 0xFFFFFFFF (clbvh::kMiss), for
+// valid rays that hit nothing and for invalid rays (ray_is_valid in common.h) alike.
+
+#ifndef STACK_SIZE
+#define STACK_SIZE 64
+#endif
+#ifndef CLBVH_STATS
+#define CLBVH_STATS 0
+#endif
+
+#if CLBVH_STATS
+#define STATS_ARG , __global uint* counters
+#define STATS_COUNT(x) (++(x))
+#else
+#define STATS_ARG
+#define STATS_COUNT(x) ((void)0)
+#endif
+
+// The traversal state of one ray.
+typedef struct Traversal {
+  float t;                 // closest hit so far; starts at the ray's tmax
+  float box_tmax;          // t widened for the box test (box_widen_up in common.h)
+  float u, v;              // its barycentrics
+  uint prim;               // its caller triangle index, CLBVH_INVALID while none
+  uint node;               // the internal node to visit next
+  uint sp;                 // entries on the stack
+#if CLBVH_STATS
+  uint visits;             // internal nodes fetched
+  uint tests;              // ray/triangle tests
+#endif
+  uint stack[STACK_SIZE];  // internal nodes still to visit, the top at sp - 1
+} Traversal;
+
+inline void traversal_init(Traversal* s, float tmax) {
+  s->t = tmax;
+  s->box_tmax = box_widen_up(tmax);
+  s->u = 0.0f;
+  s->v = 0.0f;
+  s->prim = CLBVH_INVALID;
+  s->node = CLBVH_INVALID;
+  s->sp = 0;
+#if CLBVH_STATS
+  s->visits = 0;
+  s->tests = 0;
+#endif
+}
+
+// Tests the triangles at sorted positions first .. first + count - 1. Closest hit: keeps the
+// nearest (tie rule above) and returns false. Any hit: returns true at the first hit.
+inline bool intersect_leaf(const TraceRay* ray, Traversal* s, __global const float* tris,
+                           __global const uint* order, uint first, uint count, bool any) {
+  for (uint k = 0; k < count; ++k) {
+    const uint pos = first + k;
+    __global const float* tv = tris + 9 * (size_t)pos;
+    const float3 a = vload3(0, tv);
+    const float3 b = vload3(1, tv);
+    const float3 c = vload3(2, tv);
+    float t, u, v;
+    STATS_COUNT(s->tests);
+    if (intersect_triangle(ray, a, b, c, s->t, &t, &u, &v)) {
+      if (any) {
+        s->prim = order[pos];
+        return true;
+      }
+      // t <= s->t here, so this is "nearer, or as near with a smaller index".
+      const uint prim = order[pos];
+      if (t < s->t || prim < s->prim) {
+        s->t = t;
+        s->box_tmax = box_widen_up(t);
+        s->u = u;
+        s->v = v;
+        s->prim = prim;
+      }
+    }
+  }
+  return false;
+}
+
+// One visit of internal node s->node (see the top of the file). Returns false when the ray is
+// done: stack empty, an any-hit found, or a stack overflow (flagged in *status).
+inline bool traverse_visit(const TraceRay* ray, Traversal* s, __global const float4* nodes,
+                           __global const float* tris, __global const uint* order, bool any,
+                           __global uint* status) {
+  // BvhChild as float4 pairs: (lo.xyz, ref) and (hi.xyz, count).
+  __global const float4* node = nodes + 4 * (size_t)s->node;
+  const float4 lo0 = node[0];
+  const float4 hi0 = node[1];
+  const float4 lo1 = node[2];
+  const float4 hi1 = node[3];
+  STATS_COUNT(s->visits);
+  const uint ref0 = as_uint(lo0.w);
+  const uint count0 = as_uint(hi0.w);
+  const uint ref1 = as_uint(lo1.w);
+  const uint count1 = as_uint(hi1.w);
+  float entry0, entry1;
+  const bool hit0 = (count0 != 0 || ref0 != CLBVH_INVALID) &&
+                    intersect_box(ray, lo0.xyz, hi0.xyz, ray->box_tmin, s->box_tmax, &entry0);
+  const bool hit1 = (count1 != 0 || ref1 != CLBVH_INVALID) &&
+                    intersect_box(ray, lo1.xyz, hi1.xyz, ray->box_tmin, s->box_tmax, &entry1);
+
+  if (hit0 && count0 != 0 && intersect_leaf(ray, s, tris, order, ref0, count0, any)) {
+    return false;
+  }
+  if (hit1 && count1 != 0 && intersect_leaf(ray, s, tris, order, ref1, count1, any)) {
+    return false;
+  }
+
+  // Internal children, re-checked against a closest hit the leaves may just have shortened.
+  const bool go0 = hit0 && count0 == 0 && entry0 <= s->box_tmax;
+  const bool go1 = hit1 && count1 == 0 && entry1 <= s->box_tmax;
+  if (go0 && go1) {
+    if (s->sp == STACK_SIZE) {
+      atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
+      return false;
+    }
+    const bool near0 = entry0 <= entry1;
+    s->stack[s->sp++] = near0 ? ref1 : ref0;
+    s->node = near0 ? ref0 : ref1;
+    return true;
+  }
+  if (go0 || go1) {
+    s->node = go0 ? ref0 : ref1;
+    return true;
+  }
+  if (s->sp == 0) return false;
+  s->node = s->stack[--s->sp];
+  return true;
+}
+
+// Sets up ray i: loads it, tests a leaf root at once. Returns true when internal nodes remain
+// to visit (s->node is the root).
+inline bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __global const float* tris,
+                            __global const uint* order, uint root, uint root_count, bool any) {
+  traversal_init(s, r.s7);
+  if (!ray_is_valid(r.s012, r.s3, r.s456, r.s7) || root == CLBVH_INVALID) return false;
+  *ray = make_trace_ray(r);
+  if (root_count > 0) {
+    intersect_leaf(ray, s, tris, order, root, root_count, any);
+    return false;
+  }
+  s->node = root;
+  return true;
+}
+
+inline void write_hit(__global float4* hits, uint i, const Traversal* s) {
+  hits[i] = s->prim == CLBVH_INVALID
+                ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
+                : (float4)(s->t, s->u, s->v, as_float(s->prim));
+}
+
+#if CLBVH_STATS
+#define WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).tests), (i), counters)
+#else
+#define WRITE_COUNTERS(i, s) ((void)0)
+#endif
+
+// The plain formulation: work-item i (< ray_count) runs its ray's loop to the end.
+inline void traverse_plain(uint i, __global const float8* rays, __global const float4* nodes,
+                           __global const float* tris, __global const uint* order, uint root,
+                           uint root_count, bool any, __global uint* status, Traversal* s) {
+  TraceRay ray;
+  if (!traversal_start(rays[i], &ray, s, tris, order, root, root_count, any)) return;
+  while (traverse_visit(&ray, s, nodes, tris, order, any, status)) {
+  }
+}
+
+// The lockstep formulation: every work-item of the group makes one visit per step, then a
+// barrier and a vote through three rotating local words: the word of step k is cleared in step
+// k - 1 (before its barrier), set by the still active in step k, and read by everyone after the
+// barrier of step k; so one barrier per step is enough. Called by every work-item of the group;
+// those at or past ray_count take part in the barriers without work.
+inline void traverse_lockstep(uint i, uint ray_count, __global const float8* rays,
+                              __global const float4* nodes, __global const float* tris,
+                              __global const uint* order, uint root, uint root_count, bool any,
+                              __global uint* status, __local uint* votes, Traversal* s) {
+  const uint lid = get_local_id(0);
+  TraceRay ray;
+  bool active = false;
+  traversal_init(s, 0.0f);
+  if (i < ray_count) {
+    active = traversal_start(rays[i], &ray, s, tris, order, root, root_count, any);
+  }
+  if (lid == 0) votes[0] = 0;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (uint k = 0;; k = k == 2 ? 0 : k + 1) {
+    if (active) active = traverse_visit(&ray, s, nodes, tris, order, any, status);
+    if (lid == 0) votes[k == 2 ? 0 : k + 1] = 0;
+    if (active) votes[k] = 1;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (votes[k] == 0) break;
+  }
+}
+
+// traverse_stack_closest, traverse_stack_closest_lockstep
+// Index space: one work-item per ray, global size rounded up to the local size; work-items
+//   at or past ray_count do nothing (lockstep: only take part in the barriers).
+// In:  [0] rays (float8: origin.xyz, tmin, dir.xyz, tmax; clbvh::Ray), [1] ray_count,
+//      [2] nodes (BvhNode as 4 float4 each), [3] tris (TriVerts: 9 floats per sorted
+//      position), [4] order (caller triangle index per sorted position), [5] root and
+//      [6] root_count (BuildInfo: root_count 0: internal node root; > 0: a leaf root).
+// Out: [7] hits (float4: t, u, v, prim as uint bits; clbvh::Hit), [8] status (atomic_or of
+//      CLBVH_STATUS_STACK_OVERFLOW; the host zeroes it), [9] counters (CLBVH_STATS only:
+//      uint2 node visits, triangle tests per ray).
+__kernel void traverse_stack_closest(__global const float8* rays, uint ray_count,
+                                     __global const float4* nodes, __global const float* tris,
+                                     __global const uint* order, uint root, uint root_count,
+                                     __global float4* hits, __global uint* status STATS_ARG) {
+  const uint i = get_global_id(0);
+  if (i >= ray_count) return;
+  Traversal s;
+  traverse_plain(i, rays, nodes, tris, order, root, root_count, false, status, &s);
+  write_hit(hits, i, &s);
+  WRITE_COUNTERS(i, s);
+}
+
+__kernel void traverse_stack_closest_lockstep(__global const float8* rays, uint ray_count,
+                                              __global const float4* nodes,
+                                              __global const float* tris,
+                                              __global const uint* order, uint root,
+                                              uint root_count, __global float4* hits,
+                                              __global uint* status STATS_ARG) {
+  __local uint votes[3];
+  const uint i = get_global_id(0);
+  Traversal s;
+  traverse_lockstep(i, ray_count, rays, nodes, tris, order, root, root_count, false, status,
+                    votes, &s);
+  if (i >= ray_count) return;
+  write_hit(hits, i, &s);
+  WRITE_COUNTERS(i, s);
+}
+
+// traverse_stack_any, traverse_stack_any_lockstep
+// Index space and inputs [0]-[6] as traverse_stack_closest; the search stops at the first hit
+// within [tmin, tmax].
+// Out: [7] occluded (uchar: 1 hit, 0 none), [8] status, [9] counters as above.
+__kernel void traverse_stack_any(__global const float8* rays, uint ray_count,
+                                 __global const float4* nodes, __global const float* tris,
+                                 __global const uint* order, uint root, uint root_count,
+                                 __global uchar* occluded, __global uint* status STATS_ARG) {
+  const uint i = get_global_id(0);
+  if (i >= ray_count) return;
+  Traversal s;
+  traverse_plain(i, rays, nodes, tris, order, root, root_count, true, status, &s);
+  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  WRITE_COUNTERS(i, s);
+}
+
+__kernel void traverse_stack_any_lockstep(__global const float8* rays, uint ray_count,
+                                          __global const float4* nodes,
+                                          __global const float* tris, __global const uint* order,
+                                          uint root, uint root_count, __global uchar* occluded,
+                                          __global uint* status STATS_ARG) {
+  __local uint votes[3];
+  const uint i = get_global_id(0);
+  Traversal s;
+  traverse_lockstep(i, ray_count, rays, nodes, tris, order, root, root_count, true, status,
+                    votes, &s);
+  if (i >= ray_count) return;
+  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  WRITE_COUNTERS(i, s);
+}

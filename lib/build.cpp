@@ -1,0 +1,219 @@
+// build() and refit(): the pipeline bounds -> Morton codes -> radix sort -> Apetrei build, all
+// enqueued on the context's in-order queue with one host synchronisation at the end (two when
+// Auto Morton bits must count duplicates first).
+#include <chrono>
+#include <cmath>
+
+#include "host/bvh_impl.hpp"
+#include "host/radix_sort.hpp"
+#include "host/stages.hpp"
+#include "lib/format.hpp"
+
+namespace clbvh {
+namespace detail {
+namespace {
+
+struct Scratch {
+  Buffer& partials;
+  Buffer& bounds;
+  Buffer& values_unsorted;
+  Buffer& flags;
+  Buffer& aux;
+  Buffer& info;
+  Buffer& counter;
+  DeviceMesh& mesh;
+};
+
+struct MeshSlot {
+  DeviceMesh mesh;
+};
+
+Scratch scratch_of(ContextImpl& ctx) {
+  return {ctx.scratch("bounds partials"), ctx.scratch("scene bounds"),
+          ctx.scratch("primitive indices"), ctx.scratch("build flags"),
+          ctx.scratch("build child figures"), ctx.scratch("build info"),
+          ctx.scratch("duplicate counter"), ctx.service<MeshSlot>().mesh};
+}
+
+std::size_t default_local(const ContextImpl& ctx) {
+  return ctx.type() == DeviceType::Cpu ? 64 : 128;
+}
+
+// Counts sorted keys equal to their successor (one host round trip).
+std::size_t count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint32_t n,
+                             Buffer& counter) {
+  if (n < 2) return 0;
+  cl::Kernel& kernel = ctx.kernel("morton.cl", "morton_count_duplicates");
+  const std::size_t items = std::min<std::size_t>(n, 256);
+  const auto per_item = static_cast<cl_uint>((n + items - 1) / items);
+  ctx.ensure(counter, sizeof(cl_uint), "duplicate counter");
+  const cl_uint zero = 0;
+  ctx.write(counter, &zero, sizeof zero, "duplicate counter");
+  ContextImpl::set_args(kernel, keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, per_item, counter);
+  ctx.launch(kernel, items, std::min<std::size_t>(items, 16));
+  cl_uint dups = 0;
+  ctx.read(counter, &dups, sizeof dups, "duplicate count");
+  return dups;
+}
+
+// The flags must hold CLBVH_INVALID when the build kernel starts; the kernel restores them, so
+// they are filled only when (re)allocated.
+void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
+  const std::size_t before = flags.capacity;
+  ctx.ensure(flags, count * sizeof(cl_uint), "build flags");
+  if (flags.capacity != before) {
+    const cl_uint invalid = CLBVH_INVALID;
+    check(ctx.queue().enqueueFillBuffer(flags.mem, invalid, 0, flags.capacity / sizeof(cl_uint) *
+                                                                   sizeof(cl_uint)),
+          "clEnqueueFillBuffer", "initialising build flags");
+  }
+}
+
+void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, Scratch& s, bool refit) {
+  const std::uint32_t n = bvh.prim_count;
+  const bool wide = bvh.stats.morton_bits == 63;
+  ensure_flags(ctx, s.flags, n);
+  ctx.ensure(s.aux, 2 * std::size_t{n} * 16, "build child figures");
+  ctx.ensure(s.info, sizeof(BuildInfo), "build info");
+  if (!refit) {
+    ctx.ensure(bvh.nodes, (n - 1) * sizeof(BvhNode), "BVH nodes");
+    ctx.ensure(bvh.tris, n * sizeof(TriVerts), "sorted triangles");
+  } else {
+    ctx.write(s.info, &bvh.info, sizeof(BuildInfo), "build info");
+  }
+  cl::Kernel& kernel = ctx.kernel("apetrei.cl", "apetrei_build");
+  ContextImpl::set_args(kernel, bvh.keys, cl_uint{wide ? 1u : 0u}, bvh.order, cl_uint{n},
+                        s.mesh.vertices, s.mesh.triangles, cl_uint{bvh.max_leaf_size},
+                        cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags, s.aux, bvh.tris, s.info,
+                        s.bounds);
+  ctx.launch(kernel, n, bvh.local_size != 0 ? bvh.local_size : default_local(ctx));
+}
+
+void finish_stats(BvhImpl& bvh) {
+  bvh.stats.nodes = bvh.info.inner_nodes;
+  bvh.stats.leaves = bvh.info.leaves;
+  bvh.stats.depth = bvh.info.depth;
+  bvh.stats.sah_cost = bvh.info.sah_cost;
+  bvh.stats.bytes = bvh.device_bytes();
+}
+
+}  // namespace
+}  // namespace detail
+
+Bvh::Bvh() : impl_(std::make_unique<detail::BvhImpl>()) {}
+Bvh::~Bvh() = default;
+Bvh::Bvh(Bvh&&) noexcept = default;
+Bvh& Bvh::operator=(Bvh&&) noexcept = default;
+const Bvh::Stats& Bvh::stats() const { return impl_->stats; }
+
+Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
+  using namespace detail;
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  validate(mesh, "build: mesh");
+  if (options.builder == Builder::Hlbvh || options.builder == Builder::Implicit) {
+    throw Error(std::string("build: Builder::") +
+                (options.builder == Builder::Hlbvh ? "Hlbvh" : "Implicit") +
+                " is not available yet; use Builder::Apetrei or Builder::Auto");
+  }
+  if (!(options.duplicate_threshold >= 0.0 && options.duplicate_threshold <= 1.0)) {
+    throw Error("build: BuildOptions::duplicate_threshold must lie in [0, 1]");
+  }
+
+  ContextImpl& ctx = context.impl();
+  Bvh result;
+  BvhImpl& bvh = result.impl();
+  bvh.owner = &ctx;
+  bvh.prim_count = static_cast<std::uint32_t>(mesh.triangles.size());
+  bvh.vertex_count = static_cast<std::uint32_t>(mesh.vertices.size());
+  bvh.max_leaf_size = std::max(1u, options.max_leaf_size);
+  bvh.local_size = options.local_size;
+  bvh.triangles = mesh.triangles;
+  bvh.stats.triangles = bvh.prim_count;
+  bvh.stats.builder = Builder::Apetrei;
+  bvh.info.root = CLBVH_INVALID;
+  const std::uint32_t n = bvh.prim_count;
+  if (n == 0) {
+    bvh.stats.morton_bits = options.morton_bits == MortonBits::Bits63 ? 63 : 30;
+    bvh.stats.bytes = bvh.device_bytes();
+    bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+    return result;
+  }
+
+  Scratch s = scratch_of(ctx);
+  auto& sorter = ctx.service<RadixSorter>();
+  const cl::Event t0 = ctx.marker();
+  upload_mesh(ctx, mesh, s.mesh);
+  const cl::Event t1 = ctx.marker();
+  compute_bounds(ctx, s.mesh, s.partials, s.bounds);
+  const cl::Event t2 = ctx.marker();
+
+  unsigned bits = options.morton_bits == MortonBits::Bits63 ? 63 : 30;
+  compute_morton(ctx, s.mesh, s.bounds, bits, bvh.keys, bvh.order, options.local_size);
+  cl::Event t3 = ctx.marker();
+  sorter.sort(ctx, bvh.keys, bvh.order, n, bits == 63 ? 64 : 32, bits);
+  cl::Event t4 = ctx.marker();
+  double extra_codes_ms = 0, extra_sort_ms = 0;
+  if (bits == 30) {
+    bvh.stats.duplicate_codes = count_duplicates(ctx, bvh.keys, false, n, s.counter);
+    const double fraction = static_cast<double>(bvh.stats.duplicate_codes) / n;
+    if (options.morton_bits == MortonBits::Auto && fraction > options.duplicate_threshold) {
+      // Too many primitives share cells: 63-bit codes separate them (Stats reports it).
+      bits = 63;
+      const cl::Event r0 = ctx.marker();
+      compute_morton(ctx, s.mesh, s.bounds, bits, bvh.keys, bvh.order, options.local_size);
+      const cl::Event r1 = ctx.marker();
+      sorter.sort(ctx, bvh.keys, bvh.order, n, 64, bits);
+      const cl::Event r2 = ctx.marker();
+      ctx.finish("re-sorting with 63-bit Morton codes");
+      extra_codes_ms = ContextImpl::elapsed_ms(r0, r1);
+      extra_sort_ms = ContextImpl::elapsed_ms(r1, r2);
+    }
+  }
+  bvh.stats.morton_bits = bits;
+
+  const cl::Event t5 = ctx.marker();
+  detail::run_apetrei(ctx, bvh, s, false);
+  const cl::Event t6 = ctx.marker();
+  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // blocking: the build is done
+
+  bvh.stats.stages.upload_ms = ContextImpl::elapsed_ms(t0, t1);
+  bvh.stats.stages.bounds_ms = ContextImpl::elapsed_ms(t1, t2);
+  bvh.stats.stages.codes_ms = ContextImpl::elapsed_ms(t2, t3) + extra_codes_ms;
+  bvh.stats.stages.sort_ms = ContextImpl::elapsed_ms(t3, t4) + extra_sort_ms;
+  bvh.stats.stages.build_ms = ContextImpl::elapsed_ms(t5, t6);
+  bvh.stats.stages.collapse_ms = 0.0;
+  detail::finish_stats(bvh);
+  bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+  return result;
+}
+
+void refit(Context& context, Bvh& result, std::span<const glm::vec3> vertices) {
+  using namespace detail;
+  ContextImpl& ctx = context.impl();
+  BvhImpl& bvh = result.impl();
+  bvh.check_owner(ctx, "refit");
+  if (vertices.size() != bvh.vertex_count) {
+    throw Error("refit: the BVH was built over " + std::to_string(bvh.vertex_count) +
+                " vertices but " + std::to_string(vertices.size()) + " were given");
+  }
+  for (std::size_t i = 0; i < vertices.size(); ++i) {
+    const glm::vec3 v = vertices[i];
+    if (!std::isfinite(v.x) || !std::isfinite(v.y) || !std::isfinite(v.z)) {
+      throw Error("refit: vertex " + std::to_string(i) + " has a non-finite coordinate " +
+                  format_vec3(v));
+    }
+  }
+  if (bvh.prim_count == 0) return;
+  Scratch s = scratch_of(ctx);
+  s.mesh.vertex_count = bvh.vertex_count;
+  s.mesh.prim_count = bvh.prim_count;
+  ctx.upload(s.mesh.vertices, vertices, "refit vertices");
+  ctx.upload(s.mesh.triangles, std::span<const glm::uvec3>(bvh.triangles), "refit triangles");
+  compute_bounds(ctx, s.mesh, s.partials, s.bounds);
+  detail::run_apetrei(ctx, bvh, s, true);
+  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
+  detail::finish_stats(bvh);
+}
+
+}  // namespace clbvh

@@ -1,0 +1,276 @@
+// clbvh: bounding volume hierarchies for ray tracing, built and traversed in OpenCL kernels.
+//
+// The one public header. Everything a client needs is in namespace clbvh; no OpenCL type
+// appears here, so the back end can change without breaking clients.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <glm/vec3.hpp>
+
+namespace clbvh {
+
+/// The library's only exception type. The message says what failed and where: the file and
+/// line of a bad OBJ, the OpenCL call and its error name (CL_OUT_OF_RESOURCES, never -5), or the
+/// kernel file and the device's build log. The library never calls exit or abort.
+struct Error : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+/// A ray: points origin + t * dir for t in [tmin, tmax]. 32 bytes, the layout the kernels read.
+/// A ray with a NaN component, a zero direction or tmin > tmax misses (it is not an error).
+struct Ray {
+  glm::vec3 origin;
+  float tmin;
+  glm::vec3 dir;  // need not be normalised; t is measured in units of |dir|
+  float tmax;
+};
+static_assert(sizeof(Ray) == 32);
+
+/// The closest hit of a ray. prim is the index into Mesh::triangles as the caller gave them, or
+/// kMiss. u and v are the barycentric weights of the triangle's second and third vertex.
+struct Hit {
+  float t;
+  float u;
+  float v;
+  std::uint32_t prim;
+};
+static_assert(sizeof(Hit) == 16);
+
+/// Hit::prim of a ray that hit nothing.
+inline constexpr std::uint32_t kMiss = 0xFFFFFFFFu;
+
+/// An indexed triangle mesh. Each triangle holds three indices into vertices.
+struct Mesh {
+  std::vector<glm::vec3> vertices;
+  std::vector<glm::uvec3> triangles;
+};
+
+/// Reads a Wavefront OBJ file. Only `v` and `f` statements count: vertices are kept as given
+/// (one per `v`, in file order, no merging), polygons are triangulated as fans (v0, vk, vk+1),
+/// negative (relative) indices are resolved and positive ones may refer forward. Normals,
+/// texture coordinates, groups, materials (a missing mtllib is fine) and other statements are
+/// ignored; `#` starts a comment; lines end in LF, CRLF or CR. Throws Error naming the file and
+/// line ("scene.obj:12: malformed number '1.5x' in a vertex") for a malformed number, a NaN or
+/// infinite coordinate, a vertex index that is 0 or out of range, or a face of fewer than 3
+/// vertices; and naming the file and the system's reason for a file that cannot be read. Never
+/// returns a partial mesh; an empty file gives an empty mesh. Cost: the 40 MB, 1.5-million-line
+/// bear_fur.obj takes about 1.8 s and 290 MB at the peak (half of the time is our own checks).
+Mesh load_obj(const std::string& path);
+
+/// The same reader over OBJ text held in memory; `name` stands for the file in messages. Any
+/// bytes are safe input: the result is a mesh that validate() accepts, or an Error.
+Mesh parse_obj(std::string_view text, const std::string& name = "<memory>");
+
+/// Checks a mesh given as arrays by the rules load_obj applies: every coordinate finite, every
+/// index below the vertex count, at most 2^32 - 2 triangles. Throws Error naming the first
+/// offending vertex or triangle. `what` names the mesh in the message.
+void validate(const Mesh& mesh, std::string_view what = "mesh");
+
+/// The axis-aligned box of a set of points; empty() when lower > upper on any axis.
+struct Aabb {
+  glm::vec3 lower{std::numeric_limits<float>::infinity()};
+  glm::vec3 upper{-std::numeric_limits<float>::infinity()};
+  bool empty() const { return lower.x > upper.x || lower.y > upper.y || lower.z > upper.z; }
+};
+
+/// Which builder makes the tree. Auto chooses per scene (see BuildOptions).
+enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
+
+/// Which traversal kernel answers queries.
+enum class Traversal { Stack, Stackless };
+
+/// Which Morton code width orders the primitives. Auto picks the narrowest that keeps
+/// duplicate codes rare for the scene.
+enum class MortonBits { Auto, Bits30, Bits63 };
+
+/// Options of build().
+struct BuildOptions {
+  /// Which builder makes the tree. Auto picks per scene (today: Apetrei, the only builder
+  /// available; Hlbvh and Implicit raise Error until they land).
+  Builder builder = Builder::Auto;
+  /// Morton code width. Auto takes 30 bits unless more than `duplicate_threshold` of the
+  /// primitives share their code with another, then 63 bits (one more code + sort pass).
+  MortonBits morton_bits = MortonBits::Auto;
+  /// Fraction of duplicate 30-bit codes above which Auto switches to 63 bits.
+  double duplicate_threshold = 0.01;
+  /// SAH subtree collapse: subtrees of at most this many primitives become one leaf where
+  /// that lowers the SAH cost (cT = cI = 1). 1 keeps one primitive per leaf.
+  unsigned max_leaf_size = 4;
+  /// Work-group size of the build kernel (Morton codes, Apetrei); 0 picks the device default.
+  /// The radix sort has its own tuned shape.
+  std::size_t local_size = 0;
+};
+
+/// Per-ray traversal work, from the statistics variant of the traversal kernels.
+struct TraversalCounters {
+  std::uint32_t node_visits;     // internal nodes fetched
+  std::uint32_t triangle_tests;  // ray/triangle tests
+};
+
+/// Options of trace() and occluded().
+struct TraceOptions {
+  /// The traversal kernel. Stack is the default until the stackless Binder-Keller kernel
+  /// lands; requesting Stackless before then raises Error rather than silently running Stack.
+  Traversal traversal = Traversal::Stack;
+  /// Work-group size of the traversal kernel; 0 picks the device default.
+  std::size_t local_size = 0;
+  /// When not null, the statistics variant of the kernel runs (a separate build of the
+  /// kernel; the default variant has no counting code at all) and fills one entry per ray.
+  std::vector<TraversalCounters>* counters = nullptr;
+};
+
+/// What kind of device a Context runs on.
+enum class DeviceType { Cpu, Gpu, Other };
+
+/// How a Context chooses its device. Leave everything empty for the default.
+struct ContextOptions {
+  /// Device selector: "gpu", "cpu", or a substring of the device name (case-insensitive).
+  /// Empty means the CLBVH_DEVICE environment variable, and if that is unset too: the first
+  /// GPU of any platform, else the first CPU device (PoCL).
+  std::string device;
+  /// Extra OpenCL C build options appended to every kernel build (e.g. "-DCLBVH_STATS=1").
+  /// Part of the program cache key.
+  std::string build_options;
+  /// Refuse device allocations above this many bytes, in addition to the device's own
+  /// CL_DEVICE_MAX_MEM_ALLOC_SIZE. 0 means the device limit only. Lets tests simulate a device
+  /// with little memory.
+  std::size_t max_alloc_bytes = 0;
+};
+
+namespace detail {
+class ContextImpl;
+}
+
+/// An OpenCL device with its queue, compiled kernels and reusable buffers. Creating one costs
+/// about 0.1 s plus one kernel build per program (about 1 s cold on PoCL, 50 ms from PoCL's
+/// cache). Not thread-safe: use one Context per thread. Throws Error when no OpenCL platform
+/// exists (with a hint to install PoCL) or when the selector matches no device.
+class Context {
+ public:
+  Context();
+  explicit Context(const ContextOptions& options);
+  ~Context();
+  Context(Context&&) noexcept;
+  Context& operator=(Context&&) noexcept;
+  Context(const Context&) = delete;
+  Context& operator=(const Context&) = delete;
+
+  /// CL_DEVICE_NAME of the chosen device, e.g. "pthread-haswell-AMD EPYC".
+  std::string device_name() const;
+  /// CL_PLATFORM_NAME of the chosen device's platform.
+  std::string platform_name() const;
+  DeviceType device_type() const;
+  /// Why this device was chosen ("CLBVH_DEVICE=cpu", "first GPU", ...).
+  std::string selection_reason() const;
+  /// A multi-line report of the device: name, platform, driver, limits.
+  std::string describe() const;
+
+  /// The implementation, for the library's own algorithms and tests.
+  detail::ContextImpl& impl() { return *impl_; }
+  const detail::ContextImpl& impl() const { return *impl_; }
+
+ private:
+  std::unique_ptr<detail::ContextImpl> impl_;
+};
+
+namespace detail {
+class BvhImpl;
+}
+
+/// A BVH on the device of the Context that built it, with the triangles in its own order.
+/// Movable, not copyable; usable only with that Context (others raise Error).
+class Bvh {
+ public:
+  /// Figures of a build; every field is measured, none estimated.
+  struct Stats {
+    std::size_t triangles = 0;   // primitives given
+    std::size_t nodes = 0;       // reachable internal nodes
+    std::size_t leaves = 0;      // reachable leaves
+    std::size_t depth = 0;       // internal nodes on the longest root-to-leaf path
+    std::size_t bytes = 0;       // everything the BVH holds on the device
+    double sah_cost = 0.0;       // (sum inner areas + sum leaf area * prims) / root area
+    double build_ms = 0.0;       // wall time of build(): mesh in, finished tree out
+    Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
+    unsigned morton_bits = 0;    // 30 or 63
+    std::size_t duplicate_codes = 0;  // primitives whose 30-bit code repeats an earlier one
+    /// Device time per stage, from OpenCL profiling events (ms). collapse_ms is 0 for
+    /// Apetrei, whose SAH collapse runs inside the build kernel (its time is in build_ms).
+    struct Stages {
+      double upload_ms = 0, bounds_ms = 0, codes_ms = 0, sort_ms = 0, build_ms = 0,
+             collapse_ms = 0;
+    } stages;
+  };
+
+  Bvh();
+  ~Bvh();
+  Bvh(Bvh&&) noexcept;
+  Bvh& operator=(Bvh&&) noexcept;
+  Bvh(const Bvh&) = delete;
+  Bvh& operator=(const Bvh&) = delete;
+
+  const Stats& stats() const;
+
+  detail::BvhImpl& impl() { return *impl_; }
+  const detail::BvhImpl& impl() const { return *impl_; }
+
+ private:
+  std::unique_ptr<detail::BvhImpl> impl_;
+};
+
+/// Builds a BVH over `mesh` on the context's device. Validates the mesh first (as validate()
+/// does). An empty mesh gives an empty BVH that every ray misses.
+Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options = {});
+
+/// Recomputes the boxes of `bvh` on the device for moved vertices of the same triangles, keeping
+/// its topology. Throws Error when the vertex count differs or a vertex is not finite.
+void refit(Context& context, Bvh& bvh, std::span<const glm::vec3> vertices);
+
+/// The closest hit of every ray (prim == kMiss where nothing is hit).
+std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                       const TraceOptions& options = {});
+
+/// 1 for every ray that hits anything in [tmin, tmax], else 0 (any-hit, early exit).
+std::vector<std::uint8_t> occluded(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                                   const TraceOptions& options = {});
+
+/// A multi-line report of every OpenCL platform and device on this machine, which one a
+/// default Context would choose and why. Used by `clbvh info`.
+std::string describe_platforms();
+
+/// The library version, "major.minor.patch".
+std::string_view version();
+
+/// Deterministic procedural scenes for tests, demos and benchmarks (same seed, same mesh).
+namespace scenes {
+/// A closed icosphere of the given centre and radius, triangles facing outward: 20 *
+/// 4^subdivisions triangles and 10 * 4^subdivisions + 2 shared vertices. Throws Error unless
+/// 0 <= subdivisions <= 10 and the radius is positive and finite.
+Mesh icosphere(int subdivisions, glm::vec3 center = glm::vec3(0.0f), float radius = 1.0f);
+/// n random triangles in the unit cube, edges up to `max_edge` long (each triangle's corners
+/// lie in a cube of side max_edge / sqrt(3)), 3n unshared vertices. Throws Error unless
+/// max_edge is positive and finite.
+Mesh random_soup(std::size_t n, std::uint32_t seed, float max_edge = 0.1f);
+/// A closed box room [-1,1]^3 whose six walls are each split into `cells` x `cells` quads of
+/// two triangles, facing inward: 12 cells^2 triangles, 6 cells^2 + 2 vertices shared along the
+/// seams, so the room is watertight. Throws Error unless 1 <= cells <= 18918.
+Mesh closed_room(int cells);
+/// A teapot in a stadium: an icosphere of radius 0.01 at the origin with
+/// `object_subdivisions`, then a closed room of 12 triangles facing inward with walls at
+/// +-`room_half_size`. Throws Error unless room_half_size is finite and above 0.01.
+Mesh dense_object_in_room(int object_subdivisions, float room_half_size = 1000.0f);
+/// The demo scene of `./run.sh`: the closed room [-1,1]^3 (floor at y = -1, 8 x 8 cells per
+/// wall) holding spheres of radius 0.4, 0.25, 0.06 (ten) and 0.02, a pillar and a low box;
+/// 31,088 triangles, every object closed. Made for a camera inside the room.
+Mesh demo();
+}  // namespace scenes
+
+}  // namespace clbvh

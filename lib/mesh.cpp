@@ -1,0 +1,49 @@
+// Checks of a mesh handed to the library as arrays.
+#include <clbvh/clbvh.hpp>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "lib/format.hpp"
+
+namespace clbvh {
+
+namespace {
+
+/// Triangle indices are 32-bit and 0xFFFFFFFF is kMiss, so the last usable index is 2^32 - 2.
+constexpr std::size_t kMaxTriangles = 0xFFFFFFFEu;
+
+bool is_finite(glm::vec3 p) {
+  return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z);
+}
+
+}  // namespace
+
+void validate(const Mesh& mesh, std::string_view what) {
+  const std::string name(what);
+  if (mesh.triangles.size() > kMaxTriangles) {
+    throw Error(name + ": " + std::to_string(mesh.triangles.size()) +
+                " triangles exceed the limit of " + std::to_string(kMaxTriangles));
+  }
+  for (std::size_t i = 0; i < mesh.vertices.size(); ++i) {
+    if (!is_finite(mesh.vertices[i])) {
+      throw Error(name + ": vertex " + std::to_string(i) + " has a non-finite coordinate " +
+                  detail::format_vec3(mesh.vertices[i]));
+    }
+  }
+  const std::size_t vertex_count = mesh.vertices.size();
+  for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
+    const glm::uvec3 tri = mesh.triangles[i];
+    for (int k = 0; k < 3; ++k) {
+      if (tri[k] >= vertex_count) {
+        throw Error(name + ": triangle " + std::to_string(i) + " has vertex index " +
+                    std::to_string(tri[k]) + ", but the mesh has " + std::to_string(vertex_count) +
+                    " vertices");
+      }
+    }
+  }
+}
+
+}  // namespace clbvh

@@ -1,0 +1,167 @@
+// trace() and occluded(): the stack traversal of kernels/traverse_stack.cl over a built BVH.
+// One upload of the rays, one launch, one read of the status word and one of the results;
+// every buffer is a scratch buffer of the context, reused across calls.
+#include "lib/trace.hpp"
+
+#include <cstddef>
+#include <limits>
+#include <string>
+
+#include "host/bvh_impl.hpp"
+#include "lib/oracle.hpp"
+
+namespace clbvh {
+namespace detail {
+namespace {
+
+static_assert(sizeof(Hit) == 16 && offsetof(Hit, t) == 0 && offsetof(Hit, u) == 4 &&
+                  offsetof(Hit, v) == 8 && offsetof(Hit, prim) == 12,
+              "the kernels write Hit as float4 (t, u, v, prim bits)");
+static_assert(sizeof(Ray) == 32 && offsetof(Ray, tmin) == 12 && offsetof(Ray, dir) == 16 &&
+                  offsetof(Ray, tmax) == 28,
+              "the kernels read Ray as float8 (origin, tmin, dir, tmax)");
+static_assert(sizeof(TraversalCounters) == 8, "the kernels write counters as uint2");
+
+// Work-group size when TraceOptions::local_size is 0. Traversal does not care much on PoCL
+// (research/pocl.md section 5) and 64 is two warps / one wavefront on GPUs.
+constexpr std::size_t kDefaultLocal = 64;
+
+const char* const kFile = "traverse_stack.cl";
+
+struct Query {
+  const char* call;  // "trace" or "occluded", for messages
+  bool any;          // any hit (occluded) or closest hit (trace)
+};
+
+std::size_t choose_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOptions& options,
+                         const Query& query) {
+  cl_int code = CL_SUCCESS;
+  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
+  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
+  if (options.local_size == 0) return std::max<std::size_t>(1, std::min(kDefaultLocal, max));
+  if (options.local_size > max) {
+    throw Error(std::string(query.call) + ": TraceOptions::local_size " +
+                std::to_string(options.local_size) + " exceeds the largest work-group " +
+                kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
+                std::to_string(max) + ")");
+  }
+  return options.local_size;
+}
+
+// Runs the traversal kernel over `rays` and reads `out_bytes` of results into `out`. The BVH
+// is non-empty and `rays` is not.
+void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
+                   const TraceOptions& options, StackKernel which, const Query& query,
+                   void* out, std::size_t out_bytes) {
+  const bool stats = options.counters != nullptr;
+  const bool lockstep =
+      which == StackKernel::Lockstep || (which == StackKernel::Auto && ctx.type() == DeviceType::Cpu);
+  std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size_for_depth(bvh.info.depth));
+  if (stats) defines += " -DCLBVH_STATS=1";
+  const std::string name = std::string(query.any ? "traverse_stack_any" : "traverse_stack_closest") +
+                           (lockstep ? "_lockstep" : "");
+  cl::Kernel& kernel = ctx.kernel(kFile, name, defines);
+  const std::size_t local = choose_local(ctx, kernel, options, query);
+
+  const auto count = static_cast<cl_uint>(rays.size());
+  Buffer& ray_buffer = ctx.scratch("trace rays");
+  Buffer& out_buffer = ctx.scratch(query.any ? "trace occluded" : "trace hits");
+  Buffer& status = ctx.scratch("trace status");
+  ctx.upload(ray_buffer, rays, "rays");
+  ctx.ensure(out_buffer, out_bytes, query.any ? "occluded flags" : "hits");
+  const cl_uint zero = 0;
+  ctx.ensure(status, sizeof zero, "traversal status");
+  ctx.write(status, &zero, sizeof zero, "traversal status");
+
+  const cl_uint root = bvh.info.root;
+  const cl_uint root_count = bvh.info.root_count;
+  if (stats) {
+    Buffer& counters = ctx.scratch("trace counters");
+    ctx.ensure(counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
+    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
+                          root_count, out_buffer, status, counters);
+  } else {
+    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
+                          root_count, out_buffer, status);
+  }
+  ctx.launch(kernel, rays.size(), local);
+
+  cl_uint flags = 0;
+  ctx.read(status, &flags, sizeof flags, "traversal status");  // blocking: the kernel is done
+  if ((flags & CLBVH_STATUS_STACK_OVERFLOW) != 0) {
+    throw Error(std::string(query.call) + ": the traversal stack (" +
+                std::to_string(stack_size_for_depth(bvh.info.depth)) +
+                " entries) overflowed on a BVH of depth " + std::to_string(bvh.info.depth) +
+                " (an internal error: the stack is sized from the depth)");
+  }
+  ctx.read(out_buffer, out, out_bytes, query.any ? "occluded flags" : "hits");
+  if (stats) {
+    options.counters->resize(rays.size());
+    ctx.read(ctx.scratch("trace counters"), options.counters->data(),
+             rays.size() * sizeof(TraversalCounters), "traversal counters");
+  }
+}
+
+// The checks every query makes before any work. Returns false when there is nothing to launch
+// (no rays, or an empty BVH); the caller's result is then already right.
+bool prepare(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
+             const TraceOptions& options, const Query& query) {
+  bvh.check_owner(ctx, query.call);
+  if (options.traversal == Traversal::Stackless) {
+    throw Error(std::string(query.call) +
+                ": Traversal::Stackless (Binder-Keller) is not available yet; use "
+                "Traversal::Stack");
+  }
+  if (rays.size() > std::numeric_limits<cl_uint>::max()) {
+    throw Error(std::string(query.call) + ": " + std::to_string(rays.size()) +
+                " rays exceed the 2^32 - 1 one call can trace; split them");
+  }
+  if (rays.empty() || bvh.prim_count == 0) {
+    if (options.counters != nullptr) options.counters->assign(rays.size(), TraversalCounters{});
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+unsigned stack_size_for_depth(std::uint32_t depth) {
+  return depth < 64 ? 64u : static_cast<unsigned>(round_up(depth, 32));
+}
+
+std::vector<Hit> trace_with(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                            const TraceOptions& options, StackKernel kernel) {
+  const Query query{"trace", false};
+  ContextImpl& ctx = context.impl();
+  // An empty BVH misses everything: the oracle's miss record for every ray.
+  std::vector<Hit> hits(rays.size(), ref::kNoHit);
+  if (!prepare(ctx, bvh.impl(), rays, options, query)) return hits;
+  run_traversal(ctx, bvh.impl(), rays, options, kernel, query, hits.data(),
+                hits.size() * sizeof(Hit));
+  return hits;
+}
+
+std::vector<std::uint8_t> occluded_with(Context& context, const Bvh& bvh,
+                                        std::span<const Ray> rays, const TraceOptions& options,
+                                        StackKernel kernel) {
+  const Query query{"occluded", true};
+  ContextImpl& ctx = context.impl();
+  std::vector<std::uint8_t> occluded(rays.size(), 0);
+  if (!prepare(ctx, bvh.impl(), rays, options, query)) return occluded;
+  run_traversal(ctx, bvh.impl(), rays, options, kernel, query, occluded.data(), occluded.size());
+  return occluded;
+}
+
+}  // namespace detail
+
+std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                       const TraceOptions& options) {
+  return detail::trace_with(context, bvh, rays, options, detail::StackKernel::Auto);
+}
+
+std::vector<std::uint8_t> occluded(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                                   const TraceOptions& options) {
+  return detail::occluded_with(context, bvh, rays, options, detail::StackKernel::Auto);
+}
+
+}  // namespace clbvh

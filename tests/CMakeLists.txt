@@ -1,0 +1,26 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test executable, so the OpenCL context and programs are created once per process.
+file(GLOB CLBVH_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp
+     ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
+add_executable(clbvh_tests ${CLBVH_TEST_SOURCES})
+target_link_libraries(clbvh_tests PRIVATE clbvh_internal GTest::gtest GTest::gtest_main)
+target_compile_definitions(clbvh_tests PRIVATE
+  CLBVH_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+  CLBVH_SHARED_SCENES_DIR="${PROJECT_SOURCE_DIR}/../shared/scenes")
+
+# PoCL compiles each kernel once into this cache; later runs load it in milliseconds.
+set(CLBVH_TEST_ENV "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache")
+gtest_discover_tests(clbvh_tests
+  PROPERTIES ENVIRONMENT "${CLBVH_TEST_ENV}" LABELS unit
+  DISCOVERY_TIMEOUT 60)
+
+# An outside project builds against the installed package: cmake --install, find_package(clbvh).
+add_test(NAME Install.FindPackageConsumer
+  COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR}
+          -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer
+          -DWORK_DIR=${PROJECT_BINARY_DIR}/install-test -DCONFIG=$<CONFIG>
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer_test.cmake)
+set_tests_properties(Install.FindPackageConsumer PROPERTIES LABELS install
+  ENVIRONMENT "${CLBVH_TEST_ENV}")

@@ -1,0 +1,194 @@
+#include "tests/support/tree_check.hpp"
+
+#include <cmath>
+#include <cstring>
+#include <sstream>
+
+#include "host/bvh_impl.hpp"
+
+namespace clbvh::test {
+namespace {
+
+using detail::BvhChild;
+
+struct Box {
+  glm::vec3 lo{INFINITY}, hi{-INFINITY};
+  void grow(glm::vec3 p) {
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::fmin(lo[k], p[k]);
+      hi[k] = std::fmax(hi[k], p[k]);
+    }
+  }
+  void grow(const Box& b) {
+    grow(b.lo);
+    grow(b.hi);
+  }
+  double area() const {
+    const double x = std::max(0.0, double(hi.x) - lo.x), y = std::max(0.0, double(hi.y) - lo.y),
+                 z = std::max(0.0, double(hi.z) - lo.z);
+    return 2.0 * (x * y + y * z + z * x);
+  }
+};
+
+Box box_of(const BvhChild& c) {
+  Box b;
+  b.lo = {c.lo[0], c.lo[1], c.lo[2]};
+  b.hi = {c.hi[0], c.hi[1], c.hi[2]};
+  return b;
+}
+
+bool contains(const Box& outer, const Box& inner) {
+  for (int k = 0; k < 3; ++k) {
+    if (inner.lo[k] < outer.lo[k] || inner.hi[k] > outer.hi[k]) return false;
+  }
+  return true;
+}
+
+bool same(const Box& a, const Box& b) {
+  return std::memcmp(&a.lo, &b.lo, sizeof(glm::vec3)) == 0 &&
+         std::memcmp(&a.hi, &b.hi, sizeof(glm::vec3)) == 0;
+}
+
+}  // namespace
+
+HostTree download(Context& context, const Bvh& bvh) {
+  auto& ctx = context.impl();
+  const auto& impl = bvh.impl();
+  HostTree t;
+  t.info = impl.info;
+  const std::size_t n = impl.prim_count;
+  if (n == 0) return t;
+  t.nodes = ctx.download<detail::BvhNode>(impl.nodes, n - 1, "nodes");
+  t.tris = ctx.download<detail::TriVerts>(impl.tris, n, "tris");
+  t.order = ctx.download<std::uint32_t>(impl.order, n, "order");
+  return t;
+}
+
+std::string check_tree(const Mesh& mesh, const HostTree& tree, bool exact, TreeFigures* out) {
+  const std::size_t n = mesh.triangles.size();
+  std::ostringstream err;
+  if (n == 0) return tree.info.root == CLBVH_INVALID ? "" : "empty mesh with a root";
+  if (tree.order.size() != n || tree.tris.size() != n) return "wrong array sizes";
+  // order is a permutation and tris hold the vertices of order[p].
+  std::vector<int> seen(n, 0);
+  for (std::size_t p = 0; p < n; ++p) {
+    const std::uint32_t prim = tree.order[p];
+    if (prim >= n || seen[prim]++) {
+      err << "order[" << p << "] = " << prim << " is out of range or repeated";
+      return err.str();
+    }
+    const auto& t = mesh.triangles[prim];
+    const glm::vec3 v[3] = {mesh.vertices[t.x], mesh.vertices[t.y], mesh.vertices[t.z]};
+    for (int k = 0; k < 9; ++k) {
+      if (tree.tris[p].v[k] != v[k / 3][k % 3]) {
+        err << "tris[" << p << "] does not hold triangle " << prim;
+        return err.str();
+      }
+    }
+  }
+  auto prim_box = [&](std::uint32_t p) {
+    Box b;
+    for (int k = 0; k < 3; ++k) {
+      b.grow(glm::vec3(tree.tris[p].v[3 * k], tree.tris[p].v[3 * k + 1], tree.tris[p].v[3 * k + 2]));
+    }
+    return b;
+  };
+
+  TreeFigures f;
+  std::vector<int> covered(n, 0);
+  std::vector<int> visited(tree.nodes.size(), 0);
+  double cost = 0.0;
+  // Returns the box of a child after checking its subtree (iterative would be kinder to deep
+  // trees, but the validator's trees stay below a few hundred levels).
+  struct Item {
+    std::uint32_t ref, count;
+    std::size_t depth;
+  };
+  std::vector<Item> todo{{tree.info.root, tree.info.root_count, 0}};
+  Box root_box;
+  root_box.lo = {tree.info.root_lo[0], tree.info.root_lo[1], tree.info.root_lo[2]};
+  root_box.hi = {tree.info.root_hi[0], tree.info.root_hi[1], tree.info.root_hi[2]};
+  std::vector<Box> expected_child_box;  // unused for simplicity
+  while (!todo.empty()) {
+    const Item it = todo.back();
+    todo.pop_back();
+    if (it.count > 0) {
+      if (it.ref + std::size_t{it.count} > n) return "leaf range past the end";
+      for (std::uint32_t p = it.ref; p < it.ref + it.count; ++p) {
+        if (covered[p]++) {
+          err << "sorted position " << p << " is in two leaves";
+          return err.str();
+        }
+      }
+      ++f.leaves;
+      f.max_leaf = std::max<std::size_t>(f.max_leaf, it.count);
+      f.depth = std::max(f.depth, it.depth);
+      continue;
+    }
+    if (it.ref >= tree.nodes.size()) {
+      err << "node reference " << it.ref << " out of range";
+      return err.str();
+    }
+    if (visited[it.ref]++) {
+      err << "node " << it.ref << " is reached twice";
+      return err.str();
+    }
+    ++f.inner;
+    const auto& node = tree.nodes[it.ref];
+    for (int side = 0; side < 2; ++side) {
+      const BvhChild& c = node.child[side];
+      if (c.count == 0 && c.ref == CLBVH_INVALID) {
+        err << "node " << it.ref << " has no child " << side;
+        return err.str();
+      }
+      // The box must enclose (or equal) what the child holds.
+      Box content;
+      if (c.count > 0) {
+        if (c.ref + std::size_t{c.count} > n) return "leaf range past the end";
+        for (std::uint32_t p = c.ref; p < c.ref + c.count; ++p) content.grow(prim_box(p));
+        cost += box_of(c).area() * c.count;
+      } else {
+        if (c.ref >= tree.nodes.size()) return "child reference out of range";
+        for (const auto& g : tree.nodes[c.ref].child) {
+          if (g.count > 0 || g.ref != CLBVH_INVALID) content.grow(box_of(g));
+        }
+        cost += box_of(c).area();
+      }
+      const Box stored = box_of(c);
+      if (!contains(stored, content) || (exact && !same(stored, content))) {
+        err << "node " << it.ref << " child " << side << " box does not "
+            << (exact ? "equal" : "enclose") << " its contents";
+        return err.str();
+      }
+      todo.push_back({c.ref, c.count, it.depth + 1});
+    }
+  }
+  for (std::size_t p = 0; p < n; ++p) {
+    if (!covered[p]) {
+      err << "sorted position " << p << " is in no leaf";
+      return err.str();
+    }
+  }
+  // The root box and the SAH cost (the root counts as an inner node when it is one).
+  if (tree.info.root_count == 0) {
+    cost += root_box.area();
+  } else {
+    cost += root_box.area() * tree.info.root_count;
+  }
+  f.sah_cost = root_box.area() > 0 ? cost / root_box.area() : static_cast<double>(f.leaves);
+  if (f.inner != tree.info.inner_nodes || f.leaves != tree.info.leaves ||
+      f.depth != tree.info.depth) {
+    err << "figures disagree: walked " << f.inner << " inner / " << f.leaves << " leaves / depth "
+        << f.depth << ", build reported " << tree.info.inner_nodes << " / " << tree.info.leaves
+        << " / " << tree.info.depth;
+    return err.str();
+  }
+  if (std::abs(f.sah_cost - tree.info.sah_cost) > 1e-3 * f.sah_cost) {
+    err << "SAH cost " << tree.info.sah_cost << " reported, " << f.sah_cost << " recomputed";
+    return err.str();
+  }
+  if (out) *out = f;
+  return "";
+}
+
+}  // namespace clbvh::test

@@ -1,0 +1,38 @@
+// A validator for every tree the library builds: each primitive exactly once, boxes that
+// enclose their contents, figures that match the build's report.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "clbvh/clbvh.hpp"
+#include "kernels/types.h"
+
+namespace clbvh::test {
+
+/// A BVH downloaded from the device.
+struct HostTree {
+  detail::BuildInfo info;
+  std::vector<detail::BvhNode> nodes;
+  std::vector<detail::TriVerts> tris;
+  std::vector<std::uint32_t> order;
+};
+
+HostTree download(Context& context, const Bvh& bvh);
+
+/// What the validator measured by walking the tree from the root.
+struct TreeFigures {
+  std::size_t inner = 0;
+  std::size_t leaves = 0;
+  std::size_t depth = 0;
+  std::size_t max_leaf = 0;
+  double sah_cost = 0.0;  // recomputed in double
+};
+
+/// Walks the tree and returns the first broken invariant, or "" when it is sound. `exact`
+/// additionally requires every box to equal the union of what it holds (true for builders that
+/// store full-precision boxes).
+std::string check_tree(const Mesh& mesh, const HostTree& tree, bool exact,
+                       TreeFigures* figures = nullptr);
+
+}  // namespace clbvh::test

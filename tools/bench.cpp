@@ -1,0 +1,38 @@
+#include <cstdlib>
+#include <iostream>
+
+#include "benchmarks/scene_bench.hpp"
+#include "benchmarks/sort_bench.hpp"
+#include "tools/commands.hpp"
+
+namespace clbvh::tools {
+
+int run_bench(const std::vector<std::string>& args) {
+  if (!args.empty() && args[0] == "sort") {
+    return bench::run_sort_bench(std::vector<std::string>(args.begin() + 1, args.end()));
+  }
+  bench::BenchArgs b;
+  const char* env = std::getenv("CLBVH_SCENES");
+  b.shared_scenes = env ? env : CLBVH_DEFAULT_SCENES_DIR;
+  for (std::size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    if (a == "scenes") continue;
+    if (a == "--quick") {
+      b.quick = true;
+    } else if (a == "--no-shared") {
+      b.skip_shared = true;
+    } else if (a == "--scenes" && i + 1 < args.size()) {
+      b.shared_scenes = args[++i];
+    } else if (!a.empty() && a[0] == '-') {
+      std::cerr << "clbvh bench: unknown option " << a
+                << "\nusage: clbvh bench [scenes] [--quick] [--no-shared] [--scenes DIR] "
+                   "[file.obj...] | clbvh bench sort [--quick] ...\n";
+      return 2;
+    } else {
+      b.files.push_back(a);
+    }
+  }
+  return bench::run_scene_bench(b);
+}
+
+}  // namespace clbvh::tools
