@@ -22,6 +22,14 @@ find_path(CLBVH_STB_INCLUDE_DIR stb_image_write.h PATH_SUFFIXES stb REQUIRED)
 add_library(clbvh_warnings INTERFACE)
 target_compile_options(clbvh_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
                        -Wno-sign-conversion)
+if(CLBVH_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "CLBVH_FUZZ needs clang (cmake -DCMAKE_CXX_COMPILER=clang++)")
+  endif()
+  # Coverage instrumentation and AddressSanitizer everywhere; the fuzzers link libFuzzer.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 if(CLBVH_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
@@ -52,6 +60,9 @@ target_include_directories(clbvh
 target_compile_definitions(clbvh PRIVATE CL_HPP_TARGET_OPENCL_VERSION=300
                            CL_HPP_MINIMUM_OPENCL_VERSION=110 CL_TARGET_OPENCL_VERSION=300
                            CLBVH_VERSION="${PROJECT_VERSION}")
+# The CPU references must do the kernels' float operations one rounding at a time, never fused
+# (the kernels say #pragma OPENCL FP_CONTRACT OFF); the sources also pin it with pragmas.
+target_compile_options(clbvh PRIVATE -ffp-contract=off)
 target_link_libraries(clbvh PUBLIC glm::glm PRIVATE OpenCL::OpenCL tinyobjloader::tinyobjloader
                       $<BUILD_INTERFACE:clbvh_warnings>)
 
@@ -78,6 +89,16 @@ endif()
 
 if(CLBVH_BUILD_TESTS AND BUILD_TESTING)
   add_subdirectory(tests)
+endif()
+
+if(CLBVH_FUZZ)
+  file(GLOB CLBVH_FUZZERS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tests/fuzz/*_fuzz.cpp)
+  foreach(source IN LISTS CLBVH_FUZZERS)
+    get_filename_component(name ${source} NAME_WE)
+    add_executable(${name} ${source})
+    target_link_libraries(${name} PRIVATE clbvh_internal)
+    target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+  endforeach()
 endif()
 
 if(CLBVH_INSTALL)

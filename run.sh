@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# Installs what is missing, builds, then runs the main job: the device report and the radix
-# sort benchmark (quick mode). Extra arguments go to `clbvh bench sort`.
+# Installs what is missing, builds, then runs the main job: builds the BVH of a scene (the
+# embedded demo scene, or the OBJ given), renders it with primary and shadow rays, writes the
+# shaded image and a heat map of traversal work into out/, and prints the report.
+#   ./run.sh [scene.obj] [--out DIR] [--size N] [--inside|--outside] [--max-leaf K]
 set -euo pipefail
 source "$(dirname "$0")/scripts/setup.sh"
 clbvh_install_packages
 clbvh_build
 "$CLBVH_BUILD/clbvh" info
-echo
-echo "== radix sort benchmark (JSON lines; medians of repeated runs) =="
-"$CLBVH_BUILD/clbvh" bench sort --quick "$@"
+"$CLBVH_BUILD/clbvh" render "$@"
+echo "Benchmarks: $CLBVH_BUILD/clbvh bench [--quick] (scenes) and $CLBVH_BUILD/clbvh bench sort"

@@ -8,6 +8,9 @@ namespace {
 
 constexpr std::size_t kPartialFloats = 12;
 
+// A default local size, lowered to what the kernel allows on this device. Sizes the caller asks
+// for are used as given, so a benchmark never measures a size it did not ask for (and an
+// impossible one fails with the device's error).
 std::size_t clamp_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
   cl_int code = CL_SUCCESS;
   const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
@@ -31,8 +34,8 @@ void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, 
   cl::Kernel& partial = ctx.kernel("morton.cl", "morton_bounds_partial");
   cl::Kernel& final = ctx.kernel("morton.cl", "morton_bounds_final");
   const std::size_t local =
-      clamp_local(ctx, partial, config.local != 0 ? config.local : (cpu ? 16 : 256));
-  const std::size_t final_local = clamp_local(ctx, final, local);
+      config.local != 0 ? config.local : clamp_local(ctx, partial, cpu ? 16 : 256);
+  const std::size_t final_local = config.local != 0 ? config.local : clamp_local(ctx, final, local);
   // CPU: a few groups per core, each work-item sweeping one contiguous chunk. GPU: enough
   // groups to fill the device, strided for coalescing.
   std::size_t groups = config.groups != 0 ? config.groups
@@ -62,7 +65,7 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
   }
   const bool wide = code_bits == 63;
   cl::Kernel& kernel = ctx.kernel("morton.cl", wide ? "morton_codes63" : "morton_codes30");
-  local = clamp_local(ctx, kernel, local != 0 ? local : 256);
+  if (local == 0) local = clamp_local(ctx, kernel, 256);
   const std::size_t n = mesh.prim_count;
   ctx.ensure(keys, n * (wide ? sizeof(cl_ulong) : sizeof(cl_uint)), "Morton codes");
   ctx.ensure(values, n * sizeof(cl_uint), "primitive indices");

@@ -364,7 +364,7 @@ CheckedText check_text(std::string_view text, const std::string& name) {
              "a face needs at least 3 vertices, this one has " + std::to_string(size));
       }
       triangle_count += size - 2;
-      if (triangle_count > kMaxTriangles) {
+      if (triangle_count > kMaxTriangles || size > UINT32_MAX) {
         fail(name, lines.number(), "more than " + std::to_string(kMaxTriangles) + " triangles");
       }
       checked.face_sizes.push_back(static_cast<std::uint32_t>(size));

@@ -44,12 +44,15 @@ struct WatertightRay {
 /// true with t in [ray.tmin, ray.tmax] (both ends included) and u, v the barycentric weights of
 /// b and c (Hit's convention); otherwise returns false and leaves t, u, v unchanged.
 ///
-/// An edge function equal to 0 counts as inside, so a ray through an edge hits the triangles on
-/// both sides of it and a ray through a vertex hits every triangle around it: rounding can
-/// give double hits but never holes between triangles that share vertices. A zero determinant
-/// (a triangle seen edge-on, or one with two equal vertices) is a miss. There is no
-/// double-precision retry of zero edge functions (the paper's step for exact-edge rays), so
-/// the kernels need no fp64.
+/// An edge function equal to 0 counts as inside, so a ray exactly through an edge shared by two
+/// triangles hits both, and rounding can add hits near edges and vertices but never remove one:
+/// between triangles that share their vertices no ray slips through (the argument is in
+/// oracle.cpp). A zero determinant is a miss. A triangle with two equal vertices is never hit
+/// (its edge functions cancel exactly). A triangle seen edge-on, or one with three distinct
+/// collinear vertices, usually has a zero determinant, but the shear's rounding can open it
+/// into a sliver that a ray through its line hits (about 9% of rays aimed at random points of
+/// a collinear triangle). There is no double-precision retry of zero edge functions (the
+/// paper's optional step), so the kernels need no fp64. Both windings hit.
 ///
 /// `wray` must be WatertightRay(ray).
 bool intersect_triangle(const WatertightRay& wray, const Ray& ray, glm::vec3 a, glm::vec3 b,
@@ -64,7 +67,9 @@ Hit trace_brute(const Mesh& mesh, const Ray& ray);
 /// trace_brute(mesh, ray).prim != kMiss. Throws Error when validate(mesh) does.
 bool occluded_brute(const Mesh& mesh, const Ray& ray);
 
-/// trace_brute for each ray, spread over the hardware threads (std::thread).
+/// trace_brute for each ray, spread over the hardware threads (std::thread). About 14 ns per
+/// ray and triangle per core at -O2, 55 ns at -O0 (x86-64): 100k rays on 1280 triangles take
+/// 2 s on one core at -O2.
 std::vector<Hit> trace_brute(const Mesh& mesh, std::span<const Ray> rays);
 
 /// occluded_brute for each ray (1 = occluded, 0 = not), spread over the hardware threads.

@@ -24,3 +24,14 @@ add_test(NAME Install.FindPackageConsumer
           -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer_test.cmake)
 set_tests_properties(Install.FindPackageConsumer PROPERTIES LABELS install
   ENVIRONMENT "${CLBVH_TEST_ENV}")
+
+# No OpenCL platform at all: the tool fails with a message saying how to install PoCL.
+if(TARGET clbvh_cli)
+  add_test(NAME Context.NoPlatformSaysHowToInstallPocl COMMAND clbvh_cli info)
+  set_tests_properties(Context.NoPlatformSaysHowToInstallPocl PROPERTIES LABELS unit
+    ENVIRONMENT "OCL_ICD_VENDORS=${PROJECT_BINARY_DIR}/no-icd-here;OCL_ICD_FILENAMES="
+    PASS_REGULAR_EXPRESSION "no OpenCL platform found.*pocl-opencl-icd")
+  add_test(NAME Tool.InfoListsTheChosenDevice COMMAND clbvh_cli info)
+  set_tests_properties(Tool.InfoListsTheChosenDevice PROPERTIES LABELS unit
+    ENVIRONMENT "${CLBVH_TEST_ENV}" PASS_REGULAR_EXPRESSION "a default Context chooses")
+endif()

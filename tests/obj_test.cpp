@@ -209,6 +209,13 @@ TEST(Obj, NanOrInfiniteCoordinate) {
   EXPECT_EQ(mesh.vertices[0].y, 0.0f);
 }
 
+TEST(Obj, ZeroWithHugeExponent) {
+  // Finite by our own reading, but tinyobjloader computes 0 * 5^500 = NaN (of either sign):
+  // still refused.
+  expect_error("v 1 1 1\nv 0e500 0 0\n", "test.obj:2: ", "nan, 0, 0), not finite");
+  EXPECT_EQ(parse_obj("v 0e300 1e-300 0\n").vertices[0], glm::vec3(0.0f));
+}
+
 TEST(Obj, FaceIndexZero) {
   expect_error("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "test.obj:4: ", "vertex index 0");
   expect_error("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/0 2 3\n",

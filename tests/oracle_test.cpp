@@ -355,6 +355,7 @@ TEST(Oracle, TieGoesToSmallerIndex) {
 }
 
 TEST(Oracle, DegenerateTriangleNeverHit) {
+  // Collinear triangles at general rays can be hit (see intersect_triangle); these cannot.
   clbvh::detail::Pcg32 rng(9);
   for (int i = 0; i < 20000; ++i) {
     const glm::vec3 a = random_point(rng, -1, 1);

@@ -1,0 +1,125 @@
+// Device choice, kernel build failures, launch failures and allocation limits: each a clear
+// clbvh::Error, and the library still usable afterwards.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+
+#include "host/context_impl.hpp"
+#include "host/stages.hpp"
+#include "tests/support/test_context.hpp"
+
+namespace clbvh {
+namespace {
+
+std::string message_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(no clbvh::Error)";
+}
+
+TEST(Context, ErrorCodesHaveNames) {
+  EXPECT_EQ(detail::error_name(-5), "CL_OUT_OF_RESOURCES");
+  EXPECT_EQ(detail::error_name(-54), "CL_INVALID_WORK_GROUP_SIZE");
+  EXPECT_EQ(detail::error_name(-11), "CL_BUILD_PROGRAM_FAILURE");
+  EXPECT_EQ(detail::error_name(-1001), "CL_PLATFORM_NOT_FOUND_KHR");
+  EXPECT_EQ(detail::error_name(12345), "unknown OpenCL error");
+}
+
+TEST(Context, SelectorMatchingNoDeviceIsAClearError) {
+  ContextOptions o;
+  o.device = "no-such-device-anywhere";
+  const std::string msg = message_of([&] { Context c(o); });
+  EXPECT_NE(msg.find("matches no OpenCL device"), std::string::npos) << msg;
+  EXPECT_NE(msg.find(test::test_context().device_name()), std::string::npos)
+      << "the message lists the devices found: " << msg;
+}
+
+TEST(Context, SelectorsByTypeAndName) {
+  const Context& any = test::test_context();
+  ContextOptions by_name;
+  by_name.device = any.device_name().substr(0, 5);
+  EXPECT_EQ(Context(by_name).device_name(), any.device_name());
+  ContextOptions by_type;
+  by_type.device = any.device_type() == DeviceType::Gpu ? "GPU" : "cpu";
+  EXPECT_EQ(Context(by_type).device_type(), any.device_type());
+  EXPECT_NE(Context(by_type).selection_reason().find("ContextOptions::device"), std::string::npos);
+}
+
+TEST(Context, DescribeNamesTheDeviceAndItsLimits) {
+  const std::string text = test::test_context().describe();
+  EXPECT_NE(text.find(test::test_context().device_name()), std::string::npos);
+  EXPECT_NE(text.find("max allocation"), std::string::npos);
+  EXPECT_NE(text.find("-cl-std=CL1.2"), std::string::npos);
+  EXPECT_EQ(text.find("fast-relaxed"), std::string::npos);
+  const std::string all = describe_platforms();
+  EXPECT_NE(all.find("a default Context chooses"), std::string::npos) << all;
+}
+
+TEST(Context, KernelBuildFailureCarriesTheBuildLog) {
+  // A bad define breaks every program: the error names the file, the device and the log.
+  ContextOptions o;
+  o.build_options = "-Dload_vertex=(";
+  Context broken(o);
+  const std::string msg = message_of([&] { build(broken, scenes::random_soup(10, 1)); });
+  EXPECT_NE(msg.find("building kernels/morton.cl"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("CL_BUILD_PROGRAM_FAILURE"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("build log"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("morton.cl:"), std::string::npos) << "the log names file:line: " << msg;
+  // Other contexts are unaffected.
+  EXPECT_EQ(build(test::test_context(), scenes::random_soup(10, 1)).stats().leaves > 0, true);
+}
+
+TEST(Context, AbsurdWorkGroupSizeIsAClearErrorAndTheContextStaysUsable) {
+  auto& ctx = test::test_context().impl();
+  BuildOptions o;
+  o.local_size = std::size_t{1} << 30;
+  const std::string msg = message_of([&] { build(test::test_context(), scenes::random_soup(100, 1), o); });
+  EXPECT_NE(msg.find("clEnqueueNDRangeKernel"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("morton_codes30"), std::string::npos) << "names the kernel: " << msg;
+  EXPECT_NE(msg.find("CL_INVALID_WORK_GROUP_SIZE"), std::string::npos) << msg;
+  ctx.finish("after a failed launch");
+  EXPECT_GT(build(test::test_context(), scenes::random_soup(100, 1)).stats().leaves, 0u);
+}
+
+TEST(Context, AllocationsBeyondTheLimitAreRefusedBeforeTheCall) {
+  ContextOptions o;
+  o.max_alloc_bytes = 1 << 20;
+  Context small(o);
+  detail::Buffer b;
+  const std::string msg =
+      message_of([&] { small.impl().ensure(b, (1 << 20) + 1, "a test buffer"); });
+  EXPECT_NE(msg.find("exceeds"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("a test buffer"), std::string::npos) << msg;
+  EXPECT_EQ(b.capacity, 0u);
+  small.impl().ensure(b, 1 << 20, "a test buffer");
+  EXPECT_EQ(b.capacity, std::size_t{1} << 20);
+}
+
+TEST(Context, BuffersAreReusedAcrossBuilds) {
+  auto& ctx = test::test_context().impl();
+  build(test::test_context(), scenes::random_soup(5000, 1));
+  const cl_mem before = ctx.scratch("bounds partials").mem();
+  build(test::test_context(), scenes::random_soup(4000, 2));
+  EXPECT_EQ(ctx.scratch("bounds partials").mem(), before);
+}
+
+TEST(Context, EmbeddedKernelsAreOpenClC12) {
+  // Every program builds with -cl-std=CL1.2 on this device (what a GPU driver would reject,
+  // such as the 2.0 built-in ctz, fails here too).
+  auto& ctx = test::test_context().impl();
+  for (const char* file : {"morton.cl", "radix_sort.cl", "apetrei.cl", "traverse_stack.cl"}) {
+    SCOPED_TRACE(file);
+    EXPECT_NO_THROW(ctx.kernel(file, file == std::string("morton.cl") ? "morton_codes30"
+                                     : file == std::string("apetrei.cl") ? "apetrei_build"
+                                     : file == std::string("radix_sort.cl")
+                                         ? "radix_sort_scan"
+                                         : "traverse_stack_closest"));
+  }
+  EXPECT_NE(ctx.build_options("").find("-cl-std=CL1.2"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace clbvh
