@@ -137,14 +137,18 @@ DeviceTiming run_device(ContextImpl& ctx, RadixSorter& sorter, const Buffer& ori
   return t;
 }
 
-SortConfig config_of(SortVariant variant, unsigned bits, std::size_t local, std::size_t blocks) {
+SortConfig config_of(SortVariant variant, unsigned bits, std::size_t local, std::size_t blocks,
+                     std::size_t split_min_count = 0) {
   SortConfig c;
   c.variant = variant;
   c.bits_per_pass = bits;
   c.local = local;
   c.blocks = blocks;
+  c.split_min_count = split_min_count;
   return c;
 }
+
+constexpr std::size_t kNeverSplit = ~std::size_t{0};
 
 // The configurations measured per (n, key width) and variant; 0 fields mean the default.
 std::vector<SortConfig> configs_for(SortVariant variant, bool quick, std::size_t n) {
@@ -152,15 +156,21 @@ std::vector<SortConfig> configs_for(SortVariant variant, bool quick, std::size_t
   if (variant == SortVariant::Cpu) {
     out.push_back(config_of(variant, 0, 0, 0));
     if (quick) return out;
+    out.push_back(config_of(variant, 0, 0, 0, 1));            // always split by the top digit
+    out.push_back(config_of(variant, 0, 0, 0, kNeverSplit));  // plain LSD passes only
     out.push_back(config_of(variant, 4, 0, 0));
-    for (std::size_t blocks : {2, 4, 8, 32, 64, 256}) out.push_back(config_of(variant, 8, 0, blocks));
+    for (std::size_t blocks : {2, 4, 8, 32, 64, 256}) {
+      out.push_back(config_of(variant, 8, 0, blocks));
+    }
     for (std::size_t local : {2, 8}) out.push_back(config_of(variant, 8, local, 0));
     return out;
   }
+  // Each Gpu-shaped sort of 2^23 pairs takes 1-3 s on PoCL: the quick run skips them.
+  if (quick && n > (std::size_t{1} << 20)) return out;
   out.push_back(config_of(variant, 0, 0, 0));
   if (quick) return out;
   out.push_back(config_of(variant, 8, 0, 0));
-  if (n <= (std::size_t{1} << 20)) {  // each Gpu-shaped sort of 2^23 pairs takes ~1 s on PoCL
+  if (n <= (std::size_t{1} << 20)) {
     for (std::size_t local : {64, 256}) out.push_back(config_of(variant, 4, local, 0));
     out.push_back(config_of(variant, 4, 0, 8));
   }
@@ -199,18 +209,21 @@ void bench_size(Context& context, const Options& opt, std::size_t n, std::uint64
   for (SortVariant variant : opt.variants) {
     for (const SortConfig& config : configs_for(variant, opt.quick, n)) {
       const auto plan = RadixSorter::plan(ctx, key_bits, config);
-      const DeviceTiming t = run_device<Key>(ctx, sorter, original_keys, original_values,
-                                             work_keys, work_values, host, config, opt.runs);
+      const DeviceTiming t = run_device<Key>(ctx, sorter, original_keys, original_values, work_keys,
+                                             work_values, host, config, opt.runs);
       const bool cpu = plan.variant == SortVariant::Cpu;
+      // Whether the Cpu shape split by the top digit (random keys never make it fall back).
+      const bool split = cpu && n >= plan.split_min_count && key_bits > plan.bits_per_pass;
       std::ostringstream line;
       line << "{\"stage\":\"sort\",\"device\":" << json_string(context.device_name())
            << ",\"variant\":\"" << (cpu ? "cpu" : "gpu") << "\",\"n\":" << n
            << ",\"key_bits\":" << key_bits << ",\"bits_per_pass\":" << plan.bits_per_pass
            << ",\"wg\":" << plan.local << ",\"blocks\":" << plan.blocks
-           << ",\"default\":" << (config.bits_per_pass == 0 && config.local == 0 &&
-                                          config.blocks == 0
-                                      ? "true"
-                                      : "false")
+           << ",\"split\":" << (split ? "true" : "false") << ",\"default\":"
+           << (config.bits_per_pass == 0 && config.local == 0 && config.blocks == 0 &&
+                       config.split_min_count == 0
+                   ? "true"
+                   : "false")
            << ",\"runs\":" << opt.runs << ",\"ms\":" << t.ms << ",\"min_ms\":" << t.min_ms
            << ",\"mkeys_s\":" << static_cast<double>(n) / (t.ms * 1e3)
            << ",\"std_sort_ms\":" << host.sort_ms
@@ -220,7 +233,8 @@ void bench_size(Context& context, const Options& opt, std::size_t n, std::uint64
            << ",\"correct\":" << (t.correct ? "true" : "false") << "}";
       std::cout << line.str() << std::endl;
       std::cerr << "[sort bench]   " << (cpu ? "cpu" : "gpu") << " bits=" << plan.bits_per_pass
-                << " wg=" << plan.local << " blocks=" << plan.blocks << ": " << t.ms << " ms"
+                << " wg=" << plan.local << " blocks=" << plan.blocks << (split ? " split" : "")
+                << ": " << t.ms << " ms (" << host.stable_sort_ms / t.ms << "x std::stable_sort)"
                 << (t.correct ? "" : "  WRONG RESULT") << "\n";
     }
   }
@@ -292,7 +306,8 @@ int run_sort_bench(const std::vector<std::string>& args) {
   for (std::size_t n : opt.sizes) {
     for (unsigned bits : opt.key_bits) {
       // The quick run skips the slowest host baseline: 64-bit keys at 2^23.
-      if (opt.quick && bits == 64 && n > (std::size_t{1} << 20) && opt.key_bits.size() > 1) continue;
+      if (opt.quick && bits == 64 && n > (std::size_t{1} << 20) && opt.key_bits.size() > 1)
+        continue;
       if (bits == 32) {
         bench_size<std::uint32_t>(context, opt, n, seed++);
       } else {

@@ -13,7 +13,8 @@ namespace clbvh::bench {
 /// first enqueue to clFinish with the unsorted pairs already on the device, beside the medians
 /// of std::sort and std::stable_sort of the same pairs on the host, and whether the device
 /// result equals std::stable_sort's. Progress goes to stderr. --quick runs the default
-/// configurations only (under a minute on 2 CPU cores).
+/// configurations only, skipping 64-bit keys at 2^23 and the Gpu shape above 2^20 (about 30 s
+/// on 2 busy CPU cores).
 int run_sort_bench(const std::vector<std::string>& args);
 
 }  // namespace clbvh::bench

@@ -10,10 +10,20 @@ namespace {
 
 constexpr unsigned kMaxBitsPerPass = 8;
 constexpr std::size_t kMaxCount = std::size_t{1} << 31;  // keeps every kernel index in a uint
-constexpr std::size_t kCpuChunkAlign = 16;      // keys; a 64-byte line of uint keys
-constexpr std::size_t kCpuBlocksPerUnit = 8;    // default chunks per compute unit
-constexpr std::size_t kCpuLocal = 1;            // one block per group: groups balance the cores
+constexpr std::size_t kCpuChunkAlign = 16;               // keys; a 64-byte line of uint keys
+constexpr std::size_t kCpuBlocksPerUnit = 8;             // default chunks per compute unit
+constexpr std::size_t kCpuLocal = 1;  // one block per group: groups balance the cores
+// A cpu-shaped work-item keeps up to 50 KB of private arrays (write-combining lines), which
+// PoCL places on its thread stack once per work-item of a group: 256 x 50 KB overflows the
+// default 8 MB stack, 16 x 50 KB does not.
+constexpr std::size_t kCpuMaxLocal = 16;
 constexpr std::size_t kCpuScanLocal = 64;
+// From this many pairs on, the cpu shape splits by the top digit first. Measured on PoCL (2
+// cores, 8 MiB L3), against std::stable_sort of the same pairs: 32-bit keys, plain passes win
+// at 2^20 (7.1x against 5.8x), the split wins at 2^23 (8.9x against 7.0x) and ties at 2^21;
+// 64-bit keys (8 passes) gain from the split already at 2^19 and 2^20 (4.1x against 3.1x).
+constexpr std::size_t kCpuSplitMinCount32 = std::size_t{1} << 21;
+constexpr std::size_t kCpuSplitMinCount64 = std::size_t{1} << 19;
 constexpr std::size_t kGpuLocal = 128;
 constexpr std::size_t kGpuPerItem = 4;
 constexpr std::size_t kGpuLocalBudget = 32 * 1024;  // bytes per group a default may use
@@ -21,6 +31,11 @@ constexpr std::size_t kScanRounds = 16;  // rounds of `local` entries per multi-
 constexpr std::size_t kSubBins = 16;     // 2^RADIX_SORT_SUB_BITS
 
 const char* const kFile = "radix_sort.cl";
+
+// The paths of the cpu shape, as RADIX_SORT_SPLIT / _PLAIN / _ALWAYS in kernels/radix_sort.cl.
+constexpr cl_uint kSplit = 0;
+constexpr cl_uint kPlain = 1;
+constexpr cl_uint kAlways = 2;
 
 std::size_t kernel_max_local(ContextImpl& ctx, cl::Kernel& kernel) {
   cl_int code = CL_SUCCESS;
@@ -44,9 +59,12 @@ std::size_t gpu_local_bytes(std::size_t local, std::size_t per_item, unsigned ke
 
 std::string variant_name(SortVariant variant) {
   switch (variant) {
-    case SortVariant::Auto: return "Auto";
-    case SortVariant::Cpu: return "Cpu";
-    case SortVariant::Gpu: return "Gpu";
+    case SortVariant::Auto:
+      return "Auto";
+    case SortVariant::Cpu:
+      return "Cpu";
+    case SortVariant::Gpu:
+      return "Gpu";
   }
   return "SortVariant(" + std::to_string(static_cast<int>(variant)) + ")";
 }
@@ -76,20 +94,27 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
   const bool cpu = plan.variant == SortVariant::Cpu;
   cl::Kernel& count = key_kernel(ctx, cpu ? "cpu_count" : "gpu_count", key_bits);
   cl::Kernel& scatter = key_kernel(ctx, cpu ? "cpu_scatter" : "gpu_scatter", key_bits);
-  const std::size_t pass_max = std::min(kernel_max_local(ctx, count), kernel_max_local(ctx, scatter));
+  std::size_t pass_max = std::min(kernel_max_local(ctx, count), kernel_max_local(ctx, scatter));
   std::size_t scan_max = kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan"));
-  if (!cpu) {
-    scan_max = std::min({scan_max, kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_reduce")),
-                         kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_apply"))});
+  if (cpu) {
+    cl::Kernel& buckets = key_kernel(ctx, "cpu_buckets", key_bits);
+    pass_max = std::min(pass_max, kernel_max_local(ctx, buckets));
+  } else {
+    scan_max =
+        std::min({scan_max, kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_reduce")),
+                  kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_apply"))});
   }
 
   if (cpu) {
     plan.bits_per_pass = config.bits_per_pass != 0 ? config.bits_per_pass : 8;
-    plan.local = std::min(config.local != 0 ? config.local : kCpuLocal, pass_max);
+    plan.local = std::min({config.local != 0 ? config.local : kCpuLocal, pass_max, kCpuMaxLocal});
     plan.scan_local = std::min(config.local != 0 ? config.local : kCpuScanLocal, scan_max);
     plan.blocks = config.blocks != 0
                       ? config.blocks
                       : kCpuBlocksPerUnit * std::max<std::size_t>(ctx.limits().compute_units, 1);
+    plan.split_min_count = config.split_min_count != 0 ? config.split_min_count
+                           : key_bits == 64            ? kCpuSplitMinCount64
+                                                       : kCpuSplitMinCount32;
     return plan;
   }
 
@@ -161,25 +186,57 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   // Blocks own whole 64-byte lines of keys; every block is non-empty.
   const std::size_t chunk = round_up((n + plan.blocks - 1) / plan.blocks, kCpuChunkAlign);
   const std::size_t blocks = (n + chunk - 1) / chunk;
-  const std::size_t table = (std::size_t{1} << plan.bits_per_pass) * blocks;
+  const unsigned bits = plan.bits_per_pass;
+  const std::size_t table = (std::size_t{1} << bits) * blocks;
   ctx.ensure(counts_, table * sizeof(cl_uint), "radix sort digit counts");
   ctx.ensure(offsets_, table * sizeof(cl_uint), "radix sort digit offsets");
+  ctx.ensure(mode_, sizeof(cl_uint), "radix sort mode");
 
+  // The two halves of one pass over the whole array, each run on the path `when` names (the
+  // split path decides between them which path the sort takes).
+  auto count_and_scan = [&](Buffer& in_keys, unsigned shift, unsigned width, cl_uint when) {
+    ContextImpl::set_args(count, in_keys, cl_uint(n), cl_uint(chunk), cl_uint(blocks),
+                          cl_uint(shift), cl_uint(width), counts_, mode_, when);
+    ctx.launch(count, blocks, plan.local);
+    ContextImpl::set_args(scan, counts_, offsets_, cl_uint((std::size_t{1} << width) * blocks),
+                          mode_, when, cl::Local(plan.scan_local * sizeof(cl_uint)));
+    ctx.launch(scan, plan.scan_local, plan.scan_local);
+  };
+  auto scatter_pass = [&](Buffer& in_keys, Buffer& in_values, Buffer& out_keys, Buffer& out_values,
+                          unsigned shift, unsigned width, cl_uint when) {
+    ContextImpl::set_args(scatter, in_keys, in_values, out_keys, out_values, cl_uint(n),
+                          cl_uint(chunk), cl_uint(blocks), cl_uint(shift), cl_uint(width), offsets_,
+                          mode_, when);
+    ctx.launch(scatter, blocks, plan.local);
+  };
+
+  const unsigned passes = (significant_bits + bits - 1) / bits;
+  const bool split = passes > 1 && n >= plan.split_min_count;
+  if (split) {
+    // Split path: count and scan the top digit, let the device keep this path or fall back to
+    // plain passes from the bucket sizes, then split by the top digit and sort each bucket by
+    // the lower digits in cache. Both paths make `passes` passes and end in the same buffer.
+    const unsigned top_shift = significant_bits - bits;
+    count_and_scan(*keys, top_shift, bits, kAlways);
+    cl::Kernel& choose = ctx.kernel(kFile, "radix_sort_cpu_choose");
+    ContextImpl::set_args(choose, offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(n),
+                          cl_uint(std::max<std::uint32_t>(ctx.limits().compute_units, 1)), mode_);
+    ctx.launch(choose, 1, 1);
+    scatter_pass(*keys, *values, scratch_keys_, scratch_values_, top_shift, bits, kSplit);
+    cl::Kernel& buckets = key_kernel(ctx, "cpu_buckets", key_bits);
+    ContextImpl::set_args(buckets, scratch_keys_, scratch_values_, *keys, *values, cl_uint(n),
+                          offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(top_shift),
+                          cl_uint(bits), mode_);
+    ctx.launch(buckets, std::size_t{1} << bits, plan.local);
+  }
+  // Plain path (a no-op on the device when the split path ran): LSD passes, lowest digit first.
   Buffer* out_keys = &scratch_keys_;
   Buffer* out_values = &scratch_values_;
-  for (unsigned shift = 0; shift < significant_bits; shift += plan.bits_per_pass) {
-    const unsigned width = std::min(plan.bits_per_pass, significant_bits - shift);
-    const std::size_t entries = (std::size_t{1} << width) * blocks;
-    ContextImpl::set_args(count, *keys, cl_uint(n), cl_uint(chunk), cl_uint(blocks),
-                          cl_uint(shift), cl_uint(width), counts_);
-    ctx.launch(count, blocks, plan.local);
-    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(entries),
-                          cl::Local(plan.scan_local * sizeof(cl_uint)));
-    ctx.launch(scan, plan.scan_local, plan.scan_local);
-    ContextImpl::set_args(scatter, *keys, *values, *out_keys, *out_values, cl_uint(n),
-                          cl_uint(chunk), cl_uint(blocks), cl_uint(shift), cl_uint(width),
-                          offsets_);
-    ctx.launch(scatter, blocks, plan.local);
+  for (unsigned shift = 0; shift < significant_bits; shift += bits) {
+    const unsigned width = std::min(bits, significant_bits - shift);
+    const cl_uint when = split ? kPlain : kAlways;
+    count_and_scan(*keys, shift, width, when);
+    scatter_pass(*keys, *values, *out_keys, *out_values, shift, width, when);
     std::swap(keys, out_keys);
     std::swap(values, out_values);
   }
@@ -200,6 +257,7 @@ void RadixSorter::sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   }
   ctx.ensure(counts_, table * sizeof(cl_uint), "radix sort digit counts");
   ctx.ensure(offsets_, table * sizeof(cl_uint), "radix sort digit offsets");
+  ctx.ensure(mode_, sizeof(cl_uint), "radix sort mode");  // unread: every kernel runs
 
   Buffer* out_keys = &scratch_keys_;
   Buffer* out_values = &scratch_values_;
@@ -211,12 +269,11 @@ void RadixSorter::sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
                           cl_uint(width), counts_, cl::Local(digits * sizeof(cl_uint)));
     ctx.launch(count, groups * local, local);
     scan_table(ctx, digits * groups, plan.scan_local);
-    ContextImpl::set_args(
-        scatter, *keys, *values, *out_keys, *out_values, cl_uint(n), cl_uint(plan.blocks),
-        cl_uint(shift), cl_uint(width), counts_, offsets_, cl::Local(2 * tile * key_bytes),
-        cl::Local(2 * tile * sizeof(cl_uint)),
-        cl::Local(std::min(kSubBins, digits) * local * sizeof(cl_uint)),
-        cl::Local(digits * sizeof(cl_uint)), cl::Local(local * sizeof(cl_uint)));
+    ContextImpl::set_args(scatter, *keys, *values, *out_keys, *out_values, cl_uint(n),
+                          cl_uint(plan.blocks), cl_uint(shift), cl_uint(width), counts_, offsets_,
+                          cl::Local(2 * tile * key_bytes), cl::Local(2 * tile * sizeof(cl_uint)),
+                          cl::Local(std::min(kSubBins, digits) * local * sizeof(cl_uint)),
+                          cl::Local(digits * sizeof(cl_uint)), cl::Local(local * sizeof(cl_uint)));
     ctx.launch(scatter, groups * local, local);
     std::swap(keys, out_keys);
     std::swap(values, out_values);
@@ -227,7 +284,8 @@ void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t lo
   cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
   const std::size_t segment = local * kScanRounds;
   if (count <= segment) {  // one group scans it all
-    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(count), cl::Local(local * sizeof(cl_uint)));
+    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(count), mode_, kAlways,
+                          cl::Local(local * sizeof(cl_uint)));
     ctx.launch(scan, local, local);
     return;
   }
@@ -240,7 +298,7 @@ void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t lo
   ContextImpl::set_args(reduce, counts_, cl_uint(count), cl_uint(segment), partials_,
                         cl::Local(local * sizeof(cl_uint)));
   ctx.launch(reduce, segments * local, local);
-  ContextImpl::set_args(scan, partials_, partial_offsets_, cl_uint(segments),
+  ContextImpl::set_args(scan, partials_, partial_offsets_, cl_uint(segments), mode_, kAlways,
                         cl::Local(local * sizeof(cl_uint)));
   ctx.launch(scan, local, local);
   ContextImpl::set_args(apply, counts_, offsets_, cl_uint(count), cl_uint(segment),

@@ -8,9 +8,13 @@
 
 namespace clbvh::detail {
 
-/// The shape of the sort. Cpu: a few work-items, each sorting one long contiguous chunk (fast
-/// on PoCL, about 7x std::sort there). Gpu: many work-groups over small tiles ranked in local
-/// memory. Auto: Cpu on CPU devices, Gpu on every other device. Both are correct everywhere.
+/// The shape of the sort. Cpu: a few work-items, each owning one long contiguous chunk with a
+/// private histogram; from split_min_count pairs on it first splits by the top digit and then
+/// sorts each bucket in cache (on PoCL, 2 mostly idle cores, 32-bit pairs: 6.6-7.8x
+/// std::stable_sort at 2^20, 8.2-8.6x at 2^23; about half that while another job holds a
+/// core). Gpu: many work-groups over small tiles ranked in local memory (on PoCL 0.5-0.75x
+/// std::stable_sort). Auto: Cpu on CPU devices, Gpu on every other device. Both are correct
+/// everywhere.
 enum class SortVariant { Auto, Cpu, Gpu };
 
 /// Tuning of RadixSorter::sort. Every 0 means the variant's default for the device.
@@ -20,22 +24,28 @@ struct SortConfig {
   /// bits_per_pass); the last pass only takes the bits that are left.
   unsigned bits_per_pass = 0;
   /// Work-group size of every kernel of the sort, clamped to each kernel's
-  /// CL_KERNEL_WORK_GROUP_SIZE (0: Cpu 1 for count/scatter and 64 for the scan, Gpu 128).
-  /// Cpu: groups of `local` blocks run on one core each, so keep blocks / local >= cores.
+  /// CL_KERNEL_WORK_GROUP_SIZE (0: Cpu 1, and 64 for its table scan; Gpu 128). Cpu: at most
+  /// 16 (larger requests are clamped: each work-item keeps ~50 KB of private arrays); a group
+  /// of `local` blocks runs on one core, so keep blocks / local >= cores.
   std::size_t local = 0;
   /// Cpu: the number of contiguous chunks (work-items) per pass, at most one per 16 keys
   /// (0: 8 per compute unit). Gpu: keys per work-item, so a tile holds local * blocks keys
   /// (0: 4); the tile must fit the device's local memory.
   std::size_t blocks = 0;
+  /// Cpu: from this many pairs on, split by the top digit first and finish each bucket in
+  /// cache, when no bucket holds more than a core's share (0: 2^21 for 32-bit keys, 2^19 for
+  /// 64-bit; 1: always). Gpu: unused.
+  std::size_t split_min_count = 0;
 };
 
 /// A SortConfig with every default filled in and every size clamped, as sort() runs it.
 struct SortPlan {
   SortVariant variant = SortVariant::Cpu;  // never Auto
   unsigned bits_per_pass = 0;
-  std::size_t local = 0;       // count and scatter kernels
-  std::size_t scan_local = 0;  // the table scans
-  std::size_t blocks = 0;      // Cpu: chunks requested; Gpu: keys per work-item
+  std::size_t local = 0;            // count, scatter (and Cpu bucket) kernels
+  std::size_t scan_local = 0;       // the table scans
+  std::size_t blocks = 0;           // Cpu: chunks requested; Gpu: keys per work-item
+  std::size_t split_min_count = 0;  // Cpu: smallest n for the top-digit split
 };
 
 /// Sorts pairs on the device and keeps its scratch buffers between calls (they only grow), so
@@ -47,8 +57,11 @@ class RadixSorter {
   /// are ignored for ordering and kept in the output). The result ends in `keys` / `values`:
   /// after an odd number of passes these Buffer objects are swapped with the sorter's scratch,
   /// so other copies of the old cl::Buffer handles no longer hold the result. Only enqueues
-  /// (3 kernels per pass on Cpu, 3 to 5 on Gpu; no host round trip) and returns before the work
-  /// completes. n = 0 and significant_bits = 0 do nothing. Throws Error before enqueuing anything
+  /// (3 kernels per pass, plus 3 for the Cpu split, whose path the device picks itself; 3 to 5
+  /// per pass on Gpu; no host round trip) and returns before the work completes. Reading the
+  /// result needs a finish or a blocking read on ctx.queue(). Costs 2 extra pair buffers of
+  /// device memory (kept for the next call) and tables of 2^bits_per_pass x blocks uints.
+  /// n = 0 and significant_bits = 0 do nothing. Throws Error before enqueuing anything
   /// when key_bits is not 32 or 64, significant_bits > key_bits, bits_per_pass > 8, n >= 2^31,
   /// a buffer holds fewer than n elements, or a Gpu tile does not fit local memory.
   void sort(ContextImpl& ctx, Buffer& keys, Buffer& values, std::size_t n, unsigned key_bits,
@@ -59,18 +72,19 @@ class RadixSorter {
   static SortPlan plan(ContextImpl& ctx, unsigned key_bits, const SortConfig& config = {});
 
  private:
-  void sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std::size_t n,
-                unsigned key_bits, unsigned significant_bits, const SortPlan& plan);
-  void sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std::size_t n,
-                unsigned key_bits, unsigned significant_bits, const SortPlan& plan);
+  void sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std::size_t n, unsigned key_bits,
+                unsigned significant_bits, const SortPlan& plan);
+  void sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std::size_t n, unsigned key_bits,
+                unsigned significant_bits, const SortPlan& plan);
   void scan_table(ContextImpl& ctx, std::size_t count, std::size_t local);
 
   Buffer scratch_keys_;
   Buffer scratch_values_;
-  Buffer counts_;       // [digit][block] digit counts of one pass
-  Buffer offsets_;      // their exclusive scan: first output position of each (digit, block)
-  Buffer partials_;     // segment sums of a multi-group scan
+  Buffer counts_;    // [digit][block] digit counts of one pass
+  Buffer offsets_;   // their exclusive scan: first output position of each (digit, block)
+  Buffer partials_;  // segment sums of a multi-group scan
   Buffer partial_offsets_;
+  Buffer mode_;  // Cpu split: the path the device chose (one uint)
 };
 
 }  // namespace clbvh::detail

@@ -5,6 +5,8 @@
 #include <cmath>
 
 #include "host/bvh_impl.hpp"
+#include "lib/oracle.hpp"
+#include "lib/random.hpp"
 #include "lib/reference.hpp"
 #include "tests/support/test_context.hpp"
 #include "tests/support/tree_check.hpp"
@@ -242,6 +244,34 @@ TEST(Apetrei, RefitRecomputesBoxesAndKeepsTopology) {
   std::printf("refit after twist: SAH %.2f -> %.2f\n", sah_before, bvh.stats().sah_cost);
 }
 
+TEST(Apetrei, TracesAfterRefitAgreeWithTheOracleOnTheMovedMesh) {
+  Mesh mesh = scenes::random_soup(3000, 21, 0.08f);
+  Bvh bvh = build(test_context(), mesh, apetrei(4));
+  // Move every vertex far (up to a third of the scene), as a deforming mesh would.
+  detail::Pcg32 rng(5);
+  for (auto& v : mesh.vertices) {
+    v += 0.33f * glm::vec3(rng.next_float() - 0.5f, rng.next_float() - 0.5f, rng.next_float() - 0.5f);
+  }
+  refit(test_context(), bvh, mesh.vertices);
+  std::vector<Ray> rays;
+  for (int i = 0; i < 20000; ++i) {
+    const glm::vec3 o(rng.next_float() * 1.6f - 0.3f, rng.next_float() * 1.6f - 0.3f, -1.0f);
+    const glm::vec3 target(rng.next_float(), rng.next_float(), rng.next_float());
+    rays.push_back({o, 0.0f, target - o, INFINITY});
+  }
+  const auto hits = trace(test_context(), bvh, rays);
+  const auto any = occluded(test_context(), bvh, rays);
+  const auto want = ref::trace_brute(mesh, rays);
+  std::size_t hit_count = 0;
+  for (std::size_t i = 0; i < rays.size(); ++i) {
+    ASSERT_EQ(hits[i].prim, want[i].prim) << "ray " << i;
+    ASSERT_EQ(hits[i].t, want[i].t) << "ray " << i;
+    ASSERT_EQ(any[i], want[i].prim != kMiss) << "ray " << i;
+    hit_count += want[i].prim != kMiss;
+  }
+  EXPECT_GT(hit_count, rays.size() / 4);
+}
+
 TEST(Apetrei, RefitRejectsWrongInput) {
   Mesh mesh = scenes::icosphere(1);
   Bvh bvh = build(test_context(), mesh, apetrei());
@@ -276,7 +306,7 @@ TEST(Apetrei, BadInputIsRefused) {
   bad_index.triangles[3].y = 1000;
   EXPECT_THROW(build(test_context(), bad_index), Error);
   BuildOptions o;
-  o.builder = Builder::Hlbvh;
+  o.builder = Builder::Implicit;  // not available yet: a clear error, not another builder
   EXPECT_THROW(build(test_context(), scenes::random_soup(10, 1), o), Error);
 }
 

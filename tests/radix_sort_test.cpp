@@ -1,5 +1,7 @@
 // The device radix sort against std::stable_sort: sorted keys and the value permutation must
 // match exactly, for both variants, several digit widths, work-group sizes and block counts.
+#include "host/radix_sort.hpp"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -8,7 +10,6 @@
 #include <string>
 #include <vector>
 
-#include "host/radix_sort.hpp"
 #include "lib/random.hpp"
 #include "tests/support/test_context.hpp"
 
@@ -45,11 +46,19 @@ std::vector<Key> make_keys(Pattern pattern, std::size_t n, std::uint64_t seed) {
   std::vector<Key> keys(n);
   for (std::size_t i = 0; i < n; ++i) {
     switch (pattern) {
-      case Pattern::Random: keys[i] = random_key(); break;
-      case Pattern::AllEqual: keys[i] = static_cast<Key>(0x9E3779B97F4A7C15ull); break;
+      case Pattern::Random:
+        keys[i] = random_key();
+        break;
+      case Pattern::AllEqual:
+        keys[i] = static_cast<Key>(0x9E3779B97F4A7C15ull);
+        break;
       case Pattern::Sorted:
-      case Pattern::Reversed: keys[i] = static_cast<Key>(i * 0x9E3779B1u); break;
-      case Pattern::FewDistinct: keys[i] = static_cast<Key>(rng.next_u32() % 5) << 28; break;
+      case Pattern::Reversed:
+        keys[i] = static_cast<Key>(i * 0x9E3779B1u);
+        break;
+      case Pattern::FewDistinct:
+        keys[i] = static_cast<Key>(rng.next_u32() % 5) << 28;
+        break;
     }
   }
   if (pattern == Pattern::Sorted) std::sort(keys.begin(), keys.end());
@@ -65,12 +74,14 @@ std::vector<std::uint32_t> make_values(std::size_t n) {
 }
 
 std::string describe(const SortConfig& c, std::size_t n, unsigned key_bits, unsigned sig) {
-  const char* variant = c.variant == SortVariant::Cpu ? "Cpu" :
-                        c.variant == SortVariant::Gpu ? "Gpu" : "Auto";
-  return std::string(variant) + " n=" + std::to_string(n) + " key_bits=" +
-         std::to_string(key_bits) + " significant=" + std::to_string(sig) + " bits_per_pass=" +
-         std::to_string(c.bits_per_pass) + " local=" + std::to_string(c.local) + " blocks=" +
-         std::to_string(c.blocks);
+  const char* variant = c.variant == SortVariant::Cpu   ? "Cpu"
+                        : c.variant == SortVariant::Gpu ? "Gpu"
+                                                        : "Auto";
+  return std::string(variant) + " split_min_count=" + std::to_string(c.split_min_count) +
+         " n=" + std::to_string(n) + " key_bits=" + std::to_string(key_bits) +
+         " significant=" + std::to_string(sig) +
+         " bits_per_pass=" + std::to_string(c.bits_per_pass) + " local=" + std::to_string(c.local) +
+         " blocks=" + std::to_string(c.blocks);
 }
 
 // Sorts keys with the device sorter and compares keys and values with std::stable_sort by the
@@ -91,8 +102,9 @@ void expect_sorted_like_stable_sort(const std::vector<Key>& keys, unsigned signi
   const Key mask = low_mask<Key>(significant_bits);
   std::vector<std::size_t> order(n);
   std::iota(order.begin(), order.end(), std::size_t{0});
-  std::stable_sort(order.begin(), order.end(),
-                   [&](std::size_t a, std::size_t b) { return (keys[a] & mask) < (keys[b] & mask); });
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return (keys[a] & mask) < (keys[b] & mask);
+  });
   const std::string what = describe(config, n, key_bits_of<Key>(), significant_bits);
   for (std::size_t i = 0; i < n; ++i) {
     if (got_keys[i] != keys[order[i]] || got_values[i] != values[order[i]]) {
@@ -121,10 +133,23 @@ SortConfig with(SortVariant variant, unsigned bits = 0, std::size_t local = 0,
   return c;
 }
 
-const SortVariant kVariants[] = {SortVariant::Cpu, SortVariant::Gpu};
+// The three code paths: Cpu with plain LSD passes (the default below 2^21 pairs), Cpu split by
+// the top digit first (forced here at every size), and Gpu.
+struct Shape {
+  SortVariant variant;
+  std::size_t split_min_count;
+};
+const Shape kShapes[] = {{SortVariant::Cpu, 0}, {SortVariant::Cpu, 1}, {SortVariant::Gpu, 0}};
+
+SortConfig with(const Shape& shape, unsigned bits = 0, std::size_t local = 0,
+                std::size_t blocks = 0) {
+  SortConfig c = with(shape.variant, bits, local, blocks);
+  c.split_min_count = shape.split_min_count;
+  return c;
+}
 
 TEST(RadixSort, SmallSizes) {
-  for (SortVariant v : kVariants) {
+  for (const Shape& v : kShapes) {
     for (std::size_t n : {0, 1, 2, 3, 17, 1000}) {
       expect_sorted_like_stable_sort(make_keys<std::uint32_t>(Pattern::Random, n, n), 32, with(v));
       expect_sorted_like_stable_sort(make_keys<std::uint64_t>(Pattern::Random, n, n), 64, with(v));
@@ -134,14 +159,12 @@ TEST(RadixSort, SmallSizes) {
 
 TEST(RadixSort, MillionRandom32) {
   const auto keys = make_keys<std::uint32_t>(Pattern::Random, (1u << 20) + 3, 7);
-  expect_sorted_like_stable_sort(keys, 32, with(SortVariant::Cpu));
-  expect_sorted_like_stable_sort(keys, 32, with(SortVariant::Gpu));
+  for (const Shape& v : kShapes) expect_sorted_like_stable_sort(keys, 32, with(v));
 }
 
 TEST(RadixSort, MillionRandom64) {
   const auto keys = make_keys<std::uint64_t>(Pattern::Random, (1u << 20) + 3, 8);
-  expect_sorted_like_stable_sort(keys, 64, with(SortVariant::Cpu));
-  expect_sorted_like_stable_sort(keys, 64, with(SortVariant::Gpu, 8));
+  for (const Shape& v : kShapes) expect_sorted_like_stable_sort(keys, 64, with(v, 8));
 }
 
 TEST(RadixSort, AutoPicksAVariant) {
@@ -150,8 +173,9 @@ TEST(RadixSort, AutoPicksAVariant) {
 }
 
 TEST(RadixSort, Patterns) {
-  for (SortVariant v : kVariants) {
-    for (Pattern p : {Pattern::AllEqual, Pattern::Sorted, Pattern::Reversed, Pattern::FewDistinct}) {
+  for (const Shape& v : kShapes) {
+    for (Pattern p :
+         {Pattern::AllEqual, Pattern::Sorted, Pattern::Reversed, Pattern::FewDistinct}) {
       expect_sorted_like_stable_sort(make_keys<std::uint32_t>(p, 5003, 3), 32, with(v));
       expect_sorted_like_stable_sort(make_keys<std::uint64_t>(p, 5003, 4), 64, with(v));
     }
@@ -159,7 +183,7 @@ TEST(RadixSort, Patterns) {
 }
 
 TEST(RadixSort, FewerSignificantBits) {
-  for (SortVariant v : kVariants) {
+  for (const Shape& v : kShapes) {
     // Morton-style keys: the unused high bits are zero.
     auto k30 = make_keys<std::uint32_t>(Pattern::Random, 5001, 5);
     for (auto& k : k30) k &= low_mask<std::uint32_t>(30);
@@ -173,8 +197,27 @@ TEST(RadixSort, FewerSignificantBits) {
   }
 }
 
+// The Cpu shape splits by the top digit first and falls back to plain LSD passes when one
+// bucket is too large: both paths, and buckets of very different sizes, must sort alike.
+TEST(RadixSort, SkewedTopDigit) {
+  for (const Shape& v : kShapes) {
+    for (double share : {0.0, 0.3, 0.6, 1.0}) {
+      auto k32 = make_keys<std::uint32_t>(Pattern::Random, 20011, 18);
+      auto k64 = make_keys<std::uint64_t>(Pattern::Random, 20011, 19);
+      const auto heavy = static_cast<std::size_t>(share * static_cast<double>(k32.size()));
+      for (std::size_t i = 0; i < heavy; ++i) {
+        k32[i * 7919 % k32.size()] &= 0x00FFFFFFu;  // top byte 0
+        k64[i * 7919 % k64.size()] &= 0x00FFFFFFFFFFFFFFull;
+      }
+      expect_sorted_like_stable_sort(k32, 32, with(v));
+      expect_sorted_like_stable_sort(k64, 64, with(v));
+      expect_sorted_like_stable_sort(k32, 30, with(v, 4));  // top digit = bits 26..29
+    }
+  }
+}
+
 TEST(RadixSort, OddPassCountEndsInTheCallersBuffers) {
-  for (SortVariant v : kVariants) {
+  for (const Shape& v : kShapes) {
     // 3 passes of 8 bits, 5 of 4 bits, 1 pass of 1 bit.
     expect_sorted_like_stable_sort(make_keys<std::uint32_t>(Pattern::Random, 4000, 9), 24,
                                    with(v, 8));
@@ -186,13 +229,13 @@ TEST(RadixSort, OddPassCountEndsInTheCallersBuffers) {
 }
 
 TEST(RadixSort, ZeroSignificantBitsLeavesPairsAsTheyAre) {
-  for (SortVariant v : kVariants) {
+  for (const Shape& v : kShapes) {
     expect_sorted_like_stable_sort(make_keys<std::uint32_t>(Pattern::Random, 300, 12), 0, with(v));
   }
 }
 
 TEST(RadixSort, EveryDigitWidth) {
-  for (SortVariant v : kVariants) {
+  for (const Shape& v : kShapes) {
     for (unsigned bits = 1; bits <= 8; ++bits) {
       expect_sorted_like_stable_sort(make_keys<std::uint32_t>(Pattern::Random, 2500, bits), 32,
                                      with(v, bits));
@@ -207,7 +250,7 @@ TEST(RadixSort, EveryDigitWidth) {
 TEST(RadixSort, WorkGroupSizeSweep) {
   const auto k32 = make_keys<std::uint32_t>(Pattern::Random, 4099, 14);
   const auto k64 = make_keys<std::uint64_t>(Pattern::Random, 4099, 15);
-  for (SortVariant v : kVariants) {
+  for (const Shape& v : kShapes) {
     for (std::size_t local : {1, 2, 7, 64, 256}) {
       for (unsigned bits : {4u, 8u}) {
         expect_sorted_like_stable_sort(k32, 32, with(v, bits, local));
@@ -220,8 +263,10 @@ TEST(RadixSort, WorkGroupSizeSweep) {
 TEST(RadixSort, CpuBlockCounts) {
   const auto keys = make_keys<std::uint32_t>(Pattern::Random, 10007, 16);
   for (std::size_t blocks : {1, 2, 3, 16, 100, 5000, 1000000}) {
-    expect_sorted_like_stable_sort(keys, 32, with(SortVariant::Cpu, 8, 0, blocks));
-    expect_sorted_like_stable_sort(keys, 32, with(SortVariant::Cpu, 4, 7, blocks));
+    for (const Shape& v : {kShapes[0], kShapes[1]}) {
+      expect_sorted_like_stable_sort(keys, 32, with(v, 8, 0, blocks));
+      expect_sorted_like_stable_sort(keys, 32, with(v, 4, 7, blocks));
+    }
   }
 }
 
@@ -238,7 +283,7 @@ TEST(RadixSort, GpuKeysPerWorkItem) {
 TEST(RadixSort, ReusedSorter) {
   RadixSorter sorter;
   std::uint64_t seed = 100;
-  for (SortVariant v : kVariants) {
+  for (const Shape& v : kShapes) {
     for (std::size_t n : {5000, 70000, 10, 70001}) {
       expect_sorted_like_stable_sort(make_keys<std::uint32_t>(Pattern::Random, n, ++seed), 24,
                                      with(v), sorter);
@@ -267,8 +312,8 @@ TEST(RadixSort, BadArgumentsThrow) {
   EXPECT_THROW(sorter.sort(ctx, keys, values, 201, 32, 32), Error);
   EXPECT_THROW(sorter.sort(ctx, keys, values, 101, 64, 64), Error);
   // A Gpu tile larger than any device's local memory.
-  EXPECT_THROW(
-      sorter.sort(ctx, keys, values, 10, 32, 32, with(SortVariant::Gpu, 4, 64, 1u << 20)), Error);
+  EXPECT_THROW(sorter.sort(ctx, keys, values, 10, 32, 32, with(SortVariant::Gpu, 4, 64, 1u << 20)),
+               Error);
   // The same problems are reported even when there is nothing to sort.
   EXPECT_THROW(sorter.sort(ctx, keys, values, 0, 48, 48), Error);
   EXPECT_THROW(sorter.sort(ctx, keys, values, 0, 32, 32, with(SortVariant::Cpu, 9)), Error);
