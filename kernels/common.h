@@ -49,33 +49,44 @@ inline float add_ulp_magnitude(float x, uint ulps) {
   return as_float((bits & 0x80000000u) | min(magnitude + ulps, 0x7f800000u));
 }
 
-// The box test's interval is the triangle test's widened by a relative 2^-20 (8-16 ulps) at
+// x moved `ulps` units in the last place towards zero (stopping at zero). Infinities and NaN
+// stay as they are: a zero direction component keeps its infinite reciprocal.
+inline float sub_ulp_magnitude(float x, uint ulps) {
+  const uint bits = as_uint(x);
+  const uint magnitude = bits & 0x7fffffffu;
+  if (magnitude >= 0x7f800000u) return x;
+  return as_float((bits & 0x80000000u) | (magnitude > ulps ? magnitude - ulps : 0u));
+}
+
+// The box test's interval is the triangle test's widened by a relative 2^-20 (4-8 ulps) at
 // each end. A triangle lying on its box's boundary (a wall's flat box, a vertex at a box
 // corner) is hit at a t that rounds independently of the box's entry distance, so without the
 // slack a box entered at tnear = t + 1 ulp is culled against a closest hit at t, or at the
 // ray's own tmax = t: the triangle in it is then lost where the oracle finds it, which matters
 // most for ties at equal t (won by the smaller index). The slack only costs a few more box
 // visits; the triangle test still checks the exact interval.
+// (Infinities stay: inf - inf * 2^-20 would be NaN.)
 inline float box_widen_up(float t) {
   const float slack = fabs(t) * 0x1p-20f;
-  return t + slack;
+  return isinf(t) ? t : t + slack;
 }
 inline float box_widen_down(float t) {
   const float slack = fabs(t) * 0x1p-20f;
-  return t - slack;
+  return isinf(t) ? t : t - slack;
 }
 
 // What traversal needs of a ray, computed once per ray by make_trace_ray.
 typedef struct TraceRay {
-  float3 org;      // origin
-  float3 inv;      // 1 / dir per axis, correctly rounded (+-inf for a +-0 component)
-  float3 inv_far;  // inv padded by 2 ulps in magnitude, for the far slab planes (Ize 2013)
-  int3 neg;        // sign bit of inv per axis (in the MSB): pick the near and far planes
-  float3 shear;    // watertight test: sx, sy, sz (see make_trace_ray)
-  uint4 perm;      // watertight test: kx, ky, kz, 3 (a shuffle mask of float4)
-  float tmin;      // lower end of the ray's interval, included
-  float tmax;      // upper end of the ray's interval, included
-  float box_tmin;  // tmin widened for the box test (box_widen_down)
+  float3 org;       // origin
+  float3 inv;       // 1 / dir per axis, correctly rounded (+-inf for a +-0 component)
+  float3 inv_far;   // inv 2 ulps larger in magnitude: far planes at t >= 0 (Ize 2013)
+  float3 inv_back;  // inv 2 ulps smaller in magnitude: far planes at t < 0 (behind the origin)
+  int3 neg;         // sign bit of inv per axis (in the MSB): pick the near and far planes
+  float3 shear;     // watertight test: sx, sy, sz (see make_trace_ray)
+  uint4 perm;       // watertight test: kx, ky, kz, 3 (a shuffle mask of float4)
+  float tmin;       // lower end of the ray's interval, included
+  float tmax;       // upper end of the ray's interval, included
+  float box_tmin;   // tmin widened for the box test (box_widen_down)
 } TraceRay;
 
 // The per-ray constants of both tests. Only meaningful for a valid ray (ray_is_valid).
@@ -83,8 +94,9 @@ typedef struct TraceRay {
 // Slab test (Ize 2013, "Robust BVH Ray Traversal", JCGT 2(2); madmann91/bvh node.h
 // intersect_robust): inv = 1 / dir, correctly rounded (the host builds with
 // -cl-fp32-correctly-rounded-divide-sqrt where the device supports it), and for the far planes
-// the same reciprocal widened by 2 ulps so that rounding cannot make a touched box look
-// missed.
+// the same reciprocal 2 ulps larger in magnitude (madmann91's pad_inv_dir) so that rounding
+// cannot make a touched box look missed. That widening moves a far distance up only where it
+// is positive; behind the origin (tmin < 0) the reciprocal 2 ulps smaller in magnitude does.
 //
 // Watertight triangle test (Woop, Benthin, Wald 2013, "Watertight Ray/Triangle Intersection",
 // JCGT 2(1), section 3), in the order of lib/oracle.cpp's WatertightRay:
@@ -101,6 +113,8 @@ inline TraceRay make_trace_ray(float8 r) {
   ray.inv = 1.0f / dir;
   ray.inv_far = (float3)(add_ulp_magnitude(ray.inv.x, 2u), add_ulp_magnitude(ray.inv.y, 2u),
                          add_ulp_magnitude(ray.inv.z, 2u));
+  ray.inv_back = (float3)(sub_ulp_magnitude(ray.inv.x, 2u), sub_ulp_magnitude(ray.inv.y, 2u),
+                          sub_ulp_magnitude(ray.inv.z, 2u));
   ray.neg = as_int3(ray.inv);
 
   const float d[3] = {dir.x, dir.y, dir.z};
@@ -125,26 +139,30 @@ inline TraceRay make_trace_ray(float8 r) {
 // caller's widened interval, see above). Per axis the near and far planes are chosen by the
 // sign bit of inv, so a -0 direction component reads its planes in the same order as its
 // reciprocal -inf does (the tinybvh #282 bug). Then
-//   tn = (near - org) * inv,  tf = (far - org) * inv_far,
-//   tnear = fmax(tnear, tn), tfar = fmin(tfar, tf), starting from [tmin, tmax],
-// and the box is hit iff tnear <= tfar; *entry receives tnear. fmin and fmax return the other
-// argument when one is NaN (IEEE minNum/maxNum; so does PoCL, research/pocl.md section 9), so
-// the slab of an axis with a +-0 direction component whose origin lies exactly on one of its
-// planes (0 * inf = NaN) constrains nothing: such a box counts as hit, the conservative answer.
+//   tn = (near - org) * inv,  tf = (far - org) * (inv_far, or inv_back where tf < 0),
+//   tnear = max(tnear, tn), tfar = min(tfar, tf), starting from [tmin, tmax],
+// and the box is hit iff tnear <= tfar; *entry receives tnear. The max and min are written
+// `tn > tnear ? tn : tnear`: a comparison with NaN is false, so the running interval survives
+// a NaN whatever the device's fmin/fmax do (they drop NaN too, research/pocl.md section 9, but
+// cost 20% more traversal time on PoCL 3.1, measured). So the slab of an axis with a +-0
+// direction component whose origin lies exactly on one of its planes (0 * inf = NaN)
+// constrains nothing: such a box counts as hit, the conservative answer.
 inline bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float tmin, float tmax,
                           float* entry) {
   const float3 near = select(lo, hi, ray->neg);
   const float3 far = select(hi, lo, ray->neg);
   const float3 tn = (near - ray->org) * ray->inv;
-  const float3 tf = (far - ray->org) * ray->inv_far;
+  const float3 to_far = far - ray->org;
+  // The sign of tf is the sign of to_far times that of inv: pick the reciprocal that moves tf up.
+  const float3 tf = to_far * select(ray->inv_far, ray->inv_back, as_int3(to_far) ^ ray->neg);
   float tnear = tmin;
   float tfar = tmax;
-  tnear = fmax(tnear, tn.x);
-  tnear = fmax(tnear, tn.y);
-  tnear = fmax(tnear, tn.z);
-  tfar = fmin(tfar, tf.x);
-  tfar = fmin(tfar, tf.y);
-  tfar = fmin(tfar, tf.z);
+  tnear = tn.x > tnear ? tn.x : tnear;
+  tnear = tn.y > tnear ? tn.y : tnear;
+  tnear = tn.z > tnear ? tn.z : tnear;
+  tfar = tf.x < tfar ? tf.x : tfar;
+  tfar = tf.y < tfar ? tf.y : tfar;
+  tfar = tf.z < tfar ? tf.z : tfar;
   *entry = tnear;
   return tnear <= tfar;
 }
@@ -159,12 +177,22 @@ inline bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float tmin,
 //   2. shear:      ax = ax - sx * az;  ay = ay - sy * az  (each product rounded first)
 //   3. U = cx * by - cy * bx;  V = ax * cy - ay * cx;  W = bx * ay - by * ax
 //   4. miss if (U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)   (0 counts as inside)
+//   3b. if U, V or W == 0: all three again as difference_of_products (exact signs)
 //   5. det = (U + V) + W; miss if det == 0
 //   6. T = ((U * (sz * az)) + (V * (sz * bz))) + (W * (sz * cz))
 //   7. t = T / det; miss unless tmin <= t <= tmax (both included; a NaN t misses)
 //   8. u = V / det; v = W / det  (the weights of b and c)
 // On a hit returns true and writes t, u, v; otherwise leaves them alone. `tmax` is the upper
 // end to test against (the current closest hit, at most ray->tmax).
+// a * b - c * d with the sign of the exact value: Kahan's algorithm with explicit fma (fused
+// whatever FP_CONTRACT says), the same as difference_of_products in lib/oracle.cpp.
+inline float difference_of_products(float a, float b, float c, float d) {
+  const float w = c * d;
+  const float e = fma(-c, d, w);
+  const float f = fma(a, b, -w);
+  return f + e;
+}
+
 inline bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, float3 c, float tmax,
                                float* t, float* u, float* v) {
   // 1. Translate to the origin, then permute into the ray's frame (exact).
@@ -194,13 +222,19 @@ inline bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, float3 c
   // 3. Scaled barycentrics.
   const float cx_by = cx * by;
   const float cy_bx = cy * bx;
-  const float edge_u = cx_by - cy_bx;
+  float edge_u = cx_by - cy_bx;
   const float ax_cy = ax * cy;
   const float ay_cx = ay * cx;
-  const float edge_v = ax_cy - ay_cx;
+  float edge_v = ax_cy - ay_cx;
   const float bx_ay = bx * ay;
   const float by_ax = by * ax;
-  const float edge_w = bx_ay - by_ax;
+  float edge_w = bx_ay - by_ax;
+  // 3b. A zero may be a value lost to rounding: recompute all three with exact signs.
+  if (edge_u == 0.0f || edge_v == 0.0f || edge_w == 0.0f) {
+    edge_u = difference_of_products(cx, by, cy, bx);
+    edge_v = difference_of_products(ax, cy, ay, cx);
+    edge_w = difference_of_products(bx, ay, by, ax);
+  }
 
   // 4. Mixed signs: outside.
   const bool any_negative = edge_u < 0.0f || edge_v < 0.0f || edge_w < 0.0f;

@@ -5,19 +5,21 @@
 // JCGT 2(2)) and the watertight triangle test (Woop, Benthin, Wald 2013, "Watertight
 // Ray/Triangle Intersection", JCGT 2(1)), the latter bit-identical to lib/oracle.cpp.
 //
-// The order of a visit: test both children's boxes against [tmin, closest hit so far];
-// intersect the triangles of hit leaf children at once; of the hit internal children whose
-// entry distance is still within the closest hit, descend into the nearer (entry distance;
-// child 0 on a tie) and push the other; with none, pop. The stack holds node indices only.
+// The order of a visit: test both children's boxes against [tmin, closest hit so far] (widened
+// by a few ulps, see box_widen_up in common.h); intersect the triangles of hit leaf children at
+// once; of the hit internal children whose entry distance is still within the closest hit, descend
+// into the nearer (entry distance; child 0 on a tie) and push the other; with none, pop. The stack
+// holds node indices only.
 //
-// Two formulations of the same visit (traverse_visit):
-//   plain     one work-item per ray runs its own loop to the end. Best on GPUs.
-//   lockstep  the work-items of a group step together, one visit per step, then a barrier and
-//             a local-memory vote on whether any is still active. PoCL runs the work-items of a
-//             group one after another and a per-work-item loop as scalar code; between two
-//             barriers it runs a region over all work-items at once, keeping many independent
-//             node fetches in flight (research/pocl.md section 5: 1.7-3x in a probe).
-//             The host picks it on CPU devices.
+// One work-item per ray runs its own loop to the end. A lockstep formulation (the group steps
+// together, one visit per step, a barrier and a local-memory vote per step; research/pocl.md
+// section 5 measured 1.7-3x for a traversal stand-in on PoCL) was tried and measured against
+// this one on PoCL 3.1 (2-core EPYC VM, 1M camera rays, ~100k triangles, local size 64,
+// medians of 9 interleaved runs, two sessions): closed room with spheres +3-4% closest hit,
+// -6-10% any hit; random soup -13-15% closest, -6-17% any. A separate node-fetch phase per
+// step, a branch-free stack update and local sizes 8 to 256 did not make it win either: the
+// visit is too branchy for PoCL's work-item loops to overlap several rays' node fetches. On
+// GPUs a group's work-items already run in lockstep. So there is one formulation.
 //
 // Build-time defines (set by the host, part of the program cache key):
 //   STACK_SIZE   entries of the private stack (default 64). The host passes 64 when the tree
@@ -52,15 +54,15 @@
 
 // The traversal state of one ray.
 typedef struct Traversal {
-  float t;                 // closest hit so far; starts at the ray's tmax
-  float box_tmax;          // t widened for the box test (box_widen_up in common.h)
-  float u, v;              // its barycentrics
-  uint prim;               // its caller triangle index, CLBVH_INVALID while none
-  uint node;               // the internal node to visit next
-  uint sp;                 // entries on the stack
+  float t;         // closest hit so far; starts at the ray's tmax
+  float u, v;      // its barycentrics
+  uint prim;       // its caller triangle index, CLBVH_INVALID while none
+  float box_tmax;  // t widened for the box test (box_widen_up in common.h)
+  uint node;       // the internal node to visit next
+  uint sp;         // entries on the stack
 #if CLBVH_STATS
-  uint visits;             // internal nodes fetched
-  uint tests;              // ray/triangle tests
+  uint visits;  // internal nodes fetched
+  uint tests;   // ray/triangle tests
 #endif
   uint stack[STACK_SIZE];  // internal nodes still to visit, the top at sp - 1
 } Traversal;
@@ -177,9 +179,8 @@ inline bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __global cons
 }
 
 inline void write_hit(__global float4* hits, uint i, const Traversal* s) {
-  hits[i] = s->prim == CLBVH_INVALID
-                ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
-                : (float4)(s->t, s->u, s->v, as_float(s->prim));
+  hits[i] = s->prim == CLBVH_INVALID ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
+                                     : (float4)(s->t, s->u, s->v, as_float(s->prim));
 }
 
 #if CLBVH_STATS
@@ -188,46 +189,19 @@ inline void write_hit(__global float4* hits, uint i, const Traversal* s) {
 #define WRITE_COUNTERS(i, s) ((void)0)
 #endif
 
-// The plain formulation: work-item i (< ray_count) runs its ray's loop to the end.
-inline void traverse_plain(uint i, __global const float8* rays, __global const float4* nodes,
-                           __global const float* tris, __global const uint* order, uint root,
-                           uint root_count, bool any, __global uint* status, Traversal* s) {
+// Work-item i (< ray_count) runs its ray's loop to the end.
+inline void traverse_ray(uint i, __global const float8* rays, __global const float4* nodes,
+                         __global const float* tris, __global const uint* order, uint root,
+                         uint root_count, bool any, __global uint* status, Traversal* s) {
   TraceRay ray;
   if (!traversal_start(rays[i], &ray, s, tris, order, root, root_count, any)) return;
   while (traverse_visit(&ray, s, nodes, tris, order, any, status)) {
   }
 }
 
-// The lockstep formulation: every work-item of the group makes one visit per step, then a
-// barrier and a vote through three rotating local words: the word of step k is cleared in step
-// k - 1 (before its barrier), set by the still active in step k, and read by everyone after the
-// barrier of step k; so one barrier per step is enough. Called by every work-item of the group;
-// those at or past ray_count take part in the barriers without work.
-inline void traverse_lockstep(uint i, uint ray_count, __global const float8* rays,
-                              __global const float4* nodes, __global const float* tris,
-                              __global const uint* order, uint root, uint root_count, bool any,
-                              __global uint* status, __local uint* votes, Traversal* s) {
-  const uint lid = get_local_id(0);
-  TraceRay ray;
-  bool active = false;
-  traversal_init(s, 0.0f);
-  if (i < ray_count) {
-    active = traversal_start(rays[i], &ray, s, tris, order, root, root_count, any);
-  }
-  if (lid == 0) votes[0] = 0;
-  barrier(CLK_LOCAL_MEM_FENCE);
-  for (uint k = 0;; k = k == 2 ? 0 : k + 1) {
-    if (active) active = traverse_visit(&ray, s, nodes, tris, order, any, status);
-    if (lid == 0) votes[k == 2 ? 0 : k + 1] = 0;
-    if (active) votes[k] = 1;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (votes[k] == 0) break;
-  }
-}
-
-// traverse_stack_closest, traverse_stack_closest_lockstep
+// traverse_stack_closest
 // Index space: one work-item per ray, global size rounded up to the local size; work-items
-//   at or past ray_count do nothing (lockstep: only take part in the barriers).
+//   at or past ray_count do nothing.
 // In:  [0] rays (float8: origin.xyz, tmin, dir.xyz, tmax; clbvh::Ray), [1] ray_count,
 //      [2] nodes (BvhNode as 4 float4 each), [3] tris (TriVerts: 9 floats per sorted
 //      position), [4] order (caller triangle index per sorted position), [5] root and
@@ -242,28 +216,12 @@ __kernel void traverse_stack_closest(__global const float8* rays, uint ray_count
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   Traversal s;
-  traverse_plain(i, rays, nodes, tris, order, root, root_count, false, status, &s);
+  traverse_ray(i, rays, nodes, tris, order, root, root_count, false, status, &s);
   write_hit(hits, i, &s);
   WRITE_COUNTERS(i, s);
 }
 
-__kernel void traverse_stack_closest_lockstep(__global const float8* rays, uint ray_count,
-                                              __global const float4* nodes,
-                                              __global const float* tris,
-                                              __global const uint* order, uint root,
-                                              uint root_count, __global float4* hits,
-                                              __global uint* status STATS_ARG) {
-  __local uint votes[3];
-  const uint i = get_global_id(0);
-  Traversal s;
-  traverse_lockstep(i, ray_count, rays, nodes, tris, order, root, root_count, false, status,
-                    votes, &s);
-  if (i >= ray_count) return;
-  write_hit(hits, i, &s);
-  WRITE_COUNTERS(i, s);
-}
-
-// traverse_stack_any, traverse_stack_any_lockstep
+// traverse_stack_any
 // Index space and inputs [0]-[6] as traverse_stack_closest; the search stops at the first hit
 // within [tmin, tmax].
 // Out: [7] occluded (uchar: 1 hit, 0 none), [8] status, [9] counters as above.
@@ -274,22 +232,7 @@ __kernel void traverse_stack_any(__global const float8* rays, uint ray_count,
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   Traversal s;
-  traverse_plain(i, rays, nodes, tris, order, root, root_count, true, status, &s);
-  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
-  WRITE_COUNTERS(i, s);
-}
-
-__kernel void traverse_stack_any_lockstep(__global const float8* rays, uint ray_count,
-                                          __global const float4* nodes,
-                                          __global const float* tris, __global const uint* order,
-                                          uint root, uint root_count, __global uchar* occluded,
-                                          __global uint* status STATS_ARG) {
-  __local uint votes[3];
-  const uint i = get_global_id(0);
-  Traversal s;
-  traverse_lockstep(i, ray_count, rays, nodes, tris, order, root, root_count, true, status,
-                    votes, &s);
-  if (i >= ray_count) return;
+  traverse_ray(i, rays, nodes, tris, order, root, root_count, true, status, &s);
   occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
   WRITE_COUNTERS(i, s);
 }

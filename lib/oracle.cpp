@@ -69,6 +69,8 @@ namespace {
 //        U = (cx * by) - (cy * bx)     edge b->c, the weight of a
 //        V = (ax * cy) - (ay * cx)     edge c->a, the weight of b
 //        W = (bx * ay) - (by * ax)     edge a->b, the weight of c
+//   3b. if U, V or W == 0: recompute all three as difference_of_products (Kahan, fma), whose
+//       signs are exact; a plain difference has the exact sign or is 0 (rounding is monotonic)
 //   4. miss if (U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)
 //   5. det = (U + V) + W;  miss if det == 0
 //   6. az = sz * az;  bz = sz * bz;  cz = sz * cz
@@ -89,6 +91,16 @@ namespace {
 // The kernels must also divide with correct rounding (-cl-fp32-correctly-rounded-divide-sqrt;
 // OpenCL allows 2.5 ulp otherwise), keep denormals, and never use native_ or mad variants, for
 // t, u and v to match bit for bit.
+
+/// a * b - c * d with the sign of the exact value (0 only when it is exactly 0): Kahan's
+/// algorithm, within 2 ulps of the exact result (Jeannerod, Louvet, Muller 2013). The fma calls
+/// are explicit, so they are fused whatever the contraction setting.
+float difference_of_products(float a, float b, float c, float d) {
+  const float w = c * d;
+  const float e = std::fma(-c, d, w);  // exactly w - c * d
+  const float f = std::fma(a, b, -w);
+  return f + e;
+}
 
 /// intersect_triangle on plain arrays: o is the ray origin, a, b, c the corners (x, y, z).
 bool intersect_corners(const WatertightRay& wray, const float* o, float tmin, float tmax,
@@ -126,13 +138,21 @@ bool intersect_corners(const WatertightRay& wray, const float* o, float tmin, fl
   // 3. Scaled barycentrics: 2D edge functions of the origin.
   const float cx_by = cx * by;
   const float cy_bx = cy * bx;
-  const float edge_u = cx_by - cy_bx;
+  float edge_u = cx_by - cy_bx;
   const float ax_cy = ax * cy;
   const float ay_cx = ay * cx;
-  const float edge_v = ax_cy - ay_cx;
+  float edge_v = ax_cy - ay_cx;
   const float bx_ay = bx * ay;
   const float by_ax = by * ax;
-  const float edge_w = bx_ay - by_ax;
+  float edge_w = bx_ay - by_ax;
+  // 3b. A zero may be a nonzero value lost to rounding (two nearly equal products, e.g. a small
+  // triangle far from the ray): then all three are recomputed with exact signs (the paper
+  // retries in double; Kahan's difference of products does it in float).
+  if (edge_u == 0.0f || edge_v == 0.0f || edge_w == 0.0f) {
+    edge_u = difference_of_products(cx, by, cy, bx);
+    edge_v = difference_of_products(ax, cy, ay, cx);
+    edge_w = difference_of_products(bx, ay, by, ax);
+  }
 
   // 4. Outside when the signs differ; a zero takes either side.
   const bool any_negative = edge_u < 0.0f || edge_v < 0.0f || edge_w < 0.0f;

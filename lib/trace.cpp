@@ -3,6 +3,7 @@
 // every buffer is a scratch buffer of the context, reused across calls.
 #include "lib/trace.hpp"
 
+#include <algorithm>
 #include <cstddef>
 #include <limits>
 #include <string>
@@ -51,16 +52,13 @@ std::size_t choose_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOption
 // Runs the traversal kernel over `rays` and reads `out_bytes` of results into `out`. The BVH
 // is non-empty and `rays` is not.
 void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
-                   const TraceOptions& options, StackKernel which, const Query& query,
-                   void* out, std::size_t out_bytes) {
+                   const TraceOptions& options, const Query& query, void* out,
+                   std::size_t out_bytes) {
   const bool stats = options.counters != nullptr;
-  const bool lockstep =
-      which == StackKernel::Lockstep || (which == StackKernel::Auto && ctx.type() == DeviceType::Cpu);
   std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size_for_depth(bvh.info.depth));
   if (stats) defines += " -DCLBVH_STATS=1";
-  const std::string name = std::string(query.any ? "traverse_stack_any" : "traverse_stack_closest") +
-                           (lockstep ? "_lockstep" : "");
-  cl::Kernel& kernel = ctx.kernel(kFile, name, defines);
+  cl::Kernel& kernel =
+      ctx.kernel(kFile, query.any ? "traverse_stack_any" : "traverse_stack_closest", defines);
   const std::size_t local = choose_local(ctx, kernel, options, query);
 
   const auto count = static_cast<cl_uint>(rays.size());
@@ -129,39 +127,29 @@ unsigned stack_size_for_depth(std::uint32_t depth) {
   return depth < 64 ? 64u : static_cast<unsigned>(round_up(depth, 32));
 }
 
-std::vector<Hit> trace_with(Context& context, const Bvh& bvh, std::span<const Ray> rays,
-                            const TraceOptions& options, StackKernel kernel) {
+}  // namespace detail
+
+std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                       const TraceOptions& options) {
+  using namespace detail;
   const Query query{"trace", false};
   ContextImpl& ctx = context.impl();
   // An empty BVH misses everything: the oracle's miss record for every ray.
   std::vector<Hit> hits(rays.size(), ref::kNoHit);
   if (!prepare(ctx, bvh.impl(), rays, options, query)) return hits;
-  run_traversal(ctx, bvh.impl(), rays, options, kernel, query, hits.data(),
-                hits.size() * sizeof(Hit));
+  run_traversal(ctx, bvh.impl(), rays, options, query, hits.data(), hits.size() * sizeof(Hit));
   return hits;
-}
-
-std::vector<std::uint8_t> occluded_with(Context& context, const Bvh& bvh,
-                                        std::span<const Ray> rays, const TraceOptions& options,
-                                        StackKernel kernel) {
-  const Query query{"occluded", true};
-  ContextImpl& ctx = context.impl();
-  std::vector<std::uint8_t> occluded(rays.size(), 0);
-  if (!prepare(ctx, bvh.impl(), rays, options, query)) return occluded;
-  run_traversal(ctx, bvh.impl(), rays, options, kernel, query, occluded.data(), occluded.size());
-  return occluded;
-}
-
-}  // namespace detail
-
-std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> rays,
-                       const TraceOptions& options) {
-  return detail::trace_with(context, bvh, rays, options, detail::StackKernel::Auto);
 }
 
 std::vector<std::uint8_t> occluded(Context& context, const Bvh& bvh, std::span<const Ray> rays,
                                    const TraceOptions& options) {
-  return detail::occluded_with(context, bvh, rays, options, detail::StackKernel::Auto);
+  using namespace detail;
+  const Query query{"occluded", true};
+  ContextImpl& ctx = context.impl();
+  std::vector<std::uint8_t> result(rays.size(), 0);
+  if (!prepare(ctx, bvh.impl(), rays, options, query)) return result;
+  run_traversal(ctx, bvh.impl(), rays, options, query, result.data(), result.size());
+  return result;
 }
 
 }  // namespace clbvh
