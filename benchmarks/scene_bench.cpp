@@ -9,10 +9,9 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <glm/glm.hpp>
 #include <iostream>
 #include <sstream>
-
-#include <glm/glm.hpp>
 
 #include "benchmarks/rays.hpp"
 #include "lib/oracle.hpp"
@@ -57,7 +56,8 @@ Mesh load_any(const std::filesystem::path& path) {
 std::string scene_name(const std::filesystem::path& path) {
   std::string name = path.filename().string();
   for (const char* ext : {".gz", ".obj"}) {
-    if (name.size() > std::strlen(ext) && name.ends_with(ext)) name.resize(name.size() - std::strlen(ext));
+    if (name.size() > std::strlen(ext) && name.ends_with(ext))
+      name.resize(name.size() - std::strlen(ext));
   }
   return name;
 }
@@ -79,7 +79,8 @@ std::vector<Scene> collect_scenes(const BenchArgs& args) {
       std::sort(files.begin(), files.end());
       for (const auto& f : files) {
         const std::string name = scene_name(f);
-        if (args.quick && name != "bunny" && name != "sponza_dabrovic" && name != "sibenik") continue;
+        if (args.quick && name != "bunny" && name != "sponza_dabrovic" && name != "sibenik")
+          continue;
         std::cerr << "loading " << f.string() << "\n";
         scenes.push_back({name, load_any(f), false});
         if (name == "sponza_dabrovic" || name == "sibenik" || name == "conference") {
@@ -116,8 +117,8 @@ std::size_t closest_mismatches(const Mesh& mesh, std::span<const Ray> rays,
   const auto want = ref::trace_brute(mesh, picked);
   std::size_t bad = 0;
   for (std::size_t i = 0; i < picked.size(); ++i) {
-    const bool same = want[i].prim == got[i].prim &&
-                      (want[i].prim == kMiss || want[i].t == got[i].t);
+    const bool same =
+        want[i].prim == got[i].prim && (want[i].prim == kMiss || want[i].t == got[i].t);
     bad += !same;
   }
   return bad;
@@ -149,88 +150,99 @@ int run_scene_bench(const BenchArgs& args) {
   const std::size_t sample = args.quick ? 256 : 1024;
   const std::vector<std::size_t> locals =
       args.quick ? std::vector<std::size_t>{0} : std::vector<std::size_t>{16, 64, 256, 0};
+  struct BuilderRun {
+    const char* name;
+    Builder builder;
+  };
+  const BuilderRun builders[] = {{"apetrei", Builder::Apetrei}, {"hlbvh", Builder::Hlbvh}};
   std::size_t step = 0;
-  const std::size_t steps = scenes.size() * locals.size();
+  const std::size_t steps = scenes.size() * std::size(builders) * locals.size();
 
   for (const auto& scene : scenes) {
-    const Mesh& mesh = scene.mesh;
-    BuildOptions bo;
-    bo.builder = Builder::Apetrei;
-    Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
-    std::vector<double> total, upload, bounds, codes, sort, tree;
-    for (int r = 0; r < runs; ++r) {
-      bvh = build(context, mesh, bo);
+    for (const BuilderRun& builder : builders) {
+      const Mesh& mesh = scene.mesh;
+      BuildOptions bo;
+      bo.builder = builder.builder;
+      Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
+      std::vector<double> total, upload, bounds, codes, sort, tree, top;
+      for (int r = 0; r < runs; ++r) {
+        bvh = build(context, mesh, bo);
+        const auto& s = bvh.stats();
+        total.push_back(s.build_ms);
+        upload.push_back(s.stages.upload_ms);
+        bounds.push_back(s.stages.bounds_ms);
+        codes.push_back(s.stages.codes_ms);
+        sort.push_back(s.stages.sort_ms);
+        tree.push_back(s.stages.build_ms);
+        top.push_back(s.stages.top_ms);
+      }
       const auto& s = bvh.stats();
-      total.push_back(s.build_ms);
-      upload.push_back(s.stages.upload_ms);
-      bounds.push_back(s.stages.bounds_ms);
-      codes.push_back(s.stages.codes_ms);
-      sort.push_back(s.stages.sort_ms);
-      tree.push_back(s.stages.build_ms);
-    }
-    const auto& s = bvh.stats();
-    const Camera cam = scene.name == "demo" ? demo_camera()
-                       : scene.interior     ? interior_camera(mesh)
-                                            : framing_camera(mesh);
-    const std::vector<Ray> primary = camera_rays(cam, size, size);
-    const Aabb box = bounds_of(mesh);
-    const float diag = glm::length(box.upper - box.lower);
-    const std::vector<Hit> primary_hits = trace(context, bvh, primary);
-    const glm::vec3 light = 0.5f * (box.lower + box.upper) +
-                            glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
-    const std::vector<Ray> shadow = shadow_rays(mesh, primary, primary_hits, light, 1e-4f * diag);
-    const std::vector<Ray> diffuse =
-        diffuse_rays(mesh, primary, primary_hits, INFINITY, 1e-4f * diag, 3);
+      const Camera cam = scene.name == "demo" ? demo_camera()
+                         : scene.interior     ? interior_camera(mesh)
+                                              : framing_camera(mesh);
+      const std::vector<Ray> primary = camera_rays(cam, size, size);
+      const Aabb box = bounds_of(mesh);
+      const float diag = glm::length(box.upper - box.lower);
+      const std::vector<Hit> primary_hits = trace(context, bvh, primary);
+      const glm::vec3 light =
+          0.5f * (box.lower + box.upper) + glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
+      const std::vector<Ray> shadow = shadow_rays(mesh, primary, primary_hits, light, 1e-4f * diag);
+      const std::vector<Ray> diffuse =
+          diffuse_rays(mesh, primary, primary_hits, INFINITY, 1e-4f * diag, 3);
 
-    for (std::size_t local : locals) {
-      ++step;
-      std::cerr << "\r[" << step << "/" << steps << "] " << scene.name
-                << (scene.interior ? " (inside)" : "") << ", local " << local << "          "
-                << std::flush;
-      TraceOptions to;
-      to.traversal = Traversal::Stack;
-      to.local_size = local;
-      struct Kind {
-        const char* name;
-        const std::vector<Ray>* rays;
-        bool any;
-      } kinds[] = {{"primary", &primary, false}, {"shadow", &shadow, true},
-                   {"diffuse", &diffuse, false}};
-      for (const auto& kind : kinds) {
-        std::vector<double> times;
-        std::vector<Hit> hits;
-        std::vector<std::uint8_t> occl;
-        for (int r = 0; r < runs + 1; ++r) {
-          const auto start = Clock::now();
-          if (kind.any) {
-            occl = occluded(context, bvh, *kind.rays, to);
-          } else {
-            hits = trace(context, bvh, *kind.rays, to);
+      for (std::size_t local : locals) {
+        ++step;
+        std::cerr << "\r[" << step << "/" << steps << "] " << scene.name
+                  << (scene.interior ? " (inside)" : "") << ", " << builder.name << ", local "
+                  << local << "          " << std::flush;
+        TraceOptions to;
+        to.traversal = Traversal::Stack;
+        to.local_size = local;
+        struct Kind {
+          const char* name;
+          const std::vector<Ray>* rays;
+          bool any;
+        } kinds[] = {
+            {"primary", &primary, false}, {"shadow", &shadow, true}, {"diffuse", &diffuse, false}};
+        for (const auto& kind : kinds) {
+          std::vector<double> times;
+          std::vector<Hit> hits;
+          std::vector<std::uint8_t> occl;
+          for (int r = 0; r < runs + 1; ++r) {
+            const auto start = Clock::now();
+            if (kind.any) {
+              occl = occluded(context, bvh, *kind.rays, to);
+            } else {
+              hits = trace(context, bvh, *kind.rays, to);
+            }
+            if (r > 0) times.push_back(ms_since(start));  // the first call is the warm-up
           }
-          if (r > 0) times.push_back(ms_since(start));  // the first call is the warm-up
+          const std::size_t bad = kind.any ? any_mismatches(mesh, *kind.rays, occl, sample)
+                                           : closest_mismatches(mesh, *kind.rays, hits, sample);
+          const double ms = median(times);
+          std::ostringstream line;
+          line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
+               << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
+               << (scene.interior ? "inside" : "outside")
+               << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\"" << builder.name
+               << "\",\"traversal\":\"stack\""
+               << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()
+               << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits
+               << ",\"build_ms\":" << median(total) << ",\"upload_ms\":" << median(upload)
+               << ",\"bounds_ms\":" << median(bounds) << ",\"codes_ms\":" << median(codes)
+               << ",\"sort_ms\":" << median(sort) << ",\"tree_ms\":" << median(tree)
+               << ",\"top_ms\":" << median(top) << ",\"cluster_count\":" << s.cluster_count
+               << ",\"top_depth\":" << s.top_depth << ",\"sah_cost\":" << s.sah_cost
+               << ",\"nodes\":" << s.nodes << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth
+               << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
+               << static_cast<double>(s.bytes) /
+                      static_cast<double>(std::max<std::size_t>(1, mesh.triangles.size()))
+               << ",\"trace_ms\":" << ms
+               << ",\"mrays_s\":" << static_cast<double>(kind.rays->size()) / ms / 1e3
+               << ",\"sampled\":" << std::min(sample, kind.rays->size())
+               << ",\"mismatches\":" << bad << "}";
+          std::cout << line.str() << std::endl;
         }
-        const std::size_t bad = kind.any ? any_mismatches(mesh, *kind.rays, occl, sample)
-                                         : closest_mismatches(mesh, *kind.rays, hits, sample);
-        const double ms = median(times);
-        std::ostringstream line;
-        line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
-             << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
-             << (scene.interior ? "inside" : "outside") << "\",\"triangles\":"
-             << mesh.triangles.size() << ",\"builder\":\"apetrei\",\"traversal\":\"stack\""
-             << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()
-             << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits
-             << ",\"build_ms\":" << median(total) << ",\"upload_ms\":" << median(upload)
-             << ",\"bounds_ms\":" << median(bounds) << ",\"codes_ms\":" << median(codes)
-             << ",\"sort_ms\":" << median(sort) << ",\"tree_ms\":" << median(tree)
-             << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
-             << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth << ",\"bytes\":" << s.bytes
-             << ",\"bytes_per_tri\":"
-             << static_cast<double>(s.bytes) /
-                    static_cast<double>(std::max<std::size_t>(1, mesh.triangles.size()))
-             << ",\"trace_ms\":" << ms << ",\"mrays_s\":"
-             << static_cast<double>(kind.rays->size()) / ms / 1e3 << ",\"sampled\":"
-             << std::min(sample, kind.rays->size()) << ",\"mismatches\":" << bad << "}";
-        std::cout << line.str() << std::endl;
       }
     }
   }

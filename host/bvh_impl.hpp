@@ -28,6 +28,23 @@ class BvhImpl {
   Buffer keys;   // uint or ulong [prim_count] (morton_bits 30 / 63)
   std::vector<glm::uvec3> triangles;  // host copy of the caller's triangles, for refit
 
+  // HLBVH with two or more clusters (kept for refit; cluster_count <= 1 is a plain Apetrei tree).
+  std::uint32_t cluster_count = 0;
+  std::uint32_t cluster_shift = 0;  // cluster prefix = key >> cluster_shift
+  Buffer cluster_first;  // uint[cluster_count + 1]: first sorted position of each cluster, then n
+  Buffer clusters;       // HlbvhCluster[cluster_count]: each cluster's subtree root and figures
+  Buffer cluster_link;   // uint2[cluster_count]: (parent split, side) of each cluster
+  Buffer top_link;       // uint2[cluster_count - 1]: (parent split, side) of each top-level split
+
+  // Binder-Keller stackless traversal (lib/stackless.cpp): the perfect hash from the key of
+  // each node that can be postponed to (node, parent), built at the end of build(); refit
+  // keeps it (same topology).
+  Buffer bk_heads;  // uint2[bk_buckets]: (table base, size | seed << 8), or a one-key value
+  Buffer bk_table;  // uint2[bk_table_size]: (node, parent) per used slot, all ones elsewhere
+  std::uint32_t bk_buckets = 0;      // 0: no hash (no internal node, or the stack fallback)
+  std::uint32_t bk_bucket_seed = 0;  // seed of the bucket function h1
+  std::uint32_t bk_table_size = 0;   // slots
+
   /// Throws Error unless `ctx` is the context this BVH was built on.
   void check_owner(const ContextImpl& ctx, std::string_view call) const {
     if (owner != &ctx) {
@@ -36,9 +53,12 @@ class BvhImpl {
     }
   }
 
-  /// The device bytes of the BVH: nodes, sorted triangles, order, keys, info.
+  /// The device bytes of the BVH: nodes, sorted triangles, order, keys, info, HLBVH clusters,
+  /// the stackless traversal's hash.
   std::size_t device_bytes() const {
-    return nodes.capacity + tris.capacity + order.capacity + keys.capacity + sizeof(BuildInfo);
+    return nodes.capacity + tris.capacity + order.capacity + keys.capacity + sizeof(BuildInfo) +
+           cluster_first.capacity + clusters.capacity + cluster_link.capacity + top_link.capacity +
+           bk_heads.capacity + bk_table.capacity;
   }
 };
 

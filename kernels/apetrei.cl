@@ -5,6 +5,13 @@
 // Numbering: n leaves (sorted positions 0..n-1) and n-1 internal nodes; internal node k splits
 // the keys between k and k + 1, so its children cover [l..k] and [k+1..r]. The root is the node
 // whose range is [0..n-1]; it is reported in BuildInfo.
+//
+// Clusters (HLBVH, kernels/hlbvh.cl): with a cluster prefix, a position k whose key differs from
+// key k + 1 in the top bits (key >> shift) acts like an end of the array, so no node merges
+// across it and each run of equal prefixes becomes its own subtree (the subtree of the full
+// radix tree over that run). Node k of such a boundary is never written here: the C - 1
+// boundaries are the free slots of the C - 1 top-level nodes. The work-item that completes a
+// cluster's root writes the cluster's record instead of going on.
 
 // One child's figures, stored at its parent for the sibling that merges them.
 typedef struct ChildAux {
@@ -47,6 +54,32 @@ inline bool delta_less(__global const uint* keys, uint wide, uint a, uint b) {
   return (a ^ (a + 1)) < (b ^ (b + 1));
 }
 
+// Whether sorted position k (k < n - 1) ends a cluster: the prefixes key >> shift of k and
+// k + 1 differ. A shift of the code width (30 or 63) leaves no prefix, so no position does.
+inline bool cluster_end_at(__global const uint* keys, uint wide, uint shift, uint k) {
+  if (wide) {
+    __global const ulong* keys64 = (__global const ulong*)keys;
+    return (keys64[k] >> shift) != (keys64[k + 1] >> shift);
+  }
+  return (keys[k] >> shift) != (keys[k + 1] >> shift);
+}
+
+// The index of the cluster that starts at sorted position l: the j with first[j] == l, by
+// binary search over the cluster starts first[0..count) (ascending, first[0] == 0).
+inline uint cluster_index_of(__global const uint* first, uint count, uint l) {
+  uint lo = 0;
+  uint hi = count - 1;
+  while (lo < hi) {
+    const uint mid = lo + (hi - lo + 1) / 2;
+    if (first[mid] <= l) {
+      lo = mid;
+    } else {
+      hi = mid - 1;
+    }
+  }
+  return lo;
+}
+
 inline void store_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref, uint count) {
   vstore3(lo, 0, slot->lo);
   vstore3(hi, 0, slot->hi);
@@ -59,21 +92,27 @@ inline void store_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref,
 // In:  [0] keys (uint, or ulong when [1] wide != 0), sorted; [2] order: the triangle at each
 //      sorted position; [3] n; [4] vertices, [5] triangles; [6] max_leaf: collapse subtrees of
 //      at most this many primitives into one leaf where that lowers the SAH cost (<= 1: never);
-//      [7] refit: nonzero keeps the collapse decisions already stored in [8] and only recomputes
-//      boxes (same keys and order as the build that made the tree); [13] bounds: the scene box,
-//      the unit of the SAH areas.
+//      [7] refit: nonzero keeps the collapse decisions already stored in [8] (and in [17] for
+//      cluster roots) and only recomputes boxes (same keys and order as the build that made
+//      the tree); [13] bounds: the scene box, the unit of the SAH areas; [14] cluster_shift,
+//      [15] cluster_first (the first sorted position of each cluster, ascending), [16]
+//      cluster_count: with cluster_count >= 2, positions where key >> cluster_shift changes
+//      end clusters as described above; cluster_count <= 1 builds the one tree over [0..n-1].
 // In/out: [9] flags: n - 1 words, CLBVH_INVALID on entry and again on exit.
 // Out: [8] nodes (n - 1), [10] aux (2 per node, scratch), [11] tris (triangle vertices in
-//      sorted order), [12] info (root, depth, counts, SAH cost).
+//      sorted order), [12] info (root, depth, counts, SAH cost; not written with clusters),
+//      [17] clusters (cluster_count records, written only with clusters).
 __kernel void apetrei_build(__global const uint* keys, uint wide, __global const uint* order,
-                            uint n, __global const float* vertices,
-                            __global const uint* triangles, uint max_leaf, uint refit,
-                            __global BvhNode* nodes, __global uint* flags,
-                            __global ChildAux* aux, __global TriVerts* tris,
-                            __global BuildInfo* info, __global const SceneBounds* bounds) {
+                            uint n, __global const float* vertices, __global const uint* triangles,
+                            uint max_leaf, uint refit, __global BvhNode* nodes,
+                            __global uint* flags, __global ChildAux* aux, __global TriVerts* tris,
+                            __global BuildInfo* info, __global const SceneBounds* bounds,
+                            uint cluster_shift, __global const uint* cluster_first,
+                            uint cluster_count, __global HlbvhCluster* clusters) {
   const uint i = get_global_id(0);
   if (i >= n) return;
   const float scale = area_scale(bounds);
+  const bool clustered = cluster_count > 1;
 
   // The leaf: its triangle, box and figures.
   const uint3 t = vload3(order[i], triangles);
@@ -91,9 +130,16 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, __global const
   uint count = 1;
   ChildAux mine = {box_area(lo, hi, scale), 0u, 0u, 1u};
 
-  while (l != 0 || r != n - 1) {
+  while (true) {
+    // The ends the node cannot grow past: the array's, and with clusters the cluster's.
+    const bool at_left_end =
+        l == 0 || (clustered && cluster_end_at(keys, wide, cluster_shift, l - 1));
+    const bool at_right_end =
+        r == n - 1 || (clustered && cluster_end_at(keys, wide, cluster_shift, r));
+    if (at_left_end && at_right_end) break;
     // The parent is the boundary split with the longer common prefix (Apetrei's rule).
-    const bool parent_is_right_boundary = l == 0 || (r != n - 1 && delta_less(keys, wide, r, l - 1));
+    const bool parent_is_right_boundary =
+        at_left_end || (!at_right_end && delta_less(keys, wide, r, l - 1));
     const uint parent = parent_is_right_boundary ? r : l - 1;
     const uint side = parent_is_right_boundary ? 0u : 1u;  // we are its left / right child
     store_child(&nodes[parent].child[side], lo, hi, ref, count);
@@ -137,11 +183,16 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, __global const
     bool collapse;
     if (refit) {
       // The decision of the build: the slot this node fills in its parent says it.
-      collapse = false;
-      if (l != 0 || r != n - 1) {
-        const bool up_right = l == 0 || (r != n - 1 && delta_less(keys, wide, r, l - 1));
+      const bool left_end =
+          l == 0 || (clustered && cluster_end_at(keys, wide, cluster_shift, l - 1));
+      const bool right_end =
+          r == n - 1 || (clustered && cluster_end_at(keys, wide, cluster_shift, r));
+      if (!left_end || !right_end) {
+        const bool up_right = left_end || (!right_end && delta_less(keys, wide, r, l - 1));
         const uint up = up_right ? r : l - 1;
         collapse = nodes[up].child[up_right ? 0 : 1].count > 0;
+      } else if (clustered) {
+        collapse = clusters[cluster_index_of(cluster_first, cluster_count, l)].count > 0;
       } else {
         collapse = info->root_count > 0;
       }
@@ -163,6 +214,20 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, __global const
       mine.inner = 1 + left.inner + right.inner;
       mine.leaves = left.leaves + right.leaves;
     }
+  }
+
+  if (clustered) {
+    // The work-item that completed a cluster's root (or a one-primitive cluster's leaf).
+    __global HlbvhCluster* record = &clusters[cluster_index_of(cluster_first, cluster_count, l)];
+    vstore3(lo, 0, record->lo);
+    vstore3(hi, 0, record->hi);
+    record->ref = ref;
+    record->count = count;
+    record->cost = mine.cost;
+    record->height = mine.height;
+    record->inner = mine.inner;
+    record->leaves = mine.leaves;
+    return;
   }
 
   // Only the work-item that completed the root gets here (or the single leaf when n == 1).

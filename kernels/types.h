@@ -71,6 +71,50 @@ typedef struct BuildInfo {
 /// Bits of the traversal/build status words.
 #define CLBVH_STATUS_STACK_OVERFLOW 1u
 
+/// One HLBVH cluster as the Apetrei kernel leaves it: the root of the cluster's subtree (the
+/// first 32 bytes are a BvhChild, so it can be stored into a parent slot as is) and the
+/// figures of that subtree, which the top-level pass adds up.
+typedef struct HlbvhCluster {
+  float lo[3];  // 12 bytes: lower corner of the cluster's box
+  uint ref;     // 4 bytes: as BvhChild::ref: the subtree's root node, or its first primitive
+  float hi[3];  // 12 bytes: upper corner of the cluster's box
+  uint count;   // 4 bytes: as BvhChild::count: 0 for an internal root, else the leaf's size
+  float cost;   // 4 bytes: SAH cost of the subtree, not yet divided by the root area
+  uint height;  // 4 bytes: internal levels of the subtree (a leaf: 0)
+  uint inner;   // 4 bytes: internal nodes of the subtree
+  uint leaves;  // 4 bytes: leaves of the subtree
+} HlbvhCluster;
+
+/// Bits of BuildInfo::status set by the HLBVH top-level build (internal errors, never expected).
+#define CLBVH_STATUS_HLBVH_PARTITION 2u
+
+/// The most bins per axis of an HLBVH top-level split (BuildOptions::top_bins); the kernel's
+/// private bin arrays are sized by it.
+#define CLBVH_HLBVH_MAX_BINS 32u
+
+/// HLBVH top-level ranges of at most this many clusters are finished by the work-item that
+/// makes them, so every queued task below the root holds more.
+#define CLBVH_HLBVH_SMALL_RANGE 16u
+
+/// What the key -> node perfect hash of the Binder-Keller traversal (kernels/traverse_bk.cl)
+/// reports back from the device in one read.
+typedef struct BkHashReport {
+  uint entries;     // keys hashed: reachable internal nodes with two internal children
+  uint table_size;  // second-level slots over all buckets (sum of size^2), saturated at 2^32 - 1
+  uint status;      // 0, or CLBVH_STATUS_BK_* bits
+  uint reachable;   // internal nodes reached from the root (must be BuildInfo::inner_nodes)
+} BkHashReport;
+
+/// The most keys one bucket of that hash may hold (its seed search keeps them in private arrays).
+#define CLBVH_BK_MAX_BUCKET 24u
+
+/// Bits of BkHashReport::status: a bucket above CLBVH_BK_MAX_BUCKET keys; a bucket for which no
+/// second-level seed separated the keys (both: try another bucket seed); a node deeper than
+/// the tree's reported depth (no hash for that tree).
+#define CLBVH_STATUS_BK_BUCKET_OVERSIZE 4u
+#define CLBVH_STATUS_BK_NO_SEED 8u
+#define CLBVH_STATUS_BK_TOO_DEEP 16u
+
 CLBVH_NAMESPACE_END
 
 #ifndef __OPENCL_C_VERSION__
@@ -81,6 +125,11 @@ static_assert(sizeof(clbvh::detail::BuildInfo) == 64);
 static_assert(offsetof(clbvh::detail::BvhChild, hi) == 16);
 static_assert(sizeof(clbvh::detail::SceneBounds) == 48);
 static_assert(offsetof(clbvh::detail::SceneBounds, centroid_lo) == 24);
+static_assert(sizeof(clbvh::detail::HlbvhCluster) == 48);
+static_assert(offsetof(clbvh::detail::HlbvhCluster, hi) == offsetof(clbvh::detail::BvhChild, hi));
+static_assert(offsetof(clbvh::detail::HlbvhCluster, count) ==
+              offsetof(clbvh::detail::BvhChild, count));
+static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
 #endif
 
 #endif  // CLBVH_TYPES_H

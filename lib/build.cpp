@@ -1,6 +1,10 @@
-// build() and refit(): the pipeline bounds -> Morton codes -> radix sort -> Apetrei build, all
-// enqueued on the context's in-order queue with one host synchronisation at the end (two when
-// Auto Morton bits must count duplicates first).
+// build() and refit(): the pipeline bounds -> Morton codes -> radix sort -> Apetrei build (or
+// HLBVH: Apetrei over clusters and binned-SAH levels above them, lib/hlbvh.cpp), all enqueued
+// on the context's in-order queue with one host synchronisation at the end (two when Auto
+// Morton bits must count duplicates first; HLBVH adds one for the cluster count and one per
+// batch of top levels).
+#include "lib/build.hpp"
+
 #include <chrono>
 #include <cmath>
 
@@ -8,36 +12,27 @@
 #include "host/radix_sort.hpp"
 #include "host/stages.hpp"
 #include "lib/format.hpp"
+#include "lib/stackless.hpp"
 
 namespace clbvh {
 namespace detail {
-namespace {
-
-struct Scratch {
-  Buffer& partials;
-  Buffer& bounds;
-  Buffer& values_unsorted;
-  Buffer& flags;
-  Buffer& aux;
-  Buffer& info;
-  Buffer& counter;
-  DeviceMesh& mesh;
-};
 
 struct MeshSlot {
   DeviceMesh mesh;
 };
 
-Scratch scratch_of(ContextImpl& ctx) {
+BuildScratch build_scratch(ContextImpl& ctx) {
   return {ctx.scratch("bounds partials"), ctx.scratch("scene bounds"),
           ctx.scratch("primitive indices"), ctx.scratch("build flags"),
           ctx.scratch("build child figures"), ctx.scratch("build info"),
           ctx.scratch("duplicate counter"), ctx.service<MeshSlot>().mesh};
 }
 
-std::size_t default_local(const ContextImpl& ctx) {
+std::size_t default_build_local(const ContextImpl& ctx) {
   return ctx.type() == DeviceType::Cpu ? 64 : 128;
 }
+
+namespace {
 
 // Counts sorted keys equal to their successor (one host round trip).
 std::size_t count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint32_t n,
@@ -69,7 +64,10 @@ void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
   }
 }
 
-void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, Scratch& s, bool refit) {
+}  // namespace
+
+void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
+                 const ApetreiClusters& clusters) {
   const std::uint32_t n = bvh.prim_count;
   const bool wide = bvh.stats.morton_bits == 63;
   ensure_flags(ctx, s.flags, n);
@@ -78,16 +76,21 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, Scratch& s, bool refit) {
   if (!refit) {
     ctx.ensure(bvh.nodes, (n - 1) * sizeof(BvhNode), "BVH nodes");
     ctx.ensure(bvh.tris, n * sizeof(TriVerts), "sorted triangles");
-  } else {
+  } else if (clusters.count <= 1) {
     ctx.write(s.info, &bvh.info, sizeof(BuildInfo), "build info");
   }
+  // Without clusters the cluster arguments are unused; any buffer stands in for them.
+  const Buffer& first = clusters.count > 1 ? *clusters.first : s.info;
+  const Buffer& records = clusters.count > 1 ? *clusters.records : s.info;
   cl::Kernel& kernel = ctx.kernel("apetrei.cl", "apetrei_build");
   ContextImpl::set_args(kernel, bvh.keys, cl_uint{wide ? 1u : 0u}, bvh.order, cl_uint{n},
                         s.mesh.vertices, s.mesh.triangles, cl_uint{bvh.max_leaf_size},
                         cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags, s.aux, bvh.tris, s.info,
-                        s.bounds);
-  ctx.launch(kernel, n, bvh.local_size != 0 ? bvh.local_size : default_local(ctx));
+                        s.bounds, cl_uint{clusters.shift}, first, cl_uint{clusters.count}, records);
+  ctx.launch(kernel, n, bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx));
 }
+
+namespace {
 
 void finish_stats(BvhImpl& bvh) {
   bvh.stats.nodes = bvh.info.inner_nodes;
@@ -111,13 +114,17 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
   validate(mesh, "build: mesh");
-  if (options.builder == Builder::Hlbvh || options.builder == Builder::Implicit) {
-    throw Error(std::string("build: Builder::") +
-                (options.builder == Builder::Hlbvh ? "Hlbvh" : "Implicit") +
-                " is not available yet; use Builder::Apetrei or Builder::Auto");
+  if (options.builder == Builder::Implicit) {
+    throw Error(
+        "build: Builder::Implicit is not available yet; use Builder::Apetrei, Builder::Hlbvh "
+        "or Builder::Auto");
   }
   if (!(options.duplicate_threshold >= 0.0 && options.duplicate_threshold <= 1.0)) {
     throw Error("build: BuildOptions::duplicate_threshold must lie in [0, 1]");
+  }
+  if (options.top_bins < 2 || options.top_bins > kMaxTopBins) {
+    throw Error("build: BuildOptions::top_bins must lie in [2, " + std::to_string(kMaxTopBins) +
+                "], not " + std::to_string(options.top_bins));
   }
 
   ContextImpl& ctx = context.impl();
@@ -130,7 +137,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.local_size = options.local_size;
   bvh.triangles = mesh.triangles;
   bvh.stats.triangles = bvh.prim_count;
-  bvh.stats.builder = Builder::Apetrei;
+  bvh.stats.builder = options.builder == Builder::Auto ? Builder::Apetrei : options.builder;
+  bvh.stats.cluster_count = mesh.triangles.empty() ? 0 : 1;
   bvh.info.root = CLBVH_INVALID;
   const std::uint32_t n = bvh.prim_count;
   if (n == 0) {
@@ -140,7 +148,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
     return result;
   }
 
-  Scratch s = scratch_of(ctx);
+  BuildScratch s = build_scratch(ctx);
   auto& sorter = ctx.service<RadixSorter>();
   const cl::Event t0 = ctx.marker();
   upload_mesh(ctx, mesh, s.mesh);
@@ -154,10 +162,12 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   sorter.sort(ctx, bvh.keys, bvh.order, n, bits == 63 ? 64 : 32, bits);
   cl::Event t4 = ctx.marker();
   double extra_codes_ms = 0, extra_sort_ms = 0;
+  bool crowded = false;  // more than duplicate_threshold of the 30-bit codes repeat
   if (bits == 30) {
     bvh.stats.duplicate_codes = count_duplicates(ctx, bvh.keys, false, n, s.counter);
     const double fraction = static_cast<double>(bvh.stats.duplicate_codes) / n;
-    if (options.morton_bits == MortonBits::Auto && fraction > options.duplicate_threshold) {
+    crowded = fraction > options.duplicate_threshold;
+    if (options.morton_bits == MortonBits::Auto && crowded) {
       // Too many primitives share cells: 63-bit codes separate them (Stats reports it).
       bits = 63;
       const cl::Event r0 = ctx.marker();
@@ -172,18 +182,33 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   }
   bvh.stats.morton_bits = bits;
 
-  const cl::Event t5 = ctx.marker();
-  detail::run_apetrei(ctx, bvh, s, false);
-  const cl::Event t6 = ctx.marker();
-  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // blocking: the build is done
+  // Builder::Auto (the rule and its measurements: clbvh.hpp, benchmarks/README.md): HLBVH for
+  // scenes whose primitives crowd into few cells of the 30-bit grid (detail concentrated in a
+  // large box), Apetrei for the evenly spread ones. Forced 63-bit codes measure nothing.
+  const Builder builder = options.builder != Builder::Auto ? options.builder
+                          : crowded                        ? Builder::Hlbvh
+                                                           : Builder::Apetrei;
+  bvh.stats.builder = builder;
+
+  if (builder == Builder::Hlbvh) {
+    const HlbvhTimes times = build_hlbvh(ctx, bvh, s, options);  // blocking: the build is done
+    bvh.stats.stages.build_ms = times.bottom_ms;
+    bvh.stats.stages.top_ms = times.top_ms;
+  } else {
+    const cl::Event t5 = ctx.marker();
+    run_apetrei(ctx, bvh, s, false);
+    const cl::Event t6 = ctx.marker();
+    ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // blocking: the build is done
+    bvh.stats.stages.build_ms = ContextImpl::elapsed_ms(t5, t6);
+  }
 
   bvh.stats.stages.upload_ms = ContextImpl::elapsed_ms(t0, t1);
   bvh.stats.stages.bounds_ms = ContextImpl::elapsed_ms(t1, t2);
   bvh.stats.stages.codes_ms = ContextImpl::elapsed_ms(t2, t3) + extra_codes_ms;
   bvh.stats.stages.sort_ms = ContextImpl::elapsed_ms(t3, t4) + extra_sort_ms;
-  bvh.stats.stages.build_ms = ContextImpl::elapsed_ms(t5, t6);
   bvh.stats.stages.collapse_ms = 0.0;
-  detail::finish_stats(bvh);
+  build_stackless_hash(ctx, bvh);  // lib/stackless.cpp: the key -> node hash of Traversal::Stackless
+  finish_stats(bvh);
   bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
   return result;
 }
@@ -205,15 +230,19 @@ void refit(Context& context, Bvh& result, std::span<const glm::vec3> vertices) {
     }
   }
   if (bvh.prim_count == 0) return;
-  Scratch s = scratch_of(ctx);
+  BuildScratch s = build_scratch(ctx);
   s.mesh.vertex_count = bvh.vertex_count;
   s.mesh.prim_count = bvh.prim_count;
   ctx.upload(s.mesh.vertices, vertices, "refit vertices");
   ctx.upload(s.mesh.triangles, std::span<const glm::uvec3>(bvh.triangles), "refit triangles");
   compute_bounds(ctx, s.mesh, s.partials, s.bounds);
-  detail::run_apetrei(ctx, bvh, s, true);
-  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
-  detail::finish_stats(bvh);
+  if (bvh.cluster_count > 1) {
+    refit_hlbvh(ctx, bvh, s);
+  } else {
+    run_apetrei(ctx, bvh, s, true);
+    ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
+  }
+  finish_stats(bvh);
 }
 
 }  // namespace clbvh

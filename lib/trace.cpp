@@ -10,6 +10,7 @@
 
 #include "host/bvh_impl.hpp"
 #include "lib/oracle.hpp"
+#include "lib/stackless.hpp"
 
 namespace clbvh {
 namespace detail {
@@ -54,6 +55,10 @@ std::size_t choose_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOption
 void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
                    const TraceOptions& options, const Query& query, void* out,
                    std::size_t out_bytes) {
+  if (options.traversal == Traversal::Stackless && stackless_available(bvh)) {
+    run_stackless(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
+    return;
+  }
   const bool stats = options.counters != nullptr;
   std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size_for_depth(bvh.info.depth));
   if (stats) defines += " -DCLBVH_STATS=1";
@@ -105,11 +110,6 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
 bool prepare(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
              const TraceOptions& options, const Query& query) {
   bvh.check_owner(ctx, query.call);
-  if (options.traversal == Traversal::Stackless) {
-    throw Error(std::string(query.call) +
-                ": Traversal::Stackless (Binder-Keller) is not available yet; use "
-                "Traversal::Stack");
-  }
   if (rays.size() > std::numeric_limits<cl_uint>::max()) {
     throw Error(std::string(query.call) + ": " + std::to_string(rays.size()) +
                 " rays exceed the 2^32 - 1 one call can trace; split them");

@@ -755,14 +755,16 @@ TEST(Trace, LocalSizesAgree) {
   }
 }
 
-TEST(Trace, StacklessIsNotAvailableYet) {
+TEST(Trace, StacklessAnswersTheSameAsStack) {
   Context& ctx = test::test_context();
   const Bvh bvh = build(ctx, scenes::icosphere(1));
-  TraceOptions options;
-  options.traversal = Traversal::Stackless;
-  const std::vector<Ray> rays = {{{0, 0, 3}, 0, {0, 0, -1}, kInf}};
-  EXPECT_THROW(trace(ctx, bvh, rays, options), Error);
-  EXPECT_THROW(occluded(ctx, bvh, rays, options), Error);
+  TraceOptions stackless, stack;
+  stackless.traversal = Traversal::Stackless;
+  stack.traversal = Traversal::Stack;
+  const std::vector<Ray> rays = {{{0, 0, 3}, 0, {0, 0, -1}, kInf}, {{0, 3, 0}, 0, {0, 1, 0}, kInf}};
+  const auto a = trace(ctx, bvh, rays, stackless), b = trace(ctx, bvh, rays, stack);
+  for (std::size_t i = 0; i < rays.size(); ++i) EXPECT_TRUE(same_hit(a[i], b[i])) << i;
+  EXPECT_EQ(occluded(ctx, bvh, rays, stackless), occluded(ctx, bvh, rays, stack));
 }
 
 TEST(Trace, ForeignBvhIsRejected) {

@@ -82,10 +82,21 @@ struct Aabb {
   bool empty() const { return lower.x > upper.x || lower.y > upper.y || lower.z > upper.z; }
 };
 
-/// Which builder makes the tree. Auto chooses per scene (see BuildOptions).
+/// Which builder makes the tree. Auto chooses per scene (see BuildOptions::builder). Apetrei:
+/// the binary radix tree over Morton-sorted primitives, built bottom-up in one kernel
+/// (Apetrei 2014). Hlbvh: Apetrei subtrees over Morton clusters, binned SAH above them
+/// (Pantaleoni & Luebke 2010; Garanzha et al. 2011); a lower SAH cost for a longer build.
 enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 
-/// Which traversal kernel answers queries.
+/// Which traversal kernel answers queries. Both return the same hits, bit for bit.
+///  - Stack: a private stack of node indices per ray (4 bytes per level, at least 64 levels).
+///  - Stackless: Binder & Keller 2016, "Efficient Stackless Hierarchy Traversal on GPUs with
+///    Backtracking in Constant Time" (HPG 2016): 20 bytes of state per ray (the current node, a
+///    64-bit key and a 64-bit trail), backtracking through a perfect hash that build() makes.
+///    For trees deeper than 63 internal levels (Stats::depth > 63; possible with 63-bit Morton
+///    codes on clustered inputs) 64-bit keys do not suffice: Stackless then runs the Stack kernel
+///    for that tree, with the same results, and Stats::stackless_fallback says so. The method is
+///    covered by US patent 10,706,608 (README.md); Stack avoids it.
 enum class Traversal { Stack, Stackless };
 
 /// Which Morton code width orders the primitives. Auto picks the narrowest that keeps
@@ -94,8 +105,19 @@ enum class MortonBits { Auto, Bits30, Bits63 };
 
 /// Options of build().
 struct BuildOptions {
-  /// Which builder makes the tree. Auto picks per scene (today: Apetrei, the only builder
-  /// available; Hlbvh and Implicit raise Error until they land).
+  /// Which builder makes the tree (Stats::builder reports it). Auto takes Hlbvh when more
+  /// than `duplicate_threshold` of the primitives share their 30-bit Morton code with another
+  /// (detail crowded into small parts of a large box: a teapot in a stadium, furnished
+  /// interiors; the same test that makes Auto Morton bits choose 63), else Apetrei; with
+  /// morton_bits = Bits63 nothing is measured and Auto takes Apetrei. Measured (benchmarks/
+  /// README.md): on the crowded scenes (sponza, sibenik, conference, a teapot in a stadium)
+  /// HLBVH's SAH cost is 22-41% below Apetrei's and it traces 1.1-2.4x faster for at most
+  /// 1.5x the build time, paid back within about 10^4-10^5 rays; on evenly spread scenes
+  /// (bunny, sphere, random soup, the demo room) it gains 2-11% in SAH and little, noisy
+  /// trace speed for 1.1-2.6x the build time, paying back after 10^4-10^5 rays at best, or
+  /// never. There is no ray-count input yet: ask for Hlbvh by name where a scene of the
+  /// second kind is traced with many rays per build. An empty mesh reports Apetrei.
+  /// Implicit raises Error until it lands.
   Builder builder = Builder::Auto;
   /// Morton code width. Auto takes 30 bits unless more than `duplicate_threshold` of the
   /// primitives share their code with another, then 63 bits (one more code + sort pass).
@@ -105,9 +127,24 @@ struct BuildOptions {
   /// SAH subtree collapse: subtrees of at most this many primitives become one leaf where
   /// that lowers the SAH cost (cT = cI = 1). 1 keeps one primitive per leaf.
   unsigned max_leaf_size = 4;
-  /// Work-group size of the build kernel (Morton codes, Apetrei); 0 picks the device default.
-  /// The radix sort has its own tuned shape.
+  /// Work-group size of the build kernels (Morton codes, Apetrei, the HLBVH cluster and
+  /// top-level kernels); 0 picks the device default. The radix sort has its own tuned shape.
   std::size_t local_size = 0;
+  /// Hlbvh: the clusters are the runs of Morton-sorted primitives whose codes share their top
+  /// `cluster_bits` bits, i.e. the occupied cells of a grid of 2^cluster_bits cells over the
+  /// centroid box (15: 32 x 32 x 32), the same cells for 30- and 63-bit codes. Each cluster's
+  /// subtree is the Apetrei (radix) tree over its primitives; the levels above the clusters are
+  /// built by binned SAH. More bits mean more clusters: more SAH levels (a lower SAH cost) and
+  /// a longer top-level build, about 0.5-1 us per cluster on 2 PoCL cores. 0 gives one
+  /// cluster, i.e. exactly the Apetrei tree; values above the code width act as the code
+  /// width (clusters are runs of equal codes). Default 15, by measurement on the shared scenes
+  /// (benchmarks/README.md): 15 keeps the build within 1.0-1.4x of Apetrei's; 18 lowers the
+  /// SAH cost by another 3-8% for 1.1-1.5x the build time of 15.
+  unsigned cluster_bits = 15;
+  /// Hlbvh: bins per axis of each top-level SAH split, 2..32 (Error otherwise). A node over m
+  /// clusters uses min(top_bins, m) (more bins than clusters cost time and gain nothing
+  /// measurable).
+  unsigned top_bins = 32;
 };
 
 /// Per-ray traversal work, from the statistics variant of the traversal kernels.
@@ -118,9 +155,10 @@ struct TraversalCounters {
 
 /// Options of trace() and occluded().
 struct TraceOptions {
-  /// The traversal kernel. Stack is the default until the stackless Binder-Keller kernel
-  /// lands; requesting Stackless before then raises Error rather than silently running Stack.
-  Traversal traversal = Traversal::Stack;
+  /// The traversal kernel (see Traversal). Stackless by default: the same hits as Stack, bit
+  /// for bit, with 20 bytes of traversal state per ray instead of 4 per level of a stack; it
+  /// runs the Stack kernel on a tree where Bvh::Stats::stackless_fallback is set.
+  Traversal traversal = Traversal::Stackless;
   /// Work-group size of the traversal kernel; 0 picks the device default.
   std::size_t local_size = 0;
   /// When not null, the statistics variant of the kernel runs (a separate build of the
@@ -204,10 +242,32 @@ class Bvh {
     std::size_t duplicate_codes = 0;  // primitives whose 30-bit code repeats an earlier one
     /// Device time per stage, from OpenCL profiling events (ms). collapse_ms is 0 for
     /// Apetrei, whose SAH collapse runs inside the build kernel (its time is in build_ms).
+    /// For Hlbvh, build_ms is the Apetrei kernel over the clusters and top_ms the rest.
     struct Stages {
       double upload_ms = 0, bounds_ms = 0, codes_ms = 0, sort_ms = 0, build_ms = 0,
              collapse_ms = 0;
+      /// Hlbvh: finding the clusters, the binned-SAH top levels and their bottom-up boxes and
+      /// figures (ms, device time); 0 for the other builders.
+      double top_ms = 0;
     } stages;
+    /// Hlbvh: clusters the primitives fell into (1 for the other builders, 0 for an empty mesh).
+    std::size_t cluster_count = 0;
+    /// Hlbvh: internal levels of the top tree over the clusters (0 with one cluster and for
+    /// the other builders); `depth` counts them too.
+    std::size_t top_depth = 0;
+    /// Traversal::Stackless: device time (ms) of building the key -> node perfect hash at the
+    /// end of build() (included in build_ms): parent links, keys, a two-level FKS hash
+    /// (Fredman, Komlos, Szemeredi 1984) with one bucket per internal node and s^2 slots for a
+    /// bucket of s keys. 0 when no hash is built (a leaf root, an empty mesh, the fallback).
+    /// refit() keeps the hash: the topology does not change.
+    double hash_ms = 0.0;
+    /// Device bytes of that hash, also counted in `bytes`: 8 per bucket and 4 per slot, about
+    /// 16 per reachable internal node.
+    std::size_t hash_bytes = 0;
+    /// True when Traversal::Stackless runs the Stack kernel for this tree: depth > 63 (64-bit
+    /// keys hold 63 levels), or, never expected, no perfect hash was found. The answers are
+    /// the same either way; only the traversal state per ray differs.
+    bool stackless_fallback = false;
   };
 
   Bvh();

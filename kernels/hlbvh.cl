@@ -1,0 +1,605 @@
+// HLBVH (Pantaleoni & Luebke 2010, "HLBVH: Hierarchical LBVH Construction for Real-Time Ray
+// Tracing of Dynamic Geometry"; with the work queues of Garanzha, Pantaleoni & McAllister 2011,
+// "Simpler and Faster HLBVH with Work Queues"): the Morton-sorted primitives are cut into
+// clusters, the runs whose codes share their top bits; apetrei_build (kernels/apetrei.cl) builds
+// each cluster's subtree; the kernels here find the clusters and build the levels above them
+// by binned SAH over the clusters, one kernel launch per level of the top tree.
+//
+// Numbering: cluster j covers sorted positions [first[j], first[j + 1]) (first[C] = n). The top
+// tree over the C clusters has C - 1 internal nodes. Each is a split of a range of the final
+// cluster order: the node whose children hold cluster positions [b, b + nl) and [b + nl, e) is
+// split s = b + nl - 1, and distinct nodes have distinct splits in [0, C - 2]. Split s is stored
+// in node slot first[s + 1] - 1, the last position of cluster s: a position that ends a
+// cluster, which no bottom-level tree uses (apetrei.cl), so the C - 1 top nodes fill exactly
+// the C - 1 free slots of the same BvhNode array.
+
+// Task counts per level, one per 64-byte line: the counter that the launch raises and the
+// count that all its work-items read stay on different lines.
+#define LEVEL_COUNT(counts, level) ((counts)[16 * (level)])
+
+// One task of the work queue: a range of the cluster order that becomes one top-level node.
+typedef struct HlbvhTask {
+  uint begin;   // first position of the range in the cluster order
+  uint end;     // one past the last; end - begin >= 2
+  uint parent;  // the parent's split, or CLBVH_INVALID for the root
+  uint side;    // 0: the parent's left child, 1: its right child
+  float lo[3];  // box of the range's cluster centroids (the binning range)
+  float hi[3];
+} HlbvhTask;
+
+// A cluster in the top-level order: its box and index, moved along with the partitions so
+// that each level reads its clusters in sequence.
+typedef struct TopEntry {
+  float lo[3];  // the cluster's box
+  uint id;      // the cluster's index (Morton order)
+  float hi[3];
+  uint unused;
+} TopEntry;
+
+// The centroid by which a cluster is binned: the centre of its box (halves first, so that no
+// finite box overflows; hlbvh_init computes the same).
+inline float3 entry_center(__global const TopEntry* e) {
+  return vload3(0, e->lo) * 0.5f + vload3(0, e->hi) * 0.5f;
+}
+
+// One child's figures at its parent, for the sibling that merges them (as ChildAux in
+// apetrei.cl; the same scratch buffer, used here only at the top-level slots).
+typedef struct TopAux {
+  float cost;
+  uint height;
+  uint inner;
+  uint leaves;
+} TopAux;
+
+// Surface area in units of the scene's largest extent, as box_area in apetrei.cl (the same
+// operations, so top and bottom costs add up consistently).
+inline float top_box_area(float3 lo, float3 hi, float scale) {
+  const float3 e = fmax(hi - lo, (float3)(0.0f)) * scale;
+  return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
+}
+
+inline float top_area_scale(__global const SceneBounds* bounds) {
+  const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
+  const float m = fmax(fmax(e.x, e.y), e.z);
+  const float s = m > 0.0f ? 1.0f / m : 1.0f;
+  return isinf(s) ? FLT_MAX : s;
+}
+
+// Whether sorted position k (k < n - 1) ends a cluster (as cluster_end_at in apetrei.cl).
+inline bool ends_cluster(__global const uint* keys, uint wide, uint shift, ulong k) {
+  if (wide) {
+    __global const ulong* keys64 = (__global const ulong*)keys;
+    return (keys64[k] >> shift) != (keys64[k + 1] >> shift);
+  }
+  return (keys[k] >> shift) != (keys[k + 1] >> shift);
+}
+
+inline float axis_of(float3 v, uint axis) { return axis == 0 ? v.x : (axis == 1 ? v.y : v.z); }
+
+// The bin of coordinate x over [lo, lo + bins / scale): one function for binning and for
+// partitioning, so both put every cluster on the same side (Embree issue 489 is the bug a
+// float plane test next to an integer bin mapping makes).
+inline uint bin_of(float x, float lo, float scale, uint bins) {
+  return min(convert_uint_sat_rtz((x - lo) * scale), bins - 1);
+}
+
+// hlbvh_count_boundaries
+// Index space: chunks work-items (any local size); work-item g counts the cluster ends k in its
+// chunk [g * per_item, (g + 1) * per_item) of the positions 0..n-2.
+// In:  [0] sorted keys (uint, or ulong when [1] wide != 0), [2] shift (prefix = key >> shift),
+//      [3] n, [4] per_item, [5] chunks
+// Out: [6] counts: one uint per chunk.
+__kernel void hlbvh_count_boundaries(__global const uint* keys, uint wide, uint shift, uint n,
+                                     uint per_item, uint chunks, __global uint* counts) {
+  const uint g = get_global_id(0);
+  if (g >= chunks) return;
+  const ulong first = (ulong)g * per_item;
+  const ulong last = min((ulong)n - 1, first + per_item);
+  uint ends = 0;
+  for (ulong k = first; k < last; ++k) ends += ends_cluster(keys, wide, shift, k);
+  counts[g] = ends;
+}
+
+// hlbvh_scan_counts
+// Index space: one work-group of any size.
+// In:  [0] counts (one per chunk of hlbvh_count_boundaries), [1] chunks, [2] n
+// Out: [0] counts replaced by their exclusive prefix sums; [3] header: header[0] = the cluster
+//      count C (ends + 1); [4] first: first[0] = 0 and first[C] = n (the rest is written by
+//      hlbvh_write_firsts). [5] scratch: one uint per work-item of local memory.
+__kernel void hlbvh_scan_counts(__global uint* counts, uint chunks, uint n, __global uint* header,
+                                __global uint* first, __local uint* scratch) {
+  const uint lid = get_local_id(0);
+  const uint size = get_local_size(0);
+  // Each work-item sums a contiguous slice, work-item 0 scans the slice sums, and each
+  // work-item then writes the prefix sums of its slice.
+  const uint per = (chunks + size - 1) / size;
+  const uint begin = min(chunks, lid * per);
+  const uint end = min(chunks, begin + per);
+  uint sum = 0;
+  for (uint c = begin; c < end; ++c) sum += counts[c];
+  scratch[lid] = sum;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  if (lid == 0) {
+    uint running = 0;
+    for (uint w = 0; w < size; ++w) {
+      const uint s = scratch[w];
+      scratch[w] = running;
+      running += s;
+    }
+    header[0] = running + 1;
+    first[0] = 0;
+    first[running + 1] = n;
+  }
+  barrier(CLK_LOCAL_MEM_FENCE);
+  uint running = scratch[lid];
+  for (uint c = begin; c < end; ++c) {
+    const uint s = counts[c];
+    counts[c] = running;
+    running += s;
+  }
+}
+
+// hlbvh_write_firsts
+// Index space: chunks work-items, the chunks of hlbvh_count_boundaries.
+// In:  [0] keys, [1] wide, [2] shift, [3] n, [4] per_item, [5] chunks, [6] offsets (the scanned
+//      counts)
+// Out: [7] first: first[j] for clusters j >= 1, the position after the (j-1)-th cluster end.
+__kernel void hlbvh_write_firsts(__global const uint* keys, uint wide, uint shift, uint n,
+                                 uint per_item, uint chunks, __global const uint* offsets,
+                                 __global uint* first) {
+  const uint g = get_global_id(0);
+  if (g >= chunks) return;
+  const ulong begin = (ulong)g * per_item;
+  const ulong last = min((ulong)n - 1, begin + per_item);
+  uint j = offsets[g];
+  for (ulong k = begin; k < last; ++k) {
+    if (ends_cluster(keys, wide, shift, k)) first[++j] = (uint)(k + 1);
+  }
+}
+
+// hlbvh_init
+// Index space: one work-group of any size.
+// In:  [0] clusters (C records from apetrei_build), [1] C >= 2
+// Out: [2] entries: the clusters in Morton order with their boxes; [3] tasks: task 0, all
+//      clusters, with their centroid box; [4] counts: level 0 has 1 task, level 1 none yet;
+//      [5] status: both words 0. [6] scratch: 6 floats per work-item of local memory.
+__kernel void hlbvh_init(__global const HlbvhCluster* clusters, uint count,
+                         __global TopEntry* entries, __global HlbvhTask* tasks,
+                         __global uint* counts, __global uint* status, __local float* scratch) {
+  const uint lid = get_local_id(0);
+  const uint size = get_local_size(0);
+  float3 lo = (float3)(INFINITY);
+  float3 hi = (float3)(-INFINITY);
+  for (uint j = lid; j < count; j += size) {
+    const float3 box_lo = vload3(0, clusters[j].lo);
+    const float3 box_hi = vload3(0, clusters[j].hi);
+    TopEntry e;
+    vstore3(box_lo, 0, e.lo);
+    vstore3(box_hi, 0, e.hi);
+    e.id = j;
+    e.unused = 0;
+    entries[j] = e;
+    const float3 c = box_lo * 0.5f + box_hi * 0.5f;
+    lo = fmin(lo, c);
+    hi = fmax(hi, c);
+  }
+  vstore3(lo, 2 * lid, scratch);
+  vstore3(hi, 2 * lid + 1, scratch);
+  barrier(CLK_LOCAL_MEM_FENCE);
+  if (lid == 0) {
+    for (uint w = 1; w < size; ++w) {
+      lo = fmin(lo, vload3(2 * w, scratch));
+      hi = fmax(hi, vload3(2 * w + 1, scratch));
+    }
+    HlbvhTask root;
+    root.begin = 0;
+    root.end = count;
+    root.parent = CLBVH_INVALID;
+    root.side = 0;
+    vstore3(lo, 0, root.lo);
+    vstore3(hi, 0, root.hi);
+    tasks[0] = root;
+    LEVEL_COUNT(counts, 0) = 1;
+    LEVEL_COUNT(counts, 1) = 0;
+    status[0] = 0;
+    status[1] = 0;
+  }
+}
+
+// Bins, splits and partitions one task (see hlbvh_split): writes the task's range of
+// entries_out and returns the size of the left part; side_lo/side_hi get the centroid boxes
+// of both parts. Boxes here are finite (validated meshes) and empty ones start at +-FLT_MAX,
+// so min/max do; fmin/fmax would add NaN handling that costs about 10% of the binning on PoCL.
+inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry* entries_in,
+                       __global TopEntry* entries_out, __global const SceneBounds* bounds,
+                       __global uint* status, float3* side_lo, float3* side_hi) {
+  const float area_unit = top_area_scale(bounds);
+  const uint m = task.end - task.begin;
+  const uint nb = min(min(bins, (uint)CLBVH_HLBVH_MAX_BINS), m);
+  const float3 clo = vload3(0, task.lo);
+  const float3 ext = vload3(0, task.hi) - clo;
+  // An axis whose centroids all coincide has scale 0 and is not binned.
+  float scale[3];
+  for (uint a = 0; a < 3; ++a) {
+    const float e = axis_of(ext, a);
+    scale[a] = e > 0.0f ? fmin((float)nb * 0.99999f / e, FLT_MAX) : 0.0f;
+  }
+
+  // Bin the clusters on all three axes.
+  uint bin_count[3 * CLBVH_HLBVH_MAX_BINS];
+  float3 bin_lo[3 * CLBVH_HLBVH_MAX_BINS];
+  float3 bin_hi[3 * CLBVH_HLBVH_MAX_BINS];
+  for (uint a = 0; a < 3; ++a) {
+    for (uint b = a * CLBVH_HLBVH_MAX_BINS; b < a * CLBVH_HLBVH_MAX_BINS + nb; ++b) {
+      bin_count[b] = 0;
+      bin_lo[b] = (float3)(FLT_MAX);
+      bin_hi[b] = (float3)(-FLT_MAX);
+    }
+  }
+  for (uint p = task.begin; p < task.end; ++p) {
+    const float3 lo = vload3(0, entries_in[p].lo);
+    const float3 hi = vload3(0, entries_in[p].hi);
+    const float3 center = lo * 0.5f + hi * 0.5f;
+    for (uint a = 0; a < 3; ++a) {
+      if (scale[a] == 0.0f) continue;
+      const uint b =
+          a * CLBVH_HLBVH_MAX_BINS + bin_of(axis_of(center, a), axis_of(clo, a), scale[a], nb);
+      bin_count[b] += 1;
+      bin_lo[b] = min(bin_lo[b], lo);
+      bin_hi[b] = max(bin_hi[b], hi);
+    }
+  }
+
+  // The cheapest split plane: sweep each axis from the right, then from the left, stopping
+  // only at non-empty bins (a plane next to an empty bin makes the same partition as the
+  // plane before it). Ties keep the first (lowest axis, lowest plane), so the tree is
+  // deterministic. Plane p puts bins < p on the left.
+  float best_cost = INFINITY;
+  uint best_axis = 3;  // 3: no plane separates the centroids
+  uint best_plane = 0;
+  uint best_left = 0;
+  for (uint a = 0; a < 3; ++a) {
+    if (scale[a] == 0.0f) continue;
+    float right_area[CLBVH_HLBVH_MAX_BINS];
+    uint right_count[CLBVH_HLBVH_MAX_BINS];
+    float3 lo = (float3)(FLT_MAX);
+    float3 hi = (float3)(-FLT_MAX);
+    uint count = 0;
+    for (uint b = nb; b-- > 0;) {
+      const uint k = a * CLBVH_HLBVH_MAX_BINS + b;
+      if (bin_count[k] == 0) continue;
+      lo = min(lo, bin_lo[k]);
+      hi = max(hi, bin_hi[k]);
+      count += bin_count[k];
+      right_area[b] = top_box_area(lo, hi, area_unit);
+      right_count[b] = count;
+    }
+    lo = (float3)(FLT_MAX);
+    hi = (float3)(-FLT_MAX);
+    count = 0;
+    for (uint b = 0; b < nb; ++b) {
+      const uint k = a * CLBVH_HLBVH_MAX_BINS + b;
+      if (bin_count[k] == 0) continue;
+      if (count > 0) {
+        const float cost =
+            top_box_area(lo, hi, area_unit) * (float)count + right_area[b] * (float)right_count[b];
+        if (cost < best_cost) {
+          best_cost = cost;
+          best_axis = a;
+          best_plane = b;
+          best_left = count;
+        }
+      }
+      lo = min(lo, bin_lo[k]);
+      hi = max(hi, bin_hi[k]);
+      count += bin_count[k];
+    }
+  }
+  uint nl = best_axis < 3 ? best_left : m / 2;
+
+  // Stable partition into entries_out, with the centroid boxes of both sides for their tasks.
+  uint next[2] = {task.begin, task.begin + nl};
+  side_lo[0] = side_lo[1] = (float3)(FLT_MAX);
+  side_hi[0] = side_hi[1] = (float3)(-FLT_MAX);
+  for (uint p = task.begin; p < task.end; ++p) {
+    const float3 center = entry_center(&entries_in[p]);
+    const uint side = best_axis < 3 ? (bin_of(axis_of(center, best_axis), axis_of(clo, best_axis),
+                                              scale[best_axis], nb) >= best_plane)
+                                    : (p - task.begin >= nl);
+    entries_out[next[side]++] = entries_in[p];
+    side_lo[side] = min(side_lo[side], center);
+    side_hi[side] = max(side_hi[side], center);
+  }
+  if (next[0] != task.begin + nl || next[1] != task.end) {
+    // Binning and partition disagree (a bug): report it, and keep the tree sound by splitting
+    // at the object median instead.
+    atomic_or(status, CLBVH_STATUS_HLBVH_PARTITION);
+    nl = m / 2;
+    for (uint side = 0; side < 2; ++side) {
+      side_lo[side] = (float3)(FLT_MAX);
+      side_hi[side] = (float3)(-FLT_MAX);
+    }
+    for (uint p = task.begin; p < task.end; ++p) {
+      const float3 center = entry_center(&entries_in[p]);
+      const uint side = p - task.begin >= nl;
+      entries_out[p] = entries_in[p];
+      side_lo[side] = min(side_lo[side], center);
+      side_hi[side] = max(side_hi[side], center);
+    }
+  }
+
+  return nl;
+}
+
+// Ranges of at most this many clusters are finished by the work-item that makes them: an exact
+// SAH sweep over the sorted centroids (no bins to clear), no further tasks and launches.
+#define SMALL_RANGE CLBVH_HLBVH_SMALL_RANGE
+
+// order = 0..k-1 sorted by key (stable insertion sort; k <= SMALL_RANGE).
+inline void sort_by_center(const float* key, uint k, uint* order) {
+  for (uint i = 0; i < k; ++i) {
+    uint j = i;
+    while (j > 0 && key[order[j - 1]] > key[i]) {
+      order[j] = order[j - 1];
+      --j;
+    }
+    order[j] = i;
+  }
+}
+
+// Builds the top-level subtree over entries [begin, end) (2 <= end - begin <= SMALL_RANGE) in
+// place, below split `parent` on `side`: the same cost as split_task, but evaluated at every
+// gap between the sorted centroids of each axis (stable insertion sort; ties keep the lowest
+// axis and plane). Writes the links of its splits and clusters and reorders the range.
+inline void finish_small(uint begin, uint end, uint parent, uint side, __global TopEntry* entries,
+                         __global uint2* cluster_link, __global uint2* top_link, float area_unit) {
+  uint stack_begin[SMALL_RANGE];
+  uint stack_end[SMALL_RANGE];
+  uint stack_parent[SMALL_RANGE];
+  uint stack_side[SMALL_RANGE];
+  uint top = 0;
+  stack_begin[0] = begin;
+  stack_end[0] = end;
+  stack_parent[0] = parent;
+  stack_side[0] = side;
+  top = 1;
+  while (top > 0) {
+    --top;
+    const uint b = stack_begin[top];
+    const uint k = stack_end[top] - b;
+    const uint up = stack_parent[top];
+    const uint up_side = stack_side[top];
+    if (k == 1) {
+      cluster_link[entries[b].id] = (uint2)(up, up_side);
+      continue;
+    }
+    TopEntry e[SMALL_RANGE];
+    float center[3][SMALL_RANGE];
+    for (uint i = 0; i < k; ++i) {
+      e[i] = entries[b + i];
+      const float3 c = entry_center(&entries[b + i]);
+      center[0][i] = c.x;
+      center[1][i] = c.y;
+      center[2][i] = c.z;
+    }
+    float best_cost = INFINITY;
+    uint best_axis = 3;  // 3: no plane separates the centroids: the object median
+    uint best_left = k / 2;
+    uint order[SMALL_RANGE];
+    for (uint a = 0; a < 3; ++a) {
+      sort_by_center(center[a], k, order);
+      float right_area[SMALL_RANGE];
+      float3 lo = (float3)(FLT_MAX);
+      float3 hi = (float3)(-FLT_MAX);
+      for (uint i = k; i-- > 1;) {
+        lo = min(lo, vload3(0, e[order[i]].lo));
+        hi = max(hi, vload3(0, e[order[i]].hi));
+        right_area[i] = top_box_area(lo, hi, area_unit);
+      }
+      lo = (float3)(FLT_MAX);
+      hi = (float3)(-FLT_MAX);
+      for (uint i = 1; i < k; ++i) {
+        lo = min(lo, vload3(0, e[order[i - 1]].lo));
+        hi = max(hi, vload3(0, e[order[i - 1]].hi));
+        // Only between distinct centroids: equal ones stay together, as in the binned split.
+        if (center[a][order[i - 1]] == center[a][order[i]]) continue;
+        const float cost =
+            top_box_area(lo, hi, area_unit) * (float)i + right_area[i] * (float)(k - i);
+        if (cost < best_cost) {
+          best_cost = cost;
+          best_axis = a;
+          best_left = i;
+        }
+      }
+    }
+    if (best_axis < 3) {
+      sort_by_center(center[best_axis], k, order);
+    } else {
+      for (uint i = 0; i < k; ++i) order[i] = i;
+    }
+    for (uint i = 0; i < k; ++i) entries[b + i] = e[order[i]];
+    const uint s = b + best_left - 1;
+    top_link[s] = (uint2)(up, up_side);
+    stack_begin[top] = b + best_left;
+    stack_end[top] = b + k;
+    stack_parent[top] = s;
+    stack_side[top] = 1;
+    ++top;
+    stack_begin[top] = b;
+    stack_end[top] = b + best_left;
+    stack_parent[top] = s;
+    stack_side[top] = 0;
+    ++top;
+  }
+}
+
+// hlbvh_split
+// Index space: at least counts[level] work-items (any local size), one per task of this level
+// of the top tree; the others only take part in the group's slot count. Work-groups share
+// nothing but the atomic counter that hands out the next level's queue slots, and nothing read
+// here was written in this launch (a kernel boundary orders the levels).
+// One task is binned, split and partitioned serially by its work-item: binned SAH over the
+// task's cluster centroids (Wald 2007, "On fast Construction of SAH-based Bounding Volume
+// Hierarchies"), min(bins, m) bins per axis for m clusters, cost A_L N_L + A_R N_R with N the
+// cluster counts (the clusters' own costs are fixed; what the top tree adds is one node area
+// per cluster merge); when every axis has all centroids in one bin, the object median of the
+// range (kept in Morton order by the stable partition) instead.
+// In:  [0] level, [1] bins (2..CLBVH_HLBVH_MAX_BINS), [2] entries_in (the cluster order as
+//      the previous level left it), [4] tasks_in, [6] counts (this level's task count),
+//      [9] bounds (the unit of the areas)
+// Out: [3] entries_out (each task's range partitioned, left part first), [5] tasks_out (the
+//      next level's, counted in [6]; the count after that is zeroed), [7] cluster_link (parent
+//      split and side of a cluster that is a child here), [8] top_link (parent split and side
+//      of each split made here, CLBVH_INVALID for the root), [10] status: CLBVH_STATUS_HLBVH_*.
+//      [11] scratch: local size + 1 uints of local memory.
+__kernel void hlbvh_split(uint level, uint bins, __global const TopEntry* entries_in,
+                          __global TopEntry* entries_out, __global const HlbvhTask* tasks_in,
+                          __global HlbvhTask* tasks_out, __global uint* counts,
+                          __global uint2* cluster_link, __global uint2* top_link,
+                          __global const SceneBounds* bounds, __global uint* status,
+                          __local uint* scratch) {
+  const uint t = get_global_id(0);
+  const uint lid = get_local_id(0);
+  const uint size = get_local_size(0);
+  if (t == 0) LEVEL_COUNT(counts, level + 2) = 0;  // the launch after next counts there
+  const bool active = t < LEVEL_COUNT(counts, level);
+  HlbvhTask task;
+  uint nl = 0;
+  uint new_tasks = 0;
+  float3 side_lo[2];
+  float3 side_hi[2];
+  if (active) {
+    task = tasks_in[t];
+    nl = split_task(task, bins, entries_in, entries_out, bounds, status, side_lo, side_hi);
+    new_tasks = (nl > SMALL_RANGE) + (task.end - task.begin - nl > SMALL_RANGE);
+  }
+
+  // Queue slots for the next level: one atomic per work-group and contiguous slots for each
+  // group (on a CPU, contended atomics and two cores writing the same lines of the queue cost
+  // as much as the binning itself).
+  scratch[lid] = new_tasks;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  if (lid == 0) {
+    uint sum = 0;
+    for (uint w = 0; w < size; ++w) {
+      const uint k = scratch[w];
+      scratch[w] = sum;
+      sum += k;
+    }
+    scratch[size] = sum > 0 ? atomic_add(&LEVEL_COUNT(counts, level + 1), sum) : 0;
+  }
+  barrier(CLK_LOCAL_MEM_FENCE);
+  if (!active) return;
+  uint slot = scratch[size] + scratch[lid];
+
+  // This node is split s; a side of one cluster links the cluster here, a side of up to
+  // SMALL_RANGE clusters gets its whole subtree here, a larger one becomes a task of the next
+  // level.
+  const uint s = task.begin + nl - 1;
+  top_link[s] = (uint2)(task.parent, task.side);
+  const uint child_begin[2] = {task.begin, task.begin + nl};
+  const uint child_end[2] = {task.begin + nl, task.end};
+  for (uint side = 0; side < 2; ++side) {
+    const uint child_size = child_end[side] - child_begin[side];
+    if (child_size == 1) {
+      cluster_link[entries_out[child_begin[side]].id] = (uint2)(s, side);
+    } else if (child_size <= SMALL_RANGE) {
+      finish_small(child_begin[side], child_end[side], s, side, entries_out, cluster_link, top_link,
+                   top_area_scale(bounds));
+    } else {
+      HlbvhTask child;
+      child.begin = child_begin[side];
+      child.end = child_end[side];
+      child.parent = s;
+      child.side = side;
+      vstore3(side_lo[side], 0, child.lo);
+      vstore3(side_hi[side], 0, child.hi);
+      tasks_out[slot++] = child;
+    }
+  }
+}
+
+// hlbvh_finish
+// Index space: C work-items (any local size), one per cluster; C >= 2.
+// The top tree's boxes and figures, bottom-up from the clusters as in apetrei_build: at each
+// top node the first arriving work-item stores its child slot and stops, the second merges
+// both children (topology from hlbvh_split, boxes and figures from below) and goes on. The top
+// levels are not collapsed into leaves: a leaf is a range of sorted positions, and the
+// clusters below a top node are not adjacent in that order in general.
+// In:  [0] C, [1] first, [2] clusters, [3] cluster_link, [4] top_link, [9] bounds
+// In/out: [6] flags (CLBVH_INVALID at the top-level slots on entry and again on exit),
+//      [10] status: [0] is copied into info, [1] set to the top tree's depth.
+// Out: [5] nodes (the top-level slots), [7] aux and [11] top_heights (scratch, 2 per split),
+//      [8] info (root, depth, counts, root box, SAH cost, status).
+__kernel void hlbvh_finish(uint count, __global const uint* first,
+                           __global const HlbvhCluster* clusters,
+                           __global const uint2* cluster_link, __global const uint2* top_link,
+                           __global BvhNode* nodes, __global uint* flags, __global TopAux* aux,
+                           __global BuildInfo* info, __global const SceneBounds* bounds,
+                           __global uint* status, __global uint* top_heights) {
+  const uint j = get_global_id(0);
+  if (j >= count) return;
+  const float area_unit = top_area_scale(bounds);
+  __global const HlbvhCluster* c = &clusters[j];
+  float3 lo = vload3(0, c->lo);
+  float3 hi = vload3(0, c->hi);
+  uint ref = c->ref;
+  uint child_count = c->count;
+  TopAux mine = {c->cost, c->height, c->inner, c->leaves};
+  uint top_height = 0;  // top-level nodes on the way down from here (a cluster: 0)
+  uint2 link = cluster_link[j];
+  while (true) {
+    const uint s = link.x;
+    const uint side = link.y;
+    const uint slot = first[s + 1] - 1;
+    __global BvhChild* mine_slot = &nodes[slot].child[side];
+    vstore3(lo, 0, mine_slot->lo);
+    vstore3(hi, 0, mine_slot->hi);
+    mine_slot->ref = ref;
+    mine_slot->count = child_count;
+    aux[2 * slot + side] = mine;
+    top_heights[2 * s + side] = top_height;
+
+    // The protocol of apetrei_build: publish the slot before the exchange, so the sibling that
+    // arrives second sees it from any work-group of any device (OpenCL 1.2 atomics are
+    // relaxed and a GPU's L1 is not coherent across compute units); the first arrival stops.
+    mem_fence(CLK_GLOBAL_MEM_FENCE);
+    if (atomic_xchg(&flags[slot], 0u) == CLBVH_INVALID) return;
+    // Order the reads of the sibling's slot after the exchange that proved it was written.
+    mem_fence(CLK_GLOBAL_MEM_FENCE);
+    flags[slot] = CLBVH_INVALID;  // ready for the next build; nobody reads it again now
+
+    volatile __global BvhChild* sib = (volatile __global BvhChild*)&nodes[slot].child[1 - side];
+    volatile __global TopAux* sib_aux = (volatile __global TopAux*)&aux[2 * slot + 1 - side];
+    const float3 sib_lo = (float3)(sib->lo[0], sib->lo[1], sib->lo[2]);
+    const float3 sib_hi = (float3)(sib->hi[0], sib->hi[1], sib->hi[2]);
+    const TopAux sa = {sib_aux->cost, sib_aux->height, sib_aux->inner, sib_aux->leaves};
+    top_height = 1 + max(top_height, ((volatile __global uint*)top_heights)[2 * s + 1 - side]);
+    lo = fmin(lo, sib_lo);
+    hi = fmax(hi, sib_hi);
+    // Left before right whatever the arrival order, so the figures are deterministic.
+    const TopAux left = side == 0 ? mine : sa;
+    const TopAux right = side == 0 ? sa : mine;
+    mine.cost = top_box_area(lo, hi, area_unit) + (left.cost + right.cost);
+    mine.height = 1 + max(left.height, right.height);
+    mine.inner = 1 + left.inner + right.inner;
+    mine.leaves = left.leaves + right.leaves;
+    ref = slot;
+    child_count = 0;
+    link = top_link[s];
+    if (link.x == CLBVH_INVALID) break;
+  }
+
+  // Only the work-item that completed the top tree's root gets here.
+  info->root = ref;
+  info->root_count = 0;
+  info->depth = mine.height;
+  info->inner_nodes = mine.inner;
+  info->leaves = mine.leaves;
+  vstore3(lo, 0, info->root_lo);
+  vstore3(hi, 0, info->root_hi);
+  const float root_area = top_box_area(lo, hi, area_unit);
+  info->sah_cost = root_area > 0.0f ? mine.cost / root_area : (float)mine.leaves;
+  info->status = status[0];
+  status[1] = top_height;
+}

@@ -1,0 +1,66 @@
+// The pieces of build() and refit() that the builders share (lib/build.cpp, lib/hlbvh.cpp):
+// the context's scratch buffers and the Apetrei launch, which HLBVH reuses for its clusters.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+#include "host/bvh_impl.hpp"
+#include "host/context_impl.hpp"
+#include "host/stages.hpp"
+
+namespace clbvh::detail {
+
+/// The largest BuildOptions::top_bins.
+inline constexpr unsigned kMaxTopBins = CLBVH_HLBVH_MAX_BINS;
+
+/// The context's scratch buffers of a build (shared by every build and refit on it).
+struct BuildScratch {
+  Buffer& partials;
+  Buffer& bounds;
+  Buffer& values_unsorted;
+  Buffer& flags;
+  Buffer& aux;
+  Buffer& info;
+  Buffer& counter;
+  DeviceMesh& mesh;
+};
+
+/// The scratch buffers of `ctx`.
+BuildScratch build_scratch(ContextImpl& ctx);
+
+/// The build kernels' default work-group size on this device.
+std::size_t default_build_local(const ContextImpl& ctx);
+
+/// Clusters for apetrei_build (HLBVH): no node merges across a position whose key differs from
+/// the next one in key >> shift. count <= 1 builds the one tree over all primitives, as plain
+/// Apetrei does (and then `first` and `records` are not used).
+struct ApetreiClusters {
+  std::uint32_t shift = 0;
+  std::uint32_t count = 0;
+  const Buffer* first = nullptr;  // uint[count + 1]: first sorted position of each cluster
+  Buffer* records = nullptr;      // HlbvhCluster[count], written by the kernel
+};
+
+/// Enqueues apetrei_build over bvh's sorted keys (build, or refit keeping the collapse
+/// decisions of the build). Allocates the nodes and sorted triangles on a build.
+void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
+                 const ApetreiClusters& clusters = {});
+
+/// Device times (ms) of the HLBVH stages, read after the build has finished.
+struct HlbvhTimes {
+  double bottom_ms = 0;  // apetrei_build over the clusters
+  double top_ms = 0;     // cluster scan, top-level levels, bottom-up finish
+};
+
+/// HLBVH after the Morton sort: finds the clusters (options.cluster_bits), builds their
+/// subtrees with apetrei_build and the levels above by binned SAH (kernels/hlbvh.cl). Leaves
+/// bvh.info, stats.cluster_count and stats.top_depth filled in; blocks until done.
+HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
+                       const BuildOptions& options);
+
+/// Refit of an HLBVH tree: the cluster subtrees (apetrei_build refit) and then the top levels
+/// (hlbvh_finish), keeping the topology. Blocks until done; fills bvh.info.
+void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s);
+
+}  // namespace clbvh::detail

@@ -1,0 +1,244 @@
+// HLBVH (Pantaleoni & Luebke 2010; the work-queue form of Garanzha, Pantaleoni & McAllister
+// 2011) after the shared Morton sort: clusters from a prefix of the codes, their subtrees by
+// the Apetrei kernel, the levels above them by binned SAH, one launch per level
+// (kernels/hlbvh.cl). Host round trips: the cluster count, then one read per batch of levels
+// (usually one), then the build info.
+#include <algorithm>
+#include <bit>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "lib/build.hpp"
+
+namespace clbvh::detail {
+namespace {
+
+constexpr std::size_t kTaskBytes = 40;    // sizeof(HlbvhTask) in kernels/hlbvh.cl
+constexpr std::size_t kEntryBytes = 32;   // sizeof(TopEntry) in kernels/hlbvh.cl
+constexpr std::size_t kLinkBytes = 8;     // uint2 (parent split, side)
+constexpr std::size_t kCountStride = 16;  // uints from one level's task count to the next's
+
+/// The context's HLBVH scratch buffers.
+struct HlbvhScratch {
+  Buffer& chunk_counts;  // uint per chunk of the boundary count, then its prefix sums
+  Buffer& header;        // uint[1]: the cluster count
+  Buffer& first;         // uint[n + 1]: cluster starts as found, before the copy into the BVH
+  Buffer* entries[2];    // TopEntry[C]: the cluster order, ping-pong between levels
+  Buffer* tasks[2];      // HlbvhTask[C / 2]: the work queues, ping-pong between levels
+  Buffer& level_counts;  // uint[(C + 3) kCountStride]: tasks per level of the top tree
+  Buffer& status;        // uint[2]: CLBVH_STATUS_HLBVH_* bits, the top tree's depth
+  Buffer& top_heights;   // uint[2 C]: the top-level height below each child slot (finish)
+};
+
+HlbvhScratch hlbvh_scratch(ContextImpl& ctx) {
+  return {ctx.scratch("hlbvh chunk counts"),
+          ctx.scratch("hlbvh header"),
+          ctx.scratch("hlbvh cluster starts"),
+          {&ctx.scratch("hlbvh entries 0"), &ctx.scratch("hlbvh entries 1")},
+          {&ctx.scratch("hlbvh tasks 0"), &ctx.scratch("hlbvh tasks 1")},
+          ctx.scratch("hlbvh level counts"),
+          ctx.scratch("hlbvh status"),
+          ctx.scratch("hlbvh top heights")};
+}
+
+// A wanted work-group size, lowered to what the kernel allows on this device.
+std::size_t fit_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
+  cl_int code = CL_SUCCESS;
+  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
+  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
+  return std::max<std::size_t>(1, std::min(local, max));
+}
+
+std::size_t build_local(const ContextImpl& ctx, const BvhImpl& bvh) {
+  return bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
+}
+
+// Finds the clusters of the sorted keys (the runs of equal key >> shift): writes their starts
+// into s.first and returns their count (one blocking read). n >= 2.
+std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std::uint32_t shift) {
+  const std::uint32_t n = bvh.prim_count;
+  const cl_uint wide = bvh.stats.morton_bits == 63 ? 1u : 0u;
+  const std::size_t local = build_local(ctx, bvh);
+  // Chunks of about 256 positions, at most 4096 of them (the scan is one work-group).
+  const std::size_t positions = std::size_t{n} - 1;  // the cluster ends are among 0..n-2
+  const std::size_t chunks = std::clamp<std::size_t>((positions + 255) / 256, 1, 4096);
+  const auto per_item = static_cast<cl_uint>((positions + chunks - 1) / chunks);
+  ctx.ensure(s.chunk_counts, chunks * sizeof(cl_uint), "hlbvh chunk counts");
+  ctx.ensure(s.header, sizeof(cl_uint), "hlbvh header");
+  ctx.ensure(s.first, (std::size_t{n} + 1) * sizeof(cl_uint), "hlbvh cluster starts");
+
+  cl::Kernel& count = ctx.kernel("hlbvh.cl", "hlbvh_count_boundaries");
+  ContextImpl::set_args(count, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, per_item,
+                        static_cast<cl_uint>(chunks), s.chunk_counts);
+  ctx.launch(count, chunks, local);
+  cl::Kernel& scan = ctx.kernel("hlbvh.cl", "hlbvh_scan_counts");
+  const std::size_t scan_local = fit_local(ctx, scan, 64);
+  ContextImpl::set_args(scan, s.chunk_counts, static_cast<cl_uint>(chunks), cl_uint{n}, s.header,
+                        s.first, cl::Local(scan_local * sizeof(cl_uint)));
+  ctx.launch(scan, scan_local, scan_local);
+  cl::Kernel& write = ctx.kernel("hlbvh.cl", "hlbvh_write_firsts");
+  ContextImpl::set_args(write, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, per_item,
+                        static_cast<cl_uint>(chunks), s.chunk_counts, s.first);
+  ctx.launch(write, chunks, local);
+  cl_uint clusters = 0;
+  ctx.read(s.header, &clusters, sizeof clusters, "the HLBVH cluster count");
+  return clusters;
+}
+
+// Enqueues hlbvh_finish: the top levels' boxes and figures into bvh.nodes and s.info, their
+// depth into hs.status[1].
+void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs) {
+  ctx.ensure(hs.top_heights, 2 * std::size_t{bvh.cluster_count} * sizeof(cl_uint),
+             "hlbvh top heights");
+  cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
+  ContextImpl::set_args(finish, cl_uint{bvh.cluster_count}, bvh.cluster_first, bvh.clusters,
+                        bvh.cluster_link, bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds,
+                        hs.status, hs.top_heights);
+  ctx.launch(finish, bvh.cluster_count, build_local(ctx, bvh));
+}
+
+// Enqueues the top levels over bvh.cluster_count >= 2 clusters, level by level, until no task
+// is left. A level's launch covers at most min(2^level, C / (CLBVH_HLBVH_SMALL_RANGE + 1))
+// tasks (below the root each holds more than CLBVH_HLBVH_SMALL_RANGE clusters); the host reads
+// the task counts once per batch of levels, the first sized so that it usually suffices.
+void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s, unsigned bins) {
+  const std::uint32_t count = bvh.cluster_count;
+  const std::size_t max_tasks = count / 2;
+  const std::size_t max_later_tasks =
+      std::max<std::size_t>(1, count / (CLBVH_HLBVH_SMALL_RANGE + 1));
+  for (Buffer* entries : s.entries) ctx.ensure(*entries, count * kEntryBytes, "hlbvh entries");
+  for (Buffer* tasks : s.tasks) ctx.ensure(*tasks, max_tasks * kTaskBytes, "hlbvh tasks");
+  ctx.ensure(s.level_counts, (std::size_t{count} + 3) * kCountStride * sizeof(cl_uint),
+             "hlbvh level counts");
+  ctx.ensure(s.status, 2 * sizeof(cl_uint), "hlbvh status");
+
+  cl::Kernel& init = ctx.kernel("hlbvh.cl", "hlbvh_init");
+  const std::size_t init_local = fit_local(ctx, init, 64);
+  ContextImpl::set_args(init, bvh.clusters, cl_uint{count}, *s.entries[0], *s.tasks[0],
+                        s.level_counts, s.status, cl::Local(init_local * 6 * sizeof(float)));
+  ctx.launch(init, init_local, init_local);
+
+  // One task is one work-item's serial loop. On a CPU, groups of one spread the tasks over the
+  // cores, and groups of 32 keep very many tasks from contending for the queue counter (and
+  // make launches past the last level cheap); a GPU needs full groups.
+  cl::Kernel& split = ctx.kernel("hlbvh.cl", "hlbvh_split");
+  const bool cpu = ctx.type() == DeviceType::Cpu;
+  // (A GPU may allow less than 64 for this kernel's large private arrays.)
+  const std::size_t gpu_local = fit_local(ctx, split, 64);
+  auto split_local = [&](std::size_t tasks) -> std::size_t {
+    if (bvh.local_size != 0) return bvh.local_size;
+    return cpu ? (tasks <= 512 ? 1 : 32) : gpu_local;
+  };
+  const std::size_t max_levels = count - 1;  // a chain is the deepest tree
+  std::size_t level = 0;
+  std::size_t batch = std::min<std::size_t>(max_levels, std::bit_width(count) + 1);
+  std::vector<cl_uint> counts;
+  while (true) {
+    for (std::size_t l = level; l < level + batch; ++l) {
+      const std::size_t tasks =
+          l == 0 ? 1 : (l < 63 ? std::min(std::size_t{1} << l, max_later_tasks) : max_later_tasks);
+      ContextImpl::set_args(split, static_cast<cl_uint>(l), cl_uint{bins}, *s.entries[l & 1],
+                            *s.entries[(l + 1) & 1], *s.tasks[l & 1], *s.tasks[(l + 1) & 1],
+                            s.level_counts, bvh.cluster_link, bvh.top_link, b.bounds, s.status,
+                            cl::Local((split_local(tasks) + 1) * sizeof(cl_uint)));
+      ctx.launch(split, tasks, split_local(tasks));
+    }
+    // The task counts of levels level .. level + batch (the last is the next level's), one
+    // every kCountStride words.
+    counts.assign(batch * kCountStride + 1, 0);
+    check(ctx.queue().enqueueReadBuffer(s.level_counts.mem, CL_TRUE,
+                                        level * kCountStride * sizeof(cl_uint),
+                                        counts.size() * sizeof(cl_uint), counts.data()),
+          "clEnqueueReadBuffer", "downloading the HLBVH task counts");
+    for (std::size_t l = 0; l <= batch; ++l) {
+      if (counts[l * kCountStride] == 0) return;
+    }
+    level += batch;
+    if (level >= max_levels) {
+      throw Error("HLBVH: the top-level build did not finish within " + std::to_string(max_levels) +
+                  " levels (an internal error)");
+    }
+    batch = std::min<std::size_t>(max_levels - level, 16);
+  }
+}
+
+void check_status(const BuildInfo& info) {
+  if (info.status & CLBVH_STATUS_HLBVH_PARTITION) {
+    throw Error(
+        "HLBVH: a top-level partition disagreed with its bins (an internal error; the tree was "
+        "completed with median splits)");
+  }
+}
+
+}  // namespace
+
+HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
+                       const BuildOptions& options) {
+  const std::uint32_t n = bvh.prim_count;
+  const unsigned code_bits = bvh.stats.morton_bits;
+  const unsigned prefix = std::min(options.cluster_bits, code_bits);
+  const auto shift = static_cast<std::uint32_t>(code_bits - prefix);
+  HlbvhScratch hs = hlbvh_scratch(ctx);
+  HlbvhTimes times;
+
+  // The clusters.
+  const cl::Event t0 = ctx.marker();
+  const std::uint32_t count = prefix == 0 || n < 2 ? 1 : find_clusters(ctx, bvh, hs, shift);
+  const cl::Event t1 = ctx.marker();
+  bvh.stats.cluster_count = count;
+  bvh.stats.top_depth = 0;
+  if (count <= 1) {
+    // One cluster: the Apetrei tree, nothing above it.
+    bvh.cluster_count = 1;
+    run_apetrei(ctx, bvh, s, false);
+    const cl::Event t2 = ctx.marker();
+    ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
+    times.top_ms = ContextImpl::elapsed_ms(t0, t1);
+    times.bottom_ms = ContextImpl::elapsed_ms(t1, t2);
+    return times;
+  }
+
+  // Each cluster's subtree, by the Apetrei kernel stopping at the cluster ends.
+  bvh.cluster_count = count;
+  bvh.cluster_shift = shift;
+  ctx.ensure(bvh.cluster_first, (std::size_t{count} + 1) * sizeof(cl_uint), "HLBVH cluster starts");
+  ctx.ensure(bvh.clusters, count * sizeof(HlbvhCluster), "HLBVH clusters");
+  ctx.ensure(bvh.cluster_link, count * kLinkBytes, "HLBVH cluster links");
+  ctx.ensure(bvh.top_link, (count - 1) * kLinkBytes, "HLBVH top-level links");
+  check(ctx.queue().enqueueCopyBuffer(hs.first.mem, bvh.cluster_first.mem, 0, 0,
+                                      (std::size_t{count} + 1) * sizeof(cl_uint)),
+        "clEnqueueCopyBuffer", "copying the HLBVH cluster starts");
+  ApetreiClusters clusters{shift, count, &bvh.cluster_first, &bvh.clusters};
+  const cl::Event t2 = ctx.marker();
+  run_apetrei(ctx, bvh, s, false, clusters);
+  const cl::Event t3 = ctx.marker();
+
+  // The levels above them, then their boxes and figures bottom-up.
+  build_top(ctx, bvh, s, hs, options.top_bins);
+  run_finish(ctx, bvh, s, hs);
+  const cl::Event t4 = ctx.marker();
+  cl_uint status[2] = {0, 0};
+  check(ctx.queue().enqueueReadBuffer(hs.status.mem, CL_FALSE, 0, sizeof status, status),
+        "clEnqueueReadBuffer", "downloading the HLBVH top-level depth");
+  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // in order: both are done
+  bvh.stats.top_depth = status[1];
+  check_status(bvh.info);
+  times.top_ms = ContextImpl::elapsed_ms(t0, t1) + ContextImpl::elapsed_ms(t3, t4);
+  times.bottom_ms = ContextImpl::elapsed_ms(t2, t3);
+  return times;
+}
+
+void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
+  HlbvhScratch hs = hlbvh_scratch(ctx);
+  ctx.ensure(hs.status, 2 * sizeof(cl_uint), "hlbvh status");
+  const cl_uint zero = 0;
+  ctx.write(hs.status, &zero, sizeof zero, "hlbvh status");
+  ApetreiClusters clusters{bvh.cluster_shift, bvh.cluster_count, &bvh.cluster_first, &bvh.clusters};
+  run_apetrei(ctx, bvh, s, true, clusters);
+  run_finish(ctx, bvh, s, hs);
+  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
+  check_status(bvh.info);
+}
+
+}  // namespace clbvh::detail

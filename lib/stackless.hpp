@@ -1,0 +1,58 @@
+// Binder-Keller stackless traversal (kernels/traverse_bk.cl): the key -> node perfect hash
+// that build() makes for it, and the dispatch behind trace() and occluded() with
+// Traversal::Stackless.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "clbvh/clbvh.hpp"
+#include "host/bvh_impl.hpp"
+#include "host/context_impl.hpp"
+
+namespace clbvh::detail {
+
+/// The deepest tree (Bvh::Stats::depth, internal levels) the stackless kernel takes: a node at
+/// internal level L has a key of L + 1 bits, so 64-bit keys would hold 64 levels; 63 is the
+/// bound research/algorithms.md section 5.3 states, kept for one level of margin.
+inline constexpr std::uint32_t kMaxStacklessDepth = 63;
+
+/// Bytes of traversal state per work-item beyond the ray and the closest hit: the stackless
+/// kernel's node index, key and trail.
+inline constexpr std::size_t kStacklessStateBytes = 4 + 8 + 8;
+
+/// The same for the stack kernel on a tree of `depth` levels: node index, stack pointer and
+/// the stack (traverse_stack.cl).
+std::size_t stack_state_bytes(std::uint32_t depth);
+
+/// Builds the key -> node perfect hash of `bvh` on the device (bvh.info must be the finished
+/// tree's) and fills stats.hash_ms, hash_bytes and stackless_fallback. Needs no hash for a
+/// leaf root or an empty BVH; sets the fallback without building anything when the depth
+/// exceeds kMaxStacklessDepth. Two or three host round trips; blocks until done.
+void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh);
+
+/// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel).
+inline bool stackless_available(const BvhImpl& bvh) { return !bvh.stats.stackless_fallback; }
+
+/// The stackless traversal of `rays` (non-empty) over `bvh` (non-empty, stackless_available):
+/// closest hits (Hit, `any` false) or occluded flags (uint8_t, `any` true) into `out`, and
+/// options.counters filled when set. `call` names the query in errors.
+void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
+                   const TraceOptions& options, bool any, const char* call, void* out,
+                   std::size_t out_bytes);
+
+/// What the hash says for each key (each must be a hashed key: that of a reachable internal
+/// node whose sibling is internal too): the node, its parent, and the table position the value
+/// was read from (CLBVH_INVALID: from the bucket's head, the bucket's only key). For tests.
+struct HashLookup {
+  std::uint32_t node;
+  std::uint32_t parent;
+  std::uint32_t position;
+  std::uint32_t unused;
+};
+std::vector<HashLookup> stackless_lookup(ContextImpl& ctx, const BvhImpl& bvh,
+                                         std::span<const std::uint64_t> keys);
+
+}  // namespace clbvh::detail

@@ -1,0 +1,408 @@
+// The HLBVH builder: tree invariants (the validator of every builder), traces that agree with
+// the brute-force oracle ray for ray, a lower SAH cost than Apetrei where triangle sizes vary
+// widely, and the cluster cases that break top-level builders.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <glm/common.hpp>
+
+#include "host/bvh_impl.hpp"
+#include "lib/oracle.hpp"
+#include "lib/random.hpp"
+#include "tests/support/test_context.hpp"
+#include "tests/support/tree_check.hpp"
+
+namespace clbvh {
+namespace {
+
+using test::test_context;
+
+BuildOptions hlbvh(unsigned cluster_bits = 15, unsigned max_leaf = 4,
+                   MortonBits bits = MortonBits::Auto, std::size_t local = 0) {
+  BuildOptions o;
+  o.builder = Builder::Hlbvh;
+  o.cluster_bits = cluster_bits;
+  o.max_leaf_size = max_leaf;
+  o.morton_bits = bits;
+  o.local_size = local;
+  return o;
+}
+
+BuildOptions apetrei(unsigned max_leaf = 4, MortonBits bits = MortonBits::Auto) {
+  BuildOptions o;
+  o.builder = Builder::Apetrei;
+  o.max_leaf_size = max_leaf;
+  o.morton_bits = bits;
+  return o;
+}
+
+// The validator with exact boxes, and the figures Stats reports against what it walked.
+void expect_sound(const Mesh& mesh, const Bvh& bvh) {
+  const auto tree = test::download(test_context(), bvh);
+  test::TreeFigures f;
+  ASSERT_EQ(test::check_tree(mesh, tree, true, &f), "");
+  EXPECT_EQ(bvh.stats().nodes, f.inner);
+  EXPECT_EQ(bvh.stats().leaves, f.leaves);
+  EXPECT_EQ(bvh.stats().depth, f.depth);
+  EXPECT_LE(f.max_leaf, std::max<std::size_t>(1, bvh.impl().max_leaf_size));
+  EXPECT_GE(bvh.stats().depth, bvh.stats().top_depth);
+}
+
+// Rays from random points in the scene box, widened by 30% on each side, towards random
+// points of `target` (the scene box when empty).
+std::vector<Ray> random_rays(const Mesh& mesh, std::size_t count, std::uint32_t seed,
+                             Aabb target = {}) {
+  Aabb box;
+  for (const auto& v : mesh.vertices) {
+    box.lower = glm::min(box.lower, v);
+    box.upper = glm::max(box.upper, v);
+  }
+  if (target.empty()) target = box;
+  detail::Pcg32 rng(seed);
+  auto point = [&](const Aabb& b, float margin) {
+    const glm::vec3 size = b.upper - b.lower;
+    return b.lower - margin * size +
+           (1.0f + 2.0f * margin) * size *
+               glm::vec3(rng.next_float(), rng.next_float(), rng.next_float());
+  };
+  std::vector<Ray> rays;
+  rays.reserve(count);
+  for (std::size_t i = 0; i < count; ++i) {
+    const glm::vec3 origin = point(box, 0.3f);
+    rays.push_back({origin, 0.0f, point(target, 0.0f) - origin, INFINITY});
+  }
+  return rays;
+}
+
+// Half the rays at the scene, half at the small object at the origin of
+// dense_object_in_room (radius 0.01). The tests keep the room at half-size 4: from farther
+// away the oracle itself reports false hits on the object's tiny triangles (at a vertex,
+// u = v = 0, where the plane is not even near; e.g. room 10, seed 4, ray 4529, triangle 3924),
+// which a BVH's box test rightly culls.
+std::vector<Ray> room_and_object_rays(const Mesh& mesh, std::size_t count, std::uint32_t seed) {
+  std::vector<Ray> rays = random_rays(mesh, count / 2, seed);
+  const Aabb object{glm::vec3(-0.01f), glm::vec3(0.01f)};
+  const std::vector<Ray> aimed = random_rays(mesh, count - count / 2, seed + 1, object);
+  rays.insert(rays.end(), aimed.begin(), aimed.end());
+  return rays;
+}
+
+// trace and occluded agree with the oracle on every ray: the same triangle at the same t,
+// bit for bit (traversal and oracle do the same float operations).
+void expect_oracle_agreement(const Mesh& mesh, const Bvh& bvh, const std::vector<Ray>& rays,
+                             double min_hit_fraction = 0.1) {
+  const auto hits = trace(test_context(), bvh, rays);
+  const auto any = occluded(test_context(), bvh, rays);
+  const auto want = ref::trace_brute(mesh, rays);
+  std::size_t hit_count = 0;
+  for (std::size_t i = 0; i < rays.size(); ++i) {
+    ASSERT_EQ(hits[i].prim, want[i].prim) << "ray " << i;
+    ASSERT_EQ(hits[i].t, want[i].t) << "ray " << i;
+    ASSERT_EQ(any[i], want[i].prim != kMiss ? 1 : 0) << "ray " << i;
+    hit_count += want[i].prim != kMiss;
+  }
+  EXPECT_GE(static_cast<double>(hit_count), min_hit_fraction * static_cast<double>(rays.size()))
+      << "too few hits to test anything";
+}
+
+// n triangles with distinct centroids (so distinct Morton cells) whose boxes are all the cube
+// [-1, 1]^3: every cluster has the same box centre, so no SAH plane separates them anywhere
+// in the top tree and every split is the object-median fallback.
+Mesh equal_box_centres(std::size_t n) {
+  Mesh m;
+  for (std::size_t i = 0; i < n; ++i) {
+    const float t = -0.9f + 1.8f * static_cast<float>(i) / static_cast<float>(n);
+    const auto base = static_cast<unsigned>(m.vertices.size());
+    m.vertices.insert(m.vertices.end(), {{-1, -1, -1}, {1, 1, 1}, {t, t, t}});
+    m.triangles.push_back({base, base + 1, base + 2});
+  }
+  return m;
+}
+
+TEST(Hlbvh, TreeIsSoundOnRandomSoup) {
+  const Mesh mesh = scenes::random_soup(20000, 3);
+  for (unsigned bits : {3u, 9u, 15u, 21u}) {
+    SCOPED_TRACE("cluster_bits " + std::to_string(bits));
+    const Bvh bvh = build(test_context(), mesh, hlbvh(bits));
+    expect_sound(mesh, bvh);
+    EXPECT_EQ(bvh.stats().builder, Builder::Hlbvh);
+    EXPECT_GT(bvh.stats().cluster_count, 1u);
+    EXPECT_GT(bvh.stats().top_depth, 0u);
+    std::printf("soup 20k, cluster_bits %u: %zu clusters, top depth %zu, depth %zu, SAH %.3f\n",
+                bits, bvh.stats().cluster_count, bvh.stats().top_depth, bvh.stats().depth,
+                bvh.stats().sah_cost);
+  }
+}
+
+TEST(Hlbvh, TracesAgreeWithTheOracleOnEveryRay) {
+  struct Case {
+    const char* name;
+    Mesh mesh;
+  } cases[] = {{"icosphere(4)", scenes::icosphere(4)},
+               {"random_soup(8000)", scenes::random_soup(8000, 17, 0.08f)},
+               {"closed_room(10)", scenes::closed_room(10)},
+               {"dense_object_in_room(4)", scenes::dense_object_in_room(4, 4.0f)}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    const Bvh bvh = build(test_context(), c.mesh, hlbvh(15, 4));
+    expect_sound(c.mesh, bvh);
+    EXPECT_GT(bvh.stats().cluster_count, 1u);
+    expect_oracle_agreement(c.mesh, bvh, room_and_object_rays(c.mesh, 10000, 7));
+  }
+}
+
+TEST(Hlbvh, TracesAgreeWithTheOracleInsideTheDemoRoom) {
+  // Rays from inside a closed room: every ray hits something, many graze small objects.
+  const Mesh mesh = scenes::demo();
+  const Bvh bvh = build(test_context(), mesh, hlbvh());
+  expect_sound(mesh, bvh);
+  detail::Pcg32 rng(3);
+  std::vector<Ray> rays;
+  for (int i = 0; i < 10000; ++i) {
+    const glm::vec3 o(1.8f * rng.next_float() - 0.9f, 1.8f * rng.next_float() - 0.9f,
+                      1.8f * rng.next_float() - 0.9f);
+    const glm::vec3 d(rng.next_float() - 0.5f, rng.next_float() - 0.5f, rng.next_float() - 0.5f);
+    rays.push_back({o, 0.0f, d, INFINITY});
+  }
+  expect_oracle_agreement(mesh, bvh, rays);
+}
+
+TEST(Hlbvh, SahBelowApetreiWhereTriangleSizesVary) {
+  struct Case {
+    const char* name;
+    Mesh mesh;
+  } cases[] = {{"teapot in a stadium", scenes::dense_object_in_room(5, 1000.0f)},
+               {"demo room (big walls, small furniture)", scenes::demo()}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    const Bvh ap = build(test_context(), c.mesh, apetrei(4));
+    const Bvh hl = build(test_context(), c.mesh, hlbvh(15, 4));
+    expect_sound(c.mesh, hl);
+    std::printf("%s, %zu tris: SAH Apetrei %.3f, HLBVH %.3f (%zu clusters, top depth %zu)\n",
+                c.name, c.mesh.triangles.size(), ap.stats().sah_cost, hl.stats().sah_cost,
+                hl.stats().cluster_count, hl.stats().top_depth);
+    EXPECT_LT(hl.stats().sah_cost, ap.stats().sah_cost);
+  }
+}
+
+TEST(Hlbvh, ClusterBitsZeroIsExactlyTheApetreiTree) {
+  const Mesh mesh = scenes::random_soup(5000, 5);
+  const auto ap = test::download(test_context(), build(test_context(), mesh, apetrei(4)));
+  const Bvh one = build(test_context(), mesh, hlbvh(0, 4));
+  EXPECT_EQ(one.stats().cluster_count, 1u);
+  EXPECT_EQ(one.stats().top_depth, 0u);
+  const auto hl = test::download(test_context(), one);
+  EXPECT_EQ(hl.info.root, ap.info.root);
+  EXPECT_EQ(hl.info.sah_cost, ap.info.sah_cost);
+  ASSERT_EQ(std::memcmp(hl.nodes.data(), ap.nodes.data(), hl.nodes.size() * sizeof(hl.nodes[0])),
+            0);
+}
+
+TEST(Hlbvh, AllPrimitivesInOneCluster) {
+  // A dense object far from everything else would still make clusters; equal centroids put
+  // every code, hence every prefix, in one cell.
+  Mesh mesh;
+  for (int i = 0; i < 500; ++i) {
+    const float s = 1.0f + static_cast<float>(i);
+    const auto base = static_cast<unsigned>(mesh.vertices.size());
+    mesh.vertices.insert(mesh.vertices.end(), {{-s, -s, 0}, {s, -s, 0}, {0, 2 * s, 0}});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+  }
+  for (unsigned bits : {15u, 30u, 63u}) {
+    const Bvh bvh = build(test_context(), mesh, hlbvh(bits, 4));
+    EXPECT_EQ(bvh.stats().cluster_count, 1u);
+    EXPECT_EQ(bvh.stats().top_depth, 0u);
+    expect_sound(mesh, bvh);
+  }
+}
+
+TEST(Hlbvh, EveryPrimitiveItsOwnCluster) {
+  // Prefixes as long as the codes: clusters are runs of equal codes, here single primitives.
+  const Mesh mesh = scenes::random_soup(3000, 8, 0.05f);
+  for (const auto& [bits, width] :
+       {std::pair{30u, MortonBits::Bits30}, std::pair{63u, MortonBits::Bits63}}) {
+    SCOPED_TRACE("code bits " + std::to_string(bits));
+    const Bvh bvh = build(test_context(), mesh, hlbvh(bits, 4, width));
+    EXPECT_EQ(bvh.stats().cluster_count,
+              mesh.triangles.size() - bvh.stats().duplicate_codes * (bits == 30 ? 1 : 0));
+    expect_sound(mesh, bvh);
+    EXPECT_EQ(bvh.stats().leaves, mesh.triangles.size()) << "a top level never collapses";
+    expect_oracle_agreement(mesh, bvh, random_rays(mesh, 10000, 9));
+  }
+}
+
+TEST(Hlbvh, AllClusterCentresEqualSplitAtTheMedian) {
+  const Mesh mesh = equal_box_centres(1024);
+  const Bvh bvh = build(test_context(), mesh, hlbvh(30, 1, MortonBits::Bits30));
+  EXPECT_EQ(bvh.stats().cluster_count, 1024u);
+  expect_sound(mesh, bvh);
+  // Median splits of 1024 clusters: a perfect tree of 10 levels, no chain.
+  EXPECT_EQ(bvh.stats().top_depth, 10u);
+  EXPECT_EQ(bvh.stats().depth, 10u);
+}
+
+TEST(Hlbvh, DeepTopLevelChainTakesSeveralBatchesOfLevels) {
+  // 40 triangles centred at x = j (distinct Morton cells) whose boxes grow 8-fold in y and z
+  // with j: the largest box dominates every split, so the cheapest one peels it off alone
+  // and the top tree is a chain, far deeper than the first batch of levels the host enqueues
+  // (bit_width(40) + 1).
+  Mesh mesh;
+  for (int j = 0; j < 40; ++j) {
+    const float h = std::ldexp(1.0f, 3 * j);
+    const float x = static_cast<float>(j);
+    const auto base = static_cast<unsigned>(mesh.vertices.size());
+    mesh.vertices.insert(mesh.vertices.end(),
+                         {{x - 0.5f, -h, -h}, {x + 0.5f, h, -h}, {x, 0.0f, h}});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+  }
+  const Bvh bvh = build(test_context(), mesh, hlbvh(63, 1, MortonBits::Bits63));
+  EXPECT_EQ(bvh.stats().cluster_count, 40u);
+  EXPECT_GT(bvh.stats().top_depth, 30u);
+  expect_sound(mesh, bvh);
+}
+
+TEST(Hlbvh, TinyMeshes) {
+  const Bvh empty = build(test_context(), Mesh{}, hlbvh());
+  EXPECT_EQ(empty.stats().leaves, 0u);
+  EXPECT_EQ(empty.stats().cluster_count, 0u);
+  EXPECT_EQ(empty.impl().info.root, CLBVH_INVALID);
+
+  Mesh one{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, {{0, 1, 2}}};
+  const Bvh b1 = build(test_context(), one, hlbvh(30));
+  EXPECT_EQ(b1.stats().leaves, 1u);
+  EXPECT_EQ(b1.stats().cluster_count, 1u);
+  expect_sound(one, b1);
+
+  // Two triangles far apart: two clusters under one top-level node.
+  Mesh two{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {10, 10, 10}, {11, 10, 10}, {10, 11, 10}},
+           {{0, 1, 2}, {3, 4, 5}}};
+  const Bvh b2 = build(test_context(), two, hlbvh(30, 1));
+  EXPECT_EQ(b2.stats().cluster_count, 2u);
+  EXPECT_EQ(b2.stats().top_depth, 1u);
+  EXPECT_EQ(b2.stats().nodes, 1u);
+  EXPECT_EQ(b2.stats().leaves, 2u);
+  expect_sound(two, b2);
+  expect_oracle_agreement(two, b2, random_rays(two, 2000, 1), 0.001);
+
+  // Three: a pair below the root.
+  Mesh three = two;
+  three.vertices.insert(three.vertices.end(), {{-10, 0, 0}, {-9, 0, 0}, {-10, 1, 0}});
+  three.triangles.push_back({6, 7, 8});
+  const Bvh b3 = build(test_context(), three, hlbvh(30, 1));
+  EXPECT_EQ(b3.stats().cluster_count, 3u);
+  EXPECT_EQ(b3.stats().top_depth, 2u);
+  expect_sound(three, b3);
+}
+
+TEST(Hlbvh, ThirtyAndSixtyThreeBitCodes) {
+  const Mesh mesh = scenes::dense_object_in_room(4, 4.0f);
+  for (MortonBits bits : {MortonBits::Bits30, MortonBits::Bits63}) {
+    const Bvh bvh = build(test_context(), mesh, hlbvh(15, 4, bits));
+    EXPECT_EQ(bvh.stats().morton_bits, bits == MortonBits::Bits30 ? 30u : 63u);
+    EXPECT_GT(bvh.stats().cluster_count, 1u);
+    expect_sound(mesh, bvh);
+    expect_oracle_agreement(mesh, bvh, room_and_object_rays(mesh, 10000, 4));
+  }
+}
+
+TEST(Hlbvh, SeveralLocalSizesGiveTheSameTree) {
+  // The cluster subtrees and the bottom-up finish meet siblings across work-groups; on PoCL
+  // that only interleaves at tiny local sizes.
+  const Mesh mesh = scenes::random_soup(30001, 11);
+  const auto reference = test::download(test_context(), build(test_context(), mesh, hlbvh()));
+  for (std::size_t local : {1u, 2u, 4u, 64u}) {
+    SCOPED_TRACE("local " + std::to_string(local));
+    const Bvh bvh = build(test_context(), mesh, hlbvh(15, 4, MortonBits::Auto, local));
+    const auto tree = test::download(test_context(), bvh);
+    ASSERT_EQ(test::check_tree(mesh, tree, true), "");
+    ASSERT_EQ(tree.info.root, reference.info.root);
+    ASSERT_EQ(std::memcmp(tree.nodes.data(), reference.nodes.data(),
+                          tree.nodes.size() * sizeof(detail::BvhNode)),
+              0);
+    EXPECT_EQ(tree.info.sah_cost, reference.info.sah_cost);
+  }
+}
+
+TEST(Hlbvh, TopBinsChangeTheTreeNotItsSoundness) {
+  const Mesh mesh = scenes::demo();
+  for (unsigned bins : {2u, 8u, 32u}) {
+    BuildOptions o = hlbvh();
+    o.top_bins = bins;
+    const Bvh bvh = build(test_context(), mesh, o);
+    expect_sound(mesh, bvh);
+    std::printf("demo, top_bins %u: SAH %.3f\n", bins, bvh.stats().sah_cost);
+  }
+  BuildOptions bad = hlbvh();
+  bad.top_bins = 1;
+  EXPECT_THROW(build(test_context(), mesh, bad), Error);
+  bad.top_bins = 33;
+  EXPECT_THROW(build(test_context(), mesh, bad), Error);
+}
+
+TEST(Hlbvh, RefitKeepsTheTopologyAndAgreesWithTheOracle) {
+  Mesh mesh = scenes::random_soup(4000, 23, 0.08f);
+  Bvh bvh = build(test_context(), mesh, hlbvh(12, 4));
+  ASSERT_GT(bvh.stats().cluster_count, 1u);
+  const auto before = test::download(test_context(), bvh);
+  detail::Pcg32 rng(6);
+  for (auto& v : mesh.vertices) {
+    v +=
+        0.3f * glm::vec3(rng.next_float() - 0.5f, rng.next_float() - 0.5f, rng.next_float() - 0.5f);
+  }
+  refit(test_context(), bvh, mesh.vertices);
+  const auto after = test::download(test_context(), bvh);
+  ASSERT_EQ(test::check_tree(mesh, after, true), "");
+  EXPECT_EQ(after.info.root, before.info.root);
+  EXPECT_EQ(after.info.inner_nodes, before.info.inner_nodes);
+  for (std::size_t i = 0; i < before.nodes.size(); ++i) {
+    for (int side = 0; side < 2; ++side) {
+      ASSERT_EQ(after.nodes[i].child[side].ref, before.nodes[i].child[side].ref);
+      ASSERT_EQ(after.nodes[i].child[side].count, before.nodes[i].child[side].count);
+    }
+  }
+  expect_oracle_agreement(mesh, bvh, random_rays(mesh, 10000, 2));
+}
+
+TEST(Hlbvh, StatsAreReported) {
+  const Mesh mesh = scenes::random_soup(10000, 12);
+  const Bvh bvh = build(test_context(), mesh, hlbvh());
+  const auto& s = bvh.stats();
+  EXPECT_EQ(s.builder, Builder::Hlbvh);
+  EXPECT_GT(s.cluster_count, 1u);
+  EXPECT_GT(s.top_depth, 0u);
+  EXPECT_LE(s.top_depth, s.depth);
+  EXPECT_GT(s.stages.top_ms, 0.0);
+  EXPECT_GT(s.stages.build_ms, 0.0);
+  EXPECT_GT(s.bytes, bvh.impl().nodes.capacity);
+  const Bvh ap = build(test_context(), mesh, apetrei());
+  EXPECT_EQ(ap.stats().cluster_count, 1u);
+  EXPECT_EQ(ap.stats().top_depth, 0u);
+  EXPECT_EQ(ap.stats().stages.top_ms, 0.0);
+}
+
+TEST(Hlbvh, AutoPicksHlbvhWhereTheCodesCrowd) {
+  // Auto's rule (BuildOptions::builder): HLBVH where detail crowds into few 30-bit cells.
+  const Mesh stadium = scenes::dense_object_in_room(5, 1000.0f);
+  const Bvh crowded = build(test_context(), stadium);
+  EXPECT_EQ(crowded.stats().morton_bits, 63u);
+  EXPECT_EQ(crowded.stats().builder, Builder::Hlbvh);
+  EXPECT_GT(crowded.stats().cluster_count, 1u);
+  expect_sound(stadium, crowded);
+  const Mesh soup = scenes::random_soup(10000, 12);
+  const Bvh even = build(test_context(), soup);
+  EXPECT_EQ(even.stats().morton_bits, 30u);
+  EXPECT_EQ(even.stats().builder, Builder::Apetrei);
+  // Forced code widths: 30 bits still measure the crowding, 63 bits measure nothing.
+  BuildOptions narrow;
+  narrow.morton_bits = MortonBits::Bits30;
+  EXPECT_EQ(build(test_context(), stadium, narrow).stats().builder, Builder::Hlbvh);
+  BuildOptions wide;
+  wide.morton_bits = MortonBits::Bits63;
+  EXPECT_EQ(build(test_context(), stadium, wide).stats().builder, Builder::Apetrei);
+  EXPECT_EQ(build(test_context(), Mesh{}).stats().builder, Builder::Apetrei);
+}
+
+}  // namespace
+}  // namespace clbvh

@@ -1,0 +1,1023 @@
+// The Binder-Keller stackless traversal (kernels/traverse_bk.cl, lib/stackless.cpp):
+//   Stackless.*   the kernel against the stack kernel (the same prim and t, u, v bits on every
+//                 ray; the same any-hit answer) and both against the brute-force oracle, on
+//                 every procedural scene, builder and leaf size, plus deep trees and refit;
+//   PerfectHash.* the key -> node hash: every reachable node's key finds that node through
+//                 distinct table slots, cost reported;
+//   BkKeys.*      the key/trail arithmetic in a CPU walker against a CPU stack walker, on all
+//                 small tree shapes, random trees and one-sided chains.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <functional>
+#include <glm/common.hpp>
+#include <glm/geometric.hpp>
+#include <limits>
+#include <map>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "host/bvh_impl.hpp"
+#include "lib/oracle.hpp"
+#include "lib/random.hpp"
+#include "lib/stackless.hpp"
+#include "tests/support/test_context.hpp"
+#include "tests/support/tree_check.hpp"
+
+namespace clbvh {
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+std::uint32_t bits(float f) { return std::bit_cast<std::uint32_t>(f); }
+
+bool same_hit(const Hit& a, const Hit& b) {
+  return a.prim == b.prim && bits(a.t) == bits(b.t) && bits(a.u) == bits(b.u) &&
+         bits(a.v) == bits(b.v);
+}
+
+std::string describe(const Ray& r) {
+  char text[320];
+  std::snprintf(text, sizeof text, "ray{o=(%a, %a, %a) tmin=%a d=(%a, %a, %a) tmax=%a}", r.origin.x,
+                r.origin.y, r.origin.z, r.tmin, r.dir.x, r.dir.y, r.dir.z, r.tmax);
+  return text;
+}
+
+std::string describe(const Hit& h) {
+  char text[160];
+  std::snprintf(text, sizeof text, "hit{prim=%u t=%a u=%a v=%a}", h.prim, h.t, h.u, h.v);
+  return text;
+}
+
+// --- Rays ------------------------------------------------------------------------------------
+
+class RayMaker {
+ public:
+  explicit RayMaker(std::uint32_t seed) : rng_(seed) {}
+  float uniform(float lo, float hi) { return lo + (hi - lo) * rng_.next_float(); }
+  glm::vec3 in_box(glm::vec3 lo, glm::vec3 hi) {
+    return {uniform(lo.x, hi.x), uniform(lo.y, hi.y), uniform(lo.z, hi.z)};
+  }
+  glm::vec3 direction() {
+    for (;;) {
+      const glm::vec3 d = in_box(glm::vec3(-1.0f), glm::vec3(1.0f));
+      const float len2 = glm::dot(d, d);
+      if (len2 > 1e-4f && len2 <= 1.0f) return d;
+    }
+  }
+  std::size_t index(std::size_t n) { return rng_.next_u32() % n; }
+  bool coin() { return (rng_.next_u32() & 1u) != 0; }
+  glm::vec3 on_triangle(const Mesh& mesh, std::size_t i) {
+    const glm::uvec3 t = mesh.triangles[i];
+    float u = rng_.next_float();
+    float v = rng_.next_float();
+    if (u + v > 1.0f) {
+      u = 1.0f - u;
+      v = 1.0f - v;
+    }
+    const glm::vec3 a = mesh.vertices[t.x];
+    return a + u * (mesh.vertices[t.y] - a) + v * (mesh.vertices[t.z] - a);
+  }
+
+ private:
+  detail::Pcg32 rng_;
+};
+
+Aabb bounds_of(const Mesh& mesh) {
+  Aabb box;
+  for (const glm::vec3& v : mesh.vertices) {
+    box.lower = glm::min(box.lower, v);
+    box.upper = glm::max(box.upper, v);
+  }
+  return box;
+}
+
+// About 12k rays: a 64 x 64 pinhole camera from `eye` towards the scene centre; random rays
+// from the enlarged box; rays aimed at random triangle points (tmax inf, 1 = at the target,
+// 0.5); axis-parallel rays with +-0 components; rays along triangle edges (grazing).
+std::vector<Ray> ray_mix(const Mesh& mesh, glm::vec3 eye, std::uint32_t seed) {
+  RayMaker rm(seed);
+  const Aabb box = bounds_of(mesh);
+  const glm::vec3 pad = (box.upper - box.lower) * 0.25f;
+  const glm::vec3 centre = 0.5f * (box.lower + box.upper);
+  std::vector<Ray> rays;
+  const glm::vec3 forward = glm::normalize(centre - eye);
+  const glm::vec3 helper = std::fabs(forward.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
+  const glm::vec3 right = glm::normalize(glm::cross(forward, helper));
+  const glm::vec3 up = glm::cross(right, forward);
+  for (int y = 0; y < 64; ++y) {
+    for (int x = 0; x < 64; ++x) {
+      const float px = (static_cast<float>(x) + 0.5f) / 32.0f - 1.0f;
+      const float py = (static_cast<float>(y) + 0.5f) / 32.0f - 1.0f;
+      rays.push_back({eye, 0.0f, forward + 0.8f * px * right + 0.8f * py * up, kInf});
+    }
+  }
+  for (int i = 0; i < 3000; ++i) {
+    rays.push_back({rm.in_box(box.lower - pad, box.upper + pad), 0.0f, rm.direction(), kInf});
+  }
+  for (int i = 0; i < 3000; ++i) {
+    const glm::vec3 origin = rm.in_box(box.lower - pad, box.upper + pad);
+    const glm::vec3 target = rm.on_triangle(mesh, rm.index(mesh.triangles.size()));
+    const float tmax = i % 3 == 0 ? kInf : (i % 3 == 1 ? 1.0f : 0.5f);
+    rays.push_back({origin, 0.0f, target - origin, tmax});
+  }
+  for (int i = 0; i < 1200; ++i) {
+    glm::vec3 d(rm.coin() ? 0.0f : -0.0f, rm.coin() ? 0.0f : -0.0f, rm.coin() ? 0.0f : -0.0f);
+    d[i % 3] = (i / 3) % 2 == 0 ? 1.0f : -1.0f;
+    rays.push_back({rm.in_box(box.lower - pad * 0.4f, box.upper + pad * 0.4f), 0.0f, d, kInf});
+  }
+  for (int i = 0; i < 300; ++i) {
+    const glm::uvec3 t = mesh.triangles[rm.index(mesh.triangles.size())];
+    const glm::vec3 v[3] = {mesh.vertices[t.x], mesh.vertices[t.y], mesh.vertices[t.z]};
+    const int e = i % 3;
+    const glm::vec3 a = v[e];
+    const glm::vec3 b = v[(e + 1) % 3];
+    rays.push_back({a, 0.0f, b - a, kInf});
+    rays.push_back({a, -1.0f, b - a, 2.0f});
+    rays.push_back({a - (b - a), 0.0f, b - a, kInf});
+  }
+  return rays;
+}
+
+// --- The oracle, with trace_test.cpp's allowance for its float artifacts ---------------------
+
+// The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane in double
+// precision: below -1e-2 the oracle's float "hit" is an artifact (two edge functions cancel to
+// 0 for a triangle far from the ray; trace_test.cpp, kArtifactWeight), which a BVH culls.
+bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
+  if (hit.prim == kMiss) return false;
+  const glm::uvec3 t = mesh.triangles[hit.prim];
+  const glm::dvec3 o(ray.origin), d(ray.dir);
+  const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
+  const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
+  const glm::dvec3 c = glm::dvec3(mesh.vertices[t.z]) - o;
+  const double wa = glm::dot(d, glm::cross(b, c));
+  const double wb = glm::dot(d, glm::cross(c, a));
+  const double wc = glm::dot(d, glm::cross(a, b));
+  const double sum = wa + wb + wc;
+  if (sum == 0.0) return true;
+  return std::min({wa / sum, wb / sum, wc / sum}) < -1e-2;
+}
+
+Hit oracle_without_artifacts(const Mesh& mesh, const Ray& ray) {
+  const ref::WatertightRay wray(ray);
+  Hit best = ref::kNoHit;
+  for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
+    const glm::uvec3 t = mesh.triangles[i];
+    Hit h{0.0f, 0.0f, 0.0f, static_cast<std::uint32_t>(i)};
+    if (!ref::intersect_triangle(wray, ray, mesh.vertices[t.x], mesh.vertices[t.y],
+                                 mesh.vertices[t.z], h.t, h.u, h.v) ||
+        oracle_artifact(mesh, ray, h)) {
+      continue;
+    }
+    if (best.prim == kMiss || h.t < best.t) best = h;
+  }
+  return best;
+}
+
+bool agrees_with_oracle(const Mesh& mesh, const Ray& ray, const Hit& got, const Hit& oracle) {
+  if (same_hit(got, oracle)) return true;
+  return oracle_artifact(mesh, ray, oracle) && same_hit(got, oracle_without_artifacts(mesh, ray));
+}
+
+// A scene, its rays and the oracle's closest hits, computed once per process.
+struct Case {
+  Mesh mesh;
+  std::vector<Ray> rays;
+  std::vector<Hit> expected;
+};
+
+const Case& scene_case(const std::string& name) {
+  static std::map<std::string, Case> cases;
+  if (auto it = cases.find(name); it != cases.end()) return it->second;
+  Case c;
+  if (name == "icosphere") {
+    c.mesh = scenes::icosphere(4);  // 5120 triangles
+    c.rays = ray_mix(c.mesh, {0.5f, 1.0f, 3.0f}, 101);
+  } else if (name == "random_soup") {
+    c.mesh = scenes::random_soup(4000, 9);
+    c.rays = ray_mix(c.mesh, {0.5f, 0.7f, -1.5f}, 102);
+  } else if (name == "closed_room") {
+    c.mesh = scenes::closed_room(12);  // 1728 triangles, camera inside
+    c.rays = ray_mix(c.mesh, {0.3f, 0.2f, 0.6f}, 103);
+  } else if (name == "teapot_in_stadium") {
+    c.mesh = scenes::dense_object_in_room(3);  // 1280 + 12 triangles
+    c.rays = ray_mix(c.mesh, {0.0f, 0.005f, 0.05f}, 104);
+  } else {
+    c.mesh = scenes::demo();  // 31088 triangles, camera inside the room
+    c.rays = ray_mix(c.mesh, {0.0f, 0.1f, 0.9f}, 105);
+  }
+  c.expected = ref::trace_brute(c.mesh, c.rays);
+  return cases.emplace(name, std::move(c)).first->second;
+}
+
+TraceOptions with(Traversal traversal) {
+  TraceOptions options;
+  options.traversal = traversal;
+  return options;
+}
+
+// Checks on every ray: stackless == stack bit for bit (closest hit) and equal (any hit), and
+// the stack kernel == the oracle (up to the oracle's artifacts).
+void expect_stackless_matches(Context& ctx, const Bvh& bvh, const Mesh& mesh,
+                              std::span<const Ray> rays, const std::vector<Hit>& expected,
+                              const std::string& what) {
+  const std::vector<Hit> stack = trace(ctx, bvh, rays, with(Traversal::Stack));
+  const std::vector<Hit> bk = trace(ctx, bvh, rays, with(Traversal::Stackless));
+  const std::vector<std::uint8_t> stack_any = occluded(ctx, bvh, rays, with(Traversal::Stack));
+  const std::vector<std::uint8_t> bk_any = occluded(ctx, bvh, rays, with(Traversal::Stackless));
+  ASSERT_EQ(bk.size(), rays.size());
+  ASSERT_EQ(bk_any.size(), rays.size());
+  std::size_t differ = 0, wrong = 0, any_differ = 0, any_wrong = 0;
+  for (std::size_t i = 0; i < rays.size(); ++i) {
+    if (!same_hit(bk[i], stack[i]) && ++differ <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " " << describe(rays[i]) << "\n  stackless "
+                    << describe(bk[i]) << "\n  stack     " << describe(stack[i]);
+    }
+    if (!agrees_with_oracle(mesh, rays[i], stack[i], expected[i]) && ++wrong <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " " << describe(rays[i]) << "\n  stack  "
+                    << describe(stack[i]) << "\n  oracle " << describe(expected[i]);
+    }
+    if (bk_any[i] != stack_any[i] && ++any_differ <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " occluded: stackless " << int{bk_any[i]}
+                    << ", stack " << int{stack_any[i]};
+    }
+    // occluded() agrees with the closest hit (and so with the oracle).
+    if (bk_any[i] != (bk[i].prim != kMiss ? 1 : 0) && ++any_wrong <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " occluded " << int{bk_any[i]}
+                    << " but the closest hit is " << describe(bk[i]);
+    }
+  }
+  EXPECT_EQ(differ, 0u) << what << ": closest hits that differ from the stack kernel's";
+  EXPECT_EQ(wrong, 0u) << what << ": closest hits that differ from the oracle's";
+  EXPECT_EQ(any_differ, 0u) << what << ": any-hit answers that differ from the stack kernel's";
+  EXPECT_EQ(any_wrong, 0u) << what << ": any-hit answers that contradict the closest hit";
+}
+
+struct BuilderCase {
+  const char* name;
+  Builder builder;
+};
+constexpr BuilderCase kBuilders[] = {{"apetrei", Builder::Apetrei}, {"hlbvh", Builder::Hlbvh}};
+
+void check_scene(const std::string& name) {
+  const Case& c = scene_case(name);
+  std::size_t hits = 0;
+  for (const Hit& h : c.expected) hits += h.prim != kMiss;
+  ASSERT_GT(hits, c.rays.size() / 4) << name << ": too few rays hit to test anything";
+  Context& ctx = test::test_context();
+  for (const BuilderCase& b : kBuilders) {
+    for (const unsigned leaf : {1u, 4u}) {
+      BuildOptions options;
+      options.builder = b.builder;
+      options.max_leaf_size = leaf;
+      const Bvh bvh = build(ctx, c.mesh, options);
+      ASSERT_FALSE(bvh.stats().stackless_fallback) << name;
+      const std::string what = name + " (" + b.name + ", max_leaf_size " + std::to_string(leaf) +
+                               ", depth " + std::to_string(bvh.stats().depth) + ")";
+      expect_stackless_matches(ctx, bvh, c.mesh, c.rays, c.expected, what);
+    }
+  }
+}
+
+TEST(Stackless, IsTheDefaultTraversal) {
+  EXPECT_EQ(TraceOptions{}.traversal, Traversal::Stackless);
+}
+
+TEST(Stackless, MatchesStackAndOracleOnIcosphere) { check_scene("icosphere"); }
+TEST(Stackless, MatchesStackAndOracleOnRandomSoup) { check_scene("random_soup"); }
+TEST(Stackless, MatchesStackAndOracleOnClosedRoom) { check_scene("closed_room"); }
+TEST(Stackless, MatchesStackAndOracleOnTeapotInStadium) { check_scene("teapot_in_stadium"); }
+TEST(Stackless, MatchesStackAndOracleOnDemoRoom) { check_scene("demo"); }
+
+// The statistics variant answers as the plain one, tests exactly the triangles the stack kernel
+// tests (the re-test at backtracking only skips subtrees whose boxes the stack kernel finds
+// missed), and fetches no more nodes.
+TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
+  const Case& c = scene_case("closed_room");
+  Context& ctx = test::test_context();
+  const Bvh bvh = build(ctx, c.mesh);
+  for (const bool any : {false, true}) {
+    std::vector<TraversalCounters> stack_counts, bk_counts;
+    TraceOptions stack = with(Traversal::Stack);
+    TraceOptions bk = with(Traversal::Stackless);
+    stack.counters = &stack_counts;
+    bk.counters = &bk_counts;
+    if (any) {
+      EXPECT_EQ(occluded(ctx, bvh, c.rays, bk), occluded(ctx, bvh, c.rays));
+      occluded(ctx, bvh, c.rays, stack);
+    } else {
+      const std::vector<Hit> plain = trace(ctx, bvh, c.rays);
+      const std::vector<Hit> counted = trace(ctx, bvh, c.rays, bk);
+      for (std::size_t i = 0; i < plain.size(); ++i) ASSERT_TRUE(same_hit(plain[i], counted[i]));
+      trace(ctx, bvh, c.rays, stack);
+    }
+    ASSERT_EQ(bk_counts.size(), c.rays.size());
+    std::size_t bk_visits = 0, stack_visits = 0;
+    for (std::size_t i = 0; i < c.rays.size(); ++i) {
+      ASSERT_EQ(bk_counts[i].triangle_tests, stack_counts[i].triangle_tests) << any << " " << i;
+      ASSERT_LE(bk_counts[i].node_visits, stack_counts[i].node_visits) << any << " " << i;
+      bk_visits += bk_counts[i].node_visits;
+      stack_visits += stack_counts[i].node_visits;
+    }
+    EXPECT_GT(bk_visits, c.rays.size());
+    std::printf("[   NOTE   ] %s: node visits per ray stackless %.2f, stack %.2f\n",
+                any ? "occluded" : "trace", double(bk_visits) / double(c.rays.size()),
+                double(stack_visits) / double(c.rays.size()));
+  }
+}
+
+TEST(Stackless, LocalSizesAgree) {
+  const Case& c = scene_case("random_soup");
+  Context& ctx = test::test_context();
+  const Bvh bvh = build(ctx, c.mesh);
+  const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(c.rays.size() - 5);
+  const std::vector<Hit> reference = trace(ctx, bvh, rays, with(Traversal::Stack));
+  for (const std::size_t local : {1u, 16u, 128u}) {
+    TraceOptions options = with(Traversal::Stackless);
+    options.local_size = local;
+    const std::vector<Hit> hits = trace(ctx, bvh, rays, options);
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < rays.size(); ++i) differ += !same_hit(hits[i], reference[i]);
+    EXPECT_EQ(differ, 0u) << "local size " << local;
+    EXPECT_EQ(occluded(ctx, bvh, rays, options), occluded(ctx, bvh, rays, with(Traversal::Stack)))
+        << "local size " << local;
+  }
+}
+
+// Refit keeps the topology, so the hash built by build() stays valid for the moved triangles.
+TEST(Stackless, RefitKeepsTheHash) {
+  Context& ctx = test::test_context();
+  Mesh mesh = scenes::icosphere(3);
+  for (const BuilderCase& b : kBuilders) {
+    BuildOptions options;
+    options.builder = b.builder;
+    Bvh bvh = build(ctx, mesh, options);
+    const std::size_t hash_bytes = bvh.stats().hash_bytes;
+    Mesh moved = mesh;
+    for (glm::vec3& v : moved.vertices) v = v * glm::vec3(1.5f, 0.7f, 1.0f) + glm::vec3(0.2f, 0, 0);
+    refit(ctx, bvh, moved.vertices);
+    EXPECT_EQ(bvh.stats().hash_bytes, hash_bytes);
+    const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 106);
+    expect_stackless_matches(ctx, bvh, moved, rays, ref::trace_brute(moved, rays),
+                             std::string("refit ") + b.name);
+  }
+}
+
+// 0, 1, 2, 3 and 5 triangles: no internal node (no hash at all) or a handful.
+TEST(Stackless, TinyMeshes) {
+  Context& ctx = test::test_context();
+  const Bvh empty = build(ctx, Mesh{});
+  EXPECT_EQ(empty.stats().hash_bytes, 0u);
+  const std::vector<Ray> one = {{{0, 0, 3}, 0, {0, 0, -1}, kInf}};
+  EXPECT_TRUE(same_hit(trace(ctx, empty, one)[0], ref::kNoHit));
+  for (const std::size_t n : {1u, 2u, 3u, 5u}) {
+    const Mesh mesh = scenes::random_soup(n, 40 + static_cast<std::uint32_t>(n), 0.5f);
+    const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 107);
+    for (const unsigned leaf : {1u, 4u}) {
+      BuildOptions options;
+      options.max_leaf_size = leaf;
+      const Bvh bvh = build(ctx, mesh, options);
+      if (bvh.impl().info.root_count > 0) {
+        EXPECT_EQ(bvh.stats().hash_bytes, 0u);
+      }
+      expect_stackless_matches(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays),
+                               std::to_string(n) + " triangles, max_leaf_size " +
+                                   std::to_string(leaf));
+    }
+  }
+}
+
+// --- Deep trees ------------------------------------------------------------------------------
+
+// A geometric series of positions along each axis: `copies` coincident triangles at 2^-i for
+// i = 0 .. 20 on x, then y, then z, and `group` at the corner 0. Under 63-bit codes each 2^-i
+// separates at its own code bit, so the tree is a chain of about 3 x 21 levels over a
+// balanced tree of the group: deeper than 63 levels for a large group. Each triangle lies in
+// the half y + z <= 0 of its box (relative to its centroid), so many rays cross boxes and
+// miss their triangles.
+Mesh geometric_series(std::uint32_t group, int copies) {
+  Mesh mesh;
+  const float s = 0x1p-24f;
+  auto add = [&](glm::vec3 c) {
+    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
+    mesh.vertices.push_back(c + glm::vec3(-s, -s, 0.0f));
+    mesh.vertices.push_back(c + glm::vec3(s, -s, s));
+    mesh.vertices.push_back(c + glm::vec3(0.0f, s, -s));
+    mesh.triangles.emplace_back(base, base + 1, base + 2);
+  };
+  for (std::uint32_t i = 0; i < group; ++i) add(glm::vec3(0.0f));
+  for (int axis = 0; axis < 3; ++axis) {
+    for (int i = 0; i <= 20; ++i) {
+      glm::vec3 c(0.0f);
+      c[axis] = std::ldexp(1.0f, -i);
+      for (int k = 0; k < copies; ++k) add(c);
+    }
+  }
+  add(glm::vec3(1.0f));
+  return mesh;
+}
+
+// Rays for a deep tree: aimed at triangles, random, and along each axis through the chain.
+std::vector<Ray> deep_rays(const Mesh& mesh, std::uint32_t seed) {
+  RayMaker rm(seed);
+  const Aabb box = bounds_of(mesh);
+  const glm::vec3 pad = (box.upper - box.lower) * 0.25f;
+  std::vector<Ray> rays;
+  for (int i = 0; i < 6000; ++i) {
+    const glm::vec3 origin = rm.in_box(box.lower - pad, box.upper + pad);
+    const std::size_t t = rm.index(mesh.triangles.size());
+    rays.push_back({origin, 0.0f, rm.on_triangle(mesh, t) - origin, i % 2 == 0 ? kInf : 1.0f});
+  }
+  for (int i = 0; i < 2000; ++i) {
+    rays.push_back({rm.in_box(box.lower - pad, box.upper + pad), 0.0f, rm.direction(), kInf});
+  }
+  for (int axis = 0; axis < 3; ++axis) {
+    for (int i = 0; i < 700; ++i) {
+      glm::vec3 o(rm.uniform(-1e-7f, 1e-7f), rm.uniform(-1e-7f, 1e-7f), rm.uniform(-1e-7f, 1e-7f));
+      glm::vec3 d(0.0f);
+      o[axis] = 2.0f;
+      d[axis] = -1.0f;
+      rays.push_back({o, 0.0f, d, kInf});
+    }
+  }
+  return rays;
+}
+
+// Checks a deep tree on every ray: stackless (whatever it runs) and stack against the oracle.
+void check_deep(const Mesh& mesh, const BuildOptions& options, const std::string& what,
+                bool want_fallback) {
+  Context& ctx = test::test_context();
+  const Bvh bvh = build(ctx, mesh, options);
+  const auto& s = bvh.stats();
+  std::printf("[   NOTE   ] %s: depth %zu, stackless_fallback %d, hash %zu bytes, %.3f ms\n",
+              what.c_str(), s.depth, int{s.stackless_fallback}, s.hash_bytes, s.hash_ms);
+  EXPECT_EQ(s.stackless_fallback, s.depth > detail::kMaxStacklessDepth) << what;
+  EXPECT_EQ(s.stackless_fallback, want_fallback) << what << ": depth " << s.depth;
+  if (s.stackless_fallback) {
+    EXPECT_EQ(s.hash_bytes, 0u);
+  }
+  const std::vector<Ray> rays = deep_rays(mesh, 108);
+  expect_stackless_matches(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), what);
+}
+
+// Deeper than 63 levels: Stats reports the fallback to the stack kernel, and every ray is
+// still right.
+TEST(Stackless, TreeDeeperThan63LevelsFallsBackToTheStack) {
+  BuildOptions options;
+  options.morton_bits = MortonBits::Bits63;
+  options.max_leaf_size = 1;
+  check_deep(geometric_series(1024, 2), options, "geometric series, 1024 at the corner", true);
+}
+
+// Just within the limit: 57 to 63 levels run the stackless kernel, keys up to 63 bits.
+TEST(Stackless, TreesUpToTheDepthLimitStayStackless) {
+  BuildOptions options;
+  options.morton_bits = MortonBits::Bits63;
+  Context& ctx = test::test_context();
+  bool at_limit = false;
+  for (const std::uint32_t group : {1u, 2u, 4u, 8u, 16u, 32u, 64u}) {
+    for (const unsigned leaf : {1u, 4u}) {
+      options.max_leaf_size = leaf;
+      const Mesh mesh = geometric_series(group, 1);
+      const std::size_t depth = build(ctx, mesh, options).stats().depth;
+      if (depth > detail::kMaxStacklessDepth) continue;
+      at_limit |= depth == detail::kMaxStacklessDepth;
+      check_deep(mesh, options,
+                 "geometric series, group " + std::to_string(group) + ", max_leaf_size " +
+                     std::to_string(leaf),
+                 false);
+    }
+  }
+  EXPECT_TRUE(at_limit) << "no tree of exactly " << detail::kMaxStacklessDepth << " levels";
+}
+
+// --- The perfect hash ------------------------------------------------------------------------
+
+// The key of every internal node reachable from the root, by a plain depth-first walk (root
+// 1, children key * 2 + side), its parent, and whether its sibling is internal too (then it can
+// be postponed, and it is hashed).
+struct NodeKey {
+  std::uint64_t key;
+  std::uint32_t node;
+  std::uint32_t parent;
+  bool hashed;
+};
+
+std::vector<NodeKey> cpu_keys(const test::HostTree& tree) {
+  std::vector<NodeKey> keys;
+  if (tree.info.root_count != 0 || tree.info.root == CLBVH_INVALID) return keys;
+  keys.push_back({1, tree.info.root, CLBVH_INVALID, false});
+  for (std::size_t next = 0; next < keys.size(); ++next) {
+    const NodeKey at = keys[next];
+    const detail::BvhChild* c = tree.nodes[at.node].child;
+    const bool inner[2] = {c[0].count == 0 && c[0].ref != CLBVH_INVALID,
+                           c[1].count == 0 && c[1].ref != CLBVH_INVALID};
+    for (std::uint32_t side = 0; side < 2; ++side) {
+      if (inner[side]) keys.push_back({at.key * 2 + side, c[side].ref, at.node, inner[1 - side]});
+    }
+  }
+  return keys;
+}
+
+// Every hashed node's key finds that node and its parent, through its own table slot (or its
+// bucket's head). The hashed nodes are the reachable internal nodes with an internal sibling:
+// exactly the nodes backtracking can reach.
+void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh,
+                                  const std::string& what) {
+  const test::HostTree tree = test::download(ctx, bvh);
+  ASSERT_EQ(test::check_tree(mesh, tree, false), "") << what;
+  const auto all = cpu_keys(tree);
+  ASSERT_EQ(all.size(), bvh.stats().nodes) << what;
+  std::vector<NodeKey> keys;
+  for (const NodeKey& k : all) {
+    if (k.hashed) keys.push_back(k);
+  }
+  const detail::BvhImpl& b = bvh.impl();
+  if (all.empty()) {
+    EXPECT_EQ(bvh.stats().hash_bytes, 0u) << what;
+    return;
+  }
+  ASSERT_FALSE(bvh.stats().stackless_fallback) << what;
+  EXPECT_LE(keys.size(), b.bk_buckets) << what;
+  std::vector<std::uint64_t> just_keys;
+  for (const NodeKey& k : keys) just_keys.push_back(k.key);
+  const auto found = detail::stackless_lookup(ctx.impl(), b, just_keys);
+  std::vector<bool> used(b.bk_table_size, false);
+  std::size_t wrong = 0, collisions = 0, in_heads = 0;
+  for (std::size_t i = 0; i < keys.size(); ++i) {
+    if ((found[i].node != keys[i].node || found[i].parent != keys[i].parent) && ++wrong <= 3) {
+      ADD_FAILURE() << what << ": key " << keys[i].key << " found node " << found[i].node
+                    << " of parent " << found[i].parent << ", not " << keys[i].node << " of "
+                    << keys[i].parent;
+    }
+    if (found[i].position == CLBVH_INVALID) {  // the only key of its bucket, kept in the head
+      ++in_heads;
+      continue;
+    }
+    ASSERT_LT(found[i].position, b.bk_table_size) << what;
+    collisions += used[found[i].position];
+    used[found[i].position] = true;
+  }
+  EXPECT_EQ(wrong, 0u) << what;
+  EXPECT_EQ(collisions, 0u) << what;
+  // The table holds exactly the other keys' nodes; the other slots are empty.
+  std::vector<std::uint32_t> table(2 * std::size_t{b.bk_table_size});
+  ctx.impl().read(b.bk_table, table.data(), table.size() * 4, "table");
+  std::size_t filled = 0;
+  for (std::size_t i = 0; i < table.size(); i += 2) filled += table[i] != CLBVH_INVALID;
+  EXPECT_EQ(filled + in_heads, keys.size()) << what;
+  const auto& s = bvh.stats();
+  EXPECT_GT(s.hash_ms, 0.0) << what;
+  EXPECT_EQ(s.hash_bytes, b.bk_heads.capacity + b.bk_table.capacity) << what;
+  EXPECT_GE(s.bytes, s.hash_bytes + b.nodes.capacity) << what;
+}
+
+TEST(PerfectHash, EveryKeyFindsItsNodeOnEveryTreeOfTheSuite) {
+  Context& ctx = test::test_context();
+  for (const char* name :
+       {"icosphere", "random_soup", "closed_room", "teapot_in_stadium", "demo"}) {
+    const Case& c = scene_case(name);
+    for (const BuilderCase& b : kBuilders) {
+      for (const unsigned leaf : {1u, 4u}) {
+        BuildOptions options;
+        options.builder = b.builder;
+        options.max_leaf_size = leaf;
+        expect_hash_finds_every_node(ctx, build(ctx, c.mesh, options), c.mesh,
+                                     std::string(name) + " " + b.name + " leaf " +
+                                         std::to_string(leaf));
+      }
+    }
+  }
+  for (const std::size_t n : {2u, 3u, 17u, 255u, 256u, 257u, 1000u, 4097u}) {
+    const Mesh mesh = scenes::random_soup(n, static_cast<std::uint32_t>(n), 0.2f);
+    for (const BuilderCase& b : kBuilders) {
+      BuildOptions options;
+      options.builder = b.builder;
+      options.max_leaf_size = 1;
+      expect_hash_finds_every_node(ctx, build(ctx, mesh, options), mesh,
+                                   "soup " + std::to_string(n) + " " + b.name);
+    }
+  }
+  BuildOptions deep;
+  deep.morton_bits = MortonBits::Bits63;
+  deep.max_leaf_size = 1;
+  const Mesh chain = geometric_series(4, 1);  // 62 levels
+  expect_hash_finds_every_node(ctx, build(ctx, chain, deep), chain, "geometric series");
+}
+
+// The same mesh gives the same hash: the seed search depends only on each bucket's key set.
+TEST(PerfectHash, IsDeterministic) {
+  Context& ctx = test::test_context();
+  const Mesh mesh = scenes::random_soup(20000, 3);
+  const Bvh a = build(ctx, mesh);
+  const Bvh b = build(ctx, mesh);
+  ASSERT_EQ(a.impl().bk_table_size, b.impl().bk_table_size);
+  ASSERT_EQ(a.impl().bk_buckets, b.impl().bk_buckets);
+  auto& impl = ctx.impl();
+  std::vector<std::uint32_t> ta(2 * std::size_t{a.impl().bk_table_size}), tb(ta.size());
+  impl.read(a.impl().bk_table, ta.data(), ta.size() * 4, "table");
+  impl.read(b.impl().bk_table, tb.data(), tb.size() * 4, "table");
+  EXPECT_EQ(ta, tb);
+  std::vector<std::uint32_t> ha(2 * std::size_t{a.impl().bk_buckets}), hb(ha.size());
+  impl.read(a.impl().bk_heads, ha.data(), ha.size() * 4, "heads");
+  impl.read(b.impl().bk_heads, hb.data(), hb.size() * 4, "heads");
+  EXPECT_EQ(ha, hb);
+}
+
+// Build time and size on a larger mesh, printed for the record.
+TEST(PerfectHash, CostIsReported) {
+  Context& ctx = test::test_context();
+  const Mesh mesh = scenes::random_soup(200000, 5, 0.02f);
+  build(ctx, mesh);  // warm-up: kernel JIT
+  for (const BuilderCase& b : kBuilders) {
+    BuildOptions options;
+    options.builder = b.builder;
+    const Bvh bvh = build(ctx, mesh, options);
+    const auto& s = bvh.stats();
+    std::printf(
+        "[   NOTE   ] %s, 200k triangles: %zu internal nodes, hash %.2f ms (build %.2f ms), "
+        "%zu bytes (%.1f per node, %.1f%% of the BVH), %u buckets, %u slots\n",
+        b.name, s.nodes, s.hash_ms, s.build_ms, s.hash_bytes,
+        double(s.hash_bytes) / double(s.nodes), 100.0 * double(s.hash_bytes) / double(s.bytes),
+        bvh.impl().bk_buckets, bvh.impl().bk_table_size);
+    EXPECT_GT(s.hash_ms, 0.0);
+    EXPECT_LE(s.hash_bytes, 24 * s.nodes + 64);
+    EXPECT_LE(bvh.impl().bk_table_size, 2 * s.nodes + 64);
+  }
+}
+
+// --- The key / trail arithmetic on the CPU ---------------------------------------------------
+//
+// A tree with a "ray": every child has an entry distance at least its parent's, a random
+// "missed" flag, and each leaf a hit distance at least its entry. Both walkers follow the
+// kernels' rules: test both children against the closest hit t (hit iff not missed and
+// entry <= t), take hit leaves at once (t = min(t, hit)), enter the nearer of the internal
+// children still within t (child 0 on a tie). The stack walker pushes the other one and pops
+// without a test; the key/trail walker postpones it in the trail and backtracks with ctz,
+// looks its parent up by key in a map (the hash's job) and re-tests its entry against t.
+
+struct CpuTree {
+  // child[i][side]: an internal node index, or ~leaf for a leaf.
+  std::vector<std::array<std::int64_t, 2>> child;
+  std::size_t leaves = 0;
+};
+
+bool is_leaf(std::int64_t c) { return c < 0; }
+
+struct CpuRay {
+  std::vector<std::array<std::uint32_t, 2>> entry;  // per internal node and side
+  std::vector<std::array<bool, 2>> missed;
+  std::vector<std::uint32_t> leaf_hit;  // per leaf
+};
+
+CpuRay random_ray(const CpuTree& tree, detail::Pcg32& rng) {
+  CpuRay ray;
+  ray.entry.resize(tree.child.size());
+  ray.missed.resize(tree.child.size());
+  ray.leaf_hit.resize(tree.leaves);
+  const std::uint32_t miss_per_256 = rng.next_u32() % 64;
+  // Top-down so that entries grow with depth: parents come before children in `order`.
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> todo = {{0, 0}};  // node, its entry
+  while (!todo.empty()) {
+    const auto [node, base] = todo.back();
+    todo.pop_back();
+    for (int side = 0; side < 2; ++side) {
+      const std::uint32_t e = base + rng.next_u32() % 4;
+      ray.entry[node][side] = e;
+      ray.missed[node][side] = (rng.next_u32() & 255u) < miss_per_256;
+      const std::int64_t c = tree.child[node][side];
+      if (is_leaf(c)) {
+        ray.leaf_hit[static_cast<std::size_t>(~c)] = e + rng.next_u32() % 8;
+      } else {
+        todo.push_back({static_cast<std::uint32_t>(c), e});
+      }
+    }
+  }
+  return ray;
+}
+
+struct Walk {
+  std::vector<std::size_t> leaves;    // leaves whose hit was taken, in order
+  std::vector<std::uint32_t> visits;  // internal nodes visited (stack: those worth a visit)
+  std::uint32_t t = 0;
+  std::size_t fruitless = 0;  // stack: popped nodes beyond t, visited for nothing
+  bool claim_broken = false;  // stack: such a visit took a leaf or entered a child
+  std::size_t cache_hits = 0;  // key/trail: backtracking steps served by `pending`
+  bool cache_wrong = false;    // key/trail: `pending` was not the target's parent
+};
+
+// One visit: tests both children, takes hit leaves, and says which internal children to enter
+// (go); `done` when an any-hit query has its hit.
+void visit(const CpuTree& tree, const CpuRay& ray, std::uint32_t node, bool any, Walk& w,
+           bool& done, bool go[2]) {
+  w.visits.push_back(node);
+  bool hit[2];
+  for (int side = 0; side < 2; ++side) {
+    hit[side] = !ray.missed[node][side] && ray.entry[node][side] <= w.t;
+  }
+  for (int side = 0; side < 2; ++side) {
+    const std::int64_t c = tree.child[node][side];
+    if (!hit[side] || !is_leaf(c)) continue;
+    const auto leaf = static_cast<std::size_t>(~c);
+    if (ray.leaf_hit[leaf] <= w.t) {
+      w.t = ray.leaf_hit[leaf];
+      w.leaves.push_back(leaf);
+      if (any) {
+        done = true;
+        return;
+      }
+    }
+  }
+  for (int side = 0; side < 2; ++side) {
+    go[side] = hit[side] && !is_leaf(tree.child[node][side]) && ray.entry[node][side] <= w.t;
+  }
+}
+
+// The stack walker of traverse_stack.cl: a popped node is visited without a test. When its
+// entry is already beyond t that visit must do nothing (all its children lie beyond t too);
+// it is checked, counted and left out of `visits`, which then must equal the key/trail
+// walker's.
+Walk stack_walk(const CpuTree& tree, const CpuRay& ray, std::uint32_t tmax, bool any) {
+  Walk w;
+  w.t = tmax;
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> stack;  // node, its entry
+  std::uint32_t node = 0;
+  bool beyond = false;  // the node was popped with its entry beyond t
+  for (;;) {
+    const std::size_t taken = w.leaves.size();
+    bool done = false;
+    bool go[2] = {false, false};
+    visit(tree, ray, node, any, w, done, go);
+    if (beyond) {
+      w.claim_broken |= done || go[0] || go[1] || w.leaves.size() != taken;
+      w.visits.pop_back();
+      ++w.fruitless;
+    }
+    if (done) return w;
+    const auto ref = [&](int side) { return static_cast<std::uint32_t>(tree.child[node][side]); };
+    if (go[0] && go[1]) {
+      const bool near0 = ray.entry[node][0] <= ray.entry[node][1];
+      stack.push_back({ref(near0 ? 1 : 0), ray.entry[node][near0 ? 1 : 0]});
+      node = ref(near0 ? 0 : 1);
+      beyond = false;
+    } else if (go[0] || go[1]) {
+      node = ref(go[0] ? 0 : 1);
+      beyond = false;
+    } else {
+      if (stack.empty()) return w;
+      node = stack.back().first;
+      beyond = stack.back().second > w.t;
+      stack.pop_back();
+    }
+  }
+}
+
+// The key/trail walker of traverse_bk.cl, with its one-entry cache `pending` of the deepest
+// postponed node's parent (set at a postponement, and looked up right after entering a
+// postponed node while others remain). Each use of the cache is checked against the map.
+Walk key_trail_walk(const CpuTree& tree, const CpuRay& ray, std::uint32_t tmax, bool any,
+                    const std::unordered_map<std::uint64_t, std::uint32_t>& node_of_key) {
+  constexpr std::uint32_t kNone = 0xFFFFFFFFu;
+  Walk w;
+  w.t = tmax;
+  std::uint32_t node = 0;
+  std::uint64_t key = 1;
+  std::uint64_t trail = 0;
+  std::uint32_t pending = kNone;
+  // ctz as the OpenCL C 1.2 build computes it (common.h): popcount((x & -x) - 1).
+  const auto ctz = [](std::uint64_t x) { return std::popcount((x & (0 - x)) - 1); };
+  for (;;) {
+    bool done = false;
+    bool go[2] = {false, false};
+    visit(tree, ray, node, any, w, done, go);
+    if (done) return w;
+    if (go[0] || go[1]) {
+      const bool first1 = go[0] && go[1] ? ray.entry[node][1] < ray.entry[node][0] : go[1];
+      key = (key << 1) | (first1 ? 1u : 0u);
+      trail = (trail << 1) | (go[0] && go[1] ? 1u : 0u);
+      if (go[0] && go[1]) pending = node;
+      node = static_cast<std::uint32_t>(tree.child[node][first1 ? 1 : 0]);
+      continue;
+    }
+    bool entered = false;
+    while (trail != 0 && !entered) {
+      const int up = ctz(trail);
+      trail = (trail >> up) ^ 1u;
+      key = (key >> up) ^ 1u;
+      const std::uint32_t parent = node_of_key.at(key >> 1);
+      if (pending != kNone) {
+        w.cache_wrong |= pending != parent;
+        ++w.cache_hits;
+      }
+      pending = kNone;
+      const auto side = static_cast<int>(key & 1u);
+      if (ray.entry[parent][side] <= w.t) {  // the re-test against the current t
+        node = static_cast<std::uint32_t>(tree.child[parent][side]);
+        entered = true;
+        if (trail != 0) pending = node_of_key.at(((key >> ctz(trail)) ^ 1u) >> 1);
+      }
+    }
+    if (!entered) return w;
+  }
+}
+
+// Keys by a plain recursive definition, and the tree's internal depth (levels).
+std::unordered_map<std::uint64_t, std::uint32_t> keys_of(const CpuTree& tree, std::size_t* depth) {
+  std::unordered_map<std::uint64_t, std::uint32_t> map;
+  *depth = 0;
+  std::function<void(std::uint32_t, std::uint64_t, std::size_t)> walk =
+      [&](std::uint32_t node, std::uint64_t key, std::size_t level) {
+        map.emplace(key, node);
+        *depth = std::max(*depth, level + 1);
+        for (int side = 0; side < 2; ++side) {
+          const std::int64_t c = tree.child[node][side];
+          if (!is_leaf(c)) walk(static_cast<std::uint32_t>(c), key * 2 + side, level + 1);
+        }
+      };
+  walk(0, 1, 0);
+  return map;
+}
+
+// Runs both walkers on `rays_per_tree` random rays (closest and any hit) and compares. Returns
+// how many postponed nodes were beyond t when backtracking reached them (the re-test's case).
+std::size_t walkers_agree(const CpuTree& tree, std::uint32_t seed, int rays_per_tree,
+                          const std::string& what) {
+  std::size_t fruitless = 0;
+  std::size_t depth = 0;
+  const auto map = keys_of(tree, &depth);
+  EXPECT_EQ(map.size(), tree.child.size()) << what << ": keys are not distinct";
+  EXPECT_LE(depth, 64u) << what;
+  if (map.size() != tree.child.size() || depth > 64) return fruitless;
+  detail::Pcg32 rng(seed);
+  for (int r = 0; r < rays_per_tree; ++r) {
+    const CpuRay ray = random_ray(tree, rng);
+    const std::uint32_t tmax = r % 3 == 0 ? 1000000u : rng.next_u32() % 64;
+    for (const bool any : {false, true}) {
+      const Walk a = stack_walk(tree, ray, tmax, any);
+      const Walk b = key_trail_walk(tree, ray, tmax, any, map);
+      const bool same =
+          !a.claim_broken && !b.cache_wrong && a.leaves == b.leaves && a.visits == b.visits;
+      EXPECT_FALSE(a.claim_broken) << what << ", ray " << r << ", any " << any;
+      EXPECT_FALSE(b.cache_wrong) << what << ", ray " << r << ", any " << any;
+      EXPECT_EQ(a.leaves, b.leaves) << what << ", ray " << r << ", any " << any;
+      EXPECT_EQ(a.visits, b.visits) << what << ", ray " << r << ", any " << any;
+      if (!same) return fruitless;
+      EXPECT_EQ(a.t, b.t) << what << ", ray " << r;
+      fruitless += a.fruitless;
+    }
+  }
+  return fruitless;
+}
+
+// walkers_agree as a statement (its assertions return early).
+#define EXPECT_WALKERS_AGREE(tree, seed, rays, what, fruitless)                      \
+  do {                                                                               \
+    (fruitless) += walkers_agree((tree), (seed), (rays), (what));                    \
+    if (::testing::Test::HasFatalFailure()) return;                                  \
+  } while (false)
+
+// Every tree shape with `leaves` leaves, as preorder codes ('I' internal, 'L' leaf).
+const std::vector<std::string>& shapes_of(std::size_t leaves) {
+  static std::map<std::size_t, std::vector<std::string>> memo;
+  if (auto it = memo.find(leaves); it != memo.end()) return it->second;
+  std::vector<std::string> out;
+  if (leaves == 1) {
+    out.push_back("L");
+  } else {
+    for (std::size_t left = 1; left < leaves; ++left) {
+      for (const std::string& l : shapes_of(left)) {
+        for (const std::string& r : shapes_of(leaves - left)) out.push_back("I" + l + r);
+      }
+    }
+  }
+  return memo.emplace(leaves, std::move(out)).first->second;
+}
+
+// The tree of a preorder code; internal nodes numbered in preorder (root 0).
+CpuTree tree_of(const std::string& code) {
+  CpuTree tree;
+  std::size_t at = 0;
+  std::function<std::int64_t()> make = [&]() -> std::int64_t {
+    if (code[at++] == 'L') return ~static_cast<std::int64_t>(tree.leaves++);
+    const auto index = tree.child.size();
+    tree.child.push_back({0, 0});
+    const std::int64_t l = make();
+    const std::int64_t r = make();
+    tree.child[index] = {l, r};
+    return static_cast<std::int64_t>(index);
+  };
+  make();
+  return tree;
+}
+
+TEST(BkKeys, AllSmallTreesMatchTheStackWalker) {
+  std::size_t shapes = 0, fruitless = 0;
+  const std::size_t catalan[] = {1, 1, 2, 5, 14, 42, 132, 429, 1430};  // C(leaves - 1)
+  for (std::size_t leaves = 2; leaves <= 9; ++leaves) {
+    const auto& codes = shapes_of(leaves);
+    EXPECT_EQ(codes.size(), catalan[leaves - 1]) << leaves << " leaves";
+    for (const std::string& code : codes) {
+      EXPECT_WALKERS_AGREE(tree_of(code), static_cast<std::uint32_t>(shapes++), 12,
+                           "shape " + code, fruitless);
+    }
+  }
+  EXPECT_EQ(shapes, 2055u);
+  EXPECT_GT(fruitless, 0u) << "no postponed node was ever culled at backtracking";
+}
+
+// A random tree of `leaves` leaves whose internal depth stays within `max_depth`: each split is
+// uniform, very skewed or balanced, as the random generator picks.
+CpuTree random_tree(std::size_t leaves, std::size_t max_depth, detail::Pcg32& rng) {
+  CpuTree tree;
+  std::function<std::int64_t(std::size_t, std::size_t)> make = [&](std::size_t n,
+                                                                   std::size_t level) {
+    if (n == 1) return ~static_cast<std::int64_t>(tree.leaves++);
+    const auto index = static_cast<std::int64_t>(tree.child.size());
+    tree.child.push_back({0, 0});
+    // Below this node there are max_depth - level - 1 internal levels for each side.
+    const std::size_t room = max_depth - level - 1;
+    const std::size_t cap = room >= 63 ? n : std::min<std::size_t>(n - 1, std::size_t{1} << room);
+    const std::size_t lo = n - std::min(n - 1, cap);  // the right side must fit too
+    std::size_t left = 0;
+    switch (rng.next_u32() % 3) {
+      case 0: left = 1 + rng.next_u32() % (n - 1); break;
+      case 1: left = rng.next_u32() % 2 == 0 ? 1 : n - 1; break;
+      default: left = n / 2; break;
+    }
+    left = std::clamp(left, lo, cap);
+    const std::int64_t l = make(left, level + 1);
+    const std::int64_t r = make(n - left, level + 1);
+    tree.child[static_cast<std::size_t>(index)] = {l, r};
+    return index;
+  };
+  make(leaves, 0);
+  return tree;
+}
+
+TEST(BkKeys, RandomTreesMatchTheStackWalker) {
+  detail::Pcg32 rng(77);
+  std::size_t fruitless = 0;
+  for (int k = 0; k < 300; ++k) {
+    // Sizes log-uniform in [2, 4096].
+    const auto leaves = static_cast<std::size_t>(std::exp2(1.0 + 11.0 * rng.next_float()));
+    const std::size_t n = std::max<std::size_t>(2, leaves);
+    // Room for the tree: 8 .. 63 levels, at least the balanced tree's.
+    const auto balanced = static_cast<std::size_t>(std::bit_width(n - 1));
+    const std::size_t max_depth = std::max<std::size_t>(balanced, 8 + rng.next_u32() % 56);
+    const CpuTree tree = random_tree(n, max_depth, rng);
+    EXPECT_WALKERS_AGREE(tree, 1000u + static_cast<std::uint32_t>(k), n > 1000 ? 4 : 16,
+                         "random tree " + std::to_string(k) + " of " + std::to_string(n) +
+                             " leaves",
+                         fruitless);
+  }
+  EXPECT_GT(fruitless, 0u);
+}
+
+// Chains: every internal node has one leaf child and one internal child, on the left, on the
+// right, or alternating, 1 to 64 levels (64: keys of all 64 bits; the library stops at 63).
+TEST(BkKeys, OneSidedChainsUpToTheDepthLimit) {
+  std::size_t fruitless = 0;
+  for (std::size_t levels = 1; levels <= 64; ++levels) {
+    for (int pattern = 0; pattern < 3; ++pattern) {
+      CpuTree tree;
+      for (std::size_t i = 0; i < levels; ++i) {
+        const int inner_side = pattern == 0 ? 0 : pattern == 1 ? 1 : static_cast<int>(i % 2);
+        std::array<std::int64_t, 2> c;
+        c[static_cast<std::size_t>(1 - inner_side)] = ~static_cast<std::int64_t>(tree.leaves++);
+        c[static_cast<std::size_t>(inner_side)] =
+            i + 1 < levels ? static_cast<std::int64_t>(i + 1)
+                           : ~static_cast<std::int64_t>(tree.leaves++);
+        tree.child.push_back(c);
+      }
+      std::size_t depth = 0;
+      keys_of(tree, &depth);
+      ASSERT_EQ(depth, levels);
+      EXPECT_WALKERS_AGREE(tree, static_cast<std::uint32_t>(levels * 3 + pattern), 40,
+                           "chain of " + std::to_string(levels) + " levels, pattern " +
+                               std::to_string(pattern),
+                           fruitless);
+    }
+  }
+}
+
+// The ctz form the OpenCL C 1.2 build uses (common.h), against std::countr_zero.
+TEST(BkKeys, PopcountCtzMatchesCountrZero) {
+  detail::Pcg32 rng(5);
+  std::vector<std::uint64_t> values = {0, 1, 2, 3, 1ull << 62, 1ull << 63, ~0ull, 0x8000000000000001ull};
+  for (int i = 0; i < 10000; ++i) {
+    const std::uint64_t x = (std::uint64_t{rng.next_u32()} << 32) | rng.next_u32();
+    values.push_back(x << (rng.next_u32() % 64));
+  }
+  for (const std::uint64_t x : values) {
+    EXPECT_EQ(std::popcount((x & (0 - x)) - 1), std::countr_zero(x)) << x;
+  }
+}
+
+}  // namespace
+}  // namespace clbvh
