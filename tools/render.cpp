@@ -173,8 +173,14 @@ int run_render(const std::vector<std::string>& args) {
   std::printf("  device           %s (%s)\n", context.device_name().c_str(),
               context.platform_name().c_str());
   std::printf("  triangles        %zu\n", stats.triangles);
-  std::printf("  builder          Apetrei, SAH collapse to leaves of <= %u\n",
+  const char* builder = stats.builder == Builder::Hlbvh      ? "HLBVH"
+                        : stats.builder == Builder::Implicit ? "Implicit"
+                                                             : "Apetrei";
+  std::printf("  builder          %s (Auto's choice), SAH collapse to leaves of <= %u\n", builder,
               build_options.max_leaf_size);
+  std::printf("  traversal        %s\n", TraceOptions{}.traversal == Traversal::Stackless
+                                             ? "stackless (Binder-Keller)"
+                                             : "stack");
   std::printf("  Morton bits      %u (%zu duplicate 30-bit codes)\n", stats.morton_bits,
               stats.duplicate_codes);
   std::printf("  nodes / leaves   %zu / %zu, depth %zu\n", stats.nodes, stats.leaves, stats.depth);
