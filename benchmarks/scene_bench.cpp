@@ -15,6 +15,7 @@
 
 #include "benchmarks/rays.hpp"
 #include "lib/oracle.hpp"
+#include "lib/stackless.hpp"
 
 namespace clbvh::bench {
 namespace {
@@ -164,7 +165,7 @@ int run_scene_bench(const BenchArgs& args) {
       BuildOptions bo;
       bo.builder = builder.builder;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
-      std::vector<double> total, upload, bounds, codes, sort, tree, top;
+      std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {
         bvh = build(context, mesh, bo);
         const auto& s = bvh.stats();
@@ -175,6 +176,7 @@ int run_scene_bench(const BenchArgs& args) {
         sort.push_back(s.stages.sort_ms);
         tree.push_back(s.stages.build_ms);
         top.push_back(s.stages.top_ms);
+        hash.push_back(s.hash_ms);
       }
       const auto& s = bvh.stats();
       const Camera cam = scene.name == "demo" ? demo_camera()
@@ -195,9 +197,16 @@ int run_scene_bench(const BenchArgs& args) {
         std::cerr << "\r[" << step << "/" << steps << "] " << scene.name
                   << (scene.interior ? " (inside)" : "") << ", " << builder.name << ", local "
                   << local << "          " << std::flush;
-        TraceOptions to;
-        to.traversal = Traversal::Stack;
-        to.local_size = local;
+        // Both traversals, timed in alternation so that their ratio survives a noisy machine.
+        struct TraversalRun {
+          const char* name;
+          Traversal traversal;
+          std::size_t state_bytes;  // per work-item, beyond the ray and the closest hit
+        } const traversals[] = {
+            {"stack", Traversal::Stack, detail::stack_state_bytes(bvh.impl().info.depth)},
+            {"stackless", Traversal::Stackless,
+             s.stackless_fallback ? detail::stack_state_bytes(bvh.impl().info.depth)
+                                  : detail::kStacklessStateBytes}};
         struct Kind {
           const char* name;
           const std::vector<Ray>* rays;
@@ -205,43 +214,74 @@ int run_scene_bench(const BenchArgs& args) {
         } kinds[] = {
             {"primary", &primary, false}, {"shadow", &shadow, true}, {"diffuse", &diffuse, false}};
         for (const auto& kind : kinds) {
-          std::vector<double> times;
-          std::vector<Hit> hits;
-          std::vector<std::uint8_t> occl;
+          std::vector<double> times[2];
+          std::vector<Hit> hits[2];
+          std::vector<std::uint8_t> occl[2];
           for (int r = 0; r < runs + 1; ++r) {
-            const auto start = Clock::now();
-            if (kind.any) {
-              occl = occluded(context, bvh, *kind.rays, to);
-            } else {
-              hits = trace(context, bvh, *kind.rays, to);
+            for (int t = 0; t < 2; ++t) {
+              TraceOptions to;
+              to.traversal = traversals[t].traversal;
+              to.local_size = local;
+              const auto start = Clock::now();
+              if (kind.any) {
+                occl[t] = occluded(context, bvh, *kind.rays, to);
+              } else {
+                hits[t] = trace(context, bvh, *kind.rays, to);
+              }
+              if (r > 0) times[t].push_back(ms_since(start));  // the first call is the warm-up
             }
-            if (r > 0) times.push_back(ms_since(start));  // the first call is the warm-up
           }
-          const std::size_t bad = kind.any ? any_mismatches(mesh, *kind.rays, occl, sample)
-                                           : closest_mismatches(mesh, *kind.rays, hits, sample);
-          const double ms = median(times);
-          std::ostringstream line;
-          line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
-               << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
-               << (scene.interior ? "inside" : "outside")
-               << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\"" << builder.name
-               << "\",\"traversal\":\"stack\""
-               << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()
-               << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits
-               << ",\"build_ms\":" << median(total) << ",\"upload_ms\":" << median(upload)
-               << ",\"bounds_ms\":" << median(bounds) << ",\"codes_ms\":" << median(codes)
-               << ",\"sort_ms\":" << median(sort) << ",\"tree_ms\":" << median(tree)
-               << ",\"top_ms\":" << median(top) << ",\"cluster_count\":" << s.cluster_count
-               << ",\"top_depth\":" << s.top_depth << ",\"sah_cost\":" << s.sah_cost
-               << ",\"nodes\":" << s.nodes << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth
-               << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
-               << static_cast<double>(s.bytes) /
-                      static_cast<double>(std::max<std::size_t>(1, mesh.triangles.size()))
-               << ",\"trace_ms\":" << ms
-               << ",\"mrays_s\":" << static_cast<double>(kind.rays->size()) / ms / 1e3
-               << ",\"sampled\":" << std::min(sample, kind.rays->size())
-               << ",\"mismatches\":" << bad << "}";
-          std::cout << line.str() << std::endl;
+          for (int t = 0; t < 2; ++t) {
+            // Work per ray from the statistics variant (a separate, untimed call).
+            std::vector<TraversalCounters> counters;
+            TraceOptions counted;
+            counted.traversal = traversals[t].traversal;
+            counted.local_size = local;
+            counted.counters = &counters;
+            if (kind.any) {
+              occluded(context, bvh, *kind.rays, counted);
+            } else {
+              trace(context, bvh, *kind.rays, counted);
+            }
+            double visits = 0, tests = 0;
+            for (const TraversalCounters& c : counters) {
+              visits += c.node_visits;
+              tests += c.triangle_tests;
+            }
+            const double per_ray =
+                1.0 / static_cast<double>(std::max<std::size_t>(1, counters.size()));
+            const std::size_t bad = kind.any
+                                        ? any_mismatches(mesh, *kind.rays, occl[t], sample)
+                                        : closest_mismatches(mesh, *kind.rays, hits[t], sample);
+            const double ms = median(times[t]);
+            std::ostringstream line;
+            line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
+                 << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
+                 << (scene.interior ? "inside" : "outside")
+                 << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\""
+                 << builder.name << "\",\"traversal\":\"" << traversals[t].name
+                 << "\",\"stackless_fallback\":" << (s.stackless_fallback ? "true" : "false")
+                 << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()
+                 << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits
+                 << ",\"build_ms\":" << median(total) << ",\"upload_ms\":" << median(upload)
+                 << ",\"bounds_ms\":" << median(bounds) << ",\"codes_ms\":" << median(codes)
+                 << ",\"sort_ms\":" << median(sort) << ",\"tree_ms\":" << median(tree)
+                 << ",\"top_ms\":" << median(top) << ",\"hash_ms\":" << median(hash)
+                 << ",\"hash_bytes\":" << s.hash_bytes << ",\"cluster_count\":" << s.cluster_count
+                 << ",\"top_depth\":" << s.top_depth << ",\"sah_cost\":" << s.sah_cost
+                 << ",\"nodes\":" << s.nodes << ",\"leaves\":" << s.leaves
+                 << ",\"depth\":" << s.depth << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
+                 << static_cast<double>(s.bytes) /
+                        static_cast<double>(std::max<std::size_t>(1, mesh.triangles.size()))
+                 << ",\"state_bytes\":" << traversals[t].state_bytes
+                 << ",\"node_visits_per_ray\":" << visits * per_ray
+                 << ",\"triangle_tests_per_ray\":" << tests * per_ray << ",\"trace_ms\":" << ms
+                 << ",\"mrays_s\":" << static_cast<double>(kind.rays->size()) / ms / 1e3
+                 << ",\"vs_stack\":" << median(times[0]) / ms
+                 << ",\"sampled\":" << std::min(sample, kind.rays->size())
+                 << ",\"mismatches\":" << bad << "}";
+            std::cout << line.str() << std::endl;
+          }
         }
       }
     }

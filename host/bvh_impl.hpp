@@ -36,11 +36,11 @@ class BvhImpl {
   Buffer cluster_link;   // uint2[cluster_count]: (parent split, side) of each cluster
   Buffer top_link;       // uint2[cluster_count - 1]: (parent split, side) of each top-level split
 
-  // Binder-Keller stackless traversal (lib/stackless.cpp): the perfect hash from the key of
-  // each node that can be postponed to (node, parent), built at the end of build(); refit
-  // keeps it (same topology).
-  Buffer bk_heads;  // uint2[bk_buckets]: (table base, size | seed << 8), or a one-key value
-  Buffer bk_table;  // uint2[bk_table_size]: (node, parent) per used slot, all ones elsewhere
+  // Binder-Keller stackless traversal (lib/stackless.cpp): the key -> node perfect hash of the
+  // internal nodes with two internal children, built at the end of build(); refit keeps it
+  // (same topology).
+  Buffer bk_heads;  // uint2[bk_buckets]: (table base, size | seed << 8), or (node, 1)
+  Buffer bk_table;  // uint[bk_table_size]: the node of each used slot, CLBVH_INVALID elsewhere
   std::uint32_t bk_buckets = 0;      // 0: no hash (no internal node, or the stack fallback)
   std::uint32_t bk_bucket_seed = 0;  // seed of the bucket function h1
   std::uint32_t bk_table_size = 0;   // slots

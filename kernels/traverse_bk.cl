@@ -26,12 +26,12 @@
 //   trail |= 1 and pending = this node (its parent).
 // With none to enter, backtrack:
 //   while trail != 0: up = ctz(trail); trail = (trail >> up) ^ 1; key = (key >> up) ^ 1;
-//     the postponed node is child (key & 1) of its parent: `pending`, or else one hash lookup
-//     of key gives (node, parent). The parent's child slot holds the postponed node's box,
-//     which is tested again against the current closest hit (a postponed node was accepted
-//     against an older one); if it is missed, backtrack on, else enter it, and if more nodes
-//     are postponed, look up the parent of the deepest one now (pending), so that its reads
-//     overlap the subtree's traversal instead of delaying the next backtracking.
+//     the postponed node is child (key & 1) of its parent: `pending`, or else the node with
+//     key (key >> 1), from the hash. The parent's child slot holds the postponed node's box
+//     and index. The box is tested again against the current closest hit (the node was
+//     accepted against an older one): if it is missed, backtrack on; else enter the node, and
+//     if more nodes are postponed, look up the parent of the deepest one now (pending), so
+//     that its reads overlap the subtree's traversal instead of delaying the next backtrack.
 // The sequence of useful visits is exactly the stack kernel's (the popped node of the stack
 // kernel is the postponed node here), so hits are bit-identical: the re-test only skips a
 // subtree whose every box the stack kernel would find missed too (boxes nest, and rounding is
@@ -43,23 +43,25 @@
 //
 // Lockstep: a lockstep formulation of this kernel (the group steps together, one visit per
 // step, three barriers and a local vote per step) was measured on PoCL 3.1 (2-core EPYC VM,
-// 512 x 512 primary rays, CPU time of 10 traces): 0.77 of the stack kernel's speed on bunny
-// and sponza, against 0.84-0.89 and 0.75 for this one. One formulation, as traverse_stack.cl.
+// 512 x 512 primary rays, CPU time of 10 traces, before the look-ahead lookup above): 0.77 of
+// the stack kernel's speed on bunny and on sponza, where this formulation gave 0.84-0.89 and
+// 0.75 in the same session. So one formulation, as traverse_stack.cl has.
 //
 // Tie rule and miss record: those of traverse_stack.cl (smallest t, then smallest caller
 // triangle index; t = +inf, u = v = 0, prim = 0xFFFFFFFF).
 //
 // ---- The perfect hash (FKS: Fredman, Komlos, Szemeredi 1984, "Storing a Sparse Table with
 // O(1) Worst Case Access Time", JACM 31(3)) ------------------------------------------------
-// Only a node with an internal sibling can be postponed, so the keys hashed are those nodes'
-// keys (k of them: twice the nodes with two internal children, about 0.74 of the internal
-// nodes in the suite's trees, always fewer than all), each with the value (node, parent).
-// h1 puts each key into one of B buckets (B = the internal nodes, so k < B); a bucket of one
-// key keeps its value in its head (node | BK_INLINE, parent): about half the keys. A bucket
-// of s >= 2 keys gets a table of s^2 slots (E[sum s^2] < 2k) and a seed, the first in 0, 1,
-// 2, ... whose h2 maps its keys to distinct slots (each try succeeds with probability > 1/2),
-// and its head is (table base, s | seed << 8). Lookup: heads[h1(key)], then for s >= 2
-// table[base + h2(key, seed, s^2)]: one read, or two dependent ones.
+// Backtracking looks up only parents of postponed nodes, and a node is postponed only beside
+// an internal sibling, so the keys hashed are those of the reachable internal nodes with two
+// internal children (k of them; about 0.37 of the internal nodes in the suite's trees, and
+// never more than half), each with its node index. h1 puts each key into one of B buckets
+// (B = half the internal nodes, rounded up, so k <= B); a bucket of one key keeps the node in
+// its head (node, 1): about half the keys. A bucket of s >= 2 keys gets a table of s^2 slots
+// (E[sum s^2] < 2k) and a seed, the first in 0, 1, 2, ... whose h2 maps its keys to distinct
+// slots (each try succeeds with probability > 1/2), and its head is (table base,
+// s | seed << 8). Lookup: heads[h1(key)], then for s >= 2 table[base + h2(key, seed, s^2)]:
+// one read, or two dependent ones.
 // Construction, all parallel: the keys by a top-down walk split over 2^L work-items
 // (traverse_bk_keys), each key put into its bucket by atomic_inc; a three-kernel scan over the
 // buckets; the keys scattered into bucket order; one work-item per bucket for its seed. The
@@ -95,7 +97,9 @@ inline ulong bk_mix64(ulong z) {
 }
 
 // x * range / 2^32 for the top 32 bits x of a hash: a value in [0, range), without a division.
-inline uint bk_reduce(ulong hash, uint range) { return (uint)(((hash >> 32) * (ulong)range) >> 32); }
+inline uint bk_reduce(ulong hash, uint range) {
+  return (uint)(((hash >> 32) * (ulong)range) >> 32);
+}
 
 // h1: the bucket of `key` among `buckets`, under the build's bucket seed.
 inline uint bk_bucket(ulong key, uint bucket_seed, uint buckets) {
@@ -107,27 +111,24 @@ inline uint bk_slot(ulong key, uint seed, uint slots) {
   return bk_reduce(bk_mix64(key + (ulong)(seed + 1u) * 0xD1B54A32D192ED03ul), slots);
 }
 
-// Bit of a bucket head's first word: the bucket holds one key, and the head holds its value.
-#define BK_INLINE 0x80000000u
-
-// The value of `key` (one of the hashed keys): (node, parent). It lies in the table, or for a
-// bucket of one key (about half the keys) in the bucket's head itself. *position receives the
-// table position, or CLBVH_INVALID for a head.
-inline uint2 bk_find(__global const uint2* heads, __global const uint2* table, uint buckets,
-                     uint bucket_seed, ulong key, uint* position) {
+// Where the node of `key` (one of the hashed keys) is stored: a table position, or for a bucket
+// of one key the bucket's head itself. Returns the node; *position receives the table
+// position, or CLBVH_INVALID for a head.
+inline uint bk_find(__global const uint2* heads, __global const uint* table, uint buckets,
+                    uint bucket_seed, ulong key, uint* position) {
   const uint2 head = heads[bk_bucket(key, bucket_seed, buckets)];
-  if ((head.x & BK_INLINE) != 0) {
-    *position = CLBVH_INVALID;
-    return (uint2)(head.x & ~BK_INLINE, head.y);
-  }
   const uint size = head.y & 0xFFu;
+  if (size == 1) {
+    *position = CLBVH_INVALID;
+    return head.x;
+  }
   *position = head.x + bk_slot(key, head.y >> 8, size * size);
   return table[*position];
 }
 
-// The node whose key is `key` and its parent: one read, or two dependent reads.
-inline uint2 bk_lookup(__global const uint2* heads, __global const uint2* table, uint buckets,
-                       uint bucket_seed, ulong key) {
+// The internal node whose key is `key`: one read, or two dependent reads.
+inline uint bk_lookup(__global const uint2* heads, __global const uint* table, uint buckets,
+                      uint bucket_seed, ulong key) {
   uint position;
   return bk_find(heads, table, buckets, bucket_seed, key, &position);
 }
@@ -135,22 +136,9 @@ inline uint2 bk_lookup(__global const uint2* heads, __global const uint2* table,
 // ---- Hash construction ----------------------------------------------------------------------
 
 // Puts a key into its bucket: the bucket's count is raised, the key's rank in it kept.
-inline void bk_insert(ulong key, uint node, uint bucket_seed, uint buckets,
-                      __global uint* counts, __global uint* ranks) {
+inline void bk_insert(ulong key, uint node, uint bucket_seed, uint buckets, __global uint* counts,
+                      __global uint* ranks) {
   ranks[node] = atomic_inc(&counts[bk_bucket(key, bucket_seed, buckets)]);
-}
-
-// The two children of `node` (key `key`), both internal, can be postponed: their keys, parent
-// and buckets.
-inline void bk_insert_children(const uint ref[2], uint node, ulong key, uint bucket_seed,
-                               uint buckets, __global ulong* keys, __global uint* parents,
-                               __global uint* counts, __global uint* ranks) {
-  for (uint side = 0; side < 2; ++side) {
-    const ulong child_key = (key << 1) | (ulong)side;
-    keys[ref[side]] = child_key;
-    parents[ref[side]] = node;
-    bk_insert(child_key, ref[side], bucket_seed, buckets, counts, ranks);
-  }
 }
 
 // Entries of the private stack of traverse_bk_keys: one per level, and trees deeper than 63
@@ -178,21 +166,19 @@ inline BkChildren bk_children(__global const BvhNode* nodes, uint node) {
 // the bits of w, most significant first. It owns the node at level d < L on that path when the
 // bits of w for levels d .. L - 1 are all 0 (so each such node has one owner), and the whole
 // subtree of the node its path reaches at level L, which it walks depth first with a private
-// stack. For each node it owns with two internal children, both children's keys (root 1,
-// children key << 1 | side) and the node as their parent are recorded, and the keys go into
-// their buckets. Only nodes reachable from the root are visited, so node slots the tree does
-// not use may hold anything.
+// stack. For each node it owns: the key (root 1, children key << 1 | side), and if both
+// children are internal, the key goes into its bucket. Only nodes reachable from the root are
+// visited, so node slots the tree does not use may hold anything.
 // In:  [0] nodes, [1] root (internal), [2] top_levels L, [3] max_up: the most levels an internal
-//      node may lie below the root (Stats::depth - 1 <= 62), [6] bucket_seed, [7] buckets.
+//      node may lie below the root (Stats::depth - 1 <= 62), [5] bucket_seed, [6] buckets.
 // Out: [4] keys (ulong per node slot, zeroed by the host: the key of each hashed node),
-//      [5] parents (uint per hashed node slot), [8] counts (uint per bucket, zeroed by the
-//      host: keys per bucket), [9] ranks (uint per hashed node slot: its rank in its bucket),
-//      [10] report: reachable += the internal nodes owned; status |= CLBVH_STATUS_BK_TOO_DEEP
-//      for a node below max_up levels.
+//      [7] counts (uint per bucket, zeroed by the host: keys per bucket), [8] ranks (uint per
+//      hashed node slot: its rank in its bucket), [9] report: reachable += the internal nodes
+//      owned; status |= CLBVH_STATUS_BK_TOO_DEEP for a node below max_up levels.
 __kernel void traverse_bk_keys(__global const BvhNode* nodes, uint root, uint top_levels,
-                               uint max_up, __global ulong* keys, __global uint* parents,
-                               uint bucket_seed, uint buckets, __global uint* counts,
-                               __global uint* ranks, __global BkHashReport* report) {
+                               uint max_up, __global ulong* keys, uint bucket_seed, uint buckets,
+                               __global uint* counts, __global uint* ranks,
+                               __global BkHashReport* report) {
   const uint w = get_global_id(0);
   if (w >= (1u << top_levels)) return;
   uint owned = 0;
@@ -206,7 +192,8 @@ __kernel void traverse_bk_keys(__global const BvhNode* nodes, uint root, uint to
     if ((w & ((1u << below) - 1u)) == 0) {
       ++owned;
       if (c.inner[0] && c.inner[1]) {
-        bk_insert_children(c.ref, node, key, bucket_seed, buckets, keys, parents, counts, ranks);
+        keys[node] = key;
+        bk_insert(key, node, bucket_seed, buckets, counts, ranks);
       }
     }
     const uint side = (w >> (below - 1)) & 1u;
@@ -225,7 +212,8 @@ __kernel void traverse_bk_keys(__global const BvhNode* nodes, uint root, uint to
     const BkChildren c = bk_children(nodes, node);
     ++owned;
     if (c.inner[0] && c.inner[1]) {
-      bk_insert_children(c.ref, node, key, bucket_seed, buckets, keys, parents, counts, ranks);
+      keys[node] = key;
+      bk_insert(key, node, bucket_seed, buckets, counts, ranks);
       if (sp == BK_KEY_STACK) {
         too_deep = true;
         break;
@@ -348,37 +336,34 @@ __kernel void traverse_bk_scan_apply(__global const uint* counts, uint buckets,
 }
 
 // traverse_bk_scatter
-// Index space: node_count work-items. Each key moves to its bucket's run with its value.
-// In:  [0] keys, [1] parents, [2] ranks, [3] node_count, [4] bucket_seed, [5] buckets,
-//      [6] offsets.
-// Out: [7] bucket_keys (ulong per key, in bucket order), [8] bucket_values (uint2 per key:
-//      the node, its parent).
-__kernel void traverse_bk_scatter(__global const ulong* keys, __global const uint* parents,
-                                  __global const uint* ranks, uint node_count, uint bucket_seed,
-                                  uint buckets, __global const uint* offsets,
-                                  __global ulong* bucket_keys, __global uint2* bucket_values) {
+// Index space: node_count work-items. Each key moves to its bucket's run.
+// In:  [0] keys, [1] ranks, [2] node_count, [3] bucket_seed, [4] buckets, [5] offsets.
+// Out: [6] bucket_keys (ulong per key, in bucket order), [7] bucket_nodes (the node of each).
+__kernel void traverse_bk_scatter(__global const ulong* keys, __global const uint* ranks,
+                                  uint node_count, uint bucket_seed, uint buckets,
+                                  __global const uint* offsets, __global ulong* bucket_keys,
+                                  __global uint* bucket_nodes) {
   const uint i = get_global_id(0);
   if (i >= node_count) return;
   const ulong key = keys[i];
   if (key == 0) return;
   const uint pos = offsets[bk_bucket(key, bucket_seed, buckets)] + ranks[i];
   bucket_keys[pos] = key;
-  bucket_values[pos] = (uint2)(i, parents[i]);
+  bucket_nodes[pos] = i;
 }
 
 // traverse_bk_seeds
-// Index space: buckets work-items, one per bucket. A bucket of one key keeps its value in its
-// head (node | BK_INLINE, parent). Otherwise tries seeds 0, 1, ... until h2 puts the bucket's
-// keys into distinct slots of its s^2-slot table (pairwise check), then writes the table and
-// the seed.
-// In:  [1] offsets, [2] bucket_keys, [3] bucket_values, [4] buckets.
-// In/out: [0] heads (base, size) in; (base, size | seed << 8) or the inline value out.
-// Out: [5] table (uint2 value of each used slot; the host fills it with CLBVH_INVALID first),
+// Index space: buckets work-items, one per bucket. Tries seeds 0, 1, ... until h2 puts the
+// bucket's keys into distinct slots of its s^2-slot table (pairwise check), then writes the
+// table and the seed.
+// In:  [1] offsets, [2] bucket_keys, [3] bucket_nodes, [4] buckets.
+// In/out: [0] heads (the seed is added: (base, size | seed << 8)).
+// Out: [5] table (the node of each used slot; the host fills it with CLBVH_INVALID first),
 //      [6] report->status |= CLBVH_STATUS_BK_NO_SEED when BK_SEED_TRIES seeds all collide.
 __kernel void traverse_bk_seeds(__global uint2* heads, __global const uint* offsets,
                                 __global const ulong* bucket_keys,
-                                __global const uint2* bucket_values, uint buckets,
-                                __global uint2* table, __global BkHashReport* report) {
+                                __global const uint* bucket_nodes, uint buckets,
+                                __global uint* table, __global BkHashReport* report) {
   const uint b = get_global_id(0);
   if (b >= buckets) return;
   const uint2 head = heads[b];
@@ -386,8 +371,7 @@ __kernel void traverse_bk_seeds(__global uint2* heads, __global const uint* offs
   if (size == 0) return;
   const uint first = offsets[b];
   if (size == 1) {
-    const uint2 value = bucket_values[first];
-    heads[b] = (uint2)(value.x | BK_INLINE, value.y);
+    heads[b].x = bucket_nodes[first];
     return;
   }
   const uint slots = size * size;
@@ -401,7 +385,7 @@ __kernel void traverse_bk_seeds(__global uint2* heads, __global const uint* offs
       for (uint j = 0; j < k; ++j) distinct &= at[j] != at[k];
     }
     if (distinct) {
-      for (uint k = 0; k < size; ++k) table[head.x + at[k]] = bucket_values[first + k];
+      for (uint k = 0; k < size; ++k) table[head.x + at[k]] = bucket_nodes[first + k];
       heads[b].y = size | (seed << 8);
       return;
     }
@@ -413,16 +397,16 @@ __kernel void traverse_bk_seeds(__global uint2* heads, __global const uint* offs
 // Index space: count work-items, one per key (tests and diagnostics).
 // In:  [0] keys (each one of the hashed keys), [1] count, [2] heads, [3] table, [4] buckets,
 //      [5] bucket_seed.
-// Out: [6] found (uint4 per key: the node, its parent, and the table position the value was
-//      read from, or CLBVH_INVALID when it came from the bucket's head; w unused).
+// Out: [6] found (uint2 per key: the node, and the table position it was read from, or
+//      CLBVH_INVALID when it came from the bucket's head).
 __kernel void traverse_bk_lookup(__global const ulong* keys, uint count,
-                                 __global const uint2* heads, __global const uint2* table,
-                                 uint buckets, uint bucket_seed, __global uint4* found) {
+                                 __global const uint2* heads, __global const uint* table,
+                                 uint buckets, uint bucket_seed, __global uint2* found) {
   const uint i = get_global_id(0);
   if (i >= count) return;
   uint position;
-  const uint2 value = bk_find(heads, table, buckets, bucket_seed, keys[i], &position);
-  found[i] = (uint4)(value.x, value.y, position, 0u);
+  const uint node = bk_find(heads, table, buckets, bucket_seed, keys[i], &position);
+  found[i] = (uint2)(node, position);
 }
 
 // ---- Traversal ------------------------------------------------------------------------------
@@ -446,7 +430,7 @@ typedef struct BkTraversal {
 // The key -> node hash as the traversal kernels get it.
 typedef struct BkHash {
   __global const uint2* heads;
-  __global const uint2* table;
+  __global const uint* table;
   uint buckets;
   uint bucket_seed;
 } BkHash;
@@ -508,15 +492,10 @@ inline bool bk_backtrack(const TraceRay* ray, BkTraversal* s, __global const flo
     const uint up = (uint)clbvh_ctz64(s->trail);
     s->trail = (s->trail >> up) ^ 1ul;
     s->key = (s->key >> up) ^ 1ul;
-    // The postponed node and its parent: `pending` when known (its slot holds the node),
-    // otherwise from the hash.
+    // The postponed node's parent: `pending` when known, otherwise from the hash.
     uint parent = s->pending;
-    uint node = CLBVH_INVALID;
     if (parent == CLBVH_INVALID) {
-      const uint2 found =
-          bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, s->key);
-      node = found.x;
-      parent = found.y;
+      parent = bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, s->key >> 1);
     }
     s->pending = CLBVH_INVALID;
     // The postponed node's child slot in its parent: (lo.xyz, ref), (hi.xyz, count = 0).
@@ -525,13 +504,13 @@ inline bool bk_backtrack(const TraceRay* ray, BkTraversal* s, __global const flo
     const float4 hi = slot[1];
     float entry;
     if (intersect_box(ray, lo.xyz, hi.xyz, ray->box_tmin, s->box_tmax, &entry)) {
-      s->node = node != CLBVH_INVALID ? node : as_uint(lo.w);
+      s->node = as_uint(lo.w);
       // The next backtracking goes to the deepest node still postponed, unless the subtree
       // entered now postpones others: look its parent up now, while the subtree is traversed.
       if (s->trail != 0) {
         const ulong next = (s->key >> clbvh_ctz64(s->trail)) ^ 1ul;
         s->pending =
-            bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, next).y;
+            bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, next >> 1);
       }
       return true;
     }
@@ -626,7 +605,7 @@ inline void bk_traverse_ray(float8 r, __global const float4* nodes, __global con
 __kernel void traverse_bk_closest(__global const float8* rays, uint ray_count,
                                   __global const float4* nodes, __global const float* tris,
                                   __global const uint* order, uint root, uint root_count,
-                                  __global const uint2* heads, __global const uint2* table,
+                                  __global const uint2* heads, __global const uint* table,
                                   uint buckets, uint bucket_seed,
                                   __global float4* hits BK_STATS_ARG) {
   const uint i = get_global_id(0);
@@ -646,9 +625,8 @@ __kernel void traverse_bk_closest(__global const float8* rays, uint ray_count,
 __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
                               __global const float4* nodes, __global const float* tris,
                               __global const uint* order, uint root, uint root_count,
-                              __global const uint2* heads, __global const uint2* table,
-                              uint buckets, uint bucket_seed,
-                              __global uchar* occluded BK_STATS_ARG) {
+                              __global const uint2* heads, __global const uint* table, uint buckets,
+                              uint bucket_seed, __global uchar* occluded BK_STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   const BkHash hash = {heads, table, buckets, bucket_seed};
@@ -657,4 +635,3 @@ __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
   occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
   BK_WRITE_COUNTERS(i, s);
 }
-

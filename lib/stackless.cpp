@@ -30,8 +30,6 @@ const char* const kFile = "traverse_bk.cl";
 constexpr std::size_t kScanBlock = 256;
 // Bucket seeds tried before the fallback.
 constexpr std::uint32_t kAttempts = 8;
-// BK_INLINE of traverse_bk.cl: node indices and table positions stay below it.
-constexpr std::uint32_t kInline = 0x80000000u;
 // Status bits that no other bucket seed can cure.
 constexpr cl_uint kFatal = CLBVH_STATUS_BK_TOO_DEEP;
 // Work-group size of the traversal when TraceOptions::local_size is 0, as the stack kernel's.
@@ -60,22 +58,20 @@ void fill_zero(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* 
 // The context's scratch buffers of the hash build.
 struct HashScratch {
   Buffer& keys;          // ulong per node slot: its key if hashed, else 0
-  Buffer& parents;       // uint per hashed node slot: its parent
   Buffer& ranks;         // uint per node slot: a hashed node's rank in its bucket
   Buffer& counts;        // uint per bucket: keys in it
   Buffer& sums;          // ulong2 per block of buckets: keys and slots, then their prefix sums
   Buffer& offsets;       // uint per bucket: first position of its keys in bucket order
   Buffer& bucket_keys;   // ulong per key, in bucket order
-  Buffer& bucket_values;  // uint2 per key, in bucket order: node, parent
+  Buffer& bucket_nodes;  // uint per key, in bucket order
   Buffer& report;        // BkHashReport
 };
 
 HashScratch hash_scratch(ContextImpl& ctx) {
-  return {ctx.scratch("bk keys"),           ctx.scratch("bk parents"),
-          ctx.scratch("bk ranks"),          ctx.scratch("bk bucket counts"),
-          ctx.scratch("bk bucket sums"),    ctx.scratch("bk bucket offsets"),
-          ctx.scratch("bk bucket keys"),    ctx.scratch("bk bucket values"),
-          ctx.scratch("bk report")};
+  return {ctx.scratch("bk keys"),           ctx.scratch("bk ranks"),
+          ctx.scratch("bk bucket counts"),  ctx.scratch("bk bucket sums"),
+          ctx.scratch("bk bucket offsets"), ctx.scratch("bk bucket keys"),
+          ctx.scratch("bk bucket nodes"),   ctx.scratch("bk report")};
 }
 
 // Enqueues the scan of the bucket counts (heads, offsets and the report's totals) and reads
@@ -120,7 +116,7 @@ std::size_t stack_state_bytes(std::uint32_t depth) {
   return 8 + 4 * std::size_t{stack_size_for_depth(depth)};
 }
 
-void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh) {
+void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_attempts) {
   bvh.stats.hash_ms = 0.0;
   bvh.stats.hash_bytes = 0;
   bvh.stats.stackless_fallback = false;
@@ -130,7 +126,7 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh) {
   bvh.bk_table = Buffer{};
   // No internal node: the kernel tests the leaf root directly and needs no hash.
   if (bvh.prim_count < 2 || bvh.info.root_count != 0 || bvh.info.root == CLBVH_INVALID) return;
-  if (bvh.info.depth > kMaxStacklessDepth || bvh.prim_count >= kInline) {
+  if (bvh.info.depth > kMaxStacklessDepth) {
     set_fallback(bvh);
     return;
   }
@@ -138,19 +134,18 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh) {
   const std::uint32_t inner = bvh.info.inner_nodes;
   const std::size_t local = bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
   HashScratch s = hash_scratch(ctx);
-  // The keys are those of the nodes with an internal sibling, fewer than the internal nodes:
-  // one bucket per internal node keeps the expected table below twice the keys.
-  bvh.bk_buckets = inner;
+  // At most (inner - 1) / 2 nodes have two internal children, so there are no more keys than
+  // buckets: the expected table is below twice the keys.
+  bvh.bk_buckets = std::max<std::uint32_t>(1, (inner + 1) / 2);
   const std::size_t blocks = (bvh.bk_buckets + kScanBlock - 1) / kScanBlock;
-  const std::size_t max_keys = inner;
+  const std::size_t max_keys = bvh.bk_buckets;
   ctx.ensure(s.keys, std::size_t{node_count} * 8, "perfect hash keys");
-  ctx.ensure(s.parents, std::size_t{node_count} * 4, "perfect hash parents");
   ctx.ensure(s.ranks, std::size_t{node_count} * 4, "perfect hash ranks");
   ctx.ensure(s.counts, std::size_t{bvh.bk_buckets} * 4, "perfect hash bucket counts");
   ctx.ensure(s.sums, blocks * 16, "perfect hash bucket sums");
   ctx.ensure(s.offsets, std::size_t{bvh.bk_buckets} * 4, "perfect hash bucket offsets");
   ctx.ensure(s.bucket_keys, max_keys * 8, "perfect hash bucket keys");
-  ctx.ensure(s.bucket_values, max_keys * 8, "perfect hash bucket values");
+  ctx.ensure(s.bucket_nodes, max_keys * 4, "perfect hash bucket nodes");
   ctx.ensure(s.report, sizeof(BkHashReport), "perfect hash report");
   ctx.ensure(bvh.bk_heads, std::size_t{bvh.bk_buckets} * 8, "perfect hash buckets");
 
@@ -165,8 +160,8 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh) {
       std::min(16u, static_cast<unsigned>(std::bit_width(inner >> per_item_bits)));
   cl::Kernel& keys = ctx.kernel(kFile, "traverse_bk_keys");
   ContextImpl::set_args(keys, bvh.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
-                        cl_uint{bvh.info.depth - 1}, s.keys, s.parents, cl_uint{0},
-                        cl_uint{bvh.bk_buckets}, s.counts, s.ranks, s.report);
+                        cl_uint{bvh.info.depth - 1}, s.keys, cl_uint{0}, cl_uint{bvh.bk_buckets},
+                        s.counts, s.ranks, s.report);
   ctx.launch(keys, std::size_t{1} << top_levels, fit_local(ctx, keys, local));
 
   bool done = false;
@@ -182,29 +177,26 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh) {
     // The walk must reach exactly the tree's internal nodes within its depth (never expected
     // otherwise; it guards against a builder whose figures and nodes disagree).
     if (attempt == 0 && (totals.reachable != inner || (totals.status & kFatal) != 0)) break;
-    // Table positions and node indices must stay below 2^31 (the head's inline bit).
-    const std::uint64_t slot_limit =
-        std::min<std::uint64_t>(4 * std::uint64_t{totals.entries} + 64, kInline - 1);
+    const std::uint64_t slot_limit = 4 * std::uint64_t{totals.entries} + 64;
     if (totals.status != 0 || totals.table_size > slot_limit) continue;
 
     bvh.bk_bucket_seed = attempt;
     bvh.bk_table_size = totals.table_size;
-    ctx.ensure(bvh.bk_table, std::size_t{totals.table_size} * 8, "perfect hash table");
+    ctx.ensure(bvh.bk_table, std::size_t{totals.table_size} * 4, "perfect hash table");
     if (totals.table_size != 0) {
-      fill_invalid(ctx, bvh.bk_table, std::size_t{totals.table_size} * 8, "perfect hash table");
+      fill_invalid(ctx, bvh.bk_table, std::size_t{totals.table_size} * 4, "perfect hash table");
     }
     cl::Kernel& scatter = ctx.kernel(kFile, "traverse_bk_scatter");
-    ContextImpl::set_args(scatter, s.keys, s.parents, s.ranks, cl_uint{node_count},
-                          cl_uint{attempt}, cl_uint{bvh.bk_buckets}, s.offsets, s.bucket_keys,
-                          s.bucket_values);
+    ContextImpl::set_args(scatter, s.keys, s.ranks, cl_uint{node_count}, cl_uint{attempt},
+                          cl_uint{bvh.bk_buckets}, s.offsets, s.bucket_keys, s.bucket_nodes);
     ctx.launch(scatter, node_count, fit_local(ctx, scatter, local));
     cl::Kernel& seeds = ctx.kernel(kFile, "traverse_bk_seeds");
-    ContextImpl::set_args(seeds, bvh.bk_heads, s.offsets, s.bucket_keys, s.bucket_values,
+    ContextImpl::set_args(seeds, bvh.bk_heads, s.offsets, s.bucket_keys, s.bucket_nodes,
                           cl_uint{bvh.bk_buckets}, bvh.bk_table, s.report);
     ctx.launch(seeds, bvh.bk_buckets, fit_local(ctx, seeds, local));
     BkHashReport report{};
     ctx.read(s.report, &report, sizeof report, "perfect hash status");  // blocking
-    done = report.status == 0;
+    done = report.status == 0 && attempt >= failed_attempts;
   }
   const cl::Event end = ctx.marker();
   ctx.finish("building the perfect hash");

@@ -20,8 +20,8 @@ namespace clbvh::detail {
 inline constexpr std::uint32_t kMaxStacklessDepth = 63;
 
 /// Bytes of traversal state per work-item beyond the ray and the closest hit: the stackless
-/// kernel's node index, key and trail.
-inline constexpr std::size_t kStacklessStateBytes = 4 + 8 + 8;
+/// kernel's node index, key, trail and cached parent (BkTraversal in traverse_bk.cl).
+inline constexpr std::size_t kStacklessStateBytes = 4 + 8 + 8 + 4;
 
 /// The same for the stack kernel on a tree of `depth` levels: node index, stack pointer and
 /// the stack (traverse_stack.cl).
@@ -30,8 +30,9 @@ std::size_t stack_state_bytes(std::uint32_t depth);
 /// Builds the key -> node perfect hash of `bvh` on the device (bvh.info must be the finished
 /// tree's) and fills stats.hash_ms, hash_bytes and stackless_fallback. Needs no hash for a
 /// leaf root or an empty BVH; sets the fallback without building anything when the depth
-/// exceeds kMaxStacklessDepth. Two or three host round trips; blocks until done.
-void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh);
+/// exceeds kMaxStacklessDepth. Two host round trips per attempt; blocks until done. Tests
+/// make the first `failed_attempts` attempts count as failed (8 or more: the fallback).
+void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_attempts = 0);
 
 /// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel).
 inline bool stackless_available(const BvhImpl& bvh) { return !bvh.stats.stackless_fallback; }
@@ -44,13 +45,11 @@ void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
                    std::size_t out_bytes);
 
 /// What the hash says for each key (each must be a hashed key: that of a reachable internal
-/// node whose sibling is internal too): the node, its parent, and the table position the value
-/// was read from (CLBVH_INVALID: from the bucket's head, the bucket's only key). For tests.
+/// node with two internal children): the node, and the table position it was read from
+/// (CLBVH_INVALID: from the bucket's head, the bucket's only key). For tests.
 struct HashLookup {
   std::uint32_t node;
-  std::uint32_t parent;
   std::uint32_t position;
-  std::uint32_t unused;
 };
 std::vector<HashLookup> stackless_lookup(ContextImpl& ctx, const BvhImpl& bvh,
                                          std::span<const std::uint64_t> keys);

@@ -6,6 +6,8 @@
 //                 distinct table slots, cost reported;
 //   BkKeys.*      the key/trail arithmetic in a CPU walker against a CPU stack walker, on all
 //                 small tree shapes, random trees and one-sided chains.
+#include "lib/stackless.hpp"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -25,7 +27,6 @@
 #include "host/bvh_impl.hpp"
 #include "lib/oracle.hpp"
 #include "lib/random.hpp"
-#include "lib/stackless.hpp"
 #include "tests/support/test_context.hpp"
 #include "tests/support/tree_check.hpp"
 
@@ -386,9 +387,9 @@ TEST(Stackless, TinyMeshes) {
       if (bvh.impl().info.root_count > 0) {
         EXPECT_EQ(bvh.stats().hash_bytes, 0u);
       }
-      expect_stackless_matches(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays),
-                               std::to_string(n) + " triangles, max_leaf_size " +
-                                   std::to_string(leaf));
+      expect_stackless_matches(
+          ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays),
+          std::to_string(n) + " triangles, max_leaf_size " + std::to_string(leaf));
     }
   }
 }
@@ -499,35 +500,35 @@ TEST(Stackless, TreesUpToTheDepthLimitStayStackless) {
 
 // --- The perfect hash ------------------------------------------------------------------------
 
-// The key of every internal node reachable from the root, by a plain depth-first walk (root
-// 1, children key * 2 + side), its parent, and whether its sibling is internal too (then it can
-// be postponed, and it is hashed).
+// The key of every internal node reachable from the root, by a plain breadth-first walk (root
+// 1, children key * 2 + side), and whether both its children are internal (then one of them
+// can be postponed, and backtracking to it looks this node up: it is hashed).
 struct NodeKey {
   std::uint64_t key;
   std::uint32_t node;
-  std::uint32_t parent;
   bool hashed;
 };
 
 std::vector<NodeKey> cpu_keys(const test::HostTree& tree) {
   std::vector<NodeKey> keys;
   if (tree.info.root_count != 0 || tree.info.root == CLBVH_INVALID) return keys;
-  keys.push_back({1, tree.info.root, CLBVH_INVALID, false});
+  keys.push_back({1, tree.info.root, false});
   for (std::size_t next = 0; next < keys.size(); ++next) {
     const NodeKey at = keys[next];
     const detail::BvhChild* c = tree.nodes[at.node].child;
     const bool inner[2] = {c[0].count == 0 && c[0].ref != CLBVH_INVALID,
                            c[1].count == 0 && c[1].ref != CLBVH_INVALID};
+    keys[next].hashed = inner[0] && inner[1];
     for (std::uint32_t side = 0; side < 2; ++side) {
-      if (inner[side]) keys.push_back({at.key * 2 + side, c[side].ref, at.node, inner[1 - side]});
+      if (inner[side]) keys.push_back({at.key * 2 + side, c[side].ref, false});
     }
   }
   return keys;
 }
 
-// Every hashed node's key finds that node and its parent, through its own table slot (or its
-// bucket's head). The hashed nodes are the reachable internal nodes with an internal sibling:
-// exactly the nodes backtracking can reach.
+// Every hashed node's key finds that node, through its own table slot (or its bucket's head).
+// The hashed nodes are the reachable internal nodes with two internal children: exactly the
+// parents of the nodes backtracking can reach.
 void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh,
                                   const std::string& what) {
   const test::HostTree tree = test::download(ctx, bvh);
@@ -551,10 +552,9 @@ void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh
   std::vector<bool> used(b.bk_table_size, false);
   std::size_t wrong = 0, collisions = 0, in_heads = 0;
   for (std::size_t i = 0; i < keys.size(); ++i) {
-    if ((found[i].node != keys[i].node || found[i].parent != keys[i].parent) && ++wrong <= 3) {
+    if (found[i].node != keys[i].node && ++wrong <= 3) {
       ADD_FAILURE() << what << ": key " << keys[i].key << " found node " << found[i].node
-                    << " of parent " << found[i].parent << ", not " << keys[i].node << " of "
-                    << keys[i].parent;
+                    << ", not " << keys[i].node;
     }
     if (found[i].position == CLBVH_INVALID) {  // the only key of its bucket, kept in the head
       ++in_heads;
@@ -567,10 +567,10 @@ void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh
   EXPECT_EQ(wrong, 0u) << what;
   EXPECT_EQ(collisions, 0u) << what;
   // The table holds exactly the other keys' nodes; the other slots are empty.
-  std::vector<std::uint32_t> table(2 * std::size_t{b.bk_table_size});
+  std::vector<std::uint32_t> table(b.bk_table_size);
   ctx.impl().read(b.bk_table, table.data(), table.size() * 4, "table");
   std::size_t filled = 0;
-  for (std::size_t i = 0; i < table.size(); i += 2) filled += table[i] != CLBVH_INVALID;
+  for (const std::uint32_t x : table) filled += x != CLBVH_INVALID;
   EXPECT_EQ(filled + in_heads, keys.size()) << what;
   const auto& s = bvh.stats();
   EXPECT_GT(s.hash_ms, 0.0) << what;
@@ -588,9 +588,9 @@ TEST(PerfectHash, EveryKeyFindsItsNodeOnEveryTreeOfTheSuite) {
         BuildOptions options;
         options.builder = b.builder;
         options.max_leaf_size = leaf;
-        expect_hash_finds_every_node(ctx, build(ctx, c.mesh, options), c.mesh,
-                                     std::string(name) + " " + b.name + " leaf " +
-                                         std::to_string(leaf));
+        expect_hash_finds_every_node(
+            ctx, build(ctx, c.mesh, options), c.mesh,
+            std::string(name) + " " + b.name + " leaf " + std::to_string(leaf));
       }
     }
   }
@@ -611,6 +611,29 @@ TEST(PerfectHash, EveryKeyFindsItsNodeOnEveryTreeOfTheSuite) {
   expect_hash_finds_every_node(ctx, build(ctx, chain, deep), chain, "geometric series");
 }
 
+// A failed attempt starts again from the buckets with the next bucket seed (here forced: none
+// fails for real); the hash is then just as complete. After 8 failures the tree falls back to
+// the stack kernel, with the same answers.
+TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
+  Context& ctx = test::test_context();
+  const Case& c = scene_case("closed_room");
+  for (const std::uint32_t failures : {1u, 3u, 8u}) {
+    Bvh bvh = build(ctx, c.mesh);
+    detail::build_stackless_hash(ctx.impl(), bvh.impl(), failures);
+    const std::string what = std::to_string(failures) + " failed attempts";
+    EXPECT_EQ(bvh.stats().stackless_fallback, failures >= 8) << what;
+    if (failures < 8) {
+      EXPECT_EQ(bvh.impl().bk_bucket_seed, failures) << what;
+      expect_hash_finds_every_node(ctx, bvh, c.mesh, what);
+    } else {
+      EXPECT_EQ(bvh.stats().hash_bytes, 0u);
+    }
+    const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
+    const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
+    expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, what);
+  }
+}
+
 // The same mesh gives the same hash: the seed search depends only on each bucket's key set.
 TEST(PerfectHash, IsDeterministic) {
   Context& ctx = test::test_context();
@@ -620,7 +643,7 @@ TEST(PerfectHash, IsDeterministic) {
   ASSERT_EQ(a.impl().bk_table_size, b.impl().bk_table_size);
   ASSERT_EQ(a.impl().bk_buckets, b.impl().bk_buckets);
   auto& impl = ctx.impl();
-  std::vector<std::uint32_t> ta(2 * std::size_t{a.impl().bk_table_size}), tb(ta.size());
+  std::vector<std::uint32_t> ta(a.impl().bk_table_size), tb(ta.size());
   impl.read(a.impl().bk_table, ta.data(), ta.size() * 4, "table");
   impl.read(b.impl().bk_table, tb.data(), tb.size() * 4, "table");
   EXPECT_EQ(ta, tb);
@@ -647,8 +670,8 @@ TEST(PerfectHash, CostIsReported) {
         double(s.hash_bytes) / double(s.nodes), 100.0 * double(s.hash_bytes) / double(s.bytes),
         bvh.impl().bk_buckets, bvh.impl().bk_table_size);
     EXPECT_GT(s.hash_ms, 0.0);
-    EXPECT_LE(s.hash_bytes, 24 * s.nodes + 64);
-    EXPECT_LE(bvh.impl().bk_table_size, 2 * s.nodes + 64);
+    EXPECT_LE(s.hash_bytes, 12 * s.nodes + 64);
+    EXPECT_LE(bvh.impl().bk_table_size, s.nodes + 64);
   }
 }
 
@@ -706,8 +729,8 @@ struct Walk {
   std::vector<std::size_t> leaves;    // leaves whose hit was taken, in order
   std::vector<std::uint32_t> visits;  // internal nodes visited (stack: those worth a visit)
   std::uint32_t t = 0;
-  std::size_t fruitless = 0;  // stack: popped nodes beyond t, visited for nothing
-  bool claim_broken = false;  // stack: such a visit took a leaf or entered a child
+  std::size_t fruitless = 0;   // stack: popped nodes beyond t, visited for nothing
+  bool claim_broken = false;   // stack: such a visit took a leaf or entered a child
   std::size_t cache_hits = 0;  // key/trail: backtracking steps served by `pending`
   bool cache_wrong = false;    // key/trail: `pending` was not the target's parent
 };
@@ -844,6 +867,9 @@ std::unordered_map<std::uint64_t, std::uint32_t> keys_of(const CpuTree& tree, st
   return map;
 }
 
+// Backtracking steps the key/trail walker served from its cache, over the whole test run.
+std::size_t g_cache_hits = 0;
+
 // Runs both walkers on `rays_per_tree` random rays (closest and any hit) and compares. Returns
 // how many postponed nodes were beyond t when backtracking reached them (the re-test's case).
 std::size_t walkers_agree(const CpuTree& tree, std::uint32_t seed, int rays_per_tree,
@@ -870,16 +896,17 @@ std::size_t walkers_agree(const CpuTree& tree, std::uint32_t seed, int rays_per_
       if (!same) return fruitless;
       EXPECT_EQ(a.t, b.t) << what << ", ray " << r;
       fruitless += a.fruitless;
+      g_cache_hits += b.cache_hits;
     }
   }
   return fruitless;
 }
 
 // walkers_agree as a statement (its assertions return early).
-#define EXPECT_WALKERS_AGREE(tree, seed, rays, what, fruitless)                      \
-  do {                                                                               \
-    (fruitless) += walkers_agree((tree), (seed), (rays), (what));                    \
-    if (::testing::Test::HasFatalFailure()) return;                                  \
+#define EXPECT_WALKERS_AGREE(tree, seed, rays, what, fruitless)   \
+  do {                                                            \
+    (fruitless) += walkers_agree((tree), (seed), (rays), (what)); \
+    if (::testing::Test::HasFatalFailure()) return;               \
   } while (false)
 
 // Every tree shape with `leaves` leaves, as preorder codes ('I' internal, 'L' leaf).
@@ -923,8 +950,8 @@ TEST(BkKeys, AllSmallTreesMatchTheStackWalker) {
     const auto& codes = shapes_of(leaves);
     EXPECT_EQ(codes.size(), catalan[leaves - 1]) << leaves << " leaves";
     for (const std::string& code : codes) {
-      EXPECT_WALKERS_AGREE(tree_of(code), static_cast<std::uint32_t>(shapes++), 12,
-                           "shape " + code, fruitless);
+      EXPECT_WALKERS_AGREE(tree_of(code), static_cast<std::uint32_t>(shapes++), 12, "shape " + code,
+                           fruitless);
     }
   }
   EXPECT_EQ(shapes, 2055u);
@@ -946,9 +973,15 @@ CpuTree random_tree(std::size_t leaves, std::size_t max_depth, detail::Pcg32& rn
     const std::size_t lo = n - std::min(n - 1, cap);  // the right side must fit too
     std::size_t left = 0;
     switch (rng.next_u32() % 3) {
-      case 0: left = 1 + rng.next_u32() % (n - 1); break;
-      case 1: left = rng.next_u32() % 2 == 0 ? 1 : n - 1; break;
-      default: left = n / 2; break;
+      case 0:
+        left = 1 + rng.next_u32() % (n - 1);
+        break;
+      case 1:
+        left = rng.next_u32() % 2 == 0 ? 1 : n - 1;
+        break;
+      default:
+        left = n / 2;
+        break;
     }
     left = std::clamp(left, lo, cap);
     const std::int64_t l = make(left, level + 1);
@@ -971,12 +1004,12 @@ TEST(BkKeys, RandomTreesMatchTheStackWalker) {
     const auto balanced = static_cast<std::size_t>(std::bit_width(n - 1));
     const std::size_t max_depth = std::max<std::size_t>(balanced, 8 + rng.next_u32() % 56);
     const CpuTree tree = random_tree(n, max_depth, rng);
-    EXPECT_WALKERS_AGREE(tree, 1000u + static_cast<std::uint32_t>(k), n > 1000 ? 4 : 16,
-                         "random tree " + std::to_string(k) + " of " + std::to_string(n) +
-                             " leaves",
-                         fruitless);
+    EXPECT_WALKERS_AGREE(
+        tree, 1000u + static_cast<std::uint32_t>(k), n > 1000 ? 4 : 16,
+        "random tree " + std::to_string(k) + " of " + std::to_string(n) + " leaves", fruitless);
   }
   EXPECT_GT(fruitless, 0u);
+  EXPECT_GT(g_cache_hits, 0u) << "the cached parent was never used";
 }
 
 // Chains: every internal node has one leaf child and one internal child, on the left, on the
@@ -990,18 +1023,18 @@ TEST(BkKeys, OneSidedChainsUpToTheDepthLimit) {
         const int inner_side = pattern == 0 ? 0 : pattern == 1 ? 1 : static_cast<int>(i % 2);
         std::array<std::int64_t, 2> c;
         c[static_cast<std::size_t>(1 - inner_side)] = ~static_cast<std::int64_t>(tree.leaves++);
-        c[static_cast<std::size_t>(inner_side)] =
-            i + 1 < levels ? static_cast<std::int64_t>(i + 1)
-                           : ~static_cast<std::int64_t>(tree.leaves++);
+        c[static_cast<std::size_t>(inner_side)] = i + 1 < levels
+                                                      ? static_cast<std::int64_t>(i + 1)
+                                                      : ~static_cast<std::int64_t>(tree.leaves++);
         tree.child.push_back(c);
       }
       std::size_t depth = 0;
       keys_of(tree, &depth);
       ASSERT_EQ(depth, levels);
-      EXPECT_WALKERS_AGREE(tree, static_cast<std::uint32_t>(levels * 3 + pattern), 40,
-                           "chain of " + std::to_string(levels) + " levels, pattern " +
-                               std::to_string(pattern),
-                           fruitless);
+      EXPECT_WALKERS_AGREE(
+          tree, static_cast<std::uint32_t>(levels * 3 + pattern), 40,
+          "chain of " + std::to_string(levels) + " levels, pattern " + std::to_string(pattern),
+          fruitless);
     }
   }
 }
@@ -1009,7 +1042,8 @@ TEST(BkKeys, OneSidedChainsUpToTheDepthLimit) {
 // The ctz form the OpenCL C 1.2 build uses (common.h), against std::countr_zero.
 TEST(BkKeys, PopcountCtzMatchesCountrZero) {
   detail::Pcg32 rng(5);
-  std::vector<std::uint64_t> values = {0, 1, 2, 3, 1ull << 62, 1ull << 63, ~0ull, 0x8000000000000001ull};
+  std::vector<std::uint64_t> values = {0,          1,          2,     3,
+                                       1ull << 62, 1ull << 63, ~0ull, 0x8000000000000001ull};
   for (int i = 0; i < 10000; ++i) {
     const std::uint64_t x = (std::uint64_t{rng.next_u32()} << 32) | rng.next_u32();
     values.push_back(x << (rng.next_u32() % 64));

@@ -91,8 +91,11 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 /// Which traversal kernel answers queries. Both return the same hits, bit for bit.
 ///  - Stack: a private stack of node indices per ray (4 bytes per level, at least 64 levels).
 ///  - Stackless: Binder & Keller 2016, "Efficient Stackless Hierarchy Traversal on GPUs with
-///    Backtracking in Constant Time" (HPG 2016): 20 bytes of state per ray (the current node, a
-///    64-bit key and a 64-bit trail), backtracking through a perfect hash that build() makes.
+///    Backtracking in Constant Time" (HPG 2016): 24 bytes of state per ray (the current node, a
+///    64-bit key, a 64-bit trail and one cached hash result), backtracking through a perfect
+///    hash that build() makes. It was designed for GPUs; on PoCL's CPU device, where Stack's
+///    stack stays in cache, it traces at 0.74-0.95 of Stack's speed (median 0.84;
+///    benchmarks/README.md; not yet measured on a GPU).
 ///    For trees deeper than 63 internal levels (Stats::depth > 63; possible with 63-bit Morton
 ///    codes on clustered inputs) 64-bit keys do not suffice: Stackless then runs the Stack kernel
 ///    for that tree, with the same results, and Stats::stackless_fallback says so. The method is
@@ -156,7 +159,7 @@ struct TraversalCounters {
 /// Options of trace() and occluded().
 struct TraceOptions {
   /// The traversal kernel (see Traversal). Stackless by default: the same hits as Stack, bit
-  /// for bit, with 20 bytes of traversal state per ray instead of 4 per level of a stack; it
+  /// for bit, with 24 bytes of traversal state per ray instead of 4 per level of a stack; it
   /// runs the Stack kernel on a tree where Bvh::Stats::stackless_fallback is set.
   Traversal traversal = Traversal::Stackless;
   /// Work-group size of the traversal kernel; 0 picks the device default.
@@ -256,13 +259,16 @@ class Bvh {
     /// the other builders); `depth` counts them too.
     std::size_t top_depth = 0;
     /// Traversal::Stackless: device time (ms) of building the key -> node perfect hash at the
-    /// end of build() (included in build_ms): parent links, keys, a two-level FKS hash
-    /// (Fredman, Komlos, Szemeredi 1984) with one bucket per internal node and s^2 slots for a
-    /// bucket of s keys. 0 when no hash is built (a leaf root, an empty mesh, the fallback).
-    /// refit() keeps the hash: the topology does not change.
+    /// end of build() (included in build_ms): the keys of the internal nodes with two internal
+    /// children (the only ones backtracking looks up) by a parallel top-down walk, then a
+    /// two-level FKS hash (Fredman, Komlos, Szemeredi 1984): one bucket per two internal
+    /// nodes, s^2 slots for a bucket of s >= 2 keys, the key of a one-key bucket in its head.
+    /// About 2 ms for 70k triangles on PoCL's 2-core CPU device, 13-27% of build_ms. 0 when
+    /// no hash is built (a leaf root, an empty mesh, the fallback). refit() keeps the hash:
+    /// the topology does not change.
     double hash_ms = 0.0;
     /// Device bytes of that hash, also counted in `bytes`: 8 per bucket and 4 per slot, about
-    /// 16 per reachable internal node.
+    /// 6 per reachable internal node (5% of the BVH).
     std::size_t hash_bytes = 0;
     /// True when Traversal::Stackless runs the Stack kernel for this tree: depth > 63 (64-bit
     /// keys hold 63 levels), or, never expected, no perfect hash was found. The answers are
