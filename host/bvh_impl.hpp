@@ -1,7 +1,9 @@
 // What a clbvh::Bvh holds: its device buffers and the figures of its build.
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "clbvh/clbvh.hpp"
@@ -12,9 +14,18 @@ namespace clbvh::detail {
 
 class BvhImpl {
  public:
-  const ContextImpl* owner = nullptr;  // the context whose device holds the buffers
+  BvhImpl() = default;
+  BvhImpl(const BvhImpl&) = delete;
+  BvhImpl& operator=(const BvhImpl&) = delete;
+  /// Gives the device buffers to the context's pool, for the next build of the same size.
+  ~BvhImpl();
+
+  // The pool of the context whose device holds the buffers. It also identifies that context:
+  // the BVH keeps it alive, so no later context can have a pool at the same address (the
+  // context itself may be gone).
+  std::shared_ptr<BufferPool> owner_pool;
   Bvh::Stats stats;
-  BuildInfo info{};                    // as the build kernel reported it
+  BuildInfo info{};  // as the build kernel reported it
   std::uint32_t prim_count = 0;
   std::uint32_t vertex_count = 0;
   unsigned max_leaf_size = 1;
@@ -25,7 +36,7 @@ class BvhImpl {
   Buffer tris;   // TriVerts[prim_count]: triangle vertices in sorted order
   Buffer order;  // uint[prim_count]: the caller's triangle index at each sorted position
   // Kept for refit: the sorted Morton codes decide the parent of every node.
-  Buffer keys;   // uint or ulong [prim_count] (morton_bits 30 / 63)
+  Buffer keys;                        // uint or ulong [prim_count] (morton_bits 30 / 63)
   std::vector<glm::uvec3> triangles;  // host copy of the caller's triangles, for refit
 
   // HLBVH with two or more clusters (kept for refit; cluster_count <= 1 is a plain Apetrei tree).
@@ -45,21 +56,34 @@ class BvhImpl {
   std::uint32_t bk_bucket_seed = 0;  // seed of the bucket function h1
   std::uint32_t bk_table_size = 0;   // slots
 
-  /// Throws Error unless `ctx` is the context this BVH was built on.
+  /// Throws Error unless `ctx` is the context this BVH was built on (and still alive).
   void check_owner(const ContextImpl& ctx, std::string_view call) const {
-    if (owner != &ctx) {
+    if (!owner_pool || owner_pool != ctx.pool()) {
       throw Error(std::string(call) + ": this Bvh was built on another Context (or is empty " +
                   "by default construction); use the Context that built it");
     }
   }
 
-  /// The device bytes of the BVH: nodes, sorted triangles, order, keys, info, HLBVH clusters,
-  /// the stackless traversal's hash.
-  std::size_t device_bytes() const {
-    return nodes.capacity + tris.capacity + order.capacity + keys.capacity + sizeof(BuildInfo) +
-           cluster_first.capacity + clusters.capacity + cluster_link.capacity + top_link.capacity +
-           bk_heads.capacity + bk_table.capacity;
+  /// Every device buffer the BVH owns (a new buffer must be listed here).
+  auto buffers() {
+    return std::array{&nodes,    &tris,         &order,    &keys,     &cluster_first,
+                      &clusters, &cluster_link, &top_link, &bk_heads, &bk_table};
   }
+
+  /// The device bytes of the BVH: its buffers (nodes, sorted triangles, order, keys, HLBVH
+  /// clusters, the stackless traversal's hash) and the build info.
+  std::size_t device_bytes() const;
 };
+
+inline BvhImpl::~BvhImpl() {
+  if (!owner_pool) return;
+  for (Buffer* buffer : buffers()) owner_pool->give(*buffer);
+}
+
+inline std::size_t BvhImpl::device_bytes() const {
+  std::size_t bytes = sizeof(BuildInfo);
+  for (const Buffer* buffer : const_cast<BvhImpl*>(this)->buffers()) bytes += buffer->capacity;
+  return bytes;
+}
 
 }  // namespace clbvh::detail

@@ -73,6 +73,8 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   const auto fp = device_info<CL_DEVICE_SINGLE_FP_CONFIG>(device_, "reading float caps");
   limits_.correctly_rounded_divide = (fp & CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT) != 0;
 
+  pool_ = std::make_shared<BufferPool>(options.buffer_pool_bytes);
+
   cl_int code = CL_SUCCESS;
   context_ = cl::Context(device_, nullptr, nullptr, nullptr, &code);
   check(code, "clCreateContext", "creating a context on " + device_name_);
@@ -105,9 +107,8 @@ cl::Program& ContextImpl::program(std::string_view file, std::string_view define
   if (code != CL_SUCCESS) {
     cl_int log_code = CL_SUCCESS;
     std::string log = program.getBuildInfo<CL_PROGRAM_BUILD_LOG>(device_, &log_code);
-    throw Error("building kernels/" + std::string(file) + " for " + device_name_ +
-                " failed with " + std::string(error_name(code)) + " (options: " + opts +
-                "); build log:\n" + log);
+    throw Error("building kernels/" + std::string(file) + " for " + device_name_ + " failed with " +
+                std::string(error_name(code)) + " (options: " + opts + "); build log:\n" + log);
   }
   return programs_.emplace(std::move(key), std::move(program)).first->second;
 }
@@ -119,8 +120,8 @@ cl::Kernel& ContextImpl::kernel(std::string_view file, std::string_view name,
   cl::Program& prog = program(file, defines);
   cl_int code = CL_SUCCESS;
   cl::Kernel k(prog, std::string(name).c_str(), &code);
-  check(code, "clCreateKernel", "creating kernel " + std::string(name) + " of kernels/" +
-                                    std::string(file));
+  check(code, "clCreateKernel",
+        "creating kernel " + std::string(name) + " of kernels/" + std::string(file));
   return kernels_.emplace(std::move(key), std::move(k)).first->second;
 }
 
@@ -130,6 +131,34 @@ std::size_t ContextImpl::alloc_limit() const {
     limit = options_.max_alloc_bytes;
   }
   return limit;
+}
+
+bool BufferPool::take(std::size_t bytes, Buffer& out) {
+  // The newest first: the buffer a rebuild of the same mesh just gave back.
+  for (auto it = buffers_.rbegin(); it != buffers_.rend(); ++it) {
+    if (it->capacity != bytes) continue;
+    out = std::move(*it);
+    buffers_.erase(std::next(it).base());
+    bytes_ -= bytes;
+    return true;
+  }
+  return false;
+}
+
+void BufferPool::clear() {
+  buffers_.clear();
+  bytes_ = 0;
+}
+
+void BufferPool::give(Buffer& buffer) {
+  if (buffer.capacity == 0) return;
+  bytes_ += buffer.capacity;
+  buffers_.push_back(std::move(buffer));
+  buffer = Buffer{};
+  while (bytes_ > limit_ && !buffers_.empty()) {
+    bytes_ -= buffers_.front().capacity;
+    buffers_.erase(buffers_.begin());
+  }
 }
 
 void ContextImpl::ensure(Buffer& buffer, std::size_t bytes, std::string_view what) {
@@ -143,10 +172,15 @@ void ContextImpl::ensure(Buffer& buffer, std::size_t bytes, std::string_view wha
                 "); use a smaller mesh or a device with more memory");
   }
   const std::size_t size = std::max<std::size_t>(bytes, 16);
-  buffer.mem = cl::Buffer();  // release the old allocation first
-  buffer.capacity = 0;
+  pool_->give(buffer);  // the outgrown allocation, for someone else
+  if (pool_->take(size, buffer)) return;
   cl_int code = CL_SUCCESS;
   buffer.mem = cl::Buffer(context_, CL_MEM_READ_WRITE, size, nullptr, &code);
+  if (code == CL_MEM_OBJECT_ALLOCATION_FAILURE || code == CL_OUT_OF_RESOURCES ||
+      code == CL_OUT_OF_HOST_MEMORY) {
+    pool_->clear();  // the pooled buffers may be what the device lacks
+    buffer.mem = cl::Buffer(context_, CL_MEM_READ_WRITE, size, nullptr, &code);
+  }
   check(code, "clCreateBuffer", "allocating " + format_bytes(size) + " for " + std::string(what));
   buffer.capacity = size;
 }
@@ -174,8 +208,7 @@ void ContextImpl::write(Buffer& buffer, const void* data, std::size_t bytes,
         "uploading " + std::string(what));
 }
 
-void ContextImpl::read(const Buffer& buffer, void* data, std::size_t bytes,
-                       std::string_view what) {
+void ContextImpl::read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what) {
   if (bytes == 0) return;
   check(queue_.enqueueReadBuffer(buffer.mem, CL_TRUE, 0, bytes, data), "clEnqueueReadBuffer",
         "downloading " + std::string(what));
@@ -205,9 +238,9 @@ void ContextImpl::set_arg(cl::Kernel& kernel, cl_uint index, const Buffer& buffe
 
 void ContextImpl::check_arg(cl::Kernel& kernel, cl_uint index, cl_int code) {
   if (code != CL_SUCCESS) {
-    throw_cl_error(code, "clSetKernelArg",
-                   "setting argument " + std::to_string(index) + " of kernel " +
-                       kernel_name(kernel));
+    throw_cl_error(
+        code, "clSetKernelArg",
+        "setting argument " + std::to_string(index) + " of kernel " + kernel_name(kernel));
   }
 }
 
@@ -244,8 +277,8 @@ std::string Context::describe() const {
     while (!s.empty() && s.back() == '\0') s.pop_back();
     return s;
   };
-  out << "device:            " << impl_->device_name() << " ("
-      << detail::type_name(impl_->type()) << ")\n"
+  out << "device:            " << impl_->device_name() << " (" << detail::type_name(impl_->type())
+      << ")\n"
       << "platform:          " << impl_->platform_name() << "\n"
       << "chosen because:    " << impl_->selection_reason() << "\n"
       << "OpenCL version:    " << text(d.getInfo<CL_DEVICE_VERSION>()) << "\n"

@@ -25,13 +25,42 @@ struct Buffer {
   std::size_t capacity = 0;  // bytes
 };
 
+/// Device buffers released by destroyed BVHs (and outgrown scratch buffers), kept for the next
+/// allocation of the same size: rebuilding a mesh of the same size (a frame of an animation,
+/// a benchmark's repeated build) then reuses memory the device has already touched instead of
+/// paying first-touch page faults (0.2-0.4 GB/s on our CPU devices, research/pocl.md section
+/// 4: 1M triangles' nodes and triangles are 100 MB, about 0.3 s). Only exact sizes are reused,
+/// so Bvh::Stats::bytes never counts a larger recycled allocation. Shared by the context and
+/// the BVHs built on it (a BVH may outlive its context); not thread-safe, like Context.
+class BufferPool {
+ public:
+  explicit BufferPool(std::size_t limit_bytes) : limit_(limit_bytes) {}
+
+  /// A pooled buffer of exactly `bytes`, removed from the pool; false when there is none.
+  bool take(std::size_t bytes, Buffer& out);
+
+  /// Keeps `buffer` (emptied) for a later take(), dropping the oldest buffers beyond the
+  /// pool's byte limit.
+  void give(Buffer& buffer);
+
+  /// Frees every pooled buffer.
+  void clear();
+
+  std::size_t bytes() const { return bytes_; }
+
+ private:
+  std::size_t limit_;
+  std::size_t bytes_ = 0;
+  std::vector<Buffer> buffers_;  // oldest first
+};
+
 /// The limits of the chosen device that the library consults.
 struct DeviceLimits {
-  std::size_t max_alloc = 0;            // CL_DEVICE_MAX_MEM_ALLOC_SIZE, bytes
-  std::size_t global_mem = 0;           // CL_DEVICE_GLOBAL_MEM_SIZE, bytes
-  std::size_t local_mem = 0;            // CL_DEVICE_LOCAL_MEM_SIZE, bytes
-  std::size_t max_work_group = 0;       // CL_DEVICE_MAX_WORK_GROUP_SIZE
-  std::uint32_t compute_units = 0;      // CL_DEVICE_MAX_COMPUTE_UNITS
+  std::size_t max_alloc = 0;              // CL_DEVICE_MAX_MEM_ALLOC_SIZE, bytes
+  std::size_t global_mem = 0;             // CL_DEVICE_GLOBAL_MEM_SIZE, bytes
+  std::size_t local_mem = 0;              // CL_DEVICE_LOCAL_MEM_SIZE, bytes
+  std::size_t max_work_group = 0;         // CL_DEVICE_MAX_WORK_GROUP_SIZE
+  std::uint32_t compute_units = 0;        // CL_DEVICE_MAX_COMPUTE_UNITS
   bool correctly_rounded_divide = false;  // CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT
 };
 
@@ -57,8 +86,13 @@ class ContextImpl {
   std::string build_options(std::string_view defines) const;
 
   /// Makes `buffer` hold at least `bytes` (at least 1 byte is allocated), reallocating only
-  /// when it is too small. Throws Error naming `what` if `bytes` exceeds the allocation limit.
+  /// when it is too small: the outgrown buffer goes to pool(), and a pooled buffer of the
+  /// exact size is taken before a new one is allocated. Throws Error naming `what` if `bytes`
+  /// exceeds the allocation limit.
   void ensure(Buffer& buffer, std::size_t bytes, std::string_view what);
+
+  /// The pool of released buffers that ensure() draws from; BVHs give theirs back to it.
+  const std::shared_ptr<BufferPool>& pool() const { return pool_; }
 
   /// The largest allocation this context accepts: the device limit, lowered by
   /// ContextOptions::max_alloc_bytes.
@@ -140,6 +174,7 @@ class ContextImpl {
   std::map<std::string, cl::Kernel, std::less<>> kernels_;    // key: program key + '\n' + name
   std::map<std::string, Buffer, std::less<>> scratch_;
   std::map<std::type_index, std::shared_ptr<void>> services_;
+  std::shared_ptr<BufferPool> pool_;
 };
 
 /// The name of a kernel object, for messages.

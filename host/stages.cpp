@@ -74,4 +74,14 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
   ctx.launch(kernel, n, local);
 }
 
+void gather_triangles(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& order, Buffer& tris,
+                      std::size_t local) {
+  cl::Kernel& kernel = ctx.kernel("morton.cl", "morton_gather_triangles");
+  const std::size_t n = mesh.prim_count;
+  ctx.ensure(tris, n * sizeof(TriVerts), "sorted triangles");
+  ContextImpl::set_args(kernel, mesh.vertices, mesh.triangles, order, cl_uint{mesh.prim_count},
+                        tris);
+  ctx.launch(kernel, n, local);
+}
+
 }  // namespace clbvh::detail

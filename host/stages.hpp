@@ -23,9 +23,9 @@ void upload_mesh(ContextImpl& ctx, const Mesh& mesh, DeviceMesh& out);
 
 /// Work-group shape of the bounds reduction. 0 means the default for the device type.
 struct BoundsConfig {
-  std::size_t local = 0;     // work-group size of both reduction kernels
-  std::size_t groups = 0;    // work-groups of the first kernel
-  int chunked = -1;          // 1: contiguous chunks per work-item (CPU), 0: strided (GPU)
+  std::size_t local = 0;   // work-group size of both reduction kernels
+  std::size_t groups = 0;  // work-groups of the first kernel
+  int chunked = -1;        // 1: contiguous chunks per work-item (CPU), 0: strided (GPU)
 };
 
 /// Reduces the scene box and the centroid box of every triangle into `bounds` (one
@@ -37,5 +37,10 @@ void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, 
 /// `keys` (uint for 30 bits, ulong for 63 bits) and the triangle index into `values`.
 void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
                     unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local = 0);
+
+/// Writes the vertices of the triangle at each sorted position (`order`, n = mesh.prim_count)
+/// into `tris` (TriVerts[n], allocated here): the triangles in the order traversal reads them.
+void gather_triangles(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& order, Buffer& tris,
+                      std::size_t local);
 
 }  // namespace clbvh::detail

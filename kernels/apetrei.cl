@@ -89,23 +89,22 @@ inline void store_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref,
 
 // apetrei_build
 // Index space: n work-items (any local size), one per sorted leaf; n >= 1.
-// In:  [0] keys (uint, or ulong when [1] wide != 0), sorted; [2] order: the triangle at each
-//      sorted position; [3] n; [4] vertices, [5] triangles; [6] max_leaf: collapse subtrees of
+// In:  [0] keys (uint, or ulong when [1] wide != 0), sorted; [2] n; [3] tris: each triangle's
+//      vertices in sorted order (morton_gather_triangles); [4] max_leaf: collapse subtrees of
 //      at most this many primitives into one leaf where that lowers the SAH cost (<= 1: never);
-//      [7] refit: nonzero keeps the collapse decisions already stored in [8] (and in [17] for
+//      [5] refit: nonzero keeps the collapse decisions already stored in [6] (and in [14] for
 //      cluster roots) and only recomputes boxes (same keys and order as the build that made
-//      the tree); [13] bounds: the scene box, the unit of the SAH areas; [14] cluster_shift,
-//      [15] cluster_first (the first sorted position of each cluster, ascending), [16]
+//      the tree); [10] bounds: the scene box, the unit of the SAH areas; [11] cluster_shift,
+//      [12] cluster_first (the first sorted position of each cluster, ascending), [13]
 //      cluster_count: with cluster_count >= 2, positions where key >> cluster_shift changes
 //      end clusters as described above; cluster_count <= 1 builds the one tree over [0..n-1].
-// In/out: [9] flags: n - 1 words, CLBVH_INVALID on entry and again on exit.
-// Out: [8] nodes (n - 1), [10] aux (2 per node, scratch), [11] tris (triangle vertices in
-//      sorted order), [12] info (root, depth, counts, SAH cost; not written with clusters),
-//      [17] clusters (cluster_count records, written only with clusters).
-__kernel void apetrei_build(__global const uint* keys, uint wide, __global const uint* order,
-                            uint n, __global const float* vertices, __global const uint* triangles,
-                            uint max_leaf, uint refit, __global BvhNode* nodes,
-                            __global uint* flags, __global ChildAux* aux, __global TriVerts* tris,
+// In/out: [7] flags: n - 1 words, CLBVH_INVALID on entry and again on exit.
+// Out: [6] nodes (n - 1), [8] aux (2 per node, scratch), [9] info (root, depth, counts, SAH
+//      cost; not written with clusters), [14] clusters (cluster_count records, written only
+//      with clusters).
+__kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
+                            __global const TriVerts* tris, uint max_leaf, uint refit,
+                            __global BvhNode* nodes, __global uint* flags, __global ChildAux* aux,
                             __global BuildInfo* info, __global const SceneBounds* bounds,
                             uint cluster_shift, __global const uint* cluster_first,
                             uint cluster_count, __global HlbvhCluster* clusters) {
@@ -114,14 +113,10 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, __global const
   const float scale = area_scale(bounds);
   const bool clustered = cluster_count > 1;
 
-  // The leaf: its triangle, box and figures.
-  const uint3 t = vload3(order[i], triangles);
-  const float3 a = load_vertex(vertices, t.x);
-  const float3 b = load_vertex(vertices, t.y);
-  const float3 c = load_vertex(vertices, t.z);
-  vstore3(a, 0, tris[i].v);
-  vstore3(b, 1, tris[i].v);
-  vstore3(c, 2, tris[i].v);
+  // The leaf: its triangle's box and figures.
+  const float3 a = vload3(0, tris[i].v);
+  const float3 b = vload3(1, tris[i].v);
+  const float3 c = vload3(2, tris[i].v);
   float3 lo = fmin(fmin(a, b), c);
   float3 hi = fmax(fmax(a, b), c);
   uint l = i;

@@ -22,10 +22,10 @@ struct MeshSlot {
 };
 
 BuildScratch build_scratch(ContextImpl& ctx) {
-  return {ctx.scratch("bounds partials"), ctx.scratch("scene bounds"),
-          ctx.scratch("primitive indices"), ctx.scratch("build flags"),
+  return {ctx.scratch("bounds partials"),     ctx.scratch("scene bounds"),
+          ctx.scratch("primitive indices"),   ctx.scratch("build flags"),
           ctx.scratch("build child figures"), ctx.scratch("build info"),
-          ctx.scratch("duplicate counter"), ctx.service<MeshSlot>().mesh};
+          ctx.scratch("duplicate counter"),   ctx.service<MeshSlot>().mesh};
 }
 
 std::size_t default_build_local(const ContextImpl& ctx) {
@@ -58,8 +58,8 @@ void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
   ctx.ensure(flags, count * sizeof(cl_uint), "build flags");
   if (flags.capacity != before) {
     const cl_uint invalid = CLBVH_INVALID;
-    check(ctx.queue().enqueueFillBuffer(flags.mem, invalid, 0, flags.capacity / sizeof(cl_uint) *
-                                                                   sizeof(cl_uint)),
+    check(ctx.queue().enqueueFillBuffer(flags.mem, invalid, 0,
+                                        flags.capacity / sizeof(cl_uint) * sizeof(cl_uint)),
           "clEnqueueFillBuffer", "initialising build flags");
   }
 }
@@ -75,19 +75,20 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
   ctx.ensure(s.info, sizeof(BuildInfo), "build info");
   if (!refit) {
     ctx.ensure(bvh.nodes, (n - 1) * sizeof(BvhNode), "BVH nodes");
-    ctx.ensure(bvh.tris, n * sizeof(TriVerts), "sorted triangles");
   } else if (clusters.count <= 1) {
     ctx.write(s.info, &bvh.info, sizeof(BuildInfo), "build info");
   }
   // Without clusters the cluster arguments are unused; any buffer stands in for them.
   const Buffer& first = clusters.count > 1 ? *clusters.first : s.info;
   const Buffer& records = clusters.count > 1 ? *clusters.records : s.info;
+  const std::size_t local = bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
+  gather_triangles(ctx, s.mesh, bvh.order, bvh.tris, local);  // the refit's moved vertices too
   cl::Kernel& kernel = ctx.kernel("apetrei.cl", "apetrei_build");
-  ContextImpl::set_args(kernel, bvh.keys, cl_uint{wide ? 1u : 0u}, bvh.order, cl_uint{n},
-                        s.mesh.vertices, s.mesh.triangles, cl_uint{bvh.max_leaf_size},
-                        cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags, s.aux, bvh.tris, s.info,
-                        s.bounds, cl_uint{clusters.shift}, first, cl_uint{clusters.count}, records);
-  ctx.launch(kernel, n, bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx));
+  ContextImpl::set_args(kernel, bvh.keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, bvh.tris,
+                        cl_uint{bvh.max_leaf_size}, cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags,
+                        s.aux, s.info, s.bounds, cl_uint{clusters.shift}, first,
+                        cl_uint{clusters.count}, records);
+  ctx.launch(kernel, n, local);
 }
 
 namespace {
@@ -130,7 +131,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   ContextImpl& ctx = context.impl();
   Bvh result;
   BvhImpl& bvh = result.impl();
-  bvh.owner = &ctx;
+  bvh.owner_pool = ctx.pool();
   bvh.prim_count = static_cast<std::uint32_t>(mesh.triangles.size());
   bvh.vertex_count = static_cast<std::uint32_t>(mesh.vertices.size());
   bvh.max_leaf_size = std::max(1u, options.max_leaf_size);
@@ -207,7 +208,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.stats.stages.codes_ms = ContextImpl::elapsed_ms(t2, t3) + extra_codes_ms;
   bvh.stats.stages.sort_ms = ContextImpl::elapsed_ms(t3, t4) + extra_sort_ms;
   bvh.stats.stages.collapse_ms = 0.0;
-  build_stackless_hash(ctx, bvh);  // lib/stackless.cpp: the key -> node hash of Traversal::Stackless
+  build_stackless_hash(ctx,
+                       bvh);  // lib/stackless.cpp: the key -> node hash of Traversal::Stackless
   finish_stats(bvh);
   bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
   return result;

@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <cstdlib>
+#include <memory>
 
+#include "host/bvh_impl.hpp"
 #include "host/context_impl.hpp"
 #include "host/stages.hpp"
 #include "tests/support/test_context.hpp"
@@ -104,6 +106,39 @@ TEST(Context, BuffersAreReusedAcrossBuilds) {
   const cl_mem before = ctx.scratch("bounds partials").mem();
   build(test::test_context(), scenes::random_soup(4000, 2));
   EXPECT_EQ(ctx.scratch("bounds partials").mem(), before);
+}
+
+TEST(Context, BuffersOfADestroyedBvhServeTheNextBuildOfTheSameSize) {
+  Context context;  // its own pool, untouched by other tests
+  const Mesh mesh = scenes::random_soup(3000, 7);
+  cl_mem nodes = nullptr;
+  std::size_t bytes = 0;
+  {
+    const Bvh first = build(context, mesh);
+    nodes = first.impl().nodes.mem();
+    bytes = first.stats().bytes;
+  }
+  EXPECT_GT(context.impl().pool()->bytes(), 0u);
+  const Bvh second = build(context, mesh);
+  EXPECT_EQ(second.impl().nodes.mem(), nodes);
+  EXPECT_EQ(second.stats().bytes, bytes);  // only exact sizes are reused
+  const Bvh third = build(context, scenes::random_soup(2999, 7));
+  EXPECT_NE(third.impl().nodes.mem(), nodes);
+  EXPECT_LT(third.stats().bytes, bytes);
+}
+
+TEST(Context, NoPoolKeepsNoBuffersAndABvhMayOutliveItsContext) {
+  ContextOptions o;
+  o.buffer_pool_bytes = 0;
+  auto context = std::make_unique<Context>(o);
+  const Mesh mesh = scenes::random_soup(500, 3);
+  { const Bvh bvh = build(*context, mesh); }
+  EXPECT_EQ(context->impl().pool()->bytes(), 0u);
+  Bvh survivor = build(*context, mesh);
+  context.reset();  // the BVH's buffers go to a pool nobody else holds: freed with the BVH
+  EXPECT_EQ(survivor.stats().triangles, 500u);
+  const std::string msg = message_of([&] { trace(test::test_context(), survivor, {}); });
+  EXPECT_NE(msg.find("another Context"), std::string::npos) << msg;
 }
 
 TEST(Context, EmbeddedKernelsAreOpenClC12) {

@@ -6,6 +6,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <glm/vec3.hpp>
 #include <limits>
 #include <memory>
 #include <span>
@@ -13,8 +14,6 @@
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <glm/vec3.hpp>
 
 namespace clbvh {
 
@@ -185,6 +184,11 @@ struct ContextOptions {
   /// CL_DEVICE_MAX_MEM_ALLOC_SIZE. 0 means the device limit only. Lets tests simulate a device
   /// with little memory.
   std::size_t max_alloc_bytes = 0;
+  /// Device memory of destroyed Bvh objects that the Context keeps to reuse for the next
+  /// allocation of exactly the same size (rebuilding a mesh, a frame of an animation): fresh
+  /// memory costs page faults on first use (about 0.3 s per 100 MB on CPU devices), reused
+  /// memory does not. The oldest buffers beyond this many bytes are freed; 0 keeps none.
+  std::size_t buffer_pool_bytes = std::size_t{512} << 20;
 };
 
 namespace detail {
@@ -233,22 +237,21 @@ class Bvh {
  public:
   /// Figures of a build; every field is measured, none estimated.
   struct Stats {
-    std::size_t triangles = 0;   // primitives given
-    std::size_t nodes = 0;       // reachable internal nodes
-    std::size_t leaves = 0;      // reachable leaves
-    std::size_t depth = 0;       // internal nodes on the longest root-to-leaf path
-    std::size_t bytes = 0;       // everything the BVH holds on the device
-    double sah_cost = 0.0;       // (sum inner areas + sum leaf area * prims) / root area
-    double build_ms = 0.0;       // wall time of build(): mesh in, finished tree out
+    std::size_t triangles = 0;           // primitives given
+    std::size_t nodes = 0;               // reachable internal nodes
+    std::size_t leaves = 0;              // reachable leaves
+    std::size_t depth = 0;               // internal nodes on the longest root-to-leaf path
+    std::size_t bytes = 0;               // everything the BVH holds on the device
+    double sah_cost = 0.0;               // (sum inner areas + sum leaf area * prims) / root area
+    double build_ms = 0.0;               // wall time of build(): mesh in, finished tree out
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
-    unsigned morton_bits = 0;    // 30 or 63
-    std::size_t duplicate_codes = 0;  // primitives whose 30-bit code repeats an earlier one
+    unsigned morton_bits = 0;            // 30 or 63
+    std::size_t duplicate_codes = 0;     // primitives whose 30-bit code repeats an earlier one
     /// Device time per stage, from OpenCL profiling events (ms). collapse_ms is 0 for
     /// Apetrei, whose SAH collapse runs inside the build kernel (its time is in build_ms).
     /// For Hlbvh, build_ms is the Apetrei kernel over the clusters and top_ms the rest.
     struct Stages {
-      double upload_ms = 0, bounds_ms = 0, codes_ms = 0, sort_ms = 0, build_ms = 0,
-             collapse_ms = 0;
+      double upload_ms = 0, bounds_ms = 0, codes_ms = 0, sort_ms = 0, build_ms = 0, collapse_ms = 0;
       /// Hlbvh: finding the clusters, the binned-SAH top levels and their bottom-up boxes and
       /// figures (ms, device time); 0 for the other builders.
       double top_ms = 0;
