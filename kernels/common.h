@@ -17,6 +17,11 @@ inline uint clbvh_ctz32(uint x) { return popcount((x & (0u - x)) - 1u); }
 inline ulong clbvh_ctz64(ulong x) { return popcount((x & (0ul - x)) - 1ul); }
 #endif
 
+// For the functions of the traversal loops. PoCL 3.1 keeps them out of line (a call per node
+// visit with the traversal state passed through memory); forcing them inline measured 1.05x
+// (stack) and 1.13x (stackless) the MRays/s on bunny and sponza, same run, identical hits.
+#define CLBVH_INLINE inline __attribute__((always_inline))
+
 // A vertex of the packed float[3] array (glm::vec3 on the host is 12 bytes, float3 is 16).
 inline float3 load_vertex(__global const float* vertices, uint index) {
   return vload3(index, vertices);
@@ -103,7 +108,7 @@ typedef struct TraceRay {
 //   kz = 0; if (|d.y| > |d[kz]|) kz = 1; if (|d.z| > |d[kz]|) kz = 2   (ties: lowest axis)
 //   kx = kz + 1 mod 3; ky = kx + 1 mod 3; if (d[kz] < 0) swap(kx, ky)  (keeps the winding)
 //   sx = d[kx] / d[kz];  sy = d[ky] / d[kz];  sz = 1 / d[kz]
-inline TraceRay make_trace_ray(float8 r) {
+CLBVH_INLINE TraceRay make_trace_ray(float8 r) {
   TraceRay ray;
   ray.org = r.s012;
   ray.tmin = r.s3;
@@ -147,7 +152,7 @@ inline TraceRay make_trace_ray(float8 r) {
 // cost 20% more traversal time on PoCL 3.1, measured). So the slab of an axis with a +-0
 // direction component whose origin lies exactly on one of its planes (0 * inf = NaN)
 // constrains nothing: such a box counts as hit, the conservative answer.
-inline bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float tmin, float tmax,
+CLBVH_INLINE bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float tmin, float tmax,
                           float* entry) {
   const float3 near = select(lo, hi, ray->neg);
   const float3 far = select(hi, lo, ray->neg);
@@ -193,7 +198,7 @@ inline float difference_of_products(float a, float b, float c, float d) {
   return f + e;
 }
 
-inline bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, float3 c, float tmax,
+CLBVH_INLINE bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, float3 c, float tmax,
                                float* t, float* u, float* v) {
   // 1. Translate to the origin, then permute into the ray's frame (exact).
   const float3 ta = a - ray->org;

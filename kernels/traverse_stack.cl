@@ -83,7 +83,7 @@ inline void traversal_init(Traversal* s, float tmax) {
 
 // Tests the triangles at sorted positions first .. first + count - 1. Closest hit: keeps the
 // nearest (tie rule above) and returns false. Any hit: returns true at the first hit.
-inline bool intersect_leaf(const TraceRay* ray, Traversal* s, __global const float* tris,
+CLBVH_INLINE bool intersect_leaf(const TraceRay* ray, Traversal* s, __global const float* tris,
                            __global const uint* order, uint first, uint count, bool any) {
   for (uint k = 0; k < count; ++k) {
     const uint pos = first + k;
@@ -114,7 +114,7 @@ inline bool intersect_leaf(const TraceRay* ray, Traversal* s, __global const flo
 
 // One visit of internal node s->node (see the top of the file). Returns false when the ray is
 // done: stack empty, an any-hit found, or a stack overflow (flagged in *status).
-inline bool traverse_visit(const TraceRay* ray, Traversal* s, __global const float4* nodes,
+CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global const float4* nodes,
                            __global const float* tris, __global const uint* order, bool any,
                            __global uint* status) {
   // BvhChild as float4 pairs: (lo.xyz, ref) and (hi.xyz, count).
@@ -165,7 +165,7 @@ inline bool traverse_visit(const TraceRay* ray, Traversal* s, __global const flo
 
 // Sets up ray i: loads it, tests a leaf root at once. Returns true when internal nodes remain
 // to visit (s->node is the root).
-inline bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __global const float* tris,
+CLBVH_INLINE bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __global const float* tris,
                             __global const uint* order, uint root, uint root_count, bool any) {
   traversal_init(s, r.s7);
   if (!ray_is_valid(r.s012, r.s3, r.s456, r.s7) || root == CLBVH_INVALID) return false;
@@ -190,7 +190,7 @@ inline void write_hit(__global float4* hits, uint i, const Traversal* s) {
 #endif
 
 // Work-item i (< ray_count) runs its ray's loop to the end.
-inline void traverse_ray(uint i, __global const float8* rays, __global const float4* nodes,
+CLBVH_INLINE void traverse_ray(uint i, __global const float8* rays, __global const float4* nodes,
                          __global const float* tris, __global const uint* order, uint root,
                          uint root_count, bool any, __global uint* status, Traversal* s) {
   TraceRay ray;
