@@ -121,6 +121,14 @@ bool prepare(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
   return true;
 }
 
+// The output span of trace_into / occluded_into holds one entry per ray.
+void check_output(const Query& query, std::size_t rays, std::size_t out) {
+  if (rays != out) {
+    throw Error(std::string(query.call) + "_into: " + std::to_string(rays) + " rays but room for " +
+                std::to_string(out) + " results; the output must hold one per ray");
+  }
+}
+
 }  // namespace
 
 unsigned stack_size_for_depth(std::uint32_t depth) {
@@ -129,26 +137,40 @@ unsigned stack_size_for_depth(std::uint32_t depth) {
 
 }  // namespace detail
 
-std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> rays,
-                       const TraceOptions& options) {
+void trace_into(Context& context, const Bvh& bvh, std::span<const Ray> rays, std::span<Hit> out,
+                const TraceOptions& options) {
   using namespace detail;
   const Query query{"trace", false};
+  check_output(query, rays.size(), out.size());
   ContextImpl& ctx = context.impl();
   // An empty BVH misses everything: the oracle's miss record for every ray.
-  std::vector<Hit> hits(rays.size(), ref::kNoHit);
-  if (!prepare(ctx, bvh.impl(), rays, options, query)) return hits;
-  run_traversal(ctx, bvh.impl(), rays, options, query, hits.data(), hits.size() * sizeof(Hit));
+  std::fill(out.begin(), out.end(), ref::kNoHit);
+  if (!prepare(ctx, bvh.impl(), rays, options, query)) return;
+  run_traversal(ctx, bvh.impl(), rays, options, query, out.data(), out.size_bytes());
+}
+
+void occluded_into(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                   std::span<std::uint8_t> out, const TraceOptions& options) {
+  using namespace detail;
+  const Query query{"occluded", true};
+  check_output(query, rays.size(), out.size());
+  ContextImpl& ctx = context.impl();
+  std::fill(out.begin(), out.end(), std::uint8_t{0});
+  if (!prepare(ctx, bvh.impl(), rays, options, query)) return;
+  run_traversal(ctx, bvh.impl(), rays, options, query, out.data(), out.size_bytes());
+}
+
+std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                       const TraceOptions& options) {
+  std::vector<Hit> hits(rays.size());
+  trace_into(context, bvh, rays, hits, options);
   return hits;
 }
 
 std::vector<std::uint8_t> occluded(Context& context, const Bvh& bvh, std::span<const Ray> rays,
                                    const TraceOptions& options) {
-  using namespace detail;
-  const Query query{"occluded", true};
-  ContextImpl& ctx = context.impl();
-  std::vector<std::uint8_t> result(rays.size(), 0);
-  if (!prepare(ctx, bvh.impl(), rays, options, query)) return result;
-  run_traversal(ctx, bvh.impl(), rays, options, query, result.data(), result.size());
+  std::vector<std::uint8_t> result(rays.size());
+  occluded_into(context, bvh, rays, result, options);
   return result;
 }
 

@@ -388,6 +388,45 @@ TEST(Trace, EmptyRaySpanGivesEmptyResult) {
   EXPECT_TRUE(occluded(ctx, bvh, {}).empty());
 }
 
+TEST(Trace, IntoCallerMemoryMatchesTheReturnedVectors) {
+  Context& ctx = test::test_context();
+  const Mesh mesh = scenes::random_soup(2000, 5);
+  const Bvh bvh = build(ctx, mesh);
+  std::vector<Ray> rays;
+  for (int i = 0; i < 300; ++i) {
+    const float x = static_cast<float>(i % 20) / 20.0f;
+    const float y = static_cast<float>(i / 20) / 15.0f;
+    rays.push_back({{x, y, -1.0f}, 0.0f, {0.01f, -0.02f, 1.0f}, kInf});
+  }
+  for (const Traversal traversal : {Traversal::Stack, Traversal::Stackless}) {
+    TraceOptions options;
+    options.traversal = traversal;
+    // Stale contents are overwritten, misses included.
+    std::vector<Hit> hits(rays.size(), Hit{1.0f, 2.0f, 3.0f, 4u});
+    trace_into(ctx, bvh, rays, hits, options);
+    const std::vector<Hit> expected = trace(ctx, bvh, rays, options);
+    std::size_t hit_count = 0;
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+      EXPECT_TRUE(same_hit(hits[i], expected[i])) << i << ": " << describe(hits[i]);
+      hit_count += expected[i].prim != kMiss;
+    }
+    EXPECT_GT(hit_count, 0u);
+    EXPECT_LT(hit_count, rays.size());
+    std::vector<std::uint8_t> flags(rays.size(), 7);
+    occluded_into(ctx, bvh, rays, flags, options);
+    EXPECT_EQ(flags, occluded(ctx, bvh, rays, options));
+  }
+  std::vector<Hit> short_hits(rays.size() - 1);
+  try {
+    trace_into(ctx, bvh, rays, short_hits);
+    ADD_FAILURE() << "no Error for a short output span";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("one per ray"), std::string::npos) << e.what();
+  }
+  std::vector<std::uint8_t> long_flags(rays.size() + 1);
+  EXPECT_THROW(occluded_into(ctx, bvh, rays, long_flags), Error);
+}
+
 TEST(Trace, OneTriangle) {
   const Mesh mesh = triangles({{glm::vec3(0, 0, 0), glm::vec3(1, 0, 0), glm::vec3(0, 1, 0)}});
   const std::vector<Ray> rays = rays_towards(mesh, 11, 2000);

@@ -311,6 +311,13 @@ std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> ra
 std::vector<std::uint8_t> occluded(Context& context, const Bvh& bvh, std::span<const Ray> rays,
                                    const TraceOptions& options = {});
 
+/// trace() and occluded() into the caller's memory (`out` holds one entry per ray, else
+/// Error), for callers that trace every frame and keep their result buffers.
+void trace_into(Context& context, const Bvh& bvh, std::span<const Ray> rays, std::span<Hit> out,
+                const TraceOptions& options = {});
+void occluded_into(Context& context, const Bvh& bvh, std::span<const Ray> rays,
+                   std::span<std::uint8_t> out, const TraceOptions& options = {});
+
 /// A multi-line report of every OpenCL platform and device on this machine, which one a
 /// default Context would choose and why. Used by `clbvh info`.
 std::string describe_platforms();
