@@ -189,8 +189,10 @@ int run_render(const std::vector<std::string>& args) {
                   static_cast<double>(std::max<std::size_t>(1, stats.triangles)));
   std::printf("  SAH cost         %.2f\n", stats.sah_cost);
   std::printf("  build ms         %.2f total (median of 5 warm builds); device stages: upload %.2f, "
-              "bounds %.2f, codes %.2f, sort %.2f, build+collapse %.2f\n",
-              stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms);
+              "bounds %.2f, codes %.2f, sort %.2f, build+collapse %.2f, top levels %.2f, "
+              "stackless hash %.2f\n",
+              stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms,
+              st.top_ms, stats.hash_ms);
   std::printf("  primary          %.2f MRays/s (%zu rays, closest hit, %d x %d)\n",
               mrays(primary.size(), primary_ms), primary.size(), opt.width, opt.height);
   std::printf("  shadow           %.2f MRays/s (any hit)\n", mrays(shadow.size(), shadow_ms));
