@@ -85,6 +85,16 @@ if(CLBVH_BUILD_TOOLS)
   target_link_libraries(clbvh_cli PRIVATE clbvh_internal)
   target_compile_definitions(clbvh_cli PRIVATE
     CLBVH_DEFAULT_SCENES_DIR="${PROJECT_SOURCE_DIR}/../shared/scenes")
+  # Embree 3 (Debian: libembree-dev) is the benchmark's optional peer; without it the benchmark
+  # says "Embree not found" and measures clbvh alone. Nothing else links it.
+  find_package(embree 3 CONFIG QUIET)
+  if(embree_FOUND)
+    message(STATUS "clbvh bench: Embree ${EMBREE_VERSION} found, measured as the peer")
+    target_compile_definitions(clbvh_cli PRIVATE CLBVH_HAVE_EMBREE=1)
+    target_link_libraries(clbvh_cli PRIVATE embree)
+  else()
+    message(STATUS "clbvh bench: Embree not found (libembree-dev); the benchmark skips the peer")
+  endif()
 endif()
 
 if(CLBVH_BUILD_TESTS AND BUILD_TESTING)

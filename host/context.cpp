@@ -78,6 +78,48 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   check(code, "clCreateContext", "creating a context on " + device_name_);
   queue_ = cl::CommandQueue(context_, device_, CL_QUEUE_PROFILING_ENABLE, &code);
   check(code, "clCreateCommandQueue", "creating a queue on " + device_name_);
+
+  tuning_.device = device_name_;
+  if (options.use_tuning) {
+    tuning_path_ =
+        !options.tuning_file.empty() ? options.tuning_file : default_tuning_path(device_name_);
+    tuning_ = load_tuning(tuning_path_, device_name_, limits_.max_work_group, &tuning_loaded_);
+    tuning_.device = device_name_;
+  }
+}
+
+std::size_t ContextImpl::local_size(cl::Kernel& kernel, std::string_view key,
+                                    std::size_t fallback, bool runtime_ok) {
+  const auto it = tuning_.sizes.find(key);
+  if (it == tuning_.sizes.end()) return fallback;
+  if (it->second == kRuntimeLocal) return runtime_ok ? kRuntimeLocal : fallback;
+  cl_int code = CL_SUCCESS;
+  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(device_, &code);
+  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
+  return std::max<std::size_t>(1, std::min(it->second, max));
+}
+
+void ContextImpl::set_local_size(std::string_view key, std::size_t size) {
+  if (size == 0) throw Error("set_local_size(" + std::string(key) + "): 0 is not a size");
+  tuning_.sizes[std::string(key)] = size;
+}
+
+std::map<std::string, ContextImpl::KernelTime> ContextImpl::kernel_times() {
+  finish("timing kernels");
+  std::map<std::string, KernelTime> out;
+  for (const auto& [name, local, event] : recorded_) {
+    cl_ulong start = 0, end = 0;
+    check(event.getProfilingInfo(CL_PROFILING_COMMAND_START, &start), "clGetEventProfilingInfo",
+          "reading the start of " + name);
+    check(event.getProfilingInfo(CL_PROFILING_COMMAND_END, &end), "clGetEventProfilingInfo",
+          "reading the end of " + name);
+    KernelTime& t = out[name];
+    t.ms += end > start ? static_cast<double>(end - start) * 1e-6 : 0.0;
+    ++t.launches;
+    t.local = local;
+  }
+  recorded_.clear();
+  return out;
 }
 
 std::string ContextImpl::build_options(std::string_view defines) const {
@@ -157,13 +199,21 @@ void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t loca
   if (local == 0) {
     throw Error("kernel " + kernel_name(kernel) + ": a local size of 0 is not allowed");
   }
-  const std::size_t global = round_up(items, local);
+  const bool runtime = local == kRuntimeLocal;
+  const std::size_t global = runtime ? items : round_up(items, local);
+  cl::Event recorded;
+  if (recording_ && event == nullptr) event = &recorded;
   cl_int code = queue_.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(global),
-                                            cl::NDRange(local), nullptr, event);
+                                            runtime ? cl::NullRange : cl::NDRange(local), nullptr,
+                                            event);
   if (code != CL_SUCCESS) {
     throw_cl_error(code, "clEnqueueNDRangeKernel",
                    "launching kernel " + kernel_name(kernel) + " (global " +
-                       std::to_string(global) + ", local " + std::to_string(local) + ")");
+                       std::to_string(global) + ", local " +
+                       (runtime ? std::string("NULL") : std::to_string(local)) + ")");
+  }
+  if (recording_) {
+    recorded_.push_back({kernel_name(kernel), runtime ? kRuntimeLocal : local, *event});
   }
 }
 
@@ -257,7 +307,16 @@ std::string Context::describe() const {
       << "max allocation:    " << detail::format_bytes(l.max_alloc) << "\n"
       << "local memory:      " << detail::format_bytes(l.local_mem) << "\n"
       << "exact fp32 divide: " << (l.correctly_rounded_divide ? "yes" : "no") << "\n"
-      << "kernel options:    " << impl_->build_options("") << "\n";
+      << "kernel options:    " << impl_->build_options("") << "\n"
+      << "tuned work-groups: ";
+  if (impl_->tuning_loaded()) {
+    out << impl_->tuning().sizes.size() << " from " << impl_->tuning_path() << "\n";
+  } else {
+    const std::string& path = impl_->tuning_path();
+    out << "none, defaults ("
+        << (path.empty() ? "no tuning file" : path + " not found; `clbvh tune` writes it")
+        << ")\n";
+  }
   return out.str();
 }
 

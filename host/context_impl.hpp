@@ -15,6 +15,7 @@
 
 #include "clbvh/clbvh.hpp"
 #include "host/cl.hpp"
+#include "host/tuning.hpp"
 
 namespace clbvh::detail {
 
@@ -65,9 +66,41 @@ class ContextImpl {
   std::size_t alloc_limit() const;
 
   /// Enqueues `kernel` over `items` work-items in groups of `local` (the global size is rounded
-  /// up to a multiple of `local`; kernels bounds-check against the real count themselves).
+  /// up to a multiple of `local`; kernels bounds-check against the real count themselves);
+  /// local == kRuntimeLocal passes a NULL local size (global = items, the runtime chooses).
   /// items == 0 enqueues nothing. Failures name the kernel.
   void launch(cl::Kernel& kernel, std::size_t items, std::size_t local, cl::Event* event = nullptr);
+
+  /// The work-group size to launch `kernel` with: the tuned size of `key` (a kernel name, or a
+  /// group of kernels that must share one size, e.g. "radix_sort_pass") lowered to the
+  /// kernel's CL_KERNEL_WORK_GROUP_SIZE, else `fallback` (the call site's default, returned
+  /// as given). A tuned `null` gives kRuntimeLocal where `runtime_ok` (the kernel's local
+  /// memory does not depend on the size), else the fallback. Call sites ask only when the
+  /// caller gave no explicit size.
+  std::size_t local_size(cl::Kernel& kernel, std::string_view key, std::size_t fallback,
+                         bool runtime_ok = false);
+  /// The table behind local_size(): loaded from tuning_path() at start; set_local_size and
+  /// clear_local_sizes change it for this context only (the work-group sweep).
+  const TuningTable& tuning() const { return tuning_; }
+  void set_local_size(std::string_view key, std::size_t size);
+  void erase_local_size(std::string_view key) {
+    if (auto it = tuning_.sizes.find(key); it != tuning_.sizes.end()) tuning_.sizes.erase(it);
+  }
+  void clear_local_sizes() { tuning_.sizes.clear(); }
+  /// The tuning file consulted at start ("" when none), and whether it existed.
+  const std::string& tuning_path() const { return tuning_path_; }
+  bool tuning_loaded() const { return tuning_loaded_; }
+
+  /// Kernel timing for the work-group sweep: while on, every launch records a profiling
+  /// event; kernel_times() finishes the queue and returns the device time (ms) per kernel
+  /// name since the last call, then forgets it.
+  struct KernelTime {
+    double ms = 0;             // device time, summed over the launches
+    std::size_t launches = 0;
+    std::size_t local = 0;     // local size of the last launch (kRuntimeLocal: NULL)
+  };
+  void record_kernel_times(bool on) { recording_ = on; }
+  std::map<std::string, KernelTime> kernel_times();
 
   /// Blocking copies between host memory and a buffer; `what` names the data in errors.
   void write(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
@@ -140,6 +173,16 @@ class ContextImpl {
   std::map<std::string, cl::Kernel, std::less<>> kernels_;    // key: program key + '\n' + name
   std::map<std::string, Buffer, std::less<>> scratch_;
   std::map<std::type_index, std::shared_ptr<void>> services_;
+  TuningTable tuning_;
+  std::string tuning_path_;
+  bool tuning_loaded_ = false;
+  bool recording_ = false;
+  struct Recorded {
+    std::string name;
+    std::size_t local;
+    cl::Event event;
+  };
+  std::vector<Recorded> recorded_;
 };
 
 /// The name of a kernel object, for messages.

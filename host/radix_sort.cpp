@@ -107,8 +107,14 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
 
   if (cpu) {
     plan.bits_per_pass = config.bits_per_pass != 0 ? config.bits_per_pass : 8;
-    plan.local = std::min({config.local != 0 ? config.local : kCpuLocal, pass_max, kCpuMaxLocal});
-    plan.scan_local = std::min(config.local != 0 ? config.local : kCpuScanLocal, scan_max);
+    plan.local = std::min(
+        {config.local != 0 ? config.local : ctx.local_size(count, "radix_sort_pass", kCpuLocal),
+         pass_max, kCpuMaxLocal});
+    plan.scan_local =
+        std::min(config.local != 0 ? config.local
+                                   : ctx.local_size(ctx.kernel(kFile, "radix_sort_scan"),
+                                                    "radix_sort_scan", kCpuScanLocal),
+                 scan_max);
     plan.blocks = config.blocks != 0
                       ? config.blocks
                       : kCpuBlocksPerUnit * std::max<std::size_t>(ctx.limits().compute_units, 1);
@@ -119,7 +125,9 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
   }
 
   plan.bits_per_pass = config.bits_per_pass != 0 ? config.bits_per_pass : 4;
-  plan.local = std::min(config.local != 0 ? config.local : kGpuLocal, pass_max);
+  plan.local = std::min(
+      config.local != 0 ? config.local : ctx.local_size(count, "radix_sort_pass", kGpuLocal),
+      pass_max);
   plan.scan_local = std::min(plan.local, scan_max);
   plan.blocks = config.blocks != 0 ? config.blocks : kGpuPerItem;
   const std::size_t device_local = ctx.limits().local_mem;

@@ -33,9 +33,14 @@ void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, 
   const bool cpu = ctx.type() == DeviceType::Cpu;
   cl::Kernel& partial = ctx.kernel("morton.cl", "morton_bounds_partial");
   cl::Kernel& final = ctx.kernel("morton.cl", "morton_bounds_final");
-  const std::size_t local =
-      config.local != 0 ? config.local : clamp_local(ctx, partial, cpu ? 16 : 256);
-  const std::size_t final_local = config.local != 0 ? config.local : clamp_local(ctx, final, local);
+  const std::size_t local = config.local != 0
+                                ? config.local
+                                : ctx.local_size(partial, "morton_bounds_partial",
+                                                 clamp_local(ctx, partial, cpu ? 16 : 256));
+  const std::size_t final_local =
+      config.local != 0
+          ? config.local
+          : ctx.local_size(final, "morton_bounds_final", clamp_local(ctx, final, local));
   // CPU: a few groups per core, each work-item sweeping one contiguous chunk. GPU: enough
   // groups to fill the device, strided for coalescing.
   std::size_t groups = config.groups != 0 ? config.groups
@@ -65,7 +70,10 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
   }
   const bool wide = code_bits == 63;
   cl::Kernel& kernel = ctx.kernel("morton.cl", wide ? "morton_codes63" : "morton_codes30");
-  if (local == 0) local = clamp_local(ctx, kernel, 256);
+  if (local == 0) {
+    local = ctx.local_size(kernel, wide ? "morton_codes63" : "morton_codes30",
+                           clamp_local(ctx, kernel, 256), true);
+  }
   const std::size_t n = mesh.prim_count;
   ctx.ensure(keys, n * (wide ? sizeof(cl_ulong) : sizeof(cl_uint)), "Morton codes");
   ctx.ensure(values, n * sizeof(cl_uint), "primitive indices");

@@ -45,7 +45,9 @@ std::size_t count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, st
   const cl_uint zero = 0;
   ctx.write(counter, &zero, sizeof zero, "duplicate counter");
   ContextImpl::set_args(kernel, keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, per_item, counter);
-  ctx.launch(kernel, items, std::min<std::size_t>(items, 16));
+  ctx.launch(kernel, items,
+             ctx.local_size(kernel, "morton_count_duplicates", std::min<std::size_t>(items, 16),
+                            true));
   cl_uint dups = 0;
   ctx.read(counter, &dups, sizeof dups, "duplicate count");
   return dups;
@@ -87,7 +89,10 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
                         s.mesh.vertices, s.mesh.triangles, cl_uint{bvh.max_leaf_size},
                         cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags, s.aux, bvh.tris, s.info,
                         s.bounds, cl_uint{clusters.shift}, first, cl_uint{clusters.count}, records);
-  ctx.launch(kernel, n, bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx));
+  ctx.launch(kernel, n,
+             bvh.local_size != 0
+                 ? bvh.local_size
+                 : ctx.local_size(kernel, "apetrei_build", default_build_local(ctx), true));
 }
 
 namespace {

@@ -71,16 +71,21 @@ std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std
   cl::Kernel& count = ctx.kernel("hlbvh.cl", "hlbvh_count_boundaries");
   ContextImpl::set_args(count, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, per_item,
                         static_cast<cl_uint>(chunks), s.chunk_counts);
-  ctx.launch(count, chunks, local);
+  ctx.launch(
+      count, chunks,
+      bvh.local_size != 0 ? local : ctx.local_size(count, "hlbvh_count_boundaries", local, true));
   cl::Kernel& scan = ctx.kernel("hlbvh.cl", "hlbvh_scan_counts");
-  const std::size_t scan_local = fit_local(ctx, scan, 64);
+  const std::size_t scan_local =
+      ctx.local_size(scan, "hlbvh_scan_counts", fit_local(ctx, scan, 64));
   ContextImpl::set_args(scan, s.chunk_counts, static_cast<cl_uint>(chunks), cl_uint{n}, s.header,
                         s.first, cl::Local(scan_local * sizeof(cl_uint)));
   ctx.launch(scan, scan_local, scan_local);
   cl::Kernel& write = ctx.kernel("hlbvh.cl", "hlbvh_write_firsts");
   ContextImpl::set_args(write, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, per_item,
                         static_cast<cl_uint>(chunks), s.chunk_counts, s.first);
-  ctx.launch(write, chunks, local);
+  ctx.launch(
+      write, chunks,
+      bvh.local_size != 0 ? local : ctx.local_size(write, "hlbvh_write_firsts", local, true));
   cl_uint clusters = 0;
   ctx.read(s.header, &clusters, sizeof clusters, "the HLBVH cluster count");
   return clusters;
@@ -95,7 +100,10 @@ void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& h
   ContextImpl::set_args(finish, cl_uint{bvh.cluster_count}, bvh.cluster_first, bvh.clusters,
                         bvh.cluster_link, bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds,
                         hs.status, hs.top_heights);
-  ctx.launch(finish, bvh.cluster_count, build_local(ctx, bvh));
+  ctx.launch(finish, bvh.cluster_count,
+             bvh.local_size != 0
+                 ? bvh.local_size
+                 : ctx.local_size(finish, "hlbvh_finish", build_local(ctx, bvh), true));
 }
 
 // Enqueues the top levels over bvh.cluster_count >= 2 clusters, level by level, until no task
@@ -114,7 +122,7 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
   ctx.ensure(s.status, 2 * sizeof(cl_uint), "hlbvh status");
 
   cl::Kernel& init = ctx.kernel("hlbvh.cl", "hlbvh_init");
-  const std::size_t init_local = fit_local(ctx, init, 64);
+  const std::size_t init_local = ctx.local_size(init, "hlbvh_init", fit_local(ctx, init, 64));
   ContextImpl::set_args(init, bvh.clusters, cl_uint{count}, *s.entries[0], *s.tasks[0],
                         s.level_counts, s.status, cl::Local(init_local * 6 * sizeof(float)));
   ctx.launch(init, init_local, init_local);
@@ -128,7 +136,8 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
   const std::size_t gpu_local = fit_local(ctx, split, 64);
   auto split_local = [&](std::size_t tasks) -> std::size_t {
     if (bvh.local_size != 0) return bvh.local_size;
-    return cpu ? (tasks <= 512 ? 1 : 32) : gpu_local;
+    return cpu ? (tasks <= 512 ? 1 : ctx.local_size(split, "hlbvh_split", 32))
+               : ctx.local_size(split, "hlbvh_split", gpu_local);
   };
   const std::size_t max_levels = count - 1;  // a chain is the deepest tree
   std::size_t level = 0;

@@ -43,6 +43,13 @@ std::size_t fit_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
   return std::max<std::size_t>(1, std::min(local, max));
 }
 
+// A hash-build kernel's size: BuildOptions::local_size when given, else the tuned one.
+std::size_t hash_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel,
+                       std::string_view key, std::size_t local) {
+  const std::size_t fitted = fit_local(ctx, kernel, local);
+  return bvh.local_size != 0 ? fitted : ctx.local_size(kernel, key, fitted, true);
+}
+
 void fill_invalid(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* what) {
   const cl_uint invalid = CLBVH_INVALID;
   check(ctx.queue().enqueueFillBuffer(buffer.mem, invalid, 0, bytes), "clEnqueueFillBuffer",
@@ -81,16 +88,17 @@ BkHashReport scan_buckets(ContextImpl& ctx, BvhImpl& bvh, HashScratch& s, std::s
   const std::size_t blocks = (buckets + kScanBlock - 1) / kScanBlock;
   cl::Kernel& reduce = ctx.kernel(kFile, "traverse_bk_scan_reduce");
   ContextImpl::set_args(reduce, s.counts, cl_uint{buckets}, s.sums);
-  ctx.launch(reduce, blocks, fit_local(ctx, reduce, local));
+  ctx.launch(reduce, blocks, hash_local(ctx, bvh, reduce, "traverse_bk_scan_reduce", local));
   cl::Kernel& top = ctx.kernel(kFile, "traverse_bk_scan_top");
-  const std::size_t top_local = fit_local(ctx, top, 256);
+  const std::size_t top_local =
+      ctx.local_size(top, "traverse_bk_scan_top", fit_local(ctx, top, 256));
   ContextImpl::set_args(top, s.sums, static_cast<cl_uint>(blocks), s.report,
                         cl::Local(top_local * 2 * sizeof(cl_ulong)));
   ctx.launch(top, top_local, top_local);
   cl::Kernel& apply = ctx.kernel(kFile, "traverse_bk_scan_apply");
   ContextImpl::set_args(apply, s.counts, cl_uint{buckets}, s.sums, bvh.bk_heads, s.offsets,
                         s.report);
-  ctx.launch(apply, blocks, fit_local(ctx, apply, local));
+  ctx.launch(apply, blocks, hash_local(ctx, bvh, apply, "traverse_bk_scan_apply", local));
   BkHashReport report{};
   ctx.read(s.report, &report, sizeof report, "perfect hash totals");
   return report;
@@ -162,7 +170,8 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_a
   ContextImpl::set_args(keys, bvh.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
                         cl_uint{bvh.info.depth - 1}, s.keys, cl_uint{0}, cl_uint{bvh.bk_buckets},
                         s.counts, s.ranks, s.report);
-  ctx.launch(keys, std::size_t{1} << top_levels, fit_local(ctx, keys, local));
+  ctx.launch(keys, std::size_t{1} << top_levels,
+             hash_local(ctx, bvh, keys, "traverse_bk_keys", local));
 
   bool done = false;
   for (std::uint32_t attempt = 0; attempt < kAttempts && !done; ++attempt) {
@@ -171,7 +180,7 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_a
       cl::Kernel& bucket = ctx.kernel(kFile, "traverse_bk_bucket");
       ContextImpl::set_args(bucket, s.keys, cl_uint{node_count}, cl_uint{attempt},
                             cl_uint{bvh.bk_buckets}, s.counts, s.ranks);
-      ctx.launch(bucket, node_count, fit_local(ctx, bucket, local));
+      ctx.launch(bucket, node_count, hash_local(ctx, bvh, bucket, "traverse_bk_bucket", local));
     }
     const BkHashReport totals = scan_buckets(ctx, bvh, s, local);
     // The walk must reach exactly the tree's internal nodes within its depth (never expected
@@ -189,11 +198,11 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_a
     cl::Kernel& scatter = ctx.kernel(kFile, "traverse_bk_scatter");
     ContextImpl::set_args(scatter, s.keys, s.ranks, cl_uint{node_count}, cl_uint{attempt},
                           cl_uint{bvh.bk_buckets}, s.offsets, s.bucket_keys, s.bucket_nodes);
-    ctx.launch(scatter, node_count, fit_local(ctx, scatter, local));
+    ctx.launch(scatter, node_count, hash_local(ctx, bvh, scatter, "traverse_bk_scatter", local));
     cl::Kernel& seeds = ctx.kernel(kFile, "traverse_bk_seeds");
     ContextImpl::set_args(seeds, bvh.bk_heads, s.offsets, s.bucket_keys, s.bucket_nodes,
                           cl_uint{bvh.bk_buckets}, bvh.bk_table, s.report);
-    ctx.launch(seeds, bvh.bk_buckets, fit_local(ctx, seeds, local));
+    ctx.launch(seeds, bvh.bk_buckets, hash_local(ctx, bvh, seeds, "traverse_bk_seeds", local));
     BkHashReport report{};
     ctx.read(s.report, &report, sizeof report, "perfect hash status");  // blocking
     done = report.status == 0 && attempt >= failed_attempts;
@@ -217,7 +226,9 @@ void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   cl_int code = CL_SUCCESS;
   const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
   check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  std::size_t local = std::max<std::size_t>(1, std::min(kDefaultTraceLocal, max));
+  std::size_t local =
+      ctx.local_size(kernel, any ? "traverse_bk_any" : "traverse_bk_closest",
+                     std::max<std::size_t>(1, std::min(kDefaultTraceLocal, max)), true);
   if (options.local_size != 0) {
     if (options.local_size > max) {
       throw Error(std::string(call) + ": TraceOptions::local_size " +

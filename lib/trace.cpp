@@ -40,7 +40,10 @@ std::size_t choose_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOption
   cl_int code = CL_SUCCESS;
   const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
   check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  if (options.local_size == 0) return std::max<std::size_t>(1, std::min(kDefaultLocal, max));
+  if (options.local_size == 0) {
+    return ctx.local_size(kernel, query.any ? "traverse_stack_any" : "traverse_stack_closest",
+                          std::max<std::size_t>(1, std::min(kDefaultLocal, max)), true);
+  }
   if (options.local_size > max) {
     throw Error(std::string(query.call) + ": TraceOptions::local_size " +
                 std::to_string(options.local_size) + " exceeds the largest work-group " +

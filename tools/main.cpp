@@ -16,7 +16,11 @@ void usage(std::ostream& out) {
          "  bench [--quick] [--no-shared] [--scenes DIR] [file.obj...]\n"
          "                   scene benchmark: build and trace figures per scene, JSON lines\n"
          "  bench sort       radix sort benchmark (JSON lines on stdout; --quick for a short run)\n"
-         "environment: CLBVH_DEVICE=cpu|gpu|<part of a device name> picks the device\n";
+         "  tune [scene.obj] [--quick] [--out FILE] [--dry-run] [--kernel KEY]... [--list]\n"
+         "                   work-group sweep of every kernel; writes the per-device tuning\n"
+         "                   file every Context loads (default ~/.cache/clbvh/<device>.tune)\n"
+         "environment: CLBVH_DEVICE=cpu|gpu|<part of a device name> picks the device;\n"
+         "             CLBVH_TUNING_FILE=<path> replaces the tuning file's default location\n";
 }
 
 }  // namespace
@@ -33,6 +37,7 @@ int main(int argc, char** argv) {
     if (command == "info") return clbvh::tools::run_info(args);
     if (command == "bench") return clbvh::tools::run_bench(args);
     if (command == "render") return clbvh::tools::run_render(args);
+    if (command == "tune") return clbvh::tools::run_tune(args);
     std::cerr << "clbvh: unknown command '" << command << "'\n";
     usage(std::cerr);
     return 2;

@@ -185,6 +185,15 @@ struct ContextOptions {
   /// CL_DEVICE_MAX_MEM_ALLOC_SIZE. 0 means the device limit only. Lets tests simulate a device
   /// with little memory.
   std::size_t max_alloc_bytes = 0;
+  /// The per-device file of tuned work-group sizes that `clbvh tune` writes. Empty means
+  /// $CLBVH_TUNING_FILE if set, else $XDG_CACHE_HOME/clbvh/<device>.tune, else
+  /// ~/.cache/clbvh/<device>.tune. A missing file means the built-in defaults; a malformed
+  /// one, or one tuned for another device, throws Error naming the file and line (format:
+  /// host/tuning.hpp). Explicit sizes (BuildOptions::local_size, TraceOptions::local_size)
+  /// still win over the file.
+  std::string tuning_file;
+  /// false: ignore any tuning file and use the built-in defaults.
+  bool use_tuning = true;
 };
 
 namespace detail {

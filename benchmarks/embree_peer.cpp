@@ -1,0 +1,447 @@
+// Embree 3 beside clbvh in the benchmark's process (see embree_peer.hpp).
+#include "benchmarks/embree_peer.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <glm/glm.hpp>
+#include <thread>
+
+#if CLBVH_HAVE_EMBREE
+#include <embree3/rtcore.h>
+#endif
+
+namespace clbvh::bench {
+
+const char* quality_name(EmbreeQuality quality) {
+  switch (quality) {
+    case EmbreeQuality::Low:
+      return "low";
+    case EmbreeQuality::Medium:
+      return "medium";
+    case EmbreeQuality::High:
+      return "high";
+  }
+  return "?";
+}
+
+Spread spread_of(std::vector<double> values) {
+  Spread s;
+  if (values.empty()) return s;
+  std::sort(values.begin(), values.end());
+  s.median = values[values.size() / 2];
+  s.min = values.front();
+  s.max = values.back();
+  return s;
+}
+
+namespace {
+
+bool close_t(float a, float b) { return std::fabs(a - b) <= 1e-4f * std::max(1.0f, std::fabs(a)); }
+
+}  // namespace
+
+Agreement EmbreePeer::compare(std::span<const Hit> ours, std::span<const Hit> theirs) {
+  Agreement a;
+  a.compared = std::min(ours.size(), theirs.size());
+  for (std::size_t i = 0; i < a.compared; ++i) {
+    const bool h0 = ours[i].prim != kMiss, h1 = theirs[i].prim != kMiss;
+    if (h0 != h1) {
+      ++a.hit_miss;
+    } else if (h0) {
+      a.t_beyond += !close_t(ours[i].t, theirs[i].t);
+      a.prim += ours[i].prim != theirs[i].prim;
+    }
+  }
+  return a;
+}
+
+Agreement EmbreePeer::compare(std::span<const std::uint8_t> ours,
+                              std::span<const std::uint8_t> theirs) {
+  Agreement a;
+  a.compared = std::min(ours.size(), theirs.size());
+  for (std::size_t i = 0; i < a.compared; ++i) a.hit_miss += (ours[i] != 0) != (theirs[i] != 0);
+  return a;
+}
+
+#if CLBVH_HAVE_EMBREE
+
+bool embree_available() { return true; }
+
+std::string embree_version() {
+  return "Embree " + std::to_string(RTC_VERSION_MAJOR) + "." + std::to_string(RTC_VERSION_MINOR) +
+         "." + std::to_string(RTC_VERSION_PATCH);
+}
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double ms_since(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+RTCBuildQuality rtc_quality(EmbreeQuality q) {
+  switch (q) {
+    case EmbreeQuality::Low:
+      return RTC_BUILD_QUALITY_LOW;
+    case EmbreeQuality::Medium:
+      return RTC_BUILD_QUALITY_MEDIUM;
+    case EmbreeQuality::High:
+      return RTC_BUILD_QUALITY_HIGH;
+  }
+  return RTC_BUILD_QUALITY_MEDIUM;
+}
+
+// Runs body(first, last) over [0, n) in blocks of 64 on every hardware thread.
+template <class Body>
+void parallel_blocks(std::size_t n, Body body) {
+  const unsigned threads = std::max(1u, std::thread::hardware_concurrency());
+  std::atomic<std::size_t> next{0};
+  constexpr std::size_t kBlock = 64;
+  auto work = [&] {
+    for (;;) {
+      const std::size_t first = next.fetch_add(kBlock);
+      if (first >= n) return;
+      body(first, std::min(n, first + kBlock));
+    }
+  };
+  std::vector<std::thread> pool;
+  for (unsigned t = 1; t < threads; ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+}
+
+RTCRay to_rtc(const Ray& r) {
+  RTCRay out;
+  out.org_x = r.origin.x;
+  out.org_y = r.origin.y;
+  out.org_z = r.origin.z;
+  out.tnear = r.tmin;
+  out.dir_x = r.dir.x;
+  out.dir_y = r.dir.y;
+  out.dir_z = r.dir.z;
+  out.time = 0.0f;
+  out.tfar = r.tmax;
+  out.mask = 0xFFFFFFFFu;
+  out.id = 0;
+  out.flags = 0;
+  return out;
+}
+
+// --- the standalone binary builder ---------------------------------------------------------
+
+struct BuildNode {
+  bool leaf;
+};
+struct InnerNode : BuildNode {
+  RTCBounds bounds[2];
+  BuildNode* children[2];
+  unsigned count;
+};
+struct LeafNode : BuildNode {
+  std::size_t prims;
+};
+
+void* create_node(RTCThreadLocalAllocator alloc, unsigned int child_count, void*) {
+  void* mem = rtcThreadLocalAlloc(alloc, sizeof(InnerNode), 16);
+  auto* node = new (mem) InnerNode;
+  node->leaf = false;
+  node->count = child_count;
+  node->children[0] = node->children[1] = nullptr;
+  return node;
+}
+
+void set_children(void* node_ptr, void** children, unsigned int count, void*) {
+  auto* node = static_cast<InnerNode*>(node_ptr);
+  node->count = std::min(count, 2u);
+  for (unsigned i = 0; i < node->count; ++i)
+    node->children[i] = static_cast<BuildNode*>(children[i]);
+}
+
+void set_bounds(void* node_ptr, const RTCBounds** bounds, unsigned int count, void*) {
+  auto* node = static_cast<InnerNode*>(node_ptr);
+  for (unsigned i = 0; i < std::min(count, 2u); ++i) node->bounds[i] = *bounds[i];
+}
+
+void* create_leaf(RTCThreadLocalAllocator alloc, const RTCBuildPrimitive*, std::size_t count,
+                  void*) {
+  void* mem = rtcThreadLocalAlloc(alloc, sizeof(LeafNode), 16);
+  auto* leaf = new (mem) LeafNode;
+  leaf->leaf = true;
+  leaf->prims = count;
+  return leaf;
+}
+
+// The spatial split of HIGH: the triangle's polygon is clipped at the plane and each side's box
+// is that of its part, within the reference's current box.
+void split_triangle(const RTCBuildPrimitive* prim, unsigned int dim, float pos, RTCBounds* left,
+                    RTCBounds* right, void* user) {
+  const Mesh& mesh = *static_cast<const Mesh*>(user);
+  const glm::uvec3 tri = mesh.triangles[prim->primID];
+  const glm::vec3 v[3] = {mesh.vertices[tri.x], mesh.vertices[tri.y], mesh.vertices[tri.z]};
+  glm::vec3 lo[2] = {glm::vec3(INFINITY), glm::vec3(INFINITY)};
+  glm::vec3 hi[2] = {glm::vec3(-INFINITY), glm::vec3(-INFINITY)};
+  auto add = [&](int side, glm::vec3 p) {
+    lo[side] = glm::min(lo[side], p);
+    hi[side] = glm::max(hi[side], p);
+  };
+  for (int i = 0; i < 3; ++i) {
+    const glm::vec3 a = v[i], b = v[(i + 1) % 3];
+    if (a[dim] <= pos) add(0, a);
+    if (a[dim] >= pos) add(1, a);
+    if ((a[dim] < pos && b[dim] > pos) || (a[dim] > pos && b[dim] < pos)) {
+      const float f = (pos - a[dim]) / (b[dim] - a[dim]);
+      glm::vec3 p = a + f * (b - a);
+      p[dim] = pos;
+      add(0, p);
+      add(1, p);
+    }
+  }
+  const glm::vec3 plo(prim->lower_x, prim->lower_y, prim->lower_z);
+  const glm::vec3 phi(prim->upper_x, prim->upper_y, prim->upper_z);
+  RTCBounds* out[2] = {left, right};
+  for (int s = 0; s < 2; ++s) {
+    glm::vec3 l = glm::max(lo[s], plo), h = glm::min(hi[s], phi);
+    if (s == 0) h[dim] = std::min(h[dim], pos);
+    if (s == 1) l[dim] = std::max(l[dim], pos);
+    if (l.x > h.x || l.y > h.y || l.z > h.z) l = h = glm::vec3(pos);  // degenerate side
+    *out[s] = RTCBounds{l.x, l.y, l.z, 0.0f, h.x, h.y, h.z, 0.0f};
+  }
+}
+
+double area(const RTCBounds& b) {
+  const double dx = std::max(0.0, double(b.upper_x) - b.lower_x);
+  const double dy = std::max(0.0, double(b.upper_y) - b.lower_y);
+  const double dz = std::max(0.0, double(b.upper_z) - b.lower_z);
+  return 2.0 * (dx * dy + dy * dz + dz * dx);
+}
+
+RTCBounds merge(const RTCBounds& a, const RTCBounds& b) {
+  return RTCBounds{std::min(a.lower_x, b.lower_x), std::min(a.lower_y, b.lower_y),
+                   std::min(a.lower_z, b.lower_z), 0.0f,
+                   std::max(a.upper_x, b.upper_x), std::max(a.upper_y, b.upper_y),
+                   std::max(a.upper_z, b.upper_z), 0.0f};
+}
+
+// The cost of Bvh::Stats::sah_cost before the division by the root area: an inner node costs
+// its area plus its children's costs, a leaf its area times its primitive count.
+void walk(const BuildNode* node, const RTCBounds& box, std::size_t level, EmbreeBinaryBvh& out,
+          double& cost) {
+  if (node->leaf) {
+    const auto* leaf = static_cast<const LeafNode*>(node);
+    ++out.leaves;
+    out.references += leaf->prims;
+    cost += area(box) * static_cast<double>(leaf->prims);
+    return;
+  }
+  const auto* inner = static_cast<const InnerNode*>(node);
+  ++out.inner;
+  out.depth = std::max(out.depth, level + 1);
+  cost += area(box);
+  for (unsigned i = 0; i < inner->count; ++i) {
+    walk(inner->children[i], inner->bounds[i], level + 1, out, cost);
+  }
+}
+
+}  // namespace
+
+struct EmbreePeer::State {
+  const Mesh* mesh = nullptr;
+  RTCDevice device = nullptr;
+  RTCScene scene = nullptr;
+
+  void check(const char* what) const {
+    const RTCError e = rtcGetDeviceError(device);
+    if (e != RTC_ERROR_NONE) {
+      throw Error(std::string("Embree: ") + what + " failed with error " +
+                  std::to_string(static_cast<int>(e)));
+    }
+  }
+  ~State() {
+    if (scene) rtcReleaseScene(scene);
+    if (device) rtcReleaseDevice(device);
+  }
+};
+
+EmbreePeer::EmbreePeer(const Mesh& mesh) : state_(std::make_unique<State>()) {
+  state_->mesh = &mesh;
+  state_->device = rtcNewDevice(nullptr);
+  if (!state_->device) throw Error("Embree: rtcNewDevice failed");
+}
+
+EmbreePeer::~EmbreePeer() = default;
+
+Spread EmbreePeer::build(EmbreeQuality quality, int runs) {
+  State& s = *state_;
+  const Mesh& mesh = *s.mesh;
+  std::vector<double> times;
+  for (int r = 0; r < runs; ++r) {
+    if (s.scene) {
+      rtcReleaseScene(s.scene);
+      s.scene = nullptr;
+    }
+    const auto start = Clock::now();
+    RTCScene scene = rtcNewScene(s.device);
+    rtcSetSceneBuildQuality(scene, rtc_quality(quality));
+    RTCGeometry geom = rtcNewGeometry(s.device, RTC_GEOMETRY_TYPE_TRIANGLE);
+    rtcSetGeometryBuildQuality(geom, rtc_quality(quality));
+    void* v = rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                      sizeof(glm::vec3), mesh.vertices.size());
+    void* t = rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                      sizeof(glm::uvec3), mesh.triangles.size());
+    if (!v || !t) {
+      rtcReleaseGeometry(geom);
+      rtcReleaseScene(scene);
+      s.check("allocating the geometry buffers");
+      throw Error("Embree: allocating the geometry buffers failed");
+    }
+    std::copy_n(mesh.vertices.data(), mesh.vertices.size(), static_cast<glm::vec3*>(v));
+    std::copy_n(mesh.triangles.data(), mesh.triangles.size(), static_cast<glm::uvec3*>(t));
+    rtcCommitGeometry(geom);
+    rtcAttachGeometry(scene, geom);
+    rtcReleaseGeometry(geom);
+    rtcCommitScene(scene);
+    times.push_back(ms_since(start));
+    s.scene = scene;
+    s.check("rtcCommitScene");
+  }
+  return spread_of(times);
+}
+
+std::vector<Hit> EmbreePeer::trace(std::span<const Ray> rays, double* ms) {
+  RTCScene scene = state_->scene;
+  if (!scene) throw Error("EmbreePeer::trace before build");
+  std::vector<Hit> hits(rays.size());
+  const auto start = Clock::now();
+  parallel_blocks(rays.size(), [&](std::size_t first, std::size_t last) {
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    for (std::size_t i = first; i < last; ++i) {
+      RTCRayHit rh;
+      rh.ray = to_rtc(rays[i]);
+      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+      rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+      rtcIntersect1(scene, &context, &rh);
+      Hit& h = hits[i];
+      if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) {
+        h = Hit{INFINITY, 0.0f, 0.0f, kMiss};
+      } else {
+        h = Hit{rh.ray.tfar, rh.hit.u, rh.hit.v, rh.hit.primID};
+      }
+    }
+  });
+  if (ms) *ms = ms_since(start);
+  return hits;
+}
+
+std::vector<std::uint8_t> EmbreePeer::occluded(std::span<const Ray> rays, double* ms) {
+  RTCScene scene = state_->scene;
+  if (!scene) throw Error("EmbreePeer::occluded before build");
+  std::vector<std::uint8_t> out(rays.size());
+  const auto start = Clock::now();
+  parallel_blocks(rays.size(), [&](std::size_t first, std::size_t last) {
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    for (std::size_t i = first; i < last; ++i) {
+      RTCRay ray = to_rtc(rays[i]);
+      rtcOccluded1(scene, &context, &ray);
+      out[i] = ray.tfar == -INFINITY ? 1 : 0;
+    }
+  });
+  if (ms) *ms = ms_since(start);
+  return out;
+}
+
+EmbreeBinaryBvh EmbreePeer::binary_bvh(EmbreeQuality quality, unsigned max_leaf) {
+  const Mesh& mesh = *state_->mesh;
+  const std::size_t n = mesh.triangles.size();
+  EmbreeBinaryBvh out;
+  if (n == 0) return out;
+  const bool high = quality == EmbreeQuality::High;
+  std::vector<RTCBuildPrimitive> prims(high ? 2 * n : n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const glm::uvec3 t = mesh.triangles[i];
+    const glm::vec3 a = mesh.vertices[t.x], b = mesh.vertices[t.y], c = mesh.vertices[t.z];
+    const glm::vec3 lo = glm::min(a, glm::min(b, c)), hi = glm::max(a, glm::max(b, c));
+    RTCBuildPrimitive& p = prims[i];
+    p.lower_x = lo.x;
+    p.lower_y = lo.y;
+    p.lower_z = lo.z;
+    p.geomID = 0;
+    p.upper_x = hi.x;
+    p.upper_y = hi.y;
+    p.upper_z = hi.z;
+    p.primID = static_cast<unsigned>(i);
+  }
+  RTCBVH bvh = rtcNewBVH(state_->device);
+  RTCBuildArguments args = rtcDefaultBuildArguments();
+  args.byteSize = sizeof(args);
+  args.buildQuality = rtc_quality(quality);
+  args.buildFlags = RTC_BUILD_FLAG_NONE;
+  args.maxBranchingFactor = 2;
+  args.maxDepth = 1024;
+  args.sahBlockSize = 1;
+  args.minLeafSize = 1;
+  args.maxLeafSize = std::clamp(max_leaf, 1u, unsigned{RTC_BUILD_MAX_PRIMITIVES_PER_LEAF});
+  args.traversalCost = 1.0f;
+  args.intersectionCost = 1.0f;
+  args.bvh = bvh;
+  args.primitives = prims.data();
+  args.primitiveCount = n;
+  args.primitiveArrayCapacity = prims.size();
+  args.createNode = create_node;
+  args.setNodeChildren = set_children;
+  args.setNodeBounds = set_bounds;
+  args.createLeaf = create_leaf;
+  args.splitPrimitive = high ? split_triangle : nullptr;
+  args.buildProgress = nullptr;
+  args.userPtr = const_cast<Mesh*>(&mesh);
+  const auto start = Clock::now();
+  auto* root = static_cast<BuildNode*>(rtcBuildBVH(&args));
+  out.build_ms = ms_since(start);
+  if (!root) {
+    rtcReleaseBVH(bvh);
+    state_->check("rtcBuildBVH");
+    throw Error("Embree: rtcBuildBVH returned no tree");
+  }
+  RTCBounds root_box{INFINITY, INFINITY, INFINITY, 0.0f, -INFINITY, -INFINITY, -INFINITY, 0.0f};
+  if (root->leaf) {
+    for (std::size_t i = 0; i < n; ++i) {
+      const RTCBuildPrimitive& p = prims[i];
+      root_box = merge(root_box, RTCBounds{p.lower_x, p.lower_y, p.lower_z, 0.0f, p.upper_x,
+                                           p.upper_y, p.upper_z, 0.0f});
+    }
+  } else {
+    const auto* inner = static_cast<const InnerNode*>(root);
+    for (unsigned i = 0; i < inner->count; ++i) root_box = merge(root_box, inner->bounds[i]);
+  }
+  double cost = 0;
+  walk(root, root_box, 0, out, cost);
+  const double root_area = area(root_box);
+  out.sah_cost = root_area > 0 ? cost / root_area : static_cast<double>(out.leaves);
+  rtcReleaseBVH(bvh);
+  return out;
+}
+
+#else  // no Embree in this build
+
+bool embree_available() { return false; }
+
+std::string embree_version() { return "Embree not found (install libembree-dev and reconfigure)"; }
+
+struct EmbreePeer::State {};
+
+EmbreePeer::EmbreePeer(const Mesh&) { throw Error(embree_version()); }
+EmbreePeer::~EmbreePeer() = default;
+Spread EmbreePeer::build(EmbreeQuality, int) { throw Error(embree_version()); }
+std::vector<Hit> EmbreePeer::trace(std::span<const Ray>, double*) { throw Error(embree_version()); }
+std::vector<std::uint8_t> EmbreePeer::occluded(std::span<const Ray>, double*) {
+  throw Error(embree_version());
+}
+EmbreeBinaryBvh EmbreePeer::binary_bvh(EmbreeQuality, unsigned) { throw Error(embree_version()); }
+
+#endif
+
+}  // namespace clbvh::bench

@@ -1,0 +1,84 @@
+// Embree 3 as a peer in the same process as the clbvh benchmark: the same mesh built with
+// Embree's LOW / MEDIUM / HIGH qualities, the same rays traced with rtcIntersect1 /
+// rtcOccluded1 on all cores, and the SAH cost of Embree's binary BVH (rtcBuildBVH, branching
+// factor 2) on the convention of Bvh::Stats::sah_cost. Optional at configure time: without
+// Embree (CLBVH_HAVE_EMBREE undefined) embree_available() is false and the constructor throws.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "clbvh/clbvh.hpp"
+
+namespace clbvh::bench {
+
+/// True when this build links Embree.
+bool embree_available();
+
+/// "Embree 3.13.5" or "Embree not found (install libembree-dev and reconfigure)".
+std::string embree_version();
+
+enum class EmbreeQuality { Low, Medium, High };
+const char* quality_name(EmbreeQuality quality);
+
+/// Median, minimum and maximum of repeated timings (ms).
+struct Spread {
+  double median = 0, min = 0, max = 0;
+};
+Spread spread_of(std::vector<double> values);
+
+/// Figures of the standalone binary builder (rtcBuildBVH, maxBranchingFactor 2).
+struct EmbreeBinaryBvh {
+  double sah_cost = 0;    // (sum inner areas + sum leaf area x prims) / root area, cT = cI = 1
+  std::size_t inner = 0;  // internal nodes
+  std::size_t leaves = 0;
+  std::size_t depth = 0;       // internal levels on the longest path (as Stats::depth)
+  std::size_t references = 0;  // primitive references in leaves (> triangles with splits)
+  double build_ms = 0;         // one build
+};
+
+/// How Embree's answers compare with ours on the same rays.
+struct Agreement {
+  std::size_t compared = 0;
+  std::size_t hit_miss = 0;  // one hits, the other misses (closest) or occluded differs (any)
+  std::size_t t_beyond = 0;  // both hit, |t - t'| > 1e-4 * max(1, |t|)
+  std::size_t prim = 0;      // both hit, different primitive (ties on shared edges included)
+};
+
+class EmbreePeer {
+ public:
+  /// Creates an Embree device using every hardware thread. Throws Error without Embree.
+  explicit EmbreePeer(const Mesh& mesh);
+  ~EmbreePeer();
+  EmbreePeer(const EmbreePeer&) = delete;
+  EmbreePeer& operator=(const EmbreePeer&) = delete;
+
+  /// `runs` fresh builds (new scene, vertex and index buffers copied in, rtcCommitScene) of the
+  /// given quality; the last one is kept for tracing. Timings in ms.
+  Spread build(EmbreeQuality quality, int runs);
+
+  /// The closest hit of every ray on the kept scene (rtcIntersect1, blocks of 64 rays over
+  /// all hardware threads), Hit::u/v as Embree reports them. `ms` gets the wall time.
+  std::vector<Hit> trace(std::span<const Ray> rays, double* ms);
+  /// rtcOccluded1 on the kept scene, 1 where the ray hits anything.
+  std::vector<std::uint8_t> occluded(std::span<const Ray> rays, double* ms);
+
+  /// The binary BVH of rtcBuildBVH over the triangles' boxes with this quality (HIGH: spatial
+  /// splits, each split clipping the triangle, up to 2x references), leaves of at most
+  /// `max_leaf` triangles terminated by SAH with cT = cI = 1.
+  EmbreeBinaryBvh binary_bvh(EmbreeQuality quality, unsigned max_leaf);
+
+  static Agreement compare(std::span<const Hit> ours, std::span<const Hit> theirs);
+  static Agreement compare(std::span<const std::uint8_t> ours,
+                           std::span<const std::uint8_t> theirs);
+
+ private:
+  struct State;
+  std::unique_ptr<State> state_;
+};
+
+}  // namespace clbvh::bench

@@ -1,0 +1,415 @@
+// `clbvh tune`: the work-group sweep (see tune_bench.hpp; schema in benchmarks/README.md).
+#include "benchmarks/tune_bench.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <ctime>
+#include <filesystem>
+#include <glm/glm.hpp>
+#include <iostream>
+#include <map>
+#include <sstream>
+
+#include "benchmarks/embree_peer.hpp"  // Spread
+#include "benchmarks/progress.hpp"
+#include "benchmarks/rays.hpp"
+#include "host/context_impl.hpp"
+
+namespace clbvh::bench {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// What runs a kernel: a build of the tuning mesh with some options, or a query on its tree.
+enum class Work {
+  BuildAuto,
+  Apetrei30,
+  Apetrei63,
+  Hlbvh,
+  TraceStack,
+  OccludedStack,
+  TraceBk,
+  OccludedBk
+};
+
+const char* work_name(Work w) {
+  switch (w) {
+    case Work::BuildAuto:
+      return "build_auto";
+    case Work::Apetrei30:
+      return "build_apetrei30";
+    case Work::Apetrei63:
+      return "build_apetrei63";
+    case Work::Hlbvh:
+      return "build_hlbvh";
+    case Work::TraceStack:
+      return "trace_stack";
+    case Work::OccludedStack:
+      return "occluded_stack";
+    case Work::TraceBk:
+      return "trace_stackless";
+    case Work::OccludedBk:
+      return "occluded_stackless";
+  }
+  return "?";
+}
+
+bool is_query(Work w) { return w >= Work::TraceStack; }
+
+struct SweepKernel {
+  const char* key;              // the table key the call site asks ContextImpl::local_size for
+  const char* file;             // kernels/<file> holding `kernel`
+  const char* kernel;           // the kernel whose CL_KERNEL_WORK_GROUP_SIZE bounds the sweep
+  Work work;                    // what runs it
+  bool runtime_ok;              // the call site accepts NULL (kRuntimeLocal)
+  const char* timed = nullptr;  // ','-separated prefixes of the kernel names timed (default: key)
+  std::size_t cpu_cap = 0;      // the call site's own cap on a CPU device (0: none)
+};
+
+// Every kernel the library launches with a tunable size. Adding one is one line here (and the
+// ContextImpl::local_size call at its launch site).
+const SweepKernel kSweep[] = {
+    {"morton_bounds_partial", "morton.cl", "morton_bounds_partial", Work::Apetrei30, false},
+    {"morton_bounds_final", "morton.cl", "morton_bounds_final", Work::Apetrei30, false},
+    {"morton_codes30", "morton.cl", "morton_codes30", Work::Apetrei30, true},
+    {"morton_codes63", "morton.cl", "morton_codes63", Work::Apetrei63, true},
+    {"morton_count_duplicates", "morton.cl", "morton_count_duplicates", Work::BuildAuto, true},
+    {"radix_sort_pass", "radix_sort.cl", "radix_sort_cpu_count32", Work::Apetrei30, false,
+     "radix_sort_cpu_count,radix_sort_cpu_scatter,radix_sort_cpu_buckets,radix_sort_gpu_count,"
+     "radix_sort_gpu_scatter",
+     16},
+    {"radix_sort_scan", "radix_sort.cl", "radix_sort_scan", Work::Apetrei30, false},
+    {"apetrei_build", "apetrei.cl", "apetrei_build", Work::Apetrei30, true},
+    {"hlbvh_count_boundaries", "hlbvh.cl", "hlbvh_count_boundaries", Work::Hlbvh, true},
+    {"hlbvh_scan_counts", "hlbvh.cl", "hlbvh_scan_counts", Work::Hlbvh, false},
+    {"hlbvh_write_firsts", "hlbvh.cl", "hlbvh_write_firsts", Work::Hlbvh, true},
+    {"hlbvh_init", "hlbvh.cl", "hlbvh_init", Work::Hlbvh, false},
+    {"hlbvh_split", "hlbvh.cl", "hlbvh_split", Work::Hlbvh, false},
+    {"hlbvh_finish", "hlbvh.cl", "hlbvh_finish", Work::Hlbvh, true},
+    {"traverse_bk_keys", "traverse_bk.cl", "traverse_bk_keys", Work::Apetrei30, true},
+    {"traverse_bk_bucket", "traverse_bk.cl", "traverse_bk_bucket", Work::Apetrei30, true},
+    {"traverse_bk_scan_reduce", "traverse_bk.cl", "traverse_bk_scan_reduce", Work::Apetrei30, true},
+    {"traverse_bk_scan_top", "traverse_bk.cl", "traverse_bk_scan_top", Work::Apetrei30, false},
+    {"traverse_bk_scan_apply", "traverse_bk.cl", "traverse_bk_scan_apply", Work::Apetrei30, true},
+    {"traverse_bk_scatter", "traverse_bk.cl", "traverse_bk_scatter", Work::Apetrei30, true},
+    {"traverse_bk_seeds", "traverse_bk.cl", "traverse_bk_seeds", Work::Apetrei30, true},
+    {"traverse_stack_closest", "traverse_stack.cl", "traverse_stack_closest", Work::TraceStack,
+     true},
+    {"traverse_stack_any", "traverse_stack.cl", "traverse_stack_any", Work::OccludedStack, true},
+    {"traverse_bk_closest", "traverse_bk.cl", "traverse_bk_closest", Work::TraceBk, true},
+    {"traverse_bk_any", "traverse_bk.cl", "traverse_bk_any", Work::OccludedBk, true},
+};
+
+std::vector<std::string> prefixes(const SweepKernel& k) {
+  std::vector<std::string> out;
+  std::string all = k.timed ? k.timed : k.key;
+  std::istringstream in(all);
+  for (std::string p; std::getline(in, p, ',');) out.push_back(p);
+  return out;
+}
+
+std::string json_escape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    out += c;
+  }
+  return out;
+}
+
+std::string wg_label(std::size_t local) {
+  return local == detail::kRuntimeLocal ? "null" : std::to_string(local);
+}
+
+struct Workloads {
+  Context& context;
+  const Mesh& mesh;
+  Bvh bvh;
+  std::vector<Ray> primary, shadow;
+
+  void run(Work w) {
+    BuildOptions bo;
+    TraceOptions to;
+    switch (w) {
+      case Work::BuildAuto:
+        build(context, mesh, bo);
+        return;
+      case Work::Apetrei30:
+        bo.builder = Builder::Apetrei;
+        bo.morton_bits = MortonBits::Bits30;
+        build(context, mesh, bo);
+        return;
+      case Work::Apetrei63:
+        bo.builder = Builder::Apetrei;
+        bo.morton_bits = MortonBits::Bits63;
+        build(context, mesh, bo);
+        return;
+      case Work::Hlbvh:
+        bo.builder = Builder::Hlbvh;
+        build(context, mesh, bo);
+        return;
+      case Work::TraceStack:
+        to.traversal = Traversal::Stack;
+        trace(context, bvh, primary, to);
+        return;
+      case Work::OccludedStack:
+        to.traversal = Traversal::Stack;
+        occluded(context, bvh, shadow, to);
+        return;
+      case Work::TraceBk:
+        to.traversal = Traversal::Stackless;
+        trace(context, bvh, primary, to);
+        return;
+      case Work::OccludedBk:
+        to.traversal = Traversal::Stackless;
+        occluded(context, bvh, shadow, to);
+        return;
+    }
+  }
+  std::size_t items(Work w) const {
+    if (w == Work::TraceStack || w == Work::TraceBk) return primary.size();
+    if (w == Work::OccludedStack || w == Work::OccludedBk) return shadow.size();
+    return mesh.triangles.size();
+  }
+};
+
+struct Measured {
+  Spread ms;
+  std::size_t local = 0;     // the size the launches used
+  std::size_t launches = 0;  // per run
+  std::string error;
+};
+
+// Times kernel `key` at each of `sizes` (0: the call site's default) running workload `w`,
+// summing the device time of the kernels matching `names`. Every size first runs once untimed
+// (the kernel compiles for it), then the sizes take turns, `reps` rounds, so that the load of
+// a shared machine drifts over all of them alike.
+std::vector<Measured> measure(detail::ContextImpl& impl, Workloads& loads, Work w, const char* key,
+                              const std::vector<std::string>& names,
+                              const std::vector<std::size_t>& sizes, int reps, Progress& progress) {
+  std::vector<Measured> out(sizes.size());
+  std::vector<std::vector<double>> times(sizes.size());
+  auto select = [&](std::size_t size) {
+    if (size == 0) {
+      impl.erase_local_size(key);
+    } else {
+      impl.set_local_size(key, size);
+    }
+  };
+  for (int r = -1; r < reps; ++r) {
+    for (std::size_t i = 0; i < sizes.size(); ++i) {
+      Measured& m = out[i];
+      if (!m.error.empty()) continue;
+      if (r == -1) {
+        progress.step(std::string(key) + " " + (sizes[i] == 0 ? "default" : wg_label(sizes[i])));
+      }
+      select(sizes[i]);
+      try {
+        impl.record_kernel_times(r >= 0);
+        loads.run(w);
+        if (r < 0) continue;
+        double ms = 0;
+        std::size_t launches = 0;
+        for (const auto& [name, t] : impl.kernel_times()) {
+          for (const auto& p : names) {
+            if (name.starts_with(p)) {
+              ms += t.ms;
+              launches += t.launches;
+              m.local = t.local;
+              break;
+            }
+          }
+        }
+        m.launches = launches;
+        times[i].push_back(ms);
+      } catch (const std::exception& e) {
+        impl.record_kernel_times(false);
+        m.error = e.what();
+      }
+      impl.record_kernel_times(false);
+      impl.kernel_times();
+    }
+  }
+  impl.erase_local_size(key);
+  for (std::size_t i = 0; i < sizes.size(); ++i) out[i].ms = spread_of(times[i]);
+  return out;
+}
+
+Mesh tuning_mesh(const TuneArgs& args, std::string* name) {
+  if (!args.scene.empty()) {
+    *name = std::filesystem::path(args.scene).stem().string();
+    return load_obj(args.scene);
+  }
+  const std::filesystem::path bunny = std::filesystem::path(args.shared_scenes) / "bunny.obj";
+  std::error_code ec;
+  if (!args.shared_scenes.empty() && std::filesystem::exists(bunny, ec)) {
+    *name = "bunny";
+    return load_obj(bunny.string());
+  }
+  *name = "sphere_81920";
+  return scenes::icosphere(6);
+}
+
+}  // namespace
+
+std::vector<std::string> sweep_keys() {
+  std::vector<std::string> out;
+  for (const auto& k : kSweep) out.emplace_back(k.key);
+  return out;
+}
+
+int run_tune(const TuneArgs& args) {
+  ContextOptions co;
+  co.use_tuning = false;  // measure against the built-in defaults
+  Context context(co);
+  detail::ContextImpl& impl = context.impl();
+  const bool cpu = context.device_type() == DeviceType::Cpu;
+  std::string scene;
+  const Mesh mesh = tuning_mesh(args, &scene);
+  std::cerr << "tune: device " << context.device_name() << ", scene " << scene << " ("
+            << mesh.triangles.size() << " triangles)\n";
+
+  Workloads loads{context, mesh, build(context, mesh), {}, {}};
+  const int side = args.quick ? 256 : 512;
+  const Camera cam = framing_camera(mesh);
+  loads.primary = camera_rays(cam, side, side);
+  const std::vector<Hit> hits = trace(context, loads.bvh, loads.primary);
+  const Aabb box = bounds_of(mesh);
+  const float diag = glm::length(box.upper - box.lower);
+  const glm::vec3 light =
+      0.5f * (box.lower + box.upper) + glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
+  loads.shadow = shadow_rays(mesh, loads.primary, hits, light, 1e-4f * diag);
+  const int reps = args.quick ? 5 : 9;
+
+  // The sizes of each kernel: powers of two up to the kernel's limit (every other power with
+  // --quick), then NULL where allowed.
+  struct Plan {
+    const SweepKernel* k;
+    std::vector<std::size_t> sizes;
+  };
+  std::vector<Plan> plans;
+  std::size_t steps = 0;
+  for (const SweepKernel& k : kSweep) {
+    if (!args.only.empty() &&
+        std::find(args.only.begin(), args.only.end(), k.key) == args.only.end())
+      continue;
+    const char* kernel_name = k.kernel;
+    std::string gpu_kernel;
+    if (!cpu && std::string(k.key) == "radix_sort_pass") kernel_name = "radix_sort_gpu_count32";
+    cl::Kernel& kernel = impl.kernel(k.file, kernel_name);
+    cl_int code = CL_SUCCESS;
+    std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(impl.device(), &code);
+    if (code != CL_SUCCESS) max = impl.limits().max_work_group;
+    max = std::min(max, impl.limits().max_work_group);
+    if (cpu && k.cpu_cap != 0) max = std::min(max, k.cpu_cap);
+    Plan p{&k, {}};
+    for (std::size_t s = 1; s <= max; s *= (args.quick ? 4 : 2)) p.sizes.push_back(s);
+    if (k.runtime_ok) p.sizes.push_back(detail::kRuntimeLocal);
+    steps += p.sizes.size() + 1;
+    plans.push_back(std::move(p));
+  }
+
+  Progress progress(steps, "tune ");
+  detail::TuningTable tuned;
+  tuned.device = context.device_name();
+  const std::string head = "{\"device\":\"" + json_escape(context.device_name()) +
+                           "\",\"scene\":\"" + json_escape(scene) +
+                           "\",\"triangles\":" + std::to_string(mesh.triangles.size());
+  std::vector<Work> works;
+  for (const Plan& p : plans) {
+    const SweepKernel& k = *p.k;
+    const auto names = prefixes(k);
+    const std::size_t items = loads.items(k.work);
+    const char* unit = is_query(k.work) ? "rays" : "triangles";
+    auto emit = [&](const Measured& m, bool is_default) {
+      std::ostringstream line;
+      line << head << ",\"bench\":\"wg_sweep\",\"kernel\":\"" << k.key << "\",\"workload\":\""
+           << work_name(k.work) << "\",\"wg\":" << (m.local == detail::kRuntimeLocal ? 0 : m.local)
+           << ",\"wg_label\":\"" << wg_label(m.local)
+           << "\",\"default\":" << (is_default ? "true" : "false") << ",\"launches\":" << m.launches
+           << ",\"ms\":" << m.ms.median << ",\"ms_min\":" << m.ms.min << ",\"ms_max\":" << m.ms.max
+           << ",\"items\":" << items << ",\"unit\":\"" << unit << "\",\"mitems_s\":"
+           << (m.ms.median > 0 ? static_cast<double>(items) / m.ms.median / 1e3 : 0.0);
+      if (!m.error.empty()) line << ",\"error\":\"" << json_escape(m.error) << "\"";
+      line << "}";
+      std::cout << line.str() << std::endl;
+    };
+    std::vector<std::size_t> sizes{0};
+    sizes.insert(sizes.end(), p.sizes.begin(), p.sizes.end());
+    const std::vector<Measured> ms =
+        measure(impl, loads, k.work, k.key, names, sizes, reps, progress);
+    const Measured& base = ms[0];
+    emit(base, true);
+    Measured best = base;
+    std::size_t best_size = 0;  // 0: the default
+    for (std::size_t i = 1; i < sizes.size(); ++i) {
+      const Measured& m = ms[i];
+      emit(m, false);
+      if (m.error.empty() && m.launches > 0 && m.ms.median < best.ms.median) {
+        best = m;
+        best_size = sizes[i];
+      }
+    }
+    // Keep a size only where it beats the default by more than the noise of this machine.
+    const bool keep = best_size != 0 && best.ms.median < 0.97 * base.ms.median;
+    if (keep) tuned.sizes[k.key] = best_size;
+    if (std::find(works.begin(), works.end(), k.work) == works.end()) works.push_back(k.work);
+    std::ostringstream line;
+    line << head << ",\"bench\":\"wg_tuned\",\"kernel\":\"" << k.key << "\",\"workload\":\""
+         << work_name(k.work) << "\",\"default_wg\":\"" << wg_label(base.local)
+         << "\",\"default_ms\":" << base.ms.median << ",\"best_wg\":\""
+         << wg_label(best_size == 0 ? base.local : best_size) << "\",\"best_ms\":" << best.ms.median
+         << ",\"tuned_wg\":\"" << (keep ? wg_label(best_size) : std::string("default"))
+         << "\",\"speedup\":"
+         << (keep && best.ms.median > 0 ? base.ms.median / best.ms.median : 1.0) << "}";
+    std::cout << line.str() << std::endl;
+  }
+  progress.finish();
+
+  // The whole tuned table against the defaults, per workload, alternating (wall time).
+  for (Work w : works) {
+    std::vector<double> t_default, t_tuned;
+    for (int r = 0; r < reps + 1; ++r) {
+      for (int tuned_side = 0; tuned_side < 2; ++tuned_side) {
+        impl.clear_local_sizes();
+        if (tuned_side) {
+          for (const auto& [key, size] : tuned.sizes) impl.set_local_size(key, size);
+        }
+        const auto start = Clock::now();
+        loads.run(w);
+        impl.finish("tuned workload");
+        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+        if (r > 0) (tuned_side ? t_tuned : t_default).push_back(ms);
+      }
+    }
+    impl.clear_local_sizes();
+    const Spread d = spread_of(t_default), t = spread_of(t_tuned);
+    std::cout << head << ",\"bench\":\"tune_total\",\"workload\":\"" << work_name(w)
+              << "\",\"items\":" << loads.items(w) << ",\"default_ms\":" << d.median
+              << ",\"default_min\":" << d.min << ",\"default_max\":" << d.max
+              << ",\"tuned_ms\":" << t.median << ",\"tuned_min\":" << t.min
+              << ",\"tuned_max\":" << t.max
+              << ",\"speedup\":" << (t.median > 0 ? d.median / t.median : 1.0)
+              << ",\"tuned_entries\":" << tuned.sizes.size() << "}" << std::endl;
+  }
+
+  if (args.write) {
+    const std::string path =
+        !args.out.empty() ? args.out : detail::default_tuning_path(context.device_name());
+    if (path.empty())
+      throw Error("tune: no place for the tuning file (set HOME, XDG_CACHE_HOME or --out)");
+    const std::time_t now = std::time(nullptr);
+    char date[32];
+    std::strftime(date, sizeof date, "%Y-%m-%d %H:%M UTC", std::gmtime(&now));
+    std::ostringstream comment;
+    comment << date << ", scene " << scene << " (" << mesh.triangles.size() << " triangles), "
+            << reps << " repeats" << (args.quick ? ", --quick" : "") << "\n"
+            << "sizes kept only where they beat the default by more than 3%";
+    detail::save_tuning(path, detail::format_tuning(tuned, comment.str()));
+    std::cerr << "tune: wrote " << tuned.sizes.size() << " tuned sizes to " << path << "\n";
+  }
+  return 0;
+}
+
+}  // namespace clbvh::bench
