@@ -10,3 +10,6 @@ clbvh_build
 "$CLBVH_BUILD/clbvh" info
 "$CLBVH_BUILD/clbvh" render "$@"
 echo "Benchmarks: $CLBVH_BUILD/clbvh bench [--quick] (scenes) and $CLBVH_BUILD/clbvh bench sort"
+echo "Charts: scripts/bench.sh [--quick] writes out/bench.jsonl and out/charts/*.png|svg" \
+  "(build time vs SAH, time to image, work-group sweep, accuracy; Embree beside clbvh)"
+echo "Tuning: $CLBVH_BUILD/clbvh tune [--quick] writes this device's work-group sizes"

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <glm/glm.hpp>
+#include <ostream>
 #include <thread>
 
 #if CLBVH_HAVE_EMBREE
@@ -63,6 +64,55 @@ Agreement EmbreePeer::compare(std::span<const std::uint8_t> ours,
   a.compared = std::min(ours.size(), theirs.size());
   for (std::size_t i = 0; i < a.compared; ++i) a.hit_miss += (ours[i] != 0) != (theirs[i] != 0);
   return a;
+}
+
+PeerFigures run_embree_peer(const std::string& head, const Mesh& mesh,
+                            std::span<const PeerRays> sets, int runs, unsigned max_leaf,
+                            std::ostream& out) {
+  PeerFigures fig;
+  if (!embree_available()) return fig;
+  fig.available = true;
+  EmbreePeer peer(mesh);
+  for (EmbreeQuality q : {EmbreeQuality::Low, EmbreeQuality::Medium, EmbreeQuality::High}) {
+    const int qi = static_cast<int>(q);
+    peer.build(q, 1);  // warm-up: Embree's thread pool and allocator
+    fig.build_ms[qi] = peer.build(q, runs);
+    const EmbreeBinaryBvh binary = peer.binary_bvh(q, max_leaf);
+    fig.sah_cost[qi] = binary.sah_cost;
+    for (const PeerRays& set : sets) {
+      std::vector<double> times;
+      std::vector<Hit> hits;
+      std::vector<std::uint8_t> occl;
+      for (int r = 0; r < runs + 1; ++r) {
+        double ms = 0;
+        if (set.any) {
+          occl = peer.occluded(set.rays, &ms);
+        } else {
+          hits = peer.trace(set.rays, &ms);
+        }
+        if (r > 0) times.push_back(ms);
+      }
+      const Spread t = spread_of(times);
+      const double mrays = t.median > 0 ? static_cast<double>(set.rays.size()) / t.median / 1e3 : 0;
+      fig.mrays_s[qi].push_back(mrays);
+      const Agreement a = set.any ? EmbreePeer::compare(set.our_occluded, occl)
+                                  : EmbreePeer::compare(set.our_hits, hits);
+      out << head << ",\"embree\":\"" << embree_version() << "\",\"quality\":\"" << quality_name(q)
+          << "\",\"build_ms\":" << fig.build_ms[qi].median
+          << ",\"build_ms_min\":" << fig.build_ms[qi].min
+          << ",\"build_ms_max\":" << fig.build_ms[qi].max << ",\"sah_cost\":" << binary.sah_cost
+          << ",\"sah_max_leaf\":" << max_leaf << ",\"bvh2_inner\":" << binary.inner
+          << ",\"bvh2_leaves\":" << binary.leaves << ",\"bvh2_depth\":" << binary.depth
+          << ",\"bvh2_references\":" << binary.references
+          << ",\"bvh2_build_ms\":" << binary.build_ms << ",\"ray_kind\":\"" << set.kind
+          << "\",\"rays\":" << set.rays.size() << ",\"trace_ms\":" << t.median
+          << ",\"trace_ms_min\":" << t.min << ",\"trace_ms_max\":" << t.max
+          << ",\"mrays_s\":" << mrays << ",\"compared\":" << a.compared
+          << ",\"hit_miss\":" << a.hit_miss << ",\"t_beyond\":" << a.t_beyond
+          << ",\"prim_differs\":" << a.prim << "}" << std::endl;
+    }
+  }
+  return fig;
 }
 
 #if CLBVH_HAVE_EMBREE

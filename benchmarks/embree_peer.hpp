@@ -49,6 +49,32 @@ struct Agreement {
   std::size_t prim = 0;      // both hit, different primitive (ties on shared edges included)
 };
 
+/// One ray set of a scene with our answers on it (the reference build's stack traversal).
+struct PeerRays {
+  const char* kind;  // "primary", "shadow", "diffuse"
+  std::span<const Ray> rays;
+  bool any;                                    // occluded (any hit) rather than closest hit
+  std::span<const Hit> our_hits;               // closest-hit kinds
+  std::span<const std::uint8_t> our_occluded;  // any-hit kinds
+};
+
+/// Embree's figures per quality (index: EmbreeQuality), for our ratios to them.
+struct PeerFigures {
+  bool available = false;
+  Spread build_ms[3];
+  double sah_cost[3] = {0, 0, 0};  // binary rtcBuildBVH, leaves <= max_leaf
+  std::vector<double> mrays_s[3];  // per entry of the ray sets given
+};
+
+/// Builds `mesh` with LOW, MEDIUM and HIGH (`runs` fresh builds each), traces every ray set
+/// `runs` times after a warm-up, computes the binary BVH's SAH cost, and writes one JSON line
+/// per quality and ray set to `out` (each `head` followed by the Embree fields; schema in
+/// benchmarks/README.md). Returns the medians. Without Embree it writes nothing and returns
+/// available = false.
+PeerFigures run_embree_peer(const std::string& head, const Mesh& mesh,
+                            std::span<const PeerRays> sets, int runs, unsigned max_leaf,
+                            std::ostream& out);
+
 class EmbreePeer {
  public:
   /// Creates an Embree device using every hardware thread. Throws Error without Embree.

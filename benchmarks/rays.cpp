@@ -2,9 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
-#include <limits>
-
 #include <glm/glm.hpp>
+#include <limits>
 
 #include "lib/random.hpp"
 
@@ -122,8 +121,8 @@ std::vector<Ray> diffuse_rays(const Mesh& mesh, std::span<const Ray> primary,
     const glm::vec3 t = glm::normalize(glm::cross(helper, n));
     const glm::vec3 b = glm::cross(n, t);
     const float r = std::sqrt(u1), phi = 6.2831853f * u2;
-    const glm::vec3 dir = r * std::cos(phi) * t + r * std::sin(phi) * b +
-                          std::sqrt(std::max(0.0f, 1.0f - u1)) * n;
+    const glm::vec3 dir =
+        r * std::cos(phi) * t + r * std::sin(phi) * b + std::sqrt(std::max(0.0f, 1.0f - u1)) * n;
     rays[i] = {hit_point(primary[i], hits[i]) + epsilon * n, 0.0f, dir, max_distance};
   }
   return rays;

@@ -8,12 +8,17 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <glm/glm.hpp>
 #include <iostream>
 #include <sstream>
+#include <thread>
 
+#include "benchmarks/embree_peer.hpp"
 #include "benchmarks/rays.hpp"
+#include "benchmarks/tune_bench.hpp"
+#include "host/context_impl.hpp"
 #include "lib/oracle.hpp"
 #include "lib/stackless.hpp"
 
@@ -66,12 +71,16 @@ std::string scene_name(const std::filesystem::path& path) {
 std::vector<Scene> collect_scenes(const BenchArgs& args) {
   std::vector<Scene> scenes;
   if (args.files.empty()) {
-    scenes.push_back({"demo", scenes::demo(), true});
-    scenes.push_back({"sphere", scenes::icosphere(args.quick ? 5 : 7), false});
-    scenes.push_back({"soup_100k", scenes::random_soup(100000, 1, 0.05f), false});
-    scenes.push_back({"teapot_in_stadium", scenes::dense_object_in_room(6, 1000.0f), false});
     const std::filesystem::path shared = args.shared_scenes;
-    if (!args.skip_shared && std::filesystem::is_directory(shared)) {
+    const bool have_shared = !args.skip_shared && std::filesystem::is_directory(shared);
+    // --quick with the shared scenes: the demo room and the three shared scenes only.
+    scenes.push_back({"demo", scenes::demo(), true});
+    if (!(args.quick && have_shared)) {
+      scenes.push_back({"sphere", scenes::icosphere(args.quick ? 5 : 7), false});
+      scenes.push_back({"soup_100k", scenes::random_soup(100000, 1, 0.05f), false});
+      scenes.push_back({"teapot_in_stadium", scenes::dense_object_in_room(6, 1000.0f), false});
+    }
+    if (have_shared) {
       std::vector<std::filesystem::path> files;
       for (const auto& e : std::filesystem::directory_iterator(shared)) {
         const std::string f = e.path().filename().string();
@@ -106,8 +115,11 @@ std::string json_escape(const std::string& s) {
 
 // How many sampled rays disagree with the oracle: a different prim (unless both hit at the
 // same t, a documented tie), a t that differs, or a different occluded answer.
+// `want` caches the oracle's answers on the sample (the same rays for every builder and
+// traversal of a scene): computed on the first call.
 std::size_t closest_mismatches(const Mesh& mesh, std::span<const Ray> rays,
-                               std::span<const Hit> hits, std::size_t sample) {
+                               std::span<const Hit> hits, std::size_t sample,
+                               std::vector<Hit>& want) {
   std::vector<Ray> picked;
   std::vector<Hit> got;
   const std::size_t step = std::max<std::size_t>(1, rays.size() / sample);
@@ -115,7 +127,7 @@ std::size_t closest_mismatches(const Mesh& mesh, std::span<const Ray> rays,
     picked.push_back(rays[i]);
     got.push_back(hits[i]);
   }
-  const auto want = ref::trace_brute(mesh, picked);
+  if (want.size() != picked.size()) want = ref::trace_brute(mesh, picked);
   std::size_t bad = 0;
   for (std::size_t i = 0; i < picked.size(); ++i) {
     const bool same =
@@ -126,7 +138,8 @@ std::size_t closest_mismatches(const Mesh& mesh, std::span<const Ray> rays,
 }
 
 std::size_t any_mismatches(const Mesh& mesh, std::span<const Ray> rays,
-                           std::span<const std::uint8_t> got, std::size_t sample) {
+                           std::span<const std::uint8_t> got, std::size_t sample,
+                           std::vector<std::uint8_t>& want) {
   std::vector<Ray> picked;
   std::vector<std::uint8_t> mine;
   const std::size_t step = std::max<std::size_t>(1, rays.size() / sample);
@@ -134,10 +147,45 @@ std::size_t any_mismatches(const Mesh& mesh, std::span<const Ray> rays,
     picked.push_back(rays[i]);
     mine.push_back(got[i]);
   }
-  const auto want = ref::occluded_brute(mesh, picked);
+  if (want.size() != picked.size()) want = ref::occluded_brute(mesh, picked);
   std::size_t bad = 0;
   for (std::size_t i = 0; i < picked.size(); ++i) bad += want[i] != mine[i];
   return bad;
+}
+
+// The machine the figures come from, for the charts and the README: device, cores, load.
+std::string machine_line(Context& context, const char* when) {
+  double load[3] = {0, 0, 0};
+  if (FILE* f = std::fopen("/proc/loadavg", "r")) {
+    if (std::fscanf(f, "%lf %lf %lf", &load[0], &load[1], &load[2]) != 3) load[0] = -1;
+    std::fclose(f);
+  }
+  std::string cpu = "unknown";
+  if (FILE* f = std::fopen("/proc/cpuinfo", "r")) {
+    char line[512];
+    while (std::fgets(line, sizeof line, f)) {
+      if (std::strncmp(line, "model name", 10) == 0) {
+        const char* colon = std::strchr(line, ':');
+        cpu = colon ? std::string(colon + 2) : std::string(line);
+        while (!cpu.empty() && (cpu.back() == '\n' || cpu.back() == ' ')) cpu.pop_back();
+        break;
+      }
+    }
+    std::fclose(f);
+  }
+  const std::time_t now = std::time(nullptr);
+  char date[32];
+  std::strftime(date, sizeof date, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
+  std::ostringstream out;
+  out << "{\"bench\":\"machine\",\"when\":\"" << when << "\",\"date\":\"" << date
+      << "\",\"device\":\"" << json_escape(context.device_name()) << "\",\"platform\":\""
+      << json_escape(context.platform_name()) << "\",\"cpu\":\"" << json_escape(cpu)
+      << "\",\"hardware_threads\":" << std::thread::hardware_concurrency()
+      << ",\"loadavg_1m\":" << load[0] << ",\"loadavg_5m\":" << load[1] << ",\"tuning\":\""
+      << json_escape(context.impl().tuning_loaded() ? context.impl().tuning_path() : "defaults")
+      << "\",\"embree\":\"" << json_escape(embree_version()) << "\",\"clbvh\":\"" << version()
+      << "\"}";
+  return out.str();
 }
 
 }  // namespace
@@ -145,8 +193,9 @@ std::size_t any_mismatches(const Mesh& mesh, std::span<const Ray> rays,
 int run_scene_bench(const BenchArgs& args) {
   Context context;
   std::cerr << "device: " << context.device_name() << "\n";
+  std::cout << machine_line(context, "start") << std::endl;
   const std::vector<Scene> scenes = collect_scenes(args);
-  const int size = args.quick ? 512 : 1024;
+  const int size = args.quick ? 256 : 1024;
   const int runs = 5;
   const std::size_t sample = args.quick ? 256 : 1024;
   const std::vector<std::size_t> locals =
@@ -159,9 +208,56 @@ int run_scene_bench(const BenchArgs& args) {
   std::size_t step = 0;
   const std::size_t steps = scenes.size() * std::size(builders) * locals.size();
 
+  if (!embree_available()) {
+    std::cerr << embree_version() << ": the Embree peer is skipped\n";
+    std::cout << "{\"bench\":\"embree\",\"available\":false,\"embree\":\"" << embree_version()
+              << "\"}" << std::endl;
+  }
   for (const auto& scene : scenes) {
+    const Mesh& mesh = scene.mesh;
+    // The scene's rays, the same for every builder and for Embree: camera rays, then shadow and
+    // diffuse rays from their hits on the default build (stack traversal), whose answers on
+    // all three are the reference Embree is compared with.
+    const Camera cam = scene.name == "demo" ? demo_camera()
+                       : scene.interior     ? interior_camera(mesh)
+                                            : framing_camera(mesh);
+    const std::vector<Ray> primary = camera_rays(cam, size, size);
+    const Aabb box = bounds_of(mesh);
+    const float diag = glm::length(box.upper - box.lower);
+    TraceOptions reference_options;
+    reference_options.traversal = Traversal::Stack;
+    const Bvh reference = build(context, mesh);
+    const std::vector<Hit> primary_hits = trace(context, reference, primary, reference_options);
+    const glm::vec3 light =
+        0.5f * (box.lower + box.upper) + glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
+    const std::vector<Ray> shadow = shadow_rays(mesh, primary, primary_hits, light, 1e-4f * diag);
+    const std::vector<Ray> diffuse =
+        diffuse_rays(mesh, primary, primary_hits, INFINITY, 1e-4f * diag, 3);
+    const std::vector<std::uint8_t> shadow_ref =
+        occluded(context, reference, shadow, reference_options);
+    const std::vector<Hit> diffuse_ref = trace(context, reference, diffuse, reference_options);
+    const PeerRays sets[] = {{"primary", primary, false, primary_hits, {}},
+                             {"shadow", shadow, true, {}, shadow_ref},
+                             {"diffuse", diffuse, false, diffuse_ref, {}}};
+    const std::string scene_head = "\"device\":\"" + json_escape(context.device_name()) +
+                                   "\",\"scene\":\"" + json_escape(scene.name) + "\",\"view\":\"" +
+                                   (scene.interior ? "inside" : "outside") +
+                                   "\",\"triangles\":" + std::to_string(mesh.triangles.size());
+    if (embree_available()) {
+      std::cerr << "\r" << scene.name << (scene.interior ? " (inside)" : "")
+                << ": Embree LOW/MEDIUM/HIGH                    " << std::flush;
+    }
+    const PeerFigures peer = run_embree_peer("{\"bench\":\"embree\"," + scene_head, mesh, sets,
+                                             runs, BuildOptions{}.max_leaf_size, std::cout);
+    const int medium = static_cast<int>(EmbreeQuality::Medium);
+    auto ratio = [&](double ours, double theirs) {
+      return peer.available && theirs > 0 ? std::to_string(ours / theirs) : std::string("null");
+    };
+    auto value = [&](double v) { return peer.available ? std::to_string(v) : std::string("null"); };
+    std::vector<Hit> oracle_closest[3];
+    std::vector<std::uint8_t> oracle_any[3];
+
     for (const BuilderRun& builder : builders) {
-      const Mesh& mesh = scene.mesh;
       BuildOptions bo;
       bo.builder = builder.builder;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
@@ -179,18 +275,6 @@ int run_scene_bench(const BenchArgs& args) {
         hash.push_back(s.hash_ms);
       }
       const auto& s = bvh.stats();
-      const Camera cam = scene.name == "demo" ? demo_camera()
-                         : scene.interior     ? interior_camera(mesh)
-                                              : framing_camera(mesh);
-      const std::vector<Ray> primary = camera_rays(cam, size, size);
-      const Aabb box = bounds_of(mesh);
-      const float diag = glm::length(box.upper - box.lower);
-      const std::vector<Hit> primary_hits = trace(context, bvh, primary);
-      const glm::vec3 light =
-          0.5f * (box.lower + box.upper) + glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
-      const std::vector<Ray> shadow = shadow_rays(mesh, primary, primary_hits, light, 1e-4f * diag);
-      const std::vector<Ray> diffuse =
-          diffuse_rays(mesh, primary, primary_hits, INFINITY, 1e-4f * diag, 3);
 
       for (std::size_t local : locals) {
         ++step;
@@ -213,7 +297,8 @@ int run_scene_bench(const BenchArgs& args) {
           bool any;
         } kinds[] = {
             {"primary", &primary, false}, {"shadow", &shadow, true}, {"diffuse", &diffuse, false}};
-        for (const auto& kind : kinds) {
+        for (std::size_t ki = 0; ki < std::size(kinds); ++ki) {
+          const Kind& kind = kinds[ki];
           std::vector<double> times[2];
           std::vector<Hit> hits[2];
           std::vector<std::uint8_t> occl[2];
@@ -250,9 +335,10 @@ int run_scene_bench(const BenchArgs& args) {
             }
             const double per_ray =
                 1.0 / static_cast<double>(std::max<std::size_t>(1, counters.size()));
-            const std::size_t bad = kind.any
-                                        ? any_mismatches(mesh, *kind.rays, occl[t], sample)
-                                        : closest_mismatches(mesh, *kind.rays, hits[t], sample);
+            const std::size_t bad =
+                kind.any
+                    ? any_mismatches(mesh, *kind.rays, occl[t], sample, oracle_any[ki])
+                    : closest_mismatches(mesh, *kind.rays, hits[t], sample, oracle_closest[ki]);
             const double ms = median(times[t]);
             std::ostringstream line;
             line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
@@ -279,7 +365,22 @@ int run_scene_bench(const BenchArgs& args) {
                  << ",\"mrays_s\":" << static_cast<double>(kind.rays->size()) / ms / 1e3
                  << ",\"vs_stack\":" << median(times[0]) / ms
                  << ",\"sampled\":" << std::min(sample, kind.rays->size())
-                 << ",\"mismatches\":" << bad << "}";
+                 << ",\"mismatches\":" << bad
+                 << ",\"tuned\":" << (context.impl().tuning_loaded() ? "true" : "false")
+                 << ",\"embree_medium_build_ms\":" << value(peer.build_ms[medium].median)
+                 << ",\"build_vs_embree\":" << ratio(median(total), peer.build_ms[medium].median)
+                 << ",\"embree_medium_sah\":" << value(peer.sah_cost[medium])
+                 << ",\"sah_vs_embree\":" << ratio(s.sah_cost, peer.sah_cost[medium])
+                 << ",\"embree_medium_mrays_s\":"
+                 << value(peer.available ? peer.mrays_s[medium][ki] : 0.0)
+                 << ",\"mrays_vs_embree\":"
+                 << ratio(static_cast<double>(kind.rays->size()) / ms / 1e3,
+                          peer.available ? peer.mrays_s[medium][ki] : 0.0)
+                 << ",\"build_ms_min\":" << *std::min_element(total.begin(), total.end())
+                 << ",\"build_ms_max\":" << *std::max_element(total.begin(), total.end())
+                 << ",\"trace_ms_min\":" << *std::min_element(times[t].begin(), times[t].end())
+                 << ",\"trace_ms_max\":" << *std::max_element(times[t].begin(), times[t].end())
+                 << "}";
             std::cout << line.str() << std::endl;
           }
         }
@@ -287,6 +388,21 @@ int run_scene_bench(const BenchArgs& args) {
     }
   }
   std::cerr << "\n";
+  std::cout << machine_line(context, "end") << std::endl;
+  if (args.sweep) {
+    // The work-group sweep on the same device: defaults against every size, and the tuned
+    // table against the defaults (written to the tuning file only by `clbvh tune`).
+    TuneArgs t;
+    t.quick = args.quick;
+    t.shared_scenes = args.skip_shared ? std::string() : args.shared_scenes;
+    t.write = false;
+    if (args.quick) {
+      t.only = {"morton_codes30",      "radix_sort_pass",        "apetrei_build",
+                "traverse_bk_scatter", "traverse_stack_closest", "traverse_stack_any",
+                "traverse_bk_closest"};
+    }
+    run_tune(t);
+  }
   return 0;
 }
 

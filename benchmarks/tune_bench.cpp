@@ -68,7 +68,9 @@ struct SweepKernel {
 };
 
 // Every kernel the library launches with a tunable size. Adding one is one line here (and the
-// ContextImpl::local_size call at its launch site).
+// ContextImpl::local_size call at its launch site), e.g. for a kernel of kernels/oibvh.cl:
+//   {"oibvh_build", "oibvh.cl", "oibvh_build", Work::BuildAuto, true},
+// (with a Work value that runs it, if none of these does).
 const SweepKernel kSweep[] = {
     {"morton_bounds_partial", "morton.cl", "morton_bounds_partial", Work::Apetrei30, false},
     {"morton_bounds_final", "morton.cl", "morton_bounds_final", Work::Apetrei30, false},
@@ -88,7 +90,8 @@ const SweepKernel kSweep[] = {
     {"hlbvh_split", "hlbvh.cl", "hlbvh_split", Work::Hlbvh, false},
     {"hlbvh_finish", "hlbvh.cl", "hlbvh_finish", Work::Hlbvh, true},
     {"traverse_bk_keys", "traverse_bk.cl", "traverse_bk_keys", Work::Apetrei30, true},
-    {"traverse_bk_bucket", "traverse_bk.cl", "traverse_bk_bucket", Work::Apetrei30, true},
+    // (traverse_bk_bucket runs only when the first bucket seed fails, which no workload here
+    // provokes: its launch site asks the table, the sweep cannot time it.)
     {"traverse_bk_scan_reduce", "traverse_bk.cl", "traverse_bk_scan_reduce", Work::Apetrei30, true},
     {"traverse_bk_scan_top", "traverse_bk.cl", "traverse_bk_scan_top", Work::Apetrei30, false},
     {"traverse_bk_scan_apply", "traverse_bk.cl", "traverse_bk_scan_apply", Work::Apetrei30, true},
@@ -351,8 +354,14 @@ int run_tune(const TuneArgs& args) {
         best_size = sizes[i];
       }
     }
-    // Keep a size only where it beats the default by more than the noise of this machine.
-    const bool keep = best_size != 0 && best.ms.median < 0.97 * base.ms.median;
+    // Keep a size only where it beats the default by more than the noise of this machine: a
+    // median 3% lower and a lower minimum.
+    const bool keep = best_size != 0 && base.launches > 0 &&
+                      best.ms.median < 0.97 * base.ms.median && best.ms.min < base.ms.min;
+    if (base.launches == 0) {
+      std::cerr << "\ntune: " << k.key << " did not run in workload " << work_name(k.work)
+                << "; left at its default\n";
+    }
     if (keep) tuned.sizes[k.key] = best_size;
     if (std::find(works.begin(), works.end(), k.work) == works.end()) works.push_back(k.work);
     std::ostringstream line;
@@ -370,7 +379,7 @@ int run_tune(const TuneArgs& args) {
   // The whole tuned table against the defaults, per workload, alternating (wall time).
   for (Work w : works) {
     std::vector<double> t_default, t_tuned;
-    for (int r = 0; r < reps + 1; ++r) {
+    for (int r = 0; r < 2 * reps + 1; ++r) {
       for (int tuned_side = 0; tuned_side < 2; ++tuned_side) {
         impl.clear_local_sizes();
         if (tuned_side) {

@@ -19,14 +19,17 @@ int run_bench(const std::vector<std::string>& args) {
     if (a == "scenes") continue;
     if (a == "--quick") {
       b.quick = true;
+    } else if (a == "--no-sweep") {
+      b.sweep = false;
     } else if (a == "--no-shared") {
       b.skip_shared = true;
     } else if (a == "--scenes" && i + 1 < args.size()) {
       b.shared_scenes = args[++i];
     } else if (!a.empty() && a[0] == '-') {
-      std::cerr << "clbvh bench: unknown option " << a
-                << "\nusage: clbvh bench [scenes] [--quick] [--no-shared] [--scenes DIR] "
-                   "[file.obj...] | clbvh bench sort [--quick] ...\n";
+      std::cerr
+          << "clbvh bench: unknown option " << a
+          << "\nusage: clbvh bench [scenes] [--quick] [--no-shared] [--no-sweep] [--scenes DIR] "
+             "[file.obj...] | clbvh bench sort [--quick] ...\n";
       return 2;
     } else {
       b.files.push_back(a);

@@ -13,7 +13,7 @@ void usage(std::ostream& out) {
          "  info             list OpenCL platforms and devices, the chosen one and its limits\n"
          "  render [scene.obj] [--out DIR] [--size N] [--inside|--outside] [--max-leaf K]\n"
          "                   build, render primary + shadow rays, write shaded and heat-map PNGs\n"
-         "  bench [--quick] [--no-shared] [--scenes DIR] [file.obj...]\n"
+         "  bench [--quick] [--no-shared] [--no-sweep] [--scenes DIR] [file.obj...]\n"
          "                   scene benchmark: build and trace figures per scene, JSON lines\n"
          "  bench sort       radix sort benchmark (JSON lines on stdout; --quick for a short run)\n"
          "  tune [scene.obj] [--quick] [--out FILE] [--dry-run] [--kernel KEY]... [--list]\n"
