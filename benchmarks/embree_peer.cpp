@@ -5,6 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <glm/glm.hpp>
 #include <ostream>
 #include <thread>
@@ -34,6 +35,8 @@ Spread spread_of(std::vector<double> values) {
   s.median = values[values.size() / 2];
   s.min = values.front();
   s.max = values.back();
+  s.q1 = values[(values.size() - 1) / 4];
+  s.q3 = values[(3 * (values.size() - 1) + 3) / 4];
   return s;
 }
 
@@ -317,7 +320,9 @@ struct EmbreePeer::State {
 
 EmbreePeer::EmbreePeer(const Mesh& mesh) : state_(std::make_unique<State>()) {
   state_->mesh = &mesh;
-  state_->device = rtcNewDevice(nullptr);
+  // CLBVH_EMBREE_CONFIG is passed to rtcNewDevice (e.g. "threads=1"); default: all threads.
+  const char* config = std::getenv("CLBVH_EMBREE_CONFIG");
+  state_->device = rtcNewDevice(config);
   if (!state_->device) throw Error("Embree: rtcNewDevice failed");
 }
 

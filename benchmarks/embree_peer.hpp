@@ -25,9 +25,10 @@ std::string embree_version();
 enum class EmbreeQuality { Low, Medium, High };
 const char* quality_name(EmbreeQuality quality);
 
-/// Median, minimum and maximum of repeated timings (ms).
+/// Median, minimum, maximum and quartiles of repeated timings (ms).
 struct Spread {
   double median = 0, min = 0, max = 0;
+  double q1 = 0, q3 = 0;  // lower and upper quartile (nearest rank)
 };
 Spread spread_of(std::vector<double> values);
 

@@ -70,12 +70,15 @@ def machine_caption(rows):
             f"load average {min(loads):.1f}-{max(loads):.1f}")
 
 
+DPI = 110
+
+
 def save(fig, out, name, caption):
     fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize=7, color="0.3")
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     for ext in ("png", "svg"):
         path = os.path.join(out, f"{name}.{ext}")
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=DPI)
         print(path)
     plt.close(fig)
 
@@ -278,7 +281,10 @@ def main():
     parser.add_argument("--out", default="out/charts", help="output folder (out/charts)")
     parser.add_argument("--scenes", default="",
                         help="comma-separated scenes for the per-scene charts (default: all)")
+    parser.add_argument("--dpi", type=int, default=110, help="PNG resolution (110)")
     args = parser.parse_args()
+    global DPI
+    DPI = args.dpi
     rows = read(args.files)
     if not rows:
         sys.exit("no JSON lines in " + ", ".join(args.files))

@@ -332,7 +332,8 @@ int run_tune(const TuneArgs& args) {
            << ",\"wg_label\":\"" << wg_label(m.local)
            << "\",\"default\":" << (is_default ? "true" : "false") << ",\"launches\":" << m.launches
            << ",\"ms\":" << m.ms.median << ",\"ms_min\":" << m.ms.min << ",\"ms_max\":" << m.ms.max
-           << ",\"items\":" << items << ",\"unit\":\"" << unit << "\",\"mitems_s\":"
+           << ",\"ms_q1\":" << m.ms.q1 << ",\"ms_q3\":" << m.ms.q3 << ",\"items\":" << items
+           << ",\"unit\":\"" << unit << "\",\"mitems_s\":"
            << (m.ms.median > 0 ? static_cast<double>(items) / m.ms.median / 1e3 : 0.0);
       if (!m.error.empty()) line << ",\"error\":\"" << json_escape(m.error) << "\"";
       line << "}";
@@ -349,15 +350,17 @@ int run_tune(const TuneArgs& args) {
     for (std::size_t i = 1; i < sizes.size(); ++i) {
       const Measured& m = ms[i];
       emit(m, false);
-      if (m.error.empty() && m.launches > 0 && m.ms.median < best.ms.median) {
+      if (m.error.empty() && m.launches > 0 && sizes[i] != base.local &&
+          m.ms.median < best.ms.median) {
         best = m;
         best_size = sizes[i];
       }
     }
     // Keep a size only where it beats the default by more than the noise of this machine: a
-    // median 3% lower and a lower minimum.
-    const bool keep = best_size != 0 && base.launches > 0 &&
-                      best.ms.median < 0.97 * base.ms.median && best.ms.min < base.ms.min;
+    // median 3% lower, and the two interquartile ranges apart (its upper quartile below the
+    // default's lower one). A size equal to the default's is the same configuration.
+    const bool keep = best_size != 0 && best_size != base.local && base.launches > 0 &&
+                      best.ms.median < 0.97 * base.ms.median && best.ms.q3 < base.ms.q1;
     if (base.launches == 0) {
       std::cerr << "\ntune: " << k.key << " did not run in workload " << work_name(k.work)
                 << "; left at its default\n";
@@ -414,7 +417,8 @@ int run_tune(const TuneArgs& args) {
     std::ostringstream comment;
     comment << date << ", scene " << scene << " (" << mesh.triangles.size() << " triangles), "
             << reps << " repeats" << (args.quick ? ", --quick" : "") << "\n"
-            << "sizes kept only where they beat the default by more than 3%";
+            << "sizes kept only where the median beats the default's by more than 3% and the\n"
+            << "interquartile ranges of the repeats do not overlap";
     detail::save_tuning(path, detail::format_tuning(tuned, comment.str()));
     std::cerr << "tune: wrote " << tuned.sizes.size() << " tuned sizes to " << path << "\n";
   }
