@@ -17,6 +17,7 @@ Writes four charts, each as PNG and SVG, into DIR (default out/charts):
 Needs matplotlib (Debian: python3-matplotlib).
 """
 import argparse
+import gzip
 import json
 import math
 import os
@@ -46,7 +47,8 @@ def style(name):
 def read(paths):
     rows = []
     for path in paths:
-        with open(path) as f:
+        opener = gzip.open if path.endswith(".gz") else open
+        with opener(path, "rt") as f:
             for number, line in enumerate(f, 1):
                 line = line.strip()
                 if not line.startswith("{"):
@@ -277,7 +279,7 @@ def chart_accuracy(rows, out, caption):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("files", nargs="+", help="JSON lines from clbvh bench")
+    parser.add_argument("files", nargs="+", help="JSON lines from clbvh bench (.gz too)")
     parser.add_argument("--out", default="out/charts", help="output folder (out/charts)")
     parser.add_argument("--scenes", default="",
                         help="comma-separated scenes for the per-scene charts (default: all)")

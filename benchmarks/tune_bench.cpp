@@ -325,7 +325,12 @@ int run_tune(const TuneArgs& args) {
     const auto names = prefixes(k);
     const std::size_t items = loads.items(k.work);
     const char* unit = is_query(k.work) ? "rays" : "triangles";
-    auto emit = [&](const Measured& m, bool is_default) {
+    // The default's line names the size its launches used; the others the size asked for (a
+    // call site may launch some of its launches at another size, e.g. hlbvh_split's small
+    // levels on a CPU).
+    auto emit = [&](const Measured& measured, bool is_default, std::size_t asked) {
+      Measured m = measured;
+      if (!is_default) m.local = asked;
       std::ostringstream line;
       line << head << ",\"bench\":\"wg_sweep\",\"kernel\":\"" << k.key << "\",\"workload\":\""
            << work_name(k.work) << "\",\"wg\":" << (m.local == detail::kRuntimeLocal ? 0 : m.local)
@@ -344,12 +349,12 @@ int run_tune(const TuneArgs& args) {
     const std::vector<Measured> ms =
         measure(impl, loads, k.work, k.key, names, sizes, reps, progress);
     const Measured& base = ms[0];
-    emit(base, true);
+    emit(base, true, 0);
     Measured best = base;
     std::size_t best_size = 0;  // 0: the default
     for (std::size_t i = 1; i < sizes.size(); ++i) {
       const Measured& m = ms[i];
-      emit(m, false);
+      emit(m, false, sizes[i]);
       if (m.error.empty() && m.launches > 0 && sizes[i] != base.local &&
           m.ms.median < best.ms.median) {
         best = m;
