@@ -16,6 +16,7 @@
 #include <thread>
 
 #include "benchmarks/embree_peer.hpp"
+#include "benchmarks/progress.hpp"
 #include "benchmarks/rays.hpp"
 #include "benchmarks/tune_bench.hpp"
 #include "host/context_impl.hpp"
@@ -205,8 +206,7 @@ int run_scene_bench(const BenchArgs& args) {
     Builder builder;
   };
   const BuilderRun builders[] = {{"apetrei", Builder::Apetrei}, {"hlbvh", Builder::Hlbvh}};
-  std::size_t step = 0;
-  const std::size_t steps = scenes.size() * std::size(builders) * locals.size();
+  Progress progress(scenes.size() * std::size(builders) * locals.size(), "bench ");
 
   if (!embree_available()) {
     std::cerr << embree_version() << ": the Embree peer is skipped\n";
@@ -244,8 +244,7 @@ int run_scene_bench(const BenchArgs& args) {
                                    (scene.interior ? "inside" : "outside") +
                                    "\",\"triangles\":" + std::to_string(mesh.triangles.size());
     if (embree_available()) {
-      std::cerr << "\r" << scene.name << (scene.interior ? " (inside)" : "")
-                << ": Embree LOW/MEDIUM/HIGH                    " << std::flush;
+      progress.draw(scene.name + (scene.interior ? " (inside)" : "") + ": Embree LOW/MEDIUM/HIGH");
     }
     const PeerFigures peer = run_embree_peer("{\"bench\":\"embree\"," + scene_head, mesh, sets,
                                              runs, BuildOptions{}.max_leaf_size, std::cout);
@@ -277,10 +276,8 @@ int run_scene_bench(const BenchArgs& args) {
       const auto& s = bvh.stats();
 
       for (std::size_t local : locals) {
-        ++step;
-        std::cerr << "\r[" << step << "/" << steps << "] " << scene.name
-                  << (scene.interior ? " (inside)" : "") << ", " << builder.name << ", local "
-                  << local << "          " << std::flush;
+        progress.step(scene.name + (scene.interior ? " (inside)" : "") + ", " + builder.name +
+                      ", local " + std::to_string(local));
         // Both traversals, timed in alternation so that their ratio survives a noisy machine.
         struct TraversalRun {
           const char* name;

@@ -291,6 +291,14 @@ int run_tune(const TuneArgs& args) {
     const SweepKernel* k;
     std::vector<std::size_t> sizes;
   };
+  for (const std::string& key : args.only) {
+    const auto keys = sweep_keys();
+    if (std::find(keys.begin(), keys.end(), key) == keys.end()) {
+      std::string all;
+      for (const auto& k : keys) all += " " + k;
+      throw Error("tune: no kernel '" + key + "' in the sweep; the keys are:" + all);
+    }
+  }
   std::vector<Plan> plans;
   std::size_t steps = 0;
   for (const SweepKernel& k : kSweep) {
@@ -298,7 +306,6 @@ int run_tune(const TuneArgs& args) {
         std::find(args.only.begin(), args.only.end(), k.key) == args.only.end())
       continue;
     const char* kernel_name = k.kernel;
-    std::string gpu_kernel;
     if (!cpu && std::string(k.key) == "radix_sort_pass") kernel_name = "radix_sort_gpu_count32";
     cl::Kernel& kernel = impl.kernel(k.file, kernel_name);
     cl_int code = CL_SUCCESS;
