@@ -40,6 +40,7 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
 
 /// Writes the vertices of the triangle at each sorted position (`order`, n = mesh.prim_count)
 /// into `tris` (TriVerts[n], allocated here): the triangles in the order traversal reads them.
+/// `local` 0 means the tuned or default work-group size.
 void gather_triangles(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& order, Buffer& tris,
                       std::size_t local);
 

@@ -189,6 +189,15 @@ struct ContextOptions {
   /// memory costs page faults on first use (about 0.3 s per 100 MB on CPU devices), reused
   /// memory does not. The oldest buffers beyond this many bytes are freed; 0 keeps none.
   std::size_t buffer_pool_bytes = std::size_t{512} << 20;
+  /// The per-device file of tuned work-group sizes that `clbvh tune` writes. Empty means
+  /// $CLBVH_TUNING_FILE if set, else $XDG_CACHE_HOME/clbvh/<device>.tune, else
+  /// ~/.cache/clbvh/<device>.tune. A missing file means the built-in defaults; a malformed
+  /// one, or one tuned for another device, throws Error naming the file and line (format:
+  /// host/tuning.hpp). Explicit sizes (BuildOptions::local_size, TraceOptions::local_size)
+  /// still win over the file.
+  std::string tuning_file;
+  /// false: ignore any tuning file and use the built-in defaults.
+  bool use_tuning = true;
 };
 
 namespace detail {
