@@ -45,6 +45,12 @@ class BvhImpl {
   std::uint32_t bk_bucket_seed = 0;  // seed of the bucket function h1
   std::uint32_t bk_table_size = 0;   // slots
 
+  // Builder::Implicit (lib/implicit.cpp): the boxes of the ostensibly-implicit tree, nothing
+  // else; `nodes` and `keys` stay empty (refit needs only the order).
+  bool implicit = false;
+  std::uint32_t implicit_shift = 0;  // log2 of the primitives per leaf
+  Buffer boxes;  // float[6] per real node (lo.xyz, hi.xyz), memory order (kernels/types.h)
+
   /// Throws Error unless `ctx` is the context this BVH was built on.
   void check_owner(const ContextImpl& ctx, std::string_view call) const {
     if (owner != &ctx) {
@@ -54,11 +60,11 @@ class BvhImpl {
   }
 
   /// The device bytes of the BVH: nodes, sorted triangles, order, keys, info, HLBVH clusters,
-  /// the stackless traversal's hash.
+  /// the stackless traversal's hash, the implicit tree's boxes.
   std::size_t device_bytes() const {
     return nodes.capacity + tris.capacity + order.capacity + keys.capacity + sizeof(BuildInfo) +
            cluster_first.capacity + clusters.capacity + cluster_link.capacity + top_link.capacity +
-           bk_heads.capacity + bk_table.capacity;
+           bk_heads.capacity + bk_table.capacity + boxes.capacity;
   }
 };
 

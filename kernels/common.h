@@ -268,4 +268,42 @@ inline bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, float3 c
   return true;
 }
 
+// --- Ostensibly-implicit trees (kernels/oibvh.cl; the index map is in types.h) ---------------
+
+// Box of memory index m of an implicit tree: 6 floats per node, lo.xyz then hi.xyz.
+inline void oibvh_load_box(__global const float* boxes, uint m, float3* lo, float3* hi) {
+  *lo = vload3(2 * (size_t)m, boxes);
+  *hi = vload3(2 * (size_t)m + 1, boxes);
+}
+
+// The children of internal node i (implicit index) of an implicit tree, tested against the
+// ray: the traversal kernels' one fetch of both boxes (adjacent in memory). The left child,
+// oibvh_left(i), is always real; the right one is tested only when real (the right edge of
+// the tree: one compare, no other special case). Returns the left child's implicit index;
+// *leaves says whether both are leaves (they lie on the same level).
+inline uint oibvh_test_children(const TraceRay* ray, __global const float* boxes, OibvhShape s,
+                                uint i, float box_tmax, bool* hit0, bool* hit1, float* entry0,
+                                float* entry1, bool* leaves) {
+  const uint level = oibvh_level(i) + 1u;
+  const uint c0 = oibvh_left(i);
+  const uint m0 = c0 - oibvh_virtual_above(s, level);
+  const bool right_real = c0 + 2u - (1u << level) < oibvh_level_real(s, level);
+  float3 lo, hi;
+  oibvh_load_box(boxes, m0, &lo, &hi);
+  *hit0 = intersect_box(ray, lo, hi, ray->box_tmin, box_tmax, entry0);
+  *hit1 = false;
+  if (right_real) {
+    oibvh_load_box(boxes, m0 + 1u, &lo, &hi);
+    *hit1 = intersect_box(ray, lo, hi, ray->box_tmin, box_tmax, entry1);
+  }
+  *leaves = level == s.leaf_level;
+  return c0;
+}
+
+// The sorted positions of leaf `leaf` (implicit index) of an implicit tree: first and count.
+inline uint oibvh_leaf_first(OibvhShape s, uint leaf) { return oibvh_first_prim(s, leaf); }
+inline uint oibvh_leaf_count(OibvhShape s, uint leaf) {
+  return oibvh_end_prim(s, leaf) - oibvh_first_prim(s, leaf);
+}
+
 #endif  // CLBVH_COMMON_H

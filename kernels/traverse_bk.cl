@@ -635,3 +635,113 @@ __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
   occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
   BK_WRITE_COUNTERS(i, s);
 }
+
+// ---- Ostensibly-implicit trees (kernels/oibvh.cl; the index map in types.h) -----------------
+//
+// On an implicit tree the key IS the node: the heap number of implicit index i is i + 1 (root
+// 1, children key << 1 | side), so backtracking needs no hash and no `pending` cache: the
+// postponed node is implicit index key - 1, and its box lies at oibvh_mem(key - 1). The visit
+// is traverse_stack.cl's traverse_implicit_visit, operation for operation (the same hits, bit
+// for bit); a missing right child (the right edge of the tree) is never hit, so it is never
+// entered or postponed. State: node, key and trail (BkTraversal; `pending` stays unused).
+
+// Backtracking: climbs to the deepest postponed sibling, re-tests its box against the current
+// closest hit and enters it, or goes on with the next one. Returns false when nothing is left.
+inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, __global const float* boxes,
+                                  OibvhShape shape) {
+  while (s->trail != 0) {
+    const uint up = (uint)clbvh_ctz64(s->trail);
+    s->trail = (s->trail >> up) ^ 1ul;
+    s->key = (s->key >> up) ^ 1ul;
+    const uint node = (uint)s->key - 1u;
+    float3 lo, hi;
+    oibvh_load_box(boxes, oibvh_mem(shape, node), &lo, &hi);
+    float entry;
+    if (intersect_box(ray, lo, hi, ray->box_tmin, s->box_tmax, &entry)) {
+      s->node = node;
+      return true;
+    }
+  }
+  return false;
+}
+
+// One visit of internal node s->node (implicit index s->key - 1). Returns false when the ray
+// is done: nothing postponed is left, or an any-hit was found.
+inline bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, __global const float* boxes,
+                              __global const float* tris, __global const uint* order,
+                              OibvhShape shape, bool any) {
+  bool hit0, hit1, leaves;
+  float entry0, entry1;
+  const uint c0 = oibvh_test_children(ray, boxes, shape, s->node, s->box_tmax, &hit0, &hit1,
+                                      &entry0, &entry1, &leaves);
+  BK_STATS_COUNT(s->visits);
+  if (leaves) {
+    if (hit0 && bk_intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0),
+                                  oibvh_leaf_count(shape, c0), any)) {
+      return false;
+    }
+    if (hit1 && bk_intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0 + 1u),
+                                  oibvh_leaf_count(shape, c0 + 1u), any)) {
+      return false;
+    }
+  } else {
+    const bool go0 = hit0 && entry0 <= s->box_tmax;
+    const bool go1 = hit1 && entry1 <= s->box_tmax;
+    if (go0 || go1) {
+      // Both: the nearer first (child 0 on a tie), the other postponed.
+      const bool first1 = go0 && go1 ? entry1 < entry0 : go1;
+      s->key = (s->key << 1) | (first1 ? 1ul : 0ul);
+      s->trail = (s->trail << 1) | (go0 && go1 ? 1ul : 0ul);
+      s->node = first1 ? c0 + 1u : c0;
+      return true;
+    }
+  }
+  return bk_implicit_backtrack(ray, s, boxes, shape);
+}
+
+inline void bk_implicit_traverse_ray(float8 r, __global const float* boxes,
+                                     __global const float* tris, __global const uint* order,
+                                     OibvhShape shape, bool any, BkTraversal* s) {
+  TraceRay ray;
+  // The root is implicit index 0 (key 1); a tree of one leaf holds all n primitives in it.
+  const uint root_count = shape.leaf_level == 0u ? shape.n : 0u;
+  if (!bk_start(r, &ray, s, tris, order, 0u, root_count, any)) return;
+  while (bk_implicit_visit(&ray, s, boxes, tris, order, shape, any)) {
+  }
+}
+
+// traverse_bk_implicit_closest
+// Index space: one work-item per ray, global size rounded up to the local size; work-items
+//   at or past ray_count do nothing.
+// In:  [0] rays, [1] ray_count (as traverse_bk_closest), [2] boxes (6 floats per real node of
+//      the implicit tree, memory order), [3] tris, [4] order (as traverse_bk_closest),
+//      [5] shape (OibvhShape, n >= 1).
+// Out: [6] hits, [7] counters (CLBVH_STATS only), as traverse_bk_closest.
+__kernel void traverse_bk_implicit_closest(__global const float8* rays, uint ray_count,
+                                           __global const float* boxes, __global const float* tris,
+                                           __global const uint* order, OibvhShape shape,
+                                           __global float4* hits BK_STATS_ARG) {
+  const uint i = get_global_id(0);
+  if (i >= ray_count) return;
+  BkTraversal s;
+  bk_implicit_traverse_ray(rays[i], boxes, tris, order, shape, false, &s);
+  hits[i] = s.prim == CLBVH_INVALID ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
+                                    : (float4)(s.t, s.u, s.v, as_float(s.prim));
+  BK_WRITE_COUNTERS(i, s);
+}
+
+// traverse_bk_implicit_any
+// Index space and inputs [0]-[5] as traverse_bk_implicit_closest; the search stops at the
+// first hit within [tmin, tmax].
+// Out: [6] occluded (uchar: 1 hit, 0 none), [7] counters as above.
+__kernel void traverse_bk_implicit_any(__global const float8* rays, uint ray_count,
+                                       __global const float* boxes, __global const float* tris,
+                                       __global const uint* order, OibvhShape shape,
+                                       __global uchar* occluded BK_STATS_ARG) {
+  const uint i = get_global_id(0);
+  if (i >= ray_count) return;
+  BkTraversal s;
+  bk_implicit_traverse_ray(rays[i], boxes, tris, order, shape, true, &s);
+  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  BK_WRITE_COUNTERS(i, s);
+}

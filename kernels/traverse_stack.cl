@@ -236,3 +236,101 @@ __kernel void traverse_stack_any(__global const float8* rays, uint ray_count,
   occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
   WRITE_COUNTERS(i, s);
 }
+
+// ---- Ostensibly-implicit trees (kernels/oibvh.cl; the index map in types.h) -----------------
+//
+// The same visit over an implicit tree: the stack holds implicit indices, a node's children
+// are 2i + 1 and 2i + 2 (their boxes adjacent in memory at oibvh_mem(2i + 1)), and both are
+// leaves on the tree's last level. A missing right child (the right edge of the tree) is a
+// child that is never hit (oibvh_test_children), as a CLBVH_INVALID reference is above.
+
+// One visit of internal node s->node (implicit index). Returns false when the ray is done.
+inline bool traverse_implicit_visit(const TraceRay* ray, Traversal* s, __global const float* boxes,
+                                    __global const float* tris, __global const uint* order,
+                                    OibvhShape shape, bool any, __global uint* status) {
+  bool hit0, hit1, leaves;
+  float entry0, entry1;
+  const uint c0 = oibvh_test_children(ray, boxes, shape, s->node, s->box_tmax, &hit0, &hit1,
+                                      &entry0, &entry1, &leaves);
+  STATS_COUNT(s->visits);
+  if (leaves) {
+    if (hit0 && intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0),
+                               oibvh_leaf_count(shape, c0), any)) {
+      return false;
+    }
+    if (hit1 && intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0 + 1u),
+                               oibvh_leaf_count(shape, c0 + 1u), any)) {
+      return false;
+    }
+  } else {
+    const bool go0 = hit0 && entry0 <= s->box_tmax;
+    const bool go1 = hit1 && entry1 <= s->box_tmax;
+    if (go0 && go1) {
+      if (s->sp == STACK_SIZE) {
+        atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
+        return false;
+      }
+      const bool near0 = entry0 <= entry1;
+      s->stack[s->sp++] = near0 ? c0 + 1u : c0;
+      s->node = near0 ? c0 : c0 + 1u;
+      return true;
+    }
+    if (go0 || go1) {
+      s->node = go0 ? c0 : c0 + 1u;
+      return true;
+    }
+  }
+  if (s->sp == 0) return false;
+  s->node = s->stack[--s->sp];
+  return true;
+}
+
+inline void traverse_implicit_ray(uint i, __global const float8* rays, __global const float* boxes,
+                                  __global const float* tris, __global const uint* order,
+                                  OibvhShape shape, bool any, __global uint* status,
+                                  Traversal* s) {
+  TraceRay ray;
+  // The root is implicit index 0; a tree of one leaf holds all n primitives in it.
+  const uint root_count = shape.leaf_level == 0u ? shape.n : 0u;
+  if (!traversal_start(rays[i], &ray, s, tris, order, 0u, root_count, any)) return;
+  while (traverse_implicit_visit(&ray, s, boxes, tris, order, shape, any, status)) {
+  }
+}
+
+// traverse_stack_implicit_closest
+// Index space: one work-item per ray, global size rounded up to the local size; work-items
+//   at or past ray_count do nothing.
+// In:  [0] rays, [1] ray_count (as traverse_stack_closest), [2] boxes (6 floats per real node
+//      of the implicit tree, memory order), [3] tris, [4] order (as traverse_stack_closest),
+//      [5] shape (OibvhShape, n >= 1).
+// Out: [6] hits, [7] status, [8] counters (CLBVH_STATS only), as traverse_stack_closest.
+__kernel void traverse_stack_implicit_closest(__global const float8* rays, uint ray_count,
+                                              __global const float* boxes,
+                                              __global const float* tris,
+                                              __global const uint* order, OibvhShape shape,
+                                              __global float4* hits,
+                                              __global uint* status STATS_ARG) {
+  const uint i = get_global_id(0);
+  if (i >= ray_count) return;
+  Traversal s;
+  traverse_implicit_ray(i, rays, boxes, tris, order, shape, false, status, &s);
+  write_hit(hits, i, &s);
+  WRITE_COUNTERS(i, s);
+}
+
+// traverse_stack_implicit_any
+// Index space and inputs [0]-[5] as traverse_stack_implicit_closest; the search stops at the
+// first hit within [tmin, tmax].
+// Out: [6] occluded (uchar: 1 hit, 0 none), [7] status, [8] counters as above.
+__kernel void traverse_stack_implicit_any(__global const float8* rays, uint ray_count,
+                                          __global const float* boxes, __global const float* tris,
+                                          __global const uint* order, OibvhShape shape,
+                                          __global uchar* occluded,
+                                          __global uint* status STATS_ARG) {
+  const uint i = get_global_id(0);
+  if (i >= ray_count) return;
+  Traversal s;
+  traverse_implicit_ray(i, rays, boxes, tris, order, shape, true, status, &s);
+  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  WRITE_COUNTERS(i, s);
+}

@@ -8,6 +8,7 @@
 #define CLBVH_NAMESPACE_BEGIN
 #define CLBVH_NAMESPACE_END
 #else
+#include <bit>
 #include <cstddef>
 #include <cstdint>
 #define CLBVH_NAMESPACE_BEGIN namespace clbvh::detail {
@@ -115,6 +116,124 @@ typedef struct BkHashReport {
 #define CLBVH_STATUS_BK_NO_SEED 8u
 #define CLBVH_STATUS_BK_TOO_DEEP 16u
 
+// ---- Ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit
+// Trees for Fast Collision Detection", CGF 39(2); research/algorithms.md section 4) ---------
+//
+// A perfect binary tree over t = ceil(n / 2^leaf_shift) leaves in index space: leaf p holds
+// the sorted positions [p * 2^leaf_shift, min((p + 1) * 2^leaf_shift, n)). Nodes carry their
+// implicit index i, the level-order (heap) number from 0 at the root: children 2i + 1 and
+// 2i + 2, parent (i - 1) / 2, level floor(log2(i + 1)); the leaves are the level
+// L = ceil(log2 t). The v = 2^L - t rightmost leaves and every node above only them are
+// virtual and never stored: level l holds its 2^l - (v >> (L - l)) leftmost nodes, and memory
+// is level order with the virtual nodes left out, so
+//   mem(i) = i - (2k - popcount(k)),  k = v >> (L - l + 1) (virtual nodes on level l - 1),
+// because the virtual nodes on the levels above number sum_j floor(k / 2^j) = 2k - popcount(k).
+// The left child of a real internal node is always real; its right child is virtual only for
+// the last real node of a level (at most one node with a single real child per level).
+// The functions compile as OpenCL C and C++ (the tests check these very functions against a
+// naive construction). Indices are 32-bit: the host allows n < 2^31, so L <= 31.
+
+#ifdef __OPENCL_C_VERSION__
+#define CLBVH_POPCOUNT(x) popcount(x)
+#define CLBVH_CLZ(x) clz(x)
+#else
+#define CLBVH_POPCOUNT(x) static_cast<uint>(std::popcount(x))
+#define CLBVH_CLZ(x) static_cast<uint>(std::countl_zero(x))
+#endif
+
+/// The shape of an implicit tree: everything the index map needs, passed to kernels by value.
+typedef struct OibvhShape {
+  uint n;               // 4 bytes: primitives (sorted positions 0 .. n - 1)
+  uint leaf_shift;      // 4 bytes: log2 of the primitives per leaf
+  uint leaves;          // 4 bytes: t = ceil(n / 2^leaf_shift) real leaves
+  uint leaf_level;      // 4 bytes: L = ceil(log2 t), 0 for t <= 1 (the root is then the leaf)
+  uint virtual_leaves;  // 4 bytes: v = 2^L - t
+  uint node_count;      // 4 bytes: stored (real) nodes, 2t - 1 + popcount(v); 0 for n = 0
+} OibvhShape;
+
+/// The shape of the tree over n < 2^31 primitives with 2^leaf_shift (<= 2^6) per leaf.
+inline OibvhShape oibvh_shape(uint n, uint leaf_shift) {
+  OibvhShape s;
+  s.n = n;
+  s.leaf_shift = leaf_shift;
+  s.leaves = (n >> leaf_shift) + ((n & ((1u << leaf_shift) - 1u)) != 0u ? 1u : 0u);
+  s.leaf_level = s.leaves <= 1u ? 0u : 32u - CLBVH_CLZ(s.leaves - 1u);
+  s.virtual_leaves = (1u << s.leaf_level) - s.leaves;
+  s.node_count = s.leaves == 0u ? 0u : 2u * s.leaves - 1u + CLBVH_POPCOUNT(s.virtual_leaves);
+  return s;
+}
+
+/// The level of implicit index i (root 0).
+inline uint oibvh_level(uint i) { return 31u - CLBVH_CLZ(i + 1u); }
+
+/// Real nodes on `level` (<= L): the leftmost 2^level - (v >> (L - level)).
+inline uint oibvh_level_real(OibvhShape s, uint level) {
+  return (1u << level) - (s.virtual_leaves >> (s.leaf_level - level));
+}
+
+/// Virtual nodes on all levels above `level` (<= L): 2k - popcount(k), k those of level - 1.
+inline uint oibvh_virtual_above(OibvhShape s, uint level) {
+  if (level == 0u) return 0u;
+  const uint k = s.virtual_leaves >> (s.leaf_level - level + 1u);
+  return 2u * k - CLBVH_POPCOUNT(k);
+}
+
+/// The memory index of the first node of `level` (<= L).
+inline uint oibvh_level_first(OibvhShape s, uint level) {
+  return (1u << level) - 1u - oibvh_virtual_above(s, level);
+}
+
+/// Whether implicit index i is a stored node (on a level <= L, left of the level's virtual ones).
+inline bool oibvh_is_real(OibvhShape s, uint i) {
+  if (s.leaves == 0u) return false;
+  const uint level = oibvh_level(i);
+  return level <= s.leaf_level && i - ((1u << level) - 1u) < oibvh_level_real(s, level);
+}
+
+/// The memory index of real node i (implicit index), in constant time.
+inline uint oibvh_mem(OibvhShape s, uint i) { return i - oibvh_virtual_above(s, oibvh_level(i)); }
+
+/// The implicit index of memory index m < node_count (the inverse of oibvh_mem), in O(L).
+inline uint oibvh_implicit(OibvhShape s, uint m) {
+  uint level = 0u;
+  while (level < s.leaf_level && m >= oibvh_level_first(s, level + 1u)) ++level;
+  return m - oibvh_level_first(s, level) + ((1u << level) - 1u);
+}
+
+/// Children and parent of implicit index i (a child may be virtual: oibvh_is_real).
+inline uint oibvh_left(uint i) { return 2u * i + 1u; }
+inline uint oibvh_right(uint i) { return 2u * i + 2u; }
+inline uint oibvh_parent(uint i) { return (i - 1u) / 2u; }
+
+/// Whether real node i is a leaf (on level L).
+inline bool oibvh_is_leaf(OibvhShape s, uint i) { return oibvh_level(i) == s.leaf_level; }
+
+/// The first sorted position under real node i.
+inline uint oibvh_first_prim(OibvhShape s, uint i) {
+  const uint level = oibvh_level(i);
+  return ((i - ((1u << level) - 1u)) << (s.leaf_level - level)) << s.leaf_shift;
+}
+
+/// One past the last sorted position under real node i.
+inline uint oibvh_end_prim(OibvhShape s, uint i) {
+  const uint level = oibvh_level(i);
+  const uint end_leaf = (i - ((1u << level) - 1u) + 1u) << (s.leaf_level - level);
+  const uint end = (end_leaf < s.leaves ? end_leaf : s.leaves) << s.leaf_shift;
+  return end < s.n ? end : s.n;
+}
+
+/// Leaf sizes BuildOptions::implicit_leaf_size accepts: 2^0 .. 2^CLBVH_OIBVH_MAX_SHIFT; Auto
+/// compares the SAH cost of 2^0 .. 2^(CLBVH_OIBVH_AUTO_CANDIDATES - 1).
+#define CLBVH_OIBVH_MAX_SHIFT 6u
+#define CLBVH_OIBVH_AUTO_CANDIDATES 5u
+
+/// The SAH figures of one node of an implicit tree as oibvh_build passes them between
+/// launches: the node's subtree cost under each candidate leaf size (kernels/oibvh.cl); at the
+/// root, the SAH cost of each candidate.
+typedef struct OibvhCosts {
+  float c[CLBVH_OIBVH_AUTO_CANDIDATES];  // 20 bytes: candidate c: leaves of 2^c times the base
+} OibvhCosts;
+
 CLBVH_NAMESPACE_END
 
 #ifndef __OPENCL_C_VERSION__
@@ -130,6 +249,8 @@ static_assert(offsetof(clbvh::detail::HlbvhCluster, hi) == offsetof(clbvh::detai
 static_assert(offsetof(clbvh::detail::HlbvhCluster, count) ==
               offsetof(clbvh::detail::BvhChild, count));
 static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
+static_assert(sizeof(clbvh::detail::OibvhShape) == 24);
+static_assert(sizeof(clbvh::detail::OibvhCosts) == 4 * CLBVH_OIBVH_AUTO_CANDIDATES);
 #endif
 
 #endif  // CLBVH_TYPES_H

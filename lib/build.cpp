@@ -12,6 +12,7 @@
 #include "host/radix_sort.hpp"
 #include "host/stages.hpp"
 #include "lib/format.hpp"
+#include "lib/implicit.hpp"
 #include "lib/stackless.hpp"
 
 namespace clbvh {
@@ -115,9 +116,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   const auto start = Clock::now();
   validate(mesh, "build: mesh");
   if (options.builder == Builder::Implicit) {
-    throw Error(
-        "build: Builder::Implicit is not available yet; use Builder::Apetrei, Builder::Hlbvh "
-        "or Builder::Auto");
+    check_implicit_options(options.implicit_leaf_size, mesh.triangles.size(), "build");
   }
   if (!(options.duplicate_threshold >= 0.0 && options.duplicate_threshold <= 1.0)) {
     throw Error("build: BuildOptions::duplicate_threshold must lie in [0, 1]");
@@ -190,7 +189,10 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
                                                            : Builder::Apetrei;
   bvh.stats.builder = builder;
 
-  if (builder == Builder::Hlbvh) {
+  if (builder == Builder::Implicit) {
+    bvh.stats.stages.build_ms = build_implicit(ctx, bvh, s, options.implicit_leaf_size);
+    bvh.keys = Buffer{};  // the implicit tree's refit needs only the order
+  } else if (builder == Builder::Hlbvh) {
     const HlbvhTimes times = build_hlbvh(ctx, bvh, s, options);  // blocking: the build is done
     bvh.stats.stages.build_ms = times.bottom_ms;
     bvh.stats.stages.top_ms = times.top_ms;
@@ -207,7 +209,9 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.stats.stages.codes_ms = ContextImpl::elapsed_ms(t2, t3) + extra_codes_ms;
   bvh.stats.stages.sort_ms = ContextImpl::elapsed_ms(t3, t4) + extra_sort_ms;
   bvh.stats.stages.collapse_ms = 0.0;
-  build_stackless_hash(ctx, bvh);  // lib/stackless.cpp: the key -> node hash of Traversal::Stackless
+  // lib/stackless.cpp: the key -> node hash of Traversal::Stackless (an implicit tree's keys
+  // are its node indices: no hash).
+  if (!bvh.implicit) build_stackless_hash(ctx, bvh);
   finish_stats(bvh);
   bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
   return result;
@@ -236,7 +240,9 @@ void refit(Context& context, Bvh& result, std::span<const glm::vec3> vertices) {
   ctx.upload(s.mesh.vertices, vertices, "refit vertices");
   ctx.upload(s.mesh.triangles, std::span<const glm::uvec3>(bvh.triangles), "refit triangles");
   compute_bounds(ctx, s.mesh, s.partials, s.bounds);
-  if (bvh.cluster_count > 1) {
+  if (bvh.implicit) {
+    refit_implicit(ctx, bvh, s);
+  } else if (bvh.cluster_count > 1) {
     refit_hlbvh(ctx, bvh, s);
   } else {
     run_apetrei(ctx, bvh, s, true);

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "host/bvh_impl.hpp"
+#include "lib/implicit.hpp"
 #include "lib/oracle.hpp"
 #include "lib/stackless.hpp"
 
@@ -55,6 +56,10 @@ std::size_t choose_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOption
 void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
                    const TraceOptions& options, const Query& query, void* out,
                    std::size_t out_bytes) {
+  if (bvh.implicit) {
+    run_implicit_traversal(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
+    return;
+  }
   if (options.traversal == Traversal::Stackless && stackless_available(bvh)) {
     run_stackless(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
     return;

@@ -306,7 +306,8 @@ TEST(Apetrei, BadInputIsRefused) {
   bad_index.triangles[3].y = 1000;
   EXPECT_THROW(build(test_context(), bad_index), Error);
   BuildOptions o;
-  o.builder = Builder::Implicit;  // not available yet: a clear error, not another builder
+  o.builder = Builder::Implicit;
+  o.implicit_leaf_size = 3;  // not a power of two: a clear error, not another leaf size
   EXPECT_THROW(build(test_context(), scenes::random_soup(10, 1), o), Error);
 }
 

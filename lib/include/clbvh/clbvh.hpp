@@ -86,6 +86,12 @@ struct Aabb {
 /// the binary radix tree over Morton-sorted primitives, built bottom-up in one kernel
 /// (Apetrei 2014). Hlbvh: Apetrei subtrees over Morton clusters, binned SAH above them
 /// (Pantaleoni & Luebke 2010; Garanzha et al. 2011); a lower SAH cost for a longer build.
+/// Implicit: the ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary
+/// Ostensibly-Implicit Trees for Fast Collision Detection"): a perfect binary tree over the
+/// Morton-sorted primitives in index space, only the real nodes' boxes stored (no child
+/// references; children, parent and primitive ranges follow from a node's index and n), built
+/// level by level; the fastest build and the smallest tree, with a higher SAH cost (splits at
+/// power-of-two positions, not at Morton boundaries). See BuildOptions::implicit_leaf_size.
 enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 
 /// Which traversal kernel answers queries. Both return the same hits, bit for bit.
@@ -120,7 +126,6 @@ struct BuildOptions {
   /// trace speed for 1.1-2.6x the build time, paying back after 10^4-10^5 rays at best, or
   /// never. There is no ray-count input yet: ask for Hlbvh by name where a scene of the
   /// second kind is traced with many rays per build. An empty mesh reports Apetrei.
-  /// Implicit raises Error until it lands.
   Builder builder = Builder::Auto;
   /// Morton code width. Auto takes 30 bits unless more than `duplicate_threshold` of the
   /// primitives share their code with another, then 63 bits (one more code + sort pass).
@@ -130,6 +135,13 @@ struct BuildOptions {
   /// SAH subtree collapse: subtrees of at most this many primitives become one leaf where
   /// that lowers the SAH cost (cT = cI = 1). 1 keeps one primitive per leaf.
   unsigned max_leaf_size = 4;
+  /// Implicit: primitives per leaf, 0 (auto) or a power of two up to 64 (Error otherwise). The
+  /// leaves hold consecutive runs of that many sorted primitives (the last one fewer). 0 builds
+  /// the tree with leaf size 1 and keeps the leaf size among 1, 2, 4, 8, 16 with the lowest
+  /// SAH cost (cT = cI = 1, as Stats::sah_cost; the five costs come from that one build, and
+  /// a larger leaf size's tree is a prefix of its memory), costing the build of leaf size 1.
+  /// Stats::implicit_leaf_size reports the size used. max_leaf_size does not apply.
+  unsigned implicit_leaf_size = 0;
   /// Work-group size of the build kernels (Morton codes, Apetrei, the HLBVH cluster and
   /// top-level kernels); 0 picks the device default. The radix sort has its own tuned shape.
   std::size_t local_size = 0;
@@ -238,6 +250,9 @@ class Bvh {
     std::size_t leaves = 0;      // reachable leaves
     std::size_t depth = 0;       // internal nodes on the longest root-to-leaf path
     std::size_t bytes = 0;       // everything the BVH holds on the device
+    /// Implicit: primitives per leaf of the tree built (BuildOptions::implicit_leaf_size, or
+    /// the size auto chose); 0 for the other builders and for an empty mesh.
+    unsigned implicit_leaf_size = 0;
     double sah_cost = 0.0;       // (sum inner areas + sum leaf area * prims) / root area
     double build_ms = 0.0;       // wall time of build(): mesh in, finished tree out
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)

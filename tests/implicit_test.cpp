@@ -1,0 +1,725 @@
+// Builder::Implicit (kernels/oibvh.cl, lib/implicit.cpp, the index map in kernels/types.h):
+//   ImplicitIndex.*  the index map the kernels use against a naive construction: an explicit
+//                    perfect tree with the virtual nodes marked, then compacted;
+//   Implicit.*       boxes against a serial CPU reference, figures, the leaf-size choice, and
+//                    both traversals against each other and the brute-force oracle on every
+//                    scene of the suite and every leaf size; tiny meshes; refit.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <glm/common.hpp>
+#include <glm/geometric.hpp>
+#include <limits>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "host/bvh_impl.hpp"
+#include "kernels/types.h"
+#include "lib/oracle.hpp"
+#include "lib/random.hpp"
+#include "tests/support/test_context.hpp"
+
+namespace clbvh {
+namespace {
+
+using detail::OibvhShape;
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+// --- The naive construction ------------------------------------------------------------------
+
+// The perfect tree over t = ceil(n / b) leaves built explicitly: every node of the 2^(L+1) - 1
+// of the perfect tree of 2^L leaves (L the least with 2^L >= t), in level order, marked real
+// when its subtree holds a real leaf, then numbered in level order skipping the virtual ones.
+struct NaiveTree {
+  std::uint32_t leaves = 0;
+  std::uint32_t levels = 0;             // L
+  std::vector<std::uint32_t> mem;       // implicit index -> memory index, or ~0u for virtual
+  std::vector<std::uint32_t> first;     // implicit index -> first sorted position under it
+  std::vector<std::uint32_t> end;       // implicit index -> one past the last
+  std::vector<std::uint32_t> implicit;  // memory index -> implicit index
+};
+
+NaiveTree naive_tree(std::uint32_t n, std::uint32_t b) {
+  NaiveTree t;
+  t.leaves = (n + b - 1) / b;
+  while ((std::uint64_t{1} << t.levels) < t.leaves) ++t.levels;
+  const std::size_t size = (std::size_t{2} << t.levels) - 1;
+  const std::size_t first_leaf = (std::size_t{1} << t.levels) - 1;
+  std::vector<char> real(size, 0);
+  t.first.assign(size, 0);
+  t.end.assign(size, 0);
+  for (std::size_t j = 0; j < (std::size_t{1} << t.levels); ++j) {
+    const std::size_t i = first_leaf + j;
+    real[i] = j < t.leaves;
+    if (real[i]) {
+      t.first[i] = static_cast<std::uint32_t>(j * b);
+      t.end[i] = static_cast<std::uint32_t>(std::min<std::size_t>((j + 1) * b, n));
+    }
+  }
+  for (std::size_t i = first_leaf; i-- > 0;) {
+    const std::size_t l = 2 * i + 1, r = 2 * i + 2;
+    real[i] = real[l] || real[r];
+    if (real[i]) {
+      t.first[i] = t.first[l];
+      t.end[i] = real[r] ? t.end[r] : t.end[l];
+    }
+  }
+  t.mem.assign(size, ~0u);
+  for (std::size_t i = 0; i < size; ++i) {
+    if (real[i]) {
+      t.mem[i] = static_cast<std::uint32_t>(t.implicit.size());
+      t.implicit.push_back(static_cast<std::uint32_t>(i));
+    }
+  }
+  return t;
+}
+
+// Checks every function of the index map for n primitives, 2^shift per leaf; returns the
+// first disagreement, or "".
+std::string check_map(std::uint32_t n, std::uint32_t shift) {
+  const NaiveTree t = naive_tree(n, 1u << shift);
+  const OibvhShape s = detail::oibvh_shape(n, shift);
+  auto where = [&](const char* what, std::size_t i) {
+    return "n " + std::to_string(n) + ", leaf size " + std::to_string(1u << shift) + ": " + what +
+           " at implicit index " + std::to_string(i);
+  };
+  if (s.leaves != t.leaves) return where("leaf count", 0);
+  if (s.leaf_level != t.levels) return where("leaf level", 0);
+  if (s.node_count != t.implicit.size()) return where("node count", 0);
+  for (std::size_t i = 0; i < t.mem.size(); ++i) {
+    const auto ii = static_cast<std::uint32_t>(i);
+    const bool real = t.mem[i] != ~0u;
+    if (detail::oibvh_is_real(s, ii) != real) return where("is_real", i);
+    if (!real) continue;
+    const std::uint32_t m = detail::oibvh_mem(s, ii);
+    if (m != t.mem[i]) return where("memory index", i);
+    if (detail::oibvh_implicit(s, m) != ii) return where("inverse map", i);
+    if (detail::oibvh_first_prim(s, ii) != t.first[i]) return where("first primitive", i);
+    if (detail::oibvh_end_prim(s, ii) != t.end[i]) return where("end primitive", i);
+    const bool leaf = i >= (std::size_t{1} << t.levels) - 1;
+    if (detail::oibvh_is_leaf(s, ii) != leaf) return where("is_leaf", i);
+    if (i > 0 && detail::oibvh_parent(ii) != (i - 1) / 2) return where("parent", i);
+    if (!leaf) {
+      const std::uint32_t l = detail::oibvh_left(ii), r = detail::oibvh_right(ii);
+      if (l != 2 * i + 1 || r != 2 * i + 2) return where("children", i);
+      if (detail::oibvh_parent(l) != ii || detail::oibvh_parent(r) != ii) return where("parent", i);
+      if (t.mem[l] == ~0u) return where("left child virtual", i);
+      // Real siblings are adjacent in memory (the traversal fetches both boxes at once).
+      if (t.mem[r] != ~0u && t.mem[r] != t.mem[l] + 1) return where("siblings apart", i);
+    }
+  }
+  for (std::uint32_t level = 0; level <= t.levels; ++level) {
+    const std::uint32_t first = (1u << level) - 1;
+    if (detail::oibvh_level_first(s, level) != t.mem[first]) return where("level start", first);
+    std::uint32_t real = 0;
+    for (std::uint32_t k = 0; k < (1u << level); ++k) real += t.mem[first + k] != ~0u;
+    if (detail::oibvh_level_real(s, level) != real) return where("level count", first);
+  }
+  return "";
+}
+
+TEST(ImplicitIndex, MatchesTheNaiveConstructionForEveryNUpTo5000) {
+  for (std::uint32_t n = 1; n <= 5000; ++n) {
+    const std::string error = check_map(n, 0);
+    ASSERT_EQ(error, "") << error;
+  }
+}
+
+TEST(ImplicitIndex, MatchesTheNaiveConstructionForEveryLeafSize) {
+  for (std::uint32_t shift = 1; shift <= CLBVH_OIBVH_MAX_SHIFT; ++shift) {
+    for (std::uint32_t n = 1; n <= 1200; ++n) {
+      const std::string error = check_map(n, shift);
+      ASSERT_EQ(error, "") << error;
+    }
+  }
+}
+
+TEST(ImplicitIndex, MatchesTheNaiveConstructionForLargeN) {
+  for (const std::uint32_t n : {(1u << 20) - 1, 1u << 20, (1u << 20) + 1, 3u * (1u << 19) + 7}) {
+    for (const std::uint32_t shift : {0u, 2u}) {
+      const std::string error = check_map(n, shift);
+      ASSERT_EQ(error, "") << error;
+    }
+  }
+}
+
+TEST(ImplicitIndex, EmptyTree) {
+  const OibvhShape s = detail::oibvh_shape(0, 0);
+  EXPECT_EQ(s.leaves, 0u);
+  EXPECT_EQ(s.node_count, 0u);
+  EXPECT_FALSE(detail::oibvh_is_real(s, 0));
+}
+
+// --- Rays and the oracle (as tests/stackless_test.cpp builds them) ---------------------------
+
+std::uint32_t bits(float f) { return std::bit_cast<std::uint32_t>(f); }
+
+bool same_hit(const Hit& a, const Hit& b) {
+  return a.prim == b.prim && bits(a.t) == bits(b.t) && bits(a.u) == bits(b.u) &&
+         bits(a.v) == bits(b.v);
+}
+
+std::string describe(const Hit& h) {
+  char text[160];
+  std::snprintf(text, sizeof text, "hit{prim=%u t=%a u=%a v=%a}", h.prim, h.t, h.u, h.v);
+  return text;
+}
+
+Aabb bounds_of(const Mesh& mesh) {
+  Aabb box;
+  for (const glm::vec3& v : mesh.vertices) {
+    box.lower = glm::min(box.lower, v);
+    box.upper = glm::max(box.upper, v);
+  }
+  return box;
+}
+
+// About 9k rays: a 48 x 48 camera from `eye`; random rays from the enlarged box; rays aimed at
+// random triangle points (tmax inf, 1 = at the target, 0.5); axis-parallel rays with +-0
+// components; rays along triangle edges (grazing).
+std::vector<Ray> ray_mix(const Mesh& mesh, glm::vec3 eye, std::uint32_t seed) {
+  detail::Pcg32 rng(seed);
+  auto uniform = [&](float lo, float hi) { return lo + (hi - lo) * rng.next_float(); };
+  auto in_box = [&](glm::vec3 lo, glm::vec3 hi) {
+    return glm::vec3(uniform(lo.x, hi.x), uniform(lo.y, hi.y), uniform(lo.z, hi.z));
+  };
+  auto direction = [&] {
+    for (;;) {
+      const glm::vec3 d = in_box(glm::vec3(-1.0f), glm::vec3(1.0f));
+      const float len2 = glm::dot(d, d);
+      if (len2 > 1e-4f && len2 <= 1.0f) return d;
+    }
+  };
+  auto on_triangle = [&](std::size_t i) {
+    const glm::uvec3 t = mesh.triangles[i];
+    float u = rng.next_float(), v = rng.next_float();
+    if (u + v > 1.0f) {
+      u = 1.0f - u;
+      v = 1.0f - v;
+    }
+    const glm::vec3 a = mesh.vertices[t.x];
+    return a + u * (mesh.vertices[t.y] - a) + v * (mesh.vertices[t.z] - a);
+  };
+  const std::size_t n = mesh.triangles.size();
+  const Aabb box = bounds_of(mesh);
+  const glm::vec3 pad = (box.upper - box.lower) * 0.25f + glm::vec3(1e-3f);
+  const glm::vec3 centre = 0.5f * (box.lower + box.upper);
+  const glm::vec3 forward = glm::normalize(centre - eye);
+  const glm::vec3 helper = std::fabs(forward.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
+  const glm::vec3 right = glm::normalize(glm::cross(forward, helper));
+  const glm::vec3 up = glm::cross(right, forward);
+  std::vector<Ray> rays;
+  for (int y = 0; y < 48; ++y) {
+    for (int x = 0; x < 48; ++x) {
+      const float px = (static_cast<float>(x) + 0.5f) / 24.0f - 1.0f;
+      const float py = (static_cast<float>(y) + 0.5f) / 24.0f - 1.0f;
+      rays.push_back({eye, 0.0f, forward + 0.8f * px * right + 0.8f * py * up, kInf});
+    }
+  }
+  for (int i = 0; i < 2500; ++i) {
+    rays.push_back({in_box(box.lower - pad, box.upper + pad), 0.0f, direction(), kInf});
+  }
+  for (int i = 0; i < 2500; ++i) {
+    const glm::vec3 origin = in_box(box.lower - pad, box.upper + pad);
+    const glm::vec3 target = on_triangle(rng.next_u32() % n);
+    const float tmax = i % 3 == 0 ? kInf : (i % 3 == 1 ? 1.0f : 0.5f);
+    rays.push_back({origin, 0.0f, target - origin, tmax});
+  }
+  for (int i = 0; i < 900; ++i) {
+    glm::vec3 d((rng.next_u32() & 1) ? 0.0f : -0.0f, (rng.next_u32() & 1) ? 0.0f : -0.0f,
+                (rng.next_u32() & 1) ? 0.0f : -0.0f);
+    d[i % 3] = (i / 3) % 2 == 0 ? 1.0f : -1.0f;
+    rays.push_back({in_box(box.lower - pad * 0.4f, box.upper + pad * 0.4f), 0.0f, d, kInf});
+  }
+  for (int i = 0; i < 200; ++i) {
+    const glm::uvec3 t = mesh.triangles[rng.next_u32() % n];
+    const glm::vec3 v[3] = {mesh.vertices[t.x], mesh.vertices[t.y], mesh.vertices[t.z]};
+    const glm::vec3 a = v[i % 3];
+    const glm::vec3 b = v[(i + 1) % 3];
+    rays.push_back({a, 0.0f, b - a, kInf});
+    rays.push_back({a, -1.0f, b - a, 2.0f});
+    rays.push_back({a - (b - a), 0.0f, b - a, kInf});
+  }
+  return rays;
+}
+
+// The oracle's float artifacts (tests/trace_test.cpp, kArtifactWeight): a "hit" whose smallest
+// barycentric weight in double precision is below -1e-2, which a BVH culls.
+bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
+  if (hit.prim == kMiss) return false;
+  const glm::uvec3 t = mesh.triangles[hit.prim];
+  const glm::dvec3 o(ray.origin), d(ray.dir);
+  const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
+  const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
+  const glm::dvec3 c = glm::dvec3(mesh.vertices[t.z]) - o;
+  const double wa = glm::dot(d, glm::cross(b, c));
+  const double wb = glm::dot(d, glm::cross(c, a));
+  const double wc = glm::dot(d, glm::cross(a, b));
+  const double sum = wa + wb + wc;
+  if (sum == 0.0) return true;
+  return std::min({wa / sum, wb / sum, wc / sum}) < -1e-2;
+}
+
+Hit oracle_without_artifacts(const Mesh& mesh, const Ray& ray) {
+  const ref::WatertightRay wray(ray);
+  Hit best = ref::kNoHit;
+  for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
+    const glm::uvec3 t = mesh.triangles[i];
+    Hit h{0.0f, 0.0f, 0.0f, static_cast<std::uint32_t>(i)};
+    if (!ref::intersect_triangle(wray, ray, mesh.vertices[t.x], mesh.vertices[t.y],
+                                 mesh.vertices[t.z], h.t, h.u, h.v) ||
+        oracle_artifact(mesh, ray, h)) {
+      continue;
+    }
+    if (best.prim == kMiss || h.t < best.t) best = h;
+  }
+  return best;
+}
+
+bool agrees_with_oracle(const Mesh& mesh, const Ray& ray, const Hit& got, const Hit& oracle) {
+  if (same_hit(got, oracle)) return true;
+  return oracle_artifact(mesh, ray, oracle) && same_hit(got, oracle_without_artifacts(mesh, ray));
+}
+
+struct Case {
+  Mesh mesh;
+  std::vector<Ray> rays;
+  std::vector<Hit> expected;
+};
+
+const Case& scene_case(const std::string& name) {
+  static std::map<std::string, Case> cases;
+  if (auto it = cases.find(name); it != cases.end()) return it->second;
+  Case c;
+  if (name == "icosphere") {
+    c.mesh = scenes::icosphere(4);  // 5120 triangles
+    c.rays = ray_mix(c.mesh, {0.5f, 1.0f, 3.0f}, 201);
+  } else if (name == "random_soup") {
+    c.mesh = scenes::random_soup(4000, 9);
+    c.rays = ray_mix(c.mesh, {0.5f, 0.7f, -1.5f}, 202);
+  } else if (name == "closed_room") {
+    c.mesh = scenes::closed_room(12);  // 1728 triangles, camera inside
+    c.rays = ray_mix(c.mesh, {0.3f, 0.2f, 0.6f}, 203);
+  } else if (name == "teapot_in_stadium") {
+    c.mesh = scenes::dense_object_in_room(3);  // 1280 + 12 triangles
+    c.rays = ray_mix(c.mesh, {0.0f, 0.005f, 0.05f}, 204);
+  } else {
+    c.mesh = scenes::demo();  // 31088 triangles, camera inside the room
+    c.rays = ray_mix(c.mesh, {0.0f, 0.1f, 0.9f}, 205);
+  }
+  c.expected = ref::trace_brute(c.mesh, c.rays);
+  return cases.emplace(name, std::move(c)).first->second;
+}
+
+TraceOptions with(Traversal traversal) {
+  TraceOptions options;
+  options.traversal = traversal;
+  return options;
+}
+
+// Every ray: stackless == stack bit for bit, the stack kernel == the oracle (up to its
+// artifacts), the same any-hit answers, and occluded() agreeing with the closest hit.
+void expect_traversals_match(Context& ctx, const Bvh& bvh, const Mesh& mesh,
+                             std::span<const Ray> rays, const std::vector<Hit>& expected,
+                             const std::string& what) {
+  const std::vector<Hit> stack = trace(ctx, bvh, rays, with(Traversal::Stack));
+  const std::vector<Hit> bk = trace(ctx, bvh, rays, with(Traversal::Stackless));
+  const std::vector<std::uint8_t> stack_any = occluded(ctx, bvh, rays, with(Traversal::Stack));
+  const std::vector<std::uint8_t> bk_any = occluded(ctx, bvh, rays, with(Traversal::Stackless));
+  ASSERT_EQ(stack.size(), rays.size());
+  ASSERT_EQ(bk_any.size(), rays.size());
+  std::size_t differ = 0, wrong = 0, any_differ = 0, any_wrong = 0;
+  for (std::size_t i = 0; i < rays.size(); ++i) {
+    if (!same_hit(bk[i], stack[i]) && ++differ <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " stackless " << describe(bk[i]) << ", stack "
+                    << describe(stack[i]);
+    }
+    if (!agrees_with_oracle(mesh, rays[i], stack[i], expected[i]) && ++wrong <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " stack " << describe(stack[i]) << ", oracle "
+                    << describe(expected[i]);
+    }
+    if (bk_any[i] != stack_any[i] && ++any_differ <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " occluded: stackless " << int{bk_any[i]}
+                    << ", stack " << int{stack_any[i]};
+    }
+    if (stack_any[i] != (stack[i].prim != kMiss ? 1 : 0) && ++any_wrong <= 3) {
+      ADD_FAILURE() << what << ": ray " << i << " occluded " << int{stack_any[i]}
+                    << " but the closest hit is " << describe(stack[i]);
+    }
+  }
+  EXPECT_EQ(differ, 0u) << what << ": stackless closest hits that differ from the stack's";
+  EXPECT_EQ(wrong, 0u) << what << ": closest hits that differ from the oracle's";
+  EXPECT_EQ(any_differ, 0u) << what << ": stackless any-hit answers that differ";
+  EXPECT_EQ(any_wrong, 0u) << what << ": any-hit answers that contradict the closest hit";
+}
+
+BuildOptions implicit(unsigned leaf_size) {
+  BuildOptions options;
+  options.builder = Builder::Implicit;
+  options.implicit_leaf_size = leaf_size;
+  return options;
+}
+
+// --- The serial reference of the boxes -------------------------------------------------------
+
+struct HostBox {
+  float lo[3] = {kInf, kInf, kInf};
+  float hi[3] = {-kInf, -kInf, -kInf};
+  void grow(const float* p) {
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::fmin(lo[k], p[k]);
+      hi[k] = std::fmax(hi[k], p[k]);
+    }
+  }
+  void grow(const HostBox& b) {
+    grow(b.lo);
+    grow(b.hi);
+  }
+  double area() const {
+    const double x = std::max(0.0, double(hi[0]) - lo[0]);
+    const double y = std::max(0.0, double(hi[1]) - lo[1]);
+    const double z = std::max(0.0, double(hi[2]) - lo[2]);
+    return 2.0 * (x * y + y * z + z * x);
+  }
+};
+
+struct Downloaded {
+  std::vector<HostBox> boxes;  // memory order
+  std::vector<detail::TriVerts> tris;
+  std::vector<std::uint32_t> order;
+};
+
+Downloaded download(Context& ctx, const Bvh& bvh) {
+  const detail::BvhImpl& b = bvh.impl();
+  Downloaded d;
+  d.boxes = ctx.impl().download<HostBox>(b.boxes, b.boxes.capacity / sizeof(HostBox), "boxes");
+  d.tris = ctx.impl().download<detail::TriVerts>(b.tris, b.prim_count, "tris");
+  d.order = ctx.impl().download<std::uint32_t>(b.order, b.prim_count, "order");
+  return d;
+}
+
+// The boxes of the tree with leaf size `leaf` over the mesh in `order`, by the naive explicit
+// construction (in its memory order), and the SAH cost (cT = cI = 1) in double.
+std::vector<HostBox> reference_boxes(const Mesh& mesh, std::span<const std::uint32_t> order,
+                                     std::uint32_t leaf, double* sah) {
+  const auto n = static_cast<std::uint32_t>(order.size());
+  const NaiveTree t = naive_tree(n, leaf);
+  std::vector<HostBox> by_index(t.mem.size());
+  for (std::size_t i = t.mem.size(); i-- > 0;) {
+    if (t.mem[i] == ~0u) continue;
+    if (i >= (std::size_t{1} << t.levels) - 1) {
+      for (std::uint32_t pos = t.first[i]; pos < t.end[i]; ++pos) {
+        const glm::uvec3 tri = mesh.triangles[order[pos]];
+        for (const std::uint32_t v : {tri.x, tri.y, tri.z}) by_index[i].grow(&mesh.vertices[v].x);
+      }
+    } else {
+      by_index[i] = by_index[2 * i + 1];
+      if (2 * i + 2 < t.mem.size() && t.mem[2 * i + 2] != ~0u)
+        by_index[i].grow(by_index[2 * i + 2]);
+    }
+  }
+  std::vector<HostBox> out(t.implicit.size());
+  double cost = 0.0;
+  for (std::size_t m = 0; m < t.implicit.size(); ++m) {
+    const std::uint32_t i = t.implicit[m];
+    out[m] = by_index[i];
+    const bool is_leaf = i >= (1u << t.levels) - 1;
+    cost += by_index[i].area() * (is_leaf ? double(t.end[i] - t.first[i]) : 1.0);
+  }
+  const double root = out.empty() ? 0.0 : out[0].area();
+  *sah = root > 0.0 ? cost / root : double(t.leaves);
+  return out;
+}
+
+bool same_box(const HostBox& a, const HostBox& b) {
+  for (int k = 0; k < 3; ++k) {
+    if (bits(a.lo[k]) != bits(b.lo[k]) || bits(a.hi[k]) != bits(b.hi[k])) return false;
+  }
+  return true;
+}
+
+// The tree of `bvh` against the serial reference: the order is the Morton sort's (Apetrei's;
+// not checked after a refit, which keeps the order of the build), the sorted triangles are the
+// mesh's, every box is the reference's bit for bit, the figures and the byte count are the
+// tree's.
+void expect_reference_tree(Context& ctx, const Mesh& mesh, const Bvh& bvh, const std::string& what,
+                           bool refitted = false) {
+  const Bvh::Stats& s = bvh.stats();
+  ASSERT_EQ(s.builder, Builder::Implicit) << what;
+  const std::uint32_t leaf = s.implicit_leaf_size;
+  ASSERT_TRUE(std::has_single_bit(leaf)) << what;
+  const Downloaded d = download(ctx, bvh);
+  const auto n = static_cast<std::uint32_t>(mesh.triangles.size());
+  BuildOptions apetrei;
+  apetrei.builder = Builder::Apetrei;
+  apetrei.morton_bits = s.morton_bits == 63 ? MortonBits::Bits63 : MortonBits::Bits30;
+  if (!refitted) {
+    const Bvh other = build(ctx, mesh, apetrei);
+    EXPECT_EQ(d.order, ctx.impl().download<std::uint32_t>(other.impl().order, n, "order")) << what;
+  }
+  for (std::uint32_t pos = 0; pos < n; ++pos) {
+    const glm::uvec3 tri = mesh.triangles[d.order[pos]];
+    const glm::vec3 v[3] = {mesh.vertices[tri.x], mesh.vertices[tri.y], mesh.vertices[tri.z]};
+    for (int k = 0; k < 9; ++k) {
+      ASSERT_EQ(bits(d.tris[pos].v[k]), bits(v[k / 3][k % 3]))
+          << what << ": sorted triangle " << pos;
+    }
+  }
+  double sah = 0.0;
+  const std::vector<HostBox> want = reference_boxes(mesh, d.order, leaf, &sah);
+  ASSERT_EQ(d.boxes.size(), want.size()) << what << ": stored boxes";
+  for (std::size_t m = 0; m < want.size(); ++m) {
+    ASSERT_TRUE(same_box(d.boxes[m], want[m])) << what << ": box at memory index " << m;
+  }
+  const NaiveTree t = naive_tree(n, leaf);
+  EXPECT_EQ(s.leaves, t.leaves) << what;
+  EXPECT_EQ(s.nodes, t.implicit.size() - t.leaves) << what;
+  EXPECT_EQ(s.depth, t.levels) << what;
+  EXPECT_NEAR(s.sah_cost, sah, 1e-3 * sah) << what;
+  // Boxes, sorted triangles, order and the build report: no BvhNode array, no Morton keys.
+  const detail::BvhImpl& impl = bvh.impl();
+  EXPECT_EQ(impl.boxes.capacity, want.size() * 24) << what;
+  EXPECT_EQ(impl.tris.capacity, std::size_t{n} * 36) << what;
+  // The order buffer comes from the radix sort's buffer swaps, so it may be a larger one.
+  EXPECT_GE(impl.order.capacity, std::size_t{n} * 4) << what;
+  EXPECT_EQ(s.bytes, impl.boxes.capacity + impl.tris.capacity + impl.order.capacity +
+                         sizeof(detail::BuildInfo))
+      << what;
+  EXPECT_EQ(impl.nodes.capacity, 0u) << what;
+  EXPECT_EQ(impl.keys.capacity, 0u) << what;
+  EXPECT_EQ(s.hash_bytes, 0u) << what;
+  EXPECT_FALSE(s.stackless_fallback) << what;
+}
+
+constexpr unsigned kLeafSizes[] = {1, 2, 4, 8, 64, 0};
+
+// --- Boxes and figures -----------------------------------------------------------------------
+
+TEST(Implicit, BoxesEqualTheSerialReferenceOnEveryScene) {
+  Context& ctx = test::test_context();
+  for (const char* name :
+       {"icosphere", "random_soup", "closed_room", "teapot_in_stadium", "demo"}) {
+    const Mesh& mesh = scene_case(name).mesh;
+    for (const unsigned leaf : kLeafSizes) {
+      const Bvh bvh = build(ctx, mesh, implicit(leaf));
+      expect_reference_tree(ctx, mesh, bvh,
+                            std::string(name) + ", implicit_leaf_size " + std::to_string(leaf));
+    }
+  }
+}
+
+// Auto keeps the leaf size of lowest SAH cost among 1 .. 16, and its tree is that size's.
+TEST(Implicit, AutoLeafSizeHasTheLowestSahCost) {
+  Context& ctx = test::test_context();
+  for (const char* name : {"icosphere", "random_soup", "closed_room", "demo"}) {
+    const Mesh& mesh = scene_case(name).mesh;
+    const Bvh chosen = build(ctx, mesh, implicit(0));
+    double best = std::numeric_limits<double>::infinity();
+    for (const unsigned leaf : {1u, 2u, 4u, 8u, 16u}) {
+      const Bvh fixed = build(ctx, mesh, implicit(leaf));
+      EXPECT_EQ(fixed.stats().implicit_leaf_size, leaf);
+      best = std::min(best, fixed.stats().sah_cost);
+      if (leaf == chosen.stats().implicit_leaf_size) {
+        EXPECT_EQ(fixed.stats().sah_cost, chosen.stats().sah_cost) << name;
+        const Downloaded a = download(ctx, fixed), b = download(ctx, chosen);
+        ASSERT_EQ(a.boxes.size(), b.boxes.size()) << name;
+        for (std::size_t m = 0; m < a.boxes.size(); ++m) {
+          ASSERT_TRUE(same_box(a.boxes[m], b.boxes[m])) << name << ": box " << m;
+        }
+      }
+    }
+    EXPECT_LE(chosen.stats().sah_cost, best * (1.0 + 1e-5)) << name;
+    std::printf("[   NOTE   ] %s: auto leaf size %u, SAH %.2f\n", name,
+                chosen.stats().implicit_leaf_size, chosen.stats().sah_cost);
+  }
+}
+
+// Barrier bugs hide at one work-group size: the in-group levels at 1, 16, 64 and 256.
+TEST(Implicit, BuildLocalSizesAgree) {
+  Context& ctx = test::test_context();
+  const Mesh& mesh = scene_case("random_soup").mesh;
+  for (const std::size_t local : {1u, 16u, 64u, 256u}) {
+    for (const unsigned leaf : {1u, 4u, 0u}) {
+      BuildOptions options = implicit(leaf);
+      options.local_size = local;
+      expect_reference_tree(
+          ctx, mesh, build(ctx, mesh, options),
+          "local size " + std::to_string(local) + ", leaf " + std::to_string(leaf));
+    }
+  }
+}
+
+TEST(Implicit, StagesAreTimed) {
+  Context& ctx = test::test_context();
+  const Bvh bvh = build(ctx, scenes::random_soup(20000, 3), implicit(0));
+  const Bvh::Stats& s = bvh.stats();
+  EXPECT_GT(s.stages.build_ms, 0.0);
+  EXPECT_GT(s.stages.sort_ms, 0.0);
+  EXPECT_EQ(s.stages.top_ms, 0.0);
+  EXPECT_EQ(s.hash_ms, 0.0);
+  EXPECT_GE(s.build_ms, s.stages.build_ms);
+}
+
+TEST(Implicit, BadOptionsAreRefused) {
+  Context& ctx = test::test_context();
+  const Mesh mesh = scenes::random_soup(10, 1);
+  for (const unsigned leaf : {3u, 12u, 128u}) {
+    try {
+      build(ctx, mesh, implicit(leaf));
+      FAIL() << "expected clbvh::Error for leaf size " << leaf;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("implicit_leaf_size"), std::string::npos) << e.what();
+    }
+  }
+}
+
+// --- Traversal -------------------------------------------------------------------------------
+
+void check_scene(const std::string& name) {
+  const Case& c = scene_case(name);
+  std::size_t hits = 0;
+  for (const Hit& h : c.expected) hits += h.prim != kMiss;
+  ASSERT_GT(hits, c.rays.size() / 4) << name << ": too few rays hit to test anything";
+  Context& ctx = test::test_context();
+  for (const unsigned leaf : kLeafSizes) {
+    const Bvh bvh = build(ctx, c.mesh, implicit(leaf));
+    const std::string what = name + " (implicit_leaf_size " + std::to_string(leaf) + " -> " +
+                             std::to_string(bvh.stats().implicit_leaf_size) + ")";
+    expect_traversals_match(ctx, bvh, c.mesh, c.rays, c.expected, what);
+  }
+}
+
+TEST(Implicit, TracesAsTheOracleOnIcosphere) { check_scene("icosphere"); }
+TEST(Implicit, TracesAsTheOracleOnRandomSoup) { check_scene("random_soup"); }
+TEST(Implicit, TracesAsTheOracleOnClosedRoom) { check_scene("closed_room"); }
+TEST(Implicit, TracesAsTheOracleOnTeapotInStadium) { check_scene("teapot_in_stadium"); }
+TEST(Implicit, TracesAsTheOracleOnDemoRoom) { check_scene("demo"); }
+
+// The statistics variant answers as the plain one; the stackless kernel tests exactly the
+// triangles the stack kernel tests and fetches no more nodes.
+TEST(Implicit, StatisticsVariantCountsNoMoreThanTheStack) {
+  const Case& c = scene_case("closed_room");
+  Context& ctx = test::test_context();
+  for (const unsigned leaf : {1u, 4u}) {
+    const Bvh bvh = build(ctx, c.mesh, implicit(leaf));
+    for (const bool any : {false, true}) {
+      std::vector<TraversalCounters> stack_counts, bk_counts;
+      TraceOptions stack = with(Traversal::Stack);
+      TraceOptions bk = with(Traversal::Stackless);
+      stack.counters = &stack_counts;
+      bk.counters = &bk_counts;
+      if (any) {
+        EXPECT_EQ(occluded(ctx, bvh, c.rays, bk), occluded(ctx, bvh, c.rays));
+        EXPECT_EQ(occluded(ctx, bvh, c.rays, stack), occluded(ctx, bvh, c.rays));
+      } else {
+        const std::vector<Hit> plain = trace(ctx, bvh, c.rays);
+        const std::vector<Hit> counted = trace(ctx, bvh, c.rays, bk);
+        const std::vector<Hit> stack_counted = trace(ctx, bvh, c.rays, stack);
+        for (std::size_t i = 0; i < plain.size(); ++i) {
+          ASSERT_TRUE(same_hit(plain[i], counted[i]));
+          ASSERT_TRUE(same_hit(plain[i], stack_counted[i]));
+        }
+      }
+      ASSERT_EQ(bk_counts.size(), c.rays.size());
+      ASSERT_EQ(stack_counts.size(), c.rays.size());
+      std::size_t bk_visits = 0, stack_visits = 0;
+      for (std::size_t i = 0; i < c.rays.size(); ++i) {
+        ASSERT_EQ(bk_counts[i].triangle_tests, stack_counts[i].triangle_tests) << any << " " << i;
+        ASSERT_LE(bk_counts[i].node_visits, stack_counts[i].node_visits) << any << " " << i;
+        bk_visits += bk_counts[i].node_visits;
+        stack_visits += stack_counts[i].node_visits;
+      }
+      EXPECT_GT(bk_visits, c.rays.size());
+      std::printf("[   NOTE   ] leaf %u %s: node visits per ray stackless %.2f, stack %.2f\n", leaf,
+                  any ? "occluded" : "trace", double(bk_visits) / double(c.rays.size()),
+                  double(stack_visits) / double(c.rays.size()));
+    }
+  }
+}
+
+TEST(Implicit, TraversalLocalSizesAgree) {
+  const Case& c = scene_case("random_soup");
+  Context& ctx = test::test_context();
+  const Bvh bvh = build(ctx, c.mesh, implicit(2));
+  const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(c.rays.size() - 5);
+  const std::vector<Hit> reference = trace(ctx, bvh, rays, with(Traversal::Stack));
+  for (const Traversal traversal : {Traversal::Stack, Traversal::Stackless}) {
+    for (const std::size_t local : {1u, 16u, 128u}) {
+      TraceOptions options = with(traversal);
+      options.local_size = local;
+      const std::vector<Hit> hits = trace(ctx, bvh, rays, options);
+      std::size_t differ = 0;
+      for (std::size_t i = 0; i < rays.size(); ++i) differ += !same_hit(hits[i], reference[i]);
+      EXPECT_EQ(differ, 0u) << "local size " << local;
+    }
+  }
+}
+
+// 0, 1, 2, 3, 5 and 17 triangles (a leaf root, single-child nodes on the right edge), with
+// every leaf size, and a mesh whose centroids are all equal.
+TEST(Implicit, TinyMeshesAndEqualCentroids) {
+  Context& ctx = test::test_context();
+  const Bvh empty = build(ctx, Mesh{}, implicit(0));
+  EXPECT_EQ(empty.stats().builder, Builder::Implicit);
+  EXPECT_EQ(empty.stats().leaves, 0u);
+  const std::vector<Ray> one = {{{0, 0, 3}, 0, {0, 0, -1}, kInf}};
+  EXPECT_TRUE(same_hit(trace(ctx, empty, one)[0], ref::kNoHit));
+  EXPECT_EQ(occluded(ctx, empty, one)[0], 0);
+  std::vector<std::pair<std::string, Mesh>> meshes;
+  for (const std::size_t n : {1u, 2u, 3u, 5u, 17u}) {
+    meshes.emplace_back(std::to_string(n) + " triangles",
+                        scenes::random_soup(n, 50 + static_cast<std::uint32_t>(n), 0.5f));
+  }
+  // 40 triangles rotated about one centre: one Morton code, one centroid.
+  Mesh same;
+  for (int k = 0; k < 40; ++k) {
+    const float a = 0.157f * static_cast<float>(k);
+    const glm::vec3 c(0.3f, -0.2f, 0.1f);
+    const glm::vec3 u(std::cos(a), std::sin(a), 0.2f * std::cos(3.0f * a));
+    const glm::vec3 w(-std::sin(a), std::cos(a), 0.3f);
+    const auto base = static_cast<std::uint32_t>(same.vertices.size());
+    same.vertices.push_back(c + u);
+    same.vertices.push_back(c + w);
+    same.vertices.push_back(c - u - w);
+    same.triangles.push_back({base, base + 1, base + 2});
+  }
+  meshes.emplace_back("equal centroids", same);
+  for (const auto& [name, mesh] : meshes) {
+    const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 207);
+    const std::vector<Hit> expected = ref::trace_brute(mesh, rays);
+    for (const unsigned leaf : kLeafSizes) {
+      const Bvh bvh = build(ctx, mesh, implicit(leaf));
+      const std::string what = name + ", implicit_leaf_size " + std::to_string(leaf);
+      expect_reference_tree(ctx, mesh, bvh, what);
+      expect_traversals_match(ctx, bvh, mesh, rays, expected, what);
+    }
+  }
+}
+
+// Refit recomputes every box over the moved vertices: the serial reference again, and traces
+// that agree with the oracle on the moved mesh.
+TEST(Implicit, Refit) {
+  Context& ctx = test::test_context();
+  const Mesh mesh = scenes::icosphere(3);
+  for (const unsigned leaf : {1u, 4u, 0u}) {
+    Bvh bvh = build(ctx, mesh, implicit(leaf));
+    const unsigned size = bvh.stats().implicit_leaf_size;
+    Mesh moved = mesh;
+    for (glm::vec3& v : moved.vertices) v = v * glm::vec3(1.5f, 0.7f, 1.0f) + glm::vec3(0.2f, 0, 0);
+    refit(ctx, bvh, moved.vertices);
+    EXPECT_EQ(bvh.stats().implicit_leaf_size, size);
+    const std::string what = "refit, implicit_leaf_size " + std::to_string(leaf);
+    expect_reference_tree(ctx, moved, bvh, what, true);
+    const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 206);
+    expect_traversals_match(ctx, bvh, moved, rays, ref::trace_brute(moved, rays), what);
+  }
+}
+
+}  // namespace
+}  // namespace clbvh
