@@ -154,8 +154,13 @@ int run_scene_bench(const BenchArgs& args) {
   struct BuilderRun {
     const char* name;
     Builder builder;
+    unsigned implicit_leaf_size = 0;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
   };
-  const BuilderRun builders[] = {{"apetrei", Builder::Apetrei}, {"hlbvh", Builder::Hlbvh}};
+  const BuilderRun builders[] = {
+      {"apetrei", Builder::Apetrei},      {"hlbvh", Builder::Hlbvh},
+      {"implicit", Builder::Implicit, 0}, {"implicit", Builder::Implicit, 1},
+      {"implicit", Builder::Implicit, 2}, {"implicit", Builder::Implicit, 4},
+      {"implicit", Builder::Implicit, 8}};
   std::size_t step = 0;
   const std::size_t steps = scenes.size() * std::size(builders) * locals.size();
 
@@ -164,6 +169,7 @@ int run_scene_bench(const BenchArgs& args) {
       const Mesh& mesh = scene.mesh;
       BuildOptions bo;
       bo.builder = builder.builder;
+      bo.implicit_leaf_size = builder.implicit_leaf_size;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {
@@ -195,8 +201,11 @@ int run_scene_bench(const BenchArgs& args) {
       for (std::size_t local : locals) {
         ++step;
         std::cerr << "\r[" << step << "/" << steps << "] " << scene.name
-                  << (scene.interior ? " (inside)" : "") << ", " << builder.name << ", local "
-                  << local << "          " << std::flush;
+                  << (scene.interior ? " (inside)" : "") << ", " << builder.name
+                  << (builder.builder == Builder::Implicit
+                          ? " leaf " + std::to_string(builder.implicit_leaf_size)
+                          : std::string())
+                  << ", local " << local << "          " << std::flush;
         // Both traversals, timed in alternation so that their ratio survives a noisy machine.
         struct TraversalRun {
           const char* name;
@@ -259,7 +268,12 @@ int run_scene_bench(const BenchArgs& args) {
                  << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
                  << (scene.interior ? "inside" : "outside")
                  << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\""
-                 << builder.name << "\",\"traversal\":\"" << traversals[t].name
+                 << builder.name << "\",\"implicit_leaf_size\":" << s.implicit_leaf_size
+                 << ",\"implicit_auto\":"
+                 << (builder.builder == Builder::Implicit && builder.implicit_leaf_size == 0
+                         ? "true"
+                         : "false")
+                 << ",\"traversal\":\"" << traversals[t].name
                  << "\",\"stackless_fallback\":" << (s.stackless_fallback ? "true" : "false")
                  << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()
                  << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits

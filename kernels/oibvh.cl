@@ -7,12 +7,19 @@
 // references, no counts, no parent links. The sorted triangles (TriVerts) and the order are
 // what the traversal already reads.
 //
-// Construction, as the reference code does it (section 4.3): launches of one work-item per
-// real node of a level `bottom`; a work-group of G items (a power of two) then finishes the
-// log2(G) levels above inside local memory, each parent by the work-item of its left-most
-// bottom-level descendant, one barrier per level. The next launch starts one level above the
-// top of the last. No atomics and no cross-group communication: every launch reads only what
-// the previous launches wrote (the queue is in order).
+// Construction: first the sorted triangles (oibvh_gather, one triangle per work-item: all the
+// random reads of the build), then launches over one level `bottom` at a time, in the spirit
+// of the reference code's (section 4.3), which finishes log2(G) levels per launch in a
+// work-group's local memory with a barrier per level. Here each work-item finishes a subtree
+// of OIBVH_SUBTREE_LEVELS levels above 2^OIBVH_SUBTREE_LEVELS consecutive nodes of `bottom` by
+// itself, in private arrays: no barriers and no local memory. The next launch starts one level
+// above the top of the last, so a tree of L levels takes ceil((L + 1) / 5) launches. No atomics
+// and no cross-group communication: every launch reads only what the previous launches wrote
+// (the queue is in order). Measured on PoCL 3.1 (2 cores under a load of about 9, 2^20
+// random-soup triangles, leaf size 1, `clbvh bench build`, speed of the tree stage against the
+// Apetrei kernel's in the same rounds): the barrier formulation with G = 64 0.65x (PoCL keeps
+// every private value live across a barrier in a per-work-item context array); the per-item
+// subtrees gathering their own triangles 1.24x; with the separate gather 2.2-2.3x.
 //
 // SAH cost of several leaf sizes in the same pass: the tree with leaf size 2^(s + c) is the
 // tree with leaf size 2^s cut at level L - c (same boxes, same memory order, a prefix of the
@@ -56,114 +63,131 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
   vstore3(hi, 2 * (size_t)m + 1, boxes);
 }
 
+// Bottom positions per work-item of oibvh_build, as a power of two: 2^4 = 16 (the private
+// arrays hold 16 boxes and costs, 704 bytes).
+#define OIBVH_SUBTREE_LEVELS 4u
+#define OIBVH_SUBTREE_SIZE (1u << OIBVH_SUBTREE_LEVELS)
+
+// oibvh_gather
+// Index space: n work-items (any local size), one per sorted position.
+// In:  [0] order (the caller's triangle at each sorted position), [1] n, [2] vertices,
+//      [3] triangles.
+// Out: [4] tris (the triangles' vertices in sorted order, TriVerts).
+// The random reads of the build are all here, one triangle per work-item, so that a device
+// overlaps as many as it can; oibvh_build then reads the sorted triangles in order.
+__kernel void oibvh_gather(__global const uint* order, uint n, __global const float* vertices,
+                           __global const uint* triangles, __global TriVerts* tris) {
+  const uint pos = get_global_id(0);
+  if (pos >= n) return;
+  const uint3 t = vload3(order[pos], triangles);
+  vstore3(load_vertex(vertices, t.x), 0, tris[pos].v);
+  vstore3(load_vertex(vertices, t.y), 1, tris[pos].v);
+  vstore3(load_vertex(vertices, t.z), 2, tris[pos].v);
+}
+
 // oibvh_build
-// Index space: one work-item per node position p of level `bottom` of the tree `shape`
-//   (oibvh_level_real(shape, bottom) of them, rounded up to the local size G, a power of two
-//   with 2^steps <= G); work-items past the real count only take part in the barriers.
-// In:  [0] shape, [1] bottom (<= L), [2] steps (levels above bottom finished here, <= bottom),
+// Index space: one work-item w per run of 2^steps consecutive node positions
+//   [w * 2^steps, (w + 1) * 2^steps) of level `bottom` of the tree `shape`: the ceil(real
+//   nodes of the level / 2^steps) work-items, global size rounded up to any local size;
+//   work-items past that count do nothing. Work-item w makes those nodes and the subtree of
+//   `steps` levels above them, whose top is node w of level bottom - steps.
+// In:  [0] shape, [1] bottom (<= L), [2] steps (<= min(bottom, OIBVH_SUBTREE_LEVELS)),
 //      [3] candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost is computed),
-//      [4] order (the caller's triangle at each sorted position), [5] vertices, [6] triangles,
-//      [7] bounds (the scene box: the unit of the areas), [8] costs_in (OibvhCosts per
-//      position of level bottom + 1, from the previous launch; unused for bottom == L).
-// Out: [9] boxes (6 floats per real node of levels bottom - steps .. bottom), [10] tris
-//      (bottom == L only: the triangles' vertices in sorted order), [11] costs_out (OibvhCosts
-//      per position of level bottom - steps; at the root the SAH costs, divided by the root
-//      area, or the leaf count of a candidate where the root box has no area).
-// Local: [12] G * 6 floats (boxes), [13] G OibvhCosts.
+//      [4] tris (TriVerts in sorted order, from oibvh_gather; read for bottom == L), [5] bounds
+//      (the scene box: the unit of the areas), [6] costs_in (OibvhCosts per position of level
+//      bottom + 1, from the previous launch; unused for bottom == L).
+// Out: [7] boxes (6 floats per real node of levels bottom - steps .. bottom), [8] costs_out
+//      (OibvhCosts per position of level bottom - steps; at the root the SAH costs, divided by
+//      the root area, or the leaf count of a candidate where the root box has no area).
 __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candidates,
-                          __global const uint* order, __global const float* vertices,
-                          __global const uint* triangles, __global const SceneBounds* bounds,
+                          __global const float* tris, __global const SceneBounds* bounds,
                           __global const OibvhCosts* costs_in, __global float* boxes,
-                          __global TriVerts* tris, __global OibvhCosts* costs_out,
-                          __local float* local_boxes, __local OibvhCosts* local_costs) {
-  const uint lid = get_local_id(0);
-  const uint p = get_global_id(0);
+                          __global OibvhCosts* costs_out) {
+  const uint w = get_global_id(0);
+  const uint base = w << steps;  // the first position of level `bottom` this item makes
+  const uint real_bottom = oibvh_level_real(shape, bottom);
+  if (base >= real_bottom) return;
   const uint leaf_level = shape.leaf_level;
   const float scale = oibvh_area_scale(bounds);
   const OibvhCosts none = {{0.0f}};
+  float3 lo[OIBVH_SUBTREE_SIZE];
+  float3 hi[OIBVH_SUBTREE_SIZE];
+  OibvhCosts cost[OIBVH_SUBTREE_SIZE];
 
-  // The node of level `bottom`: from its primitives (a leaf) or its children's boxes.
-  float3 lo = (float3)(INFINITY);
-  float3 hi = (float3)(-INFINITY);
-  OibvhCosts mine = none;
-  if (p < oibvh_level_real(shape, bottom)) {
+  // The nodes of level `bottom`: from their primitives (leaves) or their children's boxes.
+  uint count = min(real_bottom - base, 1u << steps);  // real ones in this item's run
+  for (uint j = 0; j < count; ++j) {
+    const uint p = base + j;
     const uint i = (1u << bottom) - 1u + p;
     const uint first = oibvh_first_prim(shape, i);
     const uint end = oibvh_end_prim(shape, i);
+    float3 l = (float3)(INFINITY);
+    float3 h = (float3)(-INFINITY);
     if (bottom == leaf_level) {
       for (uint pos = first; pos < end; ++pos) {
-        const uint3 t = vload3(order[pos], triangles);
-        const float3 a = load_vertex(vertices, t.x);
-        const float3 b = load_vertex(vertices, t.y);
-        const float3 c = load_vertex(vertices, t.z);
-        vstore3(a, 0, tris[pos].v);
-        vstore3(b, 1, tris[pos].v);
-        vstore3(c, 2, tris[pos].v);
-        lo = fmin(lo, fmin(fmin(a, b), c));
-        hi = fmax(hi, fmax(fmax(a, b), c));
+        __global const float* tv = tris + 9 * (size_t)pos;
+        const float3 a = vload3(0, tv);
+        const float3 b = vload3(1, tv);
+        const float3 c = vload3(2, tv);
+        l = fmin(l, fmin(fmin(a, b), c));
+        h = fmax(h, fmax(fmax(a, b), c));
       }
-      mine = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(lo, hi, scale),
-                         end - first, &none, &none);
+      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(l, h, scale),
+                            end - first, &none, &none);
     } else {
-      const uint child_level = bottom + 1u;
       const uint m0 = oibvh_mem(shape, oibvh_left(i));
-      oibvh_load_box(boxes, m0, &lo, &hi);
+      oibvh_load_box(boxes, m0, &l, &h);
       const OibvhCosts left = costs_in[2u * p];
       OibvhCosts right = none;
-      if (2u * p + 1u < oibvh_level_real(shape, child_level)) {
-        float3 rlo, rhi;
-        oibvh_load_box(boxes, m0 + 1u, &rlo, &rhi);
-        lo = fmin(lo, rlo);
-        hi = fmax(hi, rhi);
+      if (2u * p + 1u < oibvh_level_real(shape, bottom + 1u)) {
+        float3 rl, rh;
+        oibvh_load_box(boxes, m0 + 1u, &rl, &rh);
+        l = fmin(l, rl);
+        h = fmax(h, rh);
         right = costs_in[2u * p + 1u];
       }
-      mine = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(lo, hi, scale),
-                         end - first, &left, &right);
+      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(l, h, scale),
+                            end - first, &left, &right);
     }
-    oibvh_store_box(boxes, oibvh_mem(shape, i), lo, hi);
+    lo[j] = l;
+    hi[j] = h;
+    oibvh_store_box(boxes, oibvh_mem(shape, i), l, h);
   }
-  vstore3(lo, 2 * lid, local_boxes);
-  vstore3(hi, 2 * lid + 1, local_boxes);
-  local_costs[lid] = mine;
 
-  // The levels above, inside the group: at step s the parent of positions q*2^s .. of level
-  // bottom - s is made by the work-item whose bottom position is q * 2^s. It reads its own
-  // slot (the left child) and the slot 2^(s-1) further (the right child), written one step
-  // before; no slot is written and read in the same step.
+  // The levels above, in place: node j of the run at level bottom - s has children 2j and
+  // 2j + 1 of the level below (the right one real iff 2j + 1 < the count below).
   for (uint step = 1; step <= steps; ++step) {
-    barrier(CLK_LOCAL_MEM_FENCE);
     const uint level = bottom - step;
-    const uint stride = 1u << (step - 1u);
-    const uint q = p >> step;
-    if ((lid & (2u * stride - 1u)) == 0u && q < oibvh_level_real(shape, level)) {
+    const uint below = count;
+    const uint level_base = w << (steps - step);
+    count = min(oibvh_level_real(shape, level) - level_base, 1u << (steps - step));
+    for (uint j = 0; j < count; ++j) {
+      float3 l = lo[2u * j];
+      float3 h = hi[2u * j];
+      const OibvhCosts left = cost[2u * j];
       OibvhCosts right = none;
-      if (2u * q + 1u < oibvh_level_real(shape, level + 1u)) {
-        lo = fmin(lo, vload3(2 * (lid + stride), local_boxes));
-        hi = fmax(hi, vload3(2 * (lid + stride) + 1, local_boxes));
-        right = local_costs[lid + stride];
+      if (2u * j + 1u < below) {
+        l = fmin(l, lo[2u * j + 1u]);
+        h = fmax(h, hi[2u * j + 1u]);
+        right = cost[2u * j + 1u];
       }
-      const uint i = (1u << level) - 1u + q;
-      const OibvhCosts left = mine;
-      mine = oibvh_costs(leaf_level, level, candidates, oibvh_box_area(lo, hi, scale),
-                         oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
-      oibvh_store_box(boxes, oibvh_mem(shape, i), lo, hi);
-      vstore3(lo, 2 * lid, local_boxes);
-      vstore3(hi, 2 * lid + 1, local_boxes);
-      local_costs[lid] = mine;
+      const uint i = (1u << level) - 1u + level_base + j;
+      cost[j] = oibvh_costs(leaf_level, level, candidates, oibvh_box_area(l, h, scale),
+                            oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
+      lo[j] = l;
+      hi[j] = h;
+      oibvh_store_box(boxes, oibvh_mem(shape, i), l, h);
     }
   }
 
-  // The top of this launch hands its figures to the next one (or reports the SAH costs).
-  const uint top = bottom - steps;
-  const uint q = p >> steps;
-  if ((lid & ((1u << steps) - 1u)) == 0u && q < oibvh_level_real(shape, top)) {
-    if (top == 0u) {
-      const float root_area = oibvh_box_area(lo, hi, scale);
-      for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
-        const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(leaf_level, c));
-        mine.c[c] = root_area > 0.0f ? mine.c[c] / root_area : (float)cut_leaves;
-      }
+  // The top of the subtree hands its figures to the next launch (or reports the SAH costs).
+  OibvhCosts top = cost[0];
+  if (bottom == steps) {
+    const float root_area = oibvh_box_area(lo[0], hi[0], scale);
+    for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
+      const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(leaf_level, c));
+      top.c[c] = root_area > 0.0f ? top.c[c] / root_area : (float)cut_leaves;
     }
-    costs_out[q] = mine;
   }
+  costs_out[w] = top;
 }

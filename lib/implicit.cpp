@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <bit>
+#include <cstdint>
 #include <string>
 #include <utility>
 
@@ -18,38 +19,30 @@ const char* const kFile = "oibvh.cl";
 // Traversal work-group size when TraceOptions::local_size is 0 (as lib/trace.cpp's).
 constexpr std::size_t kDefaultTraceLocal = 64;
 
-// The build's work-group size: a power of two (the in-group levels halve it), at most what
-// the kernel and the local memory allow.
-std::size_t build_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t wanted) {
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  const std::size_t per_item = 6 * sizeof(float) + sizeof(OibvhCosts);
-  std::size_t local = wanted != 0 ? wanted : default_build_local(ctx);
-  local = std::min({local, max, std::max<std::size_t>(1, ctx.limits().local_mem / per_item / 2)});
-  return std::bit_floor(std::max<std::size_t>(1, local));
-}
+// The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
+constexpr std::uint32_t kSubtreeLevels = 4;
 
 // All levels of `shape`, bottom-up; the root's OibvhCosts (SAH cost per candidate) come back.
 OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
                       unsigned candidates) {
   cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_build");
-  const std::size_t local = build_local(ctx, kernel, bvh.local_size);
-  const auto group_levels = static_cast<std::uint32_t>(std::countr_zero(local));
+  const std::size_t local = bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
   Buffer* costs[2] = {&ctx.scratch("implicit costs a"), &ctx.scratch("implicit costs b")};
+  cl::Kernel& gather = ctx.kernel(kFile, "oibvh_gather");
+  ContextImpl::set_args(gather, bvh.order, cl_uint{shape.n}, s.mesh.vertices, s.mesh.triangles,
+                        bvh.tris);
+  ctx.launch(gather, shape.n, local);
   std::uint32_t bottom = shape.leaf_level;
   for (int launch = 0;; ++launch) {
-    const std::uint32_t steps = std::min(group_levels, bottom);
+    const std::uint32_t steps = std::min(kSubtreeLevels, bottom);
     const std::uint32_t top = bottom - steps;
+    const std::uint32_t items = (oibvh_level_real(shape, bottom) + (1u << steps) - 1) >> steps;
     Buffer& out = *costs[launch % 2];
     const Buffer& in = launch == 0 ? s.info : *costs[(launch + 1) % 2];
-    ctx.ensure(out, std::size_t{oibvh_level_real(shape, top)} * sizeof(OibvhCosts),
-               "implicit tree SAH figures");
+    ctx.ensure(out, std::size_t{items} * sizeof(OibvhCosts), "implicit tree SAH figures");
     ContextImpl::set_args(kernel, shape, cl_uint{bottom}, cl_uint{steps}, cl_uint{candidates},
-                          bvh.order, s.mesh.vertices, s.mesh.triangles, s.bounds, in, bvh.boxes,
-                          bvh.tris, out, cl::Local(local * 6 * sizeof(float)),
-                          cl::Local(local * sizeof(OibvhCosts)));
-    ctx.launch(kernel, oibvh_level_real(shape, bottom), local);
+                          bvh.tris, s.bounds, in, bvh.boxes, out);
+    ctx.launch(kernel, items, std::min<std::size_t>(local, items));
     if (top == 0) {
       OibvhCosts root{};
       ctx.read(out, &root, sizeof root, "implicit tree SAH costs");  // blocking: the build is done

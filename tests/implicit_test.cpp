@@ -540,7 +540,7 @@ TEST(Implicit, AutoLeafSizeHasTheLowestSahCost) {
   }
 }
 
-// Barrier bugs hide at one work-group size: the in-group levels at 1, 16, 64 and 256.
+// Work-group sizes 1, 16, 64 and 256 give the same tree (the global size is rounded up).
 TEST(Implicit, BuildLocalSizesAgree) {
   Context& ctx = test::test_context();
   const Mesh& mesh = scene_case("random_soup").mesh;

@@ -1,6 +1,7 @@
 #include <cstdlib>
 #include <iostream>
 
+#include "benchmarks/build_bench.hpp"
 #include "benchmarks/scene_bench.hpp"
 #include "benchmarks/sort_bench.hpp"
 #include "tools/commands.hpp"
@@ -10,6 +11,9 @@ namespace clbvh::tools {
 int run_bench(const std::vector<std::string>& args) {
   if (!args.empty() && args[0] == "sort") {
     return bench::run_sort_bench(std::vector<std::string>(args.begin() + 1, args.end()));
+  }
+  if (!args.empty() && args[0] == "build") {
+    return bench::run_build_bench(std::vector<std::string>(args.begin() + 1, args.end()));
   }
   bench::BenchArgs b;
   const char* env = std::getenv("CLBVH_SCENES");
@@ -26,7 +30,7 @@ int run_bench(const std::vector<std::string>& args) {
     } else if (!a.empty() && a[0] == '-') {
       std::cerr << "clbvh bench: unknown option " << a
                 << "\nusage: clbvh bench [scenes] [--quick] [--no-shared] [--scenes DIR] "
-                   "[file.obj...] | clbvh bench sort [--quick] ...\n";
+                   "[file.obj...] | clbvh bench sort [--quick] ... | clbvh bench build ...\n";
       return 2;
     } else {
       b.files.push_back(a);
