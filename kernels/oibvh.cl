@@ -13,7 +13,7 @@
 // work-group's local memory with a barrier per level. Here each work-item finishes a subtree
 // of OIBVH_SUBTREE_LEVELS levels above 2^OIBVH_SUBTREE_LEVELS consecutive nodes of `bottom` by
 // itself, in private arrays: no barriers and no local memory. The next launch starts one level
-// above the top of the last, so a tree of L levels takes ceil((L + 1) / 5) launches. No atomics
+// above the top of the last, so a tree of L levels takes ceil((L + 1) / 6) launches. No atomics
 // and no cross-group communication: every launch reads only what the previous launches wrote
 // (the queue is in order). Measured on PoCL 3.1 (2 cores under a load of about 9, 2^20
 // random-soup triangles, leaf size 1, `clbvh bench build`, speed of the tree stage against the
@@ -63,9 +63,9 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
   vstore3(hi, 2 * (size_t)m + 1, boxes);
 }
 
-// Bottom positions per work-item of oibvh_build, as a power of two: 2^4 = 16 (the private
-// arrays hold 16 boxes and costs, 704 bytes).
-#define OIBVH_SUBTREE_LEVELS 4u
+// Bottom positions per work-item of oibvh_build, as a power of two: 2^5 = 32 (the private
+// arrays hold 32 boxes and costs, 1.6 KB; 16 per item measured the same within the noise).
+#define OIBVH_SUBTREE_LEVELS 5u
 #define OIBVH_SUBTREE_SIZE (1u << OIBVH_SUBTREE_LEVELS)
 
 // oibvh_gather

@@ -20,7 +20,7 @@ const char* const kFile = "oibvh.cl";
 constexpr std::size_t kDefaultTraceLocal = 64;
 
 // The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
-constexpr std::uint32_t kSubtreeLevels = 4;
+constexpr std::uint32_t kSubtreeLevels = 5;
 
 // All levels of `shape`, bottom-up; the root's OibvhCosts (SAH cost per candidate) come back.
 OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
