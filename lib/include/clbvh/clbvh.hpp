@@ -125,7 +125,11 @@ struct BuildOptions {
   /// (bunny, sphere, random soup, the demo room) it gains 2-11% in SAH and little, noisy
   /// trace speed for 1.1-2.6x the build time, paying back after 10^4-10^5 rays at best, or
   /// never. There is no ray-count input yet: ask for Hlbvh by name where a scene of the
-  /// second kind is traced with many rays per build. An empty mesh reports Apetrei.
+  /// second kind is traced with many rays per build. An empty mesh reports Apetrei. Auto
+  /// never takes Implicit: it builds faster (its tree stage 1.2-3.6x faster than Apetrei's)
+  /// but traces at 0.3-0.6x the speed, so its build + trace time is below Apetrei's only for
+  /// about 10^4 rays or fewer per build on the shared scenes (benchmarks/README.md); ask for
+  /// it by name for such work, or where memory is short.
   Builder builder = Builder::Auto;
   /// Morton code width. Auto takes 30 bits unless more than `duplicate_threshold` of the
   /// primitives share their code with another, then 63 bits (one more code + sort pass).
