@@ -540,6 +540,25 @@ TEST(Implicit, AutoLeafSizeHasTheLowestSahCost) {
   }
 }
 
+// Where the boxes of neighbours coincide, larger leaves cost less: 3000 copies of a few
+// triangles make auto keep 16 per leaf, the prefix of the leaf-size-1 tree's memory (copied
+// into a buffer of its own size: the byte count checks it).
+TEST(Implicit, AutoTakesLargeLeavesWhereBoxesCoincide) {
+  Context& ctx = test::test_context();
+  Mesh mesh;
+  const Mesh base = scenes::random_soup(3, 77, 0.5f);
+  for (int copy = 0; copy < 1000; ++copy) {
+    const auto offset = static_cast<std::uint32_t>(mesh.vertices.size());
+    mesh.vertices.insert(mesh.vertices.end(), base.vertices.begin(), base.vertices.end());
+    for (const glm::uvec3& t : base.triangles) mesh.triangles.push_back(t + offset);
+  }
+  const Bvh bvh = build(ctx, mesh, implicit(0));
+  EXPECT_EQ(bvh.stats().implicit_leaf_size, 16u);
+  expect_reference_tree(ctx, mesh, bvh, "3000 copies, auto");
+  const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 208);
+  expect_traversals_match(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), "3000 copies");
+}
+
 // Work-group sizes 1, 16, 64 and 256 give the same tree (the global size is rounded up).
 TEST(Implicit, BuildLocalSizesAgree) {
   Context& ctx = test::test_context();
