@@ -204,9 +204,18 @@ int run_scene_bench(const BenchArgs& args) {
   struct BuilderRun {
     const char* name;
     Builder builder;
+    unsigned implicit_leaf_size = 0;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
   };
-  const BuilderRun builders[] = {{"apetrei", Builder::Apetrei}, {"hlbvh", Builder::Hlbvh}};
-  Progress progress(scenes.size() * std::size(builders) * locals.size(), "bench ");
+  // Implicit at every leaf size, and at the size it picks by itself; --quick keeps the three
+  // builders' defaults (the two-minute budget of benchmarks/README.md).
+  const BuilderRun all_builders[] = {
+      {"apetrei", Builder::Apetrei},      {"hlbvh", Builder::Hlbvh},
+      {"implicit", Builder::Implicit, 0}, {"implicit", Builder::Implicit, 1},
+      {"implicit", Builder::Implicit, 2}, {"implicit", Builder::Implicit, 4},
+      {"implicit", Builder::Implicit, 8}};
+  const std::span<const BuilderRun> builders(all_builders,
+                                             args.quick ? 3 : std::size(all_builders));
+  Progress progress(scenes.size() * builders.size() * locals.size(), "bench ");
 
   if (!embree_available()) {
     std::cerr << embree_version() << ": the Embree peer is skipped\n";
@@ -259,6 +268,7 @@ int run_scene_bench(const BenchArgs& args) {
     for (const BuilderRun& builder : builders) {
       BuildOptions bo;
       bo.builder = builder.builder;
+      bo.implicit_leaf_size = builder.implicit_leaf_size;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {
@@ -277,6 +287,9 @@ int run_scene_bench(const BenchArgs& args) {
 
       for (std::size_t local : locals) {
         progress.step(scene.name + (scene.interior ? " (inside)" : "") + ", " + builder.name +
+                      (builder.builder == Builder::Implicit
+                           ? " leaf " + std::to_string(builder.implicit_leaf_size)
+                           : std::string()) +
                       ", local " + std::to_string(local));
         // Both traversals, timed in alternation so that their ratio survives a noisy machine.
         struct TraversalRun {
@@ -342,7 +355,12 @@ int run_scene_bench(const BenchArgs& args) {
                  << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
                  << (scene.interior ? "inside" : "outside")
                  << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\""
-                 << builder.name << "\",\"traversal\":\"" << traversals[t].name
+                 << builder.name << "\",\"implicit_leaf_size\":" << s.implicit_leaf_size
+                 << ",\"implicit_auto\":"
+                 << (builder.builder == Builder::Implicit && builder.implicit_leaf_size == 0
+                         ? "true"
+                         : "false")
+                 << ",\"traversal\":\"" << traversals[t].name
                  << "\",\"stackless_fallback\":" << (s.stackless_fallback ? "true" : "false")
                  << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()
                  << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits

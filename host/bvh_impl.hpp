@@ -56,6 +56,12 @@ class BvhImpl {
   std::uint32_t bk_bucket_seed = 0;  // seed of the bucket function h1
   std::uint32_t bk_table_size = 0;   // slots
 
+  // Builder::Implicit (lib/implicit.cpp): the boxes of the ostensibly-implicit tree, nothing
+  // else; `nodes` and `keys` stay empty (refit needs only the order).
+  bool implicit = false;
+  std::uint32_t implicit_shift = 0;  // log2 of the primitives per leaf
+  Buffer boxes;  // float[6] per real node (lo.xyz, hi.xyz), memory order (kernels/types.h)
+
   /// Throws Error unless `ctx` is the context this BVH was built on (and still alive).
   void check_owner(const ContextImpl& ctx, std::string_view call) const {
     if (!owner_pool || owner_pool != ctx.pool()) {
@@ -66,12 +72,12 @@ class BvhImpl {
 
   /// Every device buffer the BVH owns (a new buffer must be listed here).
   auto buffers() {
-    return std::array{&nodes,    &tris,         &order,    &keys,     &cluster_first,
-                      &clusters, &cluster_link, &top_link, &bk_heads, &bk_table};
+    return std::array{&nodes,        &tris,     &order,    &keys,     &cluster_first, &clusters,
+                      &cluster_link, &top_link, &bk_heads, &bk_table, &boxes};
   }
 
   /// The device bytes of the BVH: its buffers (nodes, sorted triangles, order, keys, HLBVH
-  /// clusters, the stackless traversal's hash) and the build info.
+  /// clusters, the stackless traversal's hash, the implicit tree's boxes) and the build info.
   std::size_t device_bytes() const;
 };
 

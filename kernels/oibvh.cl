@@ -1,0 +1,176 @@
+// The ostensibly-implicit BVH (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit Trees
+// for Fast Collision Detection", CGF 39(2); research/algorithms.md section 4): boxes only, over
+// the Morton-sorted primitives, built bottom-up. The index map (implicit index <-> memory
+// index, children, parent, ranges of primitives) is in types.h, shared with the tests.
+//
+// Storage: 6 floats per real node (lo.xyz, hi.xyz), memory index oibvh_mem(i); no child
+// references, no counts, no parent links. The sorted triangles (TriVerts) and the order are
+// what the traversal already reads.
+//
+// Construction: first the sorted triangles (morton_gather_triangles in morton.cl, one triangle
+// per work-item: all the random reads of the build), then launches over one level `bottom` at
+// a time, in the spirit of the reference code's (section 4.3), which finishes log2(G) levels per launch in a
+// work-group's local memory with a barrier per level. Here each work-item finishes a subtree
+// of OIBVH_SUBTREE_LEVELS levels above 2^OIBVH_SUBTREE_LEVELS consecutive nodes of `bottom` by
+// itself, in private arrays: no barriers and no local memory. The next launch starts one level
+// above the top of the last, so a tree of L levels takes ceil((L + 1) / 6) launches. No atomics
+// and no cross-group communication: every launch reads only what the previous launches wrote
+// (the queue is in order). Measured on PoCL 3.1 (2 cores under a load of about 9, 2^20
+// random-soup triangles, leaf size 1, `clbvh bench build`, speed of the tree stage against the
+// Apetrei kernel's in the same rounds): the barrier formulation with G = 64 0.65x (PoCL keeps
+// every private value live across a barrier in a per-work-item context array); the per-item
+// subtrees gathering their own triangles 1.24x; with the separate gather 2.2-2.3x.
+//
+// SAH cost of several leaf sizes in the same pass: the tree with leaf size 2^(s + c) is the
+// tree with leaf size 2^s cut at level L - c (same boxes, same memory order, a prefix of the
+// memory; clamped to the root). Each node carries one cost per candidate c: at the cut level
+// area * primitives, above it area + (left + right), below it nothing; the root's costs divided
+// by the root area are the SAH costs (cT = cI = 1, the convention of apetrei.cl).
+
+// Surface area in units of the scene's largest extent, as box_area in apetrei.cl (the same
+// formula and unit, so SAH costs compare across builders).
+inline float oibvh_box_area(float3 lo, float3 hi, float scale) {
+  const float3 e = fmax(hi - lo, (float3)(0.0f)) * scale;
+  return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
+}
+
+inline float oibvh_area_scale(__global const SceneBounds* bounds) {
+  const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
+  const float m = fmax(fmax(e.x, e.y), e.z);
+  const float s = m > 0.0f ? 1.0f / m : 1.0f;
+  return isinf(s) ? FLT_MAX : s;
+}
+
+// The cut level of candidate c in a tree of leaf level L.
+inline uint oibvh_cut(uint leaf_level, uint c) { return leaf_level >= c ? leaf_level - c : 0u; }
+
+// Node at `level` with box area `area` over `prims` primitives, children's costs left, right.
+inline OibvhCosts oibvh_costs(uint leaf_level, uint level, uint candidates, float area,
+                              uint prims, const OibvhCosts* left, const OibvhCosts* right) {
+  OibvhCosts out;
+  for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
+    const uint cut = oibvh_cut(leaf_level, c);
+    out.c[c] = c >= candidates ? 0.0f
+               : level == cut  ? area * (float)prims
+               : level < cut   ? area + (left->c[c] + right->c[c])
+                               : 0.0f;
+  }
+  return out;
+}
+
+inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi) {
+  vstore3(lo, 2 * (size_t)m, boxes);
+  vstore3(hi, 2 * (size_t)m + 1, boxes);
+}
+
+// Bottom positions per work-item of oibvh_build, as a power of two: 2^5 = 32 (the private
+// arrays hold 32 boxes and costs, 1.6 KB; 16 per item measured the same within the noise).
+#define OIBVH_SUBTREE_LEVELS 5u
+#define OIBVH_SUBTREE_SIZE (1u << OIBVH_SUBTREE_LEVELS)
+
+// oibvh_build
+// Index space: one work-item w per run of 2^steps consecutive node positions
+//   [w * 2^steps, (w + 1) * 2^steps) of level `bottom` of the tree `shape`: the ceil(real
+//   nodes of the level / 2^steps) work-items, global size rounded up to any local size;
+//   work-items past that count do nothing. Work-item w makes those nodes and the subtree of
+//   `steps` levels above them, whose top is node w of level bottom - steps.
+// In:  [0] shape, [1] bottom (<= L), [2] steps (<= min(bottom, OIBVH_SUBTREE_LEVELS)),
+//      [3] candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost is computed),
+//      [4] tris (TriVerts in sorted order, from morton_gather_triangles; read for bottom == L), [5] bounds
+//      (the scene box: the unit of the areas), [6] costs_in (OibvhCosts per position of level
+//      bottom + 1, from the previous launch; unused for bottom == L).
+// Out: [7] boxes (6 floats per real node of levels bottom - steps .. bottom), [8] costs_out
+//      (OibvhCosts per position of level bottom - steps; at the root the SAH costs, divided by
+//      the root area, or the leaf count of a candidate where the root box has no area).
+__kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candidates,
+                          __global const float* tris, __global const SceneBounds* bounds,
+                          __global const OibvhCosts* costs_in, __global float* boxes,
+                          __global OibvhCosts* costs_out) {
+  const uint w = get_global_id(0);
+  const uint base = w << steps;  // the first position of level `bottom` this item makes
+  const uint real_bottom = oibvh_level_real(shape, bottom);
+  if (base >= real_bottom) return;
+  const uint leaf_level = shape.leaf_level;
+  const float scale = oibvh_area_scale(bounds);
+  const OibvhCosts none = {{0.0f}};
+  float3 lo[OIBVH_SUBTREE_SIZE];
+  float3 hi[OIBVH_SUBTREE_SIZE];
+  OibvhCosts cost[OIBVH_SUBTREE_SIZE];
+
+  // The nodes of level `bottom`: from their primitives (leaves) or their children's boxes.
+  uint count = min(real_bottom - base, 1u << steps);  // real ones in this item's run
+  for (uint j = 0; j < count; ++j) {
+    const uint p = base + j;
+    const uint i = (1u << bottom) - 1u + p;
+    const uint first = oibvh_first_prim(shape, i);
+    const uint end = oibvh_end_prim(shape, i);
+    float3 l = (float3)(INFINITY);
+    float3 h = (float3)(-INFINITY);
+    if (bottom == leaf_level) {
+      for (uint pos = first; pos < end; ++pos) {
+        __global const float* tv = tris + 9 * (size_t)pos;
+        const float3 a = vload3(0, tv);
+        const float3 b = vload3(1, tv);
+        const float3 c = vload3(2, tv);
+        l = fmin(l, fmin(fmin(a, b), c));
+        h = fmax(h, fmax(fmax(a, b), c));
+      }
+      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(l, h, scale),
+                            end - first, &none, &none);
+    } else {
+      const uint m0 = oibvh_mem(shape, oibvh_left(i));
+      oibvh_load_box(boxes, m0, &l, &h);
+      const OibvhCosts left = costs_in[2u * p];
+      OibvhCosts right = none;
+      if (2u * p + 1u < oibvh_level_real(shape, bottom + 1u)) {
+        float3 rl, rh;
+        oibvh_load_box(boxes, m0 + 1u, &rl, &rh);
+        l = fmin(l, rl);
+        h = fmax(h, rh);
+        right = costs_in[2u * p + 1u];
+      }
+      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(l, h, scale),
+                            end - first, &left, &right);
+    }
+    lo[j] = l;
+    hi[j] = h;
+    oibvh_store_box(boxes, oibvh_mem(shape, i), l, h);
+  }
+
+  // The levels above, in place: node j of the run at level bottom - s has children 2j and
+  // 2j + 1 of the level below (the right one real iff 2j + 1 < the count below).
+  for (uint step = 1; step <= steps; ++step) {
+    const uint level = bottom - step;
+    const uint below = count;
+    const uint level_base = w << (steps - step);
+    count = min(oibvh_level_real(shape, level) - level_base, 1u << (steps - step));
+    for (uint j = 0; j < count; ++j) {
+      float3 l = lo[2u * j];
+      float3 h = hi[2u * j];
+      const OibvhCosts left = cost[2u * j];
+      OibvhCosts right = none;
+      if (2u * j + 1u < below) {
+        l = fmin(l, lo[2u * j + 1u]);
+        h = fmax(h, hi[2u * j + 1u]);
+        right = cost[2u * j + 1u];
+      }
+      const uint i = (1u << level) - 1u + level_base + j;
+      cost[j] = oibvh_costs(leaf_level, level, candidates, oibvh_box_area(l, h, scale),
+                            oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
+      lo[j] = l;
+      hi[j] = h;
+      oibvh_store_box(boxes, oibvh_mem(shape, i), l, h);
+    }
+  }
+
+  // The top of the subtree hands its figures to the next launch (or reports the SAH costs).
+  OibvhCosts top = cost[0];
+  if (bottom == steps) {
+    const float root_area = oibvh_box_area(lo[0], hi[0], scale);
+    for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
+      const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(leaf_level, c));
+      top.c[c] = root_area > 0.0f ? top.c[c] / root_area : (float)cut_leaves;
+    }
+  }
+  costs_out[w] = top;
+}
