@@ -116,7 +116,14 @@ cl::Kernel& ContextImpl::kernel(std::string_view file, std::string_view name,
                                 std::string_view defines) {
   std::string key = std::string(file) + '\n' + std::string(defines) + '\n' + std::string(name);
   if (auto it = kernels_.find(key); it != kernels_.end()) return it->second;
-  cl::Program& prog = program(file, defines);
+  cl::Program* prog_ptr = nullptr;
+  try {
+    prog_ptr = &program(file, defines);
+  } catch (const Error& e) {
+    // Name the kernel that needed the program: one file holds several kernels.
+    throw Error("kernel " + std::string(name) + ": " + e.what());
+  }
+  cl::Program& prog = *prog_ptr;
   cl_int code = CL_SUCCESS;
   cl::Kernel k(prog, std::string(name).c_str(), &code);
   check(code, "clCreateKernel", "creating kernel " + std::string(name) + " of kernels/" +

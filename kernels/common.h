@@ -113,6 +113,15 @@ inline TraceRay make_trace_ray(float8 r) {
   ray.inv = 1.0f / dir;
   ray.inv_far = (float3)(add_ulp_magnitude(ray.inv.x, 2u), add_ulp_magnitude(ray.inv.y, 2u),
                          add_ulp_magnitude(ray.inv.z, 2u));
+  // A nonzero component below 2^-128 in magnitude (a denormal) has a reciprocal beyond
+  // FLT_MAX, which rounds to +-inf as a +-0 component's does: the slabs of that axis would
+  // then read as never entered and cull boxes the ray reaches at large t (found by
+  // tests/stability_test.cpp, PrecisionHugeAndDenormalDirections). For the near planes and
+  // the far planes behind the origin, +-FLT_MAX is below the true magnitude, i.e. the
+  // conservative side; inv_far stays +-inf (above it). An exact +-0 keeps +-inf everywhere.
+  const float3 overflowed_inv = copysign((float3)(FLT_MAX), ray.inv);
+  const int3 overflowed = isinf(ray.inv) & (dir != (float3)(0.0f));
+  ray.inv = select(ray.inv, overflowed_inv, overflowed);
   ray.inv_back = (float3)(sub_ulp_magnitude(ray.inv.x, 2u), sub_ulp_magnitude(ray.inv.y, 2u),
                           sub_ulp_magnitude(ray.inv.z, 2u));
   ray.neg = as_int3(ray.inv);
