@@ -27,76 +27,23 @@
 #include "host/bvh_impl.hpp"
 #include "lib/oracle.hpp"
 #include "lib/random.hpp"
+#include "tests/support/rays.hpp"
+#include "tests/support/stability.hpp"
 #include "tests/support/test_context.hpp"
 #include "tests/support/tree_check.hpp"
 
 namespace clbvh {
 namespace {
 
-constexpr float kInf = std::numeric_limits<float>::infinity();
-
-std::uint32_t bits(float f) { return std::bit_cast<std::uint32_t>(f); }
-
-bool same_hit(const Hit& a, const Hit& b) {
-  return a.prim == b.prim && bits(a.t) == bits(b.t) && bits(a.u) == bits(b.u) &&
-         bits(a.v) == bits(b.v);
-}
-
-std::string describe(const Ray& r) {
-  char text[320];
-  std::snprintf(text, sizeof text, "ray{o=(%a, %a, %a) tmin=%a d=(%a, %a, %a) tmax=%a}", r.origin.x,
-                r.origin.y, r.origin.z, r.tmin, r.dir.x, r.dir.y, r.dir.z, r.tmax);
-  return text;
-}
-
-std::string describe(const Hit& h) {
-  char text[160];
-  std::snprintf(text, sizeof text, "hit{prim=%u t=%a u=%a v=%a}", h.prim, h.t, h.u, h.v);
-  return text;
-}
-
-// --- Rays ------------------------------------------------------------------------------------
-
-class RayMaker {
- public:
-  explicit RayMaker(std::uint32_t seed) : rng_(seed) {}
-  float uniform(float lo, float hi) { return lo + (hi - lo) * rng_.next_float(); }
-  glm::vec3 in_box(glm::vec3 lo, glm::vec3 hi) {
-    return {uniform(lo.x, hi.x), uniform(lo.y, hi.y), uniform(lo.z, hi.z)};
-  }
-  glm::vec3 direction() {
-    for (;;) {
-      const glm::vec3 d = in_box(glm::vec3(-1.0f), glm::vec3(1.0f));
-      const float len2 = glm::dot(d, d);
-      if (len2 > 1e-4f && len2 <= 1.0f) return d;
-    }
-  }
-  std::size_t index(std::size_t n) { return rng_.next_u32() % n; }
-  bool coin() { return (rng_.next_u32() & 1u) != 0; }
-  glm::vec3 on_triangle(const Mesh& mesh, std::size_t i) {
-    const glm::uvec3 t = mesh.triangles[i];
-    float u = rng_.next_float();
-    float v = rng_.next_float();
-    if (u + v > 1.0f) {
-      u = 1.0f - u;
-      v = 1.0f - v;
-    }
-    const glm::vec3 a = mesh.vertices[t.x];
-    return a + u * (mesh.vertices[t.y] - a) + v * (mesh.vertices[t.z] - a);
-  }
-
- private:
-  detail::Pcg32 rng_;
-};
-
-Aabb bounds_of(const Mesh& mesh) {
-  Aabb box;
-  for (const glm::vec3& v : mesh.vertices) {
-    box.lower = glm::min(box.lower, v);
-    box.upper = glm::max(box.upper, v);
-  }
-  return box;
-}
+// The ray helpers, hit comparison and deep-tree scenes are shared with the other traversal
+// tests (tests/support/rays.hpp, tests/support/stability.hpp).
+using test::bounds_of;
+using test::deep_rays;
+using test::describe;
+using test::geometric_series;
+using test::kInf;
+using test::RayMaker;
+using test::same_hit;
 
 // About 12k rays: a 64 x 64 pinhole camera from `eye` towards the scene centre; random rays
 // from the enlarged box; rays aimed at random triangle points (tmax inf, 1 = at the target,
@@ -395,60 +342,6 @@ TEST(Stackless, TinyMeshes) {
 }
 
 // --- Deep trees ------------------------------------------------------------------------------
-
-// A geometric series of positions along each axis: `copies` coincident triangles at 2^-i for
-// i = 0 .. 20 on x, then y, then z, and `group` at the corner 0. Under 63-bit codes each 2^-i
-// separates at its own code bit, so the tree is a chain of about 3 x 21 levels over a
-// balanced tree of the group: deeper than 63 levels for a large group. Each triangle lies in
-// the half y + z <= 0 of its box (relative to its centroid), so many rays cross boxes and
-// miss their triangles.
-Mesh geometric_series(std::uint32_t group, int copies) {
-  Mesh mesh;
-  const float s = 0x1p-24f;
-  auto add = [&](glm::vec3 c) {
-    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
-    mesh.vertices.push_back(c + glm::vec3(-s, -s, 0.0f));
-    mesh.vertices.push_back(c + glm::vec3(s, -s, s));
-    mesh.vertices.push_back(c + glm::vec3(0.0f, s, -s));
-    mesh.triangles.emplace_back(base, base + 1, base + 2);
-  };
-  for (std::uint32_t i = 0; i < group; ++i) add(glm::vec3(0.0f));
-  for (int axis = 0; axis < 3; ++axis) {
-    for (int i = 0; i <= 20; ++i) {
-      glm::vec3 c(0.0f);
-      c[axis] = std::ldexp(1.0f, -i);
-      for (int k = 0; k < copies; ++k) add(c);
-    }
-  }
-  add(glm::vec3(1.0f));
-  return mesh;
-}
-
-// Rays for a deep tree: aimed at triangles, random, and along each axis through the chain.
-std::vector<Ray> deep_rays(const Mesh& mesh, std::uint32_t seed) {
-  RayMaker rm(seed);
-  const Aabb box = bounds_of(mesh);
-  const glm::vec3 pad = (box.upper - box.lower) * 0.25f;
-  std::vector<Ray> rays;
-  for (int i = 0; i < 6000; ++i) {
-    const glm::vec3 origin = rm.in_box(box.lower - pad, box.upper + pad);
-    const std::size_t t = rm.index(mesh.triangles.size());
-    rays.push_back({origin, 0.0f, rm.on_triangle(mesh, t) - origin, i % 2 == 0 ? kInf : 1.0f});
-  }
-  for (int i = 0; i < 2000; ++i) {
-    rays.push_back({rm.in_box(box.lower - pad, box.upper + pad), 0.0f, rm.direction(), kInf});
-  }
-  for (int axis = 0; axis < 3; ++axis) {
-    for (int i = 0; i < 700; ++i) {
-      glm::vec3 o(rm.uniform(-1e-7f, 1e-7f), rm.uniform(-1e-7f, 1e-7f), rm.uniform(-1e-7f, 1e-7f));
-      glm::vec3 d(0.0f);
-      o[axis] = 2.0f;
-      d[axis] = -1.0f;
-      rays.push_back({o, 0.0f, d, kInf});
-    }
-  }
-  return rays;
-}
 
 // Checks a deep tree on every ray: stackless (whatever it runs) and stack against the oracle.
 void check_deep(const Mesh& mesh, const BuildOptions& options, const std::string& what,

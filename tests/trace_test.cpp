@@ -26,112 +26,25 @@
 #include "host/bvh_impl.hpp"
 #include "lib/oracle.hpp"
 #include "lib/random.hpp"
+#include "tests/support/rays.hpp"
 #include "tests/support/test_context.hpp"
 
 namespace clbvh {
 namespace {
 
-constexpr float kInf = std::numeric_limits<float>::infinity();
-constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
-
-// --- Rays ----------------------------------------------------------------------------------
-
-class RayMaker {
- public:
-  explicit RayMaker(std::uint32_t seed) : rng_(seed) {}
-
-  float uniform(float lo, float hi) { return lo + (hi - lo) * rng_.next_float(); }
-  glm::vec3 in_box(glm::vec3 lo, glm::vec3 hi) {
-    return {uniform(lo.x, hi.x), uniform(lo.y, hi.y), uniform(lo.z, hi.z)};
-  }
-  // A direction uniform on the sphere (rejection from the cube), not normalised exactly.
-  glm::vec3 direction() {
-    for (;;) {
-      const glm::vec3 d = in_box(glm::vec3(-1.0f), glm::vec3(1.0f));
-      const float len2 = d.x * d.x + d.y * d.y + d.z * d.z;
-      if (len2 > 1e-4f && len2 <= 1.0f) return d;
-    }
-  }
-  // A random point of triangle `i` (barycentrics uniform).
-  glm::vec3 on_triangle(const Mesh& mesh, std::size_t i) {
-    const glm::uvec3 t = mesh.triangles[i];
-    float u = rng_.next_float();
-    float v = rng_.next_float();
-    if (u + v > 1.0f) {
-      u = 1.0f - u;
-      v = 1.0f - v;
-    }
-    const glm::vec3 a = mesh.vertices[t.x];
-    const glm::vec3 b = mesh.vertices[t.y];
-    const glm::vec3 c = mesh.vertices[t.z];
-    return a + u * (b - a) + v * (c - a);
-  }
-  std::size_t index(std::size_t n) { return rng_.next_u32() % n; }
-  bool coin() { return (rng_.next_u32() & 1u) != 0; }
-
- private:
-  detail::Pcg32 rng_;
-};
-
-Aabb bounds_of(const Mesh& mesh) {
-  Aabb box;
-  for (const glm::vec3& v : mesh.vertices) {
-    box.lower = glm::min(box.lower, v);
-    box.upper = glm::max(box.upper, v);
-  }
-  return box;
-}
-
-// A pinhole camera at `eye` looking at `target`, width x height rays with tmin 0, tmax inf.
-void add_camera_rays(std::vector<Ray>& rays, glm::vec3 eye, glm::vec3 target, int width, int height,
-                     float fov_scale) {
-  const glm::vec3 forward = glm::normalize(target - eye);
-  const glm::vec3 helper = std::fabs(forward.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
-  const glm::vec3 right = glm::normalize(glm::cross(forward, helper));
-  const glm::vec3 up = glm::cross(right, forward);
-  const auto w = static_cast<float>(width);
-  const auto h = static_cast<float>(height);
-  for (int y = 0; y < height; ++y) {
-    for (int x = 0; x < width; ++x) {
-      const float px = ((static_cast<float>(x) + 0.5f) / w * 2.0f - 1.0f) * fov_scale;
-      const float py = ((static_cast<float>(y) + 0.5f) / h * 2.0f - 1.0f) * fov_scale * h / w;
-      rays.push_back({eye, 0.0f, forward + px * right + py * up, kInf});
-    }
-  }
-}
-
-// Rays from random points of the (enlarged) scene box in random directions.
-void add_random_rays(std::vector<Ray>& rays, RayMaker& rm, const Aabb& box, std::size_t count) {
-  const glm::vec3 pad = (box.upper - box.lower) * 0.25f;
-  for (std::size_t i = 0; i < count; ++i) {
-    rays.push_back({rm.in_box(box.lower - pad, box.upper + pad), 0.0f, rm.direction(), kInf});
-  }
-}
-
-// Rays from random points towards random points on random triangles; a third with tmax 1
-// (the target itself is at t ~ 1, the edge case of the inclusive range), a third with tmax
-// 0.5.
-void add_aimed_rays(std::vector<Ray>& rays, RayMaker& rm, const Mesh& mesh, const Aabb& box,
-                    std::size_t count) {
-  const glm::vec3 pad = (box.upper - box.lower) * 0.25f;
-  for (std::size_t i = 0; i < count; ++i) {
-    const glm::vec3 origin = rm.in_box(box.lower - pad, box.upper + pad);
-    const glm::vec3 target = rm.on_triangle(mesh, rm.index(mesh.triangles.size()));
-    const float tmax = i % 3 == 0 ? kInf : (i % 3 == 1 ? 1.0f : 0.5f);
-    rays.push_back({origin, 0.0f, target - origin, tmax});
-  }
-}
-
-// Rays along +-x, +-y, +-z with the other two components +0 or -0, from random origins.
-void add_axis_rays(std::vector<Ray>& rays, RayMaker& rm, const Aabb& box, std::size_t count) {
-  const glm::vec3 pad = (box.upper - box.lower) * 0.1f;
-  for (std::size_t i = 0; i < count; ++i) {
-    glm::vec3 d(rm.coin() ? 0.0f : -0.0f, rm.coin() ? 0.0f : -0.0f, rm.coin() ? 0.0f : -0.0f);
-    const auto axis = static_cast<int>(i % 3);
-    d[axis] = (i / 3) % 2 == 0 ? 1.0f : -1.0f;
-    rays.push_back({rm.in_box(box.lower - pad, box.upper + pad), 0.0f, d, kInf});
-  }
-}
+// The ray sets and hit comparison are shared with the other traversal tests
+// (tests/support/rays.hpp).
+using test::add_aimed_rays;
+using test::add_axis_rays;
+using test::add_camera_rays;
+using test::add_random_rays;
+using test::bits;
+using test::bounds_of;
+using test::describe;
+using test::kInf;
+using test::kNaN;
+using test::RayMaker;
+using test::same_hit;
 
 // The standard mix: camera rays, random rays, aimed rays, axis-parallel rays (102960).
 std::vector<Ray> standard_rays(const Mesh& mesh, glm::vec3 eye, glm::vec3 target,
@@ -147,26 +60,6 @@ std::vector<Ray> standard_rays(const Mesh& mesh, glm::vec3 eye, glm::vec3 target
 }
 
 // --- Comparison with the oracle ------------------------------------------------------------
-
-std::string describe(const Ray& r) {
-  char text[320];
-  std::snprintf(text, sizeof text, "ray{o=(%a, %a, %a) tmin=%a d=(%a, %a, %a) tmax=%a}", r.origin.x,
-                r.origin.y, r.origin.z, r.tmin, r.dir.x, r.dir.y, r.dir.z, r.tmax);
-  return text;
-}
-
-std::string describe(const Hit& h) {
-  char text[160];
-  std::snprintf(text, sizeof text, "hit{prim=%u t=%a u=%a v=%a}", h.prim, h.t, h.u, h.v);
-  return text;
-}
-
-std::uint32_t bits(float f) { return std::bit_cast<std::uint32_t>(f); }
-
-bool same_hit(const Hit& a, const Hit& b) {
-  return a.prim == b.prim && bits(a.t) == bits(b.t) && bits(a.u) == bits(b.u) &&
-         bits(a.v) == bits(b.v);
-}
 
 // The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane, in double
 // precision from the float inputs: >= 0 inside, < 0 outside (relative to the triangle, so -0.1

@@ -3,6 +3,7 @@
 
 #include "benchmarks/scene_bench.hpp"
 #include "benchmarks/sort_bench.hpp"
+#include "benchmarks/stability_bench.hpp"
 #include "tools/commands.hpp"
 
 namespace clbvh::tools {
@@ -10,6 +11,9 @@ namespace clbvh::tools {
 int run_bench(const std::vector<std::string>& args) {
   if (!args.empty() && args[0] == "sort") {
     return bench::run_sort_bench(std::vector<std::string>(args.begin() + 1, args.end()));
+  }
+  if (!args.empty() && (args[0] == "--stability" || args[0] == "stability")) {
+    return bench::run_stability_bench(std::vector<std::string>(args.begin() + 1, args.end()));
   }
   bench::BenchArgs b;
   const char* env = std::getenv("CLBVH_SCENES");

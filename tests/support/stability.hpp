@@ -528,6 +528,7 @@ inline StabilityRun run_against_oracle(Context& ctx, const StabilityCase& c,
   TraceOptions t;
   t.traversal = traversal;
   std::vector<double> times;
+  if (repeats > 1) run.hits = trace(ctx, bvh, c.rays, t);  // warm-up: kernel build, buffers
   for (int r = 0; r < std::max(1, repeats); ++r) {
     const auto start = std::chrono::steady_clock::now();
     run.hits = trace(ctx, bvh, c.rays, t);
