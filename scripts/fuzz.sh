@@ -17,8 +17,16 @@ for fuzzer in "$build"/*_fuzz; do
   corpus="$build/corpus/$name"
   mkdir -p "$corpus"
   seeds="$CLBVH_ROOT/tests/fuzz/seeds/$name"
+  # trace_fuzz builds OpenCL kernels inside its first inputs; PoCL and LLVM keep about 4 MB of
+  # that for the process's life, which LeakSanitizer reports as leaks of libpocl.so and
+  # libLLVM-15.so (never of clbvh), so leak checks (libFuzzer's per input, LeakSanitizer's at
+  # exit) are off for it (see scripts/sanitize.sh).
+  leaks=1
+  if [[ "$name" == trace_fuzz ]]; then leaks=0; fi
   echo "== $name for ${seconds}s"
-  if ! "$fuzzer" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+  if ! ASAN_OPTIONS="detect_leaks=$leaks${ASAN_OPTIONS:+:$ASAN_OPTIONS}" \
+      "$fuzzer" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+      -detect_leaks="$leaks" -artifact_prefix="$build/" \
       "$corpus" $( [[ -d "$seeds" ]] && echo "$seeds" ) 2>"$build/$name.log"; then
     tail -50 "$build/$name.log"
     status=1
