@@ -4,6 +4,7 @@
 #include "benchmarks/build_bench.hpp"
 #include "benchmarks/scene_bench.hpp"
 #include "benchmarks/sort_bench.hpp"
+#include "benchmarks/stability_bench.hpp"
 #include "tools/commands.hpp"
 
 namespace clbvh::tools {
@@ -14,6 +15,9 @@ int run_bench(const std::vector<std::string>& args) {
   }
   if (!args.empty() && args[0] == "build") {
     return bench::run_build_bench(std::vector<std::string>(args.begin() + 1, args.end()));
+  }
+  if (!args.empty() && (args[0] == "--stability" || args[0] == "stability")) {
+    return bench::run_stability_bench(std::vector<std::string>(args.begin() + 1, args.end()));
   }
   bench::BenchArgs b;
   const char* env = std::getenv("CLBVH_SCENES");

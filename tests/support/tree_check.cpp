@@ -58,7 +58,39 @@ HostTree download(Context& context, const Bvh& bvh) {
   t.info = impl.info;
   const std::size_t n = impl.prim_count;
   if (n == 0) return t;
-  t.nodes = ctx.download<detail::BvhNode>(impl.nodes, n - 1, "nodes");
+  if (impl.implicit) {
+    using namespace detail;
+    t.implicit = true;
+    const OibvhShape shape = oibvh_shape(static_cast<uint>(n), impl.implicit_shift);
+    const auto boxes = ctx.download<float>(impl.boxes, 6 * std::size_t{shape.node_count}, "boxes");
+    for (int k = 0; k < 3; ++k) {  // the root's box: memory index 0
+      t.info.root_lo[k] = boxes[k];
+      t.info.root_hi[k] = boxes[3 + k];
+    }
+    const uint internal = shape.node_count - shape.leaves;  // the levels above the leaves
+    t.nodes.resize(internal);
+    for (uint m = 0; m < internal; ++m) {
+      const uint i = oibvh_implicit(shape, m);
+      for (uint side = 0; side < 2; ++side) {
+        const uint c = oibvh_left(i) + side;
+        BvhChild& slot = t.nodes[m].child[side];
+        if (!oibvh_is_real(shape, c)) {
+          slot = BvhChild{{0, 0, 0}, CLBVH_INVALID, {0, 0, 0}, 0};
+          continue;
+        }
+        const uint mem = oibvh_mem(shape, c);
+        for (int k = 0; k < 3; ++k) {
+          slot.lo[k] = boxes[6 * std::size_t{mem} + k];
+          slot.hi[k] = boxes[6 * std::size_t{mem} + 3 + k];
+        }
+        const bool leaf = oibvh_is_leaf(shape, c);
+        slot.ref = leaf ? oibvh_first_prim(shape, c) : mem;
+        slot.count = leaf ? oibvh_end_prim(shape, c) - oibvh_first_prim(shape, c) : 0;
+      }
+    }
+  } else {
+    t.nodes = ctx.download<detail::BvhNode>(impl.nodes, n - 1, "nodes");
+  }
   t.tris = ctx.download<detail::TriVerts>(impl.tris, n, "tris");
   t.order = ctx.download<std::uint32_t>(impl.order, n, "order");
   return t;
@@ -89,7 +121,8 @@ std::string check_tree(const Mesh& mesh, const HostTree& tree, bool exact, TreeF
   auto prim_box = [&](std::uint32_t p) {
     Box b;
     for (int k = 0; k < 3; ++k) {
-      b.grow(glm::vec3(tree.tris[p].v[3 * k], tree.tris[p].v[3 * k + 1], tree.tris[p].v[3 * k + 2]));
+      b.grow(
+          glm::vec3(tree.tris[p].v[3 * k], tree.tris[p].v[3 * k + 1], tree.tris[p].v[3 * k + 2]));
     }
     return b;
   };
@@ -138,6 +171,7 @@ std::string check_tree(const Mesh& mesh, const HostTree& tree, bool exact, TreeF
     for (int side = 0; side < 2; ++side) {
       const BvhChild& c = node.child[side];
       if (c.count == 0 && c.ref == CLBVH_INVALID) {
+        if (tree.implicit && side == 1) continue;  // the right edge of an implicit tree
         err << "node " << it.ref << " has no child " << side;
         return err.str();
       }

@@ -16,8 +16,11 @@ struct HostTree {
   std::vector<detail::BvhNode> nodes;
   std::vector<detail::TriVerts> tris;
   std::vector<std::uint32_t> order;
+  bool implicit = false;  // an implicit tree: nodes at the right edge may lack child 1
 };
 
+/// The BVH as explicit nodes. An implicit tree (Builder::Implicit, boxes only) is turned into
+/// one: its internal nodes in memory order, each child from the index map of kernels/types.h.
 HostTree download(Context& context, const Bvh& bvh);
 
 /// What the validator measured by walking the tree from the root.
