@@ -35,6 +35,11 @@ class BvhImpl {
   Buffer clusters;       // HlbvhCluster[cluster_count]: each cluster's subtree root and figures
   Buffer cluster_link;   // uint2[cluster_count]: (parent split, side) of each cluster
   Buffer top_link;       // uint2[cluster_count - 1]: (parent split, side) of each top-level split
+  // BuildOptions::cluster_sah: the cluster subtrees are SAH sweeps (hlbvh_cluster_sah), not
+  // radix trees, so refit walks their reachable internal nodes, listed from each cluster's first
+  // position, parents first (the keys then no longer give the topology).
+  bool cluster_sah = false;
+  Buffer cluster_nodes;  // uint[prim_count] with cluster_sah
 
   // Binder-Keller stackless traversal (lib/stackless.cpp): the key -> node perfect hash of the
   // internal nodes with two internal children, built at the end of build(); refit keeps it
@@ -58,7 +63,7 @@ class BvhImpl {
   std::size_t device_bytes() const {
     return nodes.capacity + tris.capacity + order.capacity + keys.capacity + sizeof(BuildInfo) +
            cluster_first.capacity + clusters.capacity + cluster_link.capacity + top_link.capacity +
-           bk_heads.capacity + bk_table.capacity;
+           cluster_nodes.capacity + bk_heads.capacity + bk_table.capacity;
   }
 };
 

@@ -603,3 +603,548 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
   info->status = status[0];
   status[1] = top_height;
 }
+
+// ---------------------------------------------------------------------------------------------
+// SAH cluster subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each
+// cluster's subtree is built by a full SAH sweep over its primitives (the sweep of MacDonald &
+// Booth 1990 as in Wald 2007, section 3: the primitives of a node sorted by centroid on each
+// axis, the cost A_L N_L + A_R N_R evaluated at every position, the three sorted lists
+// partitioned stably), down to one primitive per leaf, then collapsed bottom-up by the same
+// SAH rule as apetrei_build (a subtree of at most max_leaf primitives becomes one leaf where
+// that is no dearer; cT = cI = 1), which is optimal for the topology. The primitives of each
+// node are a contiguous range of sorted positions, so the numbering of apetrei.cl holds: the
+// node over [b, e) split after position b + nl - 1 is stored in slot b + nl - 1, and the
+// cluster's last position stays free for the top level.
+
+// Figures of one cluster-internal slot while the SAH subtree is built (scratch).
+typedef struct SahSlot {
+  uint begin;      // first sorted position of the node's range
+  uint count;      // primitives in the range
+  float cost;      // SAH cost of the node's subtree (after the collapse), not divided by the root
+  uint height;     // internal levels (0 when collapsed)
+  uint inner;      // reachable internal nodes (0 when collapsed)
+  uint leaves;     // reachable leaves (1 when collapsed)
+  uint collapsed;  // nonzero: the subtree is one leaf over [begin, begin + count)
+  uint unused;
+} SahSlot;
+
+inline float3 sah_box_lo(__global const float* boxes, uint p) { return vload3(2 * p, boxes); }
+inline float3 sah_box_hi(__global const float* boxes, uint p) { return vload3(2 * p + 1, boxes); }
+inline float sah_center(__global const float* boxes, uint p, uint axis) {
+  return boxes[6 * p + axis] * 0.5f + boxes[6 * p + 3 + axis] * 0.5f;
+}
+// The sort order of the sweep: by centroid, ties by position (deterministic, stable).
+inline bool sah_before(__global const float* boxes, uint p, uint q, uint axis) {
+  const float cp = sah_center(boxes, p, axis);
+  const float cq = sah_center(boxes, q, axis);
+  return cp < cq || (cp == cq && p < q);
+}
+
+// Sorts idx[b, e) by sah_before on `axis`: insertion sort of runs of 16, then bottom-up merges
+// between idx and tmp (both indexed by position), the result back in idx.
+inline void sah_sort(__global uint* idx, __global uint* tmp, uint b, uint e, uint axis,
+                     __global const float* boxes) {
+  const uint run = 16;
+  for (uint r = b; r < e; r += run) {
+    const uint re = min(e, r + run);
+    for (uint i = r + 1; i < re; ++i) {
+      const uint v = idx[i];
+      uint j = i;
+      while (j > r && sah_before(boxes, v, idx[j - 1], axis)) {
+        idx[j] = idx[j - 1];
+        --j;
+      }
+      idx[j] = v;
+    }
+  }
+  __global uint* src = idx;
+  __global uint* dst = tmp;
+  for (uint width = run; width < e - b; width *= 2) {
+    for (uint lo = b; lo < e; lo += 2 * width) {
+      const uint mid = min(e, lo + width);
+      const uint hi = min(e, lo + 2 * width);
+      uint i = lo;
+      uint j = mid;
+      for (uint k = lo; k < hi; ++k) {
+        const bool take_right = j < hi && (i >= mid || sah_before(boxes, src[j], src[i], axis));
+        dst[k] = take_right ? src[j++] : src[i++];
+      }
+    }
+    __global uint* t = src;
+    src = dst;
+    dst = t;
+  }
+  if (src != idx) {
+    for (uint k = b; k < e; ++k) idx[k] = src[k];
+  }
+}
+
+inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref, uint count) {
+  vstore3(lo, 0, slot->lo);
+  vstore3(hi, 0, slot->hi);
+  slot->ref = ref;
+  slot->count = count;
+}
+
+// The most pending ranges of the sweep's depth-first walk: the smaller side is taken first, so
+// the stack holds at most log2(n) + 1 ranges.
+#define SAH_STACK 34
+
+// Ranges of at most this many primitives are built by sah_small in private memory.
+#define SAH_SMALL 32
+
+// The sweep over the range [b, e) of at most SAH_SMALL primitives (the same rule and numbering
+// as the global sweep of hlbvh_cluster_sah, on private copies): `list` holds the range's
+// primitives (their Morton positions) and gets them back in the subtree's leaf order; the
+// range's root links itself into nodes[parent].child[up_side] (nothing when parent is
+// CLBVH_INVALID); every split is appended to node_list[*listed] (parents first).
+inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* list,
+                      __global const float* boxes, __global BvhNode* nodes,
+                      __global uint* node_list, uint* listed, __global SahSlot* slots,
+                      float area_unit) {
+  const uint k = e - b;
+  float3 blo[SAH_SMALL];
+  float3 bhi[SAH_SMALL];
+  float center[3][SAH_SMALL];
+  uint prim[SAH_SMALL];
+  uchar sorted[3][SAH_SMALL];
+  for (uint i = 0; i < k; ++i) {
+    const uint p = list[b + i];
+    prim[i] = p;
+    blo[i] = sah_box_lo(boxes, p);
+    bhi[i] = sah_box_hi(boxes, p);
+    const float3 c = blo[i] * 0.5f + bhi[i] * 0.5f;
+    center[0][i] = c.x;
+    center[1][i] = c.y;
+    center[2][i] = c.z;
+  }
+  // Sorted by centroid, ties by Morton position (as sah_before).
+  for (uint axis = 0; axis < 3; ++axis) {
+    for (uint i = 0; i < k; ++i) {
+      uint j = i;
+      while (j > 0 && (center[axis][sorted[axis][j - 1]] > center[axis][i] ||
+                       (center[axis][sorted[axis][j - 1]] == center[axis][i] &&
+                        prim[sorted[axis][j - 1]] > prim[i]))) {
+        sorted[axis][j] = sorted[axis][j - 1];
+        --j;
+      }
+      sorted[axis][j] = (uchar)i;
+    }
+  }
+  uchar stack_begin[SAH_SMALL];
+  uchar stack_end[SAH_SMALL];
+  uint stack_parent[SAH_SMALL];
+  uchar stack_side[SAH_SMALL];
+  uint top = 1;
+  stack_begin[0] = 0;
+  stack_end[0] = (uchar)k;
+  stack_parent[0] = parent;
+  stack_side[0] = (uchar)up_side;
+  float right_area[SAH_SMALL];
+  uchar side[SAH_SMALL];
+  uchar scratch[SAH_SMALL];
+  while (top > 0) {
+    --top;
+    const uint lb = stack_begin[top];
+    const uint le = stack_end[top];
+    const uint up = stack_parent[top];
+    const uint up_s = stack_side[top];
+    const uint m = le - lb;
+    if (m == 1) continue;  // only a one-primitive root gets here; it needs no node
+    float best_cost = INFINITY;
+    uint best_axis = 0;
+    uint best_left = m / 2;
+    for (uint axis = 0; axis < 3; ++axis) {
+      float3 lo = (float3)(FLT_MAX);
+      float3 hi = (float3)(-FLT_MAX);
+      for (uint i = m; i-- > 1;) {
+        const uint q = sorted[axis][lb + i];
+        lo = min(lo, blo[q]);
+        hi = max(hi, bhi[q]);
+        right_area[i] = top_box_area(lo, hi, area_unit);
+      }
+      lo = (float3)(FLT_MAX);
+      hi = (float3)(-FLT_MAX);
+      for (uint i = 1; i < m; ++i) {
+        const uint q = sorted[axis][lb + i - 1];
+        lo = min(lo, blo[q]);
+        hi = max(hi, bhi[q]);
+        const float cost =
+            top_box_area(lo, hi, area_unit) * (float)i + right_area[i] * (float)(m - i);
+        if (cost < best_cost) {
+          best_cost = cost;
+          best_axis = axis;
+          best_left = i;
+        }
+      }
+    }
+    const uint s = b + lb + best_left - 1;
+    node_list[(*listed)++] = s;
+    slots[s].begin = b + lb;
+    slots[s].count = m;
+    if (up != CLBVH_INVALID) nodes[up].child[up_s].ref = s;
+    for (uint i = 0; i < m; ++i) side[sorted[best_axis][lb + i]] = i >= best_left;
+    for (uint axis = 0; axis < 3; ++axis) {
+      if (axis == best_axis) continue;
+      uint next[2] = {lb, lb + best_left};
+      for (uint i = lb; i < le; ++i) {
+        const uchar q = sorted[axis][i];
+        scratch[next[side[q]]++] = q;
+      }
+      for (uint i = lb; i < le; ++i) sorted[axis][i] = scratch[i];
+    }
+    const uint child_begin[2] = {lb, lb + best_left};
+    const uint child_end[2] = {lb + best_left, le};
+    for (uint c = 0; c < 2; ++c) {
+      float3 clo = (float3)(FLT_MAX);
+      float3 chi = (float3)(-FLT_MAX);
+      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
+        const uint q = sorted[best_axis][i];
+        clo = min(clo, blo[q]);
+        chi = max(chi, bhi[q]);
+      }
+      const uint size = child_end[c] - child_begin[c];
+      store_box_child(&nodes[s].child[c], clo, chi, size == 1 ? b + child_begin[c] : CLBVH_INVALID,
+                      size == 1 ? 1u : 0u);
+    }
+    const uint larger = best_left >= m - best_left ? 0 : 1;
+    for (uint q = 0; q < 2; ++q) {
+      const uint c = q == 0 ? larger : 1 - larger;
+      if (child_end[c] - child_begin[c] < 2) continue;
+      stack_begin[top] = (uchar)child_begin[c];
+      stack_end[top] = (uchar)child_end[c];
+      stack_parent[top] = s;
+      stack_side[top] = (uchar)c;
+      ++top;
+    }
+  }
+  for (uint i = 0; i < k; ++i) list[b + i] = prim[sorted[0][i]];
+}
+
+// hlbvh_cluster_sah
+// Index space: C work-items (any local size), one per cluster; C >= 2. A work-item builds its
+// cluster's subtree serially; work-items share nothing (each owns the positions [first[j],
+// first[j + 1]) of every array below).
+// In:  [0] first (C + 1 cluster starts), [1] C, [2] order_in (the triangle at each Morton-
+//      sorted position), [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit),
+//      [7] n (the stride of idx).
+// Out: [8] order_out (the triangle at each position of the new order), [9] tris (vertices in
+//      that order), [10] nodes (the cluster-internal slots), [11] clusters (one record per
+//      cluster, as apetrei_build writes them), [12] node_list: from first[j], the cluster's
+//      reachable internal nodes, parents before children (what the refit walks backwards).
+// Scratch (n entries each, by position): [13] boxes (6 floats), [14] idx (3 n), [15] tmp,
+//      [16] side, [17] right areas, [18] slots (SahSlot per node slot).
+__kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
+                                __global const uint* order_in, __global const float* vertices,
+                                __global const uint* triangles, uint max_leaf,
+                                __global const SceneBounds* bounds, uint n,
+                                __global uint* order_out, __global TriVerts* tris,
+                                __global BvhNode* nodes, __global HlbvhCluster* clusters,
+                                __global uint* node_list, __global float* boxes,
+                                __global uint* idx, __global uint* tmp, __global uint* side,
+                                __global float* right_area, __global SahSlot* slots) {
+  const uint j = get_global_id(0);
+  if (j >= count) return;
+  const float area_unit = top_area_scale(bounds);
+  const uint b0 = first[j];
+  const uint e0 = first[j + 1];
+  const uint k = e0 - b0;
+  __global uint* sorted[3] = {idx, idx + n, idx + 2 * (ulong)n};
+
+  // The primitives' boxes, by Morton position, and the three lists sorted by centroid.
+  for (uint p = b0; p < e0; ++p) {
+    const uint3 t = vload3(order_in[p], triangles);
+    const float3 a = load_vertex(vertices, t.x);
+    const float3 b = load_vertex(vertices, t.y);
+    const float3 c = load_vertex(vertices, t.z);
+    vstore3(min(min(a, b), c), 2 * p, boxes);
+    vstore3(max(max(a, b), c), 2 * p + 1, boxes);
+    sorted[0][p] = p;
+  }
+  uint listed = 0;
+  if (k > SAH_SMALL) {
+    for (uint p = b0; p < e0; ++p) sorted[1][p] = sorted[2][p] = p;
+    for (uint axis = 0; axis < 3; ++axis) sah_sort(sorted[axis], tmp, b0, e0, axis, boxes);
+  }
+
+  // The sweep, depth first. A range that reaches one primitive is a leaf; every other range
+  // is split and becomes slot b + nl - 1 (listed in creation order: parents first).
+  uint stack_begin[SAH_STACK];
+  uint stack_end[SAH_STACK];
+  uint stack_parent[SAH_STACK];  // the parent's slot; CLBVH_INVALID for the cluster root
+  uint stack_side[SAH_STACK];
+  uint top = k > SAH_SMALL ? 1 : 0;
+  if (k <= SAH_SMALL) {
+    __global uint* out = node_list + b0;
+    sah_small(b0, e0, CLBVH_INVALID, 0, sorted[0], boxes, nodes, out, &listed, slots, area_unit);
+  }
+  stack_begin[0] = b0;
+  stack_end[0] = e0;
+  stack_parent[0] = CLBVH_INVALID;
+  stack_side[0] = 0;
+  while (top > 0) {
+    --top;
+    const uint b = stack_begin[top];
+    const uint e = stack_end[top];
+    const uint parent = stack_parent[top];
+    const uint up_side = stack_side[top];
+    const uint m = e - b;
+    if (m <= SAH_SMALL) {
+      // Below the root only ranges of two or more are pushed; a small one is finished here
+      // (its list on the best axis of the parent holds the range's primitives).
+      __global uint* out = node_list + b0;
+      sah_small(b, e, parent, up_side, sorted[0], boxes, nodes, out, &listed, slots, area_unit);
+      continue;
+    }
+    float best_cost = INFINITY;
+    uint best_axis = 0;
+    uint best_left = m / 2;
+    float3 lo = (float3)(FLT_MAX);
+    float3 hi = (float3)(-FLT_MAX);
+    for (uint axis = 0; axis < 3; ++axis) {
+      __global const uint* list = sorted[axis];
+      lo = (float3)(FLT_MAX);
+      hi = (float3)(-FLT_MAX);
+      for (uint i = m; i-- > 1;) {
+        const uint p = list[b + i];
+        lo = min(lo, sah_box_lo(boxes, p));
+        hi = max(hi, sah_box_hi(boxes, p));
+        right_area[b + i] = top_box_area(lo, hi, area_unit);
+      }
+      lo = (float3)(FLT_MAX);
+      hi = (float3)(-FLT_MAX);
+      for (uint i = 1; i < m; ++i) {
+        const uint p = list[b + i - 1];
+        lo = min(lo, sah_box_lo(boxes, p));
+        hi = max(hi, sah_box_hi(boxes, p));
+        const float cost =
+            top_box_area(lo, hi, area_unit) * (float)i + right_area[b + i] * (float)(m - i);
+        if (cost < best_cost) {
+          best_cost = cost;
+          best_axis = axis;
+          best_left = i;
+        }
+      }
+    }
+    const uint s = b + best_left - 1;
+    node_list[b0 + listed++] = s;
+    slots[s].begin = b;
+    slots[s].count = m;
+    if (parent != CLBVH_INVALID) nodes[parent].child[up_side].ref = s;
+
+    // Partition the other two lists stably by the side of the best axis's split.
+    __global const uint* best = sorted[best_axis];
+    for (uint i = 0; i < m; ++i) side[best[b + i]] = i >= best_left;
+    for (uint axis = 0; axis < 3; ++axis) {
+      if (axis == best_axis) continue;
+      __global uint* list = sorted[axis];
+      uint next[2] = {b, b + best_left};
+      for (uint i = b; i < e; ++i) {
+        const uint p = list[i];
+        tmp[next[side[p]]++] = p;
+      }
+      for (uint i = b; i < e; ++i) list[i] = tmp[i];
+    }
+
+    // The children's boxes (their refs: a leaf's first position now, an internal child's slot
+    // when it is split), then the larger side pushed first so the smaller is taken next.
+    const uint child_begin[2] = {b, b + best_left};
+    const uint child_end[2] = {b + best_left, e};
+    for (uint c = 0; c < 2; ++c) {
+      float3 clo = (float3)(FLT_MAX);
+      float3 chi = (float3)(-FLT_MAX);
+      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
+        const uint p = best[i];
+        clo = min(clo, sah_box_lo(boxes, p));
+        chi = max(chi, sah_box_hi(boxes, p));
+      }
+      const uint size = child_end[c] - child_begin[c];
+      store_box_child(&nodes[s].child[c], clo, chi, size == 1 ? child_begin[c] : CLBVH_INVALID,
+                      size == 1 ? 1u : 0u);
+    }
+    const uint larger = best_left >= m - best_left ? 0 : 1;
+    for (uint q = 0; q < 2; ++q) {
+      const uint c = q == 0 ? larger : 1 - larger;
+      if (child_end[c] - child_begin[c] < 2) continue;
+      stack_begin[top] = child_begin[c];
+      stack_end[top] = child_end[c];
+      stack_parent[top] = s;
+      stack_side[top] = c;
+      ++top;
+    }
+  }
+
+  // The new order: every position is now a one-primitive range of all three lists.
+  for (uint p = b0; p < e0; ++p) {
+    const uint old = sorted[0][p];
+    const uint tri = order_in[old];
+    order_out[p] = tri;
+    const uint3 t = vload3(tri, triangles);
+    vstore3(load_vertex(vertices, t.x), 0, tris[p].v);
+    vstore3(load_vertex(vertices, t.y), 1, tris[p].v);
+    vstore3(load_vertex(vertices, t.z), 2, tris[p].v);
+  }
+
+  // The SAH collapse, children before parents (the list backwards).
+  for (uint i = listed; i-- > 0;) {
+    const uint s = node_list[b0 + i];
+    float3 lo = (float3)(FLT_MAX);
+    float3 hi = (float3)(-FLT_MAX);
+    float cost = 0.0f;
+    uint height = 0;
+    uint inner = 0;
+    uint leaves = 0;
+    for (uint c = 0; c < 2; ++c) {
+      __global BvhChild* child = &nodes[s].child[c];
+      const float3 clo = vload3(0, child->lo);
+      const float3 chi = vload3(0, child->hi);
+      lo = min(lo, clo);
+      hi = max(hi, chi);
+      if (child->count > 0) {
+        cost += top_box_area(clo, chi, area_unit) * (float)child->count;
+        leaves += 1;
+        continue;
+      }
+      __global const SahSlot* below = &slots[child->ref];
+      if (below->collapsed) {
+        child->ref = below->begin;
+        child->count = below->count;
+        leaves += 1;
+      } else {
+        height = max(height, below->height);
+        inner += below->inner;
+        leaves += below->leaves;
+      }
+      cost += below->cost;
+    }
+    const float area = top_box_area(lo, hi, area_unit);
+    const uint m = slots[s].count;
+    const float inner_cost = area + cost;
+    const float leaf_cost = area * (float)m;
+    const bool collapse = m <= max_leaf && leaf_cost <= inner_cost;
+    slots[s].collapsed = collapse;
+    slots[s].cost = collapse ? leaf_cost : inner_cost;
+    slots[s].height = collapse ? 0 : 1 + height;
+    slots[s].inner = collapse ? 0 : 1 + inner;
+    slots[s].leaves = collapse ? 1 : leaves;
+  }
+
+  // The cluster's record, and its list cut down to the reachable nodes (parents first: a node
+  // is reachable when its parent is and it was not collapsed).
+  HlbvhCluster record;
+  if (k == 1) {
+    const float3 lo = sah_box_lo(boxes, b0);
+    const float3 hi = sah_box_hi(boxes, b0);
+    vstore3(lo, 0, record.lo);
+    vstore3(hi, 0, record.hi);
+    record.ref = b0;
+    record.count = 1;
+    record.cost = top_box_area(lo, hi, area_unit);
+    record.height = 0;
+    record.inner = 0;
+    record.leaves = 1;
+  } else {
+    const uint root = node_list[b0];
+    const float3 lo = min(vload3(0, nodes[root].child[0].lo), vload3(0, nodes[root].child[1].lo));
+    const float3 hi = max(vload3(0, nodes[root].child[0].hi), vload3(0, nodes[root].child[1].hi));
+    vstore3(lo, 0, record.lo);
+    vstore3(hi, 0, record.hi);
+    const bool collapsed = slots[root].collapsed;
+    record.ref = collapsed ? b0 : root;
+    record.count = collapsed ? k : 0;
+    record.cost = slots[root].cost;
+    record.height = slots[root].height;
+    record.inner = slots[root].inner;
+    record.leaves = slots[root].leaves;
+    // Mark reachability in `collapsed` (1: unreachable or collapsed), then compact the list.
+    uint kept = 0;
+    for (uint i = 0; i < listed; ++i) {
+      const uint s = node_list[b0 + i];
+      if (slots[s].collapsed) continue;
+      node_list[b0 + kept++] = s;
+      for (uint c = 0; c < 2; ++c) {
+        const BvhChild child = nodes[s].child[c];
+        if (child.count == 0) continue;
+        // A leaf child: an internal slot below it (a collapsed subtree) is unreachable.
+        if (child.count > 1) {
+          for (uint q = child.ref; q < child.ref + child.count - 1; ++q) slots[q].collapsed = 1;
+        }
+      }
+    }
+  }
+  clusters[j] = record;
+}
+
+// hlbvh_cluster_sah_refit
+// Index space: C work-items (any local size), one per cluster built by hlbvh_cluster_sah.
+// The boxes of the cluster's subtree for new vertices, its topology kept: the triangles'
+// vertices in the tree's order, then the reachable internal nodes children first (node_list
+// backwards), then the cluster's record (box and SAH cost; the other figures stay).
+// In:  [0] first, [1] C, [2] order (the tree's), [3] vertices, [4] triangles, [5] node_list,
+//      [6] bounds
+// In/out: [7] tris, [8] nodes, [9] clusters.
+__kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
+                                      __global const uint* order, __global const float* vertices,
+                                      __global const uint* triangles,
+                                      __global const uint* node_list,
+                                      __global const SceneBounds* bounds, __global TriVerts* tris,
+                                      __global BvhNode* nodes, __global HlbvhCluster* clusters) {
+  const uint j = get_global_id(0);
+  if (j >= count) return;
+  const float area_unit = top_area_scale(bounds);
+  const uint b0 = first[j];
+  const uint e0 = first[j + 1];
+  for (uint p = b0; p < e0; ++p) {
+    const uint3 t = vload3(order[p], triangles);
+    vstore3(load_vertex(vertices, t.x), 0, tris[p].v);
+    vstore3(load_vertex(vertices, t.y), 1, tris[p].v);
+    vstore3(load_vertex(vertices, t.z), 2, tris[p].v);
+  }
+  __global HlbvhCluster* record = &clusters[j];
+  float3 lo = (float3)(FLT_MAX);
+  float3 hi = (float3)(-FLT_MAX);
+  float cost = 0.0f;
+  if (record->count > 0) {
+    for (uint p = record->ref; p < record->ref + record->count; ++p) {
+      for (uint v = 0; v < 3; ++v) {
+        const float3 x = vload3(v, tris[p].v);
+        lo = min(lo, x);
+        hi = max(hi, x);
+      }
+    }
+    cost = top_box_area(lo, hi, area_unit) * (float)record->count;
+  } else {
+    for (uint i = record->inner; i-- > 0;) {
+      const uint s = node_list[b0 + i];
+      for (uint c = 0; c < 2; ++c) {
+        __global BvhChild* child = &nodes[s].child[c];
+        float3 clo = (float3)(FLT_MAX);
+        float3 chi = (float3)(-FLT_MAX);
+        if (child->count > 0) {
+          for (uint p = child->ref; p < child->ref + child->count; ++p) {
+            for (uint v = 0; v < 3; ++v) {
+              const float3 x = vload3(v, tris[p].v);
+              clo = min(clo, x);
+              chi = max(chi, x);
+            }
+          }
+          cost += top_box_area(clo, chi, area_unit) * (float)child->count;
+        } else {
+          __global const BvhNode* below = &nodes[child->ref];
+          clo = min(vload3(0, below->child[0].lo), vload3(0, below->child[1].lo));
+          chi = max(vload3(0, below->child[0].hi), vload3(0, below->child[1].hi));
+          cost += top_box_area(clo, chi, area_unit);
+        }
+        vstore3(clo, 0, child->lo);
+        vstore3(chi, 0, child->hi);
+      }
+    }
+    const uint root = record->ref;
+    lo = min(vload3(0, nodes[root].child[0].lo), vload3(0, nodes[root].child[1].lo));
+    hi = max(vload3(0, nodes[root].child[0].hi), vload3(0, nodes[root].child[1].hi));
+    cost += top_box_area(lo, hi, area_unit);
+  }
+  vstore3(lo, 0, record->lo);
+  vstore3(hi, 0, record->hi);
+  record->cost = cost;
+}

@@ -51,6 +51,8 @@ std::size_t count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, st
   return dups;
 }
 
+}  // namespace
+
 // The flags must hold CLBVH_INVALID when the build kernel starts; the kernel restores them, so
 // they are filled only when (re)allocated.
 void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
@@ -63,8 +65,6 @@ void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
           "clEnqueueFillBuffer", "initialising build flags");
   }
 }
-
-}  // namespace
 
 void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
                  const ApetreiClusters& clusters) {

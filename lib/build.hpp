@@ -32,6 +32,10 @@ BuildScratch build_scratch(ContextImpl& ctx);
 /// The build kernels' default work-group size on this device.
 std::size_t default_build_local(const ContextImpl& ctx);
 
+/// Fills `flags` with CLBVH_INVALID when it is (re)allocated for `count` words: what the build
+/// kernels expect on entry and restore on exit.
+void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count);
+
 /// Clusters for apetrei_build (HLBVH): no node merges across a position whose key differs from
 /// the next one in key >> shift. count <= 1 builds the one tree over all primitives, as plain
 /// Apetrei does (and then `first` and `records` are not used).

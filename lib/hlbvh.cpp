@@ -14,10 +14,11 @@
 namespace clbvh::detail {
 namespace {
 
-constexpr std::size_t kTaskBytes = 40;    // sizeof(HlbvhTask) in kernels/hlbvh.cl
-constexpr std::size_t kEntryBytes = 32;   // sizeof(TopEntry) in kernels/hlbvh.cl
-constexpr std::size_t kLinkBytes = 8;     // uint2 (parent split, side)
-constexpr std::size_t kCountStride = 16;  // uints from one level's task count to the next's
+constexpr std::size_t kTaskBytes = 40;     // sizeof(HlbvhTask) in kernels/hlbvh.cl
+constexpr std::size_t kEntryBytes = 32;    // sizeof(TopEntry) in kernels/hlbvh.cl
+constexpr std::size_t kLinkBytes = 8;      // uint2 (parent split, side)
+constexpr std::size_t kCountStride = 16;   // uints from one level's task count to the next's
+constexpr std::size_t kSahSlotBytes = 32;  // sizeof(SahSlot) in kernels/hlbvh.cl
 
 /// The context's HLBVH scratch buffers.
 struct HlbvhScratch {
@@ -84,6 +85,42 @@ std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std
   cl_uint clusters = 0;
   ctx.read(s.header, &clusters, sizeof clusters, "the HLBVH cluster count");
   return clusters;
+}
+
+// Enqueues hlbvh_cluster_sah: each cluster's subtree by an SAH sweep, the primitives reordered
+// within their clusters (bvh.order, bvh.tris), the cluster records and bvh.cluster_nodes.
+void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
+  const std::uint32_t n = bvh.prim_count;
+  const std::size_t words = n;
+  ctx.ensure(bvh.nodes, (words - 1) * sizeof(BvhNode), "BVH nodes");
+  ctx.ensure(bvh.tris, words * sizeof(TriVerts), "sorted triangles");
+  ctx.ensure(bvh.cluster_nodes, words * sizeof(cl_uint), "HLBVH cluster node lists");
+  Buffer& order_out = ctx.scratch("hlbvh sah order");
+  Buffer& boxes = ctx.scratch("hlbvh sah boxes");
+  Buffer& idx = ctx.scratch("hlbvh sah lists");
+  Buffer& tmp = ctx.scratch("hlbvh sah temp");
+  Buffer& side = ctx.scratch("hlbvh sah sides");
+  Buffer& areas = ctx.scratch("hlbvh sah areas");
+  Buffer& slots = ctx.scratch("hlbvh sah slots");
+  ctx.ensure(order_out, words * sizeof(cl_uint), "hlbvh sah order");
+  ctx.ensure(boxes, words * 6 * sizeof(float), "hlbvh sah boxes");
+  ctx.ensure(idx, words * 3 * sizeof(cl_uint), "hlbvh sah lists");
+  ctx.ensure(tmp, words * sizeof(cl_uint), "hlbvh sah temp");
+  ctx.ensure(side, words * sizeof(cl_uint), "hlbvh sah sides");
+  ctx.ensure(areas, words * sizeof(float), "hlbvh sah areas");
+  ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
+  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
+  ContextImpl::set_args(kernel, bvh.cluster_first, cl_uint{bvh.cluster_count}, bvh.order,
+                        s.mesh.vertices, s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds,
+                        cl_uint{n}, order_out, bvh.tris, bvh.nodes, bvh.clusters, bvh.cluster_nodes,
+                        boxes, idx, tmp, side, areas, slots);
+  // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
+  // over a CPU's cores; a GPU needs fuller groups.
+  const std::size_t local =
+      bvh.local_size != 0 ? bvh.local_size : (ctx.type() == DeviceType::Cpu ? 8 : 64);
+  ctx.launch(kernel, bvh.cluster_count, local);
+  check(ctx.queue().enqueueCopyBuffer(order_out.mem, bvh.order.mem, 0, 0, words * sizeof(cl_uint)),
+        "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
 }
 
 // Enqueues hlbvh_finish: the top levels' boxes and figures into bvh.nodes and s.info, their
@@ -188,6 +225,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   const cl::Event t1 = ctx.marker();
   bvh.stats.cluster_count = count;
   bvh.stats.top_depth = 0;
+  bvh.cluster_sah = false;
   if (count <= 1) {
     // One cluster: the Apetrei tree, nothing above it.
     bvh.cluster_count = 1;
@@ -210,8 +248,17 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
                                       (std::size_t{count} + 1) * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH cluster starts");
   ApetreiClusters clusters{shift, count, &bvh.cluster_first, &bvh.clusters};
+  bvh.cluster_sah = options.cluster_sah;
   const cl::Event t2 = ctx.marker();
-  run_apetrei(ctx, bvh, s, false, clusters);
+  if (bvh.cluster_sah) {
+    // hlbvh_finish expects the flags and figures of apetrei_build's scratch.
+    ensure_flags(ctx, s.flags, n);
+    ctx.ensure(s.aux, 2 * std::size_t{n} * 16, "build child figures");
+    ctx.ensure(s.info, sizeof(BuildInfo), "build info");
+    run_cluster_sah(ctx, bvh, s);
+  } else {
+    run_apetrei(ctx, bvh, s, false, clusters);
+  }
   const cl::Event t3 = ctx.marker();
 
   // The levels above them, then their boxes and figures bottom-up.
@@ -234,8 +281,20 @@ void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   ctx.ensure(hs.status, 2 * sizeof(cl_uint), "hlbvh status");
   const cl_uint zero = 0;
   ctx.write(hs.status, &zero, sizeof zero, "hlbvh status");
-  ApetreiClusters clusters{bvh.cluster_shift, bvh.cluster_count, &bvh.cluster_first, &bvh.clusters};
-  run_apetrei(ctx, bvh, s, true, clusters);
+  if (bvh.cluster_sah) {
+    ensure_flags(ctx, s.flags, bvh.prim_count);
+    ctx.ensure(s.aux, 2 * std::size_t{bvh.prim_count} * 16, "build child figures");
+    ctx.ensure(s.info, sizeof(BuildInfo), "build info");
+    cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah_refit");
+    ContextImpl::set_args(kernel, bvh.cluster_first, cl_uint{bvh.cluster_count}, bvh.order,
+                          s.mesh.vertices, s.mesh.triangles, bvh.cluster_nodes, s.bounds, bvh.tris,
+                          bvh.nodes, bvh.clusters);
+    ctx.launch(kernel, bvh.cluster_count, build_local(ctx, bvh));
+  } else {
+    ApetreiClusters clusters{bvh.cluster_shift, bvh.cluster_count, &bvh.cluster_first,
+                             &bvh.clusters};
+    run_apetrei(ctx, bvh, s, true, clusters);
+  }
   run_finish(ctx, bvh, s, hs);
   ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
   check_status(bvh.info);

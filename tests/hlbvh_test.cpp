@@ -30,6 +30,13 @@ BuildOptions hlbvh(unsigned cluster_bits = 15, unsigned max_leaf = 4,
   return o;
 }
 
+BuildOptions hlbvh_sah(unsigned cluster_bits = 15, unsigned max_leaf = 4,
+                       MortonBits bits = MortonBits::Auto, std::size_t local = 0) {
+  BuildOptions o = hlbvh(cluster_bits, max_leaf, bits, local);
+  o.cluster_sah = true;
+  return o;
+}
+
 BuildOptions apetrei(unsigned max_leaf = 4, MortonBits bits = MortonBits::Auto) {
   BuildOptions o;
   o.builder = Builder::Apetrei;
@@ -402,6 +409,146 @@ TEST(Hlbvh, AutoPicksHlbvhWhereTheCodesCrowd) {
   wide.morton_bits = MortonBits::Bits63;
   EXPECT_EQ(build(test_context(), stadium, wide).stats().builder, Builder::Apetrei);
   EXPECT_EQ(build(test_context(), Mesh{}).stats().builder, Builder::Apetrei);
+}
+
+// BuildOptions::cluster_sah: the cluster subtrees by an SAH sweep (hlbvh_cluster_sah).
+
+TEST(HlbvhClusterSah, TracesAgreeWithTheOracleOnEveryRay) {
+  struct Case {
+    const char* name;
+    Mesh mesh;
+    unsigned cluster_bits;
+  } cases[] = {{"icosphere(4)", scenes::icosphere(4), 15},
+               {"random_soup(8000)", scenes::random_soup(8000, 17, 0.08f), 15},
+               {"closed_room(10)", scenes::closed_room(10), 15},
+               // The object's 5120 triangles in one cluster: the sweep over global lists,
+               // merge-sorted, down to the private ranges.
+               {"dense_object_in_room(4), 6 bits", scenes::dense_object_in_room(4, 4.0f), 6},
+               {"dense_object_in_room(4)", scenes::dense_object_in_room(4, 4.0f), 15}};
+  for (const auto& c : cases) {
+    for (unsigned leaf : {1u, 4u, 8u}) {
+      SCOPED_TRACE(std::string(c.name) + ", max_leaf " + std::to_string(leaf));
+      const Bvh bvh = build(test_context(), c.mesh, hlbvh_sah(c.cluster_bits, leaf));
+      expect_sound(c.mesh, bvh);
+      EXPECT_GT(bvh.stats().cluster_count, 1u);
+      expect_oracle_agreement(c.mesh, bvh, room_and_object_rays(c.mesh, 6000, 7));
+      TraceOptions stack;
+      stack.traversal = Traversal::Stack;
+      const std::vector<Ray> rays = random_rays(c.mesh, 2000, 3);
+      const auto a = trace(test_context(), bvh, rays, stack);
+      const auto b = trace(test_context(), bvh, rays);
+      for (std::size_t i = 0; i < rays.size(); ++i) {
+        ASSERT_EQ(a[i].prim, b[i].prim) << "ray " << i;
+        ASSERT_EQ(a[i].t, b[i].t) << "ray " << i;
+      }
+    }
+  }
+}
+
+TEST(HlbvhClusterSah, LowersTheSahCostWhereTriangleSizesVary) {
+  struct Case {
+    const char* name;
+    Mesh mesh;
+  } cases[] = {// (In a stadium of half-size 1000 the 12 walls are nearly all of the cost.)
+               {"teapot in a room of half-size 4", scenes::dense_object_in_room(5, 4.0f)},
+               {"demo room (big walls, small furniture)", scenes::demo()},
+               {"random soup 30k, edges up to 0.1", scenes::random_soup(30000, 4)}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    const Bvh ap = build(test_context(), c.mesh, apetrei(4));
+    const Bvh radix = build(test_context(), c.mesh, hlbvh(15, 4));
+    const Bvh sah = build(test_context(), c.mesh, hlbvh_sah(15, 4));
+    expect_sound(c.mesh, sah);
+    std::printf(
+        "%s, %zu tris: SAH Apetrei %.4f, HLBVH %.4f, HLBVH cluster_sah %.4f (%zu "
+        "clusters)\n",
+        c.name, c.mesh.triangles.size(), ap.stats().sah_cost, radix.stats().sah_cost,
+        sah.stats().sah_cost, sah.stats().cluster_count);
+    EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
+    EXPECT_LT(sah.stats().sah_cost, ap.stats().sah_cost);
+    EXPECT_EQ(sah.stats().cluster_count, radix.stats().cluster_count);
+    EXPECT_EQ(sah.stats().triangles, c.mesh.triangles.size());
+  }
+}
+
+TEST(HlbvhClusterSah, DegenerateClusters) {
+  // One cluster: the Apetrei tree, cluster_sah or not.
+  const Mesh soup = scenes::random_soup(5000, 5);
+  const auto ap = test::download(test_context(), build(test_context(), soup, apetrei(4)));
+  const Bvh one = build(test_context(), soup, hlbvh_sah(0, 4));
+  EXPECT_EQ(one.stats().cluster_count, 1u);
+  const auto tree = test::download(test_context(), one);
+  ASSERT_EQ(
+      std::memcmp(tree.nodes.data(), ap.nodes.data(), tree.nodes.size() * sizeof(tree.nodes[0])),
+      0);
+  // Every primitive its own cluster: nothing to sweep, the top tree is everything.
+  const Mesh small = scenes::random_soup(3000, 8, 0.05f);
+  const Bvh own = build(test_context(), small, hlbvh_sah(63, 4, MortonBits::Bits63));
+  EXPECT_EQ(own.stats().cluster_count, small.triangles.size());
+  expect_sound(small, own);
+  expect_oracle_agreement(small, own, random_rays(small, 4000, 9));
+  // Equal box centres in every cluster (ties everywhere: the sweep splits by position), in
+  // clusters small and large (6 bits: 1024 triangles in a handful of cells).
+  const Mesh equal = equal_box_centres(1024);
+  for (unsigned bits : {6u, 12u, 30u}) {
+    SCOPED_TRACE("cluster_bits " + std::to_string(bits));
+    const Bvh bvh = build(test_context(), equal, hlbvh_sah(bits, 4, MortonBits::Bits30));
+    EXPECT_GT(bvh.stats().cluster_count, 1u);
+    expect_sound(equal, bvh);
+  }
+  // Two and three triangles far apart.
+  Mesh two{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {10, 10, 10}, {11, 10, 10}, {10, 11, 10}},
+           {{0, 1, 2}, {3, 4, 5}}};
+  const Bvh b2 = build(test_context(), two, hlbvh_sah(30, 1));
+  EXPECT_EQ(b2.stats().nodes, 1u);
+  expect_sound(two, b2);
+}
+
+TEST(HlbvhClusterSah, SeveralLocalSizesGiveTheSameTree) {
+  const Mesh mesh = scenes::dense_object_in_room(4, 4.0f);
+  const auto reference =
+      test::download(test_context(), build(test_context(), mesh, hlbvh_sah(9, 4)));
+  for (std::size_t local : {1u, 3u, 64u}) {
+    SCOPED_TRACE("local " + std::to_string(local));
+    const auto tree = test::download(
+        test_context(), build(test_context(), mesh, hlbvh_sah(9, 4, MortonBits::Auto, local)));
+    ASSERT_EQ(test::check_tree(mesh, tree, true), "");
+    ASSERT_EQ(tree.info.root, reference.info.root);
+    ASSERT_EQ(tree.order, reference.order);
+    ASSERT_EQ(std::memcmp(tree.nodes.data(), reference.nodes.data(),
+                          tree.nodes.size() * sizeof(detail::BvhNode)),
+              0);
+  }
+}
+
+TEST(HlbvhClusterSah, RefitKeepsTheTopologyAndAgreesWithTheOracle) {
+  for (unsigned bits : {6u, 12u}) {
+    SCOPED_TRACE("cluster_bits " + std::to_string(bits));
+    Mesh mesh = scenes::random_soup(4000, 23, 0.08f);
+    Bvh bvh = build(test_context(), mesh, hlbvh_sah(bits, 4));
+    ASSERT_GT(bvh.stats().cluster_count, 1u);
+    const auto before = test::download(test_context(), bvh);
+    detail::Pcg32 rng(6);
+    for (auto& v : mesh.vertices) {
+      v += 0.3f *
+           glm::vec3(rng.next_float() - 0.5f, rng.next_float() - 0.5f, rng.next_float() - 0.5f);
+    }
+    refit(test_context(), bvh, mesh.vertices);
+    const auto after = test::download(test_context(), bvh);
+    test::TreeFigures f;
+    ASSERT_EQ(test::check_tree(mesh, after, true, &f), "");
+    EXPECT_EQ(after.info.root, before.info.root);
+    EXPECT_EQ(after.info.inner_nodes, before.info.inner_nodes);
+    EXPECT_EQ(after.order, before.order);
+    EXPECT_NEAR(bvh.stats().sah_cost, f.sah_cost, 1e-3 * f.sah_cost);
+    for (std::size_t i = 0; i < before.nodes.size(); ++i) {
+      for (int side = 0; side < 2; ++side) {
+        ASSERT_EQ(after.nodes[i].child[side].ref, before.nodes[i].child[side].ref);
+        ASSERT_EQ(after.nodes[i].child[side].count, before.nodes[i].child[side].count);
+      }
+    }
+    expect_oracle_agreement(mesh, bvh, random_rays(mesh, 6000, 2));
+  }
 }
 
 }  // namespace

@@ -148,6 +148,11 @@ struct BuildOptions {
   /// clusters uses min(top_bins, m) (more bins than clusters cost time and gain nothing
   /// measurable).
   unsigned top_bins = 32;
+  /// Hlbvh: build each cluster's subtree by a full SAH sweep over its primitives (one
+  /// work-item per cluster; then the SAH collapse of max_leaf_size) instead of the Apetrei
+  /// radix tree. With one cluster (cluster_bits 0, fewer than two primitives) the tree is
+  /// Apetrei's either way. refit() keeps either topology.
+  bool cluster_sah = false;
 };
 
 /// Per-ray traversal work, from the statistics variant of the traversal kernels.
