@@ -154,8 +154,11 @@ int run_scene_bench(const BenchArgs& args) {
   struct BuilderRun {
     const char* name;
     Builder builder;
+    bool cluster_sah = false;  // BuildOptions::cluster_sah (Hlbvh)
   };
-  const BuilderRun builders[] = {{"apetrei", Builder::Apetrei}, {"hlbvh", Builder::Hlbvh}};
+  const BuilderRun builders[] = {{"apetrei", Builder::Apetrei},
+                                 {"hlbvh", Builder::Hlbvh},
+                                 {"hlbvh_sah", Builder::Hlbvh, true}};
   std::size_t step = 0;
   const std::size_t steps = scenes.size() * std::size(builders) * locals.size();
 
@@ -164,6 +167,7 @@ int run_scene_bench(const BenchArgs& args) {
       const Mesh& mesh = scene.mesh;
       BuildOptions bo;
       bo.builder = builder.builder;
+      bo.cluster_sah = builder.cluster_sah;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {

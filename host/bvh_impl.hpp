@@ -38,8 +38,15 @@ class BvhImpl {
   // BuildOptions::cluster_sah: the cluster subtrees are SAH sweeps (hlbvh_cluster_sah), not
   // radix trees, so refit walks their reachable internal nodes, listed from each cluster's first
   // position, parents first (the keys then no longer give the topology).
+  // With more than 32 primitives the clusters are laid out in the top tree's order first
+  // (cluster_first and cluster_link are then by that order) and the units that the sweeps
+  // rebuild are the maximal top-level subtrees of at most 32 primitives and the larger
+  // clusters (kernels/hlbvh.cl, hlbvh_units); otherwise the units are the clusters.
   bool cluster_sah = false;
   Buffer cluster_nodes;  // uint[prim_count] with cluster_sah
+  std::uint32_t unit_count = 0;
+  Buffer unit_first;  // uint[unit_count + 1]: first position of each unit, then prim_count
+  Buffer unit_link;   // uint2[unit_count]: (parent split, side) of each unit
 
   // Binder-Keller stackless traversal (lib/stackless.cpp): the key -> node perfect hash of the
   // internal nodes with two internal children, built at the end of build(); refit keeps it
@@ -63,7 +70,7 @@ class BvhImpl {
   std::size_t device_bytes() const {
     return nodes.capacity + tris.capacity + order.capacity + keys.capacity + sizeof(BuildInfo) +
            cluster_first.capacity + clusters.capacity + cluster_link.capacity + top_link.capacity +
-           cluster_nodes.capacity + bk_heads.capacity + bk_table.capacity;
+           cluster_nodes.capacity + unit_first.capacity + unit_link.capacity + bk_heads.capacity + bk_table.capacity;
   }
 };
 

@@ -87,9 +87,30 @@ std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std
   return clusters;
 }
 
-// Enqueues hlbvh_cluster_sah: each cluster's subtree by an SAH sweep, the primitives reordered
-// within their clusters (bvh.order, bvh.tris), the cluster records and bvh.cluster_nodes.
+// Above this many primitives cluster_sah lays the clusters out in the top tree's order and
+// rebuilds units of at most this many (SAH_UNIT in kernels/hlbvh.cl).
+constexpr std::uint32_t kSahUnit = 32;
+
+// What hlbvh_cluster_sah builds and hlbvh_finish joins: the clusters, or with the layout of
+// cluster_sah the units.
+struct Units {
+  std::uint32_t count;
+  Buffer* ranges;  // uint[count + 1]: first positions
+  Buffer* links;   // uint2[count]: (parent split, side)
+};
+
+Units units_of(BvhImpl& bvh) {
+  if (bvh.cluster_sah && bvh.unit_count > 0) {
+    return {bvh.unit_count, &bvh.unit_first, &bvh.unit_link};
+  }
+  return {bvh.cluster_count, &bvh.cluster_first, &bvh.cluster_link};
+}
+
+// Enqueues hlbvh_cluster_sah: each unit's subtree by an SAH sweep, the primitives reordered
+// within their units (bvh.order, bvh.tris), the unit records (bvh.clusters) and
+// bvh.cluster_nodes.
 void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
+  const Units units = units_of(bvh);
   const std::uint32_t n = bvh.prim_count;
   const std::size_t words = n;
   ctx.ensure(bvh.nodes, (words - 1) * sizeof(BvhNode), "BVH nodes");
@@ -110,15 +131,15 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   ctx.ensure(areas, words * sizeof(float), "hlbvh sah areas");
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
-  ContextImpl::set_args(kernel, bvh.cluster_first, cl_uint{bvh.cluster_count}, bvh.order,
-                        s.mesh.vertices, s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds,
+  ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
+                        s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds,
                         cl_uint{n}, order_out, bvh.tris, bvh.nodes, bvh.clusters, bvh.cluster_nodes,
                         boxes, idx, tmp, side, areas, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
   const std::size_t local =
       bvh.local_size != 0 ? bvh.local_size : (ctx.type() == DeviceType::Cpu ? 8 : 64);
-  ctx.launch(kernel, bvh.cluster_count, local);
+  ctx.launch(kernel, units.count, local);
   check(ctx.queue().enqueueCopyBuffer(order_out.mem, bvh.order.mem, 0, 0, words * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
 }
@@ -128,11 +149,83 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
 void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs) {
   ctx.ensure(hs.top_heights, 2 * std::size_t{bvh.cluster_count} * sizeof(cl_uint),
              "hlbvh top heights");
+  // The slots of the top-level splits come from the cluster starts; the records joined are
+  // the units'.
+  const Units units = units_of(bvh);
   cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
-  ContextImpl::set_args(finish, cl_uint{bvh.cluster_count}, bvh.cluster_first, bvh.clusters,
-                        bvh.cluster_link, bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds,
+  ContextImpl::set_args(finish, cl_uint{units.count}, bvh.cluster_first, bvh.clusters,
+                        *units.links, bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds,
                         hs.status, hs.top_heights);
-  ctx.launch(finish, bvh.cluster_count, build_local(ctx, bvh));
+  ctx.launch(finish, units.count, build_local(ctx, bvh));
+}
+
+void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s, unsigned bins);
+
+// cluster_sah over more than kSahUnit primitives: the clusters' boxes, the top tree over them,
+// the clusters moved into the top tree's order (bvh.cluster_first, bvh.cluster_link and
+// bvh.order by that order), then the units (bvh.unit_*; one blocking read of their count).
+void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs,
+                      unsigned bins) {
+  const std::uint32_t n = bvh.prim_count;
+  const std::uint32_t count = bvh.cluster_count;
+  const std::size_t local = build_local(ctx, bvh);
+  cl::Kernel& boxes = ctx.kernel("hlbvh.cl", "hlbvh_cluster_boxes");
+  ContextImpl::set_args(boxes, bvh.cluster_first, cl_uint{count}, bvh.order, s.mesh.vertices,
+                        s.mesh.triangles, bvh.clusters);
+  ctx.launch(boxes, count, local);
+  build_top(ctx, bvh, s, hs, bins);
+
+  Buffer& at = ctx.scratch("hlbvh layout at");
+  Buffer& new_first = ctx.scratch("hlbvh layout first");
+  Buffer& new_link = ctx.scratch("hlbvh layout links");
+  Buffer& new_order = ctx.scratch("hlbvh sah order");
+  Buffer& unit_end = ctx.scratch("hlbvh unit ends");
+  Buffer& unit_link_at = ctx.scratch("hlbvh unit links");
+  ctx.ensure(at, count * sizeof(cl_uint), "hlbvh layout at");
+  ctx.ensure(new_first, (std::size_t{count} + 1) * sizeof(cl_uint), "hlbvh layout first");
+  ctx.ensure(new_link, count * kLinkBytes, "hlbvh layout links");
+  ctx.ensure(new_order, std::size_t{n} * sizeof(cl_uint), "hlbvh sah order");
+  ctx.ensure(unit_end, count * sizeof(cl_uint), "hlbvh unit ends");
+  ctx.ensure(unit_link_at, count * kLinkBytes, "hlbvh unit links");
+  cl::Kernel& layout = ctx.kernel("hlbvh.cl", "hlbvh_layout");
+  ContextImpl::set_args(layout, bvh.cluster_first, cl_uint{count}, bvh.cluster_link, at,
+                        new_first, new_link);
+  ctx.launch(layout, 1, 1);
+  cl::Kernel& permute = ctx.kernel("hlbvh.cl", "hlbvh_permute");
+  ContextImpl::set_args(permute, bvh.cluster_first, new_first, at, cl_uint{count}, bvh.order,
+                        new_order);
+  ctx.launch(permute, count, local);
+  const std::size_t first_bytes = (std::size_t{count} + 1) * sizeof(cl_uint);
+  check(ctx.queue().enqueueCopyBuffer(new_first.mem, bvh.cluster_first.mem, 0, 0, first_bytes),
+        "clEnqueueCopyBuffer", "copying the HLBVH cluster starts in top-level order");
+  check(ctx.queue().enqueueCopyBuffer(new_link.mem, bvh.cluster_link.mem, 0, 0,
+                                      count * kLinkBytes),
+        "clEnqueueCopyBuffer", "copying the HLBVH cluster links in top-level order");
+  check(ctx.queue().enqueueCopyBuffer(new_order.mem, bvh.order.mem, 0, 0,
+                                      std::size_t{n} * sizeof(cl_uint)),
+        "clEnqueueCopyBuffer", "copying the HLBVH order in top-level order");
+
+  ensure_flags(ctx, s.flags, n);
+  const cl_uint zero = 0;
+  check(ctx.queue().enqueueFillBuffer(unit_end.mem, zero, 0, count * sizeof(cl_uint)),
+        "clEnqueueFillBuffer", "clearing the HLBVH unit ends");
+  cl::Kernel& units = ctx.kernel("hlbvh.cl", "hlbvh_units");
+  ContextImpl::set_args(units, cl_uint{count}, bvh.cluster_first, bvh.cluster_link, bvh.top_link,
+                        s.flags, unit_end, unit_link_at);
+  ctx.launch(units, count, local);
+  ctx.ensure(bvh.unit_first, first_bytes, "HLBVH unit starts");
+  ctx.ensure(bvh.unit_link, count * kLinkBytes, "HLBVH unit links");
+  cl::Kernel& list = ctx.kernel("hlbvh.cl", "hlbvh_unit_list");
+  ContextImpl::set_args(list, cl_uint{count}, bvh.cluster_first, unit_end, unit_link_at,
+                        hs.header, bvh.unit_first, bvh.unit_link);
+  ctx.launch(list, 1, 1);
+  cl_uint unit_count = 0;
+  ctx.read(hs.header, &unit_count, sizeof unit_count, "the HLBVH unit count");
+  if (unit_count < 2 || unit_count > count) {
+    throw Error("HLBVH: " + std::to_string(unit_count) + " SAH units over " +
+                std::to_string(count) + " clusters (an internal error)");
+  }
+  bvh.unit_count = unit_count;
 }
 
 // Enqueues the top levels over bvh.cluster_count >= 2 clusters, level by level, until no task
@@ -249,20 +342,25 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
         "clEnqueueCopyBuffer", "copying the HLBVH cluster starts");
   ApetreiClusters clusters{shift, count, &bvh.cluster_first, &bvh.clusters};
   bvh.cluster_sah = options.cluster_sah;
-  const cl::Event t2 = ctx.marker();
+  bvh.unit_count = 0;
+  const bool layout = bvh.cluster_sah && n > kSahUnit;
   if (bvh.cluster_sah) {
     // hlbvh_finish expects the flags and figures of apetrei_build's scratch.
     ensure_flags(ctx, s.flags, n);
     ctx.ensure(s.aux, 2 * std::size_t{n} * 16, "build child figures");
     ctx.ensure(s.info, sizeof(BuildInfo), "build info");
+  }
+  // The top levels first with the layout; the subtrees below (the units', the clusters'),
+  // then the levels above them without it; then their boxes and figures bottom-up.
+  if (layout) build_sah_layout(ctx, bvh, s, hs, options.top_bins);
+  const cl::Event t2 = ctx.marker();
+  if (bvh.cluster_sah) {
     run_cluster_sah(ctx, bvh, s);
   } else {
     run_apetrei(ctx, bvh, s, false, clusters);
   }
   const cl::Event t3 = ctx.marker();
-
-  // The levels above them, then their boxes and figures bottom-up.
-  build_top(ctx, bvh, s, hs, options.top_bins);
+  if (!layout) build_top(ctx, bvh, s, hs, options.top_bins);
   run_finish(ctx, bvh, s, hs);
   const cl::Event t4 = ctx.marker();
   cl_uint status[2] = {0, 0};
@@ -271,7 +369,8 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // in order: both are done
   bvh.stats.top_depth = status[1];
   check_status(bvh.info);
-  times.top_ms = ContextImpl::elapsed_ms(t0, t1) + ContextImpl::elapsed_ms(t3, t4);
+  times.top_ms = ContextImpl::elapsed_ms(t0, t1) + ContextImpl::elapsed_ms(t1, t2) +
+                 ContextImpl::elapsed_ms(t3, t4);
   times.bottom_ms = ContextImpl::elapsed_ms(t2, t3);
   return times;
 }
@@ -285,11 +384,12 @@ void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
     ensure_flags(ctx, s.flags, bvh.prim_count);
     ctx.ensure(s.aux, 2 * std::size_t{bvh.prim_count} * 16, "build child figures");
     ctx.ensure(s.info, sizeof(BuildInfo), "build info");
+    const Units units = units_of(bvh);
     cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah_refit");
-    ContextImpl::set_args(kernel, bvh.cluster_first, cl_uint{bvh.cluster_count}, bvh.order,
-                          s.mesh.vertices, s.mesh.triangles, bvh.cluster_nodes, s.bounds, bvh.tris,
-                          bvh.nodes, bvh.clusters);
-    ctx.launch(kernel, bvh.cluster_count, build_local(ctx, bvh));
+    ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
+                          s.mesh.triangles, bvh.cluster_nodes, s.bounds, bvh.tris, bvh.nodes,
+                          bvh.clusters);
+    ctx.launch(kernel, units.count, build_local(ctx, bvh));
   } else {
     ApetreiClusters clusters{bvh.cluster_shift, bvh.cluster_count, &bvh.cluster_first,
                              &bvh.clusters};

@@ -486,6 +486,9 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
   const Bvh own = build(test_context(), small, hlbvh_sah(63, 4, MortonBits::Bits63));
   EXPECT_EQ(own.stats().cluster_count, small.triangles.size());
   expect_sound(small, own);
+  // Laid out in the top tree's order, neighbouring clusters merge into leaves (the radix
+  // subtrees of plain HLBVH cannot: EveryPrimitiveItsOwnCluster).
+  EXPECT_LT(own.stats().leaves, small.triangles.size());
   expect_oracle_agreement(small, own, random_rays(small, 4000, 9));
   // Equal box centres in every cluster (ties everywhere: the sweep splits by position), in
   // clusters small and large (6 bits: 1024 triangles in a handful of cells).
