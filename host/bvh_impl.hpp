@@ -70,7 +70,8 @@ class BvhImpl {
   std::size_t device_bytes() const {
     return nodes.capacity + tris.capacity + order.capacity + keys.capacity + sizeof(BuildInfo) +
            cluster_first.capacity + clusters.capacity + cluster_link.capacity + top_link.capacity +
-           cluster_nodes.capacity + unit_first.capacity + unit_link.capacity + bk_heads.capacity + bk_table.capacity;
+           cluster_nodes.capacity + unit_first.capacity + unit_link.capacity + bk_heads.capacity +
+           bk_table.capacity;
   }
 };
 

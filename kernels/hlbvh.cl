@@ -633,52 +633,6 @@ inline float3 sah_box_hi(__global const float* boxes, uint p) { return vload3(2 
 inline float sah_center(__global const float* boxes, uint p, uint axis) {
   return boxes[6 * p + axis] * 0.5f + boxes[6 * p + 3 + axis] * 0.5f;
 }
-// The sort order of the sweep: by centroid, ties by position (deterministic, stable).
-inline bool sah_before(__global const float* boxes, uint p, uint q, uint axis) {
-  const float cp = sah_center(boxes, p, axis);
-  const float cq = sah_center(boxes, q, axis);
-  return cp < cq || (cp == cq && p < q);
-}
-
-// Sorts idx[b, e) by sah_before on `axis`: insertion sort of runs of 16, then bottom-up merges
-// between idx and tmp (both indexed by position), the result back in idx.
-inline void sah_sort(__global uint* idx, __global uint* tmp, uint b, uint e, uint axis,
-                     __global const float* boxes) {
-  const uint run = 16;
-  for (uint r = b; r < e; r += run) {
-    const uint re = min(e, r + run);
-    for (uint i = r + 1; i < re; ++i) {
-      const uint v = idx[i];
-      uint j = i;
-      while (j > r && sah_before(boxes, v, idx[j - 1], axis)) {
-        idx[j] = idx[j - 1];
-        --j;
-      }
-      idx[j] = v;
-    }
-  }
-  __global uint* src = idx;
-  __global uint* dst = tmp;
-  for (uint width = run; width < e - b; width *= 2) {
-    for (uint lo = b; lo < e; lo += 2 * width) {
-      const uint mid = min(e, lo + width);
-      const uint hi = min(e, lo + 2 * width);
-      uint i = lo;
-      uint j = mid;
-      for (uint k = lo; k < hi; ++k) {
-        const bool take_right = j < hi && (i >= mid || sah_before(boxes, src[j], src[i], axis));
-        dst[k] = take_right ? src[j++] : src[i++];
-      }
-    }
-    __global uint* t = src;
-    src = dst;
-    dst = t;
-  }
-  if (src != idx) {
-    for (uint k = b; k < e; ++k) idx[k] = src[k];
-  }
-}
-
 inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref, uint count) {
   vstore3(lo, 0, slot->lo);
   vstore3(hi, 0, slot->hi);
@@ -821,37 +775,41 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
   for (uint i = 0; i < k; ++i) list[b + i] = prim[sorted[0][i]];
 }
 
+// Bins per axis of the binned splits of ranges above SAH_SMALL primitives.
+#define SAH_BINS 32
+
 // hlbvh_cluster_sah
-// Index space: C work-items (any local size), one per cluster; C >= 2. A work-item builds its
-// cluster's subtree serially; work-items share nothing (each owns the positions [first[j],
-// first[j + 1]) of every array below).
-// In:  [0] first (C + 1 cluster starts), [1] C, [2] order_in (the triangle at each Morton-
-//      sorted position), [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit),
-//      [7] n (the stride of idx).
-// Out: [8] order_out (the triangle at each position of the new order), [9] tris (vertices in
-//      that order), [10] nodes (the cluster-internal slots), [11] clusters (one record per
-//      cluster, as apetrei_build writes them), [12] node_list: from first[j], the cluster's
+// Index space: U work-items (any local size), one per unit (a cluster, or with the layout of
+// hlbvh_units a maximal top-level subtree of at most SAH_UNIT primitives); U >= 2. A
+// work-item builds its unit's subtree serially; work-items share nothing (each owns the
+// positions [first[u], first[u + 1]) of every array below). Ranges of more than SAH_SMALL
+// primitives (only in clusters that large) are split by binned SAH, SAH_BINS bins per axis
+// over the centroid box, cost A_L N_L + A_R N_R (Wald 2007; the object median when all
+// centroids share one bin); smaller ones by the full sweep of sah_small.
+// In:  [0] first (U + 1 unit starts), [1] U, [2] order_in (the triangle at each position),
+//      [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit).
+// Out: [7] order_out (the triangle at each position of the new order), [8] tris (vertices in
+//      that order), [9] nodes (the unit-internal slots), [10] clusters (one record per unit,
+//      as apetrei_build writes a cluster's), [11] node_list: from first[u], the unit's
 //      reachable internal nodes, parents before children (what the refit walks backwards).
-// Scratch (n entries each, by position): [13] boxes (6 floats), [14] idx (3 n), [15] tmp,
-//      [16] side, [17] right areas, [18] slots (SahSlot per node slot).
+// Scratch (by position): [12] boxes (6 floats each), [13] list, [14] tmp, [15] slots
+//      (SahSlot per node slot).
 __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
                                 __global const uint* order_in, __global const float* vertices,
                                 __global const uint* triangles, uint max_leaf,
-                                __global const SceneBounds* bounds, uint n,
-                                __global uint* order_out, __global TriVerts* tris,
-                                __global BvhNode* nodes, __global HlbvhCluster* clusters,
-                                __global uint* node_list, __global float* boxes,
-                                __global uint* idx, __global uint* tmp, __global uint* side,
-                                __global float* right_area, __global SahSlot* slots) {
+                                __global const SceneBounds* bounds, __global uint* order_out,
+                                __global TriVerts* tris, __global BvhNode* nodes,
+                                __global HlbvhCluster* clusters, __global uint* node_list,
+                                __global float* boxes, __global uint* list, __global uint* tmp,
+                                __global SahSlot* slots) {
   const uint j = get_global_id(0);
   if (j >= count) return;
   const float area_unit = top_area_scale(bounds);
   const uint b0 = first[j];
   const uint e0 = first[j + 1];
   const uint k = e0 - b0;
-  __global uint* sorted[3] = {idx, idx + n, idx + 2 * (ulong)n};
 
-  // The primitives' boxes, by Morton position, and the three lists sorted by centroid.
+  // The primitives' boxes by their position in order_in; the list of the unit's primitives.
   for (uint p = b0; p < e0; ++p) {
     const uint3 t = vload3(order_in[p], triangles);
     const float3 a = load_vertex(vertices, t.x);
@@ -859,25 +817,21 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     const float3 c = load_vertex(vertices, t.z);
     vstore3(min(min(a, b), c), 2 * p, boxes);
     vstore3(max(max(a, b), c), 2 * p + 1, boxes);
-    sorted[0][p] = p;
+    list[p] = p;
   }
   uint listed = 0;
-  if (k > SAH_SMALL) {
-    for (uint p = b0; p < e0; ++p) sorted[1][p] = sorted[2][p] = p;
-    for (uint axis = 0; axis < 3; ++axis) sah_sort(sorted[axis], tmp, b0, e0, axis, boxes);
+  __global uint* out = node_list + b0;
+  if (k <= SAH_SMALL) {
+    sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, out, &listed, slots, area_unit);
   }
 
-  // The sweep, depth first. A range that reaches one primitive is a leaf; every other range
-  // is split and becomes slot b + nl - 1 (listed in creation order: parents first).
+  // Binned splits, depth first, the smaller side first; ranges of at most SAH_SMALL go to
+  // sah_small, which links them below their parent.
   uint stack_begin[SAH_STACK];
   uint stack_end[SAH_STACK];
-  uint stack_parent[SAH_STACK];  // the parent's slot; CLBVH_INVALID for the cluster root
+  uint stack_parent[SAH_STACK];  // the parent's slot; CLBVH_INVALID for the unit's root
   uint stack_side[SAH_STACK];
   uint top = k > SAH_SMALL ? 1 : 0;
-  if (k <= SAH_SMALL) {
-    __global uint* out = node_list + b0;
-    sah_small(b0, e0, CLBVH_INVALID, 0, sorted[0], boxes, nodes, out, &listed, slots, area_unit);
-  }
   stack_begin[0] = b0;
   stack_end[0] = e0;
   stack_parent[0] = CLBVH_INVALID;
@@ -890,76 +844,109 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     const uint up_side = stack_side[top];
     const uint m = e - b;
     if (m <= SAH_SMALL) {
-      // Below the root only ranges of two or more are pushed; a small one is finished here
-      // (its list on the best axis of the parent holds the range's primitives).
-      __global uint* out = node_list + b0;
-      sah_small(b, e, parent, up_side, sorted[0], boxes, nodes, out, &listed, slots, area_unit);
+      sah_small(b, e, parent, up_side, list, boxes, nodes, out, &listed, slots, area_unit);
       continue;
     }
+    float3 clo = (float3)(FLT_MAX);
+    float3 chi = (float3)(-FLT_MAX);
+    for (uint i = b; i < e; ++i) {
+      const uint p = list[i];
+      const float3 c = sah_box_lo(boxes, p) * 0.5f + sah_box_hi(boxes, p) * 0.5f;
+      clo = min(clo, c);
+      chi = max(chi, c);
+    }
+    const float3 ext = chi - clo;
+    float scale[3];
+    for (uint a = 0; a < 3; ++a) {
+      const float x = axis_of(ext, a);
+      scale[a] = x > 0.0f ? fmin((float)SAH_BINS * 0.99999f / x, FLT_MAX) : 0.0f;
+    }
+    uint bin_count[3 * SAH_BINS];
+    float3 bin_lo[3 * SAH_BINS];
+    float3 bin_hi[3 * SAH_BINS];
+    for (uint q = 0; q < 3 * SAH_BINS; ++q) {
+      bin_count[q] = 0;
+      bin_lo[q] = (float3)(FLT_MAX);
+      bin_hi[q] = (float3)(-FLT_MAX);
+    }
+    for (uint i = b; i < e; ++i) {
+      const uint p = list[i];
+      const float3 lo = sah_box_lo(boxes, p);
+      const float3 hi = sah_box_hi(boxes, p);
+      const float3 c = lo * 0.5f + hi * 0.5f;
+      for (uint a = 0; a < 3; ++a) {
+        const uint q = a * SAH_BINS + bin_of(axis_of(c, a), axis_of(clo, a), scale[a], SAH_BINS);
+        bin_count[q] += 1;
+        bin_lo[q] = min(bin_lo[q], lo);
+        bin_hi[q] = max(bin_hi[q], hi);
+      }
+    }
+    // The cheapest plane (ties: the lowest axis and plane); plane p puts bins < p left.
     float best_cost = INFINITY;
-    uint best_axis = 0;
+    uint best_axis = 3;  // 3: every axis has all centroids in one bin: the object median
+    uint best_plane = 0;
     uint best_left = m / 2;
-    float3 lo = (float3)(FLT_MAX);
-    float3 hi = (float3)(-FLT_MAX);
-    for (uint axis = 0; axis < 3; ++axis) {
-      __global const uint* list = sorted[axis];
-      lo = (float3)(FLT_MAX);
-      hi = (float3)(-FLT_MAX);
-      for (uint i = m; i-- > 1;) {
-        const uint p = list[b + i];
-        lo = min(lo, sah_box_lo(boxes, p));
-        hi = max(hi, sah_box_hi(boxes, p));
-        right_area[b + i] = top_box_area(lo, hi, area_unit);
+    for (uint a = 0; a < 3; ++a) {
+      if (scale[a] == 0.0f) continue;
+      float right_area[SAH_BINS];
+      uint right_count[SAH_BINS];
+      float3 lo = (float3)(FLT_MAX);
+      float3 hi = (float3)(-FLT_MAX);
+      uint cnt = 0;
+      for (uint q = SAH_BINS; q-- > 1;) {
+        lo = min(lo, bin_lo[a * SAH_BINS + q]);
+        hi = max(hi, bin_hi[a * SAH_BINS + q]);
+        cnt += bin_count[a * SAH_BINS + q];
+        right_area[q] = top_box_area(lo, hi, area_unit);
+        right_count[q] = cnt;
       }
       lo = (float3)(FLT_MAX);
       hi = (float3)(-FLT_MAX);
-      for (uint i = 1; i < m; ++i) {
-        const uint p = list[b + i - 1];
-        lo = min(lo, sah_box_lo(boxes, p));
-        hi = max(hi, sah_box_hi(boxes, p));
-        const float cost =
-            top_box_area(lo, hi, area_unit) * (float)i + right_area[b + i] * (float)(m - i);
+      cnt = 0;
+      for (uint q = 1; q < SAH_BINS; ++q) {
+        lo = min(lo, bin_lo[a * SAH_BINS + q - 1]);
+        hi = max(hi, bin_hi[a * SAH_BINS + q - 1]);
+        cnt += bin_count[a * SAH_BINS + q - 1];
+        if (cnt == 0 || right_count[q] == 0) continue;
+        const float cost = top_box_area(lo, hi, area_unit) * (float)cnt +
+                           right_area[q] * (float)right_count[q];
         if (cost < best_cost) {
           best_cost = cost;
-          best_axis = axis;
-          best_left = i;
+          best_axis = a;
+          best_plane = q;
+          best_left = cnt;
         }
       }
     }
+    // Stable partition through tmp (by the same bin function as the binning).
+    uint next[2] = {b, b + best_left};
+    for (uint i = b; i < e; ++i) {
+      const uint p = list[i];
+      uint right = i - b >= best_left;
+      if (best_axis < 3) {
+        const float c = boxes[6 * p + best_axis] * 0.5f + boxes[6 * p + 3 + best_axis] * 0.5f;
+        right = bin_of(c, axis_of(clo, best_axis), scale[best_axis], SAH_BINS) >= best_plane;
+      }
+      tmp[next[right]++] = p;
+    }
+    for (uint i = b; i < e; ++i) list[i] = tmp[i];
+
     const uint s = b + best_left - 1;
-    node_list[b0 + listed++] = s;
+    out[listed++] = s;
     slots[s].begin = b;
     slots[s].count = m;
     if (parent != CLBVH_INVALID) nodes[parent].child[up_side].ref = s;
-
-    // Partition the other two lists stably by the side of the best axis's split.
-    __global const uint* best = sorted[best_axis];
-    for (uint i = 0; i < m; ++i) side[best[b + i]] = i >= best_left;
-    for (uint axis = 0; axis < 3; ++axis) {
-      if (axis == best_axis) continue;
-      __global uint* list = sorted[axis];
-      uint next[2] = {b, b + best_left};
-      for (uint i = b; i < e; ++i) {
-        const uint p = list[i];
-        tmp[next[side[p]]++] = p;
-      }
-      for (uint i = b; i < e; ++i) list[i] = tmp[i];
-    }
-
-    // The children's boxes (their refs: a leaf's first position now, an internal child's slot
-    // when it is split), then the larger side pushed first so the smaller is taken next.
     const uint child_begin[2] = {b, b + best_left};
     const uint child_end[2] = {b + best_left, e};
     for (uint c = 0; c < 2; ++c) {
-      float3 clo = (float3)(FLT_MAX);
-      float3 chi = (float3)(-FLT_MAX);
+      float3 lo = (float3)(FLT_MAX);
+      float3 hi = (float3)(-FLT_MAX);
       for (uint i = child_begin[c]; i < child_end[c]; ++i) {
-        const uint p = best[i];
-        clo = min(clo, sah_box_lo(boxes, p));
-        chi = max(chi, sah_box_hi(boxes, p));
+        lo = min(lo, sah_box_lo(boxes, list[i]));
+        hi = max(hi, sah_box_hi(boxes, list[i]));
       }
       const uint size = child_end[c] - child_begin[c];
-      store_box_child(&nodes[s].child[c], clo, chi, size == 1 ? child_begin[c] : CLBVH_INVALID,
+      store_box_child(&nodes[s].child[c], lo, hi, size == 1 ? child_begin[c] : CLBVH_INVALID,
                       size == 1 ? 1u : 0u);
     }
     const uint larger = best_left >= m - best_left ? 0 : 1;
@@ -974,9 +961,9 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     }
   }
 
-  // The new order: every position is now a one-primitive range of all three lists.
+  // The new order: the list holds every leaf's primitives at the leaf's positions.
   for (uint p = b0; p < e0; ++p) {
-    const uint old = sorted[0][p];
+    const uint old = list[p];
     const uint tri = order_in[old];
     order_out[p] = tri;
     const uint3 t = vload3(tri, triangles);

@@ -118,23 +118,18 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   ctx.ensure(bvh.cluster_nodes, words * sizeof(cl_uint), "HLBVH cluster node lists");
   Buffer& order_out = ctx.scratch("hlbvh sah order");
   Buffer& boxes = ctx.scratch("hlbvh sah boxes");
-  Buffer& idx = ctx.scratch("hlbvh sah lists");
+  Buffer& list = ctx.scratch("hlbvh sah list");
   Buffer& tmp = ctx.scratch("hlbvh sah temp");
-  Buffer& side = ctx.scratch("hlbvh sah sides");
-  Buffer& areas = ctx.scratch("hlbvh sah areas");
   Buffer& slots = ctx.scratch("hlbvh sah slots");
   ctx.ensure(order_out, words * sizeof(cl_uint), "hlbvh sah order");
   ctx.ensure(boxes, words * 6 * sizeof(float), "hlbvh sah boxes");
-  ctx.ensure(idx, words * 3 * sizeof(cl_uint), "hlbvh sah lists");
+  ctx.ensure(list, words * sizeof(cl_uint), "hlbvh sah list");
   ctx.ensure(tmp, words * sizeof(cl_uint), "hlbvh sah temp");
-  ctx.ensure(side, words * sizeof(cl_uint), "hlbvh sah sides");
-  ctx.ensure(areas, words * sizeof(float), "hlbvh sah areas");
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
   ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
-                        s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds,
-                        cl_uint{n}, order_out, bvh.tris, bvh.nodes, bvh.clusters, bvh.cluster_nodes,
-                        boxes, idx, tmp, side, areas, slots);
+                        s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds, order_out, bvh.tris,
+                        bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, tmp, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
   const std::size_t local =
@@ -153,9 +148,9 @@ void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& h
   // the units'.
   const Units units = units_of(bvh);
   cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
-  ContextImpl::set_args(finish, cl_uint{units.count}, bvh.cluster_first, bvh.clusters,
-                        *units.links, bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds,
-                        hs.status, hs.top_heights);
+  ContextImpl::set_args(finish, cl_uint{units.count}, bvh.cluster_first, bvh.clusters, *units.links,
+                        bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds, hs.status,
+                        hs.top_heights);
   ctx.launch(finish, units.count, build_local(ctx, bvh));
 }
 
@@ -188,8 +183,8 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   ctx.ensure(unit_end, count * sizeof(cl_uint), "hlbvh unit ends");
   ctx.ensure(unit_link_at, count * kLinkBytes, "hlbvh unit links");
   cl::Kernel& layout = ctx.kernel("hlbvh.cl", "hlbvh_layout");
-  ContextImpl::set_args(layout, bvh.cluster_first, cl_uint{count}, bvh.cluster_link, at,
-                        new_first, new_link);
+  ContextImpl::set_args(layout, bvh.cluster_first, cl_uint{count}, bvh.cluster_link, at, new_first,
+                        new_link);
   ctx.launch(layout, 1, 1);
   cl::Kernel& permute = ctx.kernel("hlbvh.cl", "hlbvh_permute");
   ContextImpl::set_args(permute, bvh.cluster_first, new_first, at, cl_uint{count}, bvh.order,
@@ -198,8 +193,7 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   const std::size_t first_bytes = (std::size_t{count} + 1) * sizeof(cl_uint);
   check(ctx.queue().enqueueCopyBuffer(new_first.mem, bvh.cluster_first.mem, 0, 0, first_bytes),
         "clEnqueueCopyBuffer", "copying the HLBVH cluster starts in top-level order");
-  check(ctx.queue().enqueueCopyBuffer(new_link.mem, bvh.cluster_link.mem, 0, 0,
-                                      count * kLinkBytes),
+  check(ctx.queue().enqueueCopyBuffer(new_link.mem, bvh.cluster_link.mem, 0, 0, count * kLinkBytes),
         "clEnqueueCopyBuffer", "copying the HLBVH cluster links in top-level order");
   check(ctx.queue().enqueueCopyBuffer(new_order.mem, bvh.order.mem, 0, 0,
                                       std::size_t{n} * sizeof(cl_uint)),
@@ -216,8 +210,8 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   ctx.ensure(bvh.unit_first, first_bytes, "HLBVH unit starts");
   ctx.ensure(bvh.unit_link, count * kLinkBytes, "HLBVH unit links");
   cl::Kernel& list = ctx.kernel("hlbvh.cl", "hlbvh_unit_list");
-  ContextImpl::set_args(list, cl_uint{count}, bvh.cluster_first, unit_end, unit_link_at,
-                        hs.header, bvh.unit_first, bvh.unit_link);
+  ContextImpl::set_args(list, cl_uint{count}, bvh.cluster_first, unit_end, unit_link_at, hs.header,
+                        bvh.unit_first, bvh.unit_link);
   ctx.launch(list, 1, 1);
   cl_uint unit_count = 0;
   ctx.read(hs.header, &unit_count, sizeof unit_count, "the HLBVH unit count");
