@@ -1297,3 +1297,22 @@ __kernel void hlbvh_unit_list(uint count, __global const uint* first,
   units_first[u] = first[count];
   header[0] = u;
 }
+
+// hlbvh_chunk_clusters
+// Index space: one work-item (a serial pass over the C clusters and the new starts).
+// cluster_sah builds each cluster (or unit) in one work-item; a cluster of more than `chunk`
+// primitives (a dense object in one Morton cell: conference's largest holds 103,284 of its
+// 331,179) would leave one work-item with most of the work, so it is cut into runs of at most
+// `chunk` consecutive Morton positions, which become clusters of their own.
+// In:  [0] first (C + 1 starts), [1] C, [2] chunk
+// Out: [3] new_first (the starts of the cut clusters, then n), [4] header[0] = their count.
+__kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint chunk,
+                                   __global uint* new_first, __global uint* header) {
+  if (get_global_id(0) != 0) return;
+  uint c = 0;
+  for (uint j = 0; j < count; ++j) {
+    for (uint p = first[j]; p < first[j + 1]; p += chunk) new_first[c++] = p;
+  }
+  new_first[c] = first[count];
+  header[0] = c;
+}

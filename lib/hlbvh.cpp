@@ -91,6 +91,10 @@ std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std
 // rebuilds units of at most this many (SAH_UNIT in kernels/hlbvh.cl).
 constexpr std::uint32_t kSahUnit = 32;
 
+// cluster_sah cuts clusters above this many primitives into runs of this many (one work-item
+// builds each; hlbvh_chunk_clusters).
+constexpr std::uint32_t kSahChunk = 512;
+
 // What hlbvh_cluster_sah builds and hlbvh_finish joins: the clusters, or with the layout of
 // cluster_sah the units.
 struct Units {
@@ -137,6 +141,30 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   ctx.launch(kernel, units.count, local);
   check(ctx.queue().enqueueCopyBuffer(order_out.mem, bvh.order.mem, 0, 0, words * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
+}
+
+// cluster_sah: cuts the clusters found in s.first (count of them) into runs of at most
+// kSahChunk primitives, in place; returns the new count (one blocking read).
+std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t count,
+                             std::uint32_t n) {
+  Buffer& cut = ctx.scratch("hlbvh chunked starts");
+  const std::size_t most = std::size_t{count} + n / kSahChunk + 1;
+  ctx.ensure(cut, (most + 1) * sizeof(cl_uint), "hlbvh chunked starts");
+  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_chunk_clusters");
+  ContextImpl::set_args(kernel, s.first, cl_uint{count}, cl_uint{kSahChunk}, cut, s.header);
+  ctx.launch(kernel, 1, 1);
+  cl_uint chunked = 0;
+  ctx.read(s.header, &chunked, sizeof chunked, "the HLBVH chunked cluster count");
+  if (chunked < count || chunked > most) {
+    throw Error("HLBVH: " + std::to_string(chunked) + " chunks of " + std::to_string(count) +
+                " clusters (an internal error)");
+  }
+  if (chunked != count) {
+    check(ctx.queue().enqueueCopyBuffer(cut.mem, s.first.mem, 0, 0,
+                                        (std::size_t{chunked} + 1) * sizeof(cl_uint)),
+          "clEnqueueCopyBuffer", "copying the HLBVH chunked cluster starts");
+  }
+  return chunked;
 }
 
 // Enqueues hlbvh_finish: the top levels' boxes and figures into bvh.nodes and s.info, their
@@ -308,7 +336,8 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
 
   // The clusters.
   const cl::Event t0 = ctx.marker();
-  const std::uint32_t count = prefix == 0 || n < 2 ? 1 : find_clusters(ctx, bvh, hs, shift);
+  std::uint32_t count = prefix == 0 || n < 2 ? 1 : find_clusters(ctx, bvh, hs, shift);
+  if (options.cluster_sah && count > 1) count = chunk_clusters(ctx, hs, count, n);
   const cl::Event t1 = ctx.marker();
   bvh.stats.cluster_count = count;
   bvh.stats.top_depth = 0;

@@ -466,7 +466,7 @@ TEST(HlbvhClusterSah, LowersTheSahCostWhereTriangleSizesVary) {
         sah.stats().sah_cost, sah.stats().cluster_count);
     EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
     EXPECT_LT(sah.stats().sah_cost, ap.stats().sah_cost);
-    EXPECT_EQ(sah.stats().cluster_count, radix.stats().cluster_count);
+    EXPECT_GE(sah.stats().cluster_count, radix.stats().cluster_count);  // runs of 512 at most
     EXPECT_EQ(sah.stats().triangles, c.mesh.triangles.size());
   }
 }
@@ -499,6 +499,13 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
     EXPECT_GT(bvh.stats().cluster_count, 1u);
     expect_sound(equal, bvh);
   }
+  // A cluster above 512 primitives (the object's 5120 triangles fall into at most 8 cells of
+  // 6 bits, at least 10 runs of 512) is cut into runs of 512, each one work-item's rebuild.
+  const Mesh object = scenes::dense_object_in_room(4, 4.0f);
+  const Bvh radix6 = build(test_context(), object, hlbvh(6, 4));
+  const Bvh sah6 = build(test_context(), object, hlbvh_sah(6, 4));
+  EXPECT_GE(sah6.stats().cluster_count, radix6.stats().cluster_count + 2);
+  expect_sound(object, sah6);
   // Two and three triangles far apart.
   Mesh two{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {10, 10, 10}, {11, 10, 10}, {10, 11, 10}},
            {{0, 1, 2}, {3, 4, 5}}};

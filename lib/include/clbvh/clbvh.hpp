@@ -148,10 +148,22 @@ struct BuildOptions {
   /// clusters uses min(top_bins, m) (more bins than clusters cost time and gain nothing
   /// measurable).
   unsigned top_bins = 32;
-  /// Hlbvh: build each cluster's subtree by a full SAH sweep over its primitives (one
-  /// work-item per cluster; then the SAH collapse of max_leaf_size) instead of the Apetrei
-  /// radix tree. With one cluster (cluster_bits 0, fewer than two primitives) the tree is
-  /// Apetrei's either way. refit() keeps either topology.
+  /// Hlbvh: a quality pass in place of the Apetrei subtrees. The top tree over the clusters
+  /// is built first; the clusters are laid out in its order, so that every top-level node
+  /// covers a contiguous range of primitives; then the maximal top-level subtrees of at most
+  /// 32 primitives (and each larger cluster) are rebuilt from their primitives, one
+  /// work-item each: a full SAH sweep (binned SAH, 32 bins, for ranges above 32 primitives),
+  /// then the optimal SAH collapse of max_leaf_size. Below 32 primitives the tree is thus no
+  /// longer bound to the Morton grid, and leaves may merge primitives of several clusters.
+  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 5-14% below the default
+  /// HLBVH, within 1-8% of Embree's binned-SAH (MEDIUM) build in the same convention, node
+  /// visits per ray 6-11% fewer; the rebuild costs about 5 times the Apetrei kernel it
+  /// replaces (bunny, sponza, sibenik: about 1.3-2x HLBVH's build time), so it is off by
+  /// default and pays back only with many rays per build. With one cluster (cluster_bits 0,
+  /// fewer than two primitives) the tree is Apetrei's either way. Clusters above 512
+  /// primitives are cut into runs of 512 Morton-ordered primitives first, so that no
+  /// work-item gets a dense object alone (Stats::cluster_count counts the runs). refit() keeps
+  /// either topology (Stats::top_depth then counts the top levels above the rebuilt subtrees).
   bool cluster_sah = false;
 };
 
