@@ -3,7 +3,9 @@
 // "Simpler and Faster HLBVH with Work Queues"): the Morton-sorted primitives are cut into
 // clusters, the runs whose codes share their top bits; apetrei_build (kernels/apetrei.cl) builds
 // each cluster's subtree; the kernels here find the clusters and build the levels above them
-// by binned SAH over the clusters, one kernel launch per level of the top tree.
+// by binned SAH over the clusters, one kernel launch per level of the top tree. With
+// BuildOptions::cluster_sah the top tree comes first and the subtrees below it are rebuilt
+// by SAH sweeps instead of Apetrei's radix trees (the sections at the end of this file).
 //
 // Numbering: cluster j covers sorted positions [first[j], first[j + 1]) (first[C] = n). The top
 // tree over the C clusters has C - 1 internal nodes. Each is a split of a range of the final
@@ -605,11 +607,12 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
 }
 
 // ---------------------------------------------------------------------------------------------
-// SAH cluster subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each
-// cluster's subtree is built by a full SAH sweep over its primitives (the sweep of MacDonald &
-// Booth 1990 as in Wald 2007, section 3: the primitives of a node sorted by centroid on each
-// axis, the cost A_L N_L + A_R N_R evaluated at every position, the three sorted lists
-// partitioned stably), down to one primitive per leaf, then collapsed bottom-up by the same
+// SAH subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each unit's
+// subtree (a cluster's, or a small top-level subtree's: hlbvh_units) is built from its
+// primitives: ranges of at most SAH_SMALL primitives by a full SAH sweep (MacDonald & Booth
+// 1990 as in Wald 2007, section 3: the primitives sorted by centroid on each axis, the cost
+// A_L N_L + A_R N_R evaluated at every position, the three sorted lists partitioned stably),
+// larger ones by binned SAH, down to one primitive per leaf, then collapsed bottom-up by the same
 // SAH rule as apetrei_build (a subtree of at most max_leaf primitives becomes one leaf where
 // that is no dearer; cT = cI = 1), which is optimal for the topology. The primitives of each
 // node are a contiguous range of sorted positions, so the numbering of apetrei.cl holds: the

@@ -2,7 +2,11 @@
 // 2011) after the shared Morton sort: clusters from a prefix of the codes, their subtrees by
 // the Apetrei kernel, the levels above them by binned SAH, one launch per level
 // (kernels/hlbvh.cl). Host round trips: the cluster count, then one read per batch of levels
-// (usually one), then the build info.
+// (usually one), then the build info. BuildOptions::cluster_sah instead: the clusters (cut
+// into runs of at most kSahChunk), their boxes, the top levels, the clusters laid out in the
+// top tree's order, the units (maximal top subtrees of at most kSahUnit primitives, and the
+// larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish; two more reads
+// (the chunked cluster count, the unit count).
 #include <algorithm>
 #include <bit>
 #include <cstdint>

@@ -155,11 +155,11 @@ struct BuildOptions {
   /// work-item each: a full SAH sweep (binned SAH, 32 bins, for ranges above 32 primitives),
   /// then the optimal SAH collapse of max_leaf_size. Below 32 primitives the tree is thus no
   /// longer bound to the Morton grid, and leaves may merge primitives of several clusters.
-  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 5-14% below the default
+  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 6-14% below the default
   /// HLBVH, within 1-8% of Embree's binned-SAH (MEDIUM) build in the same convention, node
-  /// visits per ray 6-11% fewer; the rebuild costs about 5 times the Apetrei kernel it
-  /// replaces (bunny, sponza, sibenik: about 1.3-2x HLBVH's build time), so it is off by
-  /// default and pays back only with many rays per build. With one cluster (cluster_bits 0,
+  /// visits per primary ray 6-10% fewer; the rebuild costs 4-10 times the Apetrei kernel it
+  /// replaces (bunny, sponza, sibenik, conference: 1.9-3.2x HLBVH's build time), so it is off
+  /// by default: it pays back after about 10^5-2 x 10^6 rays per build. With one cluster (cluster_bits 0,
   /// fewer than two primitives) the tree is Apetrei's either way. Clusters above 512
   /// primitives are cut into runs of 512 Morton-ordered primitives first, so that no
   /// work-item gets a dense object alone (Stats::cluster_count counts the runs). refit() keeps
