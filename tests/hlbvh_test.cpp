@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <glm/common.hpp>
 
 #include "host/bvh_impl.hpp"
@@ -560,6 +561,38 @@ TEST(HlbvhClusterSah, RefitKeepsTheTopologyAndAgreesWithTheOracle) {
     expect_oracle_agreement(mesh, bvh, random_rays(mesh, 6000, 2));
   }
 }
+
+#ifdef CLBVH_SHARED_SCENES_DIR
+// The figures of benchmarks/README.md ("HLBVH cluster_sah against Embree MEDIUM"): the SAH
+// cost of default HLBVH and of cluster_sah at one, four and eight primitives per leaf on the
+// shared scenes (Embree's leaf1 and leafSAH_max8 conventions at 1 and 8), printed; asserted:
+// the direction, and a sound tree.
+TEST(HlbvhClusterSah, SharedScenesSahFigures) {
+  bool any = false;
+  for (const char* name : {"bunny", "sponza_dabrovic", "sibenik", "conference"}) {
+    const std::filesystem::path path =
+        std::filesystem::path(CLBVH_SHARED_SCENES_DIR) / (std::string(name) + ".obj");
+    if (!std::filesystem::exists(path)) continue;
+    any = true;
+    SCOPED_TRACE(name);
+    const Mesh mesh = load_obj(path.string());
+    for (unsigned leaf : {1u, 4u, 8u}) {
+      const Bvh radix = build(test_context(), mesh, hlbvh(15, leaf));
+      const Bvh sah = build(test_context(), mesh, hlbvh_sah(15, leaf));
+      std::printf("%s, max_leaf %u: SAH HLBVH %.3f, cluster_sah %.3f (%zu -> %zu clusters)\n", name,
+                  leaf, radix.stats().sah_cost, sah.stats().sah_cost, radix.stats().cluster_count,
+                  sah.stats().cluster_count);
+      EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
+      if (leaf == 4) {
+        const auto tree = test::download(test_context(), sah);
+        // Not exact: a leaf box of -0.0 and +0.0 corners may differ from the validator's fmin.
+        ASSERT_EQ(test::check_tree(mesh, tree, false), "");
+      }
+    }
+  }
+  if (!any) GTEST_SKIP() << "no shared scenes in " << CLBVH_SHARED_SCENES_DIR;
+}
+#endif
 
 }  // namespace
 }  // namespace clbvh

@@ -158,7 +158,7 @@ struct BuildOptions {
   /// Measured on the shared scenes (benchmarks/README.md): SAH cost 6-14% below the default
   /// HLBVH, within 1-8% of Embree's binned-SAH (MEDIUM) build in the same convention, node
   /// visits per primary ray 6-10% fewer; the rebuild costs 4-10 times the Apetrei kernel it
-  /// replaces (bunny, sponza, sibenik, conference: 1.9-3.2x HLBVH's build time), so it is off
+  /// replaces (bunny, sponza, sibenik, conference: 1.6-3.3x HLBVH's build time), so it is off
   /// by default: it pays back after about 10^5-2 x 10^6 rays per build. With one cluster
   /// (cluster_bits 0, fewer than two primitives) the tree is Apetrei's either way. Clusters above
   /// 512 primitives are cut into runs of 512 Morton-ordered primitives first, so that no work-item
