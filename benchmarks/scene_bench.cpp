@@ -205,16 +205,17 @@ int run_scene_bench(const BenchArgs& args) {
     const char* name;
     Builder builder;
     unsigned implicit_leaf_size = 0;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
+    bool cluster_sah = false;         // Hlbvh: BuildOptions::cluster_sah
   };
   // Implicit at every leaf size, and at the size it picks by itself; --quick keeps the three
-  // builders' defaults (the two-minute budget of benchmarks/README.md).
+  // builders' defaults and HLBVH's cluster_sah (the two-minute budget of benchmarks/README.md).
   const BuilderRun all_builders[] = {
       {"apetrei", Builder::Apetrei},      {"hlbvh", Builder::Hlbvh},
-      {"implicit", Builder::Implicit, 0}, {"implicit", Builder::Implicit, 1},
-      {"implicit", Builder::Implicit, 2}, {"implicit", Builder::Implicit, 4},
-      {"implicit", Builder::Implicit, 8}};
+      {"implicit", Builder::Implicit, 0}, {"hlbvh_sah", Builder::Hlbvh, 0, true},
+      {"implicit", Builder::Implicit, 1}, {"implicit", Builder::Implicit, 2},
+      {"implicit", Builder::Implicit, 4}, {"implicit", Builder::Implicit, 8}};
   const std::span<const BuilderRun> builders(all_builders,
-                                             args.quick ? 3 : std::size(all_builders));
+                                             args.quick ? 4 : std::size(all_builders));
   Progress progress(scenes.size() * builders.size() * locals.size(), "bench ");
 
   if (!embree_available()) {
@@ -269,6 +270,7 @@ int run_scene_bench(const BenchArgs& args) {
       BuildOptions bo;
       bo.builder = builder.builder;
       bo.implicit_leaf_size = builder.implicit_leaf_size;
+      bo.cluster_sah = builder.cluster_sah;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {

@@ -46,6 +46,18 @@ class BvhImpl {
   Buffer clusters;       // HlbvhCluster[cluster_count]: each cluster's subtree root and figures
   Buffer cluster_link;   // uint2[cluster_count]: (parent split, side) of each cluster
   Buffer top_link;       // uint2[cluster_count - 1]: (parent split, side) of each top-level split
+  // BuildOptions::cluster_sah: the cluster subtrees are SAH sweeps (hlbvh_cluster_sah), not
+  // radix trees, so refit walks their reachable internal nodes, listed from each cluster's first
+  // position, parents first (the keys then no longer give the topology).
+  // With more than 32 primitives the clusters are laid out in the top tree's order first
+  // (cluster_first and cluster_link are then by that order) and the units that the sweeps
+  // rebuild are the maximal top-level subtrees of at most 32 primitives and the larger
+  // clusters (kernels/hlbvh.cl, hlbvh_units); otherwise the units are the clusters.
+  bool cluster_sah = false;
+  Buffer cluster_nodes;  // uint[prim_count] with cluster_sah
+  std::uint32_t unit_count = 0;
+  Buffer unit_first;  // uint[unit_count + 1]: first position of each unit, then prim_count
+  Buffer unit_link;   // uint2[unit_count]: (parent split, side) of each unit
 
   // Binder-Keller stackless traversal (lib/stackless.cpp): the key -> node perfect hash of the
   // internal nodes with two internal children, built at the end of build(); refit keeps it
@@ -72,8 +84,9 @@ class BvhImpl {
 
   /// Every device buffer the BVH owns (a new buffer must be listed here).
   auto buffers() {
-    return std::array{&nodes,        &tris,     &order,    &keys,     &cluster_first, &clusters,
-                      &cluster_link, &top_link, &bk_heads, &bk_table, &boxes};
+    return std::array{&nodes,     &tris,         &order,    &keys,          &cluster_first,
+                      &clusters,  &cluster_link, &top_link, &cluster_nodes, &unit_first,
+                      &unit_link, &bk_heads,     &bk_table, &boxes};
   }
 
   /// The device bytes of the BVH: its buffers (nodes, sorted triangles, order, keys, HLBVH

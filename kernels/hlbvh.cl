@@ -3,7 +3,9 @@
 // "Simpler and Faster HLBVH with Work Queues"): the Morton-sorted primitives are cut into
 // clusters, the runs whose codes share their top bits; apetrei_build (kernels/apetrei.cl) builds
 // each cluster's subtree; the kernels here find the clusters and build the levels above them
-// by binned SAH over the clusters, one kernel launch per level of the top tree.
+// by binned SAH over the clusters, one kernel launch per level of the top tree. With
+// BuildOptions::cluster_sah the top tree comes first and the subtrees below it are rebuilt
+// by SAH sweeps instead of Apetrei's radix trees (the sections at the end of this file).
 //
 // Numbering: cluster j covers sorted positions [first[j], first[j + 1]) (first[C] = n). The top
 // tree over the C clusters has C - 1 internal nodes. Each is a split of a range of the final
@@ -602,4 +604,718 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
   info->sah_cost = root_area > 0.0f ? mine.cost / root_area : (float)mine.leaves;
   info->status = status[0];
   status[1] = top_height;
+}
+
+// ---------------------------------------------------------------------------------------------
+// SAH subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each unit's
+// subtree (a cluster's, or a small top-level subtree's: hlbvh_units) is built from its
+// primitives: ranges of at most SAH_SMALL primitives by a full SAH sweep (MacDonald & Booth
+// 1990 as in Wald 2007, section 3: the primitives sorted by centroid on each axis, the cost
+// A_L N_L + A_R N_R evaluated at every position, the three sorted lists partitioned stably),
+// larger ones by binned SAH, down to one primitive per leaf, then collapsed bottom-up by the same
+// SAH rule as apetrei_build (a subtree of at most max_leaf primitives becomes one leaf where
+// that is no dearer; cT = cI = 1), which is optimal for the topology. The primitives of each
+// node are a contiguous range of sorted positions, so the numbering of apetrei.cl holds: the
+// node over [b, e) split after position b + nl - 1 is stored in slot b + nl - 1, and the
+// cluster's last position stays free for the top level.
+
+// Figures of one cluster-internal slot while the SAH subtree is built (scratch).
+typedef struct SahSlot {
+  uint begin;      // first sorted position of the node's range
+  uint count;      // primitives in the range
+  float cost;      // SAH cost of the node's subtree (after the collapse), not divided by the root
+  uint height;     // internal levels (0 when collapsed)
+  uint inner;      // reachable internal nodes (0 when collapsed)
+  uint leaves;     // reachable leaves (1 when collapsed)
+  uint collapsed;  // nonzero: the subtree is one leaf over [begin, begin + count)
+  uint unused;
+} SahSlot;
+
+inline float3 sah_box_lo(__global const float* boxes, uint p) { return vload3(2 * p, boxes); }
+inline float3 sah_box_hi(__global const float* boxes, uint p) { return vload3(2 * p + 1, boxes); }
+inline float sah_center(__global const float* boxes, uint p, uint axis) {
+  return boxes[6 * p + axis] * 0.5f + boxes[6 * p + 3 + axis] * 0.5f;
+}
+inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref, uint count) {
+  vstore3(lo, 0, slot->lo);
+  vstore3(hi, 0, slot->hi);
+  slot->ref = ref;
+  slot->count = count;
+}
+
+// The most pending ranges of the sweep's depth-first walk: the smaller side is taken first, so
+// the stack holds at most log2(n) + 1 ranges.
+#define SAH_STACK 34
+
+// Ranges of at most this many primitives are built by sah_small in private memory.
+#define SAH_SMALL 32
+
+// The sweep over the range [b, e) of at most SAH_SMALL primitives (the same rule and numbering
+// as the global sweep of hlbvh_cluster_sah, on private copies): `list` holds the range's
+// primitives (their Morton positions) and gets them back in the subtree's leaf order; the
+// range's root links itself into nodes[parent].child[up_side] (nothing when parent is
+// CLBVH_INVALID); every split is appended to node_list[*listed] (parents first).
+inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* list,
+                      __global const float* boxes, __global BvhNode* nodes,
+                      __global uint* node_list, uint* listed, __global SahSlot* slots,
+                      float area_unit) {
+  const uint k = e - b;
+  float3 blo[SAH_SMALL];
+  float3 bhi[SAH_SMALL];
+  float center[3][SAH_SMALL];
+  uint prim[SAH_SMALL];
+  uchar sorted[3][SAH_SMALL];
+  for (uint i = 0; i < k; ++i) {
+    const uint p = list[b + i];
+    prim[i] = p;
+    blo[i] = sah_box_lo(boxes, p);
+    bhi[i] = sah_box_hi(boxes, p);
+    const float3 c = blo[i] * 0.5f + bhi[i] * 0.5f;
+    center[0][i] = c.x;
+    center[1][i] = c.y;
+    center[2][i] = c.z;
+  }
+  // Sorted by centroid, ties by Morton position (as sah_before).
+  for (uint axis = 0; axis < 3; ++axis) {
+    for (uint i = 0; i < k; ++i) {
+      uint j = i;
+      while (j > 0 && (center[axis][sorted[axis][j - 1]] > center[axis][i] ||
+                       (center[axis][sorted[axis][j - 1]] == center[axis][i] &&
+                        prim[sorted[axis][j - 1]] > prim[i]))) {
+        sorted[axis][j] = sorted[axis][j - 1];
+        --j;
+      }
+      sorted[axis][j] = (uchar)i;
+    }
+  }
+  uchar stack_begin[SAH_SMALL];
+  uchar stack_end[SAH_SMALL];
+  uint stack_parent[SAH_SMALL];
+  uchar stack_side[SAH_SMALL];
+  uint top = 1;
+  stack_begin[0] = 0;
+  stack_end[0] = (uchar)k;
+  stack_parent[0] = parent;
+  stack_side[0] = (uchar)up_side;
+  float right_area[SAH_SMALL];
+  uchar side[SAH_SMALL];
+  uchar scratch[SAH_SMALL];
+  while (top > 0) {
+    --top;
+    const uint lb = stack_begin[top];
+    const uint le = stack_end[top];
+    const uint up = stack_parent[top];
+    const uint up_s = stack_side[top];
+    const uint m = le - lb;
+    if (m == 1) continue;  // only a one-primitive root gets here; it needs no node
+    float best_cost = INFINITY;
+    uint best_axis = 0;
+    uint best_left = m / 2;
+    for (uint axis = 0; axis < 3; ++axis) {
+      float3 lo = (float3)(FLT_MAX);
+      float3 hi = (float3)(-FLT_MAX);
+      for (uint i = m; i-- > 1;) {
+        const uint q = sorted[axis][lb + i];
+        lo = min(lo, blo[q]);
+        hi = max(hi, bhi[q]);
+        right_area[i] = top_box_area(lo, hi, area_unit);
+      }
+      lo = (float3)(FLT_MAX);
+      hi = (float3)(-FLT_MAX);
+      for (uint i = 1; i < m; ++i) {
+        const uint q = sorted[axis][lb + i - 1];
+        lo = min(lo, blo[q]);
+        hi = max(hi, bhi[q]);
+        const float cost =
+            top_box_area(lo, hi, area_unit) * (float)i + right_area[i] * (float)(m - i);
+        if (cost < best_cost) {
+          best_cost = cost;
+          best_axis = axis;
+          best_left = i;
+        }
+      }
+    }
+    const uint s = b + lb + best_left - 1;
+    node_list[(*listed)++] = s;
+    slots[s].begin = b + lb;
+    slots[s].count = m;
+    if (up != CLBVH_INVALID) nodes[up].child[up_s].ref = s;
+    for (uint i = 0; i < m; ++i) side[sorted[best_axis][lb + i]] = i >= best_left;
+    for (uint axis = 0; axis < 3; ++axis) {
+      if (axis == best_axis) continue;
+      uint next[2] = {lb, lb + best_left};
+      for (uint i = lb; i < le; ++i) {
+        const uchar q = sorted[axis][i];
+        scratch[next[side[q]]++] = q;
+      }
+      for (uint i = lb; i < le; ++i) sorted[axis][i] = scratch[i];
+    }
+    const uint child_begin[2] = {lb, lb + best_left};
+    const uint child_end[2] = {lb + best_left, le};
+    for (uint c = 0; c < 2; ++c) {
+      float3 clo = (float3)(FLT_MAX);
+      float3 chi = (float3)(-FLT_MAX);
+      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
+        const uint q = sorted[best_axis][i];
+        clo = min(clo, blo[q]);
+        chi = max(chi, bhi[q]);
+      }
+      const uint size = child_end[c] - child_begin[c];
+      store_box_child(&nodes[s].child[c], clo, chi, size == 1 ? b + child_begin[c] : CLBVH_INVALID,
+                      size == 1 ? 1u : 0u);
+    }
+    const uint larger = best_left >= m - best_left ? 0 : 1;
+    for (uint q = 0; q < 2; ++q) {
+      const uint c = q == 0 ? larger : 1 - larger;
+      if (child_end[c] - child_begin[c] < 2) continue;
+      stack_begin[top] = (uchar)child_begin[c];
+      stack_end[top] = (uchar)child_end[c];
+      stack_parent[top] = s;
+      stack_side[top] = (uchar)c;
+      ++top;
+    }
+  }
+  for (uint i = 0; i < k; ++i) list[b + i] = prim[sorted[0][i]];
+}
+
+// Bins per axis of the binned splits of ranges above SAH_SMALL primitives.
+#define SAH_BINS 32
+
+// hlbvh_cluster_sah
+// Index space: U work-items (any local size), one per unit (a cluster, or with the layout of
+// hlbvh_units a maximal top-level subtree of at most SAH_UNIT primitives); U >= 2. A
+// work-item builds its unit's subtree serially; work-items share nothing (each owns the
+// positions [first[u], first[u + 1]) of every array below). Ranges of more than SAH_SMALL
+// primitives (only in clusters that large) are split by binned SAH, SAH_BINS bins per axis
+// over the centroid box, cost A_L N_L + A_R N_R (Wald 2007; the object median when all
+// centroids share one bin); smaller ones by the full sweep of sah_small.
+// In:  [0] first (U + 1 unit starts), [1] U, [2] order_in (the triangle at each position),
+//      [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit).
+// Out: [7] order_out (the triangle at each position of the new order), [8] tris (vertices in
+//      that order), [9] nodes (the unit-internal slots), [10] clusters (one record per unit,
+//      as apetrei_build writes a cluster's), [11] node_list: from first[u], the unit's
+//      reachable internal nodes, parents before children (what the refit walks backwards).
+// Scratch (by position): [12] boxes (6 floats each), [13] list, [14] tmp, [15] slots
+//      (SahSlot per node slot).
+__kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
+                                __global const uint* order_in, __global const float* vertices,
+                                __global const uint* triangles, uint max_leaf,
+                                __global const SceneBounds* bounds, __global uint* order_out,
+                                __global TriVerts* tris, __global BvhNode* nodes,
+                                __global HlbvhCluster* clusters, __global uint* node_list,
+                                __global float* boxes, __global uint* list, __global uint* tmp,
+                                __global SahSlot* slots) {
+  const uint j = get_global_id(0);
+  if (j >= count) return;
+  const float area_unit = top_area_scale(bounds);
+  const uint b0 = first[j];
+  const uint e0 = first[j + 1];
+  const uint k = e0 - b0;
+
+  // The primitives' boxes by their position in order_in; the list of the unit's primitives.
+  for (uint p = b0; p < e0; ++p) {
+    const uint3 t = vload3(order_in[p], triangles);
+    const float3 a = load_vertex(vertices, t.x);
+    const float3 b = load_vertex(vertices, t.y);
+    const float3 c = load_vertex(vertices, t.z);
+    vstore3(min(min(a, b), c), 2 * p, boxes);
+    vstore3(max(max(a, b), c), 2 * p + 1, boxes);
+    list[p] = p;
+  }
+  uint listed = 0;
+  __global uint* out = node_list + b0;
+  if (k <= SAH_SMALL) {
+    sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, out, &listed, slots, area_unit);
+  }
+
+  // Binned splits, depth first, the smaller side first; ranges of at most SAH_SMALL go to
+  // sah_small, which links them below their parent.
+  uint stack_begin[SAH_STACK];
+  uint stack_end[SAH_STACK];
+  uint stack_parent[SAH_STACK];  // the parent's slot; CLBVH_INVALID for the unit's root
+  uint stack_side[SAH_STACK];
+  uint top = k > SAH_SMALL ? 1 : 0;
+  stack_begin[0] = b0;
+  stack_end[0] = e0;
+  stack_parent[0] = CLBVH_INVALID;
+  stack_side[0] = 0;
+  while (top > 0) {
+    --top;
+    const uint b = stack_begin[top];
+    const uint e = stack_end[top];
+    const uint parent = stack_parent[top];
+    const uint up_side = stack_side[top];
+    const uint m = e - b;
+    if (m <= SAH_SMALL) {
+      sah_small(b, e, parent, up_side, list, boxes, nodes, out, &listed, slots, area_unit);
+      continue;
+    }
+    float3 clo = (float3)(FLT_MAX);
+    float3 chi = (float3)(-FLT_MAX);
+    for (uint i = b; i < e; ++i) {
+      const uint p = list[i];
+      const float3 c = sah_box_lo(boxes, p) * 0.5f + sah_box_hi(boxes, p) * 0.5f;
+      clo = min(clo, c);
+      chi = max(chi, c);
+    }
+    const float3 ext = chi - clo;
+    float scale[3];
+    for (uint a = 0; a < 3; ++a) {
+      const float x = axis_of(ext, a);
+      scale[a] = x > 0.0f ? fmin((float)SAH_BINS * 0.99999f / x, FLT_MAX) : 0.0f;
+    }
+    uint bin_count[3 * SAH_BINS];
+    float3 bin_lo[3 * SAH_BINS];
+    float3 bin_hi[3 * SAH_BINS];
+    for (uint q = 0; q < 3 * SAH_BINS; ++q) {
+      bin_count[q] = 0;
+      bin_lo[q] = (float3)(FLT_MAX);
+      bin_hi[q] = (float3)(-FLT_MAX);
+    }
+    for (uint i = b; i < e; ++i) {
+      const uint p = list[i];
+      const float3 lo = sah_box_lo(boxes, p);
+      const float3 hi = sah_box_hi(boxes, p);
+      const float3 c = lo * 0.5f + hi * 0.5f;
+      for (uint a = 0; a < 3; ++a) {
+        const uint q = a * SAH_BINS + bin_of(axis_of(c, a), axis_of(clo, a), scale[a], SAH_BINS);
+        bin_count[q] += 1;
+        bin_lo[q] = min(bin_lo[q], lo);
+        bin_hi[q] = max(bin_hi[q], hi);
+      }
+    }
+    // The cheapest plane (ties: the lowest axis and plane); plane p puts bins < p left.
+    float best_cost = INFINITY;
+    uint best_axis = 3;  // 3: every axis has all centroids in one bin: the object median
+    uint best_plane = 0;
+    uint best_left = m / 2;
+    for (uint a = 0; a < 3; ++a) {
+      if (scale[a] == 0.0f) continue;
+      float right_area[SAH_BINS];
+      uint right_count[SAH_BINS];
+      float3 lo = (float3)(FLT_MAX);
+      float3 hi = (float3)(-FLT_MAX);
+      uint cnt = 0;
+      for (uint q = SAH_BINS; q-- > 1;) {
+        lo = min(lo, bin_lo[a * SAH_BINS + q]);
+        hi = max(hi, bin_hi[a * SAH_BINS + q]);
+        cnt += bin_count[a * SAH_BINS + q];
+        right_area[q] = top_box_area(lo, hi, area_unit);
+        right_count[q] = cnt;
+      }
+      lo = (float3)(FLT_MAX);
+      hi = (float3)(-FLT_MAX);
+      cnt = 0;
+      for (uint q = 1; q < SAH_BINS; ++q) {
+        lo = min(lo, bin_lo[a * SAH_BINS + q - 1]);
+        hi = max(hi, bin_hi[a * SAH_BINS + q - 1]);
+        cnt += bin_count[a * SAH_BINS + q - 1];
+        if (cnt == 0 || right_count[q] == 0) continue;
+        const float cost = top_box_area(lo, hi, area_unit) * (float)cnt +
+                           right_area[q] * (float)right_count[q];
+        if (cost < best_cost) {
+          best_cost = cost;
+          best_axis = a;
+          best_plane = q;
+          best_left = cnt;
+        }
+      }
+    }
+    // Stable partition through tmp (by the same bin function as the binning).
+    uint next[2] = {b, b + best_left};
+    for (uint i = b; i < e; ++i) {
+      const uint p = list[i];
+      uint right = i - b >= best_left;
+      if (best_axis < 3) {
+        const float c = boxes[6 * p + best_axis] * 0.5f + boxes[6 * p + 3 + best_axis] * 0.5f;
+        right = bin_of(c, axis_of(clo, best_axis), scale[best_axis], SAH_BINS) >= best_plane;
+      }
+      tmp[next[right]++] = p;
+    }
+    for (uint i = b; i < e; ++i) list[i] = tmp[i];
+
+    const uint s = b + best_left - 1;
+    out[listed++] = s;
+    slots[s].begin = b;
+    slots[s].count = m;
+    if (parent != CLBVH_INVALID) nodes[parent].child[up_side].ref = s;
+    const uint child_begin[2] = {b, b + best_left};
+    const uint child_end[2] = {b + best_left, e};
+    for (uint c = 0; c < 2; ++c) {
+      float3 lo = (float3)(FLT_MAX);
+      float3 hi = (float3)(-FLT_MAX);
+      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
+        lo = min(lo, sah_box_lo(boxes, list[i]));
+        hi = max(hi, sah_box_hi(boxes, list[i]));
+      }
+      const uint size = child_end[c] - child_begin[c];
+      store_box_child(&nodes[s].child[c], lo, hi, size == 1 ? child_begin[c] : CLBVH_INVALID,
+                      size == 1 ? 1u : 0u);
+    }
+    const uint larger = best_left >= m - best_left ? 0 : 1;
+    for (uint q = 0; q < 2; ++q) {
+      const uint c = q == 0 ? larger : 1 - larger;
+      if (child_end[c] - child_begin[c] < 2) continue;
+      stack_begin[top] = child_begin[c];
+      stack_end[top] = child_end[c];
+      stack_parent[top] = s;
+      stack_side[top] = c;
+      ++top;
+    }
+  }
+
+  // The new order: the list holds every leaf's primitives at the leaf's positions.
+  for (uint p = b0; p < e0; ++p) {
+    const uint old = list[p];
+    const uint tri = order_in[old];
+    order_out[p] = tri;
+    const uint3 t = vload3(tri, triangles);
+    vstore3(load_vertex(vertices, t.x), 0, tris[p].v);
+    vstore3(load_vertex(vertices, t.y), 1, tris[p].v);
+    vstore3(load_vertex(vertices, t.z), 2, tris[p].v);
+  }
+
+  // The SAH collapse, children before parents (the list backwards).
+  for (uint i = listed; i-- > 0;) {
+    const uint s = node_list[b0 + i];
+    float3 lo = (float3)(FLT_MAX);
+    float3 hi = (float3)(-FLT_MAX);
+    float cost = 0.0f;
+    uint height = 0;
+    uint inner = 0;
+    uint leaves = 0;
+    for (uint c = 0; c < 2; ++c) {
+      __global BvhChild* child = &nodes[s].child[c];
+      const float3 clo = vload3(0, child->lo);
+      const float3 chi = vload3(0, child->hi);
+      lo = min(lo, clo);
+      hi = max(hi, chi);
+      if (child->count > 0) {
+        cost += top_box_area(clo, chi, area_unit) * (float)child->count;
+        leaves += 1;
+        continue;
+      }
+      __global const SahSlot* below = &slots[child->ref];
+      if (below->collapsed) {
+        child->ref = below->begin;
+        child->count = below->count;
+        leaves += 1;
+      } else {
+        height = max(height, below->height);
+        inner += below->inner;
+        leaves += below->leaves;
+      }
+      cost += below->cost;
+    }
+    const float area = top_box_area(lo, hi, area_unit);
+    const uint m = slots[s].count;
+    const float inner_cost = area + cost;
+    const float leaf_cost = area * (float)m;
+    const bool collapse = m <= max_leaf && leaf_cost <= inner_cost;
+    slots[s].collapsed = collapse;
+    slots[s].cost = collapse ? leaf_cost : inner_cost;
+    slots[s].height = collapse ? 0 : 1 + height;
+    slots[s].inner = collapse ? 0 : 1 + inner;
+    slots[s].leaves = collapse ? 1 : leaves;
+  }
+
+  // The cluster's record, and its list cut down to the reachable nodes (parents first: a node
+  // is reachable when its parent is and it was not collapsed).
+  HlbvhCluster record;
+  if (k == 1) {
+    const float3 lo = sah_box_lo(boxes, b0);
+    const float3 hi = sah_box_hi(boxes, b0);
+    vstore3(lo, 0, record.lo);
+    vstore3(hi, 0, record.hi);
+    record.ref = b0;
+    record.count = 1;
+    record.cost = top_box_area(lo, hi, area_unit);
+    record.height = 0;
+    record.inner = 0;
+    record.leaves = 1;
+  } else {
+    const uint root = node_list[b0];
+    const float3 lo = min(vload3(0, nodes[root].child[0].lo), vload3(0, nodes[root].child[1].lo));
+    const float3 hi = max(vload3(0, nodes[root].child[0].hi), vload3(0, nodes[root].child[1].hi));
+    vstore3(lo, 0, record.lo);
+    vstore3(hi, 0, record.hi);
+    const bool collapsed = slots[root].collapsed;
+    record.ref = collapsed ? b0 : root;
+    record.count = collapsed ? k : 0;
+    record.cost = slots[root].cost;
+    record.height = slots[root].height;
+    record.inner = slots[root].inner;
+    record.leaves = slots[root].leaves;
+    // Mark reachability in `collapsed` (1: unreachable or collapsed), then compact the list.
+    uint kept = 0;
+    for (uint i = 0; i < listed; ++i) {
+      const uint s = node_list[b0 + i];
+      if (slots[s].collapsed) continue;
+      node_list[b0 + kept++] = s;
+      for (uint c = 0; c < 2; ++c) {
+        const BvhChild child = nodes[s].child[c];
+        if (child.count == 0) continue;
+        // A leaf child: an internal slot below it (a collapsed subtree) is unreachable.
+        if (child.count > 1) {
+          for (uint q = child.ref; q < child.ref + child.count - 1; ++q) slots[q].collapsed = 1;
+        }
+      }
+    }
+  }
+  clusters[j] = record;
+}
+
+// hlbvh_cluster_sah_refit
+// Index space: C work-items (any local size), one per cluster built by hlbvh_cluster_sah.
+// The boxes of the cluster's subtree for new vertices, its topology kept: the triangles'
+// vertices in the tree's order, then the reachable internal nodes children first (node_list
+// backwards), then the cluster's record (box and SAH cost; the other figures stay).
+// In:  [0] first, [1] C, [2] order (the tree's), [3] vertices, [4] triangles, [5] node_list,
+//      [6] bounds
+// In/out: [7] tris, [8] nodes, [9] clusters.
+__kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
+                                      __global const uint* order, __global const float* vertices,
+                                      __global const uint* triangles,
+                                      __global const uint* node_list,
+                                      __global const SceneBounds* bounds, __global TriVerts* tris,
+                                      __global BvhNode* nodes, __global HlbvhCluster* clusters) {
+  const uint j = get_global_id(0);
+  if (j >= count) return;
+  const float area_unit = top_area_scale(bounds);
+  const uint b0 = first[j];
+  const uint e0 = first[j + 1];
+  for (uint p = b0; p < e0; ++p) {
+    const uint3 t = vload3(order[p], triangles);
+    vstore3(load_vertex(vertices, t.x), 0, tris[p].v);
+    vstore3(load_vertex(vertices, t.y), 1, tris[p].v);
+    vstore3(load_vertex(vertices, t.z), 2, tris[p].v);
+  }
+  __global HlbvhCluster* record = &clusters[j];
+  float3 lo = (float3)(FLT_MAX);
+  float3 hi = (float3)(-FLT_MAX);
+  float cost = 0.0f;
+  if (record->count > 0) {
+    for (uint p = record->ref; p < record->ref + record->count; ++p) {
+      for (uint v = 0; v < 3; ++v) {
+        const float3 x = vload3(v, tris[p].v);
+        lo = min(lo, x);
+        hi = max(hi, x);
+      }
+    }
+    cost = top_box_area(lo, hi, area_unit) * (float)record->count;
+  } else {
+    for (uint i = record->inner; i-- > 0;) {
+      const uint s = node_list[b0 + i];
+      for (uint c = 0; c < 2; ++c) {
+        __global BvhChild* child = &nodes[s].child[c];
+        float3 clo = (float3)(FLT_MAX);
+        float3 chi = (float3)(-FLT_MAX);
+        if (child->count > 0) {
+          for (uint p = child->ref; p < child->ref + child->count; ++p) {
+            for (uint v = 0; v < 3; ++v) {
+              const float3 x = vload3(v, tris[p].v);
+              clo = min(clo, x);
+              chi = max(chi, x);
+            }
+          }
+          cost += top_box_area(clo, chi, area_unit) * (float)child->count;
+        } else {
+          __global const BvhNode* below = &nodes[child->ref];
+          clo = min(vload3(0, below->child[0].lo), vload3(0, below->child[1].lo));
+          chi = max(vload3(0, below->child[0].hi), vload3(0, below->child[1].hi));
+          cost += top_box_area(clo, chi, area_unit);
+        }
+        vstore3(clo, 0, child->lo);
+        vstore3(chi, 0, child->hi);
+      }
+    }
+    const uint root = record->ref;
+    lo = min(vload3(0, nodes[root].child[0].lo), vload3(0, nodes[root].child[1].lo));
+    hi = max(vload3(0, nodes[root].child[0].hi), vload3(0, nodes[root].child[1].hi));
+    cost += top_box_area(lo, hi, area_unit);
+  }
+  vstore3(lo, 0, record->lo);
+  vstore3(hi, 0, record->hi);
+  record->cost = cost;
+}
+
+// ---------------------------------------------------------------------------------------------
+// The layout of BuildOptions::cluster_sah. The top tree is built over the clusters' boxes
+// first; then the clusters are laid out in the top tree's order, so that every top-level node
+// covers a contiguous range of positions, and the maximal top-level subtrees of at most
+// SAH_UNIT primitives (and the clusters larger than that) become the units that
+// hlbvh_cluster_sah rebuilds from their primitives: below SAH_UNIT primitives nothing is
+// bound to the Morton grid any more, and the SAH collapse can merge primitives of several
+// clusters into one leaf. hlbvh_finish then joins the units' records as it joins clusters.
+
+#define SAH_UNIT SAH_SMALL
+
+// hlbvh_cluster_boxes
+// Index space: C work-items (any local size), one per Morton cluster.
+// In:  [0] first (Morton cluster starts), [1] C, [2] order, [3] vertices, [4] triangles
+// Out: [5] clusters: the box of each cluster's triangles (the other fields are not used by
+//      the top-level build and are written later by hlbvh_cluster_sah).
+__kernel void hlbvh_cluster_boxes(__global const uint* first, uint count,
+                                  __global const uint* order, __global const float* vertices,
+                                  __global const uint* triangles,
+                                  __global HlbvhCluster* clusters) {
+  const uint j = get_global_id(0);
+  if (j >= count) return;
+  float3 lo = (float3)(FLT_MAX);
+  float3 hi = (float3)(-FLT_MAX);
+  for (uint p = first[j]; p < first[j + 1]; ++p) {
+    const uint3 t = vload3(order[p], triangles);
+    const float3 a = load_vertex(vertices, t.x);
+    const float3 b = load_vertex(vertices, t.y);
+    const float3 c = load_vertex(vertices, t.z);
+    lo = min(lo, min(min(a, b), c));
+    hi = max(hi, max(max(a, b), c));
+  }
+  vstore3(lo, 0, clusters[j].lo);
+  vstore3(hi, 0, clusters[j].hi);
+}
+
+// hlbvh_layout
+// Index space: one work-item (a serial pass over the C clusters; about C * 10 operations).
+// The position of Morton cluster j in the top tree's order is s + side for its link (s,
+// side): the left child of split s is the last cluster of the left range, position s, the
+// right child the first of the right range, s + 1.
+// In:  [0] first (Morton cluster starts, C + 1), [1] C, [2] cluster_link (by Morton index)
+// Out: [3] at: the Morton index at each position; [4] new_first: C + 1 starts in the new
+//      order; [5] new_link: the links by position.
+__kernel void hlbvh_layout(__global const uint* first, uint count,
+                           __global const uint2* cluster_link, __global uint* at,
+                           __global uint* new_first, __global uint2* new_link) {
+  if (get_global_id(0) != 0) return;
+  for (uint j = 0; j < count; ++j) {
+    const uint2 link = cluster_link[j];
+    at[link.x + link.y] = j;
+  }
+  uint sum = 0;
+  for (uint q = 0; q < count; ++q) {
+    const uint j = at[q];
+    new_first[q] = sum;
+    sum += first[j + 1] - first[j];
+    new_link[q] = cluster_link[j];
+  }
+  new_first[count] = sum;
+}
+
+// hlbvh_permute
+// Index space: C work-items (any local size), one per position of the new cluster order.
+// In:  [0] first (Morton starts), [1] new_first, [2] at, [3] C, [4] order (Morton order)
+// Out: [5] new_order: each cluster's triangles moved to its new range, in the same order.
+__kernel void hlbvh_permute(__global const uint* first, __global const uint* new_first,
+                            __global const uint* at, uint count, __global const uint* order,
+                            __global uint* new_order) {
+  const uint q = get_global_id(0);
+  if (q >= count) return;
+  const uint j = at[q];
+  const uint from = first[j];
+  const uint to = new_first[q];
+  for (uint i = 0; i < first[j + 1] - from; ++i) new_order[to + i] = order[from + i];
+}
+
+// hlbvh_units
+// Index space: C work-items (any local size), one per cluster position q; C >= 2.
+// Bottom-up over the top tree as in hlbvh_finish (the same flags protocol and fences): each
+// work-item carries its subtree's range of positions [a, b] of the new order; at each split
+// the first arrival stores its range end for the sibling and stops, the second has the
+// node's range. A node of more than SAH_UNIT primitives ends the walk, and each child of it
+// with at most SAH_UNIT primitives is a unit (unit_end[a] = b + 1 and unit_link[a] = its
+// link; unit_end stays 0 elsewhere); so is a cluster of more than SAH_UNIT primitives by itself.
+// The root has more than SAH_UNIT primitives (n > SAH_UNIT is the host's precondition).
+// In:  [0] C, [1] first (starts in the new order, C + 1), [2] cluster_link (by position),
+//      [3] top_link
+// In/out: [4] flags (CLBVH_INVALID at the top-level slots on entry and again on exit)
+// Out: [5] unit_end (all 0 on entry), [6] unit_link (by the first cluster position of each
+//      unit)
+__kernel void hlbvh_units(uint count, __global const uint* first,
+                          __global const uint2* cluster_link, __global const uint2* top_link,
+                          __global uint* flags, __global uint* unit_end,
+                          __global uint2* unit_link) {
+  const uint q = get_global_id(0);
+  if (q >= count) return;
+  uint a = q;
+  uint b = q;
+  uint2 link = cluster_link[q];
+  if (first[q + 1] - first[q] > SAH_UNIT) {
+    unit_end[q] = q + 1;
+    unit_link[q] = link;
+  }
+  while (true) {
+    const uint s = link.x;
+    const uint side = link.y;
+    const uint slot = first[s + 1] - 1;
+    mem_fence(CLK_GLOBAL_MEM_FENCE);
+    // The first arrival leaves the end of its range that its sibling lacks: a left child its
+    // first position, a right child its last.
+    const uint other = atomic_xchg(&flags[slot], side == 0 ? a : b);
+    if (other == CLBVH_INVALID) return;
+    mem_fence(CLK_GLOBAL_MEM_FENCE);
+    flags[slot] = CLBVH_INVALID;
+    // Our range and the sibling's.
+    const uint mine_a = a;
+    const uint mine_b = b;
+    const uint sib_a = side == 0 ? s + 1 : other;
+    const uint sib_b = side == 0 ? other : s;
+    a = min(mine_a, sib_a);
+    b = max(mine_b, sib_b);
+    if (first[b + 1] - first[a] > SAH_UNIT) {
+      // Each small child is a unit (a large one was handled below it).
+      if (first[mine_b + 1] - first[mine_a] <= SAH_UNIT) {
+        unit_end[mine_a] = mine_b + 1;
+        unit_link[mine_a] = (uint2)(s, side);
+      }
+      if (first[sib_b + 1] - first[sib_a] <= SAH_UNIT) {
+        unit_end[sib_a] = sib_b + 1;
+        unit_link[sib_a] = (uint2)(s, 1 - side);
+      }
+    }
+    link = top_link[s];
+    if (link.x == CLBVH_INVALID) return;
+  }
+}
+
+// hlbvh_unit_list
+// Index space: one work-item (a serial pass over the C cluster positions).
+// In:  [0] C, [1] first (starts in the new order), [2] unit_end, [3] unit_link (by position)
+// Out: [4] header: header[0] = the unit count U; [5] units_first: U + 1 starts, ascending;
+//      [6] units_link: the link of each unit (parent split, side).
+__kernel void hlbvh_unit_list(uint count, __global const uint* first,
+                              __global const uint* unit_end, __global const uint2* unit_link,
+                              __global uint* header, __global uint* units_first,
+                              __global uint2* units_link) {
+  if (get_global_id(0) != 0) return;
+  uint u = 0;
+  uint q = 0;
+  while (q < count) {
+    const uint end = unit_end[q];
+    units_first[u] = first[q];
+    units_link[u] = unit_link[q];
+    ++u;
+    // A missing end (never expected) would loop forever; one cluster steps on instead.
+    q = end > q ? end : q + 1;
+  }
+  units_first[u] = first[count];
+  header[0] = u;
+}
+
+// hlbvh_chunk_clusters
+// Index space: one work-item (a serial pass over the C clusters and the new starts).
+// cluster_sah builds each cluster (or unit) in one work-item; a cluster of more than `chunk`
+// primitives (a dense object in one Morton cell: conference's largest holds 103,284 of its
+// 331,179) would leave one work-item with most of the work, so it is cut into runs of at most
+// `chunk` consecutive Morton positions, which become clusters of their own.
+// In:  [0] first (C + 1 starts), [1] C, [2] chunk
+// Out: [3] new_first (the starts of the cut clusters, then n), [4] header[0] = their count.
+__kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint chunk,
+                                   __global uint* new_first, __global uint* header) {
+  if (get_global_id(0) != 0) return;
+  uint c = 0;
+  for (uint j = 0; j < count; ++j) {
+    for (uint p = first[j]; p < first[j + 1]; p += chunk) new_first[c++] = p;
+  }
+  new_first[c] = first[count];
+  header[0] = c;
 }
