@@ -16,9 +16,6 @@ namespace {
 
 const char* const kFile = "oibvh.cl";
 
-// Traversal work-group size when TraceOptions::local_size is 0 (as lib/trace.cpp's).
-constexpr std::size_t kDefaultTraceLocal = 64;
-
 // The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
 constexpr std::uint32_t kSubtreeLevels = 5;
 
@@ -133,19 +130,7 @@ void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<cons
                          ? (any ? "traverse_stack_implicit_any" : "traverse_stack_implicit_closest")
                          : (any ? "traverse_bk_implicit_any" : "traverse_bk_implicit_closest");
   cl::Kernel& kernel = ctx.kernel(stack ? "traverse_stack.cl" : "traverse_bk.cl", name, defines);
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  std::size_t local = std::max<std::size_t>(1, std::min(kDefaultTraceLocal, max));
-  if (options.local_size != 0) {
-    if (options.local_size > max) {
-      throw Error(std::string(call) + ": TraceOptions::local_size " +
-                  std::to_string(options.local_size) + " exceeds the largest work-group " +
-                  kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
-                  std::to_string(max) + ")");
-    }
-    local = options.local_size;
-  }
+  const std::size_t local = traversal_local(ctx, kernel, options, name, call);
 
   const auto count = static_cast<cl_uint>(rays.size());
   const OibvhShape shape = oibvh_shape(bvh.prim_count, bvh.implicit_shift);

@@ -32,8 +32,6 @@ constexpr std::size_t kScanBlock = 256;
 constexpr std::uint32_t kAttempts = 8;
 // Status bits that no other bucket seed can cure.
 constexpr cl_uint kFatal = CLBVH_STATUS_BK_TOO_DEEP;
-// Work-group size of the traversal when TraceOptions::local_size is 0, as the stack kernel's.
-constexpr std::size_t kDefaultTraceLocal = 64;
 
 // A wanted work-group size, lowered to what the kernel allows on this device.
 std::size_t fit_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
@@ -223,21 +221,8 @@ void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   const bool stats = options.counters != nullptr;
   cl::Kernel& kernel = ctx.kernel(kFile, any ? "traverse_bk_any" : "traverse_bk_closest",
                                   stats ? "-DCLBVH_STATS=1" : "");
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  std::size_t local =
-      ctx.local_size(kernel, any ? "traverse_bk_any" : "traverse_bk_closest",
-                     std::max<std::size_t>(1, std::min(kDefaultTraceLocal, max)), true);
-  if (options.local_size != 0) {
-    if (options.local_size > max) {
-      throw Error(std::string(call) + ": TraceOptions::local_size " +
-                  std::to_string(options.local_size) + " exceeds the largest work-group " +
-                  kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
-                  std::to_string(max) + ")");
-    }
-    local = options.local_size;
-  }
+  const std::size_t local =
+      traversal_local(ctx, kernel, options, any ? "traverse_bk_any" : "traverse_bk_closest", call);
 
   const auto count = static_cast<cl_uint>(rays.size());
   Buffer& ray_buffer = ctx.scratch("trace rays");

@@ -36,24 +36,6 @@ struct Query {
   bool any;          // any hit (occluded) or closest hit (trace)
 };
 
-std::size_t choose_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOptions& options,
-                         const Query& query) {
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  if (options.local_size == 0) {
-    return ctx.local_size(kernel, query.any ? "traverse_stack_any" : "traverse_stack_closest",
-                          std::max<std::size_t>(1, std::min(kDefaultLocal, max)), true);
-  }
-  if (options.local_size > max) {
-    throw Error(std::string(query.call) + ": TraceOptions::local_size " +
-                std::to_string(options.local_size) + " exceeds the largest work-group " +
-                kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
-                std::to_string(max) + ")");
-  }
-  return options.local_size;
-}
-
 // Runs the traversal kernel over `rays` and reads `out_bytes` of results into `out`. The BVH
 // is non-empty and `rays` is not.
 void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
@@ -72,7 +54,9 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   if (stats) defines += " -DCLBVH_STATS=1";
   cl::Kernel& kernel =
       ctx.kernel(kFile, query.any ? "traverse_stack_any" : "traverse_stack_closest", defines);
-  const std::size_t local = choose_local(ctx, kernel, options, query);
+  const std::size_t local =
+      traversal_local(ctx, kernel, options,
+                      query.any ? "traverse_stack_any" : "traverse_stack_closest", query.call);
 
   const auto count = static_cast<cl_uint>(rays.size());
   Buffer& ray_buffer = ctx.scratch("trace rays");
@@ -138,6 +122,24 @@ void check_output(const Query& query, std::size_t rays, std::size_t out) {
 }
 
 }  // namespace
+
+std::size_t traversal_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOptions& options,
+                            std::string_view key, std::string_view call) {
+  cl_int code = CL_SUCCESS;
+  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
+  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
+  if (options.local_size == 0) {
+    return ctx.local_size(kernel, key, std::max<std::size_t>(1, std::min(kDefaultLocal, max)),
+                          true);
+  }
+  if (options.local_size > max) {
+    throw Error(std::string(call) + ": TraceOptions::local_size " +
+                std::to_string(options.local_size) + " exceeds the largest work-group " +
+                kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
+                std::to_string(max) + ")");
+  }
+  return options.local_size;
+}
 
 unsigned stack_size_for_depth(std::uint32_t depth) {
   return depth < 64 ? 64u : static_cast<unsigned>(round_up(depth, 32));

@@ -13,14 +13,7 @@
 namespace clbvh {
 namespace {
 
-std::string message_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no clbvh::Error)";
-}
+using test::message_of;
 
 TEST(Context, ErrorCodesHaveNames) {
   EXPECT_EQ(detail::error_name(-5), "CL_OUT_OF_RESOURCES");
@@ -78,7 +71,8 @@ TEST(Context, AbsurdWorkGroupSizeIsAClearErrorAndTheContextStaysUsable) {
   auto& ctx = test::test_context().impl();
   BuildOptions o;
   o.local_size = std::size_t{1} << 30;
-  const std::string msg = message_of([&] { build(test::test_context(), scenes::random_soup(100, 1), o); });
+  const std::string msg =
+      message_of([&] { build(test::test_context(), scenes::random_soup(100, 1), o); });
   EXPECT_NE(msg.find("clEnqueueNDRangeKernel"), std::string::npos) << msg;
   EXPECT_NE(msg.find("morton_codes30"), std::string::npos) << "names the kernel: " << msg;
   EXPECT_NE(msg.find("CL_INVALID_WORK_GROUP_SIZE"), std::string::npos) << msg;
@@ -147,7 +141,7 @@ TEST(Context, EmbeddedKernelsAreOpenClC12) {
   auto& ctx = test::test_context().impl();
   for (const char* file : {"morton.cl", "radix_sort.cl", "apetrei.cl", "traverse_stack.cl"}) {
     SCOPED_TRACE(file);
-    EXPECT_NO_THROW(ctx.kernel(file, file == std::string("morton.cl") ? "morton_codes30"
+    EXPECT_NO_THROW(ctx.kernel(file, file == std::string("morton.cl")    ? "morton_codes30"
                                      : file == std::string("apetrei.cl") ? "apetrei_build"
                                      : file == std::string("radix_sort.cl")
                                          ? "radix_sort_scan"

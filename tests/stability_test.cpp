@@ -35,14 +35,7 @@ using test::kNaN;
 using test::StabilityCase;
 using test::StabilityRun;
 
-std::string message_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no clbvh::Error)";
-}
+using test::message_of;
 
 // A case with the oracle's answers, computed once per process.
 struct Prepared {

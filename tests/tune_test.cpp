@@ -17,14 +17,7 @@ namespace {
 
 using detail::kRuntimeLocal;
 
-std::string message_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no clbvh::Error)";
-}
+using test::message_of;
 
 std::string temp_file(const std::string& name, const std::string& text) {
   const auto dir = std::filesystem::temp_directory_path() / "clbvh-tune-test";

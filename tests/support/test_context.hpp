@@ -1,6 +1,9 @@
 // One OpenCL context for the whole test binary, so kernels compile once per process.
 #pragma once
 
+#include <functional>
+#include <string>
+
 #include "clbvh/clbvh.hpp"
 
 namespace clbvh::test {
@@ -8,5 +11,8 @@ namespace clbvh::test {
 /// The process-wide Context (device chosen as a user's would be, CLBVH_DEVICE honoured).
 /// Prints the chosen device to stderr on first use.
 Context& test_context();
+
+/// The message of the clbvh::Error that `f` throws, or "(no clbvh::Error)".
+std::string message_of(const std::function<void()>& f);
 
 }  // namespace clbvh::test
