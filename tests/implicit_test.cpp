@@ -22,6 +22,7 @@
 #include "kernels/types.h"
 #include "lib/oracle.hpp"
 #include "lib/random.hpp"
+#include "tests/support/rays.hpp"
 #include "tests/support/test_context.hpp"
 
 namespace clbvh {
@@ -158,27 +159,11 @@ TEST(ImplicitIndex, EmptyTree) {
 
 // --- Rays and the oracle (as tests/stackless_test.cpp builds them) ---------------------------
 
-std::uint32_t bits(float f) { return std::bit_cast<std::uint32_t>(f); }
-
-bool same_hit(const Hit& a, const Hit& b) {
-  return a.prim == b.prim && bits(a.t) == bits(b.t) && bits(a.u) == bits(b.u) &&
-         bits(a.v) == bits(b.v);
-}
-
-std::string describe(const Hit& h) {
-  char text[160];
-  std::snprintf(text, sizeof text, "hit{prim=%u t=%a u=%a v=%a}", h.prim, h.t, h.u, h.v);
-  return text;
-}
-
-Aabb bounds_of(const Mesh& mesh) {
-  Aabb box;
-  for (const glm::vec3& v : mesh.vertices) {
-    box.lower = glm::min(box.lower, v);
-    box.upper = glm::max(box.upper, v);
-  }
-  return box;
-}
+using test::agrees_with_oracle;
+using test::bits;
+using test::bounds_of;
+using test::describe;
+using test::same_hit;
 
 // About 9k rays: a 48 x 48 camera from `eye`; random rays from the enlarged box; rays aimed at
 // random triangle points (tmax inf, 1 = at the target, 0.5); axis-parallel rays with +-0
@@ -247,44 +232,6 @@ std::vector<Ray> ray_mix(const Mesh& mesh, glm::vec3 eye, std::uint32_t seed) {
     rays.push_back({a - (b - a), 0.0f, b - a, kInf});
   }
   return rays;
-}
-
-// The oracle's float artifacts (tests/trace_test.cpp, kArtifactWeight): a "hit" whose smallest
-// barycentric weight in double precision is below -1e-2, which a BVH culls.
-bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
-  if (hit.prim == kMiss) return false;
-  const glm::uvec3 t = mesh.triangles[hit.prim];
-  const glm::dvec3 o(ray.origin), d(ray.dir);
-  const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
-  const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
-  const glm::dvec3 c = glm::dvec3(mesh.vertices[t.z]) - o;
-  const double wa = glm::dot(d, glm::cross(b, c));
-  const double wb = glm::dot(d, glm::cross(c, a));
-  const double wc = glm::dot(d, glm::cross(a, b));
-  const double sum = wa + wb + wc;
-  if (sum == 0.0) return true;
-  return std::min({wa / sum, wb / sum, wc / sum}) < -1e-2;
-}
-
-Hit oracle_without_artifacts(const Mesh& mesh, const Ray& ray) {
-  const ref::WatertightRay wray(ray);
-  Hit best = ref::kNoHit;
-  for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
-    const glm::uvec3 t = mesh.triangles[i];
-    Hit h{0.0f, 0.0f, 0.0f, static_cast<std::uint32_t>(i)};
-    if (!ref::intersect_triangle(wray, ray, mesh.vertices[t.x], mesh.vertices[t.y],
-                                 mesh.vertices[t.z], h.t, h.u, h.v) ||
-        oracle_artifact(mesh, ray, h)) {
-      continue;
-    }
-    if (best.prim == kMiss || h.t < best.t) best = h;
-  }
-  return best;
-}
-
-bool agrees_with_oracle(const Mesh& mesh, const Ray& ray, const Hit& got, const Hit& oracle) {
-  if (same_hit(got, oracle)) return true;
-  return oracle_artifact(mesh, ray, oracle) && same_hit(got, oracle_without_artifacts(mesh, ray));
 }
 
 struct Case {

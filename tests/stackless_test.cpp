@@ -37,6 +37,7 @@ namespace {
 
 // The ray helpers, hit comparison and deep-tree scenes are shared with the other traversal
 // tests (tests/support/rays.hpp, tests/support/stability.hpp).
+using test::agrees_with_oracle;
 using test::bounds_of;
 using test::deep_rays;
 using test::describe;
@@ -93,45 +94,6 @@ std::vector<Ray> ray_mix(const Mesh& mesh, glm::vec3 eye, std::uint32_t seed) {
 }
 
 // --- The oracle, with trace_test.cpp's allowance for its float artifacts ---------------------
-
-// The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane in double
-// precision: below -1e-2 the oracle's float "hit" is an artifact (two edge functions cancel to
-// 0 for a triangle far from the ray; trace_test.cpp, kArtifactWeight), which a BVH culls.
-bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
-  if (hit.prim == kMiss) return false;
-  const glm::uvec3 t = mesh.triangles[hit.prim];
-  const glm::dvec3 o(ray.origin), d(ray.dir);
-  const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
-  const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
-  const glm::dvec3 c = glm::dvec3(mesh.vertices[t.z]) - o;
-  const double wa = glm::dot(d, glm::cross(b, c));
-  const double wb = glm::dot(d, glm::cross(c, a));
-  const double wc = glm::dot(d, glm::cross(a, b));
-  const double sum = wa + wb + wc;
-  if (sum == 0.0) return true;
-  return std::min({wa / sum, wb / sum, wc / sum}) < -1e-2;
-}
-
-Hit oracle_without_artifacts(const Mesh& mesh, const Ray& ray) {
-  const ref::WatertightRay wray(ray);
-  Hit best = ref::kNoHit;
-  for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
-    const glm::uvec3 t = mesh.triangles[i];
-    Hit h{0.0f, 0.0f, 0.0f, static_cast<std::uint32_t>(i)};
-    if (!ref::intersect_triangle(wray, ray, mesh.vertices[t.x], mesh.vertices[t.y],
-                                 mesh.vertices[t.z], h.t, h.u, h.v) ||
-        oracle_artifact(mesh, ray, h)) {
-      continue;
-    }
-    if (best.prim == kMiss || h.t < best.t) best = h;
-  }
-  return best;
-}
-
-bool agrees_with_oracle(const Mesh& mesh, const Ray& ray, const Hit& got, const Hit& oracle) {
-  if (same_hit(got, oracle)) return true;
-  return oracle_artifact(mesh, ray, oracle) && same_hit(got, oracle_without_artifacts(mesh, ray));
-}
 
 // A scene, its rays and the oracle's closest hits, computed once per process.
 struct Case {
