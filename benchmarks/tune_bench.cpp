@@ -27,6 +27,7 @@ enum class Work {
   Apetrei30,
   Apetrei63,
   Hlbvh,
+  Implicit,
   TraceStack,
   OccludedStack,
   TraceBk,
@@ -43,6 +44,8 @@ const char* work_name(Work w) {
       return "build_apetrei63";
     case Work::Hlbvh:
       return "build_hlbvh";
+    case Work::Implicit:
+      return "build_implicit";
     case Work::TraceStack:
       return "trace_stack";
     case Work::OccludedStack:
@@ -68,9 +71,7 @@ struct SweepKernel {
 };
 
 // Every kernel the library launches with a tunable size. Adding one is one line here (and the
-// ContextImpl::local_size call at its launch site), e.g. for a kernel of kernels/oibvh.cl:
-//   {"oibvh_build", "oibvh.cl", "oibvh_build", Work::BuildAuto, true},
-// (with a Work value that runs it, if none of these does).
+// ContextImpl::local_size call at its launch site), with a Work value that runs it.
 const SweepKernel kSweep[] = {
     {"morton_bounds_partial", "morton.cl", "morton_bounds_partial", Work::Apetrei30, false},
     {"morton_bounds_final", "morton.cl", "morton_bounds_final", Work::Apetrei30, false},
@@ -90,6 +91,7 @@ const SweepKernel kSweep[] = {
     {"hlbvh_init", "hlbvh.cl", "hlbvh_init", Work::Hlbvh, false},
     {"hlbvh_split", "hlbvh.cl", "hlbvh_split", Work::Hlbvh, false},
     {"hlbvh_finish", "hlbvh.cl", "hlbvh_finish", Work::Hlbvh, true},
+    {"oibvh_build", "oibvh.cl", "oibvh_build", Work::Implicit, false},
     {"traverse_bk_keys", "traverse_bk.cl", "traverse_bk_keys", Work::Apetrei30, true},
     // (traverse_bk_bucket runs only when the first bucket seed fails, which no workload here
     // provokes: its launch site asks the table, the sweep cannot time it.)
@@ -151,6 +153,10 @@ struct Workloads {
         return;
       case Work::Hlbvh:
         bo.builder = Builder::Hlbvh;
+        build(context, mesh, bo);
+        return;
+      case Work::Implicit:
+        bo.builder = Builder::Implicit;
         build(context, mesh, bo);
         return;
       case Work::TraceStack:

@@ -23,7 +23,11 @@ constexpr std::uint32_t kSubtreeLevels = 5;
 OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
                       unsigned candidates) {
   cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_build");
-  const std::size_t local = bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
+  // The tuned size (clbvh tune) or the build default; never NULL: the last launches are
+  // narrower than a group and take min(local, items).
+  const std::size_t local =
+      bvh.local_size != 0 ? bvh.local_size
+                          : ctx.local_size(kernel, "oibvh_build", default_build_local(ctx), false);
   Buffer* costs[2] = {&ctx.scratch("implicit costs a"), &ctx.scratch("implicit costs b")};
   // All the random reads of the build: the triangles into sorted order (host/stages.hpp).
   gather_triangles(ctx, s.mesh, bvh.order, bvh.tris, bvh.local_size);
