@@ -41,6 +41,7 @@ using test::add_random_rays;
 using test::bits;
 using test::bounds_of;
 using test::describe;
+using test::double_precision_weight;
 using test::kInf;
 using test::kNaN;
 using test::RayMaker;
@@ -60,23 +61,6 @@ std::vector<Ray> standard_rays(const Mesh& mesh, glm::vec3 eye, glm::vec3 target
 }
 
 // --- Comparison with the oracle ------------------------------------------------------------
-
-// The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane, in double
-// precision from the float inputs: >= 0 inside, < 0 outside (relative to the triangle, so -0.1
-// is a tenth of the triangle away). A diagnostic for differences only.
-double double_precision_weight(const Mesh& mesh, const Ray& ray, std::uint32_t prim) {
-  const glm::uvec3 t = mesh.triangles[prim];
-  const glm::dvec3 o(ray.origin), d(ray.dir);
-  const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
-  const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
-  const glm::dvec3 c = glm::dvec3(mesh.vertices[t.z]) - o;
-  const double wa = glm::dot(d, glm::cross(b, c));
-  const double wb = glm::dot(d, glm::cross(c, a));
-  const double wc = glm::dot(d, glm::cross(a, b));
-  const double sum = wa + wb + wc;
-  if (sum == 0.0) return -std::numeric_limits<double>::infinity();
-  return std::min({wa / sum, wb / sum, wc / sum});
-}
 
 // Expects hits == expected bit for bit. Reports the first few differences (with each hit's
 // double-precision barycentric weight, to tell rounding from culling) and the count.

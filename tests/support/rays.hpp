@@ -168,13 +168,11 @@ inline bool same_hit(const Hit& a, const Hit& b) {
 
 // --- The oracle's float artifacts -------------------------------------------------------------
 
-// The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane in double
-// precision: below -1e-2 the oracle's float "hit" is an artifact (two edge functions cancel to
-// 0 in float for a triangle far from the ray), which a BVH culls. Tests that compare with the
-// oracle on such rays accept either answer through agrees_with_oracle.
-inline bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
-  if (hit.prim == kMiss) return false;
-  const glm::uvec3 t = mesh.triangles[hit.prim];
+// The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane, in double
+// precision from the float inputs: >= 0 inside, < 0 outside (relative to the triangle, so -0.1
+// is a tenth of the triangle away); -inf when the ray is parallel to the plane.
+inline double double_precision_weight(const Mesh& mesh, const Ray& ray, std::uint32_t prim) {
+  const glm::uvec3 t = mesh.triangles[prim];
   const glm::dvec3 o(ray.origin), d(ray.dir);
   const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
   const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
@@ -183,8 +181,15 @@ inline bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
   const double wb = glm::dot(d, glm::cross(c, a));
   const double wc = glm::dot(d, glm::cross(a, b));
   const double sum = wa + wb + wc;
-  if (sum == 0.0) return true;
-  return std::min({wa / sum, wb / sum, wc / sum}) < -1e-2;
+  if (sum == 0.0) return -std::numeric_limits<double>::infinity();
+  return std::min({wa / sum, wb / sum, wc / sum});
+}
+
+// Below a weight of -1e-2 the oracle's float "hit" is an artifact (two edge functions cancel
+// to 0 in float for a triangle far from the ray), which a BVH culls. Tests that compare with
+// the oracle on such rays accept either answer through agrees_with_oracle.
+inline bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
+  return hit.prim != kMiss && double_precision_weight(mesh, ray, hit.prim) < -1e-2;
 }
 
 inline Hit oracle_without_artifacts(const Mesh& mesh, const Ray& ray) {
