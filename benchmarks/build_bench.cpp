@@ -21,13 +21,19 @@ struct BuilderRun {
   const char* name;
   Builder builder;
   unsigned implicit_leaf_size;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
+  bool quantize = false;        // Implicit: BuildOptions::implicit_quantize
 };
 
-constexpr BuilderRun kBuilders[] = {
-    {"apetrei", Builder::Apetrei, 0},   {"hlbvh", Builder::Hlbvh, 0},
-    {"implicit", Builder::Implicit, 0}, {"implicit", Builder::Implicit, 1},
-    {"implicit", Builder::Implicit, 2}, {"implicit", Builder::Implicit, 4},
-    {"implicit", Builder::Implicit, 8}};
+// Implicit with exact boxes at every leaf size, and quantised at auto and at leaf size 1.
+constexpr BuilderRun kBuilders[] = {{"apetrei", Builder::Apetrei, 0},
+                                    {"hlbvh", Builder::Hlbvh, 0},
+                                    {"implicit", Builder::Implicit, 0},
+                                    {"implicit", Builder::Implicit, 1},
+                                    {"implicit", Builder::Implicit, 2},
+                                    {"implicit", Builder::Implicit, 4},
+                                    {"implicit", Builder::Implicit, 8},
+                                    {"implicit_quantized", Builder::Implicit, 0, true},
+                                    {"implicit_quantized", Builder::Implicit, 1, true}};
 constexpr std::size_t kCount = std::size(kBuilders);
 
 }  // namespace
@@ -65,6 +71,7 @@ int run_build_bench(const std::vector<std::string>& args) {
     for (std::size_t b = 0; b < kCount; ++b) {
       options[b].builder = kBuilders[b].builder;
       options[b].implicit_leaf_size = kBuilders[b].implicit_leaf_size;
+      options[b].implicit_quantize = kBuilders[b].quantize;
       build(context, mesh, options[b]);  // warm-up: JIT and buffers
     }
     std::vector<double> total[kCount], sort[kCount], codes[kCount], bounds[kCount], upload[kCount],
@@ -99,6 +106,7 @@ int run_build_bench(const std::vector<std::string>& args) {
            << (kBuilders[b].builder == Builder::Implicit && kBuilders[b].implicit_leaf_size == 0
                    ? "true"
                    : "false")
+           << ",\"implicit_quantized\":" << (s.implicit_quantized ? "true" : "false")
            << ",\"runs\":" << runs << ",\"morton_bits\":" << s.morton_bits
            << ",\"build_ms\":" << median(total[b]) << ",\"upload_ms\":" << median(upload[b])
            << ",\"bounds_ms\":" << median(bounds[b]) << ",\"codes_ms\":" << median(codes[b])

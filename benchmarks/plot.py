@@ -33,6 +33,7 @@ BUILDER_STYLE = {
     "apetrei": ("tab:blue", "o"),
     "hlbvh": ("tab:orange", "s"),
     "implicit": ("tab:purple", "D"),
+    "implicit_quantized": ("tab:pink", "d"),
     "oibvh": ("tab:purple", "D"),
     "embree low": ("0.55", "v"),
     "embree medium": ("0.3", "^"),

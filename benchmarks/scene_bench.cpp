@@ -206,16 +206,22 @@ int run_scene_bench(const BenchArgs& args) {
     Builder builder;
     unsigned implicit_leaf_size = 0;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
     bool cluster_sah = false;         // Hlbvh: BuildOptions::cluster_sah
+    bool quantize = false;            // Implicit: BuildOptions::implicit_quantize
   };
-  // Implicit at every leaf size, and at the size it picks by itself; --quick keeps the three
-  // builders' defaults and HLBVH's cluster_sah (the two-minute budget of benchmarks/README.md).
-  const BuilderRun all_builders[] = {
-      {"apetrei", Builder::Apetrei},      {"hlbvh", Builder::Hlbvh},
-      {"implicit", Builder::Implicit, 0}, {"hlbvh_sah", Builder::Hlbvh, 0, true},
-      {"implicit", Builder::Implicit, 1}, {"implicit", Builder::Implicit, 2},
-      {"implicit", Builder::Implicit, 4}, {"implicit", Builder::Implicit, 8}};
+  // Implicit at every leaf size, and at the size it picks by itself with exact boxes (its
+  // default) and quantised; --quick keeps the three builders' defaults, HLBVH's cluster_sah and
+  // Implicit's quantised boxes (the two-minute budget of benchmarks/README.md).
+  const BuilderRun all_builders[] = {{"apetrei", Builder::Apetrei},
+                                     {"hlbvh", Builder::Hlbvh},
+                                     {"implicit", Builder::Implicit, 0},
+                                     {"hlbvh_sah", Builder::Hlbvh, 0, true},
+                                     {"implicit_quantized", Builder::Implicit, 0, false, true},
+                                     {"implicit", Builder::Implicit, 1},
+                                     {"implicit", Builder::Implicit, 2},
+                                     {"implicit", Builder::Implicit, 4},
+                                     {"implicit", Builder::Implicit, 8}};
   const std::span<const BuilderRun> builders(all_builders,
-                                             args.quick ? 4 : std::size(all_builders));
+                                             args.quick ? 5 : std::size(all_builders));
   Progress progress(scenes.size() * builders.size() * locals.size(), "bench ");
 
   if (!embree_available()) {
@@ -271,6 +277,7 @@ int run_scene_bench(const BenchArgs& args) {
       bo.builder = builder.builder;
       bo.implicit_leaf_size = builder.implicit_leaf_size;
       bo.cluster_sah = builder.cluster_sah;
+      bo.implicit_quantize = builder.quantize;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {
@@ -362,6 +369,7 @@ int run_scene_bench(const BenchArgs& args) {
                  << (builder.builder == Builder::Implicit && builder.implicit_leaf_size == 0
                          ? "true"
                          : "false")
+                 << ",\"implicit_quantized\":" << (s.implicit_quantized ? "true" : "false")
                  << ",\"traversal\":\"" << traversals[t].name
                  << "\",\"stackless_fallback\":" << (s.stackless_fallback ? "true" : "false")
                  << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()

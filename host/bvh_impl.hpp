@@ -72,7 +72,12 @@ class BvhImpl {
   // else; `nodes` and `keys` stay empty (refit needs only the order).
   bool implicit = false;
   std::uint32_t implicit_shift = 0;  // log2 of the primitives per leaf
-  Buffer boxes;  // float[6] per real node (lo.xyz, hi.xyz), memory order (kernels/types.h)
+  bool implicit_quantize = false;    // BuildOptions::implicit_quantize (refit keeps asking)
+  bool implicit_quantized = false;   // the boxes are quantised (else full precision)
+  // Full precision: float[6] per real node (lo.xyz, hi.xyz), memory order (kernels/types.h).
+  // Quantised: uchar[12] per internal node, its children's boxes on their frame's grid.
+  Buffer boxes;
+  Buffer frames;  // quantised: uint4 per frame record (kernels/types.h, OibvhFrames)
 
   /// Throws Error unless `ctx` is the context this BVH was built on (and still alive).
   void check_owner(const ContextImpl& ctx, std::string_view call) const {
@@ -86,11 +91,12 @@ class BvhImpl {
   auto buffers() {
     return std::array{&nodes,     &tris,         &order,    &keys,          &cluster_first,
                       &clusters,  &cluster_link, &top_link, &cluster_nodes, &unit_first,
-                      &unit_link, &bk_heads,     &bk_table, &boxes};
+                      &unit_link, &bk_heads,     &bk_table, &boxes,         &frames};
   }
 
   /// The device bytes of the BVH: its buffers (nodes, sorted triangles, order, keys, HLBVH
-  /// clusters, the stackless traversal's hash, the implicit tree's boxes) and the build info.
+  /// clusters, the stackless traversal's hash, the implicit tree's boxes and frames) and the build
+  /// info.
   std::size_t device_bytes() const;
 };
 

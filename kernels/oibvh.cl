@@ -9,10 +9,10 @@
 //
 // Construction: first the sorted triangles (morton_gather_triangles in morton.cl, one triangle
 // per work-item: all the random reads of the build), then launches over one level `bottom` at
-// a time, in the spirit of the reference code's (section 4.3), which finishes log2(G) levels per launch in a
-// work-group's local memory with a barrier per level. Here each work-item finishes a subtree
-// of OIBVH_SUBTREE_LEVELS levels above 2^OIBVH_SUBTREE_LEVELS consecutive nodes of `bottom` by
-// itself, in private arrays: no barriers and no local memory. The next launch starts one level
+// a time, in the spirit of the reference code's (section 4.3), which finishes log2(G) levels per
+// launch in a work-group's local memory with a barrier per level. Here each work-item finishes a
+// subtree of OIBVH_SUBTREE_LEVELS levels above 2^OIBVH_SUBTREE_LEVELS consecutive nodes of `bottom`
+// by itself, in private arrays: no barriers and no local memory. The next launch starts one level
 // above the top of the last, so a tree of L levels takes ceil((L + 1) / 6) launches. No atomics
 // and no cross-group communication: every launch reads only what the previous launches wrote
 // (the queue is in order). Measured on PoCL 3.1 (2 cores under a load of about 9, 2^20
@@ -45,8 +45,8 @@ inline float oibvh_area_scale(__global const SceneBounds* bounds) {
 inline uint oibvh_cut(uint leaf_level, uint c) { return leaf_level >= c ? leaf_level - c : 0u; }
 
 // Node at `level` with box area `area` over `prims` primitives, children's costs left, right.
-inline OibvhCosts oibvh_costs(uint leaf_level, uint level, uint candidates, float area,
-                              uint prims, const OibvhCosts* left, const OibvhCosts* right) {
+inline OibvhCosts oibvh_costs(uint leaf_level, uint level, uint candidates, float area, uint prims,
+                              const OibvhCosts* left, const OibvhCosts* right) {
   OibvhCosts out;
   for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
     const uint cut = oibvh_cut(leaf_level, c);
@@ -76,9 +76,9 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
 //   `steps` levels above them, whose top is node w of level bottom - steps.
 // In:  [0] shape, [1] bottom (<= L), [2] steps (<= min(bottom, OIBVH_SUBTREE_LEVELS)),
 //      [3] candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost is computed),
-//      [4] tris (TriVerts in sorted order, from morton_gather_triangles; read for bottom == L), [5] bounds
-//      (the scene box: the unit of the areas), [6] costs_in (OibvhCosts per position of level
-//      bottom + 1, from the previous launch; unused for bottom == L).
+//      [4] tris (TriVerts in sorted order, from morton_gather_triangles; read for bottom == L), [5]
+//      bounds (the scene box: the unit of the areas), [6] costs_in (OibvhCosts per position of
+//      level bottom + 1, from the previous launch; unused for bottom == L).
 // Out: [7] boxes (6 floats per real node of levels bottom - steps .. bottom), [8] costs_out
 //      (OibvhCosts per position of level bottom - steps; at the root the SAH costs, divided by
 //      the root area, or the leaf count of a candidate where the root box has no area).
@@ -173,4 +173,147 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
     }
   }
   costs_out[w] = top;
+}
+
+// ---- Quantised boxes (BuildOptions::implicit_quantize; the layout in types.h) ---------------
+//
+// Two launches after the full-precision boxes are built (oibvh_build, into scratch): the frame
+// records, then every node's 6 bytes against its frame's record. They read only what the
+// launches before them wrote (the queue is in order): no atomics but the status flag.
+
+// The grid of one axis of a frame [lo, hi]: the smallest exponent e, at least
+// oibvh_frame_min_exponent, whose origin (lo rounded down to a multiple of 2^e) reaches hi at
+// q = 255, as a biased exponent (0 where none up to CLBVH_OIBVH_MAX_EXPONENT does), and the
+// origin. Every grid value is then exact (types.h).
+inline uint oibvh_frame_axis(float lo, float hi, float* origin) {
+  const float extent = hi - lo;  // >= 0; inf where the frame is wider than FLT_MAX
+  int e = oibvh_frame_min_exponent(lo, hi);
+  // 255 * 2^(ilogb(extent) - 8) < extent: a start below the answer, about two steps away.
+  if (extent > 0.0f) e = max(e, ilogb(fmin(extent, FLT_MAX)) - 8);
+  for (;; ++e) {
+    const float step = as_float((uint)(e + 127) << 23);
+    *origin = floor(lo / step) * step;  // exact: |lo| / step < 2^21
+    if (*origin + 255.0f * step >= hi) return (uint)(e + 127);
+    if (e == CLBVH_OIBVH_MAX_EXPONENT) return 0u;
+  }
+}
+
+// oibvh_frame_records
+// Index space: one work-item per frame record r < frames.count (types.h), global size rounded
+//   up to any local size; the others do nothing.
+// In:  [0] shape, [1] frames, [2] full (6 floats per real node, memory order, exact unions).
+// Out: [3] records (uint4 per frame: the origins' bits, the biased exponents x | y << 8 |
+//      z << 16), [4] status (CLBVH_STATUS_OIBVH_UNQUANTIZABLE or'ed in where no exponent fits).
+__kernel void oibvh_frame_records(OibvhShape shape, OibvhFrames frames, __global const float* full,
+                                  __global uint4* records, __global uint* status) {
+  const uint r = get_global_id(0);
+  if (r >= frames.count) return;
+  uint slot = 0;  // the last used slot whose first record is <= r (slot 0: the root)
+  for (uint j = 1; j < CLBVH_OIBVH_FRAME_SLOTS; ++j) {
+    if (oibvh_slot_used(shape, j) && frames.first[j] <= r) slot = j;
+  }
+  const uint level = oibvh_slot_level(shape, slot);
+  const uint i = (1u << level) - 1u + (r - frames.first[slot]);
+  float3 lo, hi;
+  oibvh_load_box(full, oibvh_mem(shape, i), &lo, &hi);
+  float ox, oy, oz;
+  const uint ex = oibvh_frame_axis(lo.x, hi.x, &ox);
+  const uint ey = oibvh_frame_axis(lo.y, hi.y, &oy);
+  const uint ez = oibvh_frame_axis(lo.z, hi.z, &oz);
+  if (ex == 0u || ey == 0u || ez == 0u) atomic_or(status, CLBVH_STATUS_OIBVH_UNQUANTIZABLE);
+  records[r] = (uint4)(as_uint(ox), as_uint(oy), as_uint(oz), ex | ey << 8 | ez << 16);
+}
+
+// The grid coordinates of the box [lo, hi] on the grid of `frame`, rounded outward, per axis:
+// the largest q with grid(q) <= lo into *ql and the smallest with grid(q) >= hi into *qh (both
+// exist: the frame holds the box, grid(0) is at or below its lo, grid(255) at or above its hi).
+// The grid values are exact, and the differences round by less than a step and monotonically,
+// so the quotient of lo is right or one too high, that of hi right or one too low: one
+// correction each decides. Vector selects: no branches. Returns the decoded box in *dl, *dh.
+inline void oibvh_quantize_box(uint4 frame, float3 lo, float3 hi, float3* ql, float3* qh,
+                               float3* dl, float3* dh) {
+  const uint3 biased = (uint3)(frame.w & 0xFFu, (frame.w >> 8) & 0xFFu, (frame.w >> 16) & 0xFFu);
+  const float3 origin = as_float3(frame.xyz);
+  const float3 step = as_float3(biased << 23);
+  const float3 inv = as_float3(((uint3)(254u) - biased) << 23);  // 2^-e: exact
+  float3 l = clamp(floor((lo - origin) * inv), 0.0f, 255.0f);
+  float3 h = clamp(ceil((hi - origin) * inv), 0.0f, 255.0f);
+  const float3 gl = origin + l * step;
+  const float3 gh = origin + h * step;
+  l = select(l, l - 1.0f, isgreater(gl, lo) & isgreater(l, (float3)(0.0f)));
+  h = select(h, h + 1.0f, isless(gh, hi) & isless(h, (float3)(255.0f)));
+  *ql = l;
+  *qh = h;
+  *dl = origin + l * step;
+  *dh = origin + h * step;
+}
+
+// oibvh_quantize
+// Index space: one work-item w per run of `per_item` internal nodes, memory indices
+//   [w * per_item, ...) of the internal = node_count - leaves ones (the levels above the
+//   leaves come first in memory), global size rounded up to any local size; the others do
+//   nothing. Work-item w fills the slots of its nodes: both children's boxes (adjacent in
+//   memory, one frame record).
+// In:  [0] shape (leaf_level >= 1), [1] frames, [2] per_item, [3] full (as
+//      oibvh_frame_records), [4] records (from oibvh_frame_records), [5] bounds (the scene box:
+//      the unit of the areas).
+// Out: [6] boxes (12 bytes per internal node p at 12 p: its children's lo.xyz, hi.xyz on their
+//      frame's grid, a missing right child zero; oibvh_qbox_offset), [7] sah (per work-item the
+//      SAH terms of its nodes' children's decoded boxes, cT = cI = 1 as oibvh_build: area for
+//      an internal node, area * primitives for a leaf; work-item 0 adds the root's exact area;
+//      sah[items] the root's area).
+__kernel void oibvh_quantize(OibvhShape shape, OibvhFrames frames, uint per_item,
+                             __global const float* full, __global const uint4* records,
+                             __global const SceneBounds* bounds, __global uchar* boxes,
+                             __global float* sah) {
+  const uint w = get_global_id(0);
+  const uint internal = shape.node_count - shape.leaves;
+  const uint items = (internal + per_item - 1u) / per_item;
+  if (w >= items) return;
+  const uint begin = w * per_item;
+  const uint end = min(begin + per_item, internal);
+  const float scale = oibvh_area_scale(bounds);
+  uint i = oibvh_implicit(shape, begin);  // the node of memory index p
+  uint level = oibvh_level(i);
+  uint next_level_first = oibvh_level_first(shape, level + 1u);
+  float sum = 0.0f;
+  if (w == 0u) {
+    float3 lo, hi;
+    oibvh_load_box(full, 0u, &lo, &hi);
+    const float root_area = oibvh_box_area(lo, hi, scale);
+    sum = root_area;
+    sah[items] = root_area;
+  }
+  for (uint p = begin; p < end; ++p, ++i) {
+    if (p == next_level_first) {  // past the level's last real node: the next level's first
+      ++level;
+      i = (1u << level) - 1u;
+      next_level_first = oibvh_level_first(shape, level + 1u);
+    }
+    const uint child_level = level + 1u;
+    const uint c0 = oibvh_left(i);
+    const uint m0 = c0 - oibvh_virtual_above(shape, child_level);
+    const bool right_real = c0 + 2u - (1u << child_level) < oibvh_level_real(shape, child_level);
+    const uint4 frame = records[oibvh_frame_record(shape, &frames, c0, child_level)];
+    const bool leaves = child_level == shape.leaf_level;
+    __global uchar* q = boxes + 12u * (size_t)p;
+    float3 lo, hi, ql, qh, dl, dh;
+    oibvh_load_box(full, m0, &lo, &hi);
+    oibvh_quantize_box(frame, lo, hi, &ql, &qh, &dl, &dh);
+    vstore3(convert_uchar3(ql), 0, q);
+    vstore3(convert_uchar3(qh), 1, q);
+    sum += oibvh_box_area(dl, dh, scale) * (leaves ? (float)oibvh_leaf_count(shape, c0) : 1.0f);
+    if (right_real) {
+      oibvh_load_box(full, m0 + 1u, &lo, &hi);
+      oibvh_quantize_box(frame, lo, hi, &ql, &qh, &dl, &dh);
+      vstore3(convert_uchar3(ql), 2, q);
+      vstore3(convert_uchar3(qh), 3, q);
+      sum +=
+          oibvh_box_area(dl, dh, scale) * (leaves ? (float)oibvh_leaf_count(shape, c0 + 1u) : 1.0f);
+    } else {
+      vstore3((uchar3)(0), 2, q);
+      vstore3((uchar3)(0), 3, q);
+    }
+  }
+  sah[w] = sum;
 }

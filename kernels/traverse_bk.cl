@@ -647,15 +647,15 @@ __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
 
 // Backtracking: climbs to the deepest postponed sibling, re-tests its box against the current
 // closest hit and enters it, or goes on with the next one. Returns false when nothing is left.
-inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, __global const float* boxes,
-                                  OibvhShape shape) {
+inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree) {
   while (s->trail != 0) {
     const uint up = (uint)clbvh_ctz64(s->trail);
     s->trail = (s->trail >> up) ^ 1ul;
     s->key = (s->key >> up) ^ 1ul;
     const uint node = (uint)s->key - 1u;
+    const uint level = oibvh_level(node);
     float3 lo, hi;
-    oibvh_load_box(boxes, oibvh_mem(shape, node), &lo, &hi);
+    oibvh_node_box(tree, node, level, node - oibvh_virtual_above(tree->shape, level), &lo, &hi);
     float entry;
     if (intersect_box(ray, lo, hi, ray->box_tmin, s->box_tmax, &entry)) {
       s->node = node;
@@ -667,13 +667,13 @@ inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, __global 
 
 // One visit of internal node s->node (implicit index s->key - 1). Returns false when the ray
 // is done: nothing postponed is left, or an any-hit was found.
-inline bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, __global const float* boxes,
-                              __global const float* tris, __global const uint* order,
-                              OibvhShape shape, bool any) {
+inline bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree,
+                              __global const float* tris, __global const uint* order, bool any) {
   bool hit0, hit1, leaves;
   float entry0, entry1;
-  const uint c0 = oibvh_test_children(ray, boxes, shape, s->node, s->box_tmax, &hit0, &hit1,
-                                      &entry0, &entry1, &leaves);
+  const uint c0 =
+      oibvh_test_children(ray, tree, s->node, s->box_tmax, &hit0, &hit1, &entry0, &entry1, &leaves);
+  const OibvhShape shape = tree->shape;
   BK_STATS_COUNT(s->visits);
   if (leaves) {
     if (hit0 && bk_intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0),
@@ -696,52 +696,56 @@ inline bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, __global cons
       return true;
     }
   }
-  return bk_implicit_backtrack(ray, s, boxes, shape);
+  return bk_implicit_backtrack(ray, s, tree);
 }
 
-inline void bk_implicit_traverse_ray(float8 r, __global const float* boxes,
-                                     __global const float* tris, __global const uint* order,
-                                     OibvhShape shape, bool any, BkTraversal* s) {
+inline void bk_implicit_traverse_ray(float8 r, const OibvhTree* tree, __global const float* tris,
+                                     __global const uint* order, bool any, BkTraversal* s) {
   TraceRay ray;
   // The root is implicit index 0 (key 1); a tree of one leaf holds all n primitives in it.
-  const uint root_count = shape.leaf_level == 0u ? shape.n : 0u;
+  const uint root_count = tree->shape.leaf_level == 0u ? tree->shape.n : 0u;
   if (!bk_start(r, &ray, s, tris, order, 0u, root_count, any)) return;
-  while (bk_implicit_visit(&ray, s, boxes, tris, order, shape, any)) {
+  while (bk_implicit_visit(&ray, s, tree, tris, order, any)) {
   }
 }
 
 // traverse_bk_implicit_closest
 // Index space: one work-item per ray, global size rounded up to the local size; work-items
 //   at or past ray_count do nothing.
-// In:  [0] rays, [1] ray_count (as traverse_bk_closest), [2] boxes (6 floats per real node of
-//      the implicit tree, memory order), [3] tris, [4] order (as traverse_bk_closest),
-//      [5] shape (OibvhShape, n >= 1).
-// Out: [6] hits, [7] counters (CLBVH_STATS only), as traverse_bk_closest.
+// In:  [0] rays, [1] ray_count (as traverse_bk_closest), [2] boxes (the implicit tree's,
+//      memory order: 6 floats per real node, or 6 bytes with CLBVH_OIBVH_QUANTIZED), [3] tris,
+//      [4] order (as traverse_bk_closest), [5] shape (OibvhShape, n >= 1), [6] frames (the
+//      frame records; quantised only, else unused), [7] at (OibvhFrames of the shape).
+// Out: [8] hits, [9] counters (CLBVH_STATS only), as traverse_bk_closest.
 __kernel void traverse_bk_implicit_closest(__global const float8* rays, uint ray_count,
                                            __global const float* boxes, __global const float* tris,
                                            __global const uint* order, OibvhShape shape,
+                                           __global const uint4* frames, OibvhFrames at,
                                            __global float4* hits BK_STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
+  const OibvhTree tree = {boxes, frames, shape, at};
   BkTraversal s;
-  bk_implicit_traverse_ray(rays[i], boxes, tris, order, shape, false, &s);
+  bk_implicit_traverse_ray(rays[i], &tree, tris, order, false, &s);
   hits[i] = s.prim == CLBVH_INVALID ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
                                     : (float4)(s.t, s.u, s.v, as_float(s.prim));
   BK_WRITE_COUNTERS(i, s);
 }
 
 // traverse_bk_implicit_any
-// Index space and inputs [0]-[5] as traverse_bk_implicit_closest; the search stops at the
+// Index space and inputs [0]-[7] as traverse_bk_implicit_closest; the search stops at the
 // first hit within [tmin, tmax].
-// Out: [6] occluded (uchar: 1 hit, 0 none), [7] counters as above.
+// Out: [8] occluded (uchar: 1 hit, 0 none), [9] counters as above.
 __kernel void traverse_bk_implicit_any(__global const float8* rays, uint ray_count,
                                        __global const float* boxes, __global const float* tris,
                                        __global const uint* order, OibvhShape shape,
+                                       __global const uint4* frames, OibvhFrames at,
                                        __global uchar* occluded BK_STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
+  const OibvhTree tree = {boxes, frames, shape, at};
   BkTraversal s;
-  bk_implicit_traverse_ray(rays[i], boxes, tris, order, shape, true, &s);
+  bk_implicit_traverse_ray(rays[i], &tree, tris, order, true, &s);
   occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
   BK_WRITE_COUNTERS(i, s);
 }

@@ -84,7 +84,7 @@ inline void traversal_init(Traversal* s, float tmax) {
 // Tests the triangles at sorted positions first .. first + count - 1. Closest hit: keeps the
 // nearest (tie rule above) and returns false. Any hit: returns true at the first hit.
 CLBVH_INLINE bool intersect_leaf(const TraceRay* ray, Traversal* s, __global const float* tris,
-                           __global const uint* order, uint first, uint count, bool any) {
+                                 __global const uint* order, uint first, uint count, bool any) {
   for (uint k = 0; k < count; ++k) {
     const uint pos = first + k;
     __global const float* tv = tris + 9 * (size_t)pos;
@@ -115,8 +115,8 @@ CLBVH_INLINE bool intersect_leaf(const TraceRay* ray, Traversal* s, __global con
 // One visit of internal node s->node (see the top of the file). Returns false when the ray is
 // done: stack empty, an any-hit found, or a stack overflow (flagged in *status).
 CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global const float4* nodes,
-                           __global const float* tris, __global const uint* order, bool any,
-                           __global uint* status) {
+                                 __global const float* tris, __global const uint* order, bool any,
+                                 __global uint* status) {
   // BvhChild as float4 pairs: (lo.xyz, ref) and (hi.xyz, count).
   __global const float4* node = nodes + 4 * (size_t)s->node;
   const float4 lo0 = node[0];
@@ -166,7 +166,8 @@ CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global con
 // Sets up ray i: loads it, tests a leaf root at once. Returns true when internal nodes remain
 // to visit (s->node is the root).
 CLBVH_INLINE bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __global const float* tris,
-                            __global const uint* order, uint root, uint root_count, bool any) {
+                                  __global const uint* order, uint root, uint root_count,
+                                  bool any) {
   traversal_init(s, r.s7);
   if (!ray_is_valid(r.s012, r.s3, r.s456, r.s7) || root == CLBVH_INVALID) return false;
   *ray = make_trace_ray(r);
@@ -191,8 +192,8 @@ inline void write_hit(__global float4* hits, uint i, const Traversal* s) {
 
 // Work-item i (< ray_count) runs its ray's loop to the end.
 CLBVH_INLINE void traverse_ray(uint i, __global const float8* rays, __global const float4* nodes,
-                         __global const float* tris, __global const uint* order, uint root,
-                         uint root_count, bool any, __global uint* status, Traversal* s) {
+                               __global const float* tris, __global const uint* order, uint root,
+                               uint root_count, bool any, __global uint* status, Traversal* s) {
   TraceRay ray;
   if (!traversal_start(rays[i], &ray, s, tris, order, root, root_count, any)) return;
   while (traverse_visit(&ray, s, nodes, tris, order, any, status)) {
@@ -245,13 +246,14 @@ __kernel void traverse_stack_any(__global const float8* rays, uint ray_count,
 // child that is never hit (oibvh_test_children), as a CLBVH_INVALID reference is above.
 
 // One visit of internal node s->node (implicit index). Returns false when the ray is done.
-inline bool traverse_implicit_visit(const TraceRay* ray, Traversal* s, __global const float* boxes,
+inline bool traverse_implicit_visit(const TraceRay* ray, Traversal* s, const OibvhTree* tree,
                                     __global const float* tris, __global const uint* order,
-                                    OibvhShape shape, bool any, __global uint* status) {
+                                    bool any, __global uint* status) {
   bool hit0, hit1, leaves;
   float entry0, entry1;
-  const uint c0 = oibvh_test_children(ray, boxes, shape, s->node, s->box_tmax, &hit0, &hit1,
-                                      &entry0, &entry1, &leaves);
+  const uint c0 =
+      oibvh_test_children(ray, tree, s->node, s->box_tmax, &hit0, &hit1, &entry0, &entry1, &leaves);
+  const OibvhShape shape = tree->shape;
   STATS_COUNT(s->visits);
   if (leaves) {
     if (hit0 && intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0),
@@ -285,52 +287,56 @@ inline bool traverse_implicit_visit(const TraceRay* ray, Traversal* s, __global 
   return true;
 }
 
-inline void traverse_implicit_ray(uint i, __global const float8* rays, __global const float* boxes,
-                                  __global const float* tris, __global const uint* order,
-                                  OibvhShape shape, bool any, __global uint* status,
-                                  Traversal* s) {
+inline void traverse_implicit_ray(uint i, __global const float8* rays, const OibvhTree* tree,
+                                  __global const float* tris, __global const uint* order, bool any,
+                                  __global uint* status, Traversal* s) {
   TraceRay ray;
   // The root is implicit index 0; a tree of one leaf holds all n primitives in it.
-  const uint root_count = shape.leaf_level == 0u ? shape.n : 0u;
+  const uint root_count = tree->shape.leaf_level == 0u ? tree->shape.n : 0u;
   if (!traversal_start(rays[i], &ray, s, tris, order, 0u, root_count, any)) return;
-  while (traverse_implicit_visit(&ray, s, boxes, tris, order, shape, any, status)) {
+  while (traverse_implicit_visit(&ray, s, tree, tris, order, any, status)) {
   }
 }
 
 // traverse_stack_implicit_closest
 // Index space: one work-item per ray, global size rounded up to the local size; work-items
 //   at or past ray_count do nothing.
-// In:  [0] rays, [1] ray_count (as traverse_stack_closest), [2] boxes (6 floats per real node
-//      of the implicit tree, memory order), [3] tris, [4] order (as traverse_stack_closest),
-//      [5] shape (OibvhShape, n >= 1).
-// Out: [6] hits, [7] status, [8] counters (CLBVH_STATS only), as traverse_stack_closest.
+// In:  [0] rays, [1] ray_count (as traverse_stack_closest), [2] boxes (the implicit tree's,
+//      memory order: 6 floats per real node, or 6 bytes with CLBVH_OIBVH_QUANTIZED), [3] tris,
+//      [4] order (as traverse_stack_closest), [5] shape (OibvhShape, n >= 1), [6] frames (the
+//      frame records; quantised only, else unused), [7] at (OibvhFrames of the shape).
+// Out: [8] hits, [9] status, [10] counters (CLBVH_STATS only), as traverse_stack_closest.
 __kernel void traverse_stack_implicit_closest(__global const float8* rays, uint ray_count,
                                               __global const float* boxes,
                                               __global const float* tris,
                                               __global const uint* order, OibvhShape shape,
+                                              __global const uint4* frames, OibvhFrames at,
                                               __global float4* hits,
                                               __global uint* status STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
+  const OibvhTree tree = {boxes, frames, shape, at};
   Traversal s;
-  traverse_implicit_ray(i, rays, boxes, tris, order, shape, false, status, &s);
+  traverse_implicit_ray(i, rays, &tree, tris, order, false, status, &s);
   write_hit(hits, i, &s);
   WRITE_COUNTERS(i, s);
 }
 
 // traverse_stack_implicit_any
-// Index space and inputs [0]-[5] as traverse_stack_implicit_closest; the search stops at the
+// Index space and inputs [0]-[7] as traverse_stack_implicit_closest; the search stops at the
 // first hit within [tmin, tmax].
-// Out: [6] occluded (uchar: 1 hit, 0 none), [7] status, [8] counters as above.
+// Out: [8] occluded (uchar: 1 hit, 0 none), [9] status, [10] counters as above.
 __kernel void traverse_stack_implicit_any(__global const float8* rays, uint ray_count,
                                           __global const float* boxes, __global const float* tris,
                                           __global const uint* order, OibvhShape shape,
+                                          __global const uint4* frames, OibvhFrames at,
                                           __global uchar* occluded,
                                           __global uint* status STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
+  const OibvhTree tree = {boxes, frames, shape, at};
   Traversal s;
-  traverse_implicit_ray(i, rays, boxes, tris, order, shape, true, status, &s);
+  traverse_implicit_ray(i, rays, &tree, tris, order, true, status, &s);
   occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
   WRITE_COUNTERS(i, s);
 }

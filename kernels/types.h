@@ -9,6 +9,7 @@
 #define CLBVH_NAMESPACE_END
 #else
 #include <bit>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #define CLBVH_NAMESPACE_BEGIN namespace clbvh::detail {
@@ -57,15 +58,15 @@ typedef struct TriVerts {
 /// What a builder reports back from the device in one read: the root and the tree's figures,
 /// aggregated bottom-up in the build kernel.
 typedef struct BuildInfo {
-  uint root;            // root child reference as in BvhChild (ref, count) below
-  uint root_count;      // 0: the root is internal node `root`; > 0: the root is a leaf
-  uint depth;           // levels of internal nodes on the longest root-leaf path (leaf root: 0)
-  uint inner_nodes;     // reachable internal nodes
-  uint leaves;          // reachable leaves
-  float root_lo[3];     // the root box
+  uint root;         // root child reference as in BvhChild (ref, count) below
+  uint root_count;   // 0: the root is internal node `root`; > 0: the root is a leaf
+  uint depth;        // levels of internal nodes on the longest root-leaf path (leaf root: 0)
+  uint inner_nodes;  // reachable internal nodes
+  uint leaves;       // reachable leaves
+  float root_lo[3];  // the root box
   float root_hi[3];
-  float sah_cost;       // cT * sum of inner areas + cI * sum of leaf area * count, / root area
-  uint status;          // 0 when the build succeeded; see CLBVH_STATUS_*
+  float sah_cost;  // cT * sum of inner areas + cI * sum of leaf area * count, / root area
+  uint status;     // 0 when the build succeeded; see CLBVH_STATUS_*
   uint pad[3];
 } BuildInfo;
 
@@ -234,6 +235,113 @@ typedef struct OibvhCosts {
   float c[CLBVH_OIBVH_AUTO_CANDIDATES];  // 20 bytes: candidate c: leaves of 2^c times the base
 } OibvhCosts;
 
+// ---- Quantised boxes of an implicit tree (BuildOptions::implicit_quantize; survey section
+// 5.5, reduced precision) ---------------------------------------------------------------------
+//
+// Every real node but the root stores 6 bytes (at oibvh_qbox_offset, in its parent's slot),
+// its box in 8 bits per coordinate (lo.xyz, hi.xyz) on the grid
+// of its frame: origin + q * 2^e per axis, rounded outward (the grid point at or below lo, at
+// or above hi). The frames are the boxes of the nodes on the frame levels L - K, L - 2K, ... (K
+// = CLBVH_OIBVH_FRAME_LEVELS; only levels > 0) and of the root; a node's frame is the nearest
+// frame-level ancestor strictly above it, so it lies 1 to K levels up: a frame relative to the
+// parent's box, K levels at a time, and the leaf level (half of all nodes) is never a frame
+// level. A frame record (16 bytes) holds per axis an exponent e and the origin, the frame's
+// exact lo rounded down to a multiple of 2^e; e is the smallest at least
+// oibvh_frame_min_exponent whose grid reaches the frame's exact hi at q = 255. The minimum keeps
+// 2^e at or above 2^-20 of the frame's coordinates, so every grid value origin + q * 2^e is a
+// multiple of 2^e below 2^(e + 24) in magnitude: exact in float. The device and the host decode
+// alike (with or without fused multiply-adds), and quantising needs no search.
+// Siblings share a frame. Decoding a node takes its 6 bytes and its frame's record, found from
+// its implicit index in constant time (below): no ancestor is decoded, so the stackless
+// traversal's jumps stay constant time. A frame level above the leaves keeps 1 / (2^K - 1) of
+// the nodes as frames: with K = 4 about 13 bytes of boxes per primitive at leaf size 1, against
+// 48 in full precision.
+#define CLBVH_OIBVH_FRAME_LEVELS 4u
+/// Frame slots: slot 0 the root, slot j >= 1 the level L - jK (while > 0); L <= 31.
+#define CLBVH_OIBVH_FRAME_SLOTS 9u
+#define CLBVH_OIBVH_MIN_EXPONENT (-118)  // 2^-118: q * 2^e stays a normal float (or zero)
+#define CLBVH_OIBVH_MAX_EXPONENT 120     // 255 * 2^120 < FLT_MAX
+#ifdef __OPENCL_C_VERSION__
+#define CLBVH_AS_FLOAT(x) as_float(x)
+#define CLBVH_FMAX(a, b) fmax(a, b)
+#define CLBVH_FABS(a) fabs(a)
+#define CLBVH_ILOGB(a) ilogb(a)
+#else
+#define CLBVH_AS_FLOAT(x) std::bit_cast<float>(static_cast<uint>(x))
+#define CLBVH_FMAX(a, b) std::fmax(a, b)
+#define CLBVH_FABS(a) std::fabs(a)
+#define CLBVH_ILOGB(a) std::ilogb(a)
+#endif
+
+/// The least grid exponent of a frame axis [lo, hi]: 2^e >= 2^-20 of the larger magnitude (so
+/// the grid is exact, above), and e >= CLBVH_OIBVH_MIN_EXPONENT.
+inline int oibvh_frame_min_exponent(float lo, float hi) {
+  const float m = CLBVH_FMAX(CLBVH_FABS(lo), CLBVH_FABS(hi));
+  const int e = m > 0.0f ? CLBVH_ILOGB(m) - 20 : CLBVH_OIBVH_MIN_EXPONENT;
+  return e > CLBVH_OIBVH_MIN_EXPONENT ? e : CLBVH_OIBVH_MIN_EXPONENT;
+}
+
+/// oibvh_quantize could not place every box on a grid (a frame wider than 255 * 2^120): the
+/// tree keeps full-precision boxes.
+#define CLBVH_STATUS_OIBVH_UNQUANTIZABLE 32u
+
+/// Where the frame records of an implicit tree lie: record of slot j's level position p is
+/// first[j] + p (slot 0, the root, is record 0); count records in all. Passed by value.
+typedef struct OibvhFrames {
+  uint first[CLBVH_OIBVH_FRAME_SLOTS];  // 36 bytes: first record of each slot (count if none)
+  uint count;                           // 4 bytes: frame records
+} OibvhFrames;
+
+/// Whether slot j >= 1 is a frame level of `s` (level L - jK > 0).
+inline bool oibvh_slot_used(OibvhShape s, uint j) {
+  return j * CLBVH_OIBVH_FRAME_LEVELS < s.leaf_level;
+}
+
+/// The level of slot j (0 for the root's slot).
+inline uint oibvh_slot_level(OibvhShape s, uint j) {
+  return j == 0u ? 0u : s.leaf_level - j * CLBVH_OIBVH_FRAME_LEVELS;
+}
+
+/// The frame records of `s`: the root, then the frame levels bottom-up.
+inline OibvhFrames oibvh_frames(OibvhShape s) {
+  OibvhFrames f;
+  uint next = s.leaves == 0u ? 0u : 1u;
+  f.first[0] = 0u;
+  for (uint j = 1u; j < CLBVH_OIBVH_FRAME_SLOTS; ++j) {
+    f.first[j] = next;
+    if (oibvh_slot_used(s, j)) next += oibvh_level_real(s, oibvh_slot_level(s, j));
+  }
+  f.count = next;
+  return f;
+}
+
+/// The frame slot of the nodes on `level` (1 .. L): the nearest frame level strictly above.
+inline uint oibvh_frame_slot(OibvhShape s, uint level) {
+  const uint j = (s.leaf_level - level) / CLBVH_OIBVH_FRAME_LEVELS + 1u;
+  return oibvh_slot_used(s, j) ? j : 0u;
+}
+
+/// The frame record of real node i (implicit index) on `level` (1 .. L), in constant time.
+inline uint oibvh_frame_record(OibvhShape s, const OibvhFrames* f, uint i, uint level) {
+  const uint j = oibvh_frame_slot(s, level);
+  const uint frame_level = oibvh_slot_level(s, j);
+  const uint ancestor = ((i + 1u) >> (level - frame_level)) - 1u;
+  return f->first[j] + ancestor - ((1u << frame_level) - 1u);
+}
+
+/// The byte offset of the 6 bytes of real node i >= 1 (implicit index): the boxes of two
+/// siblings fill the 12-byte slot of their parent's memory index, left then right (a missing
+/// right child's 6 bytes are zero), so the traversal reads both as three aligned words. The
+/// root has no box here (the traversal never tests it; Bvh keeps its exact box).
+inline uint oibvh_qbox_offset(OibvhShape s, uint i) {
+  return 12u * oibvh_mem(s, oibvh_parent(i)) + ((i & 1u) == 0u ? 6u : 0u);
+}
+
+/// Coordinate q (0 .. 255) on the grid of origin `origin` and biased exponent `biased` (e + 127).
+inline float oibvh_dequantize(float origin, uint biased, uint q) {
+  return origin + (float)q * CLBVH_AS_FLOAT(biased << 23);
+}
+
 CLBVH_NAMESPACE_END
 
 #ifndef __OPENCL_C_VERSION__
@@ -251,6 +359,10 @@ static_assert(offsetof(clbvh::detail::HlbvhCluster, count) ==
 static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
 static_assert(sizeof(clbvh::detail::OibvhShape) == 24);
 static_assert(sizeof(clbvh::detail::OibvhCosts) == 4 * CLBVH_OIBVH_AUTO_CANDIDATES);
+static_assert(sizeof(clbvh::detail::OibvhFrames) == 40);
+// Slot 0 and one slot per frame level of the deepest tree (L = 31).
+static_assert(CLBVH_OIBVH_FRAME_SLOTS >=
+              1 + (31 + CLBVH_OIBVH_FRAME_LEVELS - 1) / CLBVH_OIBVH_FRAME_LEVELS);
 #endif
 
 #endif  // CLBVH_TYPES_H

@@ -196,6 +196,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.stats.builder = builder;
 
   if (builder == Builder::Implicit) {
+    bvh.implicit_quantize = options.implicit_quantize;
     bvh.stats.stages.build_ms = build_implicit(ctx, bvh, s, options.implicit_leaf_size);
     ctx.pool()->give(bvh.keys);  // the implicit tree's refit needs only the order
   } else if (builder == Builder::Hlbvh) {

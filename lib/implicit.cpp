@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "lib/stackless.hpp"
 #include "lib/trace.hpp"
@@ -21,7 +22,7 @@ constexpr std::uint32_t kSubtreeLevels = 5;
 
 // All levels of `shape`, bottom-up; the root's OibvhCosts (SAH cost per candidate) come back.
 OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
-                      unsigned candidates) {
+                      unsigned candidates, Buffer& boxes) {
   cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_build");
   // The tuned size (clbvh tune) or the build default; never NULL: the last launches are
   // narrower than a group and take min(local, items).
@@ -40,7 +41,7 @@ OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const Oib
     const Buffer& in = launch == 0 ? s.info : *costs[(launch + 1) % 2];
     ctx.ensure(out, std::size_t{items} * sizeof(OibvhCosts), "implicit tree SAH figures");
     ContextImpl::set_args(kernel, shape, cl_uint{bottom}, cl_uint{steps}, cl_uint{candidates},
-                          bvh.tris, s.bounds, in, bvh.boxes, out);
+                          bvh.tris, s.bounds, in, boxes, out);
     ctx.launch(kernel, items, std::min<std::size_t>(local, items));
     if (top == 0) {
       OibvhCosts root{};
@@ -51,7 +52,7 @@ OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const Oib
   }
 }
 
-void fill_info(BvhImpl& bvh, const OibvhShape& shape, float sah_cost) {
+void fill_info(BvhImpl& bvh, const OibvhShape& shape, float sah_cost, const float root_box[6]) {
   BuildInfo& info = bvh.info;
   info = BuildInfo{};
   info.root = 0;
@@ -60,7 +61,96 @@ void fill_info(BvhImpl& bvh, const OibvhShape& shape, float sah_cost) {
   info.leaves = shape.leaves;
   info.inner_nodes = shape.node_count - shape.leaves;
   info.sah_cost = sah_cost;
+  for (int k = 0; k < 3; ++k) {
+    info.root_lo[k] = root_box[k];
+    info.root_hi[k] = root_box[3 + k];
+  }
   bvh.stats.implicit_leaf_size = 1u << shape.leaf_shift;
+  bvh.stats.implicit_quantized = bvh.implicit_quantized;
+}
+
+// `buffer` of exactly `bytes` (a refit may switch between quantised and exact boxes, and
+// Stats::bytes counts capacities).
+void ensure_exact(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* what) {
+  if (buffer.capacity != std::max<std::size_t>(bytes, 16)) ctx.pool()->give(buffer);
+  ctx.ensure(buffer, bytes, what);
+}
+
+// Internal nodes per work-item of oibvh_quantize (one SAH partial each: 1/64 come back).
+constexpr std::uint32_t kQuantizePerItem = 64;
+
+// The quantised boxes of `shape` from the exact ones in `full` into bvh.boxes and bvh.frames
+// (kernels/oibvh.cl). Blocks until done. Returns false, leaving bvh.boxes and bvh.frames
+// empty, where some frame is too wide for the grid; else true and the SAH cost of the stored
+// boxes in *sah (unchanged for a tree that is one leaf: it stores no box).
+bool quantize(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
+              const Buffer& full, float* sah) {
+  const OibvhFrames at = oibvh_frames(shape);
+  const std::uint32_t internal = shape.node_count - shape.leaves;
+  ensure_exact(ctx, bvh.frames, std::size_t{at.count} * 4 * sizeof(cl_uint),
+               "implicit tree frames");
+  // A 12-byte slot per internal node: its children's boxes (kernels/types.h).
+  ensure_exact(ctx, bvh.boxes, std::size_t{internal} * 12, "implicit tree boxes");
+  const std::uint32_t items = (internal + kQuantizePerItem - 1) / kQuantizePerItem;
+  Buffer& status = ctx.scratch("implicit quantize status");
+  Buffer& parts = ctx.scratch("implicit quantize sah");
+  ctx.ensure(status, sizeof(cl_uint), "implicit quantize status");
+  ctx.ensure(parts, (std::size_t{items} + 1) * sizeof(float), "implicit tree SAH figures");
+  const cl_uint zero = 0;
+  ctx.write(status, &zero, sizeof zero, "implicit quantize status");
+
+  cl::Kernel& frames = ctx.kernel(kFile, "oibvh_frame_records");
+  const std::size_t frames_local =
+      bvh.local_size != 0
+          ? bvh.local_size
+          : ctx.local_size(frames, "oibvh_frame_records", default_build_local(ctx), false);
+  ContextImpl::set_args(frames, shape, at, full, bvh.frames, status);
+  ctx.launch(frames, at.count, std::min<std::size_t>(frames_local, at.count));
+  if (items > 0) {
+    cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_quantize");
+    const std::size_t local = bvh.local_size != 0 ? bvh.local_size
+                                                  : ctx.local_size(kernel, "oibvh_quantize",
+                                                                   default_build_local(ctx), false);
+    ContextImpl::set_args(kernel, shape, at, cl_uint{kQuantizePerItem}, full, bvh.frames, s.bounds,
+                          bvh.boxes, parts);
+    ctx.launch(kernel, items, std::min<std::size_t>(local, items));
+  }
+
+  cl_uint flags = 0;
+  ctx.read(status, &flags, sizeof flags, "implicit quantize status");
+  if ((flags & CLBVH_STATUS_OIBVH_UNQUANTIZABLE) != 0) {
+    ctx.pool()->give(bvh.boxes);
+    ctx.pool()->give(bvh.frames);
+    return false;
+  }
+  if (items == 0) return true;
+  std::vector<float> terms(std::size_t{items} + 1);
+  ctx.read(parts, terms.data(), terms.size() * sizeof(float), "implicit tree SAH figures");
+  double sum = 0.0;
+  for (std::uint32_t w = 0; w < items; ++w) sum += terms[w];
+  const double root_area = terms[items];
+  *sah = static_cast<float>(root_area > 0.0 ? sum / root_area : static_cast<double>(shape.leaves));
+  return true;
+}
+
+// The boxes of `shape` (exact in `full`, a prefix of which is this shape's tree) as the BVH
+// keeps them: quantised where asked and possible, else full precision (copied unless `full` is
+// bvh.boxes). *sah becomes the stored boxes' SAH cost when quantised. Blocks until done.
+void store_boxes(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
+                 Buffer& full, float* sah) {
+  bvh.implicit_quantized = bvh.implicit_quantize && quantize(ctx, bvh, s, shape, full, sah);
+  if (bvh.implicit_quantized || &full == &bvh.boxes) return;
+  ctx.pool()->give(bvh.frames);
+  const std::size_t bytes = std::size_t{shape.node_count} * 6 * sizeof(float);
+  ensure_exact(ctx, bvh.boxes, bytes, "implicit tree boxes");
+  check(ctx.queue().enqueueCopyBuffer(full.mem, bvh.boxes.mem, 0, 0, bytes), "clEnqueueCopyBuffer",
+        "keeping the implicit tree's exact boxes");
+  ctx.finish("keeping the implicit tree's exact boxes");
+}
+
+// The exact box of the root (memory index 0 of `full`).
+void read_root_box(ContextImpl& ctx, const Buffer& full, float root_box[6]) {
+  ctx.read(full, root_box, 6 * sizeof(float), "implicit tree root box");
 }
 
 }  // namespace
@@ -86,39 +176,54 @@ double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned 
   const unsigned candidates = pick ? CLBVH_OIBVH_AUTO_CANDIDATES : 1u;
   const OibvhShape built = oibvh_shape(n, shift);
   bvh.implicit = true;
-  ctx.ensure(bvh.boxes, std::size_t{built.node_count} * 6 * sizeof(float), "implicit tree boxes");
+  // Quantised, the exact boxes are a step of the build (scratch); else they are the result.
+  Buffer& full = bvh.implicit_quantize ? ctx.scratch("implicit exact boxes") : bvh.boxes;
+  ctx.ensure(full, std::size_t{built.node_count} * 6 * sizeof(float), "implicit tree boxes");
   ctx.ensure(bvh.tris, std::size_t{n} * sizeof(TriVerts), "sorted triangles");
   ctx.ensure(s.info, sizeof(BuildInfo), "build info");
 
   const cl::Event t0 = ctx.marker();
-  const OibvhCosts costs = run_levels(ctx, bvh, s, built, candidates);
+  const OibvhCosts costs = run_levels(ctx, bvh, s, built, candidates, full);
   // The lowest SAH cost; a tie keeps the smaller leaves.
   unsigned best = 0;
   for (unsigned c = 1; c < candidates; ++c) {
     if (costs.c[c] < costs.c[best]) best = c;
   }
+  // The tree with larger leaves is the first node_count boxes of the one built.
   const OibvhShape chosen = oibvh_shape(n, shift + best);
-  if (chosen.node_count != built.node_count) {
-    // The tree with larger leaves is the first node_count boxes of the one built.
+  float sah = costs.c[best];
+  if (&full == &bvh.boxes && chosen.node_count != built.node_count) {
     Buffer exact;
     const std::size_t bytes = std::size_t{chosen.node_count} * 6 * sizeof(float);
     ctx.ensure(exact, bytes, "implicit tree boxes");
     check(ctx.queue().enqueueCopyBuffer(bvh.boxes.mem, exact.mem, 0, 0, bytes),
           "clEnqueueCopyBuffer", "keeping the implicit tree of the chosen leaf size");
+    ctx.pool()->give(bvh.boxes);
     bvh.boxes = std::move(exact);
   }
+  float root_box[6];
+  read_root_box(ctx, bvh.implicit_quantize ? full : bvh.boxes, root_box);
+  store_boxes(ctx, bvh, s, chosen, bvh.implicit_quantize ? full : bvh.boxes, &sah);
   const cl::Event t1 = ctx.marker();
   ctx.finish("building the implicit tree");
   bvh.implicit_shift = chosen.leaf_shift;
-  fill_info(bvh, chosen, costs.c[best]);
+  fill_info(bvh, chosen, sah, root_box);
   return ContextImpl::elapsed_ms(t0, t1);
 }
 
 void refit_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   const OibvhShape shape = oibvh_shape(bvh.prim_count, bvh.implicit_shift);
   ctx.ensure(s.info, sizeof(BuildInfo), "build info");
-  const OibvhCosts costs = run_levels(ctx, bvh, s, shape, 1);
-  fill_info(bvh, shape, costs.c[0]);
+  // The exact boxes go where the build put them: scratch when quantising, else the BVH's
+  // (after a fall back to full precision the BVH's buffer already has the exact size).
+  Buffer& full = bvh.implicit_quantize ? ctx.scratch("implicit exact boxes") : bvh.boxes;
+  ctx.ensure(full, std::size_t{shape.node_count} * 6 * sizeof(float), "implicit tree boxes");
+  const OibvhCosts costs = run_levels(ctx, bvh, s, shape, 1, full);
+  float sah = costs.c[0];
+  float root_box[6];
+  read_root_box(ctx, full, root_box);
+  store_boxes(ctx, bvh, s, shape, full, &sah);
+  fill_info(bvh, shape, sah, root_box);
 }
 
 void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
@@ -130,6 +235,9 @@ void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<cons
   std::string defines;
   if (stack) defines = "-DSTACK_SIZE=" + std::to_string(stack_size_for_depth(bvh.info.depth));
   if (stats) defines += std::string(defines.empty() ? "" : " ") + "-DCLBVH_STATS=1";
+  if (bvh.implicit_quantized) {
+    defines += std::string(defines.empty() ? "" : " ") + "-DCLBVH_OIBVH_QUANTIZED=1";
+  }
   const char* name = stack
                          ? (any ? "traverse_stack_implicit_any" : "traverse_stack_implicit_closest")
                          : (any ? "traverse_bk_implicit_any" : "traverse_bk_implicit_closest");
@@ -138,6 +246,9 @@ void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<cons
 
   const auto count = static_cast<cl_uint>(rays.size());
   const OibvhShape shape = oibvh_shape(bvh.prim_count, bvh.implicit_shift);
+  const OibvhFrames at = oibvh_frames(shape);
+  // Full precision, the kernels never read the frames: any valid buffer will do.
+  const Buffer& frames = bvh.implicit_quantized ? bvh.frames : bvh.boxes;
   Buffer& ray_buffer = ctx.scratch("trace rays");
   Buffer& out_buffer = ctx.scratch(any ? "trace occluded" : "trace hits");
   Buffer& status = ctx.scratch("trace status");
@@ -152,17 +263,17 @@ void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<cons
   if (counters)
     ctx.ensure(*counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
   if (stack && stats) {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape,
-                          out_buffer, status, *counters);
+    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, out_buffer, status, *counters);
   } else if (stack) {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape,
-                          out_buffer, status);
+    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, out_buffer, status);
   } else if (stats) {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape,
-                          out_buffer, *counters);
+    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, out_buffer, *counters);
   } else {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape,
-                          out_buffer);
+    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, out_buffer);
   }
   ctx.launch(kernel, rays.size(), local);
   if (stack) {

@@ -306,10 +306,11 @@ void expect_traversals_match(Context& ctx, const Bvh& bvh, const Mesh& mesh,
   EXPECT_EQ(any_wrong, 0u) << what << ": any-hit answers that contradict the closest hit";
 }
 
-BuildOptions implicit(unsigned leaf_size) {
+BuildOptions implicit(unsigned leaf_size, bool quantize = false) {
   BuildOptions options;
   options.builder = Builder::Implicit;
   options.implicit_leaf_size = leaf_size;
+  options.implicit_quantize = quantize;
   return options;
 }
 
@@ -337,17 +338,49 @@ struct HostBox {
 };
 
 struct Downloaded {
-  std::vector<HostBox> boxes;  // memory order
+  std::vector<HostBox> boxes;  // memory order; quantised ones decoded (the root: its exact box)
   std::vector<detail::TriVerts> tris;
   std::vector<std::uint32_t> order;
+  bool quantized = false;
+  std::vector<std::uint8_t> q;         // quantised: 6 per node (lo.xyz, hi.xyz)
+  std::vector<std::uint32_t> records;  // quantised: 4 per frame (origin bits, exponents)
 };
+
+// Grid value q on `axis` of frame record r (types.h).
+float grid(const Downloaded& d, std::uint32_t r, int axis, std::uint32_t q) {
+  return detail::oibvh_dequantize(std::bit_cast<float>(d.records[4 * std::size_t{r} + axis]),
+                                  (d.records[4 * std::size_t{r} + 3] >> (8 * axis)) & 0xFFu, q);
+}
 
 Downloaded download(Context& ctx, const Bvh& bvh) {
   const detail::BvhImpl& b = bvh.impl();
   Downloaded d;
-  d.boxes = ctx.impl().download<HostBox>(b.boxes, b.boxes.capacity / sizeof(HostBox), "boxes");
   d.tris = ctx.impl().download<detail::TriVerts>(b.tris, b.prim_count, "tris");
   d.order = ctx.impl().download<std::uint32_t>(b.order, b.prim_count, "order");
+  if (b.prim_count == 0) return d;
+  const OibvhShape shape = detail::oibvh_shape(b.prim_count, b.implicit_shift);
+  if (!b.implicit_quantized) {
+    d.boxes = ctx.impl().download<HostBox>(b.boxes, shape.node_count, "boxes");
+    return d;
+  }
+  d.quantized = true;
+  const detail::OibvhFrames at = detail::oibvh_frames(shape);
+  d.q = ctx.impl().download<std::uint8_t>(
+      b.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "boxes");
+  d.records = ctx.impl().download<std::uint32_t>(b.frames, 4 * std::size_t{at.count}, "frames");
+  d.boxes.resize(shape.node_count);
+  for (std::uint32_t k = 0; k < 3; ++k) {
+    d.boxes[0].lo[k] = b.info.root_lo[k];
+    d.boxes[0].hi[k] = b.info.root_hi[k];
+  }
+  for (std::uint32_t m = 1; m < shape.node_count; ++m) {
+    const std::uint32_t i = detail::oibvh_implicit(shape, m);
+    const std::uint32_t r = detail::oibvh_frame_record(shape, &at, i, detail::oibvh_level(i));
+    for (int k = 0; k < 3; ++k) {
+      d.boxes[m].lo[k] = grid(d, r, k, d.q[detail::oibvh_qbox_offset(shape, i) + k]);
+      d.boxes[m].hi[k] = grid(d, r, k, d.q[detail::oibvh_qbox_offset(shape, i) + 3 + k]);
+    }
+  }
   return d;
 }
 
@@ -391,6 +424,77 @@ bool same_box(const HostBox& a, const HostBox& b) {
   return true;
 }
 
+// The SAH cost (cT = cI = 1) of `boxes` (memory order) in the shape of t, in double.
+double sah_of(const std::vector<HostBox>& boxes, const NaiveTree& t) {
+  double cost = 0.0;
+  for (std::size_t m = 0; m < t.implicit.size(); ++m) {
+    const std::uint32_t i = t.implicit[m];
+    const bool is_leaf = i >= (1u << t.levels) - 1;
+    cost += boxes[m].area() * (is_leaf ? double(t.end[i] - t.first[i]) : 1.0);
+  }
+  const double root = boxes.empty() ? 0.0 : boxes[0].area();
+  return root > 0.0 ? cost / root : double(t.leaves);
+}
+
+// Quantised boxes against the exact ones (`want`): each frame record holds per axis the least
+// exponent (types.h) whose grid from the exact lo rounded down reaches the exact hi at 255, the
+// grid is exact, and each stored box is the
+// tightest enclosing one on its frame's grid (the largest grid value at or below lo, the
+// smallest at or above hi). The root is never stored quantised (its exact box is reported).
+void expect_quantized_boxes(const Downloaded& d, const std::vector<HostBox>& want, std::uint32_t n,
+                            std::uint32_t leaf, const std::string& what) {
+  const OibvhShape shape =
+      detail::oibvh_shape(n, static_cast<std::uint32_t>(std::countr_zero(leaf)));
+  const detail::OibvhFrames at = detail::oibvh_frames(shape);
+  ASSERT_EQ(d.records.size(), 4 * std::size_t{at.count}) << what;
+  ASSERT_TRUE(same_box(d.boxes[0], want[0])) << what << ": the root's exact box";
+  // Frames: slot 0 the root, then the frame levels (types.h), checked from the levels' nodes.
+  for (std::uint32_t j = 0; j < CLBVH_OIBVH_FRAME_SLOTS; ++j) {
+    if (j > 0 && !detail::oibvh_slot_used(shape, j)) continue;
+    const std::uint32_t level = detail::oibvh_slot_level(shape, j);
+    for (std::uint32_t p = 0; p < detail::oibvh_level_real(shape, level); ++p) {
+      const std::uint32_t i = (1u << level) - 1u + p;
+      const std::uint32_t r = at.first[j] + p;
+      const HostBox& exact = want[detail::oibvh_mem(shape, i)];
+      for (int k = 0; k < 3; ++k) {
+        // In double, where every figure here is exact: the origin of exponent e is the exact
+        // lo rounded down to a multiple of 2^e, and e is the least from the minimum whose grid
+        // reaches the exact hi at 255.
+        auto origin_of = [&](int e) {
+          return std::floor(double(exact.lo[k]) / std::ldexp(1.0, e)) * std::ldexp(1.0, e);
+        };
+        int want_e = detail::oibvh_frame_min_exponent(exact.lo[k], exact.hi[k]);
+        while (origin_of(want_e) + 255.0 * std::ldexp(1.0, want_e) < double(exact.hi[k])) ++want_e;
+        const std::uint32_t biased = (d.records[4 * std::size_t{r} + 3] >> (8 * k)) & 0xFFu;
+        ASSERT_EQ(int(biased) - 127, want_e) << what << ": frame " << r << " axis " << k;
+        ASSERT_LE(want_e, CLBVH_OIBVH_MAX_EXPONENT) << what << ": frame " << r;
+        ASSERT_EQ(double(std::bit_cast<float>(d.records[4 * std::size_t{r} + k])),
+                  origin_of(want_e))
+            << what << ": frame " << r << " origin " << k;
+        for (const std::uint32_t q : {1u, 254u, 255u}) {  // the grid is exact
+          ASSERT_EQ(double(grid(d, r, k, q)), origin_of(want_e) + q * std::ldexp(1.0, want_e))
+              << what << ": frame " << r << " axis " << k << " q " << q;
+        }
+      }
+    }
+  }
+  for (std::uint32_t m = 1; m < shape.node_count; ++m) {
+    const std::uint32_t i = detail::oibvh_implicit(shape, m);
+    const std::uint32_t r = detail::oibvh_frame_record(shape, &at, i, detail::oibvh_level(i));
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t ql = d.q[detail::oibvh_qbox_offset(shape, i) + k];
+      const std::uint32_t qh = d.q[detail::oibvh_qbox_offset(shape, i) + 3 + k];
+      const HostBox& b = d.boxes[m];
+      ASSERT_LE(b.lo[k], want[m].lo[k]) << what << ": node " << m << " lo " << k;
+      ASSERT_GE(b.hi[k], want[m].hi[k]) << what << ": node " << m << " hi " << k;
+      ASSERT_TRUE(ql == 255 || grid(d, r, k, ql + 1) > want[m].lo[k])
+          << what << ": node " << m << " lo " << k << " is not the tightest grid value";
+      ASSERT_TRUE(qh == 0 || grid(d, r, k, qh - 1) < want[m].hi[k])
+          << what << ": node " << m << " hi " << k << " is not the tightest grid value";
+    }
+  }
+}
+
 // The tree of `bvh` against the serial reference: the order is the Morton sort's (Apetrei's;
 // not checked after a refit, which keeps the order of the build), the sorted triangles are the
 // mesh's, every box is the reference's bit for bit, the figures and the byte count are the
@@ -421,22 +525,39 @@ void expect_reference_tree(Context& ctx, const Mesh& mesh, const Bvh& bvh, const
   double sah = 0.0;
   const std::vector<HostBox> want = reference_boxes(mesh, d.order, leaf, &sah);
   ASSERT_EQ(d.boxes.size(), want.size()) << what << ": stored boxes";
-  for (std::size_t m = 0; m < want.size(); ++m) {
-    ASSERT_TRUE(same_box(d.boxes[m], want[m])) << what << ": box at memory index " << m;
+  const detail::BvhImpl& impl = bvh.impl();
+  EXPECT_EQ(s.implicit_quantized, d.quantized) << what;
+  if (d.quantized) {
+    expect_quantized_boxes(d, want, n, leaf, what);
+  } else {
+    for (std::size_t m = 0; m < want.size(); ++m) {
+      ASSERT_TRUE(same_box(d.boxes[m], want[m])) << what << ": box at memory index " << m;
+    }
   }
   const NaiveTree t = naive_tree(n, leaf);
   EXPECT_EQ(s.leaves, t.leaves) << what;
   EXPECT_EQ(s.nodes, t.implicit.size() - t.leaves) << what;
   EXPECT_EQ(s.depth, t.levels) << what;
-  EXPECT_NEAR(s.sah_cost, sah, 1e-3 * sah) << what;
-  // Boxes, sorted triangles, order and the build report: no BvhNode array, no Morton keys.
-  const detail::BvhImpl& impl = bvh.impl();
-  EXPECT_EQ(impl.boxes.capacity, want.size() * 24) << what;
+  // Quantised: the stored boxes' SAH cost, at least the exact one.
+  const double stored_sah = d.quantized ? sah_of(d.boxes, t) : sah;
+  EXPECT_NEAR(s.sah_cost, stored_sah, 1e-3 * stored_sah) << what;
+  EXPECT_GE(s.sah_cost, sah * (1.0 - 1e-5)) << what;
+  // Boxes (and frames), sorted triangles, order and the build report: no BvhNode array, no
+  // Morton keys.
+  if (d.quantized) {
+    const auto frames = detail::oibvh_frames(detail::oibvh_shape(n, impl.implicit_shift)).count;
+    EXPECT_EQ(impl.boxes.capacity, std::max<std::size_t>(16, (want.size() - s.leaves) * 12))
+        << what;
+    EXPECT_EQ(impl.frames.capacity, std::max<std::size_t>(16, std::size_t{frames} * 16)) << what;
+  } else {
+    EXPECT_EQ(impl.boxes.capacity, want.size() * 24) << what;
+    EXPECT_EQ(impl.frames.capacity, 0u) << what;
+  }
   EXPECT_EQ(impl.tris.capacity, std::size_t{n} * 36) << what;
   // The order buffer comes from the radix sort's buffer swaps, so it may be a larger one.
   EXPECT_GE(impl.order.capacity, std::size_t{n} * 4) << what;
-  EXPECT_EQ(s.bytes, impl.boxes.capacity + impl.tris.capacity + impl.order.capacity +
-                         sizeof(detail::BuildInfo))
+  EXPECT_EQ(s.bytes, impl.boxes.capacity + impl.frames.capacity + impl.tris.capacity +
+                         impl.order.capacity + sizeof(detail::BuildInfo))
       << what;
   EXPECT_EQ(impl.nodes.capacity, 0u) << what;
   EXPECT_EQ(impl.keys.capacity, 0u) << what;
@@ -454,9 +575,12 @@ TEST(Implicit, BoxesEqualTheSerialReferenceOnEveryScene) {
        {"icosphere", "random_soup", "closed_room", "teapot_in_stadium", "demo"}) {
     const Mesh& mesh = scene_case(name).mesh;
     for (const unsigned leaf : kLeafSizes) {
-      const Bvh bvh = build(ctx, mesh, implicit(leaf));
-      expect_reference_tree(ctx, mesh, bvh,
-                            std::string(name) + ", implicit_leaf_size " + std::to_string(leaf));
+      for (const bool quantize : {true, false}) {
+        const Bvh bvh = build(ctx, mesh, implicit(leaf, quantize));
+        expect_reference_tree(ctx, mesh, bvh,
+                              std::string(name) + ", implicit_leaf_size " + std::to_string(leaf) +
+                                  (quantize ? ", quantised" : ", exact"));
+      }
     }
   }
 }
@@ -466,10 +590,14 @@ TEST(Implicit, AutoLeafSizeHasTheLowestSahCost) {
   Context& ctx = test::test_context();
   for (const char* name : {"icosphere", "random_soup", "closed_room", "demo"}) {
     const Mesh& mesh = scene_case(name).mesh;
-    const Bvh chosen = build(ctx, mesh, implicit(0));
+    // The choice is made on the exact boxes; quantised, the same leaf size is kept.
+    const Bvh chosen = build(ctx, mesh, implicit(0, false));
+    EXPECT_EQ(build(ctx, mesh, implicit(0, true)).stats().implicit_leaf_size,
+              chosen.stats().implicit_leaf_size)
+        << name;
     double best = std::numeric_limits<double>::infinity();
     for (const unsigned leaf : {1u, 2u, 4u, 8u, 16u}) {
-      const Bvh fixed = build(ctx, mesh, implicit(leaf));
+      const Bvh fixed = build(ctx, mesh, implicit(leaf, false));
       EXPECT_EQ(fixed.stats().implicit_leaf_size, leaf);
       best = std::min(best, fixed.stats().sah_cost);
       if (leaf == chosen.stats().implicit_leaf_size) {
@@ -554,10 +682,14 @@ void check_scene(const std::string& name) {
   ASSERT_GT(hits, c.rays.size() / 4) << name << ": too few rays hit to test anything";
   Context& ctx = test::test_context();
   for (const unsigned leaf : kLeafSizes) {
-    const Bvh bvh = build(ctx, c.mesh, implicit(leaf));
-    const std::string what = name + " (implicit_leaf_size " + std::to_string(leaf) + " -> " +
-                             std::to_string(bvh.stats().implicit_leaf_size) + ")";
-    expect_traversals_match(ctx, bvh, c.mesh, c.rays, c.expected, what);
+    for (const bool quantize : {true, false}) {
+      const Bvh bvh = build(ctx, c.mesh, implicit(leaf, quantize));
+      const std::string what = name + " (implicit_leaf_size " + std::to_string(leaf) + " -> " +
+                               std::to_string(bvh.stats().implicit_leaf_size) +
+                               (quantize ? ", quantised)" : ", exact)");
+      EXPECT_EQ(bvh.stats().implicit_quantized, quantize) << what;
+      expect_traversals_match(ctx, bvh, c.mesh, c.rays, c.expected, what);
+    }
   }
 }
 
@@ -660,10 +792,13 @@ TEST(Implicit, TinyMeshesAndEqualCentroids) {
     const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 207);
     const std::vector<Hit> expected = ref::trace_brute(mesh, rays);
     for (const unsigned leaf : kLeafSizes) {
-      const Bvh bvh = build(ctx, mesh, implicit(leaf));
-      const std::string what = name + ", implicit_leaf_size " + std::to_string(leaf);
-      expect_reference_tree(ctx, mesh, bvh, what);
-      expect_traversals_match(ctx, bvh, mesh, rays, expected, what);
+      for (const bool quantize : {false, true}) {
+        const Bvh bvh = build(ctx, mesh, implicit(leaf, quantize));
+        const std::string what =
+            name + ", implicit_leaf_size " + std::to_string(leaf) + (quantize ? ", quantised" : "");
+        expect_reference_tree(ctx, mesh, bvh, what);
+        expect_traversals_match(ctx, bvh, mesh, rays, expected, what);
+      }
     }
   }
 }
@@ -674,16 +809,99 @@ TEST(Implicit, Refit) {
   Context& ctx = test::test_context();
   const Mesh mesh = scenes::icosphere(3);
   for (const unsigned leaf : {1u, 4u, 0u}) {
-    Bvh bvh = build(ctx, mesh, implicit(leaf));
-    const unsigned size = bvh.stats().implicit_leaf_size;
-    Mesh moved = mesh;
-    for (glm::vec3& v : moved.vertices) v = v * glm::vec3(1.5f, 0.7f, 1.0f) + glm::vec3(0.2f, 0, 0);
-    refit(ctx, bvh, moved.vertices);
-    EXPECT_EQ(bvh.stats().implicit_leaf_size, size);
-    const std::string what = "refit, implicit_leaf_size " + std::to_string(leaf);
-    expect_reference_tree(ctx, moved, bvh, what, true);
-    const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 206);
-    expect_traversals_match(ctx, bvh, moved, rays, ref::trace_brute(moved, rays), what);
+    for (const bool quantize : {true, false}) {
+      Bvh bvh = build(ctx, mesh, implicit(leaf, quantize));
+      const unsigned size = bvh.stats().implicit_leaf_size;
+      Mesh moved = mesh;
+      for (glm::vec3& v : moved.vertices)
+        v = v * glm::vec3(1.5f, 0.7f, 1.0f) + glm::vec3(0.2f, 0, 0);
+      refit(ctx, bvh, moved.vertices);
+      EXPECT_EQ(bvh.stats().implicit_leaf_size, size);
+      const std::string what = "refit, implicit_leaf_size " + std::to_string(leaf) +
+                               (quantize ? ", quantised" : ", exact");
+      EXPECT_EQ(bvh.stats().implicit_quantized, quantize) << what;
+      expect_reference_tree(ctx, moved, bvh, what, true);
+      const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 206);
+      expect_traversals_match(ctx, bvh, moved, rays, ref::trace_brute(moved, rays), what);
+    }
+  }
+}
+
+// An icosphere of radius 1 and, optionally, two small triangles at x = -/+1.7e38: a scene wider
+// than the grid reaches (255 * 2^120 < 3.4e38 < FLT_MAX), so its boxes stay exact.
+Mesh sphere_with_far_triangles(bool far) {
+  Mesh mesh = scenes::icosphere(2);
+  if (!far) return mesh;
+  for (const float x : {-1.7e38f, 1.7e38f}) {
+    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
+    mesh.vertices.push_back({x, 0.0f, 0.0f});
+    mesh.vertices.push_back({x * 0.99f, 1.0f, 0.0f});
+    mesh.vertices.push_back({x * 0.99f, 0.0f, 1.0f});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+  }
+  return mesh;
+}
+
+// Rays straight down -z onto the sphere.
+std::vector<Ray> down_rays() {
+  std::vector<Ray> rays;
+  for (int y = 0; y < 40; ++y) {
+    for (int x = 0; x < 40; ++x) {
+      rays.push_back({{-1.2f + 0.06f * x, -1.2f + 0.06f * y, 5.0f}, 0.0f, {0, 0, -1}, kInf});
+    }
+  }
+  return rays;
+}
+
+// Where no grid reaches across a frame, the tree keeps its exact boxes (Stats says so), traces
+// as the oracle, and a refit into a narrower scene quantises again.
+TEST(Implicit, QuantizationFallsBackToExactBoxesBeyondTheGrid) {
+  Context& ctx = test::test_context();
+  const Mesh far = sphere_with_far_triangles(true);
+  const std::vector<Ray> rays = down_rays();
+  for (const unsigned leaf : {1u, 0u}) {
+    Bvh bvh = build(ctx, far, implicit(leaf, true));
+    const std::string what = "far triangles, implicit_leaf_size " + std::to_string(leaf);
+    EXPECT_FALSE(bvh.stats().implicit_quantized) << what;
+    expect_reference_tree(ctx, far, bvh, what);
+    expect_traversals_match(ctx, bvh, far, rays, ref::trace_brute(far, rays), what);
+    // The far triangles come near: the same topology, quantised again.
+    Mesh near = far;
+    for (glm::vec3& v : near.vertices) {
+      if (std::abs(v.x) > 1e30f) v.x = v.x > 0 ? 3.0f + v.y : -3.0f - v.y;
+    }
+    refit(ctx, bvh, near.vertices);
+    EXPECT_TRUE(bvh.stats().implicit_quantized) << what << ", refitted near";
+    expect_reference_tree(ctx, near, bvh, what + ", refitted near", true);
+    expect_traversals_match(ctx, bvh, near, rays, ref::trace_brute(near, rays), what + " near");
+    // And far again: exact boxes again.
+    refit(ctx, bvh, far.vertices);
+    EXPECT_FALSE(bvh.stats().implicit_quantized) << what << ", refitted far";
+    expect_reference_tree(ctx, far, bvh, what + ", refitted far", true);
+  }
+}
+
+// The memory target of the implicit tree: at its default leaf size, quantised, at most half
+// the bytes per triangle of Apetrei's tree (the shared scenes' figures: benchmarks/README.md).
+TEST(Implicit, QuantizedTreeTakesAtMostHalfOfApetreisBytes) {
+  Context& ctx = test::test_context();
+  for (const char* name : {"icosphere", "random_soup", "closed_room", "demo"}) {
+    const Mesh& mesh = scene_case(name).mesh;
+    BuildOptions apetrei;
+    apetrei.builder = Builder::Apetrei;
+    const double n = static_cast<double>(mesh.triangles.size());
+    const double ape = static_cast<double>(build(ctx, mesh, apetrei).stats().bytes) / n;
+    const Bvh q = build(ctx, mesh, implicit(0, true));
+    const Bvh exact = build(ctx, mesh, implicit(0, false));
+    const double qb = static_cast<double>(q.stats().bytes) / n;
+    const double eb = static_cast<double>(exact.stats().bytes) / n;
+    EXPECT_LE(qb, 0.5 * ape) << name;
+    EXPECT_LT(qb, eb) << name;
+    std::printf(
+        "[   NOTE   ] %s: bytes/triangle Apetrei %.1f, implicit exact %.1f, quantised "
+        "%.1f (leaf %u); SAH exact %.3f, quantised %.3f\n",
+        name, ape, eb, qb, q.stats().implicit_leaf_size, exact.stats().sah_cost,
+        q.stats().sah_cost);
   }
 }
 

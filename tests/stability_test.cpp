@@ -5,7 +5,7 @@
 // --stability`, which prints their table (benchmarks/README.md). Each test prints what each
 // build reached (depth, SAH cost) and what the library did, as [   NOTE   ] lines.
 //
-// Builders: kStabilityBuilders (Apetrei, Hlbvh, Auto; Implicit joins with one line there).
+// Builders: kStabilityBuilders (Apetrei, Hlbvh, Implicit with exact and quantised boxes, Auto).
 #include "tests/support/stability.hpp"
 
 #include <gtest/gtest.h>
@@ -67,7 +67,7 @@ Runs check_case(const std::string& name) {
     {
       // The tree itself: every primitive once, boxes enclosing their contents.
       BuildOptions options = p.c.options;
-      options.builder = b.builder;
+      b.apply(options);
       const Bvh bvh = build(ctx, p.c.mesh, options);
       if (!p.c.mesh.triangles.empty()) {
         const test::HostTree tree = test::download(ctx, bvh);
@@ -76,7 +76,7 @@ Runs check_case(const std::string& name) {
     }
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
       const std::string what = name + " (" + b.name + ", " + t.name + ")";
-      StabilityRun run = test::run_against_oracle(ctx, p.c, p.expected, b.builder, t.traversal);
+      StabilityRun run = test::run_against_oracle(ctx, p.c, p.expected, b, t.traversal);
       EXPECT_EQ(run.closest_mismatches, 0u)
           << what << ": closest hits differ from the oracle; " << run.first_mismatch;
       EXPECT_EQ(run.any_mismatches, 0u)
@@ -254,7 +254,7 @@ TEST(Stability, PrecisionUnderflowAtTinyScaleIsDocumented) {
   std::size_t other_prim = 0, hits = 0, zero_t = 0;
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
     BuildOptions options;
-    options.builder = b.builder;
+    b.apply(options);
     const Bvh bvh = build(ctx, mesh, options);
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
       TraceOptions to;
@@ -369,7 +369,7 @@ TEST(Stability, BadMeshesAreClearErrors) {
   Context& ctx = test::test_context();
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
     BuildOptions options;
-    options.builder = b.builder;
+    b.apply(options);
     for (const float bad : {kNaN, kInf, -kInf}) {
       Mesh mesh = scenes::random_soup(50, 1);
       mesh.vertices[17].y = bad;
@@ -387,7 +387,7 @@ TEST(Stability, BadMeshesAreClearErrors) {
   // refit with a non-finite vertex or the wrong count.
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
     BuildOptions options;
-    options.builder = b.builder;
+    b.apply(options);
     Mesh mesh = scenes::random_soup(500, 2);
     Bvh bvh = build(ctx, mesh, options);
     std::vector<glm::vec3> moved = mesh.vertices;
@@ -440,7 +440,7 @@ TEST(Stability, BadRaysMissAsDocumented) {
   Context& ctx = test::test_context();
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
     BuildOptions options;
-    options.builder = b.builder;
+    b.apply(options);
     const Bvh bvh = build(ctx, mesh, options);
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
       TraceOptions to;
@@ -477,7 +477,7 @@ TEST(Stability, MeshBeyondTheAllocationLimitIsAClearError) {
   const std::vector<Hit> want = ref::trace_brute(fits, rays);
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
     BuildOptions options;
-    options.builder = b.builder;
+    b.apply(options);
     const std::string msg = message_of([&] { build(context, big, options); });
     EXPECT_NE(msg.find("exceeds"), std::string::npos) << b.name << ": " << msg;
     EXPECT_NE(msg.find("bytes"), std::string::npos) << b.name << ": " << msg;
@@ -567,7 +567,7 @@ TEST(Stability, AbsurdWorkGroupSizesAreClearErrorsAndTheContextStaysUsable) {
   const std::vector<Hit> want = ref::trace_brute(mesh, rays);
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
     BuildOptions options;
-    options.builder = b.builder;
+    b.apply(options);
     options.local_size = std::size_t{1} << 30;
     const std::string msg = message_of([&] { build(ctx, mesh, options); });
     EXPECT_NE(msg.find("CL_INVALID_WORK_GROUP_SIZE"), std::string::npos) << b.name << ": " << msg;
@@ -607,7 +607,7 @@ TEST(Stability, OddBuildWorkGroupSizesGiveTheSameTree) {
   const Mesh mesh = scenes::dense_object_in_room(2, 100.0f);
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
     BuildOptions options;
-    options.builder = b.builder;
+    b.apply(options);
     const Bvh reference = build(ctx, mesh, options);
     const test::HostTree want = test::download(ctx, reference);
     for (const std::size_t local : {3u, 100u}) {
@@ -639,7 +639,7 @@ TEST(Stability, RefitAfterLargeDeformationsStaysExact) {
     const std::vector<Hit> want = ref::trace_brute(d.moved, rays);
     for (const test::BuilderChoice& b : test::kStabilityBuilders) {
       BuildOptions options;
-      options.builder = b.builder;
+      b.apply(options);
       Bvh bvh = build(ctx, d.original, options);
       refit(ctx, bvh, d.moved.vertices);
       const test::HostTree tree = test::download(ctx, bvh);

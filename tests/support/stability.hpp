@@ -27,14 +27,18 @@ namespace clbvh::test {
 struct BuilderChoice {
   const char* name;
   Builder builder;
+  bool quantize = false;  // Implicit: BuildOptions::implicit_quantize
+  /// `options` with this builder.
+  void apply(BuildOptions& options) const {
+    options.builder = builder;
+    options.implicit_quantize = quantize;
+  }
 };
 
-/// The builders every stability case runs. Builder::Implicit joins with one line
-/// ({"implicit", Builder::Implicit}) when it lands; until then it raises Error.
+/// The builders every stability case runs.
 inline constexpr BuilderChoice kStabilityBuilders[] = {
-    {"apetrei", Builder::Apetrei},
-    {"hlbvh", Builder::Hlbvh},
-    {"implicit", Builder::Implicit},
+    {"apetrei", Builder::Apetrei},   {"hlbvh", Builder::Hlbvh},
+    {"implicit", Builder::Implicit}, {"implicit_q", Builder::Implicit, true},
     {"auto", Builder::Auto},
 };
 
@@ -519,10 +523,11 @@ inline std::string library_actions(const Bvh::Stats& s, const BuildOptions& opti
 /// Builds `c.mesh` with `builder`, traces and tests occlusion of every ray with `traversal`,
 /// and compares with `expected` (ref::trace_brute of the rays) bit for bit.
 inline StabilityRun run_against_oracle(Context& ctx, const StabilityCase& c,
-                                       const std::vector<Hit>& expected, Builder builder,
-                                       Traversal traversal, int repeats = 1) {
+                                       const std::vector<Hit>& expected,
+                                       const BuilderChoice& builder, Traversal traversal,
+                                       int repeats = 1) {
   BuildOptions options = c.options;
-  options.builder = builder;
+  builder.apply(options);
   const Bvh bvh = build(ctx, c.mesh, options);
   StabilityRun run;
   run.stats = bvh.stats();
@@ -553,7 +558,7 @@ inline StabilityRun run_against_oracle(Context& ctx, const StabilityCase& c,
                            describe(expected[i]);
     }
   }
-  run.did = library_actions(run.stats, options, builder, traversal);
+  run.did = library_actions(run.stats, options, builder.builder, traversal);
   return run;
 }
 

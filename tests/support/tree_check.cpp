@@ -1,8 +1,10 @@
 #include "tests/support/tree_check.hpp"
 
+#include <bit>
 #include <cmath>
 #include <cstring>
 #include <sstream>
+#include <vector>
 
 #include "host/bvh_impl.hpp"
 
@@ -62,10 +64,36 @@ HostTree download(Context& context, const Bvh& bvh) {
     using namespace detail;
     t.implicit = true;
     const OibvhShape shape = oibvh_shape(static_cast<uint>(n), impl.implicit_shift);
-    const auto boxes = ctx.download<float>(impl.boxes, 6 * std::size_t{shape.node_count}, "boxes");
-    for (int k = 0; k < 3; ++k) {  // the root's box: memory index 0
-      t.info.root_lo[k] = boxes[k];
-      t.info.root_hi[k] = boxes[3 + k];
+    // Every node's box as 6 floats (lo.xyz, hi.xyz), decoded where quantised.
+    std::vector<float> boxes;
+    if (impl.implicit_quantized) {
+      t.quantized = true;
+      const auto q = ctx.download<std::uint8_t>(
+          impl.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "quantised boxes");
+      const OibvhFrames at = oibvh_frames(shape);
+      const auto records =
+          ctx.download<std::uint32_t>(impl.frames, 4 * std::size_t{at.count}, "frame records");
+      boxes.resize(6 * std::size_t{shape.node_count});
+      for (uint m = 0; m < shape.node_count; ++m) {
+        const uint i = oibvh_implicit(shape, m);
+        if (i == 0) {  // the root: never tested; its exact box is in the build info
+          for (int k = 0; k < 3; ++k) {
+            boxes[k] = impl.info.root_lo[k];
+            boxes[3 + k] = impl.info.root_hi[k];
+          }
+          continue;
+        }
+        const uint r = oibvh_frame_record(shape, &at, i, oibvh_level(i));
+        for (int k = 0; k < 6; ++k) {
+          const uint axis = k % 3;
+          boxes[6 * std::size_t{m} + k] =
+              oibvh_dequantize(std::bit_cast<float>(records[4 * std::size_t{r} + axis]),
+                               (records[4 * std::size_t{r} + 3] >> (8 * axis)) & 0xFFu,
+                               q[oibvh_qbox_offset(shape, i) + k]);
+        }
+      }
+    } else {
+      boxes = ctx.download<float>(impl.boxes, 6 * std::size_t{shape.node_count}, "boxes");
     }
     const uint internal = shape.node_count - shape.leaves;  // the levels above the leaves
     t.nodes.resize(internal);
@@ -127,6 +155,26 @@ std::string check_tree(const Mesh& mesh, const HostTree& tree, bool exact, TreeF
     return b;
   };
 
+  // Quantised trees: the exact union of the primitives under each internal node (children lie
+  // after their parents in an implicit tree's memory order).
+  std::vector<Box> exact_content;
+  if (tree.quantized) {
+    exact_content.resize(tree.nodes.size());
+    for (std::size_t m = tree.nodes.size(); m-- > 0;) {
+      for (const BvhChild& c : tree.nodes[m].child) {
+        if (c.count > 0) {
+          if (c.ref + std::size_t{c.count} > n) return "leaf range past the end";
+          for (std::uint32_t p = c.ref; p < c.ref + c.count; ++p) {
+            exact_content[m].grow(prim_box(p));
+          }
+        } else if (c.ref != CLBVH_INVALID) {
+          if (c.ref <= m || c.ref >= tree.nodes.size()) return "child reference out of order";
+          exact_content[m].grow(exact_content[c.ref]);
+        }
+      }
+    }
+  }
+
   TreeFigures f;
   std::vector<int> covered(n, 0);
   std::vector<int> visited(tree.nodes.size(), 0);
@@ -183,13 +231,17 @@ std::string check_tree(const Mesh& mesh, const HostTree& tree, bool exact, TreeF
         cost += box_of(c).area() * c.count;
       } else {
         if (c.ref >= tree.nodes.size()) return "child reference out of range";
-        for (const auto& g : tree.nodes[c.ref].child) {
-          if (g.count > 0 || g.ref != CLBVH_INVALID) content.grow(box_of(g));
+        if (tree.quantized) {
+          content = exact_content[c.ref];
+        } else {
+          for (const auto& g : tree.nodes[c.ref].child) {
+            if (g.count > 0 || g.ref != CLBVH_INVALID) content.grow(box_of(g));
+          }
         }
         cost += box_of(c).area();
       }
       const Box stored = box_of(c);
-      if (!contains(stored, content) || (exact && !same(stored, content))) {
+      if (!contains(stored, content) || (exact && !tree.quantized && !same(stored, content))) {
         err << "node " << it.ref << " child " << side << " box does not "
             << (exact ? "equal" : "enclose") << " its contents";
         return err.str();

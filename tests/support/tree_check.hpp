@@ -17,10 +17,15 @@ struct HostTree {
   std::vector<detail::TriVerts> tris;
   std::vector<std::uint32_t> order;
   bool implicit = false;  // an implicit tree: nodes at the right edge may lack child 1
+  /// Quantised boxes (BuildOptions::implicit_quantize), decoded: each encloses its contents
+  /// but need not enclose its children's decoded boxes, so the validator checks each against
+  /// the exact union of its primitives (never `exact`).
+  bool quantized = false;
 };
 
 /// The BVH as explicit nodes. An implicit tree (Builder::Implicit, boxes only) is turned into
-/// one: its internal nodes in memory order, each child from the index map of kernels/types.h.
+/// one: its internal nodes in memory order, each child from the index map of kernels/types.h,
+/// quantised boxes decoded by the frame records (types.h).
 HostTree download(Context& context, const Bvh& bvh);
 
 /// What the validator measured by walking the tree from the root.

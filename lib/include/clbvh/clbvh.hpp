@@ -145,6 +145,14 @@ struct BuildOptions {
   /// a larger leaf size's tree is a prefix of its memory), costing the build of leaf size 1.
   /// Stats::implicit_leaf_size reports the size used. max_leaf_size does not apply.
   unsigned implicit_leaf_size = 0;
+  /// Implicit: store each box in 6 bytes instead of 24, its coordinates in 8 bits on a grid
+  /// relative to an ancestor 1 to 4 levels up (kernels/types.h), rounded outward, so no ray
+  /// misses what it would hit with exact boxes; the boxes grow by at most one grid step, the
+  /// traversal may visit more nodes and Stats::sah_cost is that of the stored boxes (the leaf
+  /// size is still chosen on the exact ones). Stats::implicit_quantized says whether it
+  /// happened: a scene wider than 255 * 2^120 on some axis keeps full precision. Measured
+  /// cost and saving: benchmarks/README.md.
+  bool implicit_quantize = false;
   /// Work-group size of the build kernels (Morton codes, Apetrei, the HLBVH cluster and
   /// top-level kernels); 0 picks the device default. The radix sort has its own tuned shape.
   std::size_t local_size = 0;
@@ -287,6 +295,8 @@ class Bvh {
     /// Implicit: primitives per leaf of the tree built (BuildOptions::implicit_leaf_size, or
     /// the size auto chose); 0 for the other builders and for an empty mesh.
     unsigned implicit_leaf_size = 0;
+    /// Implicit: whether the boxes are stored quantised (BuildOptions::implicit_quantize).
+    bool implicit_quantized = false;
     double sah_cost = 0.0;               // (sum inner areas + sum leaf area * prims) / root area
     double build_ms = 0.0;               // wall time of build(): mesh in, finished tree out
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
