@@ -13,8 +13,10 @@
 //   trail:   bit j set iff the sibling of the node j levels above the current one (j = 0: of
 //            the current node itself), i.e. the node (key >> j) ^ 1, is postponed.
 //   node:    the current node's index (a descent needs no lookup).
-//   pending: the parent of the deepest postponed node, the next backtracking target, when
-//            known; else CLBVH_INVALID. A register-sized cache of one hash result, never more.
+//   pending: the deepest postponed node itself (the next backtracking target) while its box
+//            test against the current closest hit is known to pass, else CLBVH_INVALID: set
+//            when it is postponed, dropped when a leaf shortens the closest hit (its widened
+//            bound, box_tmax) or when backtracking enters it.
 // 24 bytes beyond the ray and the closest hit (the stack kernel: 8 + 4 * STACK_SIZE, 264 for
 // trees below 64 levels).
 //
@@ -23,19 +25,33 @@
 // intersect the triangles of hit leaf children at once, child 0 first; of the hit internal
 // children whose entry is still within the closest hit, go to the nearer (child 0 on a tie):
 //   key = key << 1 | side, trail = trail << 1, and when the other one is postponed
-//   trail |= 1 and pending = this node (its parent).
+//   trail |= 1 and pending = the other one.
 // With none to enter, backtrack:
 //   while trail != 0: up = ctz(trail); trail = (trail >> up) ^ 1; key = (key >> up) ^ 1;
-//     the postponed node is child (key & 1) of its parent: `pending`, or else the node with
-//     key (key >> 1), from the hash. The parent's child slot holds the postponed node's box
-//     and index. The box is tested again against the current closest hit (the node was
-//     accepted against an older one): if it is missed, backtrack on; else enter the node, and
-//     if more nodes are postponed, look up the parent of the deepest one now (pending), so
-//     that its reads overlap the subtree's traversal instead of delaying the next backtrack.
+//     the postponed node is `pending` when cached: enter it, with no read and no test (it was
+//     accepted against this very box_tmax, and the box test depends on nothing else). Else
+//     it is child (key & 1) of the node with key (key >> 1), from the hash; that child slot
+//     holds its box and index. Closest hit: the box is tested again against the current
+//     closest hit (the node was accepted against an older one): if it is missed, backtrack
+//     on; else enter it. Any hit: enter it (the query's closest hit is its tmax until the
+//     first hit ends it, so the re-test would pass).
+// Most backtracking goes to the node postponed last (the stack kernel's pop of the entry it
+// pushed last), and costs no lookup; a lookup, one or two reads plus the child slot, is needed
+// only for a node postponed before a later one was, or after a nearer hit.
 // The sequence of useful visits is exactly the stack kernel's (the popped node of the stack
 // kernel is the postponed node here), so hits are bit-identical: the re-test only skips a
 // subtree whose every box the stack kernel would find missed too (boxes nest, and rounding is
 // monotonic, so a child box is never hit where its parent's box is missed).
+//
+// Measured on PoCL 3.1 (2-core EPYC VM, shared; CPU time, medians of 7 interleaved rounds in
+// one process, 384 x 384 camera rays and the shadow and diffuse rays of benchmarks/rays.cpp,
+// Apetrei and HLBVH trees of bunny, sponza and sibenik, outside and inside views: 10 pairs),
+// stackless / stack speed: primary 1.22-1.35, shadow 1.11-1.26, diffuse 0.98-1.29, where the
+// version before (the parent of the deepest postponed node cached, every backtrack re-tested,
+// and a look-ahead lookup of the next target's parent after it) gave 0.84-0.97, 0.69-0.80 and
+// 0.85-0.97; identical hits. Looking ahead as before, now for the node itself, gained nothing
+// (any hit 0.97-0.99 of the speed without, on the five Apetrei views; closest hit, with the
+// re-test moved there, 0.91-0.98 on sponza), so there is none.
 //
 // Depth: a node at internal level L (root 0) has a key of L + 1 bits, so 64-bit keys hold
 // trees of up to 64 internal levels; the host runs this kernel only for Stats::depth <= 63
@@ -43,7 +59,7 @@
 //
 // Lockstep: a lockstep formulation of this kernel (the group steps together, one visit per
 // step, three barriers and a local vote per step) was measured on PoCL 3.1 (2-core EPYC VM,
-// 512 x 512 primary rays, CPU time of 10 traces, before the look-ahead lookup above): 0.77 of
+// 512 x 512 primary rays, CPU time of 10 traces, with a hash lookup at every backtrack): 0.77 of
 // the stack kernel's speed on bunny and on sponza, where this formulation gave 0.84-0.89 and
 // 0.75 in the same session. So one formulation, as traverse_stack.cl has.
 //
@@ -483,35 +499,32 @@ inline bool bk_intersect_leaf(const TraceRay* ray, BkTraversal* s, __global cons
   return false;
 }
 
-// Backtracking in constant time per postponed node: climbs to the deepest postponed sibling,
-// looks up its parent, re-tests its box against the current closest hit, and enters it, or
-// goes on with the next one. Returns false when nothing is postponed any more.
+// Backtracking in constant time per postponed node: climbs to the deepest postponed node and
+// enters it, or goes on with the next one when it is missed now. Returns false when nothing is
+// postponed any more. The deepest one is `pending` when cached (its box test against the
+// current closest hit is known to pass: nothing to read or test); else its parent comes from
+// the hash and its child slot gives its index, after a re-test of its box against the current
+// closest hit (closest hit only: an any-hit query's closest hit is still its tmax, against
+// which the node was accepted, so the re-test would pass).
 inline bool bk_backtrack(const TraceRay* ray, BkTraversal* s, __global const float4* nodes,
-                         const BkHash* hash) {
+                         const BkHash* hash, bool any) {
   while (s->trail != 0) {
     const uint up = (uint)clbvh_ctz64(s->trail);
     s->trail = (s->trail >> up) ^ 1ul;
     s->key = (s->key >> up) ^ 1ul;
-    // The postponed node's parent: `pending` when known, otherwise from the hash.
-    uint parent = s->pending;
-    if (parent == CLBVH_INVALID) {
-      parent = bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, s->key >> 1);
+    if (s->pending != CLBVH_INVALID) {
+      s->node = s->pending;
+      s->pending = CLBVH_INVALID;
+      return true;
     }
-    s->pending = CLBVH_INVALID;
+    const uint parent =
+        bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, s->key >> 1);
     // The postponed node's child slot in its parent: (lo.xyz, ref), (hi.xyz, count = 0).
     __global const float4* slot = nodes + 4 * (size_t)parent + 2 * (size_t)(s->key & 1ul);
     const float4 lo = slot[0];
-    const float4 hi = slot[1];
     float entry;
-    if (intersect_box(ray, lo.xyz, hi.xyz, ray->box_tmin, s->box_tmax, &entry)) {
+    if (any || intersect_box(ray, lo.xyz, slot[1].xyz, ray->box_tmin, s->box_tmax, &entry)) {
       s->node = as_uint(lo.w);
-      // The next backtracking goes to the deepest node still postponed, unless the subtree
-      // entered now postpones others: look its parent up now, while the subtree is traversed.
-      if (s->trail != 0) {
-        const ulong next = (s->key >> clbvh_ctz64(s->trail)) ^ 1ul;
-        s->pending =
-            bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, next >> 1);
-      }
       return true;
     }
   }
@@ -519,10 +532,12 @@ inline bool bk_backtrack(const TraceRay* ray, BkTraversal* s, __global const flo
 }
 
 // One visit of internal node s->node (see the top of the file). Returns false when the ray is
-// done: nothing postponed is left, or an any-hit was found.
-inline bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const float4* nodes,
-                     __global const float* tris, __global const uint* order, bool any,
-                     const BkHash* hash) {
+// done: nothing postponed is left, or an any-hit was found. Forced inline, and so is bk_start:
+// the speed measured at the top of the file needs both (with bk_start left to the compiler it
+// was 0.93-1.06 of the version before).
+CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const float4* nodes,
+                           __global const float* tris, __global const uint* order, bool any,
+                           const BkHash* hash) {
   // BvhChild as float4 pairs: (lo.xyz, ref) and (hi.xyz, count).
   __global const float4* node = nodes + 4 * (size_t)s->node;
   const float4 lo0 = node[0];
@@ -540,32 +555,37 @@ inline bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const float4*
   const bool hit1 = (count1 != 0 || ref1 != CLBVH_INVALID) &&
                     intersect_box(ray, lo1.xyz, hi1.xyz, ray->box_tmin, s->box_tmax, &entry1);
 
-  if (hit0 && count0 != 0 && bk_intersect_leaf(ray, s, tris, order, ref0, count0, any)) {
-    return false;
-  }
-  if (hit1 && count1 != 0 && bk_intersect_leaf(ray, s, tris, order, ref1, count1, any)) {
-    return false;
+  const bool leaf0 = hit0 && count0 != 0;
+  const bool leaf1 = hit1 && count1 != 0;
+  if (leaf0 || leaf1) {
+    const float box_tmax = s->box_tmax;
+    if (leaf0 && bk_intersect_leaf(ray, s, tris, order, ref0, count0, any)) return false;
+    if (leaf1 && bk_intersect_leaf(ray, s, tris, order, ref1, count1, any)) return false;
+    // A nearer closest hit: the cached postponed node may be missed now, so it is dropped and
+    // backtracking re-tests it.
+    if (s->box_tmax != box_tmax) s->pending = CLBVH_INVALID;
   }
 
   // Internal children, re-checked against a closest hit the leaves may just have shortened.
   const bool go0 = hit0 && count0 == 0 && entry0 <= s->box_tmax;
   const bool go1 = hit1 && count1 == 0 && entry1 <= s->box_tmax;
   if (go0 || go1) {
-    // Both: the nearer first (child 0 on a tie), the other postponed.
+    // Both: the nearer first (child 0 on a tie), the other postponed and cached.
     const bool first1 = go0 && go1 ? entry1 < entry0 : go1;
     s->key = (s->key << 1) | (first1 ? 1ul : 0ul);
     s->trail = (s->trail << 1) | (go0 && go1 ? 1ul : 0ul);
-    if (go0 && go1) s->pending = s->node;
+    if (go0 && go1) s->pending = first1 ? ref0 : ref1;
     s->node = first1 ? ref1 : ref0;
     return true;
   }
-  return bk_backtrack(ray, s, nodes, hash);
+  return bk_backtrack(ray, s, nodes, hash, any);
 }
 
 // Sets up a ray: loads it, tests a leaf root at once. Returns true when internal nodes remain
-// to visit (s->node is the root, s->key 1).
-inline bool bk_start(float8 r, TraceRay* ray, BkTraversal* s, __global const float* tris,
-                     __global const uint* order, uint root, uint root_count, bool any) {
+// to visit (s->node is the root, s->key 1). Forced inline (see bk_visit); the implicit kernels
+// below share it, and measured the same speed either way (0.98-1.01).
+CLBVH_INLINE bool bk_start(float8 r, TraceRay* ray, BkTraversal* s, __global const float* tris,
+                           __global const uint* order, uint root, uint root_count, bool any) {
   bk_init(s, r.s7);
   if (!ray_is_valid(r.s012, r.s3, r.s456, r.s7) || root == CLBVH_INVALID) return false;
   *ray = make_trace_ray(r);

@@ -20,7 +20,7 @@ namespace clbvh::detail {
 inline constexpr std::uint32_t kMaxStacklessDepth = 63;
 
 /// Bytes of traversal state per work-item beyond the ray and the closest hit: the stackless
-/// kernel's node index, key, trail and cached parent (BkTraversal in traverse_bk.cl).
+/// kernel's node index, key, trail and cached postponed node (BkTraversal in traverse_bk.cl).
 inline constexpr std::size_t kStacklessStateBytes = 4 + 8 + 8 + 4;
 
 /// The same for the stack kernel on a tree of `depth` levels: node index, stack pointer and

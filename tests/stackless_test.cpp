@@ -207,7 +207,8 @@ TEST(Stackless, MatchesStackAndOracleOnDemoRoom) { check_scene("demo"); }
 
 // The statistics variant answers as the plain one, tests exactly the triangles the stack kernel
 // tests (the re-test at backtracking only skips subtrees whose boxes the stack kernel finds
-// missed), and fetches no more nodes.
+// missed), and fetches no more nodes: fewer for closest hits (the re-test culls), exactly as
+// many for any hits (their t never shrinks, so nothing postponed can be culled).
 TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
   const Case& c = scene_case("closed_room");
   Context& ctx = test::test_context();
@@ -231,11 +232,18 @@ TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
     std::size_t bk_visits = 0, stack_visits = 0;
     for (std::size_t i = 0; i < c.rays.size(); ++i) {
       ASSERT_EQ(bk_counts[i].triangle_tests, stack_counts[i].triangle_tests) << any << " " << i;
-      ASSERT_LE(bk_counts[i].node_visits, stack_counts[i].node_visits) << any << " " << i;
+      if (any) {
+        ASSERT_EQ(bk_counts[i].node_visits, stack_counts[i].node_visits) << i;
+      } else {
+        ASSERT_LE(bk_counts[i].node_visits, stack_counts[i].node_visits) << i;
+      }
       bk_visits += bk_counts[i].node_visits;
       stack_visits += stack_counts[i].node_visits;
     }
     EXPECT_GT(bk_visits, c.rays.size());
+    if (!any) {
+      EXPECT_LT(bk_visits, stack_visits) << "the re-test at backtracking never culled";
+    }
     std::printf("[   NOTE   ] %s: node visits per ray stackless %.2f, stack %.2f\n",
                 any ? "occluded" : "trace", double(bk_visits) / double(c.rays.size()),
                 double(stack_visits) / double(c.rays.size()));
@@ -538,7 +546,8 @@ TEST(PerfectHash, CostIsReported) {
 // entry <= t), take hit leaves at once (t = min(t, hit)), enter the nearer of the internal
 // children still within t (child 0 on a tie). The stack walker pushes the other one and pops
 // without a test; the key/trail walker postpones it in the trail and backtracks with ctz,
-// looks its parent up by key in a map (the hash's job) and re-tests its entry against t.
+// enters the cached deepest postponed node, or else looks its parent up by key in a map (the
+// hash's job) and re-tests its entry against t.
 
 struct CpuTree {
   // child[i][side]: an internal node index, or ~leaf for a leaf.
@@ -587,7 +596,7 @@ struct Walk {
   std::size_t fruitless = 0;   // stack: popped nodes beyond t, visited for nothing
   bool claim_broken = false;   // stack: such a visit took a leaf or entered a child
   std::size_t cache_hits = 0;  // key/trail: backtracking steps served by `pending`
-  bool cache_wrong = false;    // key/trail: `pending` was not the target's parent
+  bool cache_wrong = false;    // key/trail: `pending` was not the target node
 };
 
 // One visit: tests both children, takes hit leaves, and says which internal children to enter
@@ -657,8 +666,10 @@ Walk stack_walk(const CpuTree& tree, const CpuRay& ray, std::uint32_t tmax, bool
 }
 
 // The key/trail walker of traverse_bk.cl, with its one-entry cache `pending` of the deepest
-// postponed node's parent (set at a postponement, and looked up right after entering a
-// postponed node while others remain). Each use of the cache is checked against the map.
+// postponed node itself (set at a postponement, dropped when a closest-hit query's t shrinks),
+// which backtracking enters without a lookup or a re-test. Each use of the cache is checked
+// against the map; an any-hit query backtracks without the re-test (its t never shrinks), and
+// `visits` equal to the stack walker's useful ones shows that neither skipped test mattered.
 Walk key_trail_walk(const CpuTree& tree, const CpuRay& ray, std::uint32_t tmax, bool any,
                     const std::unordered_map<std::uint64_t, std::uint32_t>& node_of_key) {
   constexpr std::uint32_t kNone = 0xFFFFFFFFu;
@@ -673,13 +684,15 @@ Walk key_trail_walk(const CpuTree& tree, const CpuRay& ray, std::uint32_t tmax, 
   for (;;) {
     bool done = false;
     bool go[2] = {false, false};
+    const std::uint32_t t_before = w.t;
     visit(tree, ray, node, any, w, done, go);
     if (done) return w;
+    if (w.t != t_before) pending = kNone;  // a nearer hit: the cached node may be missed now
     if (go[0] || go[1]) {
       const bool first1 = go[0] && go[1] ? ray.entry[node][1] < ray.entry[node][0] : go[1];
       key = (key << 1) | (first1 ? 1u : 0u);
       trail = (trail << 1) | (go[0] && go[1] ? 1u : 0u);
-      if (go[0] && go[1]) pending = node;
+      if (go[0] && go[1]) pending = static_cast<std::uint32_t>(tree.child[node][first1 ? 0 : 1]);
       node = static_cast<std::uint32_t>(tree.child[node][first1 ? 1 : 0]);
       continue;
     }
@@ -689,16 +702,17 @@ Walk key_trail_walk(const CpuTree& tree, const CpuRay& ray, std::uint32_t tmax, 
       trail = (trail >> up) ^ 1u;
       key = (key >> up) ^ 1u;
       const std::uint32_t parent = node_of_key.at(key >> 1);
-      if (pending != kNone) {
-        w.cache_wrong |= pending != parent;
-        ++w.cache_hits;
-      }
-      pending = kNone;
       const auto side = static_cast<int>(key & 1u);
-      if (ray.entry[parent][side] <= w.t) {  // the re-test against the current t
-        node = static_cast<std::uint32_t>(tree.child[parent][side]);
+      const auto target = static_cast<std::uint32_t>(tree.child[parent][side]);
+      if (pending != kNone) {  // entered as it is: no lookup, no re-test
+        w.cache_wrong |= pending != target;
+        ++w.cache_hits;
+        node = pending;
+        pending = kNone;
         entered = true;
-        if (trail != 0) pending = node_of_key.at(((key >> ctz(trail)) ^ 1u) >> 1);
+      } else if (any || ray.entry[parent][side] <= w.t) {  // the re-test against the current t
+        node = target;
+        entered = true;
       }
     }
     if (!entered) return w;
@@ -864,7 +878,7 @@ TEST(BkKeys, RandomTreesMatchTheStackWalker) {
         "random tree " + std::to_string(k) + " of " + std::to_string(n) + " leaves", fruitless);
   }
   EXPECT_GT(fruitless, 0u);
-  EXPECT_GT(g_cache_hits, 0u) << "the cached parent was never used";
+  EXPECT_GT(g_cache_hits, 0u) << "the cached postponed node was never used";
 }
 
 // Chains: every internal node has one leaf child and one internal child, on the left, on the
