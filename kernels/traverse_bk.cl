@@ -434,7 +434,7 @@ typedef struct BkTraversal {
   uint prim;       // its caller triangle index, CLBVH_INVALID while none
   float box_tmax;  // t widened for the box test (box_widen_up in common.h)
   uint node;       // the internal node to visit next
-  uint pending;    // the parent of the deepest postponed node if known, else CLBVH_INVALID
+  uint pending;    // the deepest postponed node while known to pass its test, else CLBVH_INVALID
   ulong key;       // its key (see the top of the file)
   ulong trail;     // postponed siblings, one bit per level above (see the top of the file)
 #if CLBVH_STATS
@@ -583,7 +583,7 @@ CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const f
 
 // Sets up a ray: loads it, tests a leaf root at once. Returns true when internal nodes remain
 // to visit (s->node is the root, s->key 1). Forced inline (see bk_visit); the implicit kernels
-// below share it, and measured the same speed either way (0.98-1.01).
+// below share it, and measured the same speed either way (0.97-1.06, five views).
 CLBVH_INLINE bool bk_start(float8 r, TraceRay* ray, BkTraversal* s, __global const float* tris,
                            __global const uint* order, uint root, uint root_count, bool any) {
   bk_init(s, r.s7);
