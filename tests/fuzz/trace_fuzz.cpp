@@ -122,7 +122,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
                         : build_byte / 4 % 3 == 1 ? clbvh::MortonBits::Bits30
                                                   : clbvh::MortonBits::Bits63;
   for (const clbvh::test::BuilderChoice& b : clbvh::test::kStabilityBuilders) {
-    options.builder = b.builder;
+    b.apply(options);
     try {
       const clbvh::Bvh bvh = clbvh::build(context, mesh, options);
       for (const clbvh::test::TraversalChoice& t : clbvh::test::kStabilityTraversals) {

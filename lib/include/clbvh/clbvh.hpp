@@ -145,13 +145,16 @@ struct BuildOptions {
   /// a larger leaf size's tree is a prefix of its memory), costing the build of leaf size 1.
   /// Stats::implicit_leaf_size reports the size used. max_leaf_size does not apply.
   unsigned implicit_leaf_size = 0;
-  /// Implicit: store each box in 6 bytes instead of 24, its coordinates in 8 bits on a grid
-  /// relative to an ancestor 1 to 4 levels up (kernels/types.h), rounded outward, so no ray
-  /// misses what it would hit with exact boxes; the boxes grow by at most one grid step, the
-  /// traversal may visit more nodes and Stats::sah_cost is that of the stored boxes (the leaf
-  /// size is still chosen on the exact ones). Stats::implicit_quantized says whether it
-  /// happened: a scene wider than 255 * 2^120 on some axis keeps full precision. Measured
-  /// cost and saving: benchmarks/README.md.
+  /// Implicit: store each box in 6 bytes instead of 24, its coordinates in 8 bits on an exact
+  /// power-of-two grid over an ancestor 1 to 4 levels up (kernels/types.h), rounded outward, so
+  /// no ray misses what it hits with exact boxes (the same hits, bit for bit). The tree then
+  /// takes 53 bytes per triangle at leaf size 1 instead of 88 (Apetrei: 112), its SAH cost
+  /// (Stats::sah_cost, of the stored boxes; the leaf size is still chosen on the exact ones)
+  /// grows by 1-2%, but decoding costs time: about half the trace speed of exact boxes, and a
+  /// second pass that makes the tree stage about 1.8x as long (2^20 triangles). Off by
+  /// default for that reason; take it where memory is short. Stats::implicit_quantized says
+  /// whether it happened: a scene wider than about 3.39e38 on some axis keeps exact boxes.
+  /// Figures: benchmarks/README.md.
   bool implicit_quantize = false;
   /// Work-group size of the build kernels (Morton codes, Apetrei, the HLBVH cluster and
   /// top-level kernels); 0 picks the device default. The radix sort has its own tuned shape.
