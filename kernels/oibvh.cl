@@ -192,7 +192,9 @@ inline uint oibvh_frame_axis(float lo, float hi, float* origin) {
   if (extent > 0.0f) e = max(e, ilogb(fmin(extent, FLT_MAX)) - 8);
   for (;; ++e) {
     const float step = as_float((uint)(e + 127) << 23);
-    *origin = floor(lo / step) * step;  // exact: |lo| / step < 2^21
+    // Exact: a product by the power of two 2^-e (not a division, which OpenCL C lets a device
+    // round loosely), |lo| / step < 2^21, and floor of that times step.
+    *origin = floor(lo * as_float((uint)(127 - e) << 23)) * step;
     if (*origin + 255.0f * step >= hi) return (uint)(e + 127);
     if (e == CLBVH_OIBVH_MAX_EXPONENT) return 0u;
   }
