@@ -647,8 +647,10 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
 // the stack holds at most log2(n) + 1 ranges.
 #define SAH_STACK 34
 
-// Ranges of at most this many primitives are built by sah_small in private memory.
-#define SAH_SMALL 32
+// Ranges of at most this many primitives are built by sah_small in private memory (64: a
+// third less time than 32 on the scenes with large clusters, sponza and sibenik, where the
+// binned splits of 33-64 primitives cost more than the sweep; 128 is slower again).
+#define SAH_SMALL 64
 
 // The sweep over the range [b, e) of at most SAH_SMALL primitives (the same rule and numbering
 // as the global sweep of hlbvh_cluster_sah, on private copies): `list` holds the range's
@@ -658,11 +660,11 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
 inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* list,
                       __global const float* boxes, __global BvhNode* nodes,
                       __global uint* node_list, uint* listed, __global SahSlot* slots,
-                      float area_unit) {
+                      uint max_leaf, float area_unit) {
   const uint k = e - b;
   float3 blo[SAH_SMALL];
   float3 bhi[SAH_SMALL];
-  float center[3][SAH_SMALL];
+  float4 center[SAH_SMALL];  // x, y, z: the centroid; w unused
   uint prim[SAH_SMALL];
   uchar sorted[3][SAH_SMALL];
   for (uint i = 0; i < k; ++i) {
@@ -670,23 +672,21 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     prim[i] = p;
     blo[i] = sah_box_lo(boxes, p);
     bhi[i] = sah_box_hi(boxes, p);
-    const float3 c = blo[i] * 0.5f + bhi[i] * 0.5f;
-    center[0][i] = c.x;
-    center[1][i] = c.y;
-    center[2][i] = c.z;
+    center[i] = (float4)(blo[i] * 0.5f + bhi[i] * 0.5f, 0.0f);
   }
-  // Sorted by centroid, ties by Morton position (as sah_before).
-  for (uint axis = 0; axis < 3; ++axis) {
-    for (uint i = 0; i < k; ++i) {
-      uint j = i;
-      while (j > 0 && (center[axis][sorted[axis][j - 1]] > center[axis][i] ||
-                       (center[axis][sorted[axis][j - 1]] == center[axis][i] &&
-                        prim[sorted[axis][j - 1]] > prim[i]))) {
-        sorted[axis][j] = sorted[axis][j - 1];
-        --j;
-      }
-      sorted[axis][j] = (uchar)i;
-    }
+  // Sorted by centroid on all three axes at once, ties by Morton position: the list of a
+  // range handed here is ascending in position (hlbvh_cluster_sah's stable partitions keep it
+  // so), so the rank of entry i on an axis is the count of the entries before it with a
+  // centroid no larger and of those after it with a smaller one. k^2 comparisons of four lanes,
+  // without branches (an insertion sort's data-dependent loop was a fifth of this function).
+  for (uint i = 0; i < k; ++i) {
+    const float4 c = center[i];
+    int4 rank = (int4)(0);
+    for (uint j = 0; j < i; ++j) rank -= islessequal(center[j], c);
+    for (uint j = i + 1; j < k; ++j) rank -= isless(center[j], c);
+    sorted[0][rank.x] = (uchar)i;
+    sorted[1][rank.y] = (uchar)i;
+    sorted[2][rank.z] = (uchar)i;
   }
   uchar stack_begin[SAH_SMALL];
   uchar stack_end[SAH_SMALL];
@@ -697,7 +697,6 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
   stack_end[0] = (uchar)k;
   stack_parent[0] = parent;
   stack_side[0] = (uchar)up_side;
-  float right_area[SAH_SMALL];
   uchar side[SAH_SMALL];
   uchar scratch[SAH_SMALL];
   while (top > 0) {
@@ -708,32 +707,79 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     const uint up_s = stack_side[top];
     const uint m = le - lb;
     if (m == 1) continue;  // only a one-primitive root gets here; it needs no node
-    float best_cost = INFINITY;
+    // The three axes' sweeps in one loop (three independent chains of min/max for the core to
+    // overlap): the areas right of each plane, then the costs from the left. Each axis keeps
+    // its first cheapest plane, and the axes are compared in order, so ties keep the lowest
+    // axis and plane.
+    float right_area[3][SAH_SMALL];
+    float3 lo0 = (float3)(FLT_MAX), lo1 = lo0, lo2 = lo0;
+    float3 hi0 = (float3)(-FLT_MAX), hi1 = hi0, hi2 = hi0;
+    for (uint i = m; i-- > 1;) {
+      const uint q0 = sorted[0][lb + i];
+      const uint q1 = sorted[1][lb + i];
+      const uint q2 = sorted[2][lb + i];
+      lo0 = min(lo0, blo[q0]);
+      hi0 = max(hi0, bhi[q0]);
+      lo1 = min(lo1, blo[q1]);
+      hi1 = max(hi1, bhi[q1]);
+      lo2 = min(lo2, blo[q2]);
+      hi2 = max(hi2, bhi[q2]);
+      right_area[0][i] = top_box_area(lo0, hi0, area_unit);
+      right_area[1][i] = top_box_area(lo1, hi1, area_unit);
+      right_area[2][i] = top_box_area(lo2, hi2, area_unit);
+    }
+    const uint first = sorted[0][lb];
+    const float node_area = top_box_area(min(lo0, blo[first]), max(hi0, bhi[first]), area_unit);
+    lo0 = lo1 = lo2 = (float3)(FLT_MAX);
+    hi0 = hi1 = hi2 = (float3)(-FLT_MAX);
+    float cost0 = INFINITY, cost1 = INFINITY, cost2 = INFINITY;
+    uint left0 = m / 2, left1 = m / 2, left2 = m / 2;
+    for (uint i = 1; i < m; ++i) {
+      const uint q0 = sorted[0][lb + i - 1];
+      const uint q1 = sorted[1][lb + i - 1];
+      const uint q2 = sorted[2][lb + i - 1];
+      lo0 = min(lo0, blo[q0]);
+      hi0 = max(hi0, bhi[q0]);
+      lo1 = min(lo1, blo[q1]);
+      hi1 = max(hi1, bhi[q1]);
+      lo2 = min(lo2, blo[q2]);
+      hi2 = max(hi2, bhi[q2]);
+      const float nl = (float)i;
+      const float nr = (float)(m - i);
+      const float c0 = top_box_area(lo0, hi0, area_unit) * nl + right_area[0][i] * nr;
+      const float c1 = top_box_area(lo1, hi1, area_unit) * nl + right_area[1][i] * nr;
+      const float c2 = top_box_area(lo2, hi2, area_unit) * nl + right_area[2][i] * nr;
+      left0 = c0 < cost0 ? i : left0;
+      cost0 = c0 < cost0 ? c0 : cost0;
+      left1 = c1 < cost1 ? i : left1;
+      cost1 = c1 < cost1 ? c1 : cost1;
+      left2 = c2 < cost2 ? i : left2;
+      cost2 = c2 < cost2 ? c2 : cost2;
+    }
+    float best_cost = cost0;
     uint best_axis = 0;
-    uint best_left = m / 2;
-    for (uint axis = 0; axis < 3; ++axis) {
-      float3 lo = (float3)(FLT_MAX);
-      float3 hi = (float3)(-FLT_MAX);
-      for (uint i = m; i-- > 1;) {
-        const uint q = sorted[axis][lb + i];
-        lo = min(lo, blo[q]);
-        hi = max(hi, bhi[q]);
-        right_area[i] = top_box_area(lo, hi, area_unit);
-      }
-      lo = (float3)(FLT_MAX);
-      hi = (float3)(-FLT_MAX);
-      for (uint i = 1; i < m; ++i) {
-        const uint q = sorted[axis][lb + i - 1];
-        lo = min(lo, blo[q]);
-        hi = max(hi, bhi[q]);
-        const float cost =
-            top_box_area(lo, hi, area_unit) * (float)i + right_area[i] * (float)(m - i);
-        if (cost < best_cost) {
-          best_cost = cost;
-          best_axis = axis;
-          best_left = i;
-        }
-      }
+    uint best_left = left0;
+    if (cost1 < best_cost) {
+      best_cost = cost1;
+      best_axis = 1;
+      best_left = left1;
+    }
+    if (cost2 < best_cost) {
+      best_cost = cost2;
+      best_axis = 2;
+      best_left = left2;
+    }
+    // A range of at most max_leaf primitives below the root stays one leaf where that costs no
+    // more than its best split with both sides as leaves (the termination rule of Wald 2007,
+    // section 3, with cT = cI = 1): building the subtree below it only for the collapse to
+    // undo it is most of the work at the bottom levels. The collapse of hlbvh_cluster_sah
+    // still decides every node that is built, so this only leaves out subtrees that are
+    // dearer than the leaf by the estimate; a side of two or three primitives costed as a
+    // leaf is an upper bound of its subtree's cost.
+    if (up != CLBVH_INVALID && m <= max_leaf && node_area * (float)m <= node_area + best_cost) {
+      nodes[up].child[up_s].ref = b + lb;
+      nodes[up].child[up_s].count = m;
+      continue;
     }
     const uint s = b + lb + best_left - 1;
     node_list[(*listed)++] = s;
@@ -743,10 +789,16 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     for (uint i = 0; i < m; ++i) side[sorted[best_axis][lb + i]] = i >= best_left;
     for (uint axis = 0; axis < 3; ++axis) {
       if (axis == best_axis) continue;
-      uint next[2] = {lb, lb + best_left};
+      // Two counters in registers (an array indexed by the side would make every step wait
+      // for the store of the one before).
+      uint next_left = lb;
+      uint next_right = lb + best_left;
       for (uint i = lb; i < le; ++i) {
         const uchar q = sorted[axis][i];
-        scratch[next[side[q]]++] = q;
+        const uint right = side[q];
+        scratch[right ? next_right : next_left] = q;
+        next_right += right;
+        next_left += 1 - right;
       }
       for (uint i = lb; i < le; ++i) sorted[axis][i] = scratch[i];
     }
@@ -825,7 +877,8 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
   uint listed = 0;
   __global uint* out = node_list + b0;
   if (k <= SAH_SMALL) {
-    sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, out, &listed, slots, area_unit);
+    sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, out, &listed, slots, max_leaf,
+              area_unit);
   }
 
   // Binned splits, depth first, the smaller side first; ranges of at most SAH_SMALL go to
@@ -847,7 +900,8 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     const uint up_side = stack_side[top];
     const uint m = e - b;
     if (m <= SAH_SMALL) {
-      sah_small(b, e, parent, up_side, list, boxes, nodes, out, &listed, slots, area_unit);
+      sah_small(b, e, parent, up_side, list, boxes, nodes, out, &listed, slots, max_leaf,
+                area_unit);
       continue;
     }
     float3 clo = (float3)(FLT_MAX);
@@ -911,8 +965,8 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
         hi = max(hi, bin_hi[a * SAH_BINS + q - 1]);
         cnt += bin_count[a * SAH_BINS + q - 1];
         if (cnt == 0 || right_count[q] == 0) continue;
-        const float cost = top_box_area(lo, hi, area_unit) * (float)cnt +
-                           right_area[q] * (float)right_count[q];
+        const float cost =
+            top_box_area(lo, hi, area_unit) * (float)cnt + right_area[q] * (float)right_count[q];
         if (cost < best_cost) {
           best_cost = cost;
           best_axis = a;
@@ -1148,7 +1202,8 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
 // bound to the Morton grid any more, and the SAH collapse can merge primitives of several
 // clusters into one leaf. hlbvh_finish then joins the units' records as it joins clusters.
 
-#define SAH_UNIT SAH_SMALL
+// (Not SAH_SMALL: lib/hlbvh.cpp holds the same bound as kSahUnit.)
+#define SAH_UNIT 32
 
 // hlbvh_cluster_boxes
 // Index space: C work-items (any local size), one per Morton cluster.
@@ -1157,8 +1212,7 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
 //      the top-level build and are written later by hlbvh_cluster_sah).
 __kernel void hlbvh_cluster_boxes(__global const uint* first, uint count,
                                   __global const uint* order, __global const float* vertices,
-                                  __global const uint* triangles,
-                                  __global HlbvhCluster* clusters) {
+                                  __global const uint* triangles, __global HlbvhCluster* clusters) {
   const uint j = get_global_id(0);
   if (j >= count) return;
   float3 lo = (float3)(FLT_MAX);
@@ -1282,10 +1336,9 @@ __kernel void hlbvh_units(uint count, __global const uint* first,
 // In:  [0] C, [1] first (starts in the new order), [2] unit_end, [3] unit_link (by position)
 // Out: [4] header: header[0] = the unit count U; [5] units_first: U + 1 starts, ascending;
 //      [6] units_link: the link of each unit (parent split, side).
-__kernel void hlbvh_unit_list(uint count, __global const uint* first,
-                              __global const uint* unit_end, __global const uint2* unit_link,
-                              __global uint* header, __global uint* units_first,
-                              __global uint2* units_link) {
+__kernel void hlbvh_unit_list(uint count, __global const uint* first, __global const uint* unit_end,
+                              __global const uint2* unit_link, __global uint* header,
+                              __global uint* units_first, __global uint2* units_link) {
   if (get_global_id(0) != 0) return;
   uint u = 0;
   uint q = 0;
