@@ -7,7 +7,10 @@ Writes four charts, each as PNG and SVG, into DIR (default out/charts):
   build_vs_sah      build time against SAH cost, one point per builder and Embree quality, per
                     scene (error bars: min..max of the repeated builds)
   time_to_image     build + trace time against the number of rays traced, one curve per
-                    builder (primary rays; band: the fastest and slowest repeats), as in
+                    builder (primary rays; band: the fastest and slowest repeats) and one for
+                    Builder::Auto (the curve of the builder it picked for the scene; the
+                    legend gives its largest ratio to the best of Apetrei, HLBVH and
+                    Implicit over the range), as in
                     figure 2 of Meister et al., "A Survey on Bounding Volume Hierarchies for
                     Ray Tracing" (2021)
   wg_sweep          throughput (M rays/s or M triangles/s) against work-group size, per
@@ -134,6 +137,7 @@ def chart_build_vs_sah(rows, out, caption, wanted):
 def chart_time_to_image(rows, out, caption, wanted):
     # Primary rays; ours with the stack traversal at the default work-group size.
     curves = defaultdict(OrderedDict)
+    scene_rays = {}
     for r in rows:
         if r.get("ray_kind") != "primary" or (wanted and r.get("scene") not in wanted):
             continue
@@ -144,12 +148,19 @@ def chart_time_to_image(rows, out, caption, wanted):
         else:
             continue
         rays = r["rays"]
+        scene_rays[scene_key(r)] = rays
         curves[scene_key(r)].setdefault(name, (
             r["build_ms"], r.get("build_ms_min", r["build_ms"]), r.get("build_ms_max", r["build_ms"]),
             r["trace_ms"] / rays, r.get("trace_ms_min", r["trace_ms"]) / rays,
             r.get("trace_ms_max", r["trace_ms"]) / rays))
     if not curves:
         return
+    # Builder::Auto's pick per scene ("auto" lines): its curve is the picked builder's (the
+    # same build; the auto line's own build_ms, timed apart, is only a cross-check).
+    picks = {}
+    for r in rows:
+        if r.get("bench") == "auto" and (not wanted or r.get("scene") in wanted):
+            picks.setdefault(scene_key(r), r)
     counts = [10 ** (k / 4) for k in range(8, 37)]  # 1e2 .. 1e9 rays
     nrows, ncols = grid(len(curves))
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 3.6 * nrows), squeeze=False)
@@ -162,6 +173,21 @@ def chart_time_to_image(rows, out, caption, wanted):
             ax.plot(counts, total, color=color, label=name,
                     linestyle="--" if name.startswith("embree") else "-")
             ax.fill_between(counts, lo, hi, color=color, alpha=0.15, linewidth=0)
+        pick = picks.get(scene)
+        three = [by_builder[n] for n in ("apetrei", "hlbvh", "implicit") if n in by_builder]
+        if pick and pick["picked"] in by_builder and three:
+            b, per = by_builder[pick["picked"]][0], by_builder[pick["picked"]][3]
+            auto_total = [b + n * per for n in counts]
+            best = [min(c[0] + n * c[3] for c in three) for n in counts]
+            worst = max(a / m for a, m in zip(auto_total, best))
+            ax.plot(counts, [t / 1e3 for t in auto_total], color="black", linestyle=":",
+                    linewidth=2.2, label=f"auto (= {pick['picked']}), at most {worst:.2f}x "
+                    "the best of the three")
+            n = scene_rays.get(scene, 0)
+            here = (b + n * per) / min(c[0] + n * c[3] for c in three)
+            print(f"time_to_image: {scene}: auto picks {pick['picked']}: {here:.2f}x the best "
+                  f"of apetrei/hlbvh/implicit at the scene's {n} primary rays, at most "
+                  f"{worst:.2f}x over 1e2-1e9 rays")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("rays traced per build")

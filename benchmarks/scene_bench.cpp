@@ -266,6 +266,29 @@ int run_scene_bench(const BenchArgs& args) {
     std::vector<Hit> oracle_closest[3];
     std::vector<std::uint8_t> oracle_any[3];
 
+    // Builder::Auto with the default options: which builder it picks for this scene, and its
+    // build time as a cross-check (the picked builder's build: the duplicate count runs for
+    // every 30-bit build). The charts draw Auto's time to image as the picked builder's curve
+    // (benchmarks/plot.py).
+    {
+      std::vector<double> auto_ms;
+      Bvh picked = build(context, mesh);  // warm-up
+      for (int r = 0; r < runs; ++r) {
+        picked = build(context, mesh);
+        auto_ms.push_back(picked.stats().build_ms);
+      }
+      const Builder b = picked.stats().builder;
+      std::cout << "{\"bench\":\"auto\"," << scene_head << ",\"picked\":\""
+                << (b == Builder::Hlbvh      ? "hlbvh"
+                    : b == Builder::Implicit ? "implicit"
+                                             : "apetrei")
+                << "\",\"morton_bits\":" << picked.stats().morton_bits
+                << ",\"build_ms\":" << median(auto_ms)
+                << ",\"build_ms_min\":" << *std::min_element(auto_ms.begin(), auto_ms.end())
+                << ",\"build_ms_max\":" << *std::max_element(auto_ms.begin(), auto_ms.end()) << "}"
+                << std::endl;
+    }
+
     for (const BuilderRun& builder : builders) {
       BuildOptions bo;
       bo.builder = builder.builder;

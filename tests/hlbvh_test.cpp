@@ -515,6 +515,53 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
   expect_sound(two, b2);
 }
 
+// One cluster of n triangles (a random soup in the unit cube) and one far triangle: with 3
+// cluster bits (a 2 x 2 x 2 grid over a centroid box about 100 wide) the soup is one unit by
+// itself, rebuilt by the private sweep up to 64 primitives (sah_small, with its termination at
+// max_leaf) and by binned splits above; 513 is cut into runs of 512 and 1.
+TEST(HlbvhClusterSah, ClustersAroundThePrivateSweepBound) {
+  for (std::size_t n : {33u, 63u, 64u, 65u, 130u, 512u, 513u}) {
+    const Mesh soup = scenes::random_soup(n, static_cast<std::uint32_t>(n), 0.2f);
+    const std::vector<Ray> rays = random_rays(soup, 3000, 5);  // around the soup
+    Mesh mesh = soup;
+    const auto base = static_cast<unsigned>(mesh.vertices.size());
+    mesh.vertices.insert(mesh.vertices.end(), {{100, 100, 100}, {101, 100, 100}, {100, 101, 100}});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+    for (unsigned leaf : {1u, 4u}) {
+      SCOPED_TRACE(std::to_string(n) + " triangles, max_leaf " + std::to_string(leaf));
+      const Bvh sah = build(test_context(), mesh, hlbvh_sah(3, leaf));
+      const Bvh radix = build(test_context(), mesh, hlbvh(3, leaf));
+      EXPECT_EQ(sah.stats().cluster_count, n > 512 ? 3u : 2u);
+      expect_sound(mesh, sah);
+      expect_oracle_agreement(mesh, sah, rays, 0.02);  // small triangles: few hits
+      // The sweep's subtree over the soup against the radix tree over the same cluster.
+      EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
+    }
+  }
+}
+
+// cluster_sah keeps the 30-bit codes where Auto widens plain HLBVH's to 63 bits (a crowded
+// scene): its subtrees do not use the codes. Asked for by name, 63 bits still apply.
+TEST(HlbvhClusterSah, KeepsThirtyBitCodesOnACrowdedScene) {
+  const Mesh mesh = scenes::dense_object_in_room(4, 1000.0f);
+  const Bvh radix = build(test_context(), mesh, hlbvh(15, 4));
+  const Bvh sah = build(test_context(), mesh, hlbvh_sah(15, 4));
+  const Bvh sah63 = build(test_context(), mesh, hlbvh_sah(15, 4, MortonBits::Bits63));
+  EXPECT_EQ(radix.stats().morton_bits, 63u);
+  EXPECT_EQ(sah.stats().morton_bits, 30u);
+  EXPECT_EQ(sah63.stats().morton_bits, 63u);
+  std::printf(
+      "teapot in a stadium: SAH HLBVH (63 bits) %.4f, cluster_sah 30 bits %.4f, 63 bits "
+      "%.4f\n",
+      radix.stats().sah_cost, sah.stats().sah_cost, sah63.stats().sah_cost);
+  for (const Bvh* bvh : {&sah, &sah63}) {
+    expect_sound(mesh, *bvh);
+    EXPECT_LT(bvh->stats().sah_cost, radix.stats().sah_cost);
+  }
+  const Aabb object{glm::vec3(-0.01f), glm::vec3(0.01f)};
+  expect_oracle_agreement(mesh, sah, random_rays(mesh, 4000, 3, object));
+}
+
 TEST(HlbvhClusterSah, SeveralLocalSizesGiveTheSameTree) {
   const Mesh mesh = scenes::dense_object_in_room(4, 4.0f);
   const auto reference =
