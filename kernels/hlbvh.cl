@@ -652,11 +652,19 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
 // binned splits of 33-64 primitives cost more than the sweep; 128 is slower again).
 #define SAH_SMALL 64
 
+// The lowest set bit of a nonzero mask (OpenCL 1.2 has clz but not ctz).
+inline uint lowest_bit(ulong x) { return 63u - (uint)clz(x & (0ul - x)); }
+inline uint highest_bit(ulong x) { return 63u - (uint)clz(x); }
+
 // The sweep over the range [b, e) of at most SAH_SMALL primitives (the same rule and numbering
 // as the global sweep of hlbvh_cluster_sah, on private copies): `list` holds the range's
 // primitives (their Morton positions) and gets them back in the subtree's leaf order; the
 // range's root links itself into nodes[parent].child[up_side] (nothing when parent is
 // CLBVH_INVALID); every split is appended to node_list[*listed] (parents first).
+// The primitives are sorted once per axis; a node is then one 64-bit mask per axis over those
+// sorted orders (bit r: the primitive of rank r belongs to it), so that a sweep walks the set
+// bits in order and a partition is a few masks in registers, not a stable partition through
+// memory per axis.
 inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* list,
                       __global const float* boxes, __global BvhNode* nodes,
                       __global uint* node_list, uint* listed, __global SahSlot* slots,
@@ -666,7 +674,9 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
   float3 bhi[SAH_SMALL];
   float4 center[SAH_SMALL];  // x, y, z: the centroid; w unused
   uint prim[SAH_SMALL];
-  uchar sorted[3][SAH_SMALL];
+  uchar sorted[3][SAH_SMALL];   // the primitive (0..k-1) of each rank, per axis
+  uchar rank_of[3][SAH_SMALL];  // the rank of each primitive, per axis
+  uchar out[SAH_SMALL];         // the primitive at each position of the leaf order
   for (uint i = 0; i < k; ++i) {
     const uint p = list[b + i];
     prim[i] = p;
@@ -687,37 +697,51 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     sorted[0][rank.x] = (uchar)i;
     sorted[1][rank.y] = (uchar)i;
     sorted[2][rank.z] = (uchar)i;
+    rank_of[0][i] = (uchar)rank.x;
+    rank_of[1][i] = (uchar)rank.y;
+    rank_of[2][i] = (uchar)rank.z;
   }
+  // Pending nodes: their first position, their masks, their parent's slot and side. The
+  // smaller side is taken first, so at most log2(SAH_SMALL) + 1 are pending.
   uchar stack_begin[SAH_SMALL];
-  uchar stack_end[SAH_SMALL];
+  ulong stack_mask[3][SAH_SMALL];
   uint stack_parent[SAH_SMALL];
   uchar stack_side[SAH_SMALL];
+  const ulong all = k == 64 ? ~0ul : (1ul << k) - 1ul;
   uint top = 1;
   stack_begin[0] = 0;
-  stack_end[0] = (uchar)k;
+  stack_mask[0][0] = stack_mask[1][0] = stack_mask[2][0] = all;
   stack_parent[0] = parent;
   stack_side[0] = (uchar)up_side;
-  uchar side[SAH_SMALL];
-  uchar scratch[SAH_SMALL];
+  if (k == 1) out[0] = 0;
+  float right_area[3][SAH_SMALL];
   while (top > 0) {
     --top;
     const uint lb = stack_begin[top];
-    const uint le = stack_end[top];
+    const ulong mask0 = stack_mask[0][top];
+    const ulong mask1 = stack_mask[1][top];
+    const ulong mask2 = stack_mask[2][top];
     const uint up = stack_parent[top];
     const uint up_s = stack_side[top];
-    const uint m = le - lb;
+    const uint m = (uint)popcount(mask0);
     if (m == 1) continue;  // only a one-primitive root gets here; it needs no node
     // The three axes' sweeps in one loop (three independent chains of min/max for the core to
-    // overlap): the areas right of each plane, then the costs from the left. Each axis keeps
-    // its first cheapest plane, and the axes are compared in order, so ties keep the lowest
-    // axis and plane.
-    float right_area[3][SAH_SMALL];
+    // overlap): the areas right of each plane (the set bits from the highest), then the costs
+    // from the left. Each axis keeps its first cheapest plane, and the axes are compared in
+    // order, so ties keep the lowest axis and plane.
     float3 lo0 = (float3)(FLT_MAX), lo1 = lo0, lo2 = lo0;
     float3 hi0 = (float3)(-FLT_MAX), hi1 = hi0, hi2 = hi0;
+    ulong rest0 = mask0, rest1 = mask1, rest2 = mask2;
     for (uint i = m; i-- > 1;) {
-      const uint q0 = sorted[0][lb + i];
-      const uint q1 = sorted[1][lb + i];
-      const uint q2 = sorted[2][lb + i];
+      const uint r0 = highest_bit(rest0);
+      const uint r1 = highest_bit(rest1);
+      const uint r2 = highest_bit(rest2);
+      rest0 ^= 1ul << r0;
+      rest1 ^= 1ul << r1;
+      rest2 ^= 1ul << r2;
+      const uint q0 = sorted[0][r0];
+      const uint q1 = sorted[1][r1];
+      const uint q2 = sorted[2][r2];
       lo0 = min(lo0, blo[q0]);
       hi0 = max(hi0, bhi[q0]);
       lo1 = min(lo1, blo[q1]);
@@ -728,16 +752,25 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
       right_area[1][i] = top_box_area(lo1, hi1, area_unit);
       right_area[2][i] = top_box_area(lo2, hi2, area_unit);
     }
-    const uint first = sorted[0][lb];
+    const uint first = sorted[0][lowest_bit(mask0)];
     const float node_area = top_box_area(min(lo0, blo[first]), max(hi0, bhi[first]), area_unit);
     lo0 = lo1 = lo2 = (float3)(FLT_MAX);
     hi0 = hi1 = hi2 = (float3)(-FLT_MAX);
+    rest0 = mask0;
+    rest1 = mask1;
+    rest2 = mask2;
     float cost0 = INFINITY, cost1 = INFINITY, cost2 = INFINITY;
     uint left0 = m / 2, left1 = m / 2, left2 = m / 2;
     for (uint i = 1; i < m; ++i) {
-      const uint q0 = sorted[0][lb + i - 1];
-      const uint q1 = sorted[1][lb + i - 1];
-      const uint q2 = sorted[2][lb + i - 1];
+      const uint r0 = lowest_bit(rest0);
+      const uint r1 = lowest_bit(rest1);
+      const uint r2 = lowest_bit(rest2);
+      rest0 &= rest0 - 1ul;
+      rest1 &= rest1 - 1ul;
+      rest2 &= rest2 - 1ul;
+      const uint q0 = sorted[0][r0];
+      const uint q1 = sorted[1][r1];
+      const uint q2 = sorted[2][r2];
       lo0 = min(lo0, blo[q0]);
       hi0 = max(hi0, bhi[q0]);
       lo1 = min(lo1, blo[q1]);
@@ -779,6 +812,11 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     if (up != CLBVH_INVALID && m <= max_leaf && node_area * (float)m <= node_area + best_cost) {
       nodes[up].child[up_s].ref = b + lb;
       nodes[up].child[up_s].count = m;
+      ulong rest = mask0;
+      for (uint i = 0; i < m; ++i) {
+        out[lb + i] = sorted[0][lowest_bit(rest)];
+        rest &= rest - 1ul;
+      }
       continue;
     }
     const uint s = b + lb + best_left - 1;
@@ -786,48 +824,50 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     slots[s].begin = b + lb;
     slots[s].count = m;
     if (up != CLBVH_INVALID) nodes[up].child[up_s].ref = s;
-    for (uint i = 0; i < m; ++i) side[sorted[best_axis][lb + i]] = i >= best_left;
-    for (uint axis = 0; axis < 3; ++axis) {
-      if (axis == best_axis) continue;
-      // Two counters in registers (an array indexed by the side would make every step wait
-      // for the store of the one before).
-      uint next_left = lb;
-      uint next_right = lb + best_left;
-      for (uint i = lb; i < le; ++i) {
-        const uchar q = sorted[axis][i];
-        const uint right = side[q];
-        scratch[right ? next_right : next_left] = q;
-        next_right += right;
-        next_left += 1 - right;
+    // The left side: the best axis's first best_left ranks, mapped to the ranks of the other
+    // axes; the right side is the rest of each mask. The sides' boxes on the way.
+    const ulong best_mask = best_axis == 0 ? mask0 : (best_axis == 1 ? mask1 : mask2);
+    ulong left_mask[3] = {0ul, 0ul, 0ul};
+    float3 side_lo[2] = {(float3)(FLT_MAX), (float3)(FLT_MAX)};
+    float3 side_hi[2] = {(float3)(-FLT_MAX), (float3)(-FLT_MAX)};
+    ulong rest = best_mask;
+    for (uint i = 0; i < m; ++i) {
+      const uint q = sorted[best_axis][lowest_bit(rest)];
+      rest &= rest - 1ul;
+      const uint right = i >= best_left;
+      side_lo[right] = min(side_lo[right], blo[q]);
+      side_hi[right] = max(side_hi[right], bhi[q]);
+      if (!right) {
+        left_mask[0] |= 1ul << rank_of[0][q];
+        left_mask[1] |= 1ul << rank_of[1][q];
+        left_mask[2] |= 1ul << rank_of[2][q];
       }
-      for (uint i = lb; i < le; ++i) sorted[axis][i] = scratch[i];
     }
+    const ulong child_mask[2][3] = {
+        {left_mask[0], left_mask[1], left_mask[2]},
+        {mask0 & ~left_mask[0], mask1 & ~left_mask[1], mask2 & ~left_mask[2]}};
     const uint child_begin[2] = {lb, lb + best_left};
-    const uint child_end[2] = {lb + best_left, le};
+    const uint child_size[2] = {best_left, m - best_left};
     for (uint c = 0; c < 2; ++c) {
-      float3 clo = (float3)(FLT_MAX);
-      float3 chi = (float3)(-FLT_MAX);
-      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
-        const uint q = sorted[best_axis][i];
-        clo = min(clo, blo[q]);
-        chi = max(chi, bhi[q]);
-      }
-      const uint size = child_end[c] - child_begin[c];
-      store_box_child(&nodes[s].child[c], clo, chi, size == 1 ? b + child_begin[c] : CLBVH_INVALID,
-                      size == 1 ? 1u : 0u);
+      const bool one = child_size[c] == 1;
+      store_box_child(&nodes[s].child[c], side_lo[c], side_hi[c],
+                      one ? b + child_begin[c] : CLBVH_INVALID, one ? 1u : 0u);
+      if (one) out[child_begin[c]] = sorted[0][lowest_bit(child_mask[c][0])];
     }
     const uint larger = best_left >= m - best_left ? 0 : 1;
     for (uint q = 0; q < 2; ++q) {
       const uint c = q == 0 ? larger : 1 - larger;
-      if (child_end[c] - child_begin[c] < 2) continue;
+      if (child_size[c] < 2) continue;
       stack_begin[top] = (uchar)child_begin[c];
-      stack_end[top] = (uchar)child_end[c];
+      stack_mask[0][top] = child_mask[c][0];
+      stack_mask[1][top] = child_mask[c][1];
+      stack_mask[2][top] = child_mask[c][2];
       stack_parent[top] = s;
       stack_side[top] = (uchar)c;
       ++top;
     }
   }
-  for (uint i = 0; i < k; ++i) list[b + i] = prim[sorted[0][i]];
+  for (uint i = 0; i < k; ++i) list[b + i] = prim[out[i]];
 }
 
 // Bins per axis of the binned splits of ranges above SAH_SMALL primitives.
