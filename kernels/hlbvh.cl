@@ -609,10 +609,10 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
 // ---------------------------------------------------------------------------------------------
 // SAH subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each unit's
 // subtree (a cluster's, or a small top-level subtree's: hlbvh_units) is built from its
-// primitives: ranges of at most SAH_SMALL primitives by a full SAH sweep (MacDonald & Booth
-// 1990 as in Wald 2007, section 3: the primitives sorted by centroid on each axis, the cost
-// A_L N_L + A_R N_R evaluated at every position, the three sorted lists partitioned stably),
-// larger ones by binned SAH, down to one primitive per leaf, then collapsed bottom-up by the same
+// primitives (at most SAH_SMALL) by a full SAH sweep (MacDonald & Booth 1990 as in Wald 2007,
+// section 3: the primitives sorted by centroid on each axis, the cost A_L N_L + A_R N_R
+// evaluated at every position, the node's primitives kept as one mask per sorted order), down
+// to one primitive per leaf or a leaf by the termination rule, then collapsed bottom-up by the same
 // SAH rule as apetrei_build (a subtree of at most max_leaf primitives becomes one leaf where
 // that is no dearer; cT = cI = 1), which is optimal for the topology. The primitives of each
 // node are a contiguous range of sorted positions, so the numbering of apetrei.cl holds: the
@@ -633,9 +633,6 @@ typedef struct SahSlot {
 
 inline float3 sah_box_lo(__global const float* boxes, uint p) { return vload3(2 * p, boxes); }
 inline float3 sah_box_hi(__global const float* boxes, uint p) { return vload3(2 * p + 1, boxes); }
-inline float sah_center(__global const float* boxes, uint p, uint axis) {
-  return boxes[6 * p + axis] * 0.5f + boxes[6 * p + 3 + axis] * 0.5f;
-}
 inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref, uint count) {
   vstore3(lo, 0, slot->lo);
   vstore3(hi, 0, slot->hi);
@@ -643,13 +640,12 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
   slot->count = count;
 }
 
-// The most pending ranges of the sweep's depth-first walk: the smaller side is taken first, so
-// the stack holds at most log2(n) + 1 ranges.
-#define SAH_STACK 34
-
-// Ranges of at most this many primitives are built by sah_small in private memory (64: a
-// third less time than 32 on the scenes with large clusters, sponza and sibenik, where the
-// binned splits of 33-64 primitives cost more than the sweep; 128 is slower again).
+// The most primitives of a unit, all built by sah_small in private memory; lib/hlbvh.cpp cuts
+// larger clusters into runs of at most this many (kSahChunk, the same bound). 64 rather than
+// 32, and runs of 64 rather than binned splits above that: on sponza and sibenik, whose
+// clusters reach 653 and 1084 primitives, binned splits cost more per primitive than the
+// sweep (kernel time 29.6 -> 16.1 ms of CPU per build on sibenik together with the sweep's
+// other changes, SAH cost +0.6%); 128 is slower again (the rank sort is quadratic).
 #define SAH_SMALL 64
 
 // The lowest set bit of a nonzero mask (OpenCL 1.2 has clz but not ctz).
@@ -870,32 +866,28 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
   for (uint i = 0; i < k; ++i) list[b + i] = prim[out[i]];
 }
 
-// Bins per axis of the binned splits of ranges above SAH_SMALL primitives.
-#define SAH_BINS 32
-
 // hlbvh_cluster_sah
 // Index space: U work-items (any local size), one per unit (a cluster, or with the layout of
 // hlbvh_units a maximal top-level subtree of at most SAH_UNIT primitives); U >= 2. A
-// work-item builds its unit's subtree serially; work-items share nothing (each owns the
-// positions [first[u], first[u + 1]) of every array below). Ranges of more than SAH_SMALL
-// primitives (only in clusters that large) are split by binned SAH, SAH_BINS bins per axis
-// over the centroid box, cost A_L N_L + A_R N_R (Wald 2007; the object median when all
-// centroids share one bin); smaller ones by the full sweep of sah_small.
+// work-item builds its unit's subtree serially by the full sweep of sah_small; work-items
+// share nothing (each owns the positions [first[u], first[u + 1]) of every array below).
+// Every unit has at most SAH_SMALL primitives: the host cuts larger clusters into runs of at
+// most that many (hlbvh_chunk_clusters; kSahChunk in lib/hlbvh.cpp).
 // In:  [0] first (U + 1 unit starts), [1] U, [2] order_in (the triangle at each position),
 //      [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit).
 // Out: [7] order_out (the triangle at each position of the new order), [8] tris (vertices in
 //      that order), [9] nodes (the unit-internal slots), [10] clusters (one record per unit,
 //      as apetrei_build writes a cluster's), [11] node_list: from first[u], the unit's
 //      reachable internal nodes, parents before children (what the refit walks backwards).
-// Scratch (by position): [12] boxes (6 floats each), [13] list, [14] tmp, [15] slots
-//      (SahSlot per node slot).
+// Scratch (by position): [12] boxes (6 floats each), [13] list, [14] slots (SahSlot per node
+//      slot).
 __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
                                 __global const uint* order_in, __global const float* vertices,
                                 __global const uint* triangles, uint max_leaf,
                                 __global const SceneBounds* bounds, __global uint* order_out,
                                 __global TriVerts* tris, __global BvhNode* nodes,
                                 __global HlbvhCluster* clusters, __global uint* node_list,
-                                __global float* boxes, __global uint* list, __global uint* tmp,
+                                __global float* boxes, __global uint* list,
                                 __global SahSlot* slots) {
   const uint j = get_global_id(0);
   if (j >= count) return;
@@ -915,148 +907,8 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     list[p] = p;
   }
   uint listed = 0;
-  __global uint* out = node_list + b0;
-  if (k <= SAH_SMALL) {
-    sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, out, &listed, slots, max_leaf,
-              area_unit);
-  }
-
-  // Binned splits, depth first, the smaller side first; ranges of at most SAH_SMALL go to
-  // sah_small, which links them below their parent.
-  uint stack_begin[SAH_STACK];
-  uint stack_end[SAH_STACK];
-  uint stack_parent[SAH_STACK];  // the parent's slot; CLBVH_INVALID for the unit's root
-  uint stack_side[SAH_STACK];
-  uint top = k > SAH_SMALL ? 1 : 0;
-  stack_begin[0] = b0;
-  stack_end[0] = e0;
-  stack_parent[0] = CLBVH_INVALID;
-  stack_side[0] = 0;
-  while (top > 0) {
-    --top;
-    const uint b = stack_begin[top];
-    const uint e = stack_end[top];
-    const uint parent = stack_parent[top];
-    const uint up_side = stack_side[top];
-    const uint m = e - b;
-    if (m <= SAH_SMALL) {
-      sah_small(b, e, parent, up_side, list, boxes, nodes, out, &listed, slots, max_leaf,
-                area_unit);
-      continue;
-    }
-    float3 clo = (float3)(FLT_MAX);
-    float3 chi = (float3)(-FLT_MAX);
-    for (uint i = b; i < e; ++i) {
-      const uint p = list[i];
-      const float3 c = sah_box_lo(boxes, p) * 0.5f + sah_box_hi(boxes, p) * 0.5f;
-      clo = min(clo, c);
-      chi = max(chi, c);
-    }
-    const float3 ext = chi - clo;
-    float scale[3];
-    for (uint a = 0; a < 3; ++a) {
-      const float x = axis_of(ext, a);
-      scale[a] = x > 0.0f ? fmin((float)SAH_BINS * 0.99999f / x, FLT_MAX) : 0.0f;
-    }
-    uint bin_count[3 * SAH_BINS];
-    float3 bin_lo[3 * SAH_BINS];
-    float3 bin_hi[3 * SAH_BINS];
-    for (uint q = 0; q < 3 * SAH_BINS; ++q) {
-      bin_count[q] = 0;
-      bin_lo[q] = (float3)(FLT_MAX);
-      bin_hi[q] = (float3)(-FLT_MAX);
-    }
-    for (uint i = b; i < e; ++i) {
-      const uint p = list[i];
-      const float3 lo = sah_box_lo(boxes, p);
-      const float3 hi = sah_box_hi(boxes, p);
-      const float3 c = lo * 0.5f + hi * 0.5f;
-      for (uint a = 0; a < 3; ++a) {
-        const uint q = a * SAH_BINS + bin_of(axis_of(c, a), axis_of(clo, a), scale[a], SAH_BINS);
-        bin_count[q] += 1;
-        bin_lo[q] = min(bin_lo[q], lo);
-        bin_hi[q] = max(bin_hi[q], hi);
-      }
-    }
-    // The cheapest plane (ties: the lowest axis and plane); plane p puts bins < p left.
-    float best_cost = INFINITY;
-    uint best_axis = 3;  // 3: every axis has all centroids in one bin: the object median
-    uint best_plane = 0;
-    uint best_left = m / 2;
-    for (uint a = 0; a < 3; ++a) {
-      if (scale[a] == 0.0f) continue;
-      float right_area[SAH_BINS];
-      uint right_count[SAH_BINS];
-      float3 lo = (float3)(FLT_MAX);
-      float3 hi = (float3)(-FLT_MAX);
-      uint cnt = 0;
-      for (uint q = SAH_BINS; q-- > 1;) {
-        lo = min(lo, bin_lo[a * SAH_BINS + q]);
-        hi = max(hi, bin_hi[a * SAH_BINS + q]);
-        cnt += bin_count[a * SAH_BINS + q];
-        right_area[q] = top_box_area(lo, hi, area_unit);
-        right_count[q] = cnt;
-      }
-      lo = (float3)(FLT_MAX);
-      hi = (float3)(-FLT_MAX);
-      cnt = 0;
-      for (uint q = 1; q < SAH_BINS; ++q) {
-        lo = min(lo, bin_lo[a * SAH_BINS + q - 1]);
-        hi = max(hi, bin_hi[a * SAH_BINS + q - 1]);
-        cnt += bin_count[a * SAH_BINS + q - 1];
-        if (cnt == 0 || right_count[q] == 0) continue;
-        const float cost =
-            top_box_area(lo, hi, area_unit) * (float)cnt + right_area[q] * (float)right_count[q];
-        if (cost < best_cost) {
-          best_cost = cost;
-          best_axis = a;
-          best_plane = q;
-          best_left = cnt;
-        }
-      }
-    }
-    // Stable partition through tmp (by the same bin function as the binning).
-    uint next[2] = {b, b + best_left};
-    for (uint i = b; i < e; ++i) {
-      const uint p = list[i];
-      uint right = i - b >= best_left;
-      if (best_axis < 3) {
-        const float c = boxes[6 * p + best_axis] * 0.5f + boxes[6 * p + 3 + best_axis] * 0.5f;
-        right = bin_of(c, axis_of(clo, best_axis), scale[best_axis], SAH_BINS) >= best_plane;
-      }
-      tmp[next[right]++] = p;
-    }
-    for (uint i = b; i < e; ++i) list[i] = tmp[i];
-
-    const uint s = b + best_left - 1;
-    out[listed++] = s;
-    slots[s].begin = b;
-    slots[s].count = m;
-    if (parent != CLBVH_INVALID) nodes[parent].child[up_side].ref = s;
-    const uint child_begin[2] = {b, b + best_left};
-    const uint child_end[2] = {b + best_left, e};
-    for (uint c = 0; c < 2; ++c) {
-      float3 lo = (float3)(FLT_MAX);
-      float3 hi = (float3)(-FLT_MAX);
-      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
-        lo = min(lo, sah_box_lo(boxes, list[i]));
-        hi = max(hi, sah_box_hi(boxes, list[i]));
-      }
-      const uint size = child_end[c] - child_begin[c];
-      store_box_child(&nodes[s].child[c], lo, hi, size == 1 ? child_begin[c] : CLBVH_INVALID,
-                      size == 1 ? 1u : 0u);
-    }
-    const uint larger = best_left >= m - best_left ? 0 : 1;
-    for (uint q = 0; q < 2; ++q) {
-      const uint c = q == 0 ? larger : 1 - larger;
-      if (child_end[c] - child_begin[c] < 2) continue;
-      stack_begin[top] = child_begin[c];
-      stack_end[top] = child_end[c];
-      stack_parent[top] = s;
-      stack_side[top] = c;
-      ++top;
-    }
-  }
+  sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, node_list + b0, &listed, slots, max_leaf,
+            area_unit);
 
   // The new order: the list holds every leaf's primitives at the leaf's positions.
   for (uint p = b0; p < e0; ++p) {
@@ -1396,10 +1248,11 @@ __kernel void hlbvh_unit_list(uint count, __global const uint* first, __global c
 
 // hlbvh_chunk_clusters
 // Index space: one work-item (a serial pass over the C clusters and the new starts).
-// cluster_sah builds each cluster (or unit) in one work-item; a cluster of more than `chunk`
-// primitives (a dense object in one Morton cell: conference's largest holds 103,284 of its
-// 331,179) would leave one work-item with most of the work, so it is cut into runs of at most
-// `chunk` consecutive Morton positions, which become clusters of their own.
+// cluster_sah builds each cluster (or unit) in one work-item's private memory, at most
+// SAH_SMALL primitives; a cluster of more than `chunk` (= SAH_SMALL) primitives (a dense
+// object in one Morton cell: conference's largest holds 103,284 of its 331,179) is cut into
+// runs of consecutive Morton positions, as many as it takes and of equal size within one,
+// which become clusters of their own: the top tree splits them by binned SAH over their boxes.
 // In:  [0] first (C + 1 starts), [1] C, [2] chunk
 // Out: [3] new_first (the starts of the cut clusters, then n), [4] header[0] = their count.
 __kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint chunk,
@@ -1407,7 +1260,12 @@ __kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint 
   if (get_global_id(0) != 0) return;
   uint c = 0;
   for (uint j = 0; j < count; ++j) {
-    for (uint p = first[j]; p < first[j + 1]; p += chunk) new_first[c++] = p;
+    // ceil(size / chunk) runs of equal size (within one), not runs of `chunk` and a remainder.
+    const uint size = first[j + 1] - first[j];
+    const uint pieces = (size + chunk - 1) / chunk;
+    for (uint i = 0; i < pieces; ++i) {
+      new_first[c++] = first[j] + (uint)(((ulong)size * i) / pieces);
+    }
   }
   new_first[c] = first[count];
   header[0] = c;

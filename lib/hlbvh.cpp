@@ -100,9 +100,11 @@ std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std
 // rebuilds units of at most this many (SAH_UNIT in kernels/hlbvh.cl).
 constexpr std::uint32_t kSahUnit = 32;
 
-// cluster_sah cuts clusters above this many primitives into runs of this many (one work-item
-// builds each; hlbvh_chunk_clusters).
-constexpr std::uint32_t kSahChunk = 512;
+// cluster_sah cuts clusters above this many primitives into runs of at most this many (one
+// work-item builds each in private memory; hlbvh_chunk_clusters). SAH_SMALL in
+// kernels/hlbvh.cl: hlbvh_cluster_sah builds units of at most that many.
+constexpr std::uint32_t kSahChunk = 64;
+static_assert(kSahUnit <= kSahChunk, "a unit of the layout must fit hlbvh_cluster_sah");
 
 // What hlbvh_cluster_sah builds and hlbvh_finish joins: the clusters, or with the layout of
 // cluster_sah the units.
@@ -132,17 +134,15 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   Buffer& order_out = ctx.scratch("hlbvh sah order");
   Buffer& boxes = ctx.scratch("hlbvh sah boxes");
   Buffer& list = ctx.scratch("hlbvh sah list");
-  Buffer& tmp = ctx.scratch("hlbvh sah temp");
   Buffer& slots = ctx.scratch("hlbvh sah slots");
   ctx.ensure(order_out, words * sizeof(cl_uint), "hlbvh sah order");
   ctx.ensure(boxes, words * 6 * sizeof(float), "hlbvh sah boxes");
   ctx.ensure(list, words * sizeof(cl_uint), "hlbvh sah list");
-  ctx.ensure(tmp, words * sizeof(cl_uint), "hlbvh sah temp");
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
   ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
                         s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds, order_out, bvh.tris,
-                        bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, tmp, slots);
+                        bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
   const std::size_t local =
