@@ -167,18 +167,21 @@ struct BuildOptions {
   /// is built first; the clusters are laid out in its order, so that every top-level node
   /// covers a contiguous range of primitives; then the maximal top-level subtrees of at most
   /// 32 primitives (and each larger cluster) are rebuilt from their primitives, one
-  /// work-item each: a full SAH sweep (binned SAH, 32 bins, for ranges above 32 primitives),
-  /// then the optimal SAH collapse of max_leaf_size. Below 32 primitives the tree is thus no
-  /// longer bound to the Morton grid, and leaves may merge primitives of several clusters.
-  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 6-14% below the default
-  /// HLBVH, within 1-8% of Embree's binned-SAH (MEDIUM) build in the same convention, node
-  /// visits per primary ray 6-10% fewer; the rebuild costs 4-10 times the Apetrei kernel it
-  /// replaces (bunny, sponza, sibenik, conference: 1.6-3.3x HLBVH's build time), so it is off
-  /// by default: it pays back after about 10^5-2 x 10^6 rays per build. With one cluster
-  /// (cluster_bits 0, fewer than two primitives) the tree is Apetrei's either way. Clusters above
-  /// 512 primitives are cut into runs of 512 Morton-ordered primitives first, so that no work-item
-  /// gets a dense object alone (Stats::cluster_count counts the runs). refit() keeps either
-  /// topology (Stats::top_depth then counts the top levels above the rebuilt subtrees).
+  /// work-item each, in private memory: a full SAH sweep over the three sorted orders (ranges
+  /// of at most max_leaf_size primitives stay one leaf where their best split with leaf
+  /// children is no cheaper), then the optimal SAH collapse of max_leaf_size. Below 32
+  /// primitives the tree is thus no longer bound to the Morton grid, and leaves may merge
+  /// primitives of several clusters. Clusters above 64 primitives are cut into runs of equal
+  /// size of at most 64 Morton-ordered primitives first, which the top tree splits by their
+  /// boxes (Stats::cluster_count counts the runs). The Morton codes only make the clusters and
+  /// those runs, so Auto Morton bits keep 30 bits even where the codes crowd (Stats::morton_bits).
+  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 8-13% below the default
+  /// HLBVH, within 1-9% of Embree's binned-SAH (MEDIUM) build in the same convention, fewer
+  /// node visits per primary ray; the rebuild costs about 4-5 times the CPU time of the Apetrei
+  /// kernel it replaces, so it is off by default (benchmarks/README.md has the build times
+  /// against Embree MEDIUM). With one cluster (cluster_bits 0, fewer than two primitives) the
+  /// tree is Apetrei's either way. refit() keeps either topology (Stats::top_depth then counts
+  /// the top levels above the rebuilt subtrees).
   bool cluster_sah = false;
 };
 
