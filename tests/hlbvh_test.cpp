@@ -540,7 +540,9 @@ TEST(HlbvhClusterSah, ClustersAroundThePrivateSweepBound) {
       // (512: 3.93 against the radix tree's 3.75): printed, not asserted.
       std::printf("%zu triangles in one cluster, max_leaf %u: SAH HLBVH %.4f, cluster_sah %.4f\n",
                   n, leaf, radix.stats().sah_cost, sah.stats().sah_cost);
-      if (n <= 64) EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
+      if (n <= 64) {
+        EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
+      }
     }
   }
 }
