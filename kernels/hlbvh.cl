@@ -652,11 +652,11 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
 inline uint lowest_bit(ulong x) { return 63u - (uint)clz(x & (0ul - x)); }
 inline uint highest_bit(ulong x) { return 63u - (uint)clz(x); }
 
-// The sweep over the range [b, e) of at most SAH_SMALL primitives (the same rule and numbering
-// as the global sweep of hlbvh_cluster_sah, on private copies): `list` holds the range's
-// primitives (their Morton positions) and gets them back in the subtree's leaf order; the
-// range's root links itself into nodes[parent].child[up_side] (nothing when parent is
-// CLBVH_INVALID); every split is appended to node_list[*listed] (parents first).
+// The sweep over the range [b, e) of at most SAH_SMALL primitives, on private copies (the
+// numbering of this section): `list` holds the range's primitives (their Morton positions) and
+// gets them back in the subtree's leaf order; the range's root links itself into
+// nodes[parent].child[up_side] (nothing when parent is CLBVH_INVALID, as for a whole unit);
+// every split is appended to node_list[*listed] (parents first).
 // The primitives are sorted once per axis; a node is then one 64-bit mask per axis over those
 // sorted orders (bit r: the primitive of rank r belongs to it), so that a sweep walks the set
 // bits in order and a partition is a few masks in registers, not a stable partition through
