@@ -609,10 +609,10 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
 // ---------------------------------------------------------------------------------------------
 // SAH subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each unit's
 // subtree (a cluster's, or a small top-level subtree's: hlbvh_units) is built from its
-// primitives: ranges of at most SAH_SMALL primitives by a full SAH sweep (MacDonald & Booth
-// 1990 as in Wald 2007, section 3: the primitives sorted by centroid on each axis, the cost
-// A_L N_L + A_R N_R evaluated at every position, the three sorted lists partitioned stably),
-// larger ones by binned SAH, down to one primitive per leaf, then collapsed bottom-up by the same
+// primitives (at most SAH_SMALL) by a full SAH sweep (MacDonald & Booth 1990 as in Wald 2007,
+// section 3: the primitives sorted by centroid on each axis, the cost A_L N_L + A_R N_R
+// evaluated at every position, the node's primitives kept as one mask per sorted order), down
+// to one primitive per leaf or a leaf by the termination rule, then collapsed bottom-up by the same
 // SAH rule as apetrei_build (a subtree of at most max_leaf primitives becomes one leaf where
 // that is no dearer; cT = cI = 1), which is optimal for the topology. The primitives of each
 // node are a contiguous range of sorted positions, so the numbering of apetrei.cl holds: the
@@ -633,9 +633,6 @@ typedef struct SahSlot {
 
 inline float3 sah_box_lo(__global const float* boxes, uint p) { return vload3(2 * p, boxes); }
 inline float3 sah_box_hi(__global const float* boxes, uint p) { return vload3(2 * p + 1, boxes); }
-inline float sah_center(__global const float* boxes, uint p, uint axis) {
-  return boxes[6 * p + axis] * 0.5f + boxes[6 * p + 3 + axis] * 0.5f;
-}
 inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref, uint count) {
   vstore3(lo, 0, slot->lo);
   vstore3(hi, 0, slot->hi);
@@ -643,167 +640,254 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
   slot->count = count;
 }
 
-// The most pending ranges of the sweep's depth-first walk: the smaller side is taken first, so
-// the stack holds at most log2(n) + 1 ranges.
-#define SAH_STACK 34
+// The most primitives of a unit, all built by sah_small in private memory; lib/hlbvh.cpp cuts
+// larger clusters into runs of at most this many (kSahChunk, the same bound). 64 rather than
+// 32, and runs of 64 rather than binned splits above that: on sponza and sibenik, whose
+// clusters reach 653 and 1084 primitives, binned splits cost more per primitive than the
+// sweep (kernel time 29.6 -> 16.1 ms of CPU per build on sibenik together with the sweep's
+// other changes, SAH cost +0.6%); 128 is slower again (the rank sort is quadratic).
+#define SAH_SMALL 64
 
-// Ranges of at most this many primitives are built by sah_small in private memory.
-#define SAH_SMALL 32
+// The lowest set bit of a nonzero mask (OpenCL 1.2 has clz but not ctz).
+inline uint lowest_bit(ulong x) { return 63u - (uint)clz(x & (0ul - x)); }
+inline uint highest_bit(ulong x) { return 63u - (uint)clz(x); }
 
-// The sweep over the range [b, e) of at most SAH_SMALL primitives (the same rule and numbering
-// as the global sweep of hlbvh_cluster_sah, on private copies): `list` holds the range's
-// primitives (their Morton positions) and gets them back in the subtree's leaf order; the
-// range's root links itself into nodes[parent].child[up_side] (nothing when parent is
-// CLBVH_INVALID); every split is appended to node_list[*listed] (parents first).
+// The sweep over the range [b, e) of at most SAH_SMALL primitives, on private copies (the
+// numbering of this section): `list` holds the range's primitives (their Morton positions) and
+// gets them back in the subtree's leaf order; the range's root links itself into
+// nodes[parent].child[up_side] (nothing when parent is CLBVH_INVALID, as for a whole unit);
+// every split is appended to node_list[*listed] (parents first).
+// The primitives are sorted once per axis; a node is then one 64-bit mask per axis over those
+// sorted orders (bit r: the primitive of rank r belongs to it), so that a sweep walks the set
+// bits in order and a partition is a few masks in registers, not a stable partition through
+// memory per axis.
 inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* list,
                       __global const float* boxes, __global BvhNode* nodes,
                       __global uint* node_list, uint* listed, __global SahSlot* slots,
-                      float area_unit) {
+                      uint max_leaf, float area_unit) {
   const uint k = e - b;
   float3 blo[SAH_SMALL];
   float3 bhi[SAH_SMALL];
-  float center[3][SAH_SMALL];
+  float4 center[SAH_SMALL];  // x, y, z: the centroid; w unused
   uint prim[SAH_SMALL];
-  uchar sorted[3][SAH_SMALL];
+  uchar sorted[3][SAH_SMALL];   // the primitive (0..k-1) of each rank, per axis
+  uchar rank_of[3][SAH_SMALL];  // the rank of each primitive, per axis
+  uchar out[SAH_SMALL];         // the primitive at each position of the leaf order
   for (uint i = 0; i < k; ++i) {
     const uint p = list[b + i];
     prim[i] = p;
     blo[i] = sah_box_lo(boxes, p);
     bhi[i] = sah_box_hi(boxes, p);
-    const float3 c = blo[i] * 0.5f + bhi[i] * 0.5f;
-    center[0][i] = c.x;
-    center[1][i] = c.y;
-    center[2][i] = c.z;
+    center[i] = (float4)(blo[i] * 0.5f + bhi[i] * 0.5f, 0.0f);
   }
-  // Sorted by centroid, ties by Morton position (as sah_before).
-  for (uint axis = 0; axis < 3; ++axis) {
-    for (uint i = 0; i < k; ++i) {
-      uint j = i;
-      while (j > 0 && (center[axis][sorted[axis][j - 1]] > center[axis][i] ||
-                       (center[axis][sorted[axis][j - 1]] == center[axis][i] &&
-                        prim[sorted[axis][j - 1]] > prim[i]))) {
-        sorted[axis][j] = sorted[axis][j - 1];
-        --j;
-      }
-      sorted[axis][j] = (uchar)i;
-    }
+  // Sorted by centroid on all three axes at once, ties by Morton position: the list of a
+  // range handed here is ascending in position (hlbvh_cluster_sah's stable partitions keep it
+  // so), so the rank of entry i on an axis is the count of the entries before it with a
+  // centroid no larger and of those after it with a smaller one. k^2 comparisons of four lanes,
+  // without branches (an insertion sort's data-dependent loop was a fifth of this function).
+  for (uint i = 0; i < k; ++i) {
+    const float4 c = center[i];
+    int4 rank = (int4)(0);
+    for (uint j = 0; j < i; ++j) rank -= islessequal(center[j], c);
+    for (uint j = i + 1; j < k; ++j) rank -= isless(center[j], c);
+    sorted[0][rank.x] = (uchar)i;
+    sorted[1][rank.y] = (uchar)i;
+    sorted[2][rank.z] = (uchar)i;
+    rank_of[0][i] = (uchar)rank.x;
+    rank_of[1][i] = (uchar)rank.y;
+    rank_of[2][i] = (uchar)rank.z;
   }
+  // Pending nodes: their first position, their masks, their parent's slot and side. The
+  // smaller side is taken first, so at most log2(SAH_SMALL) + 1 are pending.
   uchar stack_begin[SAH_SMALL];
-  uchar stack_end[SAH_SMALL];
+  ulong stack_mask[3][SAH_SMALL];
   uint stack_parent[SAH_SMALL];
   uchar stack_side[SAH_SMALL];
+  const ulong all = k == 64 ? ~0ul : (1ul << k) - 1ul;
   uint top = 1;
   stack_begin[0] = 0;
-  stack_end[0] = (uchar)k;
+  stack_mask[0][0] = stack_mask[1][0] = stack_mask[2][0] = all;
   stack_parent[0] = parent;
   stack_side[0] = (uchar)up_side;
-  float right_area[SAH_SMALL];
-  uchar side[SAH_SMALL];
-  uchar scratch[SAH_SMALL];
+  if (k == 1) out[0] = 0;
+  float right_area[3][SAH_SMALL];
   while (top > 0) {
     --top;
     const uint lb = stack_begin[top];
-    const uint le = stack_end[top];
+    const ulong mask0 = stack_mask[0][top];
+    const ulong mask1 = stack_mask[1][top];
+    const ulong mask2 = stack_mask[2][top];
     const uint up = stack_parent[top];
     const uint up_s = stack_side[top];
-    const uint m = le - lb;
+    const uint m = (uint)popcount(mask0);
     if (m == 1) continue;  // only a one-primitive root gets here; it needs no node
-    float best_cost = INFINITY;
+    // The three axes' sweeps in one loop (three independent chains of min/max for the core to
+    // overlap): the areas right of each plane (the set bits from the highest), then the costs
+    // from the left. Each axis keeps its first cheapest plane, and the axes are compared in
+    // order, so ties keep the lowest axis and plane.
+    float3 lo0 = (float3)(FLT_MAX), lo1 = lo0, lo2 = lo0;
+    float3 hi0 = (float3)(-FLT_MAX), hi1 = hi0, hi2 = hi0;
+    ulong rest0 = mask0, rest1 = mask1, rest2 = mask2;
+    for (uint i = m; i-- > 1;) {
+      const uint r0 = highest_bit(rest0);
+      const uint r1 = highest_bit(rest1);
+      const uint r2 = highest_bit(rest2);
+      rest0 ^= 1ul << r0;
+      rest1 ^= 1ul << r1;
+      rest2 ^= 1ul << r2;
+      const uint q0 = sorted[0][r0];
+      const uint q1 = sorted[1][r1];
+      const uint q2 = sorted[2][r2];
+      lo0 = min(lo0, blo[q0]);
+      hi0 = max(hi0, bhi[q0]);
+      lo1 = min(lo1, blo[q1]);
+      hi1 = max(hi1, bhi[q1]);
+      lo2 = min(lo2, blo[q2]);
+      hi2 = max(hi2, bhi[q2]);
+      right_area[0][i] = top_box_area(lo0, hi0, area_unit);
+      right_area[1][i] = top_box_area(lo1, hi1, area_unit);
+      right_area[2][i] = top_box_area(lo2, hi2, area_unit);
+    }
+    const uint first = sorted[0][lowest_bit(mask0)];
+    const float node_area = top_box_area(min(lo0, blo[first]), max(hi0, bhi[first]), area_unit);
+    lo0 = lo1 = lo2 = (float3)(FLT_MAX);
+    hi0 = hi1 = hi2 = (float3)(-FLT_MAX);
+    rest0 = mask0;
+    rest1 = mask1;
+    rest2 = mask2;
+    float cost0 = INFINITY, cost1 = INFINITY, cost2 = INFINITY;
+    uint left0 = m / 2, left1 = m / 2, left2 = m / 2;
+    for (uint i = 1; i < m; ++i) {
+      const uint r0 = lowest_bit(rest0);
+      const uint r1 = lowest_bit(rest1);
+      const uint r2 = lowest_bit(rest2);
+      rest0 &= rest0 - 1ul;
+      rest1 &= rest1 - 1ul;
+      rest2 &= rest2 - 1ul;
+      const uint q0 = sorted[0][r0];
+      const uint q1 = sorted[1][r1];
+      const uint q2 = sorted[2][r2];
+      lo0 = min(lo0, blo[q0]);
+      hi0 = max(hi0, bhi[q0]);
+      lo1 = min(lo1, blo[q1]);
+      hi1 = max(hi1, bhi[q1]);
+      lo2 = min(lo2, blo[q2]);
+      hi2 = max(hi2, bhi[q2]);
+      const float nl = (float)i;
+      const float nr = (float)(m - i);
+      const float c0 = top_box_area(lo0, hi0, area_unit) * nl + right_area[0][i] * nr;
+      const float c1 = top_box_area(lo1, hi1, area_unit) * nl + right_area[1][i] * nr;
+      const float c2 = top_box_area(lo2, hi2, area_unit) * nl + right_area[2][i] * nr;
+      left0 = c0 < cost0 ? i : left0;
+      cost0 = c0 < cost0 ? c0 : cost0;
+      left1 = c1 < cost1 ? i : left1;
+      cost1 = c1 < cost1 ? c1 : cost1;
+      left2 = c2 < cost2 ? i : left2;
+      cost2 = c2 < cost2 ? c2 : cost2;
+    }
+    float best_cost = cost0;
     uint best_axis = 0;
-    uint best_left = m / 2;
-    for (uint axis = 0; axis < 3; ++axis) {
-      float3 lo = (float3)(FLT_MAX);
-      float3 hi = (float3)(-FLT_MAX);
-      for (uint i = m; i-- > 1;) {
-        const uint q = sorted[axis][lb + i];
-        lo = min(lo, blo[q]);
-        hi = max(hi, bhi[q]);
-        right_area[i] = top_box_area(lo, hi, area_unit);
+    uint best_left = left0;
+    if (cost1 < best_cost) {
+      best_cost = cost1;
+      best_axis = 1;
+      best_left = left1;
+    }
+    if (cost2 < best_cost) {
+      best_cost = cost2;
+      best_axis = 2;
+      best_left = left2;
+    }
+    // A range of at most max_leaf primitives below the root stays one leaf where that costs no
+    // more than its best split with both sides as leaves (the termination rule of Wald 2007,
+    // section 3, with cT = cI = 1): building the subtree below it only for the collapse to
+    // undo it is most of the work at the bottom levels. The collapse of hlbvh_cluster_sah
+    // still decides every node that is built, so this only leaves out subtrees that are
+    // dearer than the leaf by the estimate; a side of two or three primitives costed as a
+    // leaf is an upper bound of its subtree's cost.
+    if (up != CLBVH_INVALID && m <= max_leaf && node_area * (float)m <= node_area + best_cost) {
+      nodes[up].child[up_s].ref = b + lb;
+      nodes[up].child[up_s].count = m;
+      ulong rest = mask0;
+      for (uint i = 0; i < m; ++i) {
+        out[lb + i] = sorted[0][lowest_bit(rest)];
+        rest &= rest - 1ul;
       }
-      lo = (float3)(FLT_MAX);
-      hi = (float3)(-FLT_MAX);
-      for (uint i = 1; i < m; ++i) {
-        const uint q = sorted[axis][lb + i - 1];
-        lo = min(lo, blo[q]);
-        hi = max(hi, bhi[q]);
-        const float cost =
-            top_box_area(lo, hi, area_unit) * (float)i + right_area[i] * (float)(m - i);
-        if (cost < best_cost) {
-          best_cost = cost;
-          best_axis = axis;
-          best_left = i;
-        }
-      }
+      continue;
     }
     const uint s = b + lb + best_left - 1;
     node_list[(*listed)++] = s;
     slots[s].begin = b + lb;
     slots[s].count = m;
     if (up != CLBVH_INVALID) nodes[up].child[up_s].ref = s;
-    for (uint i = 0; i < m; ++i) side[sorted[best_axis][lb + i]] = i >= best_left;
-    for (uint axis = 0; axis < 3; ++axis) {
-      if (axis == best_axis) continue;
-      uint next[2] = {lb, lb + best_left};
-      for (uint i = lb; i < le; ++i) {
-        const uchar q = sorted[axis][i];
-        scratch[next[side[q]]++] = q;
+    // The left side: the best axis's first best_left ranks, mapped to the ranks of the other
+    // axes; the right side is the rest of each mask. The sides' boxes on the way.
+    const ulong best_mask = best_axis == 0 ? mask0 : (best_axis == 1 ? mask1 : mask2);
+    ulong left_mask[3] = {0ul, 0ul, 0ul};
+    float3 side_lo[2] = {(float3)(FLT_MAX), (float3)(FLT_MAX)};
+    float3 side_hi[2] = {(float3)(-FLT_MAX), (float3)(-FLT_MAX)};
+    ulong rest = best_mask;
+    for (uint i = 0; i < m; ++i) {
+      const uint q = sorted[best_axis][lowest_bit(rest)];
+      rest &= rest - 1ul;
+      const uint right = i >= best_left;
+      side_lo[right] = min(side_lo[right], blo[q]);
+      side_hi[right] = max(side_hi[right], bhi[q]);
+      if (!right) {
+        left_mask[0] |= 1ul << rank_of[0][q];
+        left_mask[1] |= 1ul << rank_of[1][q];
+        left_mask[2] |= 1ul << rank_of[2][q];
       }
-      for (uint i = lb; i < le; ++i) sorted[axis][i] = scratch[i];
     }
+    const ulong child_mask[2][3] = {
+        {left_mask[0], left_mask[1], left_mask[2]},
+        {mask0 & ~left_mask[0], mask1 & ~left_mask[1], mask2 & ~left_mask[2]}};
     const uint child_begin[2] = {lb, lb + best_left};
-    const uint child_end[2] = {lb + best_left, le};
+    const uint child_size[2] = {best_left, m - best_left};
     for (uint c = 0; c < 2; ++c) {
-      float3 clo = (float3)(FLT_MAX);
-      float3 chi = (float3)(-FLT_MAX);
-      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
-        const uint q = sorted[best_axis][i];
-        clo = min(clo, blo[q]);
-        chi = max(chi, bhi[q]);
-      }
-      const uint size = child_end[c] - child_begin[c];
-      store_box_child(&nodes[s].child[c], clo, chi, size == 1 ? b + child_begin[c] : CLBVH_INVALID,
-                      size == 1 ? 1u : 0u);
+      const bool one = child_size[c] == 1;
+      store_box_child(&nodes[s].child[c], side_lo[c], side_hi[c],
+                      one ? b + child_begin[c] : CLBVH_INVALID, one ? 1u : 0u);
+      if (one) out[child_begin[c]] = sorted[0][lowest_bit(child_mask[c][0])];
     }
     const uint larger = best_left >= m - best_left ? 0 : 1;
     for (uint q = 0; q < 2; ++q) {
       const uint c = q == 0 ? larger : 1 - larger;
-      if (child_end[c] - child_begin[c] < 2) continue;
+      if (child_size[c] < 2) continue;
       stack_begin[top] = (uchar)child_begin[c];
-      stack_end[top] = (uchar)child_end[c];
+      stack_mask[0][top] = child_mask[c][0];
+      stack_mask[1][top] = child_mask[c][1];
+      stack_mask[2][top] = child_mask[c][2];
       stack_parent[top] = s;
       stack_side[top] = (uchar)c;
       ++top;
     }
   }
-  for (uint i = 0; i < k; ++i) list[b + i] = prim[sorted[0][i]];
+  for (uint i = 0; i < k; ++i) list[b + i] = prim[out[i]];
 }
-
-// Bins per axis of the binned splits of ranges above SAH_SMALL primitives.
-#define SAH_BINS 32
 
 // hlbvh_cluster_sah
 // Index space: U work-items (any local size), one per unit (a cluster, or with the layout of
 // hlbvh_units a maximal top-level subtree of at most SAH_UNIT primitives); U >= 2. A
-// work-item builds its unit's subtree serially; work-items share nothing (each owns the
-// positions [first[u], first[u + 1]) of every array below). Ranges of more than SAH_SMALL
-// primitives (only in clusters that large) are split by binned SAH, SAH_BINS bins per axis
-// over the centroid box, cost A_L N_L + A_R N_R (Wald 2007; the object median when all
-// centroids share one bin); smaller ones by the full sweep of sah_small.
+// work-item builds its unit's subtree serially by the full sweep of sah_small; work-items
+// share nothing (each owns the positions [first[u], first[u + 1]) of every array below).
+// Every unit has at most SAH_SMALL primitives: the host cuts larger clusters into runs of at
+// most that many (hlbvh_chunk_clusters; kSahChunk in lib/hlbvh.cpp).
 // In:  [0] first (U + 1 unit starts), [1] U, [2] order_in (the triangle at each position),
 //      [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit).
 // Out: [7] order_out (the triangle at each position of the new order), [8] tris (vertices in
 //      that order), [9] nodes (the unit-internal slots), [10] clusters (one record per unit,
 //      as apetrei_build writes a cluster's), [11] node_list: from first[u], the unit's
 //      reachable internal nodes, parents before children (what the refit walks backwards).
-// Scratch (by position): [12] boxes (6 floats each), [13] list, [14] tmp, [15] slots
-//      (SahSlot per node slot).
+// Scratch (by position): [12] boxes (6 floats each), [13] list, [14] slots (SahSlot per node
+//      slot).
 __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
                                 __global const uint* order_in, __global const float* vertices,
                                 __global const uint* triangles, uint max_leaf,
                                 __global const SceneBounds* bounds, __global uint* order_out,
                                 __global TriVerts* tris, __global BvhNode* nodes,
                                 __global HlbvhCluster* clusters, __global uint* node_list,
-                                __global float* boxes, __global uint* list, __global uint* tmp,
+                                __global float* boxes, __global uint* list,
                                 __global SahSlot* slots) {
   const uint j = get_global_id(0);
   if (j >= count) return;
@@ -823,146 +907,8 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     list[p] = p;
   }
   uint listed = 0;
-  __global uint* out = node_list + b0;
-  if (k <= SAH_SMALL) {
-    sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, out, &listed, slots, area_unit);
-  }
-
-  // Binned splits, depth first, the smaller side first; ranges of at most SAH_SMALL go to
-  // sah_small, which links them below their parent.
-  uint stack_begin[SAH_STACK];
-  uint stack_end[SAH_STACK];
-  uint stack_parent[SAH_STACK];  // the parent's slot; CLBVH_INVALID for the unit's root
-  uint stack_side[SAH_STACK];
-  uint top = k > SAH_SMALL ? 1 : 0;
-  stack_begin[0] = b0;
-  stack_end[0] = e0;
-  stack_parent[0] = CLBVH_INVALID;
-  stack_side[0] = 0;
-  while (top > 0) {
-    --top;
-    const uint b = stack_begin[top];
-    const uint e = stack_end[top];
-    const uint parent = stack_parent[top];
-    const uint up_side = stack_side[top];
-    const uint m = e - b;
-    if (m <= SAH_SMALL) {
-      sah_small(b, e, parent, up_side, list, boxes, nodes, out, &listed, slots, area_unit);
-      continue;
-    }
-    float3 clo = (float3)(FLT_MAX);
-    float3 chi = (float3)(-FLT_MAX);
-    for (uint i = b; i < e; ++i) {
-      const uint p = list[i];
-      const float3 c = sah_box_lo(boxes, p) * 0.5f + sah_box_hi(boxes, p) * 0.5f;
-      clo = min(clo, c);
-      chi = max(chi, c);
-    }
-    const float3 ext = chi - clo;
-    float scale[3];
-    for (uint a = 0; a < 3; ++a) {
-      const float x = axis_of(ext, a);
-      scale[a] = x > 0.0f ? fmin((float)SAH_BINS * 0.99999f / x, FLT_MAX) : 0.0f;
-    }
-    uint bin_count[3 * SAH_BINS];
-    float3 bin_lo[3 * SAH_BINS];
-    float3 bin_hi[3 * SAH_BINS];
-    for (uint q = 0; q < 3 * SAH_BINS; ++q) {
-      bin_count[q] = 0;
-      bin_lo[q] = (float3)(FLT_MAX);
-      bin_hi[q] = (float3)(-FLT_MAX);
-    }
-    for (uint i = b; i < e; ++i) {
-      const uint p = list[i];
-      const float3 lo = sah_box_lo(boxes, p);
-      const float3 hi = sah_box_hi(boxes, p);
-      const float3 c = lo * 0.5f + hi * 0.5f;
-      for (uint a = 0; a < 3; ++a) {
-        const uint q = a * SAH_BINS + bin_of(axis_of(c, a), axis_of(clo, a), scale[a], SAH_BINS);
-        bin_count[q] += 1;
-        bin_lo[q] = min(bin_lo[q], lo);
-        bin_hi[q] = max(bin_hi[q], hi);
-      }
-    }
-    // The cheapest plane (ties: the lowest axis and plane); plane p puts bins < p left.
-    float best_cost = INFINITY;
-    uint best_axis = 3;  // 3: every axis has all centroids in one bin: the object median
-    uint best_plane = 0;
-    uint best_left = m / 2;
-    for (uint a = 0; a < 3; ++a) {
-      if (scale[a] == 0.0f) continue;
-      float right_area[SAH_BINS];
-      uint right_count[SAH_BINS];
-      float3 lo = (float3)(FLT_MAX);
-      float3 hi = (float3)(-FLT_MAX);
-      uint cnt = 0;
-      for (uint q = SAH_BINS; q-- > 1;) {
-        lo = min(lo, bin_lo[a * SAH_BINS + q]);
-        hi = max(hi, bin_hi[a * SAH_BINS + q]);
-        cnt += bin_count[a * SAH_BINS + q];
-        right_area[q] = top_box_area(lo, hi, area_unit);
-        right_count[q] = cnt;
-      }
-      lo = (float3)(FLT_MAX);
-      hi = (float3)(-FLT_MAX);
-      cnt = 0;
-      for (uint q = 1; q < SAH_BINS; ++q) {
-        lo = min(lo, bin_lo[a * SAH_BINS + q - 1]);
-        hi = max(hi, bin_hi[a * SAH_BINS + q - 1]);
-        cnt += bin_count[a * SAH_BINS + q - 1];
-        if (cnt == 0 || right_count[q] == 0) continue;
-        const float cost = top_box_area(lo, hi, area_unit) * (float)cnt +
-                           right_area[q] * (float)right_count[q];
-        if (cost < best_cost) {
-          best_cost = cost;
-          best_axis = a;
-          best_plane = q;
-          best_left = cnt;
-        }
-      }
-    }
-    // Stable partition through tmp (by the same bin function as the binning).
-    uint next[2] = {b, b + best_left};
-    for (uint i = b; i < e; ++i) {
-      const uint p = list[i];
-      uint right = i - b >= best_left;
-      if (best_axis < 3) {
-        const float c = boxes[6 * p + best_axis] * 0.5f + boxes[6 * p + 3 + best_axis] * 0.5f;
-        right = bin_of(c, axis_of(clo, best_axis), scale[best_axis], SAH_BINS) >= best_plane;
-      }
-      tmp[next[right]++] = p;
-    }
-    for (uint i = b; i < e; ++i) list[i] = tmp[i];
-
-    const uint s = b + best_left - 1;
-    out[listed++] = s;
-    slots[s].begin = b;
-    slots[s].count = m;
-    if (parent != CLBVH_INVALID) nodes[parent].child[up_side].ref = s;
-    const uint child_begin[2] = {b, b + best_left};
-    const uint child_end[2] = {b + best_left, e};
-    for (uint c = 0; c < 2; ++c) {
-      float3 lo = (float3)(FLT_MAX);
-      float3 hi = (float3)(-FLT_MAX);
-      for (uint i = child_begin[c]; i < child_end[c]; ++i) {
-        lo = min(lo, sah_box_lo(boxes, list[i]));
-        hi = max(hi, sah_box_hi(boxes, list[i]));
-      }
-      const uint size = child_end[c] - child_begin[c];
-      store_box_child(&nodes[s].child[c], lo, hi, size == 1 ? child_begin[c] : CLBVH_INVALID,
-                      size == 1 ? 1u : 0u);
-    }
-    const uint larger = best_left >= m - best_left ? 0 : 1;
-    for (uint q = 0; q < 2; ++q) {
-      const uint c = q == 0 ? larger : 1 - larger;
-      if (child_end[c] - child_begin[c] < 2) continue;
-      stack_begin[top] = child_begin[c];
-      stack_end[top] = child_end[c];
-      stack_parent[top] = s;
-      stack_side[top] = c;
-      ++top;
-    }
-  }
+  sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, node_list + b0, &listed, slots, max_leaf,
+            area_unit);
 
   // The new order: the list holds every leaf's primitives at the leaf's positions.
   for (uint p = b0; p < e0; ++p) {
@@ -1148,7 +1094,8 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
 // bound to the Morton grid any more, and the SAH collapse can merge primitives of several
 // clusters into one leaf. hlbvh_finish then joins the units' records as it joins clusters.
 
-#define SAH_UNIT SAH_SMALL
+// (Not SAH_SMALL: lib/hlbvh.cpp holds the same bound as kSahUnit.)
+#define SAH_UNIT 32
 
 // hlbvh_cluster_boxes
 // Index space: C work-items (any local size), one per Morton cluster.
@@ -1157,8 +1104,7 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
 //      the top-level build and are written later by hlbvh_cluster_sah).
 __kernel void hlbvh_cluster_boxes(__global const uint* first, uint count,
                                   __global const uint* order, __global const float* vertices,
-                                  __global const uint* triangles,
-                                  __global HlbvhCluster* clusters) {
+                                  __global const uint* triangles, __global HlbvhCluster* clusters) {
   const uint j = get_global_id(0);
   if (j >= count) return;
   float3 lo = (float3)(FLT_MAX);
@@ -1282,10 +1228,9 @@ __kernel void hlbvh_units(uint count, __global const uint* first,
 // In:  [0] C, [1] first (starts in the new order), [2] unit_end, [3] unit_link (by position)
 // Out: [4] header: header[0] = the unit count U; [5] units_first: U + 1 starts, ascending;
 //      [6] units_link: the link of each unit (parent split, side).
-__kernel void hlbvh_unit_list(uint count, __global const uint* first,
-                              __global const uint* unit_end, __global const uint2* unit_link,
-                              __global uint* header, __global uint* units_first,
-                              __global uint2* units_link) {
+__kernel void hlbvh_unit_list(uint count, __global const uint* first, __global const uint* unit_end,
+                              __global const uint2* unit_link, __global uint* header,
+                              __global uint* units_first, __global uint2* units_link) {
   if (get_global_id(0) != 0) return;
   uint u = 0;
   uint q = 0;
@@ -1303,10 +1248,11 @@ __kernel void hlbvh_unit_list(uint count, __global const uint* first,
 
 // hlbvh_chunk_clusters
 // Index space: one work-item (a serial pass over the C clusters and the new starts).
-// cluster_sah builds each cluster (or unit) in one work-item; a cluster of more than `chunk`
-// primitives (a dense object in one Morton cell: conference's largest holds 103,284 of its
-// 331,179) would leave one work-item with most of the work, so it is cut into runs of at most
-// `chunk` consecutive Morton positions, which become clusters of their own.
+// cluster_sah builds each cluster (or unit) in one work-item's private memory, at most
+// SAH_SMALL primitives; a cluster of more than `chunk` (= SAH_SMALL) primitives (a dense
+// object in one Morton cell: conference's largest holds 103,284 of its 331,179) is cut into
+// runs of consecutive Morton positions, as many as it takes and of equal size within one,
+// which become clusters of their own: the top tree splits them by binned SAH over their boxes.
 // In:  [0] first (C + 1 starts), [1] C, [2] chunk
 // Out: [3] new_first (the starts of the cut clusters, then n), [4] header[0] = their count.
 __kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint chunk,
@@ -1314,7 +1260,12 @@ __kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint 
   if (get_global_id(0) != 0) return;
   uint c = 0;
   for (uint j = 0; j < count; ++j) {
-    for (uint p = first[j]; p < first[j + 1]; p += chunk) new_first[c++] = p;
+    // ceil(size / chunk) runs of equal size (within one), not runs of `chunk` and a remainder.
+    const uint size = first[j + 1] - first[j];
+    const uint pieces = (size + chunk - 1) / chunk;
+    for (uint i = 0; i < pieces; ++i) {
+      new_first[c++] = first[j] + (uint)(((ulong)size * i) / pieces);
+    }
   }
   new_first[c] = first[count];
   header[0] = c;
