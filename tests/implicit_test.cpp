@@ -847,7 +847,11 @@ std::vector<Ray> down_rays() {
   std::vector<Ray> rays;
   for (int y = 0; y < 40; ++y) {
     for (int x = 0; x < 40; ++x) {
-      rays.push_back({{-1.2f + 0.06f * x, -1.2f + 0.06f * y, 5.0f}, 0.0f, {0, 0, -1}, kInf});
+      rays.push_back(
+          {{-1.2f + 0.06f * static_cast<float>(x), -1.2f + 0.06f * static_cast<float>(y), 5.0f},
+           0.0f,
+           {0, 0, -1},
+           kInf});
     }
   }
   return rays;
