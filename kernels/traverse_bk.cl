@@ -659,20 +659,31 @@ __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
 // ---- Ostensibly-implicit trees (kernels/oibvh.cl; the index map in types.h) -----------------
 //
 // On an implicit tree the key IS the node: the heap number of implicit index i is i + 1 (root
-// 1, children key << 1 | side), so backtracking needs no hash and no `pending` cache: the
-// postponed node is implicit index key - 1, and its box lies at oibvh_mem(key - 1). The visit
-// is traverse_stack.cl's traverse_implicit_visit, operation for operation (the same hits, bit
-// for bit); a missing right child (the right edge of the tree) is never hit, so it is never
-// entered or postponed. State: node, key and trail (BkTraversal; `pending` stays unused).
+// 1, children key << 1 | side), so backtracking needs no hash: the postponed node is implicit
+// index key - 1, and its box lies at oibvh_mem(key - 1). The visit is traverse_stack.cl's
+// traverse_implicit_visit, operation for operation (the same hits, bit for bit); a missing
+// right child (the right edge of the tree) is never hit, so it is never entered or postponed.
+// State: node, key, trail and `pending`, the node postponed last while its box test is known
+// to pass (as for the other trees; it spares the re-test, which costs a decode on quantised
+// boxes).
 
-// Backtracking: climbs to the deepest postponed sibling, re-tests its box against the current
-// closest hit and enters it, or goes on with the next one. Returns false when nothing is left.
-inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree) {
+// Backtracking: climbs to the deepest postponed sibling and enters it, or goes on with the
+// next one when it is missed now. Returns false when nothing is left. As in bk_backtrack, the
+// box is re-tested against the current closest hit only where that can cull: not for the node
+// in `pending` (postponed last, and no hit has shortened the ray since), not for any-hit (its
+// bound is still the ray's tmax, against which the node was accepted).
+inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree,
+                                  bool any) {
   while (s->trail != 0) {
     const uint up = (uint)clbvh_ctz64(s->trail);
     s->trail = (s->trail >> up) ^ 1ul;
     s->key = (s->key >> up) ^ 1ul;
     const uint node = (uint)s->key - 1u;
+    if (any || s->pending == node) {
+      s->node = node;
+      s->pending = CLBVH_INVALID;
+      return true;
+    }
     const uint level = oibvh_level(node);
     float3 lo, hi;
     oibvh_node_box(tree, node, level, node - oibvh_virtual_above(tree->shape, level), &lo, &hi);
@@ -696,6 +707,7 @@ inline bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, const OibvhTr
   const OibvhShape shape = tree->shape;
   BK_STATS_COUNT(s->visits);
   if (leaves) {
+    const float box_tmax = s->box_tmax;
     if (hit0 && bk_intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0),
                                   oibvh_leaf_count(shape, c0), any)) {
       return false;
@@ -704,19 +716,22 @@ inline bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, const OibvhTr
                                   oibvh_leaf_count(shape, c0 + 1u), any)) {
       return false;
     }
+    // A nearer closest hit: the cached postponed node may be missed now.
+    if (s->box_tmax != box_tmax) s->pending = CLBVH_INVALID;
   } else {
     const bool go0 = hit0 && entry0 <= s->box_tmax;
     const bool go1 = hit1 && entry1 <= s->box_tmax;
     if (go0 || go1) {
-      // Both: the nearer first (child 0 on a tie), the other postponed.
+      // Both: the nearer first (child 0 on a tie), the other postponed and cached.
       const bool first1 = go0 && go1 ? entry1 < entry0 : go1;
       s->key = (s->key << 1) | (first1 ? 1ul : 0ul);
       s->trail = (s->trail << 1) | (go0 && go1 ? 1ul : 0ul);
+      if (go0 && go1) s->pending = first1 ? c0 : c0 + 1u;
       s->node = first1 ? c0 + 1u : c0;
       return true;
     }
   }
-  return bk_implicit_backtrack(ray, s, tree);
+  return bk_implicit_backtrack(ray, s, tree, any);
 }
 
 inline void bk_implicit_traverse_ray(float8 r, const OibvhTree* tree, __global const float* tris,
