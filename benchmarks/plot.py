@@ -175,7 +175,9 @@ def chart_time_to_image(rows, out, caption, wanted):
                     linestyle="--" if name.startswith("embree") else "-")
             ax.fill_between(counts, lo, hi, color=color, alpha=0.15, linewidth=0)
         pick = picks.get(scene)
-        three = [by_builder[n] for n in ("apetrei", "hlbvh", "implicit") if n in by_builder]
+        # The builders' defaults and plain HLBVH (hlbvh_sah is HLBVH's default, cluster_sah).
+        three = [by_builder[n] for n in ("apetrei", "hlbvh", "hlbvh_sah", "implicit")
+                 if n in by_builder]
         if pick and pick["picked"] in by_builder and three:
             b, per = by_builder[pick["picked"]][0], by_builder[pick["picked"]][3]
             auto_total = [b + n * per for n in counts]
@@ -183,11 +185,11 @@ def chart_time_to_image(rows, out, caption, wanted):
             worst = max(a / m for a, m in zip(auto_total, best))
             ax.plot(counts, [t / 1e3 for t in auto_total], color="black", linestyle=":",
                     linewidth=2.2, label=f"auto (= {pick['picked']}), at most {worst:.2f}x "
-                    "the best of the three")
+                    "the best builder")
             n = scene_rays.get(scene, 0)
             here = (b + n * per) / min(c[0] + n * c[3] for c in three)
             print(f"time_to_image: {scene}: auto picks {pick['picked']}: {here:.2f}x the best "
-                  f"of apetrei/hlbvh/implicit at the scene's {n} primary rays, at most "
+                  f"of apetrei/hlbvh/hlbvh_sah/implicit at the scene's {n} primary rays, at most "
                   f"{worst:.2f}x over 1e2-1e9 rays")
         ax.set_xscale("log")
         ax.set_yscale("log")

@@ -275,7 +275,7 @@ int run_scene_bench(const BenchArgs& args) {
     // Builder::Auto with the default options: which builder it picks for this scene, and its
     // build time as a cross-check (the picked builder's build: the duplicate count runs for
     // every 30-bit build). The charts draw Auto's time to image as the picked builder's curve
-    // (benchmarks/plot.py).
+    // (benchmarks/plot.py); an HLBVH pick names the bench row with the default cluster_sah.
     {
       std::vector<double> auto_ms;
       Bvh picked = build(context, mesh);  // warm-up
@@ -285,7 +285,7 @@ int run_scene_bench(const BenchArgs& args) {
       }
       const Builder b = picked.stats().builder;
       std::cout << "{\"bench\":\"auto\"," << scene_head << ",\"picked\":\""
-                << (b == Builder::Hlbvh      ? "hlbvh"
+                << (b == Builder::Hlbvh      ? (BuildOptions{}.cluster_sah ? "hlbvh_sah" : "hlbvh")
                     : b == Builder::Implicit ? "implicit"
                                              : "apetrei")
                 << "\",\"morton_bits\":" << picked.stats().morton_bits
