@@ -671,7 +671,10 @@ __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
 // next one when it is missed now. Returns false when nothing is left. As in bk_backtrack, the
 // box is re-tested against the current closest hit only where that can cull: not for the node
 // in `pending` (postponed last, and no hit has shortened the ray since), not for any-hit (its
-// bound is still the ray's tmax, against which the node was accepted).
+// bound is still the ray's tmax, against which the node was accepted), and not on quantised
+// boxes, where the decode costs more than the visits the cull saves (closest hit 0.87-0.90x
+// the stack kernel's speed with the re-test, bench --quick on the shared scenes); the next
+// visit tests the node's children anyway, as the stack kernel does after a pop.
 inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree,
                                   bool any) {
   while (s->trail != 0) {
@@ -679,7 +682,7 @@ inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const Oib
     s->trail = (s->trail >> up) ^ 1ul;
     s->key = (s->key >> up) ^ 1ul;
     const uint node = (uint)s->key - 1u;
-    if (any || s->pending == node) {
+    if (any || s->pending == node || CLBVH_OIBVH_QUANTIZED) {
       s->node = node;
       s->pending = CLBVH_INVALID;
       return true;
