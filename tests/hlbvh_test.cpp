@@ -24,7 +24,6 @@ BuildOptions hlbvh(unsigned cluster_bits = 15, unsigned max_leaf = 4,
                    MortonBits bits = MortonBits::Auto, std::size_t local = 0) {
   BuildOptions o;
   o.builder = Builder::Hlbvh;
-  o.cluster_sah = false;  // plain HLBVH: Apetrei subtrees under the binned-SAH top levels
   o.cluster_bits = cluster_bits;
   o.max_leaf_size = max_leaf;
   o.morton_bits = bits;
@@ -394,19 +393,11 @@ TEST(Hlbvh, StatsAreReported) {
 TEST(Hlbvh, AutoPicksHlbvhWhereTheCodesCrowd) {
   // Auto's rule (BuildOptions::builder): HLBVH where detail crowds into few 30-bit cells.
   const Mesh stadium = scenes::dense_object_in_room(5, 1000.0f);
-  // By default (cluster_sah) the 30-bit codes stay: they only make the clusters.
   const Bvh crowded = build(test_context(), stadium);
-  EXPECT_EQ(crowded.stats().morton_bits, 30u);
+  EXPECT_EQ(crowded.stats().morton_bits, 63u);
   EXPECT_EQ(crowded.stats().builder, Builder::Hlbvh);
   EXPECT_GT(crowded.stats().cluster_count, 1u);
   expect_sound(stadium, crowded);
-  // Plain HLBVH's Apetrei subtrees need codes that separate the crowd: 63 bits.
-  BuildOptions plain;
-  plain.cluster_sah = false;
-  const Bvh crowded_plain = build(test_context(), stadium, plain);
-  EXPECT_EQ(crowded_plain.stats().morton_bits, 63u);
-  EXPECT_EQ(crowded_plain.stats().builder, Builder::Hlbvh);
-  expect_sound(stadium, crowded_plain);
   const Mesh soup = scenes::random_soup(10000, 12);
   const Bvh even = build(test_context(), soup);
   EXPECT_EQ(even.stats().morton_bits, 30u);

@@ -186,17 +186,14 @@ struct BuildOptions {
   /// size of at most 64 Morton-ordered primitives first, which the top tree splits by their
   /// boxes (Stats::cluster_count counts the runs). The Morton codes only make the clusters and
   /// those runs, so Auto Morton bits keep 30 bits even where the codes crowd (Stats::morton_bits).
-  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 8-13% below plain HLBVH
-  /// (false: the Apetrei kernel per cluster), within 2-8% of Embree's binned-SAH (MEDIUM)
-  /// build in the same convention, 5-11% fewer node visits per primary ray; the rebuild costs
-  /// about 4-5 times the CPU time of the Apetrei kernel it replaces, but skipping the 63-bit
-  /// re-sort pays most of it back on crowded scenes: the whole build took 0.80 / 0.98 / 0.93x
-  /// Embree MEDIUM's time on bunny / sponza / sibenik in the same run (1.1 to 1.5 ms more than
-  /// plain HLBVH on sponza and sibenik, 4.6 ms more on bunny). On by default; false for the
-  /// fastest HLBVH build. With one cluster (cluster_bits 0, fewer than two primitives) the
+  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 8-13% below the default
+  /// HLBVH, within 1-9% of Embree's binned-SAH (MEDIUM) build in the same convention, fewer
+  /// node visits per primary ray; the rebuild costs about 4-5 times the CPU time of the Apetrei
+  /// kernel it replaces, so it is off by default (benchmarks/README.md has the build times
+  /// against Embree MEDIUM). With one cluster (cluster_bits 0, fewer than two primitives) the
   /// tree is Apetrei's either way. refit() keeps either topology (Stats::top_depth then counts
   /// the top levels above the rebuilt subtrees).
-  bool cluster_sah = true;
+  bool cluster_sah = false;
 };
 
 /// Per-ray traversal work, from the statistics variant of the traversal kernels.
