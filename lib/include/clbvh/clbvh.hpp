@@ -189,8 +189,11 @@ struct BuildOptions {
   /// Measured on the shared scenes (benchmarks/README.md): SAH cost 8-13% below the default
   /// HLBVH, within 1-9% of Embree's binned-SAH (MEDIUM) build in the same convention, fewer
   /// node visits per primary ray; the rebuild costs about 4-5 times the CPU time of the Apetrei
-  /// kernel it replaces, so it is off by default (benchmarks/README.md has the build times
-  /// against Embree MEDIUM). With one cluster (cluster_bits 0, fewer than two primitives) the
+  /// kernel it replaces (the whole build 0.80 / 1.01 / 0.94x Embree MEDIUM's time on bunny /
+  /// sponza / sibenik in one quiet run, 1.8x plain HLBVH's on a 2^20-triangle soup), and
+  /// where primitives coincide the 30-bit codes it keeps cost quality (3000 coincident
+  /// triangles: SAH 369 against 275 with plain HLBVH's 63-bit codes, `clbvh bench
+  /// --stability`), so it is off by default (benchmarks/README.md). With one cluster (cluster_bits 0, fewer than two primitives) the
   /// tree is Apetrei's either way. refit() keeps either topology (Stats::top_depth then counts
   /// the top levels above the rebuilt subtrees).
   bool cluster_sah = false;
