@@ -21,7 +21,9 @@ inline ulong clbvh_ctz64(ulong x) { return popcount((x & (0ul - x)) - 1ul); }
 // visit with the traversal state passed through memory); forcing the ray setup, slab and
 // triangle tests inline measured 1.05x (stack) and 1.13x (stackless) the MRays/s on bunny and
 // sponza, same run, identical hits; the stackless visit and start too (traverse_bk.cl) gave
-// the stackless kernel its lead over the stack kernel, but not its backtracking (slower).
+// the stackless kernel its lead over the stack kernel, but not its backtracking (slower); the
+// implicit trees' visits (traverse_stack.cl, traverse_bk.cl) 1.13-1.32x on bunny and sibenik,
+// exact and quantised boxes, both traversals (same-process A/B, identical hits).
 #define CLBVH_INLINE inline __attribute__((always_inline))
 
 // A vertex of the packed float[3] array (glm::vec3 on the host is 12 bytes, float3 is 16).

@@ -701,8 +701,9 @@ inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const Oib
 
 // One visit of internal node s->node (implicit index s->key - 1). Returns false when the ray
 // is done: nothing postponed is left, or an any-hit was found.
-inline bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree,
-                              __global const float* tris, __global const uint* order, bool any) {
+CLBVH_INLINE bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree,
+                                    __global const float* tris, __global const uint* order,
+                                    bool any) {
   bool hit0, hit1, leaves;
   float entry0, entry1;
   const uint c0 =

@@ -246,9 +246,9 @@ __kernel void traverse_stack_any(__global const float8* rays, uint ray_count,
 // child that is never hit (oibvh_test_children), as a CLBVH_INVALID reference is above.
 
 // One visit of internal node s->node (implicit index). Returns false when the ray is done.
-inline bool traverse_implicit_visit(const TraceRay* ray, Traversal* s, const OibvhTree* tree,
-                                    __global const float* tris, __global const uint* order,
-                                    bool any, __global uint* status) {
+CLBVH_INLINE bool traverse_implicit_visit(const TraceRay* ray, Traversal* s, const OibvhTree* tree,
+                                          __global const float* tris, __global const uint* order,
+                                          bool any, __global uint* status) {
   bool hit0, hit1, leaves;
   float entry0, entry1;
   const uint c0 =
