@@ -20,15 +20,26 @@ const char* const kFile = "oibvh.cl";
 // The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
 constexpr std::uint32_t kSubtreeLevels = 5;
 
+// The work-group size of a build kernel of this file: BuildOptions::local_size, else the tuned
+// size (clbvh tune) or the build default; never NULL: the last launches are narrower than a
+// group and take min(local, items).
+std::size_t build_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, const char* key) {
+  return bvh.local_size != 0 ? bvh.local_size
+                             : ctx.local_size(kernel, key, default_build_local(ctx), false);
+}
+
+// Where oibvh_build writes the exact boxes: a scratch buffer when they are to be quantised (a
+// step of the build), else the BVH's own (after a refit's fall back to full precision it
+// already has the exact size).
+Buffer& exact_boxes(ContextImpl& ctx, BvhImpl& bvh) {
+  return bvh.implicit_quantize ? ctx.scratch("implicit exact boxes") : bvh.boxes;
+}
+
 // All levels of `shape`, bottom-up; the root's OibvhCosts (SAH cost per candidate) come back.
 OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
                       unsigned candidates, Buffer& boxes) {
   cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_build");
-  // The tuned size (clbvh tune) or the build default; never NULL: the last launches are
-  // narrower than a group and take min(local, items).
-  const std::size_t local =
-      bvh.local_size != 0 ? bvh.local_size
-                          : ctx.local_size(kernel, "oibvh_build", default_build_local(ctx), false);
+  const std::size_t local = build_local(ctx, bvh, kernel, "oibvh_build");
   Buffer* costs[2] = {&ctx.scratch("implicit costs a"), &ctx.scratch("implicit costs b")};
   // All the random reads of the build: the triangles into sorted order (host/stages.hpp).
   gather_triangles(ctx, s.mesh, bvh.order, bvh.tris, bvh.local_size);
@@ -100,17 +111,12 @@ bool quantize(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape&
   ctx.write(status, &zero, sizeof zero, "implicit quantize status");
 
   cl::Kernel& frames = ctx.kernel(kFile, "oibvh_frame_records");
-  const std::size_t frames_local =
-      bvh.local_size != 0
-          ? bvh.local_size
-          : ctx.local_size(frames, "oibvh_frame_records", default_build_local(ctx), false);
+  const std::size_t frames_local = build_local(ctx, bvh, frames, "oibvh_frame_records");
   ContextImpl::set_args(frames, shape, at, full, bvh.frames, status);
   ctx.launch(frames, at.count, std::min<std::size_t>(frames_local, at.count));
   if (items > 0) {
     cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_quantize");
-    const std::size_t local = bvh.local_size != 0 ? bvh.local_size
-                                                  : ctx.local_size(kernel, "oibvh_quantize",
-                                                                   default_build_local(ctx), false);
+    const std::size_t local = build_local(ctx, bvh, kernel, "oibvh_quantize");
     ContextImpl::set_args(kernel, shape, at, cl_uint{kQuantizePerItem}, full, bvh.frames, s.bounds,
                           bvh.boxes, parts);
     ctx.launch(kernel, items, std::min<std::size_t>(local, items));
@@ -176,8 +182,7 @@ double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned 
   const unsigned candidates = pick ? CLBVH_OIBVH_AUTO_CANDIDATES : 1u;
   const OibvhShape built = oibvh_shape(n, shift);
   bvh.implicit = true;
-  // Quantised, the exact boxes are a step of the build (scratch); else they are the result.
-  Buffer& full = bvh.implicit_quantize ? ctx.scratch("implicit exact boxes") : bvh.boxes;
+  Buffer& full = exact_boxes(ctx, bvh);
   ctx.ensure(full, std::size_t{built.node_count} * 6 * sizeof(float), "implicit tree boxes");
   ctx.ensure(bvh.tris, std::size_t{n} * sizeof(TriVerts), "sorted triangles");
   ctx.ensure(s.info, sizeof(BuildInfo), "build info");
@@ -192,18 +197,19 @@ double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned 
   // The tree with larger leaves is the first node_count boxes of the one built.
   const OibvhShape chosen = oibvh_shape(n, shift + best);
   float sah = costs.c[best];
-  if (&full == &bvh.boxes && chosen.node_count != built.node_count) {
-    Buffer exact;
-    const std::size_t bytes = std::size_t{chosen.node_count} * 6 * sizeof(float);
-    ctx.ensure(exact, bytes, "implicit tree boxes");
-    check(ctx.queue().enqueueCopyBuffer(bvh.boxes.mem, exact.mem, 0, 0, bytes),
-          "clEnqueueCopyBuffer", "keeping the implicit tree of the chosen leaf size");
-    ctx.pool()->give(bvh.boxes);
-    bvh.boxes = std::move(exact);
-  }
   float root_box[6];
-  read_root_box(ctx, bvh.implicit_quantize ? full : bvh.boxes, root_box);
-  store_boxes(ctx, bvh, s, chosen, bvh.implicit_quantize ? full : bvh.boxes, &sah);
+  read_root_box(ctx, full, root_box);
+  // Kept in full precision, the chosen tree's boxes are the first node_count of the built
+  // tree's: a smaller tree moves them out of the way for store_boxes to copy its prefix.
+  Buffer built_boxes;
+  Buffer* source = &full;
+  if (&full == &bvh.boxes && chosen.node_count != built.node_count) {
+    built_boxes = std::move(bvh.boxes);
+    bvh.boxes = Buffer{};
+    source = &built_boxes;
+  }
+  store_boxes(ctx, bvh, s, chosen, *source, &sah);
+  ctx.pool()->give(built_boxes);
   const cl::Event t1 = ctx.marker();
   ctx.finish("building the implicit tree");
   bvh.implicit_shift = chosen.leaf_shift;
@@ -214,9 +220,7 @@ double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned 
 void refit_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   const OibvhShape shape = oibvh_shape(bvh.prim_count, bvh.implicit_shift);
   ctx.ensure(s.info, sizeof(BuildInfo), "build info");
-  // The exact boxes go where the build put them: scratch when quantising, else the BVH's
-  // (after a fall back to full precision the BVH's buffer already has the exact size).
-  Buffer& full = bvh.implicit_quantize ? ctx.scratch("implicit exact boxes") : bvh.boxes;
+  Buffer& full = exact_boxes(ctx, bvh);
   ctx.ensure(full, std::size_t{shape.node_count} * 6 * sizeof(float), "implicit tree boxes");
   const OibvhCosts costs = run_levels(ctx, bvh, s, shape, 1, full);
   float sah = costs.c[0];

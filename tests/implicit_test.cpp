@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <glm/common.hpp>
 #include <glm/geometric.hpp>
 #include <limits>
@@ -24,6 +25,7 @@
 #include "lib/random.hpp"
 #include "tests/support/rays.hpp"
 #include "tests/support/test_context.hpp"
+#include "tests/support/tree_check.hpp"
 
 namespace clbvh {
 namespace {
@@ -336,6 +338,7 @@ struct HostBox {
     return 2.0 * (x * y + y * z + z * x);
   }
 };
+static_assert(sizeof(HostBox) == 6 * sizeof(float));  // the layout of the stored boxes
 
 struct Downloaded {
   std::vector<HostBox> boxes;  // memory order; quantised ones decoded (the root: its exact box)
@@ -358,29 +361,17 @@ Downloaded download(Context& ctx, const Bvh& bvh) {
   d.tris = ctx.impl().download<detail::TriVerts>(b.tris, b.prim_count, "tris");
   d.order = ctx.impl().download<std::uint32_t>(b.order, b.prim_count, "order");
   if (b.prim_count == 0) return d;
-  const OibvhShape shape = detail::oibvh_shape(b.prim_count, b.implicit_shift);
-  if (!b.implicit_quantized) {
-    d.boxes = ctx.impl().download<HostBox>(b.boxes, shape.node_count, "boxes");
-    return d;
-  }
+  const std::vector<float> boxes = test::implicit_boxes(ctx, bvh);
+  d.boxes.resize(boxes.size() / 6);
+  std::memcpy(d.boxes.data(), boxes.data(), boxes.size() * sizeof(float));
+  if (!b.implicit_quantized) return d;
+  // The stored bytes and records, for the checks of the grid itself.
   d.quantized = true;
-  const detail::OibvhFrames at = detail::oibvh_frames(shape);
+  const OibvhShape shape = detail::oibvh_shape(b.prim_count, b.implicit_shift);
   d.q = ctx.impl().download<std::uint8_t>(
       b.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "boxes");
-  d.records = ctx.impl().download<std::uint32_t>(b.frames, 4 * std::size_t{at.count}, "frames");
-  d.boxes.resize(shape.node_count);
-  for (std::uint32_t k = 0; k < 3; ++k) {
-    d.boxes[0].lo[k] = b.info.root_lo[k];
-    d.boxes[0].hi[k] = b.info.root_hi[k];
-  }
-  for (std::uint32_t m = 1; m < shape.node_count; ++m) {
-    const std::uint32_t i = detail::oibvh_implicit(shape, m);
-    const std::uint32_t r = detail::oibvh_frame_record(shape, &at, i, detail::oibvh_level(i));
-    for (int k = 0; k < 3; ++k) {
-      d.boxes[m].lo[k] = grid(d, r, k, d.q[detail::oibvh_qbox_offset(shape, i) + k]);
-      d.boxes[m].hi[k] = grid(d, r, k, d.q[detail::oibvh_qbox_offset(shape, i) + 3 + k]);
-    }
-  }
+  d.records = ctx.impl().download<std::uint32_t>(
+      b.frames, 4 * std::size_t{detail::oibvh_frames(shape).count}, "frames");
   return d;
 }
 

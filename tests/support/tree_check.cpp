@@ -53,6 +53,39 @@ bool same(const Box& a, const Box& b) {
 
 }  // namespace
 
+std::vector<float> implicit_boxes(Context& context, const Bvh& bvh) {
+  using namespace detail;
+  auto& ctx = context.impl();
+  const auto& impl = bvh.impl();
+  if (impl.prim_count == 0) return {};
+  const OibvhShape shape = oibvh_shape(impl.prim_count, impl.implicit_shift);
+  if (!impl.implicit_quantized) {
+    return ctx.download<float>(impl.boxes, 6 * std::size_t{shape.node_count}, "boxes");
+  }
+  const auto q = ctx.download<std::uint8_t>(
+      impl.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "quantised boxes");
+  const OibvhFrames at = oibvh_frames(shape);
+  const auto records =
+      ctx.download<std::uint32_t>(impl.frames, 4 * std::size_t{at.count}, "frame records");
+  std::vector<float> boxes(6 * std::size_t{shape.node_count});
+  for (int k = 0; k < 3; ++k) {  // the root (memory index 0): its exact box, in the build info
+    boxes[k] = impl.info.root_lo[k];
+    boxes[3 + k] = impl.info.root_hi[k];
+  }
+  for (uint m = 1; m < shape.node_count; ++m) {
+    const uint i = oibvh_implicit(shape, m);
+    const uint r = oibvh_frame_record(shape, &at, i, oibvh_level(i));
+    for (int k = 0; k < 6; ++k) {
+      const uint axis = k % 3;
+      boxes[6 * std::size_t{m} + k] =
+          oibvh_dequantize(std::bit_cast<float>(records[4 * std::size_t{r} + axis]),
+                           (records[4 * std::size_t{r} + 3] >> (8 * axis)) & 0xFFu,
+                           q[oibvh_qbox_offset(shape, i) + k]);
+    }
+  }
+  return boxes;
+}
+
 HostTree download(Context& context, const Bvh& bvh) {
   auto& ctx = context.impl();
   const auto& impl = bvh.impl();
@@ -64,37 +97,8 @@ HostTree download(Context& context, const Bvh& bvh) {
     using namespace detail;
     t.implicit = true;
     const OibvhShape shape = oibvh_shape(static_cast<uint>(n), impl.implicit_shift);
-    // Every node's box as 6 floats (lo.xyz, hi.xyz), decoded where quantised.
-    std::vector<float> boxes;
-    if (impl.implicit_quantized) {
-      t.quantized = true;
-      const auto q = ctx.download<std::uint8_t>(
-          impl.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "quantised boxes");
-      const OibvhFrames at = oibvh_frames(shape);
-      const auto records =
-          ctx.download<std::uint32_t>(impl.frames, 4 * std::size_t{at.count}, "frame records");
-      boxes.resize(6 * std::size_t{shape.node_count});
-      for (uint m = 0; m < shape.node_count; ++m) {
-        const uint i = oibvh_implicit(shape, m);
-        if (i == 0) {  // the root: never tested; its exact box is in the build info
-          for (int k = 0; k < 3; ++k) {
-            boxes[k] = impl.info.root_lo[k];
-            boxes[3 + k] = impl.info.root_hi[k];
-          }
-          continue;
-        }
-        const uint r = oibvh_frame_record(shape, &at, i, oibvh_level(i));
-        for (int k = 0; k < 6; ++k) {
-          const uint axis = k % 3;
-          boxes[6 * std::size_t{m} + k] =
-              oibvh_dequantize(std::bit_cast<float>(records[4 * std::size_t{r} + axis]),
-                               (records[4 * std::size_t{r} + 3] >> (8 * axis)) & 0xFFu,
-                               q[oibvh_qbox_offset(shape, i) + k]);
-        }
-      }
-    } else {
-      boxes = ctx.download<float>(impl.boxes, 6 * std::size_t{shape.node_count}, "boxes");
-    }
+    t.quantized = impl.implicit_quantized;
+    const std::vector<float> boxes = implicit_boxes(context, bvh);
     const uint internal = shape.node_count - shape.leaves;  // the levels above the leaves
     t.nodes.resize(internal);
     for (uint m = 0; m < internal; ++m) {

@@ -23,6 +23,11 @@ struct HostTree {
   bool quantized = false;
 };
 
+/// The boxes of an implicit tree (Builder::Implicit), 6 floats per real node (lo.xyz, hi.xyz)
+/// in memory order: as stored, or decoded by their frame records where quantised (the root,
+/// not stored then, from its exact box in the build info).
+std::vector<float> implicit_boxes(Context& context, const Bvh& bvh);
+
 /// The BVH as explicit nodes. An implicit tree (Builder::Implicit, boxes only) is turned into
 /// one: its internal nodes in memory order, each child from the index map of kernels/types.h,
 /// quantised boxes decoded by the frame records (types.h).
