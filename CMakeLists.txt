@@ -16,6 +16,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 find_package(OpenCL REQUIRED)
 find_package(glm REQUIRED)
 find_package(tinyobjloader REQUIRED)
+find_package(ZLIB REQUIRED)
 find_path(CLBVH_STB_INCLUDE_DIR stb_image_write.h PATH_SUFFIXES stb REQUIRED)
 
 # Warnings for our own targets only (pbrt's pbrt_warnings pattern).
@@ -63,7 +64,7 @@ target_compile_definitions(clbvh PRIVATE CL_HPP_TARGET_OPENCL_VERSION=300
 # The CPU references must do the kernels' float operations one rounding at a time, never fused
 # (the kernels say #pragma OPENCL FP_CONTRACT OFF); the sources also pin it with pragmas.
 target_compile_options(clbvh PRIVATE -ffp-contract=off)
-target_link_libraries(clbvh PUBLIC glm::glm PRIVATE OpenCL::OpenCL tinyobjloader::tinyobjloader
+target_link_libraries(clbvh PUBLIC glm::glm PRIVATE OpenCL::OpenCL tinyobjloader::tinyobjloader ZLIB::ZLIB
                       $<BUILD_INTERFACE:clbvh_warnings>)
 
 # (opencl.hpp of Debian 12 fails to compile with a minimum of 120: it then calls a helper it

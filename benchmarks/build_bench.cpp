@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <cstring>
 #include <iostream>
 #include <sstream>
 
@@ -59,7 +60,10 @@ int run_build_bench(const std::vector<std::string>& args) {
   }
   for (const std::string& f : files) {
     std::string name = f.substr(f.find_last_of('/') + 1);
-    if (name.ends_with(".obj")) name.resize(name.size() - 4);
+    for (const char* ext : {".gz", ".obj"}) {
+      if (name.size() > std::strlen(ext) && name.ends_with(ext))
+        name.resize(name.size() - std::strlen(ext));
+    }
     scenes.emplace_back(name, load_obj(f));
   }
   if (scenes.empty()) scenes.emplace_back("soup_1048576", scenes::random_soup(1u << 20, 1, 0.05f));

@@ -43,23 +43,6 @@ struct Scene {
   bool interior = false;
 };
 
-std::string read_gzip(const std::filesystem::path& path) {
-  const std::string command = "gzip -dc '" + path.string() + "'";
-  FILE* pipe = popen(command.c_str(), "r");
-  if (!pipe) throw Error("cannot run gzip for " + path.string());
-  std::string text;
-  char buffer[1 << 16];
-  std::size_t got = 0;
-  while ((got = std::fread(buffer, 1, sizeof buffer, pipe)) > 0) text.append(buffer, got);
-  if (pclose(pipe) != 0) throw Error("gzip failed on " + path.string());
-  return text;
-}
-
-Mesh load_any(const std::filesystem::path& path) {
-  if (path.extension() == ".gz") return parse_obj(read_gzip(path), path.string());
-  return load_obj(path.string());
-}
-
 std::string scene_name(const std::filesystem::path& path) {
   std::string name = path.filename().string();
   for (const char* ext : {".gz", ".obj"}) {
@@ -93,14 +76,14 @@ std::vector<Scene> collect_scenes(const BenchArgs& args) {
         if (args.quick && name != "bunny" && name != "sponza_dabrovic" && name != "sibenik")
           continue;
         std::cerr << "loading " << f.string() << "\n";
-        scenes.push_back({name, load_any(f), false});
+        scenes.push_back({name, load_obj(f.string()), false});
         if (name == "sponza_dabrovic" || name == "sibenik" || name == "conference") {
           scenes.push_back({name, scenes.back().mesh, true});
         }
       }
     }
   } else {
-    for (const auto& f : args.files) scenes.push_back({scene_name(f), load_any(f), false});
+    for (const auto& f : args.files) scenes.push_back({scene_name(f), load_obj(f), false});
   }
   return scenes;
 }

@@ -16,7 +16,9 @@ inline std::string format_float(float value) {
 
 /// "(x, y, z)" with each coordinate as format_float writes it.
 inline std::string format_vec3(glm::vec3 p) {
-  return "(" + format_float(p.x) + ", " + format_float(p.y) + ", " + format_float(p.z) + ")";
+  std::string out = "(";  // appended piece by piece: GCC 12 warns (-Wrestrict) on "(" + string
+  out.append(format_float(p.x)).append(", ").append(format_float(p.y)).append(", ");
+  return out.append(format_float(p.z)).append(")");
 }
 
 }  // namespace clbvh::detail

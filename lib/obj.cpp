@@ -8,6 +8,7 @@
 // and f statements that passed (no other statement, so mtllib, usemtl, g and the rest can neither
 // fail nor touch the file system), and the faces are fanned here.
 #include <tiny_obj_loader.h>
+#include <zlib.h>
 
 #include <cerrno>
 #include <charconv>
@@ -16,7 +17,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <cstdio>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -436,20 +436,39 @@ Mesh parse_obj(std::string_view text, const std::string& name) {
 }
 
 Mesh load_obj(const std::string& path) {
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "rb"),
-                                                       &std::fclose);
+  // zlib reads gzip-compressed files (bear_fur.obj.gz) and passes any other file through as
+  // it is, so one path reads both; it says why a read failed through gzerror.
+  errno = 0;
+  const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(path.c_str(), "rb"), &gzclose);
   if (!file) {
     const int error = errno;
-    throw Error("cannot open '" + path + "': " + std::generic_category().message(error));
+    throw Error("cannot open '" + path +
+                "': " + (error != 0 ? std::generic_category().message(error) : "out of memory"));
   }
+  const auto fail_read = [&](const char* what) {
+    int code = Z_OK;
+    const char* message = gzerror(file.get(), &code);
+    const int error = errno;
+    std::string reason = what;
+    if (code == Z_ERRNO) {
+      reason = std::generic_category().message(error);
+    } else {
+      reason.append(" (").append(message).append(")");
+    }
+    throw Error("cannot read '" + path + "': " + reason);
+  };
   std::string text;
   char buffer[1 << 16];
-  std::size_t count = 0;
-  while ((count = std::fread(buffer, 1, sizeof buffer, file.get())) > 0) text.append(buffer, count);
-  if (std::ferror(file.get())) {
-    const int error = errno;
-    throw Error("cannot read '" + path + "': " + std::generic_category().message(error));
+  for (;;) {
+    const int count = gzread(file.get(), buffer, sizeof buffer);
+    if (count < 0) fail_read("corrupt gzip data");
+    if (count == 0) break;
+    text.append(buffer, static_cast<std::size_t>(count));
   }
+  // A gzip stream cut short reads as its end; zlib then reports Z_BUF_ERROR.
+  int code = Z_OK;
+  gzerror(file.get(), &code);
+  if (code != Z_OK) fail_read("gzip data cut short");
   return parse_obj(text, path);
 }
 

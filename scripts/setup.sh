@@ -6,7 +6,8 @@ set -euo pipefail
 CLBVH_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 CLBVH_BUILD="${CLBVH_BUILD:-$CLBVH_ROOT/build}"
 CLBVH_PACKAGES=(cmake g++ make pkg-config pocl-opencl-icd ocl-icd-opencl-dev opencl-clhpp-headers
-  opencl-c-headers clinfo libglm-dev googletest libgtest-dev libtinyobjloader-dev libstb-dev)
+  opencl-c-headers clinfo libglm-dev googletest libgtest-dev libtinyobjloader-dev libstb-dev
+  zlib1g-dev)
 # The benchmark's extras, installed by scripts/bench.sh only (the build and the tests do without
 # them): Embree 3 as the peer in `clbvh bench`, matplotlib for benchmarks/plot.py.
 CLBVH_BENCH_PACKAGES=(libembree-dev python3-matplotlib)

@@ -5,7 +5,8 @@ include(GoogleTest)
 file(GLOB CLBVH_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp
      ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
 add_executable(clbvh_tests ${CLBVH_TEST_SOURCES})
-target_link_libraries(clbvh_tests PRIVATE clbvh_internal GTest::gtest GTest::gtest_main)
+find_package(ZLIB REQUIRED)
+target_link_libraries(clbvh_tests PRIVATE clbvh_internal GTest::gtest GTest::gtest_main ZLIB::ZLIB)
 target_compile_definitions(clbvh_tests PRIVATE
   CLBVH_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
   CLBVH_SHARED_SCENES_DIR="${PROJECT_SOURCE_DIR}/../shared/scenes")

@@ -363,7 +363,10 @@ Downloaded download(Context& ctx, const Bvh& bvh) {
   if (b.prim_count == 0) return d;
   const std::vector<float> boxes = test::implicit_boxes(ctx, bvh);
   d.boxes.resize(boxes.size() / 6);
-  std::memcpy(d.boxes.data(), boxes.data(), boxes.size() * sizeof(float));
+  for (std::size_t m = 0; m < d.boxes.size(); ++m) {
+    std::copy_n(&boxes[6 * m], 3, d.boxes[m].lo);
+    std::copy_n(&boxes[6 * m + 3], 3, d.boxes[m].hi);
+  }
   if (!b.implicit_quantized) return d;
   // The stored bytes and records, for the checks of the grid itself.
   d.quantized = true;

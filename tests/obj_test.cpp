@@ -1,12 +1,14 @@
 // load_obj and parse_obj: what they read, and every input they must refuse with name:line.
 #include <gtest/gtest.h>
 #include <unistd.h>
+#include <zlib.h>
 
 #include <clbvh/clbvh.hpp>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -309,6 +311,17 @@ class ObjFile : public testing::Test {
     return path.string();
   }
 
+  /// `text` gzip-compressed into dir_/name, as gzip(1) writes it.
+  std::string write_gzip(const std::string& name, const std::string& text) {
+    const std::filesystem::path path = dir_ / name;
+    gzFile file = gzopen(path.c_str(), "wb9");
+    EXPECT_NE(file, nullptr);
+    EXPECT_EQ(gzwrite(file, text.data(), static_cast<unsigned>(text.size())),
+              static_cast<int>(text.size()));
+    EXPECT_EQ(gzclose(file), Z_OK);
+    return path.string();
+  }
+
   std::filesystem::path dir_;
 };
 
@@ -400,6 +413,78 @@ TEST_F(ObjFile, NoReadPermission) {
   }
 }
 
+// A large enough text that the compressed stream spans several of load_obj's reads.
+std::string grid_obj(int side) {
+  std::string text = "# a grid\n";
+  for (int y = 0; y <= side; ++y) {
+    for (int x = 0; x <= side; ++x) {
+      text += "v " + std::to_string(x) + " " + std::to_string(y) + " 0.25\n";
+    }
+  }
+  for (int y = 0; y < side; ++y) {
+    for (int x = 0; x < side; ++x) {
+      const int a = y * (side + 1) + x + 1;
+      text += "f " + std::to_string(a) + " " + std::to_string(a + 1) + " " +
+              std::to_string(a + side + 2) + " " + std::to_string(a + side + 1) + "\n";
+    }
+  }
+  return text;
+}
+
+TEST_F(ObjFile, GzipFileReadsAsItsText) {
+  const std::string text = grid_obj(200);
+  const Mesh plain = clbvh::load_obj(write("grid.obj", text));
+  // Any name: the gzip header, not the extension, says how to read the file.
+  for (const char* name : {"grid.obj.gz", "grid_compressed.obj"}) {
+    const Mesh packed = clbvh::load_obj(write_gzip(name, text));
+    ASSERT_EQ(packed.triangles.size(), 2u * 200 * 200) << name;
+    EXPECT_EQ(packed.vertices, plain.vertices) << name;
+    EXPECT_EQ(packed.triangles, plain.triangles) << name;
+  }
+}
+
+TEST_F(ObjFile, GzipErrorNamesPathAndLineOfTheText) {
+  const std::string path = write_gzip("bad.obj.gz", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n");
+  try {
+    clbvh::load_obj(path);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()).rfind(path + ":4: ", 0), 0u) << e.what();
+  }
+}
+
+TEST_F(ObjFile, TruncatedOrCorruptGzipIsAnError) {
+  std::string packed;
+  {
+    const std::string path = write_gzip("whole.obj.gz", grid_obj(100));
+    std::ifstream in(path, std::ios::binary);
+    packed.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  ASSERT_GT(packed.size(), 1000u);
+  std::string flipped = packed;
+  flipped[packed.size() / 2] = static_cast<char>(flipped[packed.size() / 2] ^ 0x55);
+  const struct Case {
+    const char* name;
+    std::string bytes;
+  } cases[] = {
+      {"cut.obj.gz", packed.substr(0, packed.size() / 2)},          // stream cut short
+      {"cut_trailer.obj.gz", packed.substr(0, packed.size() - 4)},  // length missing
+      {"flipped.obj.gz", flipped},                                  // bad data or checksum
+      {"header_only.obj.gz", packed.substr(0, 10)},
+  };
+  for (const Case& c : cases) {
+    const std::string path = write(c.name, c.bytes);
+    try {
+      const Mesh mesh = clbvh::load_obj(path);
+      ADD_FAILURE() << c.name << ": no error, " << mesh.triangles.size() << " triangles";
+    } catch (const Error& e) {
+      const std::string message = e.what();
+      const std::string start = "cannot read '" + path + "'";
+      EXPECT_EQ(message.rfind(start, 0), 0u) << message;
+    }
+  }
+}
+
 #ifdef CLBVH_SHARED_SCENES_DIR
 TEST(ObjScene, CornellBoxFromSharedScenes) {
   const std::filesystem::path path =
@@ -408,6 +493,15 @@ TEST(ObjScene, CornellBoxFromSharedScenes) {
   const Mesh mesh = clbvh::load_obj(path.string());
   EXPECT_EQ(mesh.vertices.size(), 72u);
   EXPECT_EQ(mesh.triangles.size(), 36u);
+}
+
+TEST(ObjScene, BearFurFromItsGzipFile) {
+  const std::filesystem::path path =
+      std::filesystem::path(CLBVH_SHARED_SCENES_DIR) / "bear_fur.obj.gz";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " is not there";
+  const Mesh mesh = clbvh::load_obj(path.string());  // counts from the scenes' MANIFEST.md
+  EXPECT_EQ(mesh.vertices.size(), 608531u);
+  EXPECT_EQ(mesh.triangles.size(), 923818u);
 }
 #endif
 

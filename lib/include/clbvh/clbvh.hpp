@@ -61,8 +61,11 @@ struct Mesh {
 /// line ("scene.obj:12: malformed number '1.5x' in a vertex") for a malformed number, a NaN or
 /// infinite coordinate, a vertex index that is 0 or out of range, or a face of fewer than 3
 /// vertices; and naming the file and the system's reason for a file that cannot be read. Never
-/// returns a partial mesh; an empty file gives an empty mesh. Cost: the 40 MB, 1.5-million-line
-/// bear_fur.obj takes about 1.8 s and 290 MB at the peak (half of the time is our own checks).
+/// returns a partial mesh; an empty file gives an empty mesh. A gzip-compressed file (such as
+/// bear_fur.obj.gz) is decompressed as it is read, whatever its name; line numbers count lines
+/// of the decompressed text, and corrupt or truncated gzip data is an Error naming the file.
+/// Cost: the 40 MB, 1.5-million-line bear_fur.obj takes about 1.8 s and 290 MB at the peak
+/// (half of the time is our own checks).
 Mesh load_obj(const std::string& path);
 
 /// The same reader over OBJ text held in memory; `name` stands for the file in messages. Any
