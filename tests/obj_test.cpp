@@ -104,7 +104,7 @@ TEST(Obj, FaceWithThreeHundredVertices) {
   for (int i = 0; i < 300; ++i) {
     text += "v " + std::to_string(std::cos(i * 0.02)) + " " + std::to_string(std::sin(i * 0.02)) +
             " 0\n";
-    face += " " + std::to_string(i + 1);
+    face.append(" ").append(std::to_string(i + 1));  // not " " + s: GCC 12 -Wrestrict
   }
   text += face + "\nf 1 2 3\n";
   const std::vector<glm::uvec3> tris = triangles_of(text);
