@@ -82,6 +82,35 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
   ctx.launch(kernel, n, local);
 }
 
+Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
+                         const Buffer& keys30, Buffer& keys63, Buffer& order,
+                         const Refine63Scratch& scratch, std::size_t local) {
+  const cl_uint n = mesh.prim_count;
+  cl::Kernel& codes = ctx.kernel("morton.cl", "morton_refine63_codes");
+  cl::Kernel& runs = ctx.kernel("morton.cl", "morton_refine63_runs");
+  const std::size_t codes_local = local != 0 ? local
+                                             : ctx.local_size(codes, "morton_refine63_codes",
+                                                              clamp_local(ctx, codes, 256), true);
+  const std::size_t runs_local =
+      local != 0 ? local
+                 : ctx.local_size(runs, "morton_refine63_runs", clamp_local(ctx, runs, 256), true);
+  ctx.ensure(keys63, std::size_t{n} * sizeof(cl_ulong), "Morton codes");
+  ctx.ensure(scratch.status, sizeof(cl_uint), "Morton refinement status");
+  const cl_uint zero = 0;
+  ctx.write(scratch.status, &zero, sizeof zero, "Morton refinement status");
+  const cl::Event t0 = ctx.marker();
+  compute_morton(ctx, mesh, bounds, 63, scratch.codes, scratch.values, local);
+  ContextImpl::set_args(codes, scratch.codes, n, keys30, order, keys63, scratch.status);
+  ctx.launch(codes, n, codes_local);
+  const cl::Event t1 = ctx.marker();
+  ContextImpl::set_args(runs, keys30, n, cl_uint{kMaxRefineRun}, keys63, order, scratch.status);
+  ctx.launch(runs, n, runs_local);
+  const cl::Event t2 = ctx.marker();
+  cl_uint flags = 0;
+  ctx.read(scratch.status, &flags, sizeof flags, "Morton refinement status");  // blocking
+  return {flags == 0, ContextImpl::elapsed_ms(t0, t1), ContextImpl::elapsed_ms(t1, t2)};
+}
+
 void gather_triangles(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& order, Buffer& tris,
                       std::size_t local) {
   cl::Kernel& kernel = ctx.kernel("morton.cl", "morton_gather_triangles");

@@ -38,6 +38,32 @@ void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, 
 void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
                     unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local = 0);
 
+/// What refine_morton63 did: `ok` when the 63-bit order is in place; the time of its code and
+/// run-sorting kernels.
+struct Refine63 {
+  bool ok = false;
+  double codes_ms = 0.0;
+  double sort_ms = 0.0;
+};
+
+/// From the sorted 30-bit codes `keys30` and their `order` to the sorted 63-bit codes in
+/// `keys63` (allocated here) and `order`, the order a full sort of the 63-bit codes gives,
+/// without a second sort: kernels/morton.cl morton_refine63_*. Blocks until done. Returns
+/// ok = false, with `order` no longer sorted, where the scene's cells do not nest or a run of
+/// equal 30-bit codes exceeds kMaxRefineRun: the caller then sorts the 63-bit codes itself.
+/// `codes`, `values` and `status` are scratch.
+struct Refine63Scratch {
+  Buffer& codes;
+  Buffer& values;
+  Buffer& status;
+};
+Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
+                         const Buffer& keys30, Buffer& keys63, Buffer& order,
+                         const Refine63Scratch& scratch, std::size_t local = 0);
+
+/// The longest run of equal 30-bit codes refine_morton63 sorts with one work-item.
+constexpr std::uint32_t kMaxRefineRun = 4096;
+
 /// Writes the vertices of the triangle at each sorted position (`order`, n = mesh.prim_count)
 /// into `tris` (TriVerts[n], allocated here): the triangles in the order traversal reads them.
 /// `local` 0 means the tuned or default work-group size.

@@ -187,19 +187,128 @@ __kernel void morton_codes30(__global const float* vertices, __global const uint
   values[i] = i;
 }
 
-__kernel void morton_codes63(__global const float* vertices, __global const uint* triangles,
-                             uint prim_count, __global const SceneBounds* bounds,
-                             __global ulong* keys, __global uint* values) {
-  const uint i = get_global_id(0);
-  if (i >= prim_count) return;
+// The 63-bit code of triangle i's centroid over the centroid box in `bounds`.
+inline ulong morton_code63(__global const float* vertices, __global const uint* triangles, uint i,
+                           __global const SceneBounds* bounds) {
   const float3 lo = vload3(0, bounds->centroid_lo);
   const float3 hi = vload3(0, bounds->centroid_hi);
   const float cells = 2097152.0f;
   float3 box_lo, box_hi;
   const float3 c = triangle_centroid(vertices, triangles, i, &box_lo, &box_hi);
   const uint3 q = morton_cell(c, lo, morton_scale(lo, hi, cells), cells);
-  keys[i] = (expand_bits21(q.x) << 2) | (expand_bits21(q.y) << 1) | expand_bits21(q.z);
+  return (expand_bits21(q.x) << 2) | (expand_bits21(q.y) << 1) | expand_bits21(q.z);
+}
+
+__kernel void morton_codes63(__global const float* vertices, __global const uint* triangles,
+                             uint prim_count, __global const SceneBounds* bounds,
+                             __global ulong* keys, __global uint* values) {
+  const uint i = get_global_id(0);
+  if (i >= prim_count) return;
+  keys[i] = morton_code63(vertices, triangles, i, bounds);
   values[i] = i;
+}
+
+// From 30-bit to 63-bit order without a second sort (build() where too many 30-bit codes
+// repeat). The cells nest: 2^21 / extent is 2^11 times 1024 / extent and the products scale
+// alike, so a centroid's 63-bit code has its 30-bit code as its top 30 bits, except where
+// cells / extent overflows to the FLT_MAX clamp of morton_scale (an axis thinner than about
+// 6e-33; then the first kernel reports it). The positions sorted by (30-bit code, index) are
+// then sorted by (63-bit code, index) once each run of equal 30-bit codes is sorted by
+// (63-bit code, index) within itself: exactly the order the full sort of the 63-bit codes gives.
+
+// morton_refine63_codes
+// Index space: n work-items (any local size), one per sorted position.
+// In:  [0] codes (the 63-bit code of each triangle, from morton_codes63: one random 8-byte
+//      read per position, where the triangle's vertices would be four), [1] n, [2] keys30
+//      (sorted 30-bit codes), [3] order (the triangle at each sorted position).
+// Out: [4] keys63: the 63-bit code of the triangle at each position; [5] status |=
+//      CLBVH_STATUS_MORTON_NOT_NESTED where its top 30 bits are not its 30-bit code.
+__kernel void morton_refine63_codes(__global const ulong* codes, uint n,
+                                    __global const uint* keys30, __global const uint* order,
+                                    __global ulong* keys63, __global uint* status) {
+  const uint i = get_global_id(0);
+  if (i >= n) return;
+  const ulong code = codes[order[i]];
+  keys63[i] = code;
+  if ((uint)(code >> 33) != keys30[i]) atomic_or(status, CLBVH_STATUS_MORTON_NOT_NESTED);
+}
+
+// (63-bit code, triangle) of positions a and b: is a's pair the smaller?
+inline bool morton_pair_less(__global const ulong* keys, __global const uint* order, uint a,
+                             uint b) {
+  return keys[a] < keys[b] || (keys[a] == keys[b] && order[a] < order[b]);
+}
+
+inline void morton_pair_swap(__global ulong* keys, __global uint* order, uint a, uint b) {
+  const ulong k = keys[a];
+  keys[a] = keys[b];
+  keys[b] = k;
+  const uint t = order[a];
+  order[a] = order[b];
+  order[b] = t;
+}
+
+// Sift-down of heap position r within the heap [first, first + end) of (keys, order).
+inline void morton_sift_down(__global ulong* keys, __global uint* order, uint first, uint r,
+                             uint end) {
+  for (uint c = 2 * r + 1; c < end; c = 2 * r + 1) {
+    if (c + 1 < end && morton_pair_less(keys, order, first + c, first + c + 1)) ++c;
+    if (!morton_pair_less(keys, order, first + r, first + c)) return;
+    morton_pair_swap(keys, order, first + r, first + c);
+    r = c;
+  }
+}
+
+// Heap sort of the positions [first, first + count) of (keys, order) by (code, triangle).
+inline void morton_heap_sort(__global ulong* keys, __global uint* order, uint first, uint count) {
+  for (uint top = count / 2; top-- > 0;) morton_sift_down(keys, order, first, top, count);
+  for (uint end = count - 1; end > 0; --end) {
+    morton_pair_swap(keys, order, first, first + end);
+    morton_sift_down(keys, order, first, 0, end);
+  }
+}
+
+// Runs up to this length are sorted by insertion (already in triangle order, often in code
+// order too), longer ones by heap sort.
+#define MORTON_INSERTION_RUN 32u
+
+// morton_refine63_runs
+// Index space: n work-items (any local size), one per sorted position; work-item i works only
+//   where a run of two or more equal 30-bit codes starts (i == 0 or keys30[i - 1] differs).
+// In:  [0] keys30, [1] n, [2] max_run: the longest run sorted here, [5] status (from
+//      morton_refine63_codes: nothing is done when it is not 0).
+// Out: [3] keys63 and [4] order, each run sorted by (63-bit code, triangle); status |=
+//      CLBVH_STATUS_MORTON_LONG_RUN for a run longer than max_run, which is left as it is
+//      (one work-item sorts a run: the host then sorts all the codes instead).
+__kernel void morton_refine63_runs(__global const uint* keys30, uint n, uint max_run,
+                                   __global ulong* keys63, __global uint* order,
+                                   __global uint* status) {
+  const uint i = get_global_id(0);
+  if (i >= n || *status != 0) return;
+  const uint code = keys30[i];
+  if (i > 0 && keys30[i - 1] == code) return;
+  uint end = i + 1;
+  while (end < n && keys30[end] == code && end - i <= max_run) ++end;
+  const uint count = end - i;
+  if (count > max_run) {
+    atomic_or(status, CLBVH_STATUS_MORTON_LONG_RUN);
+    return;
+  }
+  if (count <= MORTON_INSERTION_RUN) {
+    for (uint j = i + 1; j < end; ++j) {
+      const ulong key = keys63[j];
+      const uint tri = order[j];
+      uint k = j;
+      for (; k > i && (keys63[k - 1] > key || (keys63[k - 1] == key && order[k - 1] > tri)); --k) {
+        keys63[k] = keys63[k - 1];
+        order[k] = order[k - 1];
+      }
+      keys63[k] = key;
+      order[k] = tri;
+    }
+  } else {
+    morton_heap_sort(keys63, order, i, count);
+  }
 }
 
 // morton_count_duplicates

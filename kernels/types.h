@@ -284,6 +284,11 @@ inline int oibvh_frame_min_exponent(float lo, float hi) {
 /// oibvh_quantize could not place every box on a grid (a frame wider than 255 * 2^120): the
 /// tree keeps full-precision boxes.
 #define CLBVH_STATUS_OIBVH_UNQUANTIZABLE 32u
+/// The 63-bit Morton cells of a scene do not nest in its 30-bit ones (an axis thinner than
+/// about 6e-33): build() sorts the 63-bit codes from scratch (morton_refine63_codes).
+#define CLBVH_STATUS_MORTON_NOT_NESTED 64u
+/// A run of equal 30-bit codes too long for one work-item to sort (morton_refine63_runs).
+#define CLBVH_STATUS_MORTON_LONG_RUN 128u
 
 /// Where the frame records of an implicit tree lie: record of slot j's level position p is
 /// first[j] + p (slot 0, the root, is record 0); count records in all. Passed by value.

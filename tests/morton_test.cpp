@@ -1,9 +1,14 @@
 // Bounds and Morton code kernels against the serial reference, bit for bit.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <numeric>
+#include <random>
 
+#include "host/bvh_impl.hpp"
+#include "host/radix_sort.hpp"
 #include "host/stages.hpp"
 #include "lib/reference.hpp"
 #include "tests/support/test_context.hpp"
@@ -130,11 +135,141 @@ TEST(Morton, HugeAndTinyCoordinates) {
 }
 
 TEST(Morton, ExtremeCornersReachTheLastCell) {
-  Mesh mesh{{{0, 0, 0}, {0, 0, 0}, {0, 0, 0}, {3, 3, 3}, {3, 3, 3}, {3, 3, 3}}, {{0, 1, 2}, {3, 4, 5}}};
+  Mesh mesh{{{0, 0, 0}, {0, 0, 0}, {0, 0, 0}, {3, 3, 3}, {3, 3, 3}, {3, 3, 3}},
+            {{0, 1, 2}, {3, 4, 5}}};
   const DeviceResult r = run_device(mesh);
   EXPECT_EQ(r.keys30[0], 0u);
   EXPECT_EQ(r.keys30[1], (1u << 30) - 1);
   EXPECT_EQ(r.keys63[1], (1ull << 63) - 1);
+}
+
+// Clumps of `per_clump` tiny triangles, each clump inside one cell of the 30-bit grid (the
+// centroid box is the unit cube, a cell 1/1024 wide) but spread over many of the 63-bit grid;
+// `thin_z` squeezes every z into [0, thin_z] instead.
+Mesh clumps(int count, int per_clump, unsigned seed, float thin_z = 0.0f) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+  Mesh mesh;
+  auto add = [&mesh](glm::vec3 p, float size) {
+    const auto base = static_cast<unsigned>(mesh.vertices.size());
+    mesh.vertices.insert(mesh.vertices.end(),
+                         {p, p + glm::vec3(size, 0, 0), p + glm::vec3(0, size, 0)});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+  };
+  add({0, 0, 0}, 1e-7f);  // the corners of the centroid box
+  add({1, 1, thin_z > 0.0f ? thin_z : 1.0f}, 1e-7f);
+  for (int c = 0; c < count; ++c) {
+    // A clump centre in the middle of a 30-bit cell, the clump well inside it.
+    const glm::vec3 cell(std::floor(unit(rng) * 1000.0f), std::floor(unit(rng) * 1000.0f),
+                         std::floor(unit(rng) * 1000.0f));
+    const glm::vec3 centre = (cell + 0.5f) / 1024.0f;
+    for (int k = 0; k < per_clump; ++k) {
+      glm::vec3 p = centre + (glm::vec3(unit(rng), unit(rng), unit(rng)) - 0.5f) * 2e-4f;
+      if (thin_z > 0.0f) p.z = centre.z * thin_z;  // still one 30-bit cell per clump
+      add(p, 1e-7f);
+    }
+  }
+  return mesh;
+}
+
+struct Refined {
+  bool ok = false;
+  std::vector<std::uint64_t> keys;
+  std::vector<std::uint32_t> order;
+};
+
+// The 30-bit sort on the device, then refine_morton63.
+Refined refine_on_device(const Mesh& mesh, std::size_t local = 0) {
+  auto& ctx = test::test_context().impl();
+  DeviceMesh dmesh;
+  Buffer partials, bounds, keys30, order, keys63, codes, values, status;
+  detail::upload_mesh(ctx, mesh, dmesh);
+  detail::compute_bounds(ctx, dmesh, partials, bounds);
+  detail::compute_morton(ctx, dmesh, bounds, 30, keys30, order);
+  const std::size_t n = mesh.triangles.size();
+  ctx.service<detail::RadixSorter>().sort(ctx, keys30, order, n, 32, 30);
+  Refined r;
+  r.ok = detail::refine_morton63(ctx, dmesh, bounds, keys30, keys63, order, {codes, values, status},
+                                 local)
+             .ok;
+  r.keys = ctx.download<std::uint64_t>(keys63, n, "keys");
+  r.order = ctx.download<std::uint32_t>(order, n, "order");
+  return r;
+}
+
+// The triangles by (63-bit code, index), from the serial reference's codes.
+Refined reference_63_order(const Mesh& mesh) {
+  const auto codes = ref::morton_codes63(mesh, ref::scene_bounds(mesh));
+  Refined r;
+  r.ok = true;
+  r.order.resize(codes.size());
+  std::iota(r.order.begin(), r.order.end(), 0u);
+  std::stable_sort(r.order.begin(), r.order.end(),
+                   [&](std::uint32_t a, std::uint32_t b) { return codes[a] < codes[b]; });
+  for (std::uint32_t t : r.order) r.keys.push_back(codes[t]);
+  return r;
+}
+
+TEST(Morton, RefiningThe30BitOrderGivesThe63BitSort) {
+  // Runs of equal 30-bit codes short (insertion sort), long (heap sort), and mixed.
+  for (const auto& [count, per_clump] :
+       {std::pair{300, 5}, std::pair{20, 700}, std::pair{60, 33}}) {
+    SCOPED_TRACE(std::to_string(count) + " clumps of " + std::to_string(per_clump));
+    const Mesh mesh = clumps(count, per_clump, 11u * count + per_clump);
+    const Refined expected = reference_63_order(mesh);
+    for (std::size_t local : {0u, 1u, 7u}) {
+      const Refined got = refine_on_device(mesh, local);
+      ASSERT_TRUE(got.ok) << "local " << local;
+      EXPECT_EQ(got.keys, expected.keys) << "local " << local;
+      EXPECT_EQ(got.order, expected.order) << "local " << local;
+    }
+  }
+}
+
+TEST(Morton, RefiningDeclinesARunTooLongForOneWorkItem) {
+  const Mesh mesh = clumps(3, static_cast<int>(detail::kMaxRefineRun) + 1, 5);
+  EXPECT_FALSE(refine_on_device(mesh).ok);
+  const Mesh fits = clumps(3, static_cast<int>(detail::kMaxRefineRun) - 2, 5);
+  const Refined got = refine_on_device(fits);
+  ASSERT_TRUE(got.ok);
+  EXPECT_EQ(got.order, reference_63_order(fits).order);
+}
+
+TEST(Morton, RefiningDeclinesCellsThatDoNotNest) {
+  // A centroid box about 1e-34 deep in z: 1024 / depth overflows to the FLT_MAX clamp, where
+  // the 63-bit cells are no longer halves of halves of the 30-bit ones.
+  const Mesh mesh = clumps(50, 10, 7, 1e-34f);
+  const SceneBounds b = ref::scene_bounds(mesh);
+  ASSERT_GT(b.centroid_hi[2] - b.centroid_lo[2], 0.0f);
+  ASSERT_LT(b.centroid_hi[2] - b.centroid_lo[2], 1e-33f);
+  EXPECT_FALSE(refine_on_device(mesh).ok);
+}
+
+TEST(Morton, AutoWidthBuildsTheTreeOfForced63BitCodes) {
+  // build() widens crowded scenes' codes by refining the 30-bit order, or where it declines
+  // (long runs, cells that do not nest) by sorting again: the same keys, order and tree.
+  const Mesh meshes[] = {clumps(300, 5, 1),
+                         clumps(3, static_cast<int>(detail::kMaxRefineRun) + 1, 2),
+                         clumps(50, 10, 3, 1e-34f), scenes::dense_object_in_room(4, 1000.0f)};
+  auto& ctx = test::test_context();
+  for (const Mesh& mesh : meshes) {
+    SCOPED_TRACE(std::to_string(mesh.triangles.size()) + " triangles");
+    BuildOptions options;
+    options.builder = Builder::Apetrei;
+    const Bvh widened = build(ctx, mesh, options);
+    ASSERT_EQ(widened.stats().morton_bits, 63u) << widened.stats().duplicate_codes << " duplicates";
+    options.morton_bits = MortonBits::Bits63;
+    const Bvh forced = build(ctx, mesh, options);
+    const auto& a = widened.impl();
+    const auto& b = forced.impl();
+    const std::size_t n = mesh.triangles.size();
+    EXPECT_EQ(ctx.impl().download<std::uint64_t>(a.keys, n, "keys"),
+              ctx.impl().download<std::uint64_t>(b.keys, n, "keys"));
+    EXPECT_EQ(ctx.impl().download<std::uint32_t>(a.order, n, "order"),
+              ctx.impl().download<std::uint32_t>(b.order, n, "order"));
+    EXPECT_EQ(widened.stats().sah_cost, forced.stats().sah_cost);
+    EXPECT_EQ(widened.stats().bytes, forced.stats().bytes);
+  }
 }
 
 }  // namespace
