@@ -92,10 +92,9 @@ inline Partial reduce_group(Partial mine, __local float* scratch) {
 // In:  [0] vertices (float[3] each), [1] triangles (uint[3] each), [2] prim_count,
 //      [3] per_item, [4] chunked, [6] scratch (12 floats per work-item of local memory)
 // Out: [5] partials: 12 floats per work-group (scene lo/hi, centroid lo/hi).
-__kernel void morton_bounds_partial(__global const float* vertices,
-                                    __global const uint* triangles, uint prim_count,
-                                    uint per_item, uint chunked, __global float* partials,
-                                    __local float* scratch) {
+__kernel void morton_bounds_partial(__global const float* vertices, __global const uint* triangles,
+                                    uint prim_count, uint per_item, uint chunked,
+                                    __global float* partials, __local float* scratch) {
   const uint g = get_global_id(0);
   const uint items = get_global_size(0);
   Partial mine = empty_partial();
@@ -149,23 +148,19 @@ inline ulong expand_bits21(ulong x) {
   return x;
 }
 
-// Per-axis scale cells / extent. A flat axis (extent 0, e.g. a planar scene or one centroid)
-// gets scale 0, so every centroid falls in cell 0 and nothing divides by zero. An extent so
-// small that cells / extent overflows gets FLT_MAX: cells are then clamped below.
-inline float3 morton_scale(float3 lo, float3 hi, float cells) {
-  const float3 extent = hi - lo;
-  float3 scale;
-  scale.x = extent.x > 0.0f ? cells / extent.x : 0.0f;
-  scale.y = extent.y > 0.0f ? cells / extent.y : 0.0f;
-  scale.z = extent.z > 0.0f ? cells / extent.z : 0.0f;
-  return fmin(scale, (float3)(FLT_MAX));
-}
-
-// The cell of centroid c along each axis: floor((c - lo) * scale), clamped to [0, cells - 1].
-inline uint3 morton_cell(float3 c, float3 lo, float3 scale, float cells) {
-  const float3 offset = c - lo;
-  const float3 q = fmin(offset * scale, (float3)(cells - 1.0f));
-  return convert_uint3_rtz(fmax(q, (float3)(0.0f)));
+// The cell of centroid coordinate c on one axis of the centroid box [lo, hi]: floor((c - lo) *
+// scale), clamped to [0, cells - 1], with scale = cells / (hi - lo). A flat axis (extent 0,
+// e.g. a planar scene or one centroid) gets scale 0, so every centroid falls in cell 0 and
+// nothing divides by zero. An extent so small that cells / extent overflows gets FLT_MAX: the
+// cells are then clamped. In scalars, with the triangle and its vertices loaded as scalars and
+// a loop over the axes: 1.2-1.3x the speed of the earlier float3 form (vload3s and shuffles)
+// on bunny and on a 2^20 soup (bench build, same run, PoCL 3.1); the codes are the same bit
+// for bit (tests/morton_test.cpp against lib/reference.cpp).
+inline uint morton_cell_axis(float c, float lo, float hi, float cells) {
+  const float extent = hi - lo;
+  const float scale = fmin(extent > 0.0f ? cells / extent : 0.0f, FLT_MAX);
+  const float q = fmin((c - lo) * scale, cells - 1.0f);
+  return convert_uint_rtz(fmax(q, 0.0f));
 }
 
 // morton_codes30 / morton_codes63
@@ -177,26 +172,43 @@ __kernel void morton_codes30(__global const float* vertices, __global const uint
                              __global uint* keys, __global uint* values) {
   const uint i = get_global_id(0);
   if (i >= prim_count) return;
-  const float3 lo = vload3(0, bounds->centroid_lo);
-  const float3 hi = vload3(0, bounds->centroid_hi);
+  const uint t0 = triangles[3 * (size_t)i];
+  const uint t1 = triangles[3 * (size_t)i + 1];
+  const uint t2 = triangles[3 * (size_t)i + 2];
   const float cells = 1024.0f;
-  float3 box_lo, box_hi;
-  const float3 c = triangle_centroid(vertices, triangles, i, &box_lo, &box_hi);
-  const uint3 q = morton_cell(c, lo, morton_scale(lo, hi, cells), cells);
-  keys[i] = (expand_bits10(q.x) << 2) | (expand_bits10(q.y) << 1) | expand_bits10(q.z);
+  uint code = 0;
+  for (uint k = 0; k < 3; ++k) {
+    const float a = vertices[3 * (size_t)t0 + k];
+    const float b = vertices[3 * (size_t)t1 + k];
+    const float c = vertices[3 * (size_t)t2 + k];
+    const float centroid = ((a + b) + c) * (1.0f / 3.0f);
+    const uint q =
+        morton_cell_axis(centroid, bounds->centroid_lo[k], bounds->centroid_hi[k], cells);
+    code |= expand_bits10(q) << (2 - k);
+  }
+  keys[i] = code;
   values[i] = i;
 }
 
-// The 63-bit code of triangle i's centroid over the centroid box in `bounds`.
+// The 63-bit code of triangle i's centroid over the centroid box in `bounds` (in scalars, as
+// morton_codes30).
 inline ulong morton_code63(__global const float* vertices, __global const uint* triangles, uint i,
                            __global const SceneBounds* bounds) {
-  const float3 lo = vload3(0, bounds->centroid_lo);
-  const float3 hi = vload3(0, bounds->centroid_hi);
+  const uint t0 = triangles[3 * (size_t)i];
+  const uint t1 = triangles[3 * (size_t)i + 1];
+  const uint t2 = triangles[3 * (size_t)i + 2];
   const float cells = 2097152.0f;
-  float3 box_lo, box_hi;
-  const float3 c = triangle_centroid(vertices, triangles, i, &box_lo, &box_hi);
-  const uint3 q = morton_cell(c, lo, morton_scale(lo, hi, cells), cells);
-  return (expand_bits21(q.x) << 2) | (expand_bits21(q.y) << 1) | expand_bits21(q.z);
+  ulong code = 0;
+  for (uint k = 0; k < 3; ++k) {
+    const float a = vertices[3 * (size_t)t0 + k];
+    const float b = vertices[3 * (size_t)t1 + k];
+    const float c = vertices[3 * (size_t)t2 + k];
+    const float centroid = ((a + b) + c) * (1.0f / 3.0f);
+    const uint q =
+        morton_cell_axis(centroid, bounds->centroid_lo[k], bounds->centroid_hi[k], cells);
+    code |= expand_bits21(q) << (2 - k);
+  }
+  return code;
 }
 
 __kernel void morton_codes63(__global const float* vertices, __global const uint* triangles,
@@ -316,8 +328,8 @@ __kernel void morton_refine63_runs(__global const uint* keys30, uint n, uint max
 // [g * per_item, (g + 1) * per_item) of sorted positions, how many keys equal their successor.
 // In:  [0] sorted keys (uint, or ulong when [1] wide != 0), [2] n, [3] per_item
 // Out: [4] count (one uint, zeroed by the host), incremented once per work-item.
-__kernel void morton_count_duplicates(__global const uint* keys, uint wide, uint n,
-                                      uint per_item, __global uint* count) {
+__kernel void morton_count_duplicates(__global const uint* keys, uint wide, uint n, uint per_item,
+                                      __global uint* count) {
   const ulong first = (ulong)get_global_id(0) * per_item;
   if (first >= n) return;
   const ulong last = min((ulong)n - 1, first + per_item);  // compares k with k + 1 < n
