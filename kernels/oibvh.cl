@@ -7,19 +7,25 @@
 // references, no counts, no parent links. The sorted triangles (TriVerts) and the order are
 // what the traversal already reads.
 //
-// Construction: first the sorted triangles (morton_gather_triangles in morton.cl, one triangle
-// per work-item: all the random reads of the build), then launches over one level `bottom` at
-// a time, in the spirit of the reference code's (section 4.3), which finishes log2(G) levels per
-// launch in a work-group's local memory with a barrier per level. Here each work-item finishes a
-// subtree of OIBVH_SUBTREE_LEVELS levels above 2^OIBVH_SUBTREE_LEVELS consecutive nodes of `bottom`
-// by itself, in private arrays: no barriers and no local memory. The next launch starts one level
-// above the top of the last, so a tree of L levels takes ceil((L + 1) / 6) launches. No atomics
-// and no cross-group communication: every launch reads only what the previous launches wrote
-// (the queue is in order). Measured on PoCL 3.1 (2 cores under a load of about 9, 2^20
+// Construction: launches over one level `bottom` at a time, in the spirit of the reference
+// code's (section 4.3), which finishes log2(G) levels per launch in a work-group's local memory
+// with a barrier per level. Here each work-item finishes a subtree of OIBVH_SUBTREE_LEVELS
+// levels above 2^OIBVH_SUBTREE_LEVELS consecutive nodes of `bottom` by itself, in private
+// arrays: no barriers and no local memory. The bottom launch (bottom == L) first gathers its
+// leaves' triangles into sorted order (TriVerts, which the traversal reads): all the random
+// reads of the build, in passes that keep many cache misses in flight (oibvh_gather_leaves).
+// The next launch starts one level above the top of the last, so a tree of L levels takes
+// ceil((L + 1) / 6) launches. No atomics and no cross-group communication: every launch reads
+// only what the previous launches wrote (the queue is in order). Measured on PoCL 3.1, 2^20
 // random-soup triangles, leaf size 1, `clbvh bench build`, speed of the tree stage against the
-// Apetrei kernel's in the same rounds): the barrier formulation with G = 64 0.65x (PoCL keeps
-// every private value live across a barrier in a per-work-item context array); the per-item
-// subtrees gathering their own triangles 1.24x; with the separate gather 2.2-2.3x.
+// Apetrei stage (its separate gather, morton_gather_triangles, and apetrei_build) in the same
+// rounds: under a load of about 9 on 2 cores, the barrier formulation with G = 64 0.65x (PoCL
+// keeps every private value live across a barrier in a per-work-item context array), the
+// per-item subtrees gathering their own triangles position by position 1.24x, with the
+// separate gather 2.2-2.3x; on a 2-core Zen 1 under a load of 2-4, the separate gather
+// 1.08-1.14x (the gather 60% of the samples), the gather in split passes in the bottom launch
+// with the bottom launch's costs specialised per level (oibvh_build_bottom) 1.48x (1.42x on
+// bear_fur, 924k triangles).
 //
 // SAH cost of several leaf sizes in the same pass: the tree with leaf size 2^(s + c) is the
 // tree with leaf size 2^s cut at level L - c (same boxes, same memory order, a prefix of the
@@ -68,56 +74,177 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
 #define OIBVH_SUBTREE_LEVELS 5u
 #define OIBVH_SUBTREE_SIZE (1u << OIBVH_SUBTREE_LEVELS)
 
+// Sorted positions per pass of oibvh_gather_leaves.
+#define OIBVH_GATHER_RUN 32u
+
+// The triangles of the leaves [base, base + count) of `shape` (leaf level L): each sorted
+// position's three vertices into tris (TriVerts, the order the traversal reads), each leaf's
+// box into lo[0 .. count), hi. In runs of OIBVH_GATHER_RUN positions: first every index
+// triple of the run, then every vertex, then the stores and boxes. The reads of a pass do not
+// depend on each other and its loop is short, so the out-of-order window holds the cache
+// misses of many positions at once (a loop doing all of it per position keeps 3-4 in flight:
+// measured 0.84x the separate gather plus the levels, against 1.07x with the passes split).
+CLBVH_INLINE void oibvh_gather_leaves(OibvhShape shape, uint base, uint count,
+                                      __global const float* vertices,
+                                      __global const uint* triangles, __global const uint* order,
+                                      __global float* tris, float3* lo, float3* hi) {
+  for (uint j = 0; j < count; ++j) {
+    lo[j] = (float3)(INFINITY);
+    hi[j] = (float3)(-INFINITY);
+  }
+  const uint shift = shape.leaf_shift;
+  const uint end = min((base + count) << shift, shape.n);
+  for (uint first = base << shift; first < end; first += OIBVH_GATHER_RUN) {
+    const uint run = min(OIBVH_GATHER_RUN, end - first);
+    uint3 t[OIBVH_GATHER_RUN];
+    float3 a[OIBVH_GATHER_RUN], b[OIBVH_GATHER_RUN], c[OIBVH_GATHER_RUN];
+    for (uint k = 0; k < run; ++k) t[k] = vload3(order[first + k], triangles);
+    for (uint k = 0; k < run; ++k) {
+      a[k] = load_vertex(vertices, t[k].x);
+      b[k] = load_vertex(vertices, t[k].y);
+      c[k] = load_vertex(vertices, t[k].z);
+    }
+    for (uint k = 0; k < run; ++k) {
+      __global float* tv = tris + 9 * (size_t)(first + k);
+      vstore3(a[k], 0, tv);
+      vstore3(b[k], 1, tv);
+      vstore3(c[k], 2, tv);
+      const uint j = ((first + k) >> shift) - base;
+      lo[j] = fmin(lo[j], fmin(fmin(a[k], b[k]), c[k]));
+      hi[j] = fmax(hi[j], fmax(fmax(a[k], b[k]), c[k]));
+    }
+  }
+}
+
+// One level of oibvh_build_bottom: level L - step (step a constant once inlined) from the
+// `below` nodes of the level under it (in lo, hi, cost), in place; returns its node count. The
+// leaves `step` levels down, candidate c's cut L - c is this level for c == step and lies
+// below it for c < step: the costs of oibvh_costs bit for bit (the same operations in the same
+// order), without its per-candidate selects; the rows c > step are not needed yet.
+CLBVH_INLINE uint oibvh_bottom_level(OibvhShape shape, uint w, uint step, uint below, float scale,
+                                     float3* lo, float3* hi,
+                                     float cost[CLBVH_OIBVH_AUTO_CANDIDATES][OIBVH_SUBTREE_SIZE],
+                                     __global float* boxes) {
+  const uint level = shape.leaf_level - step;
+  const uint level_base = w << (OIBVH_SUBTREE_LEVELS - step);
+  const uint count =
+      min(oibvh_level_real(shape, level) - level_base, 1u << (OIBVH_SUBTREE_LEVELS - step));
+  const uint mem = oibvh_level_first(shape, level) + level_base;
+  const uint span = step + shape.leaf_shift;  // log2 of the sorted positions under a node
+  for (uint j = 0; j < count; ++j) {
+    float3 l = lo[2u * j];
+    float3 h = hi[2u * j];
+    const bool right = 2u * j + 1u < below;
+    if (right) {
+      l = fmin(l, lo[2u * j + 1u]);
+      h = fmax(h, hi[2u * j + 1u]);
+    }
+    const float area = oibvh_box_area(l, h, scale);
+    for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
+      if (c < step) {
+        cost[c][j] = area + (cost[c][2u * j] + (right ? cost[c][2u * j + 1u] : 0.0f));
+      } else if (c == step) {
+        cost[c][j] = area * (float)min(1u << span, shape.n - ((level_base + j) << span));
+      }
+    }
+    lo[j] = l;
+    hi[j] = h;
+    oibvh_store_box(boxes, mem + j, l, h);
+  }
+  return count;
+}
+
+// Work-item w of the bottom launch of a tree of L >= OIBVH_SUBTREE_LEVELS levels (bottom == L,
+// steps == OIBVH_SUBTREE_LEVELS, so every candidate's cut L - c lies in the item's subtree):
+// oibvh_build's results, its triangles gathered here (oibvh_gather_leaves) and its levels
+// written out one call each so that each level's candidates are known when it is compiled.
+CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, float scale,
+                                     __global const float* vertices, __global const uint* triangles,
+                                     __global const uint* order, __global float* tris,
+                                     __global float* boxes, __global OibvhCosts* costs_out) {
+  const uint base = w << OIBVH_SUBTREE_LEVELS;
+  float3 lo[OIBVH_SUBTREE_SIZE];
+  float3 hi[OIBVH_SUBTREE_SIZE];
+  float cost[CLBVH_OIBVH_AUTO_CANDIDATES][OIBVH_SUBTREE_SIZE];  // per candidate, per node
+  uint count = min(shape.leaves - base, OIBVH_SUBTREE_SIZE);
+  oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
+  const uint mem = oibvh_level_first(shape, shape.leaf_level) + base;
+  for (uint j = 0; j < count; ++j) {
+    const uint prims = min(1u << shape.leaf_shift, shape.n - ((base + j) << shape.leaf_shift));
+    cost[0][j] = oibvh_box_area(lo[j], hi[j], scale) * (float)prims;
+    oibvh_store_box(boxes, mem + j, lo[j], hi[j]);
+  }
+  count = oibvh_bottom_level(shape, w, 1u, count, scale, lo, hi, cost, boxes);
+  count = oibvh_bottom_level(shape, w, 2u, count, scale, lo, hi, cost, boxes);
+  count = oibvh_bottom_level(shape, w, 3u, count, scale, lo, hi, cost, boxes);
+  count = oibvh_bottom_level(shape, w, 4u, count, scale, lo, hi, cost, boxes);
+  oibvh_bottom_level(shape, w, 5u, count, scale, lo, hi, cost, boxes);
+  // The top hands its figures on as oibvh_build's (zero past `candidates`), or is the root.
+  const bool root = shape.leaf_level == OIBVH_SUBTREE_LEVELS;
+  const float root_area = oibvh_box_area(lo[0], hi[0], scale);
+  OibvhCosts top;
+  for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
+    const float v = c < candidates ? cost[c][0] : 0.0f;
+    const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(shape.leaf_level, c));
+    top.c[c] = !root ? v : root_area > 0.0f ? v / root_area : (float)cut_leaves;
+  }
+  costs_out[w] = top;
+}
+
 // oibvh_build
 // Index space: one work-item w per run of 2^steps consecutive node positions
 //   [w * 2^steps, (w + 1) * 2^steps) of level `bottom` of the tree `shape`: the ceil(real
 //   nodes of the level / 2^steps) work-items, global size rounded up to any local size;
 //   work-items past that count do nothing. Work-item w makes those nodes and the subtree of
-//   `steps` levels above them, whose top is node w of level bottom - steps.
+//   `steps` levels above them, whose top is node w of level bottom - steps; for bottom == L it
+//   first gathers its leaves' triangles (oibvh_gather_leaves), and for steps ==
+//   OIBVH_SUBTREE_LEVELS it does all of it in oibvh_build_bottom.
 // In:  [0] shape, [1] bottom (<= L), [2] steps (<= min(bottom, OIBVH_SUBTREE_LEVELS)),
 //      [3] candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost is computed),
-//      [4] tris (TriVerts in sorted order, from morton_gather_triangles; read for bottom == L), [5]
-//      bounds (the scene box: the unit of the areas), [6] costs_in (OibvhCosts per position of
-//      level bottom + 1, from the previous launch; unused for bottom == L).
-// Out: [7] boxes (6 floats per real node of levels bottom - steps .. bottom), [8] costs_out
-//      (OibvhCosts per position of level bottom - steps; at the root the SAH costs, divided by
+//      [4] vertices (float[3] each), [5] triangles (uint[3] each), [6] order (the triangle at
+//      each sorted position; [4]-[6] read for bottom == L), [7] bounds (the scene box: the unit
+//      of the areas), [8] costs_in (OibvhCosts per position of level bottom + 1, from the
+//      previous launch; unused for bottom == L).
+// Out: [9] tris (TriVerts in sorted order; written for bottom == L), [10] boxes (6 floats per
+//      real node of levels bottom - steps .. bottom), [11] costs_out (OibvhCosts per position
+//      of level bottom - steps, zero past `candidates`; at the root the SAH costs, divided by
 //      the root area, or the leaf count of a candidate where the root box has no area).
 __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candidates,
-                          __global const float* tris, __global const SceneBounds* bounds,
-                          __global const OibvhCosts* costs_in, __global float* boxes,
-                          __global OibvhCosts* costs_out) {
+                          __global const float* vertices, __global const uint* triangles,
+                          __global const uint* order, __global const SceneBounds* bounds,
+                          __global const OibvhCosts* costs_in, __global float* tris,
+                          __global float* boxes, __global OibvhCosts* costs_out) {
   const uint w = get_global_id(0);
   const uint base = w << steps;  // the first position of level `bottom` this item makes
   const uint real_bottom = oibvh_level_real(shape, bottom);
   if (base >= real_bottom) return;
   const uint leaf_level = shape.leaf_level;
   const float scale = oibvh_area_scale(bounds);
+  if (bottom == leaf_level && steps == OIBVH_SUBTREE_LEVELS) {
+    oibvh_build_bottom(shape, w, candidates, scale, vertices, triangles, order, tris, boxes,
+                       costs_out);
+    return;
+  }
   const OibvhCosts none = {{0.0f}};
   float3 lo[OIBVH_SUBTREE_SIZE];
   float3 hi[OIBVH_SUBTREE_SIZE];
   OibvhCosts cost[OIBVH_SUBTREE_SIZE];
 
-  // The nodes of level `bottom`: from their primitives (leaves) or their children's boxes.
+  // The nodes of level `bottom`: from their triangles (leaves) or their children's boxes.
   uint count = min(real_bottom - base, 1u << steps);  // real ones in this item's run
-  for (uint j = 0; j < count; ++j) {
-    const uint p = base + j;
-    const uint i = (1u << bottom) - 1u + p;
-    const uint first = oibvh_first_prim(shape, i);
-    const uint end = oibvh_end_prim(shape, i);
-    float3 l = (float3)(INFINITY);
-    float3 h = (float3)(-INFINITY);
-    if (bottom == leaf_level) {
-      for (uint pos = first; pos < end; ++pos) {
-        __global const float* tv = tris + 9 * (size_t)pos;
-        const float3 a = vload3(0, tv);
-        const float3 b = vload3(1, tv);
-        const float3 c = vload3(2, tv);
-        l = fmin(l, fmin(fmin(a, b), c));
-        h = fmax(h, fmax(fmax(a, b), c));
-      }
-      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(l, h, scale),
-                            end - first, &none, &none);
-    } else {
+  if (bottom == leaf_level) {
+    oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
+    for (uint j = 0; j < count; ++j) {
+      const uint i = (1u << bottom) - 1u + base + j;
+      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(lo[j], hi[j], scale),
+                            oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &none, &none);
+      oibvh_store_box(boxes, oibvh_mem(shape, i), lo[j], hi[j]);
+    }
+  } else {
+    for (uint j = 0; j < count; ++j) {
+      const uint p = base + j;
+      const uint i = (1u << bottom) - 1u + p;
+      float3 l, h;
       const uint m0 = oibvh_mem(shape, oibvh_left(i));
       oibvh_load_box(boxes, m0, &l, &h);
       const OibvhCosts left = costs_in[2u * p];
@@ -130,11 +257,11 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
         right = costs_in[2u * p + 1u];
       }
       cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(l, h, scale),
-                            end - first, &left, &right);
+                            oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
+      lo[j] = l;
+      hi[j] = h;
+      oibvh_store_box(boxes, oibvh_mem(shape, i), l, h);
     }
-    lo[j] = l;
-    hi[j] = h;
-    oibvh_store_box(boxes, oibvh_mem(shape, i), l, h);
   }
 
   // The levels above, in place: node j of the run at level bottom - s has children 2j and

@@ -41,8 +41,8 @@ OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const Oib
   cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_build");
   const std::size_t local = build_local(ctx, bvh, kernel, "oibvh_build");
   Buffer* costs[2] = {&ctx.scratch("implicit costs a"), &ctx.scratch("implicit costs b")};
-  // All the random reads of the build: the triangles into sorted order (host/stages.hpp).
-  gather_triangles(ctx, s.mesh, bvh.order, bvh.tris, bvh.local_size);
+  // The bottom launch gathers the triangles into sorted order (no separate gather pass).
+  ctx.ensure(bvh.tris, std::size_t{shape.n} * sizeof(TriVerts), "sorted triangles");
   std::uint32_t bottom = shape.leaf_level;
   for (int launch = 0;; ++launch) {
     const std::uint32_t steps = std::min(kSubtreeLevels, bottom);
@@ -52,7 +52,8 @@ OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const Oib
     const Buffer& in = launch == 0 ? s.info : *costs[(launch + 1) % 2];
     ctx.ensure(out, std::size_t{items} * sizeof(OibvhCosts), "implicit tree SAH figures");
     ContextImpl::set_args(kernel, shape, cl_uint{bottom}, cl_uint{steps}, cl_uint{candidates},
-                          bvh.tris, s.bounds, in, boxes, out);
+                          s.mesh.vertices, s.mesh.triangles, bvh.order, s.bounds, in, bvh.tris,
+                          boxes, out);
     ctx.launch(kernel, items, std::min<std::size_t>(local, items));
     if (top == 0) {
       OibvhCosts root{};
