@@ -15,7 +15,7 @@
 // leaves' triangles into sorted order (TriVerts, which the traversal reads): all the random
 // reads of the build, in passes that keep many cache misses in flight (oibvh_gather_leaves).
 // The next launch starts one level above the top of the last, so a tree of L levels takes
-// ceil((L + 1) / 6) launches. No atomics and no cross-group communication: every launch reads
+// ceil((L + 1) / 7) launches. No atomics and no cross-group communication: every launch reads
 // only what the previous launches wrote (the queue is in order). Measured on PoCL 3.1, 2^20
 // random-soup triangles, leaf size 1, `clbvh bench build`, speed of the tree stage against the
 // Apetrei stage (its separate gather, morton_gather_triangles, and apetrei_build) in the same
@@ -69,13 +69,22 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
   vstore3(hi, 2 * (size_t)m + 1, boxes);
 }
 
-// Bottom positions per work-item of oibvh_build, as a power of two: 2^5 = 32 (the private
-// arrays hold 32 boxes and costs, 1.6 KB; 16 per item measured the same within the noise).
-#define OIBVH_SUBTREE_LEVELS 5u
+// Bottom positions per work-item of oibvh_build, as a power of two: 2^6 = 64 (the private
+// arrays hold 64 boxes and costs, 3.3 KB, and the bottom launch's gather 4 KB more). Without
+// the gather in the bottom launch, 16 and 32 per item measured the same; with it, 64 measured
+// 1.04x the speed of 32 and 128 no faster (a long gather run keeps more misses in flight).
+#define OIBVH_SUBTREE_LEVELS 6u
 #define OIBVH_SUBTREE_SIZE (1u << OIBVH_SUBTREE_LEVELS)
 
-// Sorted positions per pass of oibvh_gather_leaves.
-#define OIBVH_GATHER_RUN 32u
+// Sorted positions per pass of oibvh_gather_leaves: the whole item at leaf size 1 (with 32 per
+// item, runs of 16 took 1.1x and runs of 8 1.25x the time of runs of 32).
+#define OIBVH_GATHER_RUN 64u
+
+// oibvh_build_bottom makes the levels one call each, and every candidate's cut lies in its
+// subtree.
+#if OIBVH_SUBTREE_LEVELS != 6u || CLBVH_OIBVH_AUTO_CANDIDATES > OIBVH_SUBTREE_LEVELS + 1u
+#error "oibvh_build_bottom: one oibvh_bottom_level call per level, every cut in the subtree"
+#endif
 
 // The triangles of the leaves [base, base + count) of `shape` (leaf level L): each sorted
 // position's three vertices into tris (TriVerts, the order the traversal reads), each leaf's
@@ -178,7 +187,8 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
   count = oibvh_bottom_level(shape, w, 2u, count, scale, lo, hi, cost, boxes);
   count = oibvh_bottom_level(shape, w, 3u, count, scale, lo, hi, cost, boxes);
   count = oibvh_bottom_level(shape, w, 4u, count, scale, lo, hi, cost, boxes);
-  oibvh_bottom_level(shape, w, 5u, count, scale, lo, hi, cost, boxes);
+  count = oibvh_bottom_level(shape, w, 5u, count, scale, lo, hi, cost, boxes);
+  oibvh_bottom_level(shape, w, 6u, count, scale, lo, hi, cost, boxes);
   // The top hands its figures on as oibvh_build's (zero past `candidates`), or is the root.
   const bool root = shape.leaf_level == OIBVH_SUBTREE_LEVELS;
   const float root_area = oibvh_box_area(lo[0], hi[0], scale);

@@ -18,7 +18,7 @@ namespace {
 const char* const kFile = "oibvh.cl";
 
 // The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
-constexpr std::uint32_t kSubtreeLevels = 5;
+constexpr std::uint32_t kSubtreeLevels = 6;
 
 // The work-group size of a build kernel of this file: BuildOptions::local_size, else the tuned
 // size (clbvh tune) or the build default; never NULL: the last launches are narrower than a
