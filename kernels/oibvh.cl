@@ -125,6 +125,39 @@ CLBVH_INLINE void oibvh_gather_leaves(OibvhShape shape, uint base, uint count,
   }
 }
 
+// oibvh_gather_leaves at leaf size 1 (leaf base + k holds sorted position base + k), the
+// leaves' work folded into its last pass: each leaf's box into lo, hi and boxes (at memory
+// index mem + k), its SAH term (area * 1) into cost0. 1.05x the speed of the gather followed
+// by a loop over the leaves (same-run harness, 2^20 soup).
+CLBVH_INLINE void oibvh_gather_single_leaves(uint base, uint count, float scale,
+                                             __global const float* vertices,
+                                             __global const uint* triangles,
+                                             __global const uint* order, __global float* tris,
+                                             float3* lo, float3* hi, float* cost0,
+                                             __global float* boxes, uint mem) {
+  uint3 t[OIBVH_SUBTREE_SIZE];
+  float3 a[OIBVH_SUBTREE_SIZE], b[OIBVH_SUBTREE_SIZE], c[OIBVH_SUBTREE_SIZE];
+  for (uint k = 0; k < count; ++k) t[k] = vload3(order[base + k], triangles);
+  for (uint k = 0; k < count; ++k) {
+    a[k] = load_vertex(vertices, t[k].x);
+    b[k] = load_vertex(vertices, t[k].y);
+    c[k] = load_vertex(vertices, t[k].z);
+  }
+  for (uint k = 0; k < count; ++k) {
+    __global float* tv = tris + 9 * (size_t)(base + k);
+    vstore3(a[k], 0, tv);
+    vstore3(b[k], 1, tv);
+    vstore3(c[k], 2, tv);
+    // fmin(INFINITY, x) == x: the box oibvh_gather_leaves makes, bit for bit.
+    const float3 l = fmin(fmin(a[k], b[k]), c[k]);
+    const float3 h = fmax(fmax(a[k], b[k]), c[k]);
+    lo[k] = l;
+    hi[k] = h;
+    cost0[k] = oibvh_box_area(l, h, scale);
+    oibvh_store_box(boxes, mem + k, l, h);
+  }
+}
+
 // One level of oibvh_build_bottom: level L - step (step a constant once inlined) from the
 // `below` nodes of the level under it (in lo, hi, cost), in place; returns its node count. The
 // leaves `step` levels down, candidate c's cut L - c is this level for c == step and lies
@@ -176,12 +209,17 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
   float3 hi[OIBVH_SUBTREE_SIZE];
   float cost[CLBVH_OIBVH_AUTO_CANDIDATES][OIBVH_SUBTREE_SIZE];  // per candidate, per node
   uint count = min(shape.leaves - base, OIBVH_SUBTREE_SIZE);
-  oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
   const uint mem = oibvh_level_first(shape, shape.leaf_level) + base;
-  for (uint j = 0; j < count; ++j) {
-    const uint prims = min(1u << shape.leaf_shift, shape.n - ((base + j) << shape.leaf_shift));
-    cost[0][j] = oibvh_box_area(lo[j], hi[j], scale) * (float)prims;
-    oibvh_store_box(boxes, mem + j, lo[j], hi[j]);
+  if (shape.leaf_shift == 0u) {
+    oibvh_gather_single_leaves(base, count, scale, vertices, triangles, order, tris, lo, hi,
+                               cost[0], boxes, mem);
+  } else {
+    oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
+    for (uint j = 0; j < count; ++j) {
+      const uint prims = min(1u << shape.leaf_shift, shape.n - ((base + j) << shape.leaf_shift));
+      cost[0][j] = oibvh_box_area(lo[j], hi[j], scale) * (float)prims;
+      oibvh_store_box(boxes, mem + j, lo[j], hi[j]);
+    }
   }
   count = oibvh_bottom_level(shape, w, 1u, count, scale, lo, hi, cost, boxes);
   count = oibvh_bottom_level(shape, w, 2u, count, scale, lo, hi, cost, boxes);

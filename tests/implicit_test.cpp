@@ -576,6 +576,28 @@ TEST(Implicit, BoxesEqualTheSerialReferenceOnEveryScene) {
   }
 }
 
+// The bottom launch of oibvh_build takes its own path (oibvh_build_bottom) when the leaf level
+// spans a whole subtree of work-items (L >= 6 levels): around that size and around partial
+// last subtrees (n just below, at and above multiples of 64 leaves), the boxes, sorted
+// triangles and figures are still the serial reference's, and the traversals the oracle's.
+TEST(Implicit, BoxesEqualTheSerialReferenceAroundTheSubtreeSizes) {
+  Context& ctx = test::test_context();
+  for (const std::size_t n : {31u, 32u, 33u, 63u, 64u, 65u, 127u, 129u, 191u, 4095u, 4097u}) {
+    const Mesh mesh = scenes::random_soup(n, 300 + static_cast<std::uint32_t>(n), 0.3f);
+    const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 208);
+    const std::vector<Hit> expected = ref::trace_brute(mesh, rays);
+    for (const unsigned leaf : {1u, 2u, 0u}) {
+      for (const bool quantize : {false, true}) {
+        const Bvh bvh = build(ctx, mesh, implicit(leaf, quantize));
+        const std::string what = std::to_string(n) + " triangles, implicit_leaf_size " +
+                                 std::to_string(leaf) + (quantize ? ", quantised" : ", exact");
+        expect_reference_tree(ctx, mesh, bvh, what);
+        expect_traversals_match(ctx, bvh, mesh, rays, expected, what);
+      }
+    }
+  }
+}
+
 // Auto keeps the leaf size of lowest SAH cost among 1 .. 16, and its tree is that size's.
 TEST(Implicit, AutoLeafSizeHasTheLowestSahCost) {
   Context& ctx = test::test_context();
