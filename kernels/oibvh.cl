@@ -5,7 +5,10 @@
 //
 // Storage: 6 floats per real node (lo.xyz, hi.xyz), memory index oibvh_mem(i); no child
 // references, no counts, no parent links. The sorted triangles (TriVerts) and the order are
-// what the traversal already reads.
+// what the traversal already reads. Leaving out the leaves' boxes at leaf size 1 (the
+// traversal computing them from the TriVerts it reads next) measured 1.07-1.2x the build's
+// speed and 64 bytes per triangle instead of 88, but 0.84-1.07x the trace speed (median about
+// 0.95; same-process A/B on bunny, sponza, sibenik, identical hits): not done.
 //
 // Construction: launches over one level `bottom` at a time, in the spirit of the reference
 // code's (section 4.3), which finishes log2(G) levels per launch in a work-group's local memory
@@ -25,7 +28,9 @@
 // separate gather 2.2-2.3x; on a 2-core Zen 1 under a load of 2-4, the separate gather
 // 1.08-1.14x (the gather 60% of the samples), the gather in split passes in the bottom launch
 // with the bottom launch's costs specialised per level (oibvh_build_bottom) 1.48x (1.42x on
-// bear_fur, 924k triangles).
+// bear_fur, 923,818 triangles); with 6 levels per work-item and, at leaf size 1, the leaves'
+// work in the gather's last pass (oibvh_gather_single_leaves) 1.57-1.60x (bear_fur
+// 1.59-1.69x, the shared scenes 1.74-1.94x; benchmarks/README.md).
 //
 // SAH cost of several leaf sizes in the same pass: the tree with leaf size 2^(s + c) is the
 // tree with leaf size 2^s cut at level L - c (same boxes, same memory order, a prefix of the

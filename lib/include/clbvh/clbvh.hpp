@@ -125,7 +125,7 @@ struct BuildOptions {
   /// trace speed for 1.1-2.6x the build time, paying back after 10^4-10^5 rays at best, or
   /// never. There is no ray-count input yet: ask for Hlbvh by name where a scene of the
   /// second kind is traced with many rays per build. An empty mesh reports Apetrei. Auto
-  /// never takes Implicit: it builds faster (its tree stage 1.2-3.6x faster than Apetrei's)
+  /// never takes Implicit: it builds faster (its tree stage 1.6-3.2x faster than Apetrei's)
   /// but traces at 0.3-0.6x the speed, so its build + trace time is below Apetrei's only for
   /// about 10^4 rays or fewer per build on the shared scenes (benchmarks/README.md); ask for
   /// it by name for such work, or where memory is short.
@@ -151,7 +151,7 @@ struct BuildOptions {
   /// takes 53 bytes per triangle at leaf size 1 instead of 88 (Apetrei: 112), its SAH cost
   /// (Stats::sah_cost, of the stored boxes; the leaf size is still chosen on the exact ones)
   /// grows by 1-2%, but decoding costs time: about half the trace speed of exact boxes, and a
-  /// second pass that makes the tree stage about 1.8x as long (2^20 triangles). Off by
+  /// second pass that makes the tree stage about 2.2x as long (2^20 triangles). Off by
   /// default for that reason; take it where memory is short. Stats::implicit_quantized says
   /// whether it happened: a scene wider than about 3.39e38 on some axis keeps exact boxes.
   /// Figures: benchmarks/README.md.
