@@ -445,8 +445,8 @@ int run_scene_bench(const BenchArgs& args) {
     t.shared_scenes = args.skip_shared ? std::string() : args.shared_scenes;
     t.write = false;
     if (args.quick) {
-      t.only = {"morton_codes30",      "radix_sort_pass",        "apetrei_build",
-                "traverse_bk_scatter", "traverse_stack_closest", "traverse_stack_any",
+      t.only = {"morton_codes30",     "radix_sort_pass",        "apetrei_build",
+                "traverse_bk_keys",   "traverse_stack_closest", "traverse_stack_any",
                 "traverse_bk_closest"};
     }
     run_tune(t);

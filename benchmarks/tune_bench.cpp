@@ -93,13 +93,9 @@ const SweepKernel kSweep[] = {
     {"hlbvh_finish", "hlbvh.cl", "hlbvh_finish", Work::Hlbvh, true},
     {"oibvh_build", "oibvh.cl", "oibvh_build", Work::Implicit, false},
     {"traverse_bk_keys", "traverse_bk.cl", "traverse_bk_keys", Work::Apetrei30, true},
-    // (traverse_bk_bucket runs only when the first bucket seed fails, which no workload here
-    // provokes: its launch site asks the table, the sweep cannot time it.)
     {"traverse_bk_scan_reduce", "traverse_bk.cl", "traverse_bk_scan_reduce", Work::Apetrei30, true},
     {"traverse_bk_scan_top", "traverse_bk.cl", "traverse_bk_scan_top", Work::Apetrei30, false},
-    {"traverse_bk_scan_apply", "traverse_bk.cl", "traverse_bk_scan_apply", Work::Apetrei30, true},
-    {"traverse_bk_scatter", "traverse_bk.cl", "traverse_bk_scatter", Work::Apetrei30, true},
-    {"traverse_bk_seeds", "traverse_bk.cl", "traverse_bk_seeds", Work::Apetrei30, true},
+    {"traverse_bk_tables", "traverse_bk.cl", "traverse_bk_tables", Work::Apetrei30, true},
     {"traverse_stack_closest", "traverse_stack.cl", "traverse_stack_closest", Work::TraceStack,
      true},
     {"traverse_stack_any", "traverse_stack.cl", "traverse_stack_any", Work::OccludedStack, true},

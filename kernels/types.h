@@ -110,12 +110,22 @@ typedef struct BkHashReport {
 /// The most keys one bucket of that hash may hold (its seed search keeps them in private arrays).
 #define CLBVH_BK_MAX_BUCKET 24u
 
+/// Where the hash build keeps each bucket's keys until its seed search (traverse_bk.cl, "Hash
+/// construction"): the first CLBVH_BK_STASH keys of a bucket in its own stash, the later ones
+/// in a pool of CLBVH_BK_POOL_SIZE entries shared by a group of CLBVH_BK_POOL_BUCKETS buckets.
+#define CLBVH_BK_STASH 2u
+#define CLBVH_BK_POOL_BUCKETS 16u
+#define CLBVH_BK_POOL_SIZE 16u
+
 /// Bits of BkHashReport::status: a bucket above CLBVH_BK_MAX_BUCKET keys; a bucket for which no
-/// second-level seed separated the keys (both: try another bucket seed); a node deeper than
-/// the tree's reported depth (no hash for that tree).
+/// second-level seed separated the keys; a table above 4 slots per key + 64 or above the
+/// scratch table's capacity; a pool of later keys that overflowed (all four: try another
+/// bucket seed); a node deeper than the tree's reported depth (no hash for that tree).
 #define CLBVH_STATUS_BK_BUCKET_OVERSIZE 4u
 #define CLBVH_STATUS_BK_NO_SEED 8u
 #define CLBVH_STATUS_BK_TOO_DEEP 16u
+#define CLBVH_STATUS_BK_TABLE_LARGE 64u
+#define CLBVH_STATUS_BK_POOL_FULL 128u
 
 // ---- Ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit
 // Trees for Fast Collision Detection", CGF 39(2); research/algorithms.md section 4) ---------
@@ -357,6 +367,11 @@ static_assert(offsetof(clbvh::detail::HlbvhCluster, hi) == offsetof(clbvh::detai
 static_assert(offsetof(clbvh::detail::HlbvhCluster, count) ==
               offsetof(clbvh::detail::BvhChild, count));
 static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
+// traverse_bk_keys reads ref and count as words 3 and 7 of a child slot; traverse_bk_tables
+// takes a bucket of two keys from its stash alone.
+static_assert(offsetof(clbvh::detail::BvhChild, ref) == 12);
+static_assert(offsetof(clbvh::detail::BvhChild, count) == 28);
+static_assert(CLBVH_BK_STASH >= 2 && CLBVH_BK_STASH < CLBVH_BK_MAX_BUCKET);
 static_assert(sizeof(clbvh::detail::OibvhShape) == 24);
 static_assert(sizeof(clbvh::detail::OibvhCosts) == 4 * CLBVH_OIBVH_AUTO_CANDIDATES);
 static_assert(sizeof(clbvh::detail::OibvhFrames) == 40);

@@ -1,16 +1,18 @@
 // The Binder-Keller stackless traversal (kernels/traverse_bk.cl): the key -> node perfect hash
 // built at the end of build(), and the dispatch of its traversal kernels.
 //
-// Hash build, all on the context's in-order queue (kernels/traverse_bk.cl has the details):
-//   1. the keys, by a top-down walk split over 2^L work-items, each hashed key put into its
-//      bucket with atomic_inc; 2. a three-kernel scan of the bucket sizes and of their squares
-//      (table bases), then one blocking read of the totals; 3. the keys scattered into bucket
-//      order and one work-item per bucket searching its seed, then one blocking read of the
-//      status. A failed attempt (a bucket above CLBVH_BK_MAX_BUCKET keys, a bucket without a
-//      seed, a table above 4 slots per key; none is expected) starts again from the bucket pass
-//      with the next bucket seed; after kAttempts failures, or when the walk does not reach
-//      exactly the tree's internal nodes within its depth, the tree falls back to the stack
-//      kernel.
+// Hash build, all on the context's in-order queue (kernels/traverse_bk.cl has the details), one
+// attempt per bucket seed 0, 1, ...: 1. the keys, by a top-down walk split over 2^L
+// work-items, each hashed key counted into its bucket with atomic_inc and kept in the bucket's
+// stash (or its group's pool); 2. the scan of the bucket sizes and of their squares (the table
+// bases), whose last kernel also searches each bucket's seed and writes the bucket's part of
+// a scratch table sized from the node count (table_capacity); 3. one blocking read of the
+// report (totals and status), and the used part of the scratch table copied into the BVH's
+// exact-size table. A failed attempt (a bucket above CLBVH_BK_MAX_BUCKET keys, a full pool, a
+// bucket without a seed, a table above 4 slots per key + 64 or above the scratch capacity;
+// none is expected) starts again with the next bucket seed; after kAttempts failures, or when
+// the walk does not reach exactly the tree's internal nodes within its depth, the tree falls
+// back to the stack kernel.
 #include "lib/stackless.hpp"
 
 #include <algorithm>
@@ -26,8 +28,6 @@ namespace {
 
 const char* const kFile = "traverse_bk.cl";
 
-// Buckets per work-item of the bucket scan: BK_SCAN_BLOCK in traverse_bk.cl.
-constexpr std::size_t kScanBlock = 256;
 // Bucket seeds tried before the fallback.
 constexpr std::uint32_t kAttempts = 8;
 // Status bits that no other bucket seed can cure.
@@ -48,64 +48,46 @@ std::size_t hash_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel,
   return bvh.local_size != 0 ? fitted : ctx.local_size(kernel, key, fitted, true);
 }
 
-void fill_invalid(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* what) {
-  const cl_uint invalid = CLBVH_INVALID;
-  check(ctx.queue().enqueueFillBuffer(buffer.mem, invalid, 0, bytes), "clEnqueueFillBuffer",
-        std::string("initialising ") + what);
-}
-
 void fill_zero(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* what) {
   const cl_uint zero = 0;
   check(ctx.queue().enqueueFillBuffer(buffer.mem, zero, 0, bytes), "clEnqueueFillBuffer",
         std::string("initialising ") + what);
 }
 
+// Buckets per work-item of the scan and of the seed search (traverse_bk_scan_reduce,
+// traverse_bk_tables): a multiple of CLBVH_BK_POOL_BUCKETS. Long runs on CPUs (each work-item
+// walks its buckets in order), short ones elsewhere (GPUs want many threads).
+std::uint32_t scan_block(const ContextImpl& ctx) {
+  return ctx.type() == DeviceType::Cpu ? 256 : 2 * CLBVH_BK_POOL_BUCKETS;
+}
+
+// The scratch table's slots for `buckets` buckets: 2 per bucket, plus 64. A bucket of s keys
+// takes s^2 slots, or none for s = 1; with the keys spread over the buckets at random
+// (Poisson, mean m = keys / buckets <= 1) that is m + m^2 - m e^-m <= 1.64 per bucket on
+// average, and 0.94 at the suite's typical m = 0.74: a table beyond 2 per bucket is a failed
+// attempt. Clamped below 2^32 - 1, where the kernels' table bases end.
+std::uint32_t table_capacity(std::uint32_t buckets) {
+  return static_cast<std::uint32_t>(
+      std::min<std::uint64_t>(2 * std::uint64_t{buckets} + 64, 0xFFFFFFFEu));
+}
+
 // The context's scratch buffers of the hash build.
 struct HashScratch {
-  Buffer& keys;          // ulong per node slot: its key if hashed, else 0
-  Buffer& ranks;         // uint per node slot: a hashed node's rank in its bucket
-  Buffer& counts;        // uint per bucket: keys in it
-  Buffer& sums;          // ulong2 per block of buckets: keys and slots, then their prefix sums
-  Buffer& offsets;       // uint per bucket: first position of its keys in bucket order
-  Buffer& bucket_keys;   // ulong per key, in bucket order
-  Buffer& bucket_nodes;  // uint per key, in bucket order
-  Buffer& report;        // BkHashReport
+  Buffer& counts;       // uint per bucket (its keys), then per pool group (its entries)
+  Buffer& sums;         // ulong2 per block of buckets: keys and slots, then their prefix sums
+  Buffer& stash_keys;   // ulong[CLBVH_BK_STASH] per bucket
+  Buffer& stash_nodes;  // uint[CLBVH_BK_STASH] per bucket
+  Buffer& pool_keys;    // ulong[CLBVH_BK_POOL_SIZE] per pool group
+  Buffer& pool_nodes;   // uint[CLBVH_BK_POOL_SIZE] per pool group
+  Buffer& table;        // uint per slot of the scratch table
+  Buffer& report;       // BkHashReport
 };
 
 HashScratch hash_scratch(ContextImpl& ctx) {
-  return {ctx.scratch("bk keys"),           ctx.scratch("bk ranks"),
-          ctx.scratch("bk bucket counts"),  ctx.scratch("bk bucket sums"),
-          ctx.scratch("bk bucket offsets"), ctx.scratch("bk bucket keys"),
-          ctx.scratch("bk bucket nodes"),   ctx.scratch("bk report")};
-}
-
-// Enqueues the scan of the bucket counts (heads, offsets and the report's totals) and reads
-// the report (blocking).
-BkHashReport scan_buckets(ContextImpl& ctx, BvhImpl& bvh, HashScratch& s, std::size_t local) {
-  const std::uint32_t buckets = bvh.bk_buckets;
-  const std::size_t blocks = (buckets + kScanBlock - 1) / kScanBlock;
-  cl::Kernel& reduce = ctx.kernel(kFile, "traverse_bk_scan_reduce");
-  ContextImpl::set_args(reduce, s.counts, cl_uint{buckets}, s.sums);
-  ctx.launch(reduce, blocks, hash_local(ctx, bvh, reduce, "traverse_bk_scan_reduce", local));
-  cl::Kernel& top = ctx.kernel(kFile, "traverse_bk_scan_top");
-  const std::size_t top_local =
-      ctx.local_size(top, "traverse_bk_scan_top", fit_local(ctx, top, 256));
-  ContextImpl::set_args(top, s.sums, static_cast<cl_uint>(blocks), s.report,
-                        cl::Local(top_local * 2 * sizeof(cl_ulong)));
-  ctx.launch(top, top_local, top_local);
-  cl::Kernel& apply = ctx.kernel(kFile, "traverse_bk_scan_apply");
-  ContextImpl::set_args(apply, s.counts, cl_uint{buckets}, s.sums, bvh.bk_heads, s.offsets,
-                        s.report);
-  ctx.launch(apply, blocks, hash_local(ctx, bvh, apply, "traverse_bk_scan_apply", local));
-  BkHashReport report{};
-  ctx.read(s.report, &report, sizeof report, "perfect hash totals");
-  return report;
-}
-
-// Resets the bucket counts and the report before an attempt.
-void reset_buckets(ContextImpl& ctx, BvhImpl& bvh, HashScratch& s) {
-  fill_zero(ctx, s.counts, std::size_t{bvh.bk_buckets} * sizeof(cl_uint), "bucket counts");
-  fill_zero(ctx, s.report, sizeof(BkHashReport), "perfect hash report");
+  return {ctx.scratch("bk bucket counts"), ctx.scratch("bk bucket sums"),
+          ctx.scratch("bk stash keys"),    ctx.scratch("bk stash nodes"),
+          ctx.scratch("bk pool keys"),     ctx.scratch("bk pool nodes"),
+          ctx.scratch("bk table"),         ctx.scratch("bk report")};
 }
 
 void set_fallback(BvhImpl& bvh) {
@@ -122,7 +104,7 @@ std::size_t stack_state_bytes(std::uint32_t depth) {
   return 8 + 4 * std::size_t{stack_size_for_depth(depth)};
 }
 
-void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_attempts) {
+void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks) {
   bvh.stats.hash_ms = 0.0;
   bvh.stats.hash_bytes = 0;
   bvh.stats.stackless_fallback = false;
@@ -136,74 +118,82 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_a
     set_fallback(bvh);
     return;
   }
-  const std::uint32_t node_count = bvh.prim_count - 1;
   const std::uint32_t inner = bvh.info.inner_nodes;
   const std::size_t local = bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
   HashScratch s = hash_scratch(ctx);
   // At most (inner - 1) / 2 nodes have two internal children, so there are no more keys than
   // buckets: the expected table is below twice the keys.
-  bvh.bk_buckets = std::max<std::uint32_t>(1, (inner + 1) / 2);
-  const std::size_t blocks = (bvh.bk_buckets + kScanBlock - 1) / kScanBlock;
-  const std::size_t max_keys = bvh.bk_buckets;
-  ctx.ensure(s.keys, std::size_t{node_count} * 8, "perfect hash keys");
-  ctx.ensure(s.ranks, std::size_t{node_count} * 4, "perfect hash ranks");
-  ctx.ensure(s.counts, std::size_t{bvh.bk_buckets} * 4, "perfect hash bucket counts");
-  ctx.ensure(s.sums, blocks * 16, "perfect hash bucket sums");
-  ctx.ensure(s.offsets, std::size_t{bvh.bk_buckets} * 4, "perfect hash bucket offsets");
-  ctx.ensure(s.bucket_keys, max_keys * 8, "perfect hash bucket keys");
-  ctx.ensure(s.bucket_nodes, max_keys * 4, "perfect hash bucket nodes");
+  const std::uint32_t buckets = std::max<std::uint32_t>(1, (inner + 1) / 2);
+  bvh.bk_buckets = buckets;
+  const std::uint32_t groups = (buckets + CLBVH_BK_POOL_BUCKETS - 1) / CLBVH_BK_POOL_BUCKETS;
+  const std::uint32_t block = scan_block(ctx);
+  const std::uint32_t blocks = (buckets + block - 1) / block;
+  const std::uint32_t capacity =
+      hooks.table_capacity != 0 ? hooks.table_capacity - 1 : table_capacity(buckets);
+  const std::uint32_t pool_capacity = hooks.pool_capacity != 0
+                                          ? std::min(hooks.pool_capacity - 1, CLBVH_BK_POOL_SIZE)
+                                          : CLBVH_BK_POOL_SIZE;
+  const std::size_t count_bytes = (std::size_t{buckets} + groups) * 4;
+  ctx.ensure(s.counts, count_bytes, "perfect hash bucket counts");
+  ctx.ensure(s.sums, std::size_t{blocks} * 16, "perfect hash bucket sums");
+  ctx.ensure(s.stash_keys, std::size_t{buckets} * CLBVH_BK_STASH * 8, "perfect hash stash");
+  ctx.ensure(s.stash_nodes, std::size_t{buckets} * CLBVH_BK_STASH * 4, "perfect hash stash");
+  ctx.ensure(s.pool_keys, std::size_t{groups} * CLBVH_BK_POOL_SIZE * 8, "perfect hash pools");
+  ctx.ensure(s.pool_nodes, std::size_t{groups} * CLBVH_BK_POOL_SIZE * 4, "perfect hash pools");
+  ctx.ensure(s.table, std::size_t{capacity} * 4, "perfect hash scratch table");
   ctx.ensure(s.report, sizeof(BkHashReport), "perfect hash report");
-  ctx.ensure(bvh.bk_heads, std::size_t{bvh.bk_buckets} * 8, "perfect hash buckets");
+  ctx.ensure(bvh.bk_heads, std::size_t{buckets} * 8, "perfect hash buckets");
 
-  const cl::Event start = ctx.marker();
-  // The keys and their buckets under bucket seed 0. Work-items of 64 to 128 internal nodes
-  // on CPUs (each walks the top levels first: fewer items, less of that), 8 to 16 elsewhere
-  // (GPUs want many threads).
-  fill_zero(ctx, s.keys, std::size_t{node_count} * 8, "perfect hash keys");
-  reset_buckets(ctx, bvh, s);
+  // Work-items of 64 to 128 internal nodes on CPUs (each walks the top levels first: fewer
+  // items, less of that), 8 to 16 elsewhere (GPUs want many threads).
   const unsigned per_item_bits = ctx.type() == DeviceType::Cpu ? 7 : 4;
   const auto top_levels =
       std::min(16u, static_cast<unsigned>(std::bit_width(inner >> per_item_bits)));
   cl::Kernel& keys = ctx.kernel(kFile, "traverse_bk_keys");
-  ContextImpl::set_args(keys, bvh.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
-                        cl_uint{bvh.info.depth - 1}, s.keys, cl_uint{0}, cl_uint{bvh.bk_buckets},
-                        s.counts, s.ranks, s.report);
-  ctx.launch(keys, std::size_t{1} << top_levels,
-             hash_local(ctx, bvh, keys, "traverse_bk_keys", local));
+  cl::Kernel& reduce = ctx.kernel(kFile, "traverse_bk_scan_reduce");
+  cl::Kernel& top = ctx.kernel(kFile, "traverse_bk_scan_top");
+  cl::Kernel& tables = ctx.kernel(kFile, "traverse_bk_tables");
+  const std::size_t keys_local = hash_local(ctx, bvh, keys, "traverse_bk_keys", local);
+  const std::size_t reduce_local = hash_local(ctx, bvh, reduce, "traverse_bk_scan_reduce", local);
+  const std::size_t top_local =
+      ctx.local_size(top, "traverse_bk_scan_top", fit_local(ctx, top, 256));
+  const std::size_t tables_local = hash_local(ctx, bvh, tables, "traverse_bk_tables", local);
 
+  const cl::Event start = ctx.marker();
   bool done = false;
+  BkHashReport report{};
   for (std::uint32_t attempt = 0; attempt < kAttempts && !done; ++attempt) {
-    if (attempt > 0) {
-      reset_buckets(ctx, bvh, s);
-      cl::Kernel& bucket = ctx.kernel(kFile, "traverse_bk_bucket");
-      ContextImpl::set_args(bucket, s.keys, cl_uint{node_count}, cl_uint{attempt},
-                            cl_uint{bvh.bk_buckets}, s.counts, s.ranks);
-      ctx.launch(bucket, node_count, hash_local(ctx, bvh, bucket, "traverse_bk_bucket", local));
-    }
-    const BkHashReport totals = scan_buckets(ctx, bvh, s, local);
+    fill_zero(ctx, s.counts, count_bytes, "perfect hash bucket counts");
+    fill_zero(ctx, s.report, sizeof(BkHashReport), "perfect hash report");
+    ContextImpl::set_args(keys, bvh.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
+                          cl_uint{bvh.info.depth - 1}, cl_uint{attempt}, cl_uint{buckets}, s.counts,
+                          s.stash_keys, s.stash_nodes, s.pool_keys, s.pool_nodes,
+                          cl_uint{pool_capacity}, s.report);
+    ctx.launch(keys, std::size_t{1} << top_levels, keys_local);
+    ContextImpl::set_args(reduce, s.counts, cl_uint{buckets}, cl_uint{block}, s.sums);
+    ctx.launch(reduce, blocks, reduce_local);
+    ContextImpl::set_args(top, s.sums, cl_uint{blocks}, s.report,
+                          cl::Local(top_local * 2 * sizeof(cl_ulong)), cl_uint{capacity});
+    ctx.launch(top, top_local, top_local);
+    ContextImpl::set_args(tables, s.counts, cl_uint{buckets}, cl_uint{block}, s.sums, s.stash_keys,
+                          s.stash_nodes, s.pool_keys, s.pool_nodes, cl_uint{pool_capacity},
+                          cl_uint{attempt}, bvh.bk_heads, s.table, cl_uint{capacity}, s.report);
+    ctx.launch(tables, blocks, tables_local);
+    ctx.read(s.report, &report, sizeof report, "perfect hash report");  // blocking
     // The walk must reach exactly the tree's internal nodes within its depth (never expected
     // otherwise; it guards against a builder whose figures and nodes disagree).
-    if (attempt == 0 && (totals.reachable != inner || (totals.status & kFatal) != 0)) break;
-    const std::uint64_t slot_limit = 4 * std::uint64_t{totals.entries} + 64;
-    if (totals.status != 0 || totals.table_size > slot_limit) continue;
-
-    bvh.bk_bucket_seed = attempt;
-    bvh.bk_table_size = totals.table_size;
-    ctx.ensure(bvh.bk_table, std::size_t{totals.table_size} * 4, "perfect hash table");
-    if (totals.table_size != 0) {
-      fill_invalid(ctx, bvh.bk_table, std::size_t{totals.table_size} * 4, "perfect hash table");
+    if (report.reachable != inner || (report.status & kFatal) != 0) break;
+    done = report.status == 0 && attempt >= hooks.failed_attempts;
+    if (done) bvh.bk_bucket_seed = attempt;
+  }
+  if (done) {
+    bvh.bk_table_size = report.table_size;
+    ctx.ensure(bvh.bk_table, std::size_t{report.table_size} * 4, "perfect hash table");
+    if (report.table_size != 0) {
+      check(ctx.queue().enqueueCopyBuffer(s.table.mem, bvh.bk_table.mem, 0, 0,
+                                          std::size_t{report.table_size} * 4),
+            "clEnqueueCopyBuffer", "copying the perfect hash table");
     }
-    cl::Kernel& scatter = ctx.kernel(kFile, "traverse_bk_scatter");
-    ContextImpl::set_args(scatter, s.keys, s.ranks, cl_uint{node_count}, cl_uint{attempt},
-                          cl_uint{bvh.bk_buckets}, s.offsets, s.bucket_keys, s.bucket_nodes);
-    ctx.launch(scatter, node_count, hash_local(ctx, bvh, scatter, "traverse_bk_scatter", local));
-    cl::Kernel& seeds = ctx.kernel(kFile, "traverse_bk_seeds");
-    ContextImpl::set_args(seeds, bvh.bk_heads, s.offsets, s.bucket_keys, s.bucket_nodes,
-                          cl_uint{bvh.bk_buckets}, bvh.bk_table, s.report);
-    ctx.launch(seeds, bvh.bk_buckets, hash_local(ctx, bvh, seeds, "traverse_bk_seeds", local));
-    BkHashReport report{};
-    ctx.read(s.report, &report, sizeof report, "perfect hash status");  // blocking
-    done = report.status == 0 && attempt >= failed_attempts;
   }
   const cl::Event end = ctx.marker();
   ctx.finish("building the perfect hash");

@@ -27,12 +27,23 @@ inline constexpr std::size_t kStacklessStateBytes = 4 + 8 + 8 + 4;
 /// the stack (traverse_stack.cl).
 std::size_t stack_state_bytes(std::uint32_t depth);
 
+/// Test hooks of build_stackless_hash: the first `failed_attempts` attempts count as failed (8
+/// or more: the fallback); a nonzero `table_capacity` makes the scratch table hold
+/// table_capacity - 1 slots instead of the default (1: none, so any bucket of two or more keys
+/// fails the attempt); a nonzero `pool_capacity` makes each pool of later keys hold
+/// pool_capacity - 1 entries (at most CLBVH_BK_POOL_SIZE; 1: none, so any bucket of more than
+/// CLBVH_BK_STASH keys fails the attempt).
+struct HashTestHooks {
+  std::uint32_t failed_attempts = 0;
+  std::uint32_t table_capacity = 0;
+  std::uint32_t pool_capacity = 0;
+};
+
 /// Builds the key -> node perfect hash of `bvh` on the device (bvh.info must be the finished
 /// tree's) and fills stats.hash_ms, hash_bytes and stackless_fallback. Needs no hash for a
 /// leaf root or an empty BVH; sets the fallback without building anything when the depth
-/// exceeds kMaxStacklessDepth. Two host round trips per attempt; blocks until done. Tests
-/// make the first `failed_attempts` attempts count as failed (8 or more: the fallback).
-void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, std::uint32_t failed_attempts = 0);
+/// exceeds kMaxStacklessDepth. One host round trip per attempt; blocks until done.
+void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks = {});
 
 /// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel).
 inline bool stackless_available(const BvhImpl& bvh) { return !bvh.stats.stackless_fallback; }

@@ -482,7 +482,7 @@ TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
   const Case& c = scene_case("closed_room");
   for (const std::uint32_t failures : {1u, 3u, 8u}) {
     Bvh bvh = build(ctx, c.mesh);
-    detail::build_stackless_hash(ctx.impl(), bvh.impl(), failures);
+    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = failures});
     const std::string what = std::to_string(failures) + " failed attempts";
     EXPECT_EQ(bvh.stats().stackless_fallback, failures >= 8) << what;
     if (failures < 8) {
@@ -493,6 +493,100 @@ TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
     }
     const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
     const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
+    expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, what);
+  }
+}
+
+// The seeds are searched into a scratch table sized from the node count, before the host knows
+// the table's size (one read per attempt). A table above that capacity fails the attempt on
+// the device (no bucket writes past it); the next bucket seed whose table fits is taken, and
+// with none the tree falls back to the stack kernel. Here the capacity is forced below the
+// table of bucket seed 0.
+TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
+  Context& ctx = test::test_context();
+  const Case& c = scene_case("closed_room");
+  Bvh bvh = build(ctx, c.mesh);
+  // The table of each bucket seed, by forcing the attempts before it to fail.
+  std::vector<std::uint32_t> table_of_seed;
+  for (std::uint32_t seed = 0; seed < 8; ++seed) {
+    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = seed});
+    ASSERT_FALSE(bvh.stats().stackless_fallback) << seed;
+    ASSERT_EQ(bvh.impl().bk_bucket_seed, seed);
+    table_of_seed.push_back(bvh.impl().bk_table_size);
+  }
+  const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
+  const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
+  // Room for fewer slots than seed 0 needs: the first seed whose table fits.
+  const std::uint32_t limit = table_of_seed[0] - 1;
+  ASSERT_GT(limit, 0u);
+  detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.table_capacity = limit + 1});
+  const auto fits = std::find_if(table_of_seed.begin(), table_of_seed.end(),
+                                 [&](std::uint32_t t) { return t <= limit; });
+  std::printf("[   NOTE   ] tables of bucket seeds 0-7: %u %u %u %u %u %u %u %u slots, limit %u\n",
+              table_of_seed[0], table_of_seed[1], table_of_seed[2], table_of_seed[3],
+              table_of_seed[4], table_of_seed[5], table_of_seed[6], table_of_seed[7], limit);
+  EXPECT_EQ(bvh.stats().stackless_fallback, fits == table_of_seed.end());
+  if (fits != table_of_seed.end()) {
+    EXPECT_EQ(bvh.impl().bk_bucket_seed, fits - table_of_seed.begin());
+    EXPECT_EQ(bvh.impl().bk_table_size, *fits);
+    expect_hash_finds_every_node(ctx, bvh, c.mesh, "capacity below seed 0's table");
+  }
+  expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, "capacity below seed 0's table");
+  // No room at all: every attempt fails (some bucket holds two keys), the stack kernel runs.
+  detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.table_capacity = 1});
+  EXPECT_TRUE(bvh.stats().stackless_fallback);
+  EXPECT_EQ(bvh.stats().hash_bytes, 0u);
+  expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, "no scratch table");
+}
+
+// The most entries any pool group needs under the hash `bvh` has: a bucket's keys beyond its
+// stash of CLBVH_BK_STASH, summed over the CLBVH_BK_POOL_BUCKETS buckets of a group (the
+// bucket sizes are in the heads' low byte).
+std::uint32_t pool_need(Context& ctx, const Bvh& bvh) {
+  const detail::BvhImpl& b = bvh.impl();
+  std::vector<std::uint32_t> heads(2 * std::size_t{b.bk_buckets});
+  ctx.impl().read(b.bk_heads, heads.data(), heads.size() * 4, "heads");
+  std::uint32_t most = 0;
+  for (std::uint32_t first = 0; first < b.bk_buckets; first += CLBVH_BK_POOL_BUCKETS) {
+    std::uint32_t need = 0;
+    for (std::uint32_t k = first; k < std::min(first + CLBVH_BK_POOL_BUCKETS, b.bk_buckets); ++k) {
+      need += std::max(heads[2 * k + 1] & 0xFFu, CLBVH_BK_STASH) - CLBVH_BK_STASH;
+    }
+    most = std::max(most, need);
+  }
+  return most;
+}
+
+// A bucket's keys beyond its stash wait in the pool of its group of buckets; a pool that
+// overflows fails the attempt on the device (the keys it lost are never hashed), and the next
+// bucket seed whose pools suffice is taken, or with none the stack kernel. Here the pools are
+// forced smaller than seed 0 needs.
+TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
+  Context& ctx = test::test_context();
+  const Case& c = scene_case("closed_room");
+  Bvh bvh = build(ctx, c.mesh);
+  std::vector<std::uint32_t> need_of_seed;
+  for (std::uint32_t seed = 0; seed < 8; ++seed) {
+    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = seed});
+    ASSERT_FALSE(bvh.stats().stackless_fallback) << seed;
+    need_of_seed.push_back(pool_need(ctx, bvh));
+  }
+  std::printf("[   NOTE   ] pool entries needed under bucket seeds 0-7: %u %u %u %u %u %u %u %u\n",
+              need_of_seed[0], need_of_seed[1], need_of_seed[2], need_of_seed[3], need_of_seed[4],
+              need_of_seed[5], need_of_seed[6], need_of_seed[7]);
+  ASSERT_GT(need_of_seed[0], 0u) << "seed 0 needs no pool: pick a mesh with larger buckets";
+  const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
+  const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
+  for (const std::uint32_t room : {need_of_seed[0] - 1, 0u}) {
+    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.pool_capacity = room + 1});
+    const auto fits = std::find_if(need_of_seed.begin(), need_of_seed.end(),
+                                   [&](std::uint32_t need) { return need <= room; });
+    const std::string what = "pools of " + std::to_string(room) + " entries";
+    EXPECT_EQ(bvh.stats().stackless_fallback, fits == need_of_seed.end()) << what;
+    if (fits != need_of_seed.end()) {
+      EXPECT_EQ(bvh.impl().bk_bucket_seed, fits - need_of_seed.begin()) << what;
+      expect_hash_finds_every_node(ctx, bvh, c.mesh, what);
+    }
     expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, what);
   }
 }
