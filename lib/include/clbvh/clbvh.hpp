@@ -330,7 +330,7 @@ class Bvh {
     /// children (the only ones backtracking looks up) by a parallel top-down walk, then a
     /// two-level FKS hash (Fredman, Komlos, Szemeredi 1984): one bucket per two internal
     /// nodes, s^2 slots for a bucket of s >= 2 keys, the key of a one-key bucket in its head.
-    /// About 2 ms for 70k triangles on PoCL's 2-core CPU device, 13-27% of build_ms. 0 when
+    /// About 1.2-2 ms for 70k triangles on PoCL's 2-core CPU device, 10-23% of build_ms. 0 when
     /// no hash is built (a leaf root, an empty mesh, the fallback). refit() keeps the hash:
     /// the topology does not change.
     double hash_ms = 0.0;
