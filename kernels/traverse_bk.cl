@@ -165,6 +165,9 @@ inline uint bk_lookup(__global const uint2* heads, __global const uint* table, u
 //
 // counts: uint[buckets + groups], zeroed by the host: the keys of each bucket, then the
 // entries that arrived in each group's pool (beyond pool_capacity: lost, and reported).
+// No fences: the counts, stash and pools are read only by traverse_bk_scan_reduce and
+// traverse_bk_tables, later kernels on the in-order queue (the kernel boundary makes every
+// write visible to them on any device); within the walk only the atomics share data.
 
 // Puts `key` (of node `node`) into its bucket: the bucket's count is raised, and the key goes
 // into the bucket's stash or its group's pool.

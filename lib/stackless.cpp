@@ -57,6 +57,7 @@ void fill_zero(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* 
 // Buckets per work-item of the scan and of the seed search (traverse_bk_scan_reduce,
 // traverse_bk_tables): a multiple of CLBVH_BK_POOL_BUCKETS. Long runs on CPUs (each work-item
 // walks its buckets in order), short ones elsewhere (GPUs want many threads).
+static_assert(256 % CLBVH_BK_POOL_BUCKETS == 0);
 std::uint32_t scan_block(const ContextImpl& ctx) {
   return ctx.type() == DeviceType::Cpu ? 256 : 2 * CLBVH_BK_POOL_BUCKETS;
 }
