@@ -180,14 +180,20 @@ def chart_time_to_image(rows, out, caption, wanted):
                  if n in by_builder]
         if pick and pick["picked"] in by_builder and three:
             b, per = by_builder[pick["picked"]][0], by_builder[pick["picked"]][3]
-            auto_total = [b + n * per for n in counts]
+            # Up to few_rays_limit rays, the pick when told the ray count (rays_per_build).
+            few = pick.get("picked_few")
+            limit = pick.get("few_rays_limit", 0) if few in by_builder else 0
+            fb, fper = (by_builder[few][0], by_builder[few][3]) if limit else (b, per)
+            auto_total = [(fb + n * fper) if n <= limit else (b + n * per) for n in counts]
             best = [min(c[0] + n * c[3] for c in three) for n in counts]
             worst = max(a / m for a, m in zip(auto_total, best))
             ax.plot(counts, [t / 1e3 for t in auto_total], color="black", linestyle=":",
-                    linewidth=2.2, label=f"auto (= {pick['picked']}), at most {worst:.2f}x "
-                    "the best builder")
+                    linewidth=2.2, label=f"auto (= {few} up to {limit:.0f} rays, then "
+                    f"{pick['picked']}), at most {worst:.2f}x the best builder" if limit else
+                    f"auto (= {pick['picked']}), at most {worst:.2f}x the best builder")
             n = scene_rays.get(scene, 0)
-            here = (b + n * per) / min(c[0] + n * c[3] for c in three)
+            here = ((fb + n * fper) if n <= limit else (b + n * per)) / min(
+                c[0] + n * c[3] for c in three)
             print(f"time_to_image: {scene}: auto picks {pick['picked']}: {here:.2f}x the best "
                   f"of apetrei/hlbvh/hlbvh_sah/implicit at the scene's {n} primary rays, at most "
                   f"{worst:.2f}x over 1e2-1e9 rays")

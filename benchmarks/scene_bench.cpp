@@ -259,22 +259,34 @@ int run_scene_bench(const BenchArgs& args) {
     // build time as a cross-check (the picked builder's build: the duplicate count runs for
     // every 30-bit build). The charts draw Auto's time to image as the picked builder's curve
     // (benchmarks/plot.py); an HLBVH pick names the bench row with the default cluster_sah.
+    // Also its pick when told the largest ray count it builds for few rays (rays_per_build
+    // = triangles / 8, the rule's limit): the charts use that pick up to `few_rays_limit`.
     {
-      std::vector<double> auto_ms;
-      Bvh picked = build(context, mesh);  // warm-up
-      for (int r = 0; r < runs; ++r) {
-        picked = build(context, mesh);
-        auto_ms.push_back(picked.stats().build_ms);
-      }
-      const Builder b = picked.stats().builder;
+      auto name_of = [](Builder b) {
+        return b == Builder::Hlbvh      ? (BuildOptions{}.cluster_sah ? "hlbvh_sah" : "hlbvh")
+               : b == Builder::Implicit ? "implicit"
+                                        : "apetrei";
+      };
+      auto timed = [&](const BuildOptions& options, std::vector<double>& ms) {
+        Bvh picked = build(context, mesh, options);  // warm-up
+        for (int r = 0; r < runs; ++r) {
+          picked = build(context, mesh, options);
+          ms.push_back(picked.stats().build_ms);
+        }
+        return picked.stats();
+      };
+      std::vector<double> auto_ms, few_ms;
+      const Bvh::Stats plain = timed(BuildOptions{}, auto_ms);
+      BuildOptions few;
+      few.rays_per_build = std::max<std::uint64_t>(1, mesh.triangles.size() / 8);
+      const Bvh::Stats told = timed(few, few_ms);
       std::cout << "{\"bench\":\"auto\"," << scene_head << ",\"picked\":\""
-                << (b == Builder::Hlbvh      ? (BuildOptions{}.cluster_sah ? "hlbvh_sah" : "hlbvh")
-                    : b == Builder::Implicit ? "implicit"
-                                             : "apetrei")
-                << "\",\"morton_bits\":" << picked.stats().morton_bits
+                << name_of(plain.builder) << "\",\"morton_bits\":" << plain.morton_bits
                 << ",\"build_ms\":" << median(auto_ms)
                 << ",\"build_ms_min\":" << *std::min_element(auto_ms.begin(), auto_ms.end())
-                << ",\"build_ms_max\":" << *std::max_element(auto_ms.begin(), auto_ms.end()) << "}"
+                << ",\"build_ms_max\":" << *std::max_element(auto_ms.begin(), auto_ms.end())
+                << ",\"few_rays_limit\":" << few.rays_per_build << ",\"picked_few\":\""
+                << name_of(told.builder) << "\",\"build_ms_few\":" << median(few_ms) << "}"
                 << std::endl;
     }
 

@@ -216,7 +216,10 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // Builder::Auto (the rule and its measurements: clbvh.hpp, benchmarks/README.md): HLBVH for
   // scenes whose primitives crowd into few cells of the 30-bit grid (detail concentrated in a
   // large box), Apetrei for the evenly spread ones. Forced 63-bit codes measure nothing.
+  // A tree for few rays: Implicit's cheaper build outweighs its slower trace.
+  const bool few_rays = options.rays_per_build != 0 && options.rays_per_build <= n / 8;
   const Builder builder = options.builder != Builder::Auto ? options.builder
+                          : few_rays                       ? Builder::Implicit
                           : crowded                        ? Builder::Hlbvh
                                                            : Builder::Apetrei;
   bvh.stats.builder = builder;

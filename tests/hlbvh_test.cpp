@@ -412,6 +412,38 @@ TEST(Hlbvh, AutoPicksHlbvhWhereTheCodesCrowd) {
   EXPECT_EQ(build(test_context(), Mesh{}).stats().builder, Builder::Apetrei);
 }
 
+TEST(Hlbvh, AutoPicksImplicitForFewRaysPerBuild) {
+  // BuildOptions::rays_per_build: Implicit up to triangles / 8 rays, on crowded and even
+  // scenes alike; the other rule above it and when unknown (0).
+  const Mesh stadium = scenes::dense_object_in_room(5, 1000.0f);
+  const Mesh soup = scenes::random_soup(10000, 12);
+  for (const Mesh* mesh : {&stadium, &soup}) {
+    const std::uint64_t n = mesh->triangles.size();
+    SCOPED_TRACE(std::to_string(n) + " triangles");
+    BuildOptions options;
+    const Builder otherwise = build(test_context(), *mesh, options).stats().builder;
+    EXPECT_NE(otherwise, Builder::Implicit);
+    for (const auto& [rays, expected] :
+         {std::pair{std::uint64_t{1}, Builder::Implicit}, std::pair{n / 8, Builder::Implicit},
+          std::pair{n / 8 + 1, otherwise}, std::pair{std::uint64_t{1} << 40, otherwise},
+          std::pair{std::uint64_t{0}, otherwise}}) {
+      options.rays_per_build = rays;
+      const Bvh bvh = build(test_context(), *mesh, options);
+      EXPECT_EQ(bvh.stats().builder, expected) << rays << " rays";
+      if (rays == 1) expect_sound(*mesh, bvh);
+    }
+    // A named builder ignores it.
+    options.builder = Builder::Apetrei;
+    options.rays_per_build = 1;
+    EXPECT_EQ(build(test_context(), *mesh, options).stats().builder, Builder::Apetrei);
+  }
+  // Too few triangles for any ray count to favour Implicit (n / 8 == 0).
+  BuildOptions tiny;
+  tiny.rays_per_build = 1;
+  EXPECT_EQ(build(test_context(), scenes::random_soup(7, 3), tiny).stats().builder,
+            Builder::Apetrei);
+}
+
 // BuildOptions::cluster_sah: the cluster subtrees by an SAH sweep (hlbvh_cluster_sah).
 
 TEST(HlbvhClusterSah, TracesAgreeWithTheOracleOnEveryRay) {

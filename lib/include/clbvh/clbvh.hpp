@@ -128,10 +128,10 @@ struct BuildOptions {
   /// trace speed for 1.1-2.6x the build time, paying back after 10^4-10^5 rays at best, or
   /// never. There is no ray-count input yet: ask for Hlbvh by name where a scene of the
   /// second kind is traced with many rays per build. An empty mesh reports Apetrei. Auto
-  /// never takes Implicit: it builds faster (its tree stage 1.6-3.2x faster than Apetrei's)
-  /// but traces at 0.3-0.6x the speed, so its build + trace time is below Apetrei's only for
-  /// about 10^4 rays or fewer per build on the shared scenes (benchmarks/README.md); ask for
-  /// it by name for such work, or where memory is short.
+  /// takes Implicit only when told that few rays will be traced (`rays_per_build`): it
+  /// builds faster (its tree stage 1.6-3.2x faster than Apetrei's) but traces at 0.3-0.6x the
+  /// speed, so its build + trace time is the lowest only below 1.5k-19k rays per build on the
+  /// shared scenes and the demo room (0.05-0.25 rays per triangle; benchmarks/README.md).
   Builder builder = Builder::Auto;
   /// Morton code width. Auto takes 30 bits unless more than `duplicate_threshold` of the
   /// primitives share their code with another, then 63 bits: the 63-bit order follows from
@@ -142,6 +142,12 @@ struct BuildOptions {
   MortonBits morton_bits = MortonBits::Auto;
   /// Fraction of duplicate 30-bit codes above which Auto switches to 63 bits.
   double duplicate_threshold = 0.01;
+  /// How many rays the caller means to trace with the tree before building it again (0:
+  /// unknown). Builder::Auto takes Implicit when 0 < rays_per_build <= triangles / 8: the
+  /// break-even ray counts measured against the best other builder lie at 0.05-0.25 rays per
+  /// triangle, and within a factor of 2 of it either choice costs at most about 1.2x the
+  /// other's build + trace time. Other builders ignore it.
+  std::uint64_t rays_per_build = 0;
   /// SAH subtree collapse: subtrees of at most this many primitives become one leaf where
   /// that lowers the SAH cost (cT = cI = 1). 1 keeps one primitive per leaf.
   unsigned max_leaf_size = 4;
