@@ -188,7 +188,7 @@ def chart_time_to_image(rows, out, caption, wanted):
             best = [min(c[0] + n * c[3] for c in three) for n in counts]
             worst = max(a / m for a, m in zip(auto_total, best))
             ax.plot(counts, [t / 1e3 for t in auto_total], color="black", linestyle=":",
-                    linewidth=2.2, label=f"auto (= {few} up to {limit:.0f} rays, then "
+                    linewidth=2.2, label=f"auto (= {few} to {limit:.0f} rays, then "
                     f"{pick['picked']}), at most {worst:.2f}x the best builder" if limit else
                     f"auto (= {pick['picked']}), at most {worst:.2f}x the best builder")
             n = scene_rays.get(scene, 0)
@@ -203,7 +203,7 @@ def chart_time_to_image(rows, out, caption, wanted):
         ax.set_ylabel("build + trace (s)")
         ax.set_title(scene)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=6, loc="upper left", framealpha=0.7)
     for ax in list(axes.flat)[len(curves):]:
         ax.axis("off")
     fig.suptitle("Time to image: build + primary rays (lower is better)")
