@@ -206,9 +206,9 @@ struct BuildOptions {
   /// sponza / sibenik in one quiet run, 1.8x plain HLBVH's on a 2^20-triangle soup), and
   /// where primitives coincide the 30-bit codes it keeps cost quality (3000 coincident
   /// triangles: SAH 369 against 275 with plain HLBVH's 63-bit codes, `clbvh bench
-  /// --stability`), so it is off by default (benchmarks/README.md). With one cluster (cluster_bits 0, fewer than two primitives) the
-  /// tree is Apetrei's either way. refit() keeps either topology (Stats::top_depth then counts
-  /// the top levels above the rebuilt subtrees).
+  /// --stability`), so it is off by default (benchmarks/README.md). With one cluster (cluster_bits
+  /// 0, fewer than two primitives) the tree is Apetrei's either way. refit() keeps either topology
+  /// (Stats::top_depth then counts the top levels above the rebuilt subtrees).
   bool cluster_sah = false;
 };
 
