@@ -59,10 +59,45 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
   std::abort();
 }
 
+clbvh::Context& fuzz_context() {
+  static clbvh::Context context;
+  return context;
+}
+
 }  // namespace
 
+// Before the first input: every program the inputs use (each builder of kStabilityBuilders,
+// both traversals, both code widths) compiled once. With an empty PoCL cache they take longer
+// than libFuzzer's per-input -timeout (10 s in scripts/fuzz.sh) when the first input pays for
+// them all.
+extern "C" int LLVMFuzzerInitialize(int* /*argc*/, char*** /*argv*/) {
+  Mesh mesh;
+  for (int i = 0; i < 16; ++i) {
+    const auto x = static_cast<float>(i % 4), y = static_cast<float>(i / 4);
+    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
+    mesh.vertices.insert(mesh.vertices.end(), {{x, y, 0.0f}, {x + 1, y, 0.5f}, {x, y + 1, 1.0f}});
+    mesh.triangles.emplace_back(base, base + 1, base + 2);
+  }
+  const std::vector<Ray> rays = {{{1.5f, 1.5f, -5.0f}, 0.0f, {0.0f, 0.0f, 1.0f}, kInf}};
+  for (const clbvh::MortonBits bits : {clbvh::MortonBits::Bits30, clbvh::MortonBits::Bits63}) {
+    clbvh::BuildOptions options;
+    options.morton_bits = bits;
+    for (const clbvh::test::BuilderChoice& b : clbvh::test::kStabilityBuilders) {
+      b.apply(options);
+      const clbvh::Bvh bvh = clbvh::build(fuzz_context(), mesh, options);
+      for (const clbvh::test::TraversalChoice& t : clbvh::test::kStabilityTraversals) {
+        clbvh::TraceOptions to;
+        to.traversal = t.traversal;
+        (void)clbvh::trace(fuzz_context(), bvh, rays, to);
+        (void)clbvh::occluded(fuzz_context(), bvh, rays, to);
+      }
+    }
+  }
+  return 0;
+}
+
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  static clbvh::Context context;
+  clbvh::Context& context = fuzz_context();
   Input in(data, size);
 
   // Mesh: counts, then the coordinate transform, then the pool and the index triples.
