@@ -163,6 +163,22 @@ inline uint morton_cell_axis(float c, float lo, float hi, float cells) {
   return convert_uint_rtz(fmax(q, 0.0f));
 }
 
+// The cells of triangle i's centroid on the three axes of the centroid box in `bounds`, the
+// grid `cells` per axis: in scalars, the triangle and its vertices loaded as scalars.
+inline void morton_cells(__global const float* vertices, __global const uint* triangles, uint i,
+                         __global const SceneBounds* bounds, float cells, uint q[3]) {
+  const uint t0 = triangles[3 * (size_t)i];
+  const uint t1 = triangles[3 * (size_t)i + 1];
+  const uint t2 = triangles[3 * (size_t)i + 2];
+  for (uint k = 0; k < 3; ++k) {
+    const float a = vertices[3 * (size_t)t0 + k];
+    const float b = vertices[3 * (size_t)t1 + k];
+    const float c = vertices[3 * (size_t)t2 + k];
+    const float centroid = ((a + b) + c) * (1.0f / 3.0f);
+    q[k] = morton_cell_axis(centroid, bounds->centroid_lo[k], bounds->centroid_hi[k], cells);
+  }
+}
+
 // morton_codes30 / morton_codes63
 // Index space: prim_count work-items (any local size), one per triangle.
 // In:  [0] vertices, [1] triangles, [2] prim_count, [3] bounds (the centroid box is used)
@@ -172,43 +188,18 @@ __kernel void morton_codes30(__global const float* vertices, __global const uint
                              __global uint* keys, __global uint* values) {
   const uint i = get_global_id(0);
   if (i >= prim_count) return;
-  const uint t0 = triangles[3 * (size_t)i];
-  const uint t1 = triangles[3 * (size_t)i + 1];
-  const uint t2 = triangles[3 * (size_t)i + 2];
-  const float cells = 1024.0f;
-  uint code = 0;
-  for (uint k = 0; k < 3; ++k) {
-    const float a = vertices[3 * (size_t)t0 + k];
-    const float b = vertices[3 * (size_t)t1 + k];
-    const float c = vertices[3 * (size_t)t2 + k];
-    const float centroid = ((a + b) + c) * (1.0f / 3.0f);
-    const uint q =
-        morton_cell_axis(centroid, bounds->centroid_lo[k], bounds->centroid_hi[k], cells);
-    code |= expand_bits10(q) << (2 - k);
-  }
-  keys[i] = code;
+  uint q[3];
+  morton_cells(vertices, triangles, i, bounds, 1024.0f, q);
+  keys[i] = (expand_bits10(q[0]) << 2) | (expand_bits10(q[1]) << 1) | expand_bits10(q[2]);
   values[i] = i;
 }
 
-// The 63-bit code of triangle i's centroid over the centroid box in `bounds` (in scalars, as
-// morton_codes30).
+// The 63-bit code of triangle i's centroid over the centroid box in `bounds`.
 inline ulong morton_code63(__global const float* vertices, __global const uint* triangles, uint i,
                            __global const SceneBounds* bounds) {
-  const uint t0 = triangles[3 * (size_t)i];
-  const uint t1 = triangles[3 * (size_t)i + 1];
-  const uint t2 = triangles[3 * (size_t)i + 2];
-  const float cells = 2097152.0f;
-  ulong code = 0;
-  for (uint k = 0; k < 3; ++k) {
-    const float a = vertices[3 * (size_t)t0 + k];
-    const float b = vertices[3 * (size_t)t1 + k];
-    const float c = vertices[3 * (size_t)t2 + k];
-    const float centroid = ((a + b) + c) * (1.0f / 3.0f);
-    const uint q =
-        morton_cell_axis(centroid, bounds->centroid_lo[k], bounds->centroid_hi[k], cells);
-    code |= expand_bits21(q) << (2 - k);
-  }
-  return code;
+  uint q[3];
+  morton_cells(vertices, triangles, i, bounds, 2097152.0f, q);
+  return (expand_bits21(q[0]) << 2) | (expand_bits21(q[1]) << 1) | expand_bits21(q[2]);
 }
 
 __kernel void morton_codes63(__global const float* vertices, __global const uint* triangles,

@@ -84,12 +84,29 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
 // Sorted positions per pass of oibvh_gather_leaves: the whole item at leaf size 1 (with 32 per
 // item, runs of 16 took 1.1x and runs of 8 1.25x the time of runs of 32).
 #define OIBVH_GATHER_RUN 64u
+#if OIBVH_GATHER_RUN < OIBVH_SUBTREE_SIZE
+#error "oibvh_gather_single_leaves loads a whole subtree's leaves as one run"
+#endif
 
 // oibvh_build_bottom makes the levels one call each, and every candidate's cut lies in its
 // subtree.
 #if OIBVH_SUBTREE_LEVELS != 6u || CLBVH_OIBVH_AUTO_CANDIDATES > OIBVH_SUBTREE_LEVELS + 1u
 #error "oibvh_build_bottom: one oibvh_bottom_level call per level, every cut in the subtree"
 #endif
+
+// The vertices of the sorted positions [first, first + run), run <= OIBVH_GATHER_RUN, into a,
+// b, c: first every index triple, then every vertex (the passes oibvh_gather_leaves explains).
+CLBVH_INLINE void oibvh_load_run(uint first, uint run, __global const float* vertices,
+                                 __global const uint* triangles, __global const uint* order,
+                                 float3* a, float3* b, float3* c) {
+  uint3 t[OIBVH_GATHER_RUN];
+  for (uint k = 0; k < run; ++k) t[k] = vload3(order[first + k], triangles);
+  for (uint k = 0; k < run; ++k) {
+    a[k] = load_vertex(vertices, t[k].x);
+    b[k] = load_vertex(vertices, t[k].y);
+    c[k] = load_vertex(vertices, t[k].z);
+  }
+}
 
 // The triangles of the leaves [base, base + count) of `shape` (leaf level L): each sorted
 // position's three vertices into tris (TriVerts, the order the traversal reads), each leaf's
@@ -110,14 +127,8 @@ CLBVH_INLINE void oibvh_gather_leaves(OibvhShape shape, uint base, uint count,
   const uint end = min((base + count) << shift, shape.n);
   for (uint first = base << shift; first < end; first += OIBVH_GATHER_RUN) {
     const uint run = min(OIBVH_GATHER_RUN, end - first);
-    uint3 t[OIBVH_GATHER_RUN];
     float3 a[OIBVH_GATHER_RUN], b[OIBVH_GATHER_RUN], c[OIBVH_GATHER_RUN];
-    for (uint k = 0; k < run; ++k) t[k] = vload3(order[first + k], triangles);
-    for (uint k = 0; k < run; ++k) {
-      a[k] = load_vertex(vertices, t[k].x);
-      b[k] = load_vertex(vertices, t[k].y);
-      c[k] = load_vertex(vertices, t[k].z);
-    }
+    oibvh_load_run(first, run, vertices, triangles, order, a, b, c);
     for (uint k = 0; k < run; ++k) {
       __global float* tv = tris + 9 * (size_t)(first + k);
       vstore3(a[k], 0, tv);
@@ -140,14 +151,8 @@ CLBVH_INLINE void oibvh_gather_single_leaves(uint base, uint count, float scale,
                                              __global const uint* order, __global float* tris,
                                              float3* lo, float3* hi, float* cost0,
                                              __global float* boxes, uint mem) {
-  uint3 t[OIBVH_SUBTREE_SIZE];
-  float3 a[OIBVH_SUBTREE_SIZE], b[OIBVH_SUBTREE_SIZE], c[OIBVH_SUBTREE_SIZE];
-  for (uint k = 0; k < count; ++k) t[k] = vload3(order[base + k], triangles);
-  for (uint k = 0; k < count; ++k) {
-    a[k] = load_vertex(vertices, t[k].x);
-    b[k] = load_vertex(vertices, t[k].y);
-    c[k] = load_vertex(vertices, t[k].z);
-  }
+  float3 a[OIBVH_GATHER_RUN], b[OIBVH_GATHER_RUN], c[OIBVH_GATHER_RUN];
+  oibvh_load_run(base, count, vertices, triangles, order, a, b, c);
   for (uint k = 0; k < count; ++k) {
     __global float* tv = tris + 9 * (size_t)(base + k);
     vstore3(a[k], 0, tv);

@@ -497,6 +497,20 @@ TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
   }
 }
 
+// `figure` of the hash `bvh` gets under each of the first 8 bucket seeds (the attempts before
+// it forced to fail).
+template <class Figure>
+std::vector<std::uint32_t> per_bucket_seed(Context& ctx, Bvh& bvh, Figure figure) {
+  std::vector<std::uint32_t> figures;
+  for (std::uint32_t seed = 0; seed < 8; ++seed) {
+    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = seed});
+    EXPECT_FALSE(bvh.stats().stackless_fallback) << seed;
+    EXPECT_EQ(bvh.impl().bk_bucket_seed, seed);
+    figures.push_back(figure());
+  }
+  return figures;
+}
+
 // The seeds are searched into a scratch table sized from the node count, before the host knows
 // the table's size (one read per attempt). A table above that capacity fails the attempt on
 // the device (no bucket writes past it); the next bucket seed whose table fits is taken, and
@@ -506,14 +520,9 @@ TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
   Context& ctx = test::test_context();
   const Case& c = scene_case("closed_room");
   Bvh bvh = build(ctx, c.mesh);
-  // The table of each bucket seed, by forcing the attempts before it to fail.
-  std::vector<std::uint32_t> table_of_seed;
-  for (std::uint32_t seed = 0; seed < 8; ++seed) {
-    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = seed});
-    ASSERT_FALSE(bvh.stats().stackless_fallback) << seed;
-    ASSERT_EQ(bvh.impl().bk_bucket_seed, seed);
-    table_of_seed.push_back(bvh.impl().bk_table_size);
-  }
+  const std::vector<std::uint32_t> table_of_seed =
+      per_bucket_seed(ctx, bvh, [&] { return bvh.impl().bk_table_size; });
+  ASSERT_FALSE(testing::Test::HasFailure());
   const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
   const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
   // Room for fewer slots than seed 0 needs: the first seed whose table fits.
@@ -565,12 +574,9 @@ TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
   Context& ctx = test::test_context();
   const Case& c = scene_case("closed_room");
   Bvh bvh = build(ctx, c.mesh);
-  std::vector<std::uint32_t> need_of_seed;
-  for (std::uint32_t seed = 0; seed < 8; ++seed) {
-    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = seed});
-    ASSERT_FALSE(bvh.stats().stackless_fallback) << seed;
-    need_of_seed.push_back(pool_need(ctx, bvh));
-  }
+  const std::vector<std::uint32_t> need_of_seed =
+      per_bucket_seed(ctx, bvh, [&] { return pool_need(ctx, bvh); });
+  ASSERT_FALSE(testing::Test::HasFailure());
   std::printf("[   NOTE   ] pool entries needed under bucket seeds 0-7: %u %u %u %u %u %u %u %u\n",
               need_of_seed[0], need_of_seed[1], need_of_seed[2], need_of_seed[3], need_of_seed[4],
               need_of_seed[5], need_of_seed[6], need_of_seed[7]);
