@@ -22,6 +22,7 @@
 #include "host/context_impl.hpp"
 #include "lib/oracle.hpp"
 #include "lib/stackless.hpp"
+#include "lib/trace.hpp"
 
 namespace clbvh::bench {
 namespace {
@@ -319,14 +320,23 @@ int run_scene_bench(const BenchArgs& args) {
                            : std::string()) +
                       ", local " + std::to_string(local));
         // Both traversals, timed in alternation so that their ratio survives a noisy machine.
+        // "stack" is the Stack kernel with the device's default visit (4-wide on CPUs),
+        // "stack2" the binary visit (TraceOptions::stack_width 2; on implicit trees, which
+        // have one visit, the same kernel as "stack").
+        const std::uint32_t depth = bvh.impl().info.depth;
+        const unsigned width = detail::stack_width(context.impl(), TraceOptions{}, "bench");
+        const bool explicit_tree = !bvh.impl().implicit;
         struct TraversalRun {
           const char* name;
           Traversal traversal;
+          unsigned stack_width;
           std::size_t state_bytes;  // per work-item, beyond the ray and the closest hit
         } const traversals[] = {
-            {"stack", Traversal::Stack, detail::stack_state_bytes(bvh.impl().info.depth)},
-            {"stackless", Traversal::Stackless,
-             s.stackless_fallback ? detail::stack_state_bytes(bvh.impl().info.depth)
+            {"stack", Traversal::Stack, 0,
+             detail::stack_state_bytes(depth, explicit_tree ? width : 2)},
+            {"stack2", Traversal::Stack, 2, detail::stack_state_bytes(depth, 2)},
+            {"stackless", Traversal::Stackless, 0,
+             s.stackless_fallback ? detail::stack_state_bytes(depth, explicit_tree ? width : 2)
                                   : detail::kStacklessStateBytes}};
         struct Kind {
           const char* name;
@@ -336,13 +346,17 @@ int run_scene_bench(const BenchArgs& args) {
             {"primary", &primary, false}, {"shadow", &shadow, true}, {"diffuse", &diffuse, false}};
         for (std::size_t ki = 0; ki < std::size(kinds); ++ki) {
           const Kind& kind = kinds[ki];
-          std::vector<double> times[2];
-          std::vector<Hit> hits[2];
-          std::vector<std::uint8_t> occl[2];
+          constexpr int kTraversals = static_cast<int>(sizeof traversals / sizeof traversals[0]);
+          std::vector<double> times[kTraversals];
+          std::vector<Hit> hits[kTraversals];
+          std::vector<std::uint8_t> occl[kTraversals];
+          const auto skipped = [&](int t) { return !explicit_tree && traversals[t].stack_width == 2; };
           for (int r = 0; r < runs + 1; ++r) {
-            for (int t = 0; t < 2; ++t) {
+            for (int t = 0; t < kTraversals; ++t) {
+              if (skipped(t)) continue;
               TraceOptions to;
               to.traversal = traversals[t].traversal;
+              to.stack_width = traversals[t].stack_width;
               to.local_size = local;
               const auto start = Clock::now();
               if (kind.any) {
@@ -353,11 +367,13 @@ int run_scene_bench(const BenchArgs& args) {
               if (r > 0) times[t].push_back(ms_since(start));  // the first call is the warm-up
             }
           }
-          for (int t = 0; t < 2; ++t) {
+          for (int t = 0; t < kTraversals; ++t) {
+            if (skipped(t)) continue;
             // Work per ray from the statistics variant (a separate, untimed call).
             std::vector<TraversalCounters> counters;
             TraceOptions counted;
             counted.traversal = traversals[t].traversal;
+            counted.stack_width = traversals[t].stack_width;
             counted.local_size = local;
             counted.counters = &counters;
             if (kind.any) {

@@ -151,6 +151,9 @@ CLBVH_INLINE TraceRay make_trace_ray(float8 r) {
   return ray;
 }
 
+// Whether any lane of a comparison result is set (any() of OpenCL C, spelled out).
+inline bool any_lanes4(int4 m) { return (m.s0 | m.s1 | m.s2 | m.s3) != 0; }
+
 // --- Boxes -----------------------------------------------------------------------------------
 
 // The robust slab test (Ize 2013) of the box [lo, hi] against the ray on [tmin, tmax] (the
@@ -183,6 +186,46 @@ CLBVH_INLINE bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float
   tfar = tf.z < tfar ? tf.z : tfar;
   *entry = tnear;
   return tnear <= tfar;
+}
+
+// intersect_box for the two children of a node at once, as one 8-wide vector per step (lanes
+// 0-2: child 0's axes, 4-6: child 1's; lanes 3 and 7 carry the child words and are ignored):
+// the same operations in the same order per lane, so each result equals intersect_box's.
+CLBVH_INLINE void intersect_box2(const TraceRay* ray, float4 lo0, float4 hi0, float4 lo1,
+                                 float4 hi1, float tmin, float tmax, bool* hit0, bool* hit1,
+                                 float* entry0, float* entry1) {
+  const float8 lo = (float8)(lo0, lo1);
+  const float8 hi = (float8)(hi0, hi1);
+  const float4 org4 = (float4)(ray->org, 0.0f);
+  const float4 inv4 = (float4)(ray->inv, 0.0f);
+  const float4 far4 = (float4)(ray->inv_far, 0.0f);
+  const float4 back4 = (float4)(ray->inv_back, 0.0f);
+  const int4 neg4 = (int4)(ray->neg, 0);
+  const float8 org = (float8)(org4, org4);
+  const int8 neg = (int8)(neg4, neg4);
+  const float8 near = select(lo, hi, neg);
+  const float8 far = select(hi, lo, neg);
+  const float8 tn = (near - org) * (float8)(inv4, inv4);
+  const float8 to_far = far - org;
+  const float8 tf = to_far * select((float8)(far4, far4), (float8)(back4, back4),
+                                    as_int8(to_far) ^ neg);
+  float tnear0 = tmin, tnear1 = tmin, tfar0 = tmax, tfar1 = tmax;
+  tnear0 = tn.s0 > tnear0 ? tn.s0 : tnear0;
+  tnear1 = tn.s4 > tnear1 ? tn.s4 : tnear1;
+  tnear0 = tn.s1 > tnear0 ? tn.s1 : tnear0;
+  tnear1 = tn.s5 > tnear1 ? tn.s5 : tnear1;
+  tnear0 = tn.s2 > tnear0 ? tn.s2 : tnear0;
+  tnear1 = tn.s6 > tnear1 ? tn.s6 : tnear1;
+  tfar0 = tf.s0 < tfar0 ? tf.s0 : tfar0;
+  tfar1 = tf.s4 < tfar1 ? tf.s4 : tfar1;
+  tfar0 = tf.s1 < tfar0 ? tf.s1 : tfar0;
+  tfar1 = tf.s5 < tfar1 ? tf.s5 : tfar1;
+  tfar0 = tf.s2 < tfar0 ? tf.s2 : tfar0;
+  tfar1 = tf.s6 < tfar1 ? tf.s6 : tfar1;
+  *entry0 = tnear0;
+  *entry1 = tnear1;
+  *hit0 = tnear0 <= tfar0;
+  *hit1 = tnear1 <= tfar1;
 }
 
 // --- Triangles -------------------------------------------------------------------------------

@@ -626,10 +626,11 @@ CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const f
   const uint ref1 = as_uint(lo1.w);
   const uint count1 = as_uint(hi1.w);
   float entry0, entry1;
-  const bool hit0 = (count0 != 0 || ref0 != CLBVH_INVALID) &&
-                    intersect_box(ray, lo0.xyz, hi0.xyz, ray->box_tmin, s->box_tmax, &entry0);
-  const bool hit1 = (count1 != 0 || ref1 != CLBVH_INVALID) &&
-                    intersect_box(ray, lo1.xyz, hi1.xyz, ray->box_tmin, s->box_tmax, &entry1);
+  bool box0, box1;
+  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->box_tmax, &box0, &box1, &entry0,
+                 &entry1);
+  const bool hit0 = box0 && (count0 != 0 || ref0 != CLBVH_INVALID);
+  const bool hit1 = box1 && (count1 != 0 || ref1 != CLBVH_INVALID);
 
   const bool leaf0 = hit0 && count0 != 0;
   const bool leaf1 = hit1 && count1 != 0;

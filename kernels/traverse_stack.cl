@@ -11,6 +11,17 @@
 // into the nearer (entry distance; child 0 on a tie) and push the other; with none, pop. The stack
 // holds node indices only.
 //
+// CLBVH_STACK_WIDE (the host's default on CPU devices, TraceOptions::stack_width) replaces that
+// visit with a 4-wide one (traverse_visit4): the node's two children are opened at once where
+// they are internal, and the up to four boxes below them are tested in one float4 step per
+// axis (intersect_box4, the same per-lane arithmetic as intersect_box). Hit slots are taken
+// nearest first; the stack holds (child words, entry distance), so that pops beyond the closest
+// hit are dropped without a read. Same hits bit for bit (the tie rule below does not depend on
+// the visiting order). On PoCL, where a work-item's loop is scalar code, this halves the visits,
+// keeps the box tests in vector registers and has fewer unpredictable branches per level: on the
+// shared scenes 1.1-1.4x the binary visit's speed for camera rays and 1.5-3.3x for shadow and
+// diffuse rays (same-process A/B; benchmarks/README.md).
+//
 // One work-item per ray runs its own loop to the end. A lockstep formulation (the group steps
 // together, one visit per step, a barrier and a local-memory vote per step; research/pocl.md
 // section 5 measured 1.7-3x for a traversal stand-in on PoCL) was tried and measured against
@@ -25,6 +36,9 @@
 //   STACK_SIZE   entries of the private stack (default 64). The host passes 64 when the tree
 //                has fewer than 64 internal levels, else the depth rounded up to 32: a visit
 //                at internal level L holds at most L - 1 entries and pushes at most one more.
+//                For the 4-wide visit, 64 up to 3 ceil(depth / 2) entries, else that bound
+//                rounded up to 32 (a visit descends two levels and pushes at most three).
+//   CLBVH_STACK_WIDE  1: the 4-wide visit over the binary trees (default 0: binary visit).
 //   CLBVH_STATS  1: the statistics variant, with one more argument (per-ray counters). The
 //                default build has no counting code.
 //
@@ -42,6 +56,9 @@
 #endif
 #ifndef CLBVH_STATS
 #define CLBVH_STATS 0
+#endif
+#ifndef CLBVH_STACK_WIDE
+#define CLBVH_STACK_WIDE 0
 #endif
 
 #if CLBVH_STATS
@@ -129,10 +146,11 @@ CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global con
   const uint ref1 = as_uint(lo1.w);
   const uint count1 = as_uint(hi1.w);
   float entry0, entry1;
-  const bool hit0 = (count0 != 0 || ref0 != CLBVH_INVALID) &&
-                    intersect_box(ray, lo0.xyz, hi0.xyz, ray->box_tmin, s->box_tmax, &entry0);
-  const bool hit1 = (count1 != 0 || ref1 != CLBVH_INVALID) &&
-                    intersect_box(ray, lo1.xyz, hi1.xyz, ray->box_tmin, s->box_tmax, &entry1);
+  bool box0, box1;
+  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->box_tmax, &box0, &box1, &entry0,
+                 &entry1);
+  const bool hit0 = box0 && (count0 != 0 || ref0 != CLBVH_INVALID);
+  const bool hit1 = box1 && (count1 != 0 || ref1 != CLBVH_INVALID);
 
   if (hit0 && count0 != 0 && intersect_leaf(ray, s, tris, order, ref0, count0, any)) {
     return false;
@@ -162,6 +180,151 @@ CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global con
   s->node = s->stack[--s->sp];
   return true;
 }
+
+#if CLBVH_STACK_WIDE
+// The robust slab test (intersect_box in common.h) of four boxes at once, one box per lane
+// (lo_a / hi_a: the boxes' lower / upper coordinate on axis a): the same operations per lane
+// in the same order, so each lane's hit and entry equal intersect_box's for its box.
+CLBVH_INLINE int4 intersect_box4(const TraceRay* ray, float4 lox, float4 loy, float4 loz,
+                                 float4 hix, float4 hiy, float4 hiz, float tmin, float tmax,
+                                 float4* entry) {
+  float4 tnear = (float4)(tmin);
+  float4 tfar = (float4)(tmax);
+#define CLBVH_SLAB4(lo, hi, a)                                                             \
+  {                                                                                        \
+    const bool neg = ray->neg.a < 0;                                                       \
+    const float4 tn = ((neg ? hi : lo) - ray->org.a) * ray->inv.a;                         \
+    const float4 to_far = (neg ? lo : hi) - ray->org.a;                                    \
+    const float4 tf = to_far * select((float4)(ray->inv_far.a), (float4)(ray->inv_back.a), \
+                                      as_int4(to_far) ^ (int4)(ray->neg.a));               \
+    tnear = select(tnear, tn, tn > tnear);                                                 \
+    tfar = select(tfar, tf, tf < tfar);                                                    \
+  }
+  CLBVH_SLAB4(lox, hix, x)
+  CLBVH_SLAB4(loy, hiy, y)
+  CLBVH_SLAB4(loz, hiz, z)
+#undef CLBVH_SLAB4
+  *entry = tnear;
+  return tnear <= tfar;
+}
+
+// The 4-wide traversal's stack: per entry the slot's child words (ref, count: count > 0 is a
+// leaf) and its entry distance, so that a pop skips what the closest hit has since culled.
+typedef struct Stack4 {
+  uint ref[STACK_SIZE];
+  uint count[STACK_SIZE];
+  float entry[STACK_SIZE];
+} Stack4;
+
+// One 4-wide visit of internal node s->node: its children's children (or a child itself where
+// it is a leaf) are the up to four slots, tested together; the two children's own boxes are
+// not tested (they hold their slots). The hit slots are taken nearest first: leaves are
+// intersected until the first internal slot, which is visited next; the slots behind it are
+// pushed, the farthest first. Without an internal slot, entries are popped (those now beyond
+// the closest hit are dropped, popped leaves intersected) until an internal node comes up.
+// Returns false when the ray is done.
+CLBVH_INLINE bool traverse_visit4(const TraceRay* ray, Traversal* s, Stack4* st,
+                                  __global const float4* nodes, __global const float* tris,
+                                  __global const uint* order, bool any, __global uint* status) {
+  __global const float4* node = nodes + 4 * (size_t)s->node;
+  float4 lo[4], hi[4];
+  {
+    const float4 lo0 = node[0];
+    const float4 hi0 = node[1];
+    const float4 lo1 = node[2];
+    const float4 hi1 = node[3];
+    const uint ref0 = as_uint(lo0.w);
+    const uint ref1 = as_uint(lo1.w);
+    const bool open0 = as_uint(hi0.w) == 0 && ref0 != CLBVH_INVALID;
+    const bool open1 = as_uint(hi1.w) == 0 && ref1 != CLBVH_INVALID;
+    // An empty slot: an inverted box that no ray hits, child word INVALID.
+    const float4 none_lo = (float4)(INFINITY, INFINITY, INFINITY, as_float(CLBVH_INVALID));
+    const float4 none_hi = (float4)(-INFINITY, -INFINITY, -INFINITY, 0.0f);
+    __global const float4* n0 = nodes + 4 * (size_t)(open0 ? ref0 : 0u);
+    __global const float4* n1 = nodes + 4 * (size_t)(open1 ? ref1 : 0u);
+    lo[0] = open0 ? n0[0] : lo0;
+    hi[0] = open0 ? n0[1] : hi0;
+    lo[1] = open0 ? n0[2] : none_lo;
+    hi[1] = open0 ? n0[3] : none_hi;
+    lo[2] = open1 ? n1[0] : lo1;
+    hi[2] = open1 ? n1[1] : hi1;
+    lo[3] = open1 ? n1[2] : none_lo;
+    hi[3] = open1 ? n1[3] : none_hi;
+#if CLBVH_STATS
+    s->visits += 1u + (open0 ? 1u : 0u) + (open1 ? 1u : 0u);  // internal nodes fetched
+#endif
+  }
+  const uint4 ref4 = as_uint4((float4)(lo[0].w, lo[1].w, lo[2].w, lo[3].w));
+  const uint4 count4 = as_uint4((float4)(hi[0].w, hi[1].w, hi[2].w, hi[3].w));
+  float4 entry4;
+  const int4 box = intersect_box4(ray, (float4)(lo[0].x, lo[1].x, lo[2].x, lo[3].x),
+                                  (float4)(lo[0].y, lo[1].y, lo[2].y, lo[3].y),
+                                  (float4)(lo[0].z, lo[1].z, lo[2].z, lo[3].z),
+                                  (float4)(hi[0].x, hi[1].x, hi[2].x, hi[3].x),
+                                  (float4)(hi[0].y, hi[1].y, hi[2].y, hi[3].y),
+                                  (float4)(hi[0].z, hi[1].z, hi[2].z, hi[3].z), ray->box_tmin,
+                                  s->box_tmax, &entry4);
+  const int4 hit4 = box & ((count4 != (uint4)(0u)) | (ref4 != (uint4)(CLBVH_INVALID)));
+  const uint ref[4] = {ref4.s0, ref4.s1, ref4.s2, ref4.s3};
+  const uint count[4] = {count4.s0, count4.s1, count4.s2, count4.s3};
+  const float entry[4] = {entry4.s0, entry4.s1, entry4.s2, entry4.s3};
+  const uint bits = (hit4.s0 & 1u) | (hit4.s1 & 2u) | (hit4.s2 & 4u) | (hit4.s3 & 8u);
+  if (bits != 0 && (bits & (bits - 1u)) == 0) {
+    // One slot hit (the common case): no ordering.
+    const uint k = 31u - clz(bits);
+    if (count[k] == 0) {
+      s->node = ref[k];
+      return true;
+    }
+    if (intersect_leaf(ray, s, tris, order, ref[k], count[k], any)) return false;
+  } else if (bits != 0) {
+    // The hit slots by entry distance, nearest first (equal entries keep slot order).
+    uint slot[4];
+    uint m = 0;
+    for (uint k = 0; k < 4; ++k) {
+      if ((bits & (1u << k)) == 0) continue;
+      uint j = m++;
+      while (j > 0 && entry[slot[j - 1]] > entry[k]) {
+        slot[j] = slot[j - 1];
+        --j;
+      }
+      slot[j] = k;
+    }
+    for (uint j = 0; j < m; ++j) {
+      const uint k = slot[j];
+      if (entry[k] > s->box_tmax) break;  // culled by a hit found in this visit: so is the rest
+      if (count[k] != 0) {
+        if (intersect_leaf(ray, s, tris, order, ref[k], count[k], any)) return false;
+        continue;
+      }
+      // The first internal slot: visited next; the slots behind it are pushed, farthest first.
+      if (s->sp + (m - 1 - j) > STACK_SIZE) {
+        atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
+        return false;
+      }
+      for (uint i = m - 1; i > j; --i) {
+        const uint q = slot[i];
+        st->ref[s->sp] = ref[q];
+        st->count[s->sp] = count[q];
+        st->entry[s->sp] = entry[q];
+        ++s->sp;
+      }
+      s->node = ref[k];
+      return true;
+    }
+  }
+  while (s->sp > 0) {
+    --s->sp;
+    if (st->entry[s->sp] > s->box_tmax) continue;
+    if (st->count[s->sp] == 0) {
+      s->node = st->ref[s->sp];
+      return true;
+    }
+    if (intersect_leaf(ray, s, tris, order, st->ref[s->sp], st->count[s->sp], any)) return false;
+  }
+  return false;
+}
+#endif  // CLBVH_STACK_WIDE
 
 // Sets up ray i: loads it, tests a leaf root at once. Returns true when internal nodes remain
 // to visit (s->node is the root).
@@ -196,8 +359,14 @@ CLBVH_INLINE void traverse_ray(uint i, __global const float8* rays, __global con
                                uint root_count, bool any, __global uint* status, Traversal* s) {
   TraceRay ray;
   if (!traversal_start(rays[i], &ray, s, tris, order, root, root_count, any)) return;
+#if CLBVH_STACK_WIDE
+  Stack4 st;
+  while (traverse_visit4(&ray, s, &st, nodes, tris, order, any, status)) {
+  }
+#else
   while (traverse_visit(&ray, s, nodes, tris, order, any, status)) {
   }
+#endif
 }
 
 // traverse_stack_closest

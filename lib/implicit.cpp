@@ -235,7 +235,7 @@ void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<cons
                             const TraceOptions& options, bool any, const char* call, void* out,
                             std::size_t out_bytes) {
   const bool stats = options.counters != nullptr;
-  const bool stack = options.traversal == Traversal::Stack;
+  const bool stack = resolve_traversal(ctx, options.traversal) == Traversal::Stack;
   // The stack kernel shares its program (and STACK_SIZE) with the explicit trees' kernels.
   std::string defines;
   if (stack) defines = "-DSTACK_SIZE=" + std::to_string(stack_size_for_depth(bvh.info.depth));

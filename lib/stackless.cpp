@@ -101,7 +101,8 @@ void set_fallback(BvhImpl& bvh) {
 
 }  // namespace
 
-std::size_t stack_state_bytes(std::uint32_t depth) {
+std::size_t stack_state_bytes(std::uint32_t depth, unsigned width) {
+  if (width == 4) return 8 + 12 * std::size_t{stack_size_wide(depth)};
   return 8 + 4 * std::size_t{stack_size_for_depth(depth)};
 }
 

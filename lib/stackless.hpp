@@ -23,9 +23,10 @@ inline constexpr std::uint32_t kMaxStacklessDepth = 63;
 /// kernel's node index, key, trail and cached postponed node (BkTraversal in traverse_bk.cl).
 inline constexpr std::size_t kStacklessStateBytes = 4 + 8 + 8 + 4;
 
-/// The same for the stack kernel on a tree of `depth` levels: node index, stack pointer and
-/// the stack (traverse_stack.cl).
-std::size_t stack_state_bytes(std::uint32_t depth);
+/// The same for the stack kernel on a tree of `depth` levels with the visit of
+/// TraceOptions::stack_width `width` (2 or 4): node index, stack pointer and the stack
+/// (traverse_stack.cl; 4 bytes per entry for width 2, 12 for width 4).
+std::size_t stack_state_bytes(std::uint32_t depth, unsigned width);
 
 /// Test hooks of build_stackless_hash: the first `failed_attempts` attempts count as failed (8
 /// or more: the fallback); a nonzero `table_capacity` makes the scratch table hold

@@ -41,16 +41,21 @@ struct Query {
 void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
                    const TraceOptions& options, const Query& query, void* out,
                    std::size_t out_bytes) {
+  const unsigned width = stack_width(ctx, options, query.call);  // validated for every tree
   if (bvh.implicit) {
     run_implicit_traversal(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
     return;
   }
-  if (options.traversal == Traversal::Stackless && stackless_available(bvh)) {
+  if (resolve_traversal(ctx, options.traversal) == Traversal::Stackless &&
+      stackless_available(bvh)) {
     run_stackless(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
     return;
   }
   const bool stats = options.counters != nullptr;
-  std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size_for_depth(bvh.info.depth));
+  const unsigned stack_size = width == 4 ? stack_size_wide(bvh.info.depth)
+                                         : stack_size_for_depth(bvh.info.depth);
+  std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size);
+  if (width == 4) defines += " -DCLBVH_STACK_WIDE=1";
   if (stats) defines += " -DCLBVH_STATS=1";
   cl::Kernel& kernel =
       ctx.kernel(kFile, query.any ? "traverse_stack_any" : "traverse_stack_closest", defines);
@@ -84,8 +89,7 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   cl_uint flags = 0;
   ctx.read(status, &flags, sizeof flags, "traversal status");  // blocking: the kernel is done
   if ((flags & CLBVH_STATUS_STACK_OVERFLOW) != 0) {
-    throw Error(std::string(query.call) + ": the traversal stack (" +
-                std::to_string(stack_size_for_depth(bvh.info.depth)) +
+    throw Error(std::string(query.call) + ": the traversal stack (" + std::to_string(stack_size) +
                 " entries) overflowed on a BVH of depth " + std::to_string(bvh.info.depth) +
                 " (an internal error: the stack is sized from the depth)");
   }
@@ -143,6 +147,25 @@ std::size_t traversal_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOpt
 
 unsigned stack_size_for_depth(std::uint32_t depth) {
   return depth < 64 ? 64u : static_cast<unsigned>(round_up(depth, 32));
+}
+
+unsigned stack_size_wide(std::uint32_t depth) {
+  const std::uint64_t bound = 3 * ((std::uint64_t{depth} + 1) / 2);
+  return bound <= 64 ? 64u : static_cast<unsigned>(round_up(bound, 32));
+}
+
+Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal) {
+  if (traversal != Traversal::Auto) return traversal;
+  return ctx.type() == DeviceType::Cpu ? Traversal::Stack : Traversal::Stackless;
+}
+
+unsigned stack_width(const ContextImpl& ctx, const TraceOptions& options, std::string_view call) {
+  if (options.stack_width == 0) return ctx.type() == DeviceType::Cpu ? 4u : 2u;
+  if (options.stack_width != 2 && options.stack_width != 4) {
+    throw Error(std::string(call) + ": TraceOptions::stack_width " +
+                std::to_string(options.stack_width) + " is not 0, 2 or 4");
+  }
+  return options.stack_width;
 }
 
 }  // namespace detail

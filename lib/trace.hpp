@@ -21,4 +21,16 @@ std::size_t traversal_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOpt
 /// L - 1 entries and pushes one more). Each distinct value is a separate program build.
 unsigned stack_size_for_depth(std::uint32_t depth);
 
+/// The STACK_SIZE of the 4-wide visit (CLBVH_STACK_WIDE) for a tree of `depth` internal
+/// levels: a visit descends two levels and pushes at most three slots, so at most
+/// 3 ceil(depth / 2) entries are held; 64 up to that bound, else the bound rounded up to 32.
+unsigned stack_size_wide(std::uint32_t depth);
+
+/// The traversal that `traversal` names on this context's device (Auto: Stack on CPUs).
+Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal);
+
+/// The Stack kernel's visit width for `options` (TraceOptions::stack_width; 0: 4 on CPU
+/// devices, else 2). Throws Error naming `call` for a value other than 0, 2 or 4.
+unsigned stack_width(const ContextImpl& ctx, const TraceOptions& options, std::string_view call);
+
 }  // namespace clbvh::detail

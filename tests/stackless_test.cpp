@@ -195,18 +195,14 @@ void check_scene(const std::string& name) {
   }
 }
 
-TEST(Stackless, IsTheDefaultTraversal) {
-  EXPECT_EQ(TraceOptions{}.traversal, Traversal::Stackless);
-}
-
 TEST(Stackless, MatchesStackAndOracleOnIcosphere) { check_scene("icosphere"); }
 TEST(Stackless, MatchesStackAndOracleOnRandomSoup) { check_scene("random_soup"); }
 TEST(Stackless, MatchesStackAndOracleOnClosedRoom) { check_scene("closed_room"); }
 TEST(Stackless, MatchesStackAndOracleOnTeapotInStadium) { check_scene("teapot_in_stadium"); }
 TEST(Stackless, MatchesStackAndOracleOnDemoRoom) { check_scene("demo"); }
 
-// The statistics variant answers as the plain one, tests exactly the triangles the stack kernel
-// tests (the re-test at backtracking only skips subtrees whose boxes the stack kernel finds
+// The statistics variant answers as the plain one, tests exactly the triangles the binary stack
+// visit tests (the re-test at backtracking only skips subtrees whose boxes the stack kernel finds
 // missed), and fetches no more nodes: fewer for closest hits (the re-test culls), exactly as
 // many for any hits (their t never shrinks, so nothing postponed can be culled).
 TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
@@ -216,6 +212,7 @@ TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
   for (const bool any : {false, true}) {
     std::vector<TraversalCounters> stack_counts, bk_counts;
     TraceOptions stack = with(Traversal::Stack);
+    stack.stack_width = 2;  // the binary visit: the same nodes in the same order, less culling
     TraceOptions bk = with(Traversal::Stackless);
     stack.counters = &stack_counts;
     bk.counters = &bk_counts;

@@ -583,8 +583,9 @@ TEST(Trace, StackOverflowIsFlagged) {
   std::vector<Ray> rays(64, Ray{{-1e6f, 0.45f, 0.45f}, 0.0f, {1.0f, 0.0f, 0.0f}, kInf});
   auto& ctx = context.impl();
   const detail::BvhImpl& b = bvh.impl();
+  for (const char* defines : {"-DSTACK_SIZE=4", "-DSTACK_SIZE=4 -DCLBVH_STACK_WIDE=1"}) {
   for (const char* name : {"traverse_stack_closest", "traverse_stack_any"}) {
-    cl::Kernel& kernel = ctx.kernel("traverse_stack.cl", name, "-DSTACK_SIZE=4");
+    cl::Kernel& kernel = ctx.kernel("traverse_stack.cl", name, defines);
     detail::Buffer ray_buffer, out, status;
     ctx.upload(ray_buffer, std::span<const Ray>(rays), "rays");
     ctx.ensure(out, rays.size() * sizeof(Hit), "hits");
@@ -597,7 +598,8 @@ TEST(Trace, StackOverflowIsFlagged) {
     ctx.launch(kernel, rays.size(), 64);
     cl_uint flags = 0;
     ctx.read(status, &flags, sizeof flags, "status");
-    EXPECT_EQ(flags, CLBVH_STATUS_STACK_OVERFLOW) << name;
+    EXPECT_EQ(flags, CLBVH_STATUS_STACK_OVERFLOW) << name << " " << defines;
+  }
   }
   // The library sizes the stack from the depth, so the same rays trace normally.
   const std::vector<Hit> hits = trace(context, bvh, rays);
@@ -612,6 +614,74 @@ TEST(Trace, StackSizeFollowsDepth) {
   EXPECT_EQ(detail::stack_size_for_depth(65), 96u);
   EXPECT_EQ(detail::stack_size_for_depth(96), 96u);
   EXPECT_EQ(detail::stack_size_for_depth(97), 128u);
+  // The 4-wide visit holds at most 3 ceil(depth / 2) entries.
+  EXPECT_EQ(detail::stack_size_wide(0), 64u);
+  EXPECT_EQ(detail::stack_size_wide(42), 64u);  // 63
+  EXPECT_EQ(detail::stack_size_wide(43), 96u);  // 66
+  EXPECT_EQ(detail::stack_size_wide(63), 96u);
+  EXPECT_EQ(detail::stack_size_wide(64), 96u);
+  EXPECT_EQ(detail::stack_size_wide(65), 128u);  // 99
+}
+
+// Auto is the default and takes Stack on CPU devices (the test context is PoCL's), whose
+// default visit there is the 4-wide one.
+TEST(Trace, AutoTraversalTakesStackOnCpus) {
+  Context& ctx = test::test_context();
+  EXPECT_EQ(TraceOptions{}.traversal, Traversal::Auto);
+  ASSERT_EQ(ctx.device_type(), DeviceType::Cpu);
+  EXPECT_EQ(detail::resolve_traversal(ctx.impl(), Traversal::Auto), Traversal::Stack);
+  EXPECT_EQ(detail::resolve_traversal(ctx.impl(), Traversal::Stackless), Traversal::Stackless);
+  EXPECT_EQ(detail::stack_width(ctx.impl(), TraceOptions{}, "test"), 4u);
+}
+
+// The binary visit (stack_width 2), the 4-wide one and the stackless kernel give the same
+// hits bit for bit on every ray of the four scenes, at both leaf sizes; the binary visit also
+// agrees with the oracle (the 4-wide one is checked against it by the tests above).
+TEST(Trace, VisitWidthsAnswerTheSame) {
+  Context& ctx = test::test_context();
+  for (const char* name : {"icosphere", "random_soup", "closed_room", "dense_object_in_room"}) {
+    const Case& c = scene_case(name);
+    for (const unsigned leaf : {1u, 4u}) {
+      BuildOptions build_options;
+      build_options.max_leaf_size = leaf;
+      const Bvh bvh = build(ctx, c.mesh, build_options);
+      const std::string what = std::string(name) + " (max_leaf_size " + std::to_string(leaf) + ")";
+      TraceOptions wide, binary, stackless;
+      wide.traversal = binary.traversal = Traversal::Stack;
+      wide.stack_width = 4;
+      binary.stack_width = 2;
+      stackless.traversal = Traversal::Stackless;
+      const std::vector<Hit> w = trace(ctx, bvh, c.rays, wide);
+      const std::vector<Hit> b = trace(ctx, bvh, c.rays, binary);
+      const std::vector<Hit> k = trace(ctx, bvh, c.rays, stackless);
+      std::size_t differ = 0;
+      for (std::size_t i = 0; i < w.size(); ++i) {
+        differ += !same_hit(w[i], b[i]) || !same_hit(w[i], k[i]);
+      }
+      EXPECT_EQ(differ, 0u) << what << ": the visits disagree";
+      expect_hits(b, c.expected, c.rays, c.mesh, what + ", binary visit");
+      const std::vector<std::uint8_t> wo = occluded(ctx, bvh, c.rays, wide);
+      EXPECT_EQ(wo, occluded(ctx, bvh, c.rays, binary)) << what;
+      EXPECT_EQ(wo, occluded(ctx, bvh, c.rays, stackless)) << what;
+    }
+  }
+}
+
+TEST(Trace, StackWidthOtherThan024IsAnError) {
+  Context& ctx = test::test_context();
+  const Bvh bvh = build(ctx, scenes::icosphere(1));
+  const std::vector<Ray> rays = {{{0, 0, 3}, 0, {0, 0, -1}, kInf}};
+  for (const unsigned width : {1u, 3u, 8u}) {
+    TraceOptions options;
+    options.stack_width = width;
+    try {
+      trace(ctx, bvh, rays, options);
+      ADD_FAILURE() << "stack_width " << width << " was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("stack_width"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(occluded(ctx, bvh, rays, options), Error);
+  }
 }
 
 // --- Statistics variant, options, errors ---------------------------------------------------

@@ -11,6 +11,7 @@
 #include <glm/glm.hpp>
 
 #include "benchmarks/rays.hpp"
+#include "lib/trace.hpp"
 #include "clbvh/clbvh.hpp"
 #include "tools/commands.hpp"
 #include "tools/image.hpp"
@@ -178,9 +179,14 @@ int run_render(const std::vector<std::string>& args) {
                                                              : "Apetrei";
   std::printf("  builder          %s (Auto's choice), SAH collapse to leaves of <= %u\n", builder,
               build_options.max_leaf_size);
-  std::printf("  traversal        %s\n", TraceOptions{}.traversal == Traversal::Stackless
-                                             ? "stackless (Binder-Keller)"
-                                             : "stack");
+  const Traversal traversal = detail::resolve_traversal(context.impl(), TraceOptions{}.traversal);
+  const bool implicit = stats.builder == Builder::Implicit;
+  std::printf("  traversal        %s (Auto's choice)\n",
+              traversal == Traversal::Stackless ? "stackless (Binder-Keller)"
+              : implicit                        ? "stack"
+              : detail::stack_width(context.impl(), TraceOptions{}, "render") == 4
+                  ? "stack, 4-wide visit"
+                  : "stack, binary visit");
   std::printf("  Morton bits      %u (%zu duplicate 30-bit codes)\n", stats.morton_bits,
               stats.duplicate_codes);
   std::printf("  nodes / leaves   %zu / %zu, depth %zu\n", stats.nodes, stats.leaves, stats.depth);

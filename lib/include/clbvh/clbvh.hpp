@@ -96,19 +96,25 @@ struct Aabb {
 /// power-of-two positions, not at Morton boundaries). See BuildOptions::implicit_leaf_size.
 enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 
-/// Which traversal kernel answers queries. Both return the same hits, bit for bit.
-///  - Stack: a private stack of node indices per ray (4 bytes per level, at least 64 levels).
+/// Which traversal kernel answers queries. All return the same hits, bit for bit.
+///  - Auto (the default): Stack on CPU devices, Stackless on others. On PoCL's CPU device Stack
+///    (with its 4-wide visit, TraceOptions::stack_width) traces 1.1-3x as fast as Stackless
+///    (benchmarks/README.md); on GPUs Stackless's small state is what the method was designed
+///    for (not yet measured on a GPU).
+///  - Stack: a private stack per ray (at least 64 entries). Each visit tests the boxes of the
+///    children of the node's two children (or a child's own box where it is a leaf) at once,
+///    four to a vector (stack_width 4), or the node's two children (stack_width 2).
 ///  - Stackless: Binder & Keller 2016, "Efficient Stackless Hierarchy Traversal on GPUs with
 ///    Backtracking in Constant Time" (HPG 2016): 24 bytes of state per ray (the current node, a
 ///    64-bit key, a 64-bit trail and one cached hash result), backtracking through a perfect
 ///    hash that build() makes. It was designed for GPUs; on PoCL's CPU device, where Stack's
-///    stack stays in cache, it traces at 0.74-0.95 of Stack's speed (median 0.84;
-///    benchmarks/README.md; not yet measured on a GPU).
+///    stack stays in cache, it traces at 0.74-0.95 of the binary Stack visit's speed (median
+///    0.84; benchmarks/README.md; not yet measured on a GPU).
 ///    For trees deeper than 63 internal levels (Stats::depth > 63; possible with 63-bit Morton
 ///    codes on clustered inputs) 64-bit keys do not suffice: Stackless then runs the Stack kernel
 ///    for that tree, with the same results, and Stats::stackless_fallback says so. The method is
 ///    covered by US patent 10,706,608 (README.md); Stack avoids it.
-enum class Traversal { Stack, Stackless };
+enum class Traversal { Auto, Stack, Stackless };
 
 /// Which Morton code width orders the primitives. Auto picks the narrowest that keeps
 /// duplicate codes rare for the scene.
@@ -220,10 +226,18 @@ struct TraversalCounters {
 
 /// Options of trace() and occluded().
 struct TraceOptions {
-  /// The traversal kernel (see Traversal). Stackless by default: the same hits as Stack, bit
-  /// for bit, with 24 bytes of traversal state per ray instead of 4 per level of a stack; it
-  /// runs the Stack kernel on a tree where Bvh::Stats::stackless_fallback is set.
-  Traversal traversal = Traversal::Stackless;
+  /// The traversal kernel (see Traversal): Auto by default, Stack on CPU devices and
+  /// Stackless on others. Stackless runs the Stack kernel on a tree where
+  /// Bvh::Stats::stackless_fallback is set.
+  Traversal traversal = Traversal::Auto;
+  /// The visit of the Stack kernel over the binary trees of Apetrei and Hlbvh: 4 tests the
+  /// up to four grandchildren of a node in one vector step and keeps a stack of (child,
+  /// entry distance) pairs, 12 bytes per entry, so that a pop beyond the closest hit is
+  /// dropped unread; 2 tests the two children, 4 bytes per entry. 0 (the default) takes 4 on
+  /// CPU devices, where it measured 1.1-3x the speed of 2 on PoCL (fewer, less branchy visits;
+  /// benchmarks/README.md), and 2 on others (not measured on a GPU). Other values are an
+  /// Error. Implicit trees have one visit, and Stackless ignores it.
+  unsigned stack_width = 0;
   /// Work-group size of the traversal kernel; 0 picks the device default.
   std::size_t local_size = 0;
   /// When not null, the statistics variant of the kernel runs (a separate build of the
