@@ -9,6 +9,8 @@
 #include <sstream>
 
 #include "clbvh/clbvh.hpp"
+#include "host/bvh_impl.hpp"
+#include "lib/stackless.hpp"
 
 namespace clbvh::bench {
 namespace {
@@ -85,6 +87,9 @@ int run_build_bench(const std::vector<std::string>& args) {
       std::cerr << "\r" << name << ": round " << r + 1 << "/" << runs << "   " << std::flush;
       for (std::size_t b = 0; b < kCount; ++b) {
         const Bvh bvh = build(context, mesh, options[b]);
+        // The stackless hash, left by build() to the first Stackless query on CPU devices:
+        // made here, outside build_ms, so that hash_ms is reported on every device.
+        detail::ensure_stackless_hash(context.impl(), bvh.impl());
         const Bvh::Stats& s = bvh.stats();
         stats[b] = s;
         total[b].push_back(s.build_ms);

@@ -301,6 +301,9 @@ int run_scene_bench(const BenchArgs& args) {
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {
         bvh = build(context, mesh, bo);
+        // The stackless hash, which build() leaves to the first Stackless query on CPU
+        // devices: made here, outside build_ms, so that hash_ms is reported on every device.
+        detail::ensure_stackless_hash(context.impl(), bvh.impl());
         const auto& s = bvh.stats();
         total.push_back(s.build_ms);
         upload.push_back(s.stages.upload_ms);

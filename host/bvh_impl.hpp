@@ -60,13 +60,16 @@ class BvhImpl {
   Buffer unit_link;   // uint2[unit_count]: (parent split, side) of each unit
 
   // Binder-Keller stackless traversal (lib/stackless.cpp): the key -> node perfect hash of the
-  // internal nodes with two internal children, built at the end of build(); refit keeps it
-  // (same topology).
+  // internal nodes with two internal children, built at the end of build() or by the first
+  // Stackless query (bk_pending); refit keeps it (same topology).
   Buffer bk_heads;  // uint2[bk_buckets]: (table base, size | seed << 8), or (node, 1)
   Buffer bk_table;  // uint[bk_table_size]: the node of each used slot, CLBVH_INVALID elsewhere
   std::uint32_t bk_buckets = 0;      // 0: no hash (no internal node, or the stack fallback)
   std::uint32_t bk_bucket_seed = 0;  // seed of the bucket function h1
   std::uint32_t bk_table_size = 0;   // slots
+  // The hash is still to be made: build() left it to the first Stackless query
+  // (plan_stackless_hash in lib/stackless.cpp).
+  bool bk_pending = false;
 
   // Builder::Implicit (lib/implicit.cpp): the boxes of the ostensibly-implicit tree, nothing
   // else; `nodes` and `keys` stay empty (refit needs only the order).

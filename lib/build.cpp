@@ -14,6 +14,7 @@
 #include "lib/format.hpp"
 #include "lib/implicit.hpp"
 #include "lib/stackless.hpp"
+#include "lib/trace.hpp"
 
 namespace clbvh {
 namespace detail {
@@ -246,8 +247,13 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.stats.stages.sort_ms = ContextImpl::elapsed_ms(t3, t4) + extra_sort_ms;
   bvh.stats.stages.collapse_ms = 0.0;
   // lib/stackless.cpp: the key -> node hash of Traversal::Stackless (an implicit tree's keys
-  // are its node indices: no hash).
-  if (!bvh.implicit) build_stackless_hash(ctx, bvh);
+  // are its node indices: no hash), now where Stackless is the device's Auto traversal or the
+  // caller asks, else on the first Stackless query.
+  if (!bvh.implicit) {
+    plan_stackless_hash(ctx, bvh,
+                        options.stackless_hash ||
+                            resolve_traversal(ctx, Traversal::Auto) == Traversal::Stackless);
+  }
   finish_stats(bvh);
   bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
   return result;

@@ -107,6 +107,7 @@ std::size_t stack_state_bytes(std::uint32_t depth, unsigned width) {
 }
 
 void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks) {
+  bvh.bk_pending = false;
   bvh.stats.hash_ms = 0.0;
   bvh.stats.hash_bytes = 0;
   bvh.stats.stackless_fallback = false;
@@ -207,6 +208,36 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
   bvh.stats.hash_bytes = bvh.bk_heads.capacity + bvh.bk_table.capacity;
 }
 
+void plan_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, bool now) {
+  bvh.bk_pending = false;
+  if (now) {
+    build_stackless_hash(ctx, bvh);
+    return;
+  }
+  bvh.stats.hash_ms = 0.0;
+  bvh.stats.hash_bytes = 0;
+  bvh.stats.stackless_fallback = false;
+  bvh.bk_buckets = 0;
+  bvh.bk_table_size = 0;
+  bvh.bk_heads = Buffer{};
+  bvh.bk_table = Buffer{};
+  if (bvh.prim_count < 2 || bvh.info.root_count != 0 || bvh.info.root == CLBVH_INVALID) return;
+  if (bvh.info.depth > kMaxStacklessDepth) {
+    set_fallback(bvh);
+    return;
+  }
+  bvh.bk_pending = true;
+}
+
+void ensure_stackless_hash(ContextImpl& ctx, const BvhImpl& bvh) {
+  if (!bvh.bk_pending) return;
+  // The hash depends on the topology alone, which no query changes: building it here is a
+  // cache fill, not a change to the tree (and a Context, hence its trees, serves one thread).
+  auto& tree = const_cast<BvhImpl&>(bvh);
+  build_stackless_hash(ctx, tree);
+  tree.stats.bytes = tree.device_bytes();
+}
+
 void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
                    const TraceOptions& options, bool any, const char* call, void* out,
                    std::size_t out_bytes) {
@@ -251,6 +282,7 @@ std::vector<HashLookup> stackless_lookup(ContextImpl& ctx, const BvhImpl& bvh,
                                          std::span<const std::uint64_t> keys) {
   std::vector<HashLookup> found(keys.size());
   if (keys.empty()) return found;
+  ensure_stackless_hash(ctx, bvh);
   if (bvh.bk_buckets == 0) throw Error("stackless_lookup: this BVH has no perfect hash");
   Buffer key_buffer, out;
   ctx.upload(key_buffer, keys, "lookup keys");

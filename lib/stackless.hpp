@@ -46,7 +46,18 @@ struct HashTestHooks {
 /// exceeds kMaxStacklessDepth. One host round trip per attempt; blocks until done.
 void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks = {});
 
-/// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel).
+/// The end of build() for the hash: builds it now when `now` (BuildOptions::stackless_hash, or
+/// a device where Traversal::Auto means Stackless), else leaves it to the first Stackless query
+/// (bvh.bk_pending). Either way a tree deeper than kMaxStacklessDepth gets the fallback at once.
+void plan_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, bool now);
+
+/// Builds a hash that build() left pending (the first Stackless query on the tree): the hash
+/// is a cache of the topology, so a const tree may gain it. Updates stats.hash_ms, hash_bytes,
+/// stackless_fallback and bytes. Nothing when none is pending.
+void ensure_stackless_hash(ContextImpl& ctx, const BvhImpl& bvh);
+
+/// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel);
+/// meaningful once ensure_stackless_hash has run.
 inline bool stackless_available(const BvhImpl& bvh) { return !bvh.stats.stackless_fallback; }
 
 /// The stackless traversal of `rays` (non-empty) over `bvh` (non-empty, stackless_available):

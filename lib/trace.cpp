@@ -46,10 +46,12 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
     run_implicit_traversal(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
     return;
   }
-  if (resolve_traversal(ctx, options.traversal) == Traversal::Stackless &&
-      stackless_available(bvh)) {
-    run_stackless(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
-    return;
+  if (resolve_traversal(ctx, options.traversal) == Traversal::Stackless) {
+    ensure_stackless_hash(ctx, bvh);
+    if (stackless_available(bvh)) {
+      run_stackless(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
+      return;
+    }
   }
   const bool stats = options.counters != nullptr;
   const unsigned stack_size = width == 4 ? stack_size_wide(bvh.info.depth)

@@ -76,7 +76,7 @@ Runs check_case(const std::string& name) {
     }
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
       const std::string what = name + " (" + b.name + ", " + t.name + ")";
-      StabilityRun run = test::run_against_oracle(ctx, p.c, p.expected, b, t.traversal);
+      StabilityRun run = test::run_against_oracle(ctx, p.c, p.expected, b, t);
       EXPECT_EQ(run.closest_mismatches, 0u)
           << what << ": closest hits differ from the oracle; " << run.first_mismatch;
       EXPECT_EQ(run.any_mismatches, 0u)
@@ -258,7 +258,7 @@ TEST(Stability, PrecisionUnderflowAtTinyScaleIsDocumented) {
     const Bvh bvh = build(ctx, mesh, options);
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
       TraceOptions to;
-      to.traversal = t.traversal;
+      t.apply(to);
       const std::vector<Hit> got = trace(ctx, bvh, rays, to);
       const std::vector<std::uint8_t> any = occluded(ctx, bvh, rays, to);
       for (std::size_t i = 0; i < rays.size(); ++i) {
@@ -444,7 +444,7 @@ TEST(Stability, BadRaysMissAsDocumented) {
     const Bvh bvh = build(ctx, mesh, options);
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
       TraceOptions to;
-      to.traversal = t.traversal;
+      t.apply(to);
       const std::vector<Hit> hits = trace(ctx, bvh, rays, to);
       const std::vector<std::uint8_t> any = occluded(ctx, bvh, rays, to);
       for (std::size_t i = 0; i < rays.size(); ++i) {
@@ -484,7 +484,7 @@ TEST(Stability, MeshBeyondTheAllocationLimitIsAClearError) {
     const Bvh bvh = build(context, fits, options);
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
       TraceOptions to;
-      to.traversal = t.traversal;
+      t.apply(to);
       const std::vector<Hit> got = trace(context, bvh, rays, to);
       for (std::size_t i = 0; i < rays.size(); ++i) {
         ASSERT_TRUE(test::same_hit(got[i], want[i])) << b.name << "/" << t.name << " ray " << i;
@@ -496,7 +496,7 @@ TEST(Stability, MeshBeyondTheAllocationLimitIsAClearError) {
   const std::vector<Ray> many(20000, rays[0]);  // 640 kB of rays
   for (const test::TraversalChoice& t : test::kStabilityTraversals) {
     TraceOptions to;
-    to.traversal = t.traversal;
+    t.apply(to);
     EXPECT_NE(message_of([&] { trace(context, bvh, many, to); }).find("exceeds"), std::string::npos)
         << t.name;
     EXPECT_NE(message_of([&] { occluded(context, bvh, many, to); }).find("exceeds"),
@@ -578,7 +578,7 @@ TEST(Stability, AbsurdWorkGroupSizesAreClearErrorsAndTheContextStaysUsable) {
   const Bvh bvh = build(ctx, mesh, fine);
   for (const test::TraversalChoice& t : test::kStabilityTraversals) {
     TraceOptions to;
-    to.traversal = t.traversal;
+    t.apply(to);
     to.local_size = std::size_t{1} << 30;
     for (const bool any : {false, true}) {
       const std::string msg = message_of([&] {
@@ -651,7 +651,7 @@ TEST(Stability, RefitAfterLargeDeformationsStaysExact) {
                   d.name.c_str(), bvh.stats().sah_cost, fresh.stats().sah_cost, ratio);
       for (const test::TraversalChoice& t : test::kStabilityTraversals) {
         TraceOptions to;
-        to.traversal = t.traversal;
+        t.apply(to);
         const std::vector<Hit> got = trace(ctx, bvh, rays, to);
         const std::vector<std::uint8_t> any = occluded(ctx, bvh, rays, to);
         std::size_t wrong = 0, any_wrong = 0;

@@ -265,6 +265,43 @@ TEST(Stackless, LocalSizesAgree) {
   }
 }
 
+// On a CPU device build() leaves the hash to the first Stackless query: a Stack query does not
+// make it, the first Stackless one does (and Stats then count it), later ones reuse it; with
+// BuildOptions::stackless_hash build() makes the same hash itself.
+TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
+  Context& ctx = test::test_context();
+  ASSERT_EQ(ctx.device_type(), DeviceType::Cpu);
+  const Case& c = scene_case("closed_room");
+  const Bvh bvh = build(ctx, c.mesh);
+  EXPECT_TRUE(bvh.impl().bk_pending);
+  EXPECT_EQ(bvh.stats().hash_bytes, 0u);
+  EXPECT_EQ(bvh.stats().hash_ms, 0.0);
+  const std::size_t bytes = bvh.stats().bytes;
+  const std::vector<Hit> stack = trace(ctx, bvh, c.rays, with(Traversal::Stack));
+  EXPECT_TRUE(bvh.impl().bk_pending) << "a Stack query made the hash";
+  const std::vector<Hit> first = trace(ctx, bvh, c.rays, with(Traversal::Stackless));
+  EXPECT_FALSE(bvh.impl().bk_pending);
+  EXPECT_FALSE(bvh.stats().stackless_fallback);
+  EXPECT_GT(bvh.stats().hash_bytes, 0u);
+  EXPECT_GT(bvh.stats().hash_ms, 0.0);
+  EXPECT_EQ(bvh.stats().bytes, bytes + bvh.stats().hash_bytes);
+  const std::uint32_t seed = bvh.impl().bk_bucket_seed;
+  const std::vector<std::uint8_t> any = occluded(ctx, bvh, c.rays, with(Traversal::Stackless));
+  EXPECT_EQ(bvh.impl().bk_bucket_seed, seed);
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < first.size(); ++i) differ += !same_hit(first[i], stack[i]);
+  EXPECT_EQ(differ, 0u);
+  EXPECT_EQ(any, occluded(ctx, bvh, c.rays, with(Traversal::Stack)));
+
+  BuildOptions eager;
+  eager.stackless_hash = true;
+  const Bvh made = build(ctx, c.mesh, eager);
+  EXPECT_FALSE(made.impl().bk_pending);
+  EXPECT_EQ(made.stats().hash_bytes, bvh.stats().hash_bytes);
+  EXPECT_EQ(made.stats().bytes, bvh.stats().bytes);
+  EXPECT_EQ(made.impl().bk_table_size, bvh.impl().bk_table_size);
+}
+
 // Refit keeps the topology, so the hash built by build() stays valid for the moved triangles.
 TEST(Stackless, RefitKeepsTheHash) {
   Context& ctx = test::test_context();
@@ -272,8 +309,10 @@ TEST(Stackless, RefitKeepsTheHash) {
   for (const BuilderCase& b : kBuilders) {
     BuildOptions options;
     options.builder = b.builder;
+    options.stackless_hash = true;
     Bvh bvh = build(ctx, mesh, options);
     const std::size_t hash_bytes = bvh.stats().hash_bytes;
+    ASSERT_GT(hash_bytes, 0u) << b.name;
     Mesh moved = mesh;
     for (glm::vec3& v : moved.vertices) v = v * glm::vec3(1.5f, 0.7f, 1.0f) + glm::vec3(0.2f, 0, 0);
     refit(ctx, bvh, moved.vertices);
@@ -391,6 +430,7 @@ std::vector<NodeKey> cpu_keys(const test::HostTree& tree) {
 // parents of the nodes backtracking can reach.
 void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh,
                                   const std::string& what) {
+  detail::ensure_stackless_hash(ctx.impl(), bvh.impl());  // left to the first query on CPUs
   const test::HostTree tree = test::download(ctx, bvh);
   ASSERT_EQ(test::check_tree(mesh, tree, false), "") << what;
   const auto all = cpu_keys(tree);
@@ -598,8 +638,10 @@ TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
 TEST(PerfectHash, IsDeterministic) {
   Context& ctx = test::test_context();
   const Mesh mesh = scenes::random_soup(20000, 3);
-  const Bvh a = build(ctx, mesh);
-  const Bvh b = build(ctx, mesh);
+  BuildOptions eager;
+  eager.stackless_hash = true;
+  const Bvh a = build(ctx, mesh, eager);
+  const Bvh b = build(ctx, mesh, eager);
   ASSERT_EQ(a.impl().bk_table_size, b.impl().bk_table_size);
   ASSERT_EQ(a.impl().bk_buckets, b.impl().bk_buckets);
   auto& impl = ctx.impl();
@@ -621,6 +663,7 @@ TEST(PerfectHash, CostIsReported) {
   for (const BuilderCase& b : kBuilders) {
     BuildOptions options;
     options.builder = b.builder;
+    options.stackless_hash = true;
     const Bvh bvh = build(ctx, mesh, options);
     const auto& s = bvh.stats();
     std::printf(

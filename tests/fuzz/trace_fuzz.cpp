@@ -87,7 +87,7 @@ extern "C" int LLVMFuzzerInitialize(int* /*argc*/, char*** /*argv*/) {
       const clbvh::Bvh bvh = clbvh::build(fuzz_context(), mesh, options);
       for (const clbvh::test::TraversalChoice& t : clbvh::test::kStabilityTraversals) {
         clbvh::TraceOptions to;
-        to.traversal = t.traversal;
+        t.apply(to);
         (void)clbvh::trace(fuzz_context(), bvh, rays, to);
         (void)clbvh::occluded(fuzz_context(), bvh, rays, to);
       }
@@ -162,7 +162,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       const clbvh::Bvh bvh = clbvh::build(context, mesh, options);
       for (const clbvh::test::TraversalChoice& t : clbvh::test::kStabilityTraversals) {
         clbvh::TraceOptions to;
-        to.traversal = t.traversal;
+        t.apply(to);
         const std::vector<Hit> hits = clbvh::trace(context, bvh, rays, to);
         const std::vector<std::uint8_t> any = clbvh::occluded(context, bvh, rays, to);
         for (std::size_t i = 0; i < rays.size(); ++i) {

@@ -45,10 +45,16 @@ inline constexpr BuilderChoice kStabilityBuilders[] = {
 struct TraversalChoice {
   const char* name;
   Traversal traversal;
+  unsigned stack_width = 0;  // TraceOptions::stack_width (0: the device's, 4-wide on CPUs)
+  void apply(TraceOptions& t) const {
+    t.traversal = traversal;
+    t.stack_width = stack_width;
+  }
 };
 
 inline constexpr TraversalChoice kStabilityTraversals[] = {
     {"stack", Traversal::Stack},
+    {"stack2", Traversal::Stack, 2},
     {"stackless", Traversal::Stackless},
 };
 
@@ -524,15 +530,15 @@ inline std::string library_actions(const Bvh::Stats& s, const BuildOptions& opti
 /// and compares with `expected` (ref::trace_brute of the rays) bit for bit.
 inline StabilityRun run_against_oracle(Context& ctx, const StabilityCase& c,
                                        const std::vector<Hit>& expected,
-                                       const BuilderChoice& builder, Traversal traversal,
-                                       int repeats = 1) {
+                                       const BuilderChoice& builder,
+                                       const TraversalChoice& traversal, int repeats = 1) {
   BuildOptions options = c.options;
   builder.apply(options);
   const Bvh bvh = build(ctx, c.mesh, options);
   StabilityRun run;
   run.stats = bvh.stats();
   TraceOptions t;
-  t.traversal = traversal;
+  traversal.apply(t);
   std::vector<double> times;
   if (repeats > 1) run.hits = trace(ctx, bvh, c.rays, t);  // warm-up: kernel build, buffers
   for (int r = 0; r < std::max(1, repeats); ++r) {
@@ -558,7 +564,7 @@ inline StabilityRun run_against_oracle(Context& ctx, const StabilityCase& c,
                            describe(expected[i]);
     }
   }
-  run.did = library_actions(run.stats, options, builder.builder, traversal);
+  run.did = library_actions(run.stats, options, builder.builder, traversal.traversal);
   return run;
 }
 

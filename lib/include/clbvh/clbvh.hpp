@@ -216,6 +216,13 @@ struct BuildOptions {
   /// 0, fewer than two primitives) the tree is Apetrei's either way. refit() keeps either topology
   /// (Stats::top_depth then counts the top levels above the rebuilt subtrees).
   bool cluster_sah = false;
+  /// When the perfect hash of Traversal::Stackless is made (Stats::hash_ms). false: by build()
+  /// only where Traversal::Auto means Stackless (non-CPU devices), elsewhere by the first
+  /// Stackless query on the tree, which then pays hash_ms once (about 10-25% of an Apetrei
+  /// build) and updates hash_ms, hash_bytes, bytes and stackless_fallback; a CPU caller who
+  /// traces with Auto or Stack never pays it. true: by build() on every device (in build_ms).
+  /// Implicit trees need no hash.
+  bool stackless_hash = false;
 };
 
 /// Per-ray traversal work, from the statistics variant of the traversal kernels.
@@ -352,8 +359,9 @@ class Bvh {
     /// Hlbvh: internal levels of the top tree over the clusters (0 with one cluster and for
     /// the other builders); `depth` counts them too.
     std::size_t top_depth = 0;
-    /// Traversal::Stackless: device time (ms) of building the key -> node perfect hash at the
-    /// end of build() (included in build_ms): the keys of the internal nodes with two internal
+    /// Traversal::Stackless: device time (ms) of building the key -> node perfect hash, at the
+    /// end of build() (included in build_ms) or at the first Stackless query (see
+    /// BuildOptions::stackless_hash; 0 until then): the keys of the internal nodes with two internal
     /// children (the only ones backtracking looks up) by a parallel top-down walk, then a
     /// two-level FKS hash (Fredman, Komlos, Szemeredi 1984): one bucket per two internal
     /// nodes, s^2 slots for a bucket of s >= 2 keys, the key of a one-key bucket in its head.
