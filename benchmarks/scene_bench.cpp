@@ -353,7 +353,9 @@ int run_scene_bench(const BenchArgs& args) {
           std::vector<double> times[kTraversals];
           std::vector<Hit> hits[kTraversals];
           std::vector<std::uint8_t> occl[kTraversals];
-          const auto skipped = [&](int t) { return !explicit_tree && traversals[t].stack_width == 2; };
+          const auto skipped = [&](int t) {
+            return !explicit_tree && traversals[t].stack_width == 2;
+          };
           for (int r = 0; r < runs + 1; ++r) {
             for (int t = 0; t < kTraversals; ++t) {
               if (skipped(t)) continue;

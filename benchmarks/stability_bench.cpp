@@ -68,8 +68,7 @@ std::size_t case_tables(Context& ctx, const std::vector<std::string>& filters, i
     std::printf("| --- | --- | ---: | ---: | ---: | ---: | --- |\n");
     for (const test::BuilderChoice& b : test::kStabilityBuilders) {
       for (const test::TraversalChoice& t : test::kStabilityTraversals) {
-        const test::StabilityRun run =
-            test::run_against_oracle(ctx, c, expected, b, t, repeats);
+        const test::StabilityRun run = test::run_against_oracle(ctx, c, expected, b, t, repeats);
         const std::size_t wrong = run.closest_mismatches + run.any_mismatches + run.leaks;
         total += wrong;
         const double mrays =

@@ -207,8 +207,8 @@ CLBVH_INLINE void intersect_box2(const TraceRay* ray, float4 lo0, float4 hi0, fl
   const float8 far = select(hi, lo, neg);
   const float8 tn = (near - org) * (float8)(inv4, inv4);
   const float8 to_far = far - org;
-  const float8 tf = to_far * select((float8)(far4, far4), (float8)(back4, back4),
-                                    as_int8(to_far) ^ neg);
+  const float8 tf =
+      to_far * select((float8)(far4, far4), (float8)(back4, back4), as_int8(to_far) ^ neg);
   float tnear0 = tmin, tnear1 = tmin, tfar0 = tmax, tfar1 = tmax;
   tnear0 = tn.s0 > tnear0 ? tn.s0 : tnear0;
   tnear1 = tn.s4 > tnear1 ? tn.s4 : tnear1;

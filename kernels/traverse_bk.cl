@@ -171,10 +171,9 @@ inline uint bk_lookup(__global const uint2* heads, __global const uint* table, u
 
 // Puts `key` (of node `node`) into its bucket: the bucket's count is raised, and the key goes
 // into the bucket's stash or its group's pool.
-inline void bk_insert(ulong key, uint node, uint bucket_seed, uint buckets,
-                      __global uint* counts, __global ulong* stash_keys,
-                      __global uint* stash_nodes, __global ulong* pool_keys,
-                      __global uint* pool_nodes, uint pool_capacity) {
+inline void bk_insert(ulong key, uint node, uint bucket_seed, uint buckets, __global uint* counts,
+                      __global ulong* stash_keys, __global uint* stash_nodes,
+                      __global ulong* pool_keys, __global uint* pool_nodes, uint pool_capacity) {
   const uint b = bk_bucket(key, bucket_seed, buckets);
   const uint rank = atomic_inc(&counts[b]);
   if (rank < CLBVH_BK_STASH) {
@@ -229,11 +228,10 @@ inline BkChildren bk_children(__global const BvhNode* nodes, uint node) {
 //      [9] pool_keys, [10] pool_nodes (see above), [12] report: reachable += the internal
 //      nodes owned; status |= CLBVH_STATUS_BK_TOO_DEEP for a node below max_up levels.
 __kernel void traverse_bk_keys(__global const BvhNode* nodes, uint root, uint top_levels,
-                               uint max_up, uint bucket_seed, uint buckets,
-                               __global uint* counts, __global ulong* stash_keys,
-                               __global uint* stash_nodes, __global ulong* pool_keys,
-                               __global uint* pool_nodes, uint pool_capacity,
-                               __global BkHashReport* report) {
+                               uint max_up, uint bucket_seed, uint buckets, __global uint* counts,
+                               __global ulong* stash_keys, __global uint* stash_nodes,
+                               __global ulong* pool_keys, __global uint* pool_nodes,
+                               uint pool_capacity, __global BkHashReport* report) {
   const uint w = get_global_id(0);
   if (w >= (1u << top_levels)) return;
   uint owned = 0;
@@ -395,8 +393,7 @@ inline uint bk_search_seed(const ulong* keys, uint size, uint* at) {
 //      writes no table slot, and the host starts the attempt again.
 __kernel void traverse_bk_tables(__global const uint* counts, uint buckets, uint block,
                                  __global const ulong2* sums, __global const ulong* stash_keys,
-                                 __global const uint* stash_nodes,
-                                 __global const ulong* pool_keys,
+                                 __global const uint* stash_nodes, __global const ulong* pool_keys,
                                  __global const uint* pool_nodes, uint pool_capacity,
                                  uint bucket_seed, __global uint2* heads, __global uint* table,
                                  uint capacity, __global BkHashReport* report) {

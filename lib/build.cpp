@@ -250,9 +250,9 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // are its node indices: no hash), now where Stackless is the device's Auto traversal or the
   // caller asks, else on the first Stackless query.
   if (!bvh.implicit) {
-    plan_stackless_hash(ctx, bvh,
-                        options.stackless_hash ||
-                            resolve_traversal(ctx, Traversal::Auto) == Traversal::Stackless);
+    plan_stackless_hash(
+        ctx, bvh,
+        options.stackless_hash || resolve_traversal(ctx, Traversal::Auto) == Traversal::Stackless);
   }
   finish_stats(bvh);
   bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();

@@ -54,8 +54,8 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
     }
   }
   const bool stats = options.counters != nullptr;
-  const unsigned stack_size = width == 4 ? stack_size_wide(bvh.info.depth)
-                                         : stack_size_for_depth(bvh.info.depth);
+  const unsigned stack_size =
+      width == 4 ? stack_size_wide(bvh.info.depth) : stack_size_for_depth(bvh.info.depth);
   std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size);
   if (width == 4) defines += " -DCLBVH_STACK_WIDE=1";
   if (stats) defines += " -DCLBVH_STATS=1";

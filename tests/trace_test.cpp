@@ -584,22 +584,22 @@ TEST(Trace, StackOverflowIsFlagged) {
   auto& ctx = context.impl();
   const detail::BvhImpl& b = bvh.impl();
   for (const char* defines : {"-DSTACK_SIZE=4", "-DSTACK_SIZE=4 -DCLBVH_STACK_WIDE=1"}) {
-  for (const char* name : {"traverse_stack_closest", "traverse_stack_any"}) {
-    cl::Kernel& kernel = ctx.kernel("traverse_stack.cl", name, defines);
-    detail::Buffer ray_buffer, out, status;
-    ctx.upload(ray_buffer, std::span<const Ray>(rays), "rays");
-    ctx.ensure(out, rays.size() * sizeof(Hit), "hits");
-    const cl_uint zero = 0;
-    ctx.ensure(status, sizeof zero, "status");
-    ctx.write(status, &zero, sizeof zero, "status");
-    detail::ContextImpl::set_args(kernel, ray_buffer, static_cast<cl_uint>(rays.size()), b.nodes,
-                                  b.tris, b.order, cl_uint{b.info.root}, cl_uint{b.info.root_count},
-                                  out, status);
-    ctx.launch(kernel, rays.size(), 64);
-    cl_uint flags = 0;
-    ctx.read(status, &flags, sizeof flags, "status");
-    EXPECT_EQ(flags, CLBVH_STATUS_STACK_OVERFLOW) << name << " " << defines;
-  }
+    for (const char* name : {"traverse_stack_closest", "traverse_stack_any"}) {
+      cl::Kernel& kernel = ctx.kernel("traverse_stack.cl", name, defines);
+      detail::Buffer ray_buffer, out, status;
+      ctx.upload(ray_buffer, std::span<const Ray>(rays), "rays");
+      ctx.ensure(out, rays.size() * sizeof(Hit), "hits");
+      const cl_uint zero = 0;
+      ctx.ensure(status, sizeof zero, "status");
+      ctx.write(status, &zero, sizeof zero, "status");
+      detail::ContextImpl::set_args(kernel, ray_buffer, static_cast<cl_uint>(rays.size()), b.nodes,
+                                    b.tris, b.order, cl_uint{b.info.root},
+                                    cl_uint{b.info.root_count}, out, status);
+      ctx.launch(kernel, rays.size(), 64);
+      cl_uint flags = 0;
+      ctx.read(status, &flags, sizeof flags, "status");
+      EXPECT_EQ(flags, CLBVH_STATUS_STACK_OVERFLOW) << name << " " << defines;
+    }
   }
   // The library sizes the stack from the depth, so the same rays trace normally.
   const std::vector<Hit> hits = trace(context, bvh, rays);

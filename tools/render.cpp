@@ -5,14 +5,13 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <glm/glm.hpp>
 #include <iostream>
 #include <string>
 
-#include <glm/glm.hpp>
-
 #include "benchmarks/rays.hpp"
-#include "lib/trace.hpp"
 #include "clbvh/clbvh.hpp"
+#include "lib/trace.hpp"
 #include "tools/commands.hpp"
 #include "tools/image.hpp"
 
@@ -98,16 +97,16 @@ int run_render(const std::vector<std::string>& args) {
   const Bvh::Stats stats = runs[runs.size() / 2];
 
   const bench::Camera camera = opt.scene.empty() && !opt.interior_set ? bench::demo_camera()
-                               : interior ? bench::interior_camera(mesh)
-                                          : bench::framing_camera(mesh);
+                               : interior                             ? bench::interior_camera(mesh)
+                                                                      : bench::framing_camera(mesh);
   const std::vector<Ray> primary = bench::camera_rays(camera, opt.width, opt.height);
   const Aabb box = bench::bounds_of(mesh);
   const float diag = box.empty() ? 1.0f : glm::length(box.upper - box.lower);
   const float epsilon = 1e-4f * diag;
-  const glm::vec3 light =
-      box.empty() ? glm::vec3(0, 10, 0)
-                  : 0.5f * (box.lower + box.upper) + glm::vec3(0.15f, 0.45f, 0.25f) *
-                                                         (box.upper - box.lower);
+  const glm::vec3 light = box.empty()
+                              ? glm::vec3(0, 10, 0)
+                              : 0.5f * (box.lower + box.upper) +
+                                    glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
 
   // Timed traversals: the plain kernels, warm, medians of 3 calls each.
   std::vector<Hit> hits;
@@ -150,8 +149,9 @@ int run_render(const std::vector<std::string>& args) {
   for (int y = 0; y < opt.height; ++y) {
     for (int x = 0; x < opt.width; ++x) {
       const std::size_t i = static_cast<std::size_t>(y) * opt.width + x;
-      heat.set(x, y, heat_color(static_cast<float>(counters[i].node_visits) /
-                                      static_cast<float>(max_visits)));
+      heat.set(
+          x, y,
+          heat_color(static_cast<float>(counters[i].node_visits) / static_cast<float>(max_visits)));
     }
   }
   draw_legend(heat, 0, max_visits, "node visits per ray");
@@ -170,7 +170,8 @@ int run_render(const std::vector<std::string>& args) {
   const double rays = static_cast<double>(primary.size());
   auto mrays = [](std::size_t count, double ms) { return static_cast<double>(count) / ms / 1e3; };
   const auto& st = stats.stages;
-  std::printf("\nclbvh render: %s\n", opt.scene.empty() ? "embedded demo scene" : opt.scene.c_str());
+  std::printf("\nclbvh render: %s\n",
+              opt.scene.empty() ? "embedded demo scene" : opt.scene.c_str());
   std::printf("  device           %s (%s)\n", context.device_name().c_str(),
               context.platform_name().c_str());
   std::printf("  triangles        %zu\n", stats.triangles);
@@ -194,11 +195,12 @@ int run_render(const std::vector<std::string>& args) {
               static_cast<double>(stats.bytes) /
                   static_cast<double>(std::max<std::size_t>(1, stats.triangles)));
   std::printf("  SAH cost         %.2f\n", stats.sah_cost);
-  std::printf("  build ms         %.2f total (median of 5 warm builds); device stages: upload %.2f, "
-              "bounds %.2f, codes %.2f, sort %.2f, build+collapse %.2f, top levels %.2f, "
-              "stackless hash %.2f\n",
-              stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms,
-              st.top_ms, stats.hash_ms);
+  std::printf(
+      "  build ms         %.2f total (median of 5 warm builds); device stages: upload %.2f, "
+      "bounds %.2f, codes %.2f, sort %.2f, build+collapse %.2f, top levels %.2f, "
+      "stackless hash %.2f\n",
+      stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms, st.top_ms,
+      stats.hash_ms);
   std::printf("  primary          %.2f MRays/s (%zu rays, closest hit, %d x %d)\n",
               mrays(primary.size(), primary_ms), primary.size(), opt.width, opt.height);
   std::printf("  shadow           %.2f MRays/s (any hit)\n", mrays(shadow.size(), shadow_ms));

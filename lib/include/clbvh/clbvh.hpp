@@ -111,11 +111,11 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    hash (made by build() where Stackless is the Auto choice, else by the first Stackless
 ///    query: BuildOptions::stackless_hash). It was designed for GPUs; on PoCL's CPU device,
 ///    where Stack's stack stays in cache, it traces at 0.66-1.04x the binary Stack visit's
-///    speed (median 0.85) and 0.23-0.99x the 4-wide one's (benchmarks/README.md; not yet measured on a GPU).
-///    For trees deeper than 63 internal levels (Stats::depth > 63; possible with 63-bit Morton
-///    codes on clustered inputs) 64-bit keys do not suffice: Stackless then runs the Stack kernel
-///    for that tree, with the same results, and Stats::stackless_fallback says so. The method is
-///    covered by US patent 10,706,608 (README.md); Stack avoids it.
+///    speed (median 0.85) and 0.23-0.99x the 4-wide one's (benchmarks/README.md; not yet measured
+///    on a GPU). For trees deeper than 63 internal levels (Stats::depth > 63; possible with 63-bit
+///    Morton codes on clustered inputs) 64-bit keys do not suffice: Stackless then runs the Stack
+///    kernel for that tree, with the same results, and Stats::stackless_fallback says so. The
+///    method is covered by US patent 10,706,608 (README.md); Stack avoids it.
 enum class Traversal { Auto, Stack, Stackless };
 
 /// Which Morton code width orders the primitives. Auto picks the narrowest that keeps
@@ -364,8 +364,8 @@ class Bvh {
     std::size_t top_depth = 0;
     /// Traversal::Stackless: device time (ms) of building the key -> node perfect hash, at the
     /// end of build() (included in build_ms) or at the first Stackless query (see
-    /// BuildOptions::stackless_hash; 0 until then): the keys of the internal nodes with two internal
-    /// children (the only ones backtracking looks up) by a parallel top-down walk, then a
+    /// BuildOptions::stackless_hash; 0 until then): the keys of the internal nodes with two
+    /// internal children (the only ones backtracking looks up) by a parallel top-down walk, then a
     /// two-level FKS hash (Fredman, Komlos, Szemeredi 1984): one bucket per two internal
     /// nodes, s^2 slots for a bucket of s >= 2 keys, the key of a one-key bucket in its head.
     /// About 1.2-2 ms for 70k triangles on PoCL's 2-core CPU device, 10-23% of build_ms. 0 when
