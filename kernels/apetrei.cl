@@ -87,8 +87,83 @@ inline void store_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref,
   slot->count = count;
 }
 
+// A node on its way up: its box, its sorted range [l, r], its reference in its parent
+// (BvhChild ref and count) and its figures.
+typedef struct ApetreiNode {
+  float3 lo, hi;
+  uint l, r, ref, count;
+  ChildAux aux;
+} ApetreiNode;
+
+// Merges two sibling nodes into their parent, internal node `parent` with range [l, r] and box
+// [lo, hi]: the SAH decision (cT = cI = 1) to keep the node or to collapse its subtree into
+// one leaf where that is no dearer, or in a refit the decision the build stored. The left
+// child's cost is added first whatever the arrival order, so the figures are deterministic.
+CLBVH_INLINE ApetreiNode apetrei_merge(ChildAux left, ChildAux right, uint parent, uint l, uint r,
+                                       float3 lo, float3 hi, float scale, __global const uint* keys,
+                                       uint wide, uint n, uint max_leaf, uint refit,
+                                       __global const BvhNode* nodes,
+                                       __global const BuildInfo* info, bool clustered,
+                                       uint cluster_shift, __global const uint* cluster_first,
+                                       uint cluster_count, __global const HlbvhCluster* clusters) {
+  ApetreiNode m;
+  m.lo = lo;
+  m.hi = hi;
+  m.l = l;
+  m.r = r;
+  const float area = box_area(lo, hi, scale);
+  const uint prims = r - l + 1;
+  const float inner_cost = area + (left.cost + right.cost);
+  const float leaf_cost = area * (float)prims;
+  bool collapse;
+  if (refit) {
+    // The decision of the build: the slot this node fills in its parent says it (this node
+    // writes that slot only later, on its own way up).
+    const bool left_end = l == 0 || (clustered && cluster_end_at(keys, wide, cluster_shift, l - 1));
+    const bool right_end =
+        r == n - 1 || (clustered && cluster_end_at(keys, wide, cluster_shift, r));
+    if (!left_end || !right_end) {
+      const bool up_right = left_end || (!right_end && delta_less(keys, wide, r, l - 1));
+      const uint up = up_right ? r : l - 1;
+      collapse = nodes[up].child[up_right ? 0 : 1].count > 0;
+    } else if (clustered) {
+      collapse = clusters[cluster_index_of(cluster_first, cluster_count, l)].count > 0;
+    } else {
+      collapse = info->root_count > 0;
+    }
+  } else {
+    collapse = prims <= max_leaf && leaf_cost <= inner_cost;
+  }
+  if (collapse) {
+    m.ref = l;
+    m.count = prims;
+    m.aux.cost = leaf_cost;
+    m.aux.height = 0;
+    m.aux.inner = 0;
+    m.aux.leaves = 1;
+  } else {
+    m.ref = parent;
+    m.count = 0;
+    m.aux.cost = inner_cost;
+    m.aux.height = 1 + max(left.height, right.height);
+    m.aux.inner = 1 + left.inner + right.inner;
+    m.aux.leaves = left.leaves + right.leaves;
+  }
+  return m;
+}
+
+// Leaves per work-item of apetrei_build (its `chunk`) and so its private stack: at most
+// CLBVH_APETREI_MAX_CHUNK on CPU devices, 1 on GPUs (where the stack would cost registers and
+// the sweep would serialise what the GPU runs in parallel; the host passes 1 there).
+#if CLBVH_GPU
+#define APETREI_STACK 1
+#else
+#define APETREI_STACK CLBVH_APETREI_MAX_CHUNK
+#endif
+
 // apetrei_build
-// Index space: n work-items (any local size), one per sorted leaf; n >= 1.
+// Index space: ceil(n / chunk) work-items (any local size); work-item w owns the sorted leaves
+//   [w * chunk, min((w + 1) * chunk, n)); n >= 1, 1 <= chunk <= APETREI_STACK.
 // In:  [0] keys (uint, or ulong when [1] wide != 0), sorted; [2] n; [3] tris: each triangle's
 //      vertices in sorted order (morton_gather_triangles); [4] max_leaf: collapse subtrees of
 //      at most this many primitives into one leaf where that lowers the SAH cost (<= 1: never);
@@ -97,143 +172,169 @@ inline void store_child(__global BvhChild* slot, float3 lo, float3 hi, uint ref,
 //      the tree); [10] bounds: the scene box, the unit of the SAH areas; [11] cluster_shift,
 //      [12] cluster_first (the first sorted position of each cluster, ascending), [13]
 //      cluster_count: with cluster_count >= 2, positions where key >> cluster_shift changes
-//      end clusters as described above; cluster_count <= 1 builds the one tree over [0..n-1].
+//      end clusters as described above; cluster_count <= 1 builds the one tree over [0..n-1];
+//      [15] chunk.
 // In/out: [7] flags: n - 1 words, CLBVH_INVALID on entry and again on exit.
 // Out: [6] nodes (n - 1), [8] aux (2 per node, scratch), [9] info (root, depth, counts, SAH
 //      cost; not written with clusters), [14] clusters (cluster_count records, written only
 //      with clusters).
+//
+// Apetrei's rule makes a node's parent the boundary split (l - 1 or r) with the longer common
+// prefix; the two children of a node meet there. In the paper every leaf climbs on its own
+// and the sibling that arrives second (an atomic exchange on the parent's flag) goes on. Here
+// each work-item sweeps its leaves left to right and climbs from each as far as it can without
+// waiting, keeping the nodes whose parent is to their right, with the right sibling still to
+// come from its own chunk, on a private stack. The stack always holds adjacent ranges, the top
+// one ending at the current node's l - 1 (a node is pushed with r = the current leaf; a pop
+// gives the left neighbour; l moves left past the stack only through an exchange, which is taken
+// only when the stack is empty). So a node whose parent is to its left merges with the stack
+// top directly when there is one. Only a node whose sibling may come from another work-item
+// takes the paper's exchange: its parent to the left with an empty stack, or to the right past
+// the chunk's last leaf; at the end of the sweep the stack's nodes, whose right siblings reach
+// into the next chunk, climb the same way. A sibling from the stack is never one another
+// work-item can reach: that one would find its own stack empty or adjacent (the same argument),
+// and so meets this node only through the exchange. The nodes, their boxes and figures are
+// those of the paper's order-free rule, so every chunk gives the same tree bit for bit (the
+// exchange's direction of merging never changes which child is left; tests/apetrei_test.cpp
+// compares chunks 1 to 128). On PoCL an exchange (a locked instruction on x86) waits for every
+// store before it, the child slots just written: with one leaf per work-item that wait was the
+// kernel's largest cost. Measured on bunny (2 cores, interleaved runs while the machine was
+// shared, best of 6 x 9 builds): 4.19 ms at chunk 1 (the paper's form), 2.75 ms at chunk 64.
 __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
                             __global const TriVerts* tris, uint max_leaf, uint refit,
                             __global BvhNode* nodes, __global uint* flags, __global ChildAux* aux,
                             __global BuildInfo* info, __global const SceneBounds* bounds,
                             uint cluster_shift, __global const uint* cluster_first,
-                            uint cluster_count, __global HlbvhCluster* clusters) {
-  const uint i = get_global_id(0);
-  if (i >= n) return;
+                            uint cluster_count, __global HlbvhCluster* clusters, uint chunk) {
+  const ulong first_leaf = (ulong)get_global_id(0) * chunk;
+  if (first_leaf >= n) return;
+  const uint begin = (uint)first_leaf;
+  const uint end = (uint)min(first_leaf + chunk, (ulong)n);
   const float scale = area_scale(bounds);
   const bool clustered = cluster_count > 1;
 
-  // The leaf: its triangle's box and figures.
-  const float3 a = vload3(0, tris[i].v);
-  const float3 b = vload3(1, tris[i].v);
-  const float3 c = vload3(2, tris[i].v);
-  float3 lo = fmin(fmin(a, b), c);
-  float3 hi = fmax(fmax(a, b), c);
-  uint l = i;
-  uint r = i;
-  uint ref = i;
-  uint count = 1;
-  ChildAux mine = {box_area(lo, hi, scale), 0u, 0u, 1u};
-
+  ApetreiNode stack[APETREI_STACK];
+  uint sp = 0;
+  uint next_leaf = begin;
   while (true) {
-    // The ends the node cannot grow past: the array's, and with clusters the cluster's.
-    const bool at_left_end =
-        l == 0 || (clustered && cluster_end_at(keys, wide, cluster_shift, l - 1));
-    const bool at_right_end =
-        r == n - 1 || (clustered && cluster_end_at(keys, wide, cluster_shift, r));
-    if (at_left_end && at_right_end) break;
-    // The parent is the boundary split with the longer common prefix (Apetrei's rule).
-    const bool parent_is_right_boundary =
-        at_left_end || (!at_right_end && delta_less(keys, wide, r, l - 1));
-    const uint parent = parent_is_right_boundary ? r : l - 1;
-    const uint side = parent_is_right_boundary ? 0u : 1u;  // we are its left / right child
-    store_child(&nodes[parent].child[side], lo, hi, ref, count);
-    aux[2 * parent + side] = mine;
-
-    // Publish our child slot before the exchange, so the sibling that arrives second sees it
-    // in every work-group of every device (OpenCL 1.2 atomics are relaxed; x86 would hide a
-    // missing fence, a GPU's non-coherent L1 would not).
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
-    // The first arrival stores the range end its sibling lacks and stops; the second gets it.
-    const uint other = atomic_xchg(&flags[parent], parent_is_right_boundary ? l : r);
-    if (other == CLBVH_INVALID) return;
-    // Order the reads of the sibling's slot after the exchange that proved it was written.
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
-    flags[parent] = CLBVH_INVALID;  // ready for the next build; nobody reads it again now
-    if (parent_is_right_boundary) {
-      r = other;
+    // The next leaf of the sweep, else the next node left on the stack.
+    const bool sweeping = next_leaf < end;
+    ApetreiNode cur;
+    if (sweeping) {
+      const uint i = next_leaf++;
+      const float3 a = vload3(0, tris[i].v);
+      const float3 b = vload3(1, tris[i].v);
+      const float3 c = vload3(2, tris[i].v);
+      cur.lo = fmin(fmin(a, b), c);
+      cur.hi = fmax(fmax(a, b), c);
+      cur.l = cur.r = cur.ref = i;
+      cur.count = 1;
+      cur.aux.cost = box_area(cur.lo, cur.hi, scale);
+      cur.aux.height = 0;
+      cur.aux.inner = 0;
+      cur.aux.leaves = 1;
+    } else if (sp > 0) {
+      cur = stack[--sp];
     } else {
-      l = other;
+      break;
     }
 
-    // Merge the two children, reading the sibling's slot through volatile pointers so no
-    // stale copy is used.
-    volatile __global BvhChild* sib = (volatile __global BvhChild*)&nodes[parent].child[1 - side];
-    volatile __global ChildAux* sib_aux = (volatile __global ChildAux*)&aux[2 * parent + 1 - side];
-    const float3 sib_lo = (float3)(sib->lo[0], sib->lo[1], sib->lo[2]);
-    const float3 sib_hi = (float3)(sib->hi[0], sib->hi[1], sib->hi[2]);
-    const ChildAux sa = {sib_aux->cost, sib_aux->height, sib_aux->inner, sib_aux->leaves};
-    lo = fmin(lo, sib_lo);
-    hi = fmax(hi, sib_hi);
-
-    // SAH (cT = cI = 1): keep the node, or collapse its subtree into one leaf where that is
-    // no dearer. The left child's cost is added first whatever the arrival order, so the
-    // figures are deterministic.
-    const ChildAux left = side == 0 ? mine : sa;
-    const ChildAux right = side == 0 ? sa : mine;
-    const float area = box_area(lo, hi, scale);
-    const uint prims = r - l + 1;
-    const float inner_cost = area + (left.cost + right.cost);
-    const float leaf_cost = area * (float)prims;
-    bool collapse;
-    if (refit) {
-      // The decision of the build: the slot this node fills in its parent says it.
-      const bool left_end =
+    bool root = false;
+    while (true) {
+      // The ends the node cannot grow past: the array's, and with clusters the cluster's.
+      const uint l = cur.l;
+      const uint r = cur.r;
+      const bool at_left_end =
           l == 0 || (clustered && cluster_end_at(keys, wide, cluster_shift, l - 1));
-      const bool right_end =
+      const bool at_right_end =
           r == n - 1 || (clustered && cluster_end_at(keys, wide, cluster_shift, r));
-      if (!left_end || !right_end) {
-        const bool up_right = left_end || (!right_end && delta_less(keys, wide, r, l - 1));
-        const uint up = up_right ? r : l - 1;
-        collapse = nodes[up].child[up_right ? 0 : 1].count > 0;
-      } else if (clustered) {
-        collapse = clusters[cluster_index_of(cluster_first, cluster_count, l)].count > 0;
-      } else {
-        collapse = info->root_count > 0;
+      if (at_left_end && at_right_end) {
+        root = true;
+        break;
       }
-    } else {
-      collapse = prims <= max_leaf && leaf_cost <= inner_cost;
+      // The parent is the boundary split with the longer common prefix (Apetrei's rule).
+      const bool parent_is_right_boundary =
+          at_left_end || (!at_right_end && delta_less(keys, wide, r, l - 1));
+      const uint parent = parent_is_right_boundary ? r : l - 1;
+      if (parent_is_right_boundary && sweeping && r + 1 < end) {
+        stack[sp++] = cur;  // its right sibling starts at the next leaf of this sweep
+        break;
+      }
+      ChildAux left, right;
+      float3 sib_lo, sib_hi;
+      uint new_l = l, new_r = r;
+      if (!parent_is_right_boundary && sp > 0) {
+        // The left sibling is the stack top: both children are this work-item's.
+        const ApetreiNode sib = stack[--sp];
+        store_child(&nodes[parent].child[0], sib.lo, sib.hi, sib.ref, sib.count);
+        store_child(&nodes[parent].child[1], cur.lo, cur.hi, cur.ref, cur.count);
+        sib_lo = sib.lo;
+        sib_hi = sib.hi;
+        left = sib.aux;
+        right = cur.aux;
+        new_l = sib.l;
+      } else {
+        const uint side = parent_is_right_boundary ? 0u : 1u;  // we are its left / right child
+        store_child(&nodes[parent].child[side], cur.lo, cur.hi, cur.ref, cur.count);
+        aux[2 * parent + side] = cur.aux;
+        // Publish our child slot before the exchange, so the sibling that arrives second sees
+        // it in every work-group of every device (OpenCL 1.2 atomics are relaxed; x86 would
+        // hide a missing fence, a GPU's non-coherent L1 would not).
+        mem_fence(CLK_GLOBAL_MEM_FENCE);
+        // The first arrival stores the range end its sibling lacks and stops; the second gets
+        // it.
+        const uint other = atomic_xchg(&flags[parent], parent_is_right_boundary ? l : r);
+        if (other == CLBVH_INVALID) break;
+        // Order the reads of the sibling's slot after the exchange that proved it was written.
+        mem_fence(CLK_GLOBAL_MEM_FENCE);
+        flags[parent] = CLBVH_INVALID;  // ready for the next build; nobody reads it again now
+        if (parent_is_right_boundary) {
+          new_r = other;
+        } else {
+          new_l = other;
+        }
+        // The sibling's slot, read through volatile pointers so no stale copy is used.
+        volatile __global BvhChild* sib =
+            (volatile __global BvhChild*)&nodes[parent].child[1 - side];
+        volatile __global ChildAux* sib_aux =
+            (volatile __global ChildAux*)&aux[2 * parent + 1 - side];
+        sib_lo = (float3)(sib->lo[0], sib->lo[1], sib->lo[2]);
+        sib_hi = (float3)(sib->hi[0], sib->hi[1], sib->hi[2]);
+        const ChildAux sa = {sib_aux->cost, sib_aux->height, sib_aux->inner, sib_aux->leaves};
+        left = side == 0 ? cur.aux : sa;
+        right = side == 0 ? sa : cur.aux;
+      }
+      cur = apetrei_merge(left, right, parent, new_l, new_r, fmin(cur.lo, sib_lo),
+                          fmax(cur.hi, sib_hi), scale, keys, wide, n, max_leaf, refit, nodes, info,
+                          clustered, cluster_shift, cluster_first, cluster_count, clusters);
     }
-    if (collapse) {
-      ref = l;
-      count = prims;
-      mine.cost = leaf_cost;
-      mine.height = 0;
-      mine.inner = 0;
-      mine.leaves = 1;
-    } else {
-      ref = parent;
-      count = 0;
-      mine.cost = inner_cost;
-      mine.height = 1 + max(left.height, right.height);
-      mine.inner = 1 + left.inner + right.inner;
-      mine.leaves = left.leaves + right.leaves;
+    if (!root) continue;
+
+    if (clustered) {
+      // The work-item that completed a cluster's root (or a one-primitive cluster's leaf).
+      __global HlbvhCluster* record =
+          &clusters[cluster_index_of(cluster_first, cluster_count, cur.l)];
+      vstore3(cur.lo, 0, record->lo);
+      vstore3(cur.hi, 0, record->hi);
+      record->ref = cur.ref;
+      record->count = cur.count;
+      record->cost = cur.aux.cost;
+      record->height = cur.aux.height;
+      record->inner = cur.aux.inner;
+      record->leaves = cur.aux.leaves;
+      continue;
     }
-  }
 
-  if (clustered) {
-    // The work-item that completed a cluster's root (or a one-primitive cluster's leaf).
-    __global HlbvhCluster* record = &clusters[cluster_index_of(cluster_first, cluster_count, l)];
-    vstore3(lo, 0, record->lo);
-    vstore3(hi, 0, record->hi);
-    record->ref = ref;
-    record->count = count;
-    record->cost = mine.cost;
-    record->height = mine.height;
-    record->inner = mine.inner;
-    record->leaves = mine.leaves;
-    return;
+    // Only the work-item that completed the root gets here (or the single leaf when n == 1).
+    info->root = cur.ref;
+    info->root_count = cur.count;
+    info->depth = cur.aux.height;
+    info->inner_nodes = cur.aux.inner;
+    info->leaves = cur.aux.leaves;
+    vstore3(cur.lo, 0, info->root_lo);
+    vstore3(cur.hi, 0, info->root_hi);
+    const float root_area = box_area(cur.lo, cur.hi, scale);
+    info->sah_cost = root_area > 0.0f ? cur.aux.cost / root_area : (float)cur.aux.leaves;
+    info->status = 0;
   }
-
-  // Only the work-item that completed the root gets here (or the single leaf when n == 1).
-  info->root = ref;
-  info->root_count = count;
-  info->depth = mine.height;
-  info->inner_nodes = mine.inner;
-  info->leaves = mine.leaves;
-  vstore3(lo, 0, info->root_lo);
-  vstore3(hi, 0, info->root_hi);
-  const float root_area = box_area(lo, hi, scale);
-  info->sah_cost = root_area > 0.0f ? mine.cost / root_area : (float)mine.leaves;
-  info->status = 0;
 }

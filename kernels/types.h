@@ -98,6 +98,10 @@ typedef struct HlbvhCluster {
 /// makes them, so every queued task below the root holds more.
 #define CLBVH_HLBVH_SMALL_RANGE 16u
 
+/// The most sorted leaves one work-item of apetrei_build sweeps (its private stack of nodes
+/// waiting for their right sibling has this many entries on CPU devices; GPUs sweep one).
+#define CLBVH_APETREI_MAX_CHUNK 128u
+
 /// What the key -> node perfect hash of the Binder-Keller traversal (kernels/traverse_bk.cl)
 /// reports back from the device in one read.
 typedef struct BkHashReport {

@@ -69,6 +69,13 @@ void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
   }
 }
 
+std::uint32_t apetrei_chunk(ContextImpl& ctx, cl::Kernel& kernel) {
+  // GPUs want a work-item per leaf (and kernels/apetrei.cl gives them a stack of one).
+  if (ctx.type() != DeviceType::Cpu) return 1;
+  return static_cast<std::uint32_t>(std::min<std::size_t>(
+      ctx.local_size(kernel, "apetrei_chunk", kApetreiChunk), CLBVH_APETREI_MAX_CHUNK));
+}
+
 void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
                  const ApetreiClusters& clusters) {
   const std::uint32_t n = bvh.prim_count;
@@ -87,14 +94,19 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
   cl::Kernel& kernel = ctx.kernel("apetrei.cl", "apetrei_build");
   // The sorted triangles first (a refit's moved vertices too); 0: the tuned or default size.
   gather_triangles(ctx, s.mesh, bvh.order, bvh.tris, bvh.local_size);
+  const std::uint32_t chunk = apetrei_chunk(ctx, kernel);
   ContextImpl::set_args(kernel, bvh.keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, bvh.tris,
                         cl_uint{bvh.max_leaf_size}, cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags,
                         s.aux, s.info, s.bounds, cl_uint{clusters.shift}, first,
-                        cl_uint{clusters.count}, records);
-  ctx.launch(kernel, n,
-             bvh.local_size != 0
-                 ? bvh.local_size
-                 : ctx.local_size(kernel, "apetrei_build", default_build_local(ctx), true));
+                        cl_uint{clusters.count}, records, cl_uint{chunk});
+  std::size_t local = bvh.local_size != 0
+                          ? bvh.local_size
+                          : ctx.local_size(kernel, "apetrei_build", default_build_local(ctx), true);
+  // PoCL keeps each work-item's private stack (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes) on
+  // its thread stack once per work-item of a group: 4096 x 8 KB overflows it (a crash), the
+  // cap's 2 MB does not. A NULL local size (kRuntimeLocal) would let PoCL pick up to 4096.
+  if (ctx.type() != DeviceType::Gpu) local = std::min(local, kApetreiMaxLocal);
+  ctx.launch(kernel, (std::size_t{n} + chunk - 1) / chunk, local);
 }
 
 namespace {

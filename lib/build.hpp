@@ -46,6 +46,20 @@ struct ApetreiClusters {
   Buffer* records = nullptr;      // HlbvhCluster[count], written by the kernel
 };
 
+/// Sorted leaves per work-item of apetrei_build on CPU devices, where each work-item sweeps its
+/// chunk and meets other work-items through atomic exchanges only at the chunk's edges
+/// (kernels/apetrei.cl, with the measurement). 32 to 128 measured alike on bunny.
+inline constexpr std::size_t kApetreiChunk = 64;
+
+/// The largest work-group of apetrei_build on devices other than GPUs (larger sizes, also
+/// explicit ones, are lowered to it): see run_apetrei.
+inline constexpr std::size_t kApetreiMaxLocal = 256;
+
+/// The chunk apetrei_build runs with: 1 on GPUs; on CPU devices the tuning table's
+/// "apetrei_chunk" entry (the suite sets it to check that every chunk gives the same tree),
+/// else kApetreiChunk, at most CLBVH_APETREI_MAX_CHUNK.
+std::uint32_t apetrei_chunk(ContextImpl& ctx, cl::Kernel& kernel);
+
 /// Enqueues apetrei_build over bvh's sorted keys (build, or refit keeping the collapse
 /// decisions of the build). Allocates the nodes and sorted triangles on a build.
 void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,

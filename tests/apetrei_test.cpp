@@ -138,6 +138,72 @@ TEST(Apetrei, SeveralLocalSizesGiveTheSameTree) {
   }
 }
 
+void expect_same_info(const detail::BuildInfo& a, const detail::BuildInfo& b) {
+  EXPECT_EQ(a.root, b.root);
+  EXPECT_EQ(a.root_count, b.root_count);
+  EXPECT_EQ(a.depth, b.depth);
+  EXPECT_EQ(a.inner_nodes, b.inner_nodes);
+  EXPECT_EQ(a.leaves, b.leaves);
+  EXPECT_EQ(a.sah_cost, b.sah_cost);
+  EXPECT_EQ(std::memcmp(a.root_lo, b.root_lo, sizeof a.root_lo), 0);
+  EXPECT_EQ(std::memcmp(a.root_hi, b.root_hi, sizeof a.root_hi), 0);
+}
+
+// Every chunk (sorted leaves per work-item, kernels/apetrei.cl) must give the tree of chunk 1,
+// the paper's one leaf per work-item, bit for bit: on CPU devices the default sweeps 64 leaves
+// per work-item and meets the others through the exchange only at the chunk edges. Odd chunks
+// put the edges everywhere; tiny local sizes make neighbouring chunks run concurrently.
+TEST(Apetrei, EveryChunkGivesTheSameTree) {
+  auto& ctx = test_context().impl();
+  struct Case {
+    const char* name;
+    Mesh mesh;
+    BuildOptions options;
+  };
+  BuildOptions hlbvh;
+  hlbvh.builder = Builder::Hlbvh;
+  hlbvh.max_leaf_size = 4;
+  std::vector<Case> cases = {
+      {"soup, leaf 1", scenes::random_soup(30001, 11), apetrei(1)},
+      {"soup, leaf 4", scenes::random_soup(30001, 11), apetrei(4)},
+      {"teapot in a stadium, 63 bits", scenes::dense_object_in_room(4, 1000.0f), apetrei(4)},
+      {"equal codes", coincident_triangles(3001), apetrei(4, MortonBits::Bits30)},
+      {"hlbvh clusters", scenes::random_soup(30001, 12), hlbvh},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    ctx.set_local_size("apetrei_chunk", 1);
+    const auto reference = test::download(test_context(), build(test_context(), c.mesh, c.options));
+    Mesh moved = c.mesh;
+    for (auto& v : moved.vertices) v = {v.x * 1.5f, v.y + 0.25f * v.x, v.z};
+    Bvh refitted = build(test_context(), c.mesh, c.options);
+    refit(test_context(), refitted, moved.vertices);
+    const auto reference_refit = test::download(test_context(), refitted);
+    for (std::size_t chunk : {2u, 3u, 17u, 64u, 128u}) {
+      for (std::size_t local : {1u, 64u}) {
+        SCOPED_TRACE("chunk " + std::to_string(chunk) + ", local " + std::to_string(local));
+        ctx.set_local_size("apetrei_chunk", chunk);
+        BuildOptions o = c.options;
+        o.local_size = local;
+        Bvh bvh = build(test_context(), c.mesh, o);
+        const auto tree = test::download(test_context(), bvh);
+        ASSERT_EQ(tree.nodes.size(), reference.nodes.size());
+        ASSERT_EQ(std::memcmp(tree.nodes.data(), reference.nodes.data(),
+                              tree.nodes.size() * sizeof(detail::BvhNode)),
+                  0);
+        expect_same_info(tree.info, reference.info);
+        refit(test_context(), bvh, moved.vertices);
+        const auto after = test::download(test_context(), bvh);
+        ASSERT_EQ(std::memcmp(after.nodes.data(), reference_refit.nodes.data(),
+                              after.nodes.size() * sizeof(detail::BvhNode)),
+                  0);
+        expect_same_info(after.info, reference_refit.info);
+      }
+    }
+  }
+  ctx.erase_local_size("apetrei_chunk");
+}
+
 TEST(Apetrei, TinyMeshes) {
   const Bvh empty = build(test_context(), Mesh{}, apetrei());
   EXPECT_EQ(empty.stats().nodes, 0u);
@@ -202,10 +268,11 @@ TEST(Apetrei, TeapotInAStadiumSwitchesTo63Bits) {
   expect_sound(mesh, bvh);
   const Bvh narrow = build(test_context(), mesh, apetrei(4, MortonBits::Bits30));
   expect_sound(mesh, narrow);
-  std::printf("teapot in stadium %zu tris: %zu duplicate 30-bit codes; SAH 30 bits %.2f, 63 bits "
-              "%.2f; depth %zu / %zu\n",
-              mesh.triangles.size(), bvh.stats().duplicate_codes, narrow.stats().sah_cost,
-              bvh.stats().sah_cost, narrow.stats().depth, bvh.stats().depth);
+  std::printf(
+      "teapot in stadium %zu tris: %zu duplicate 30-bit codes; SAH 30 bits %.2f, 63 bits "
+      "%.2f; depth %zu / %zu\n",
+      mesh.triangles.size(), bvh.stats().duplicate_codes, narrow.stats().sah_cost,
+      bvh.stats().sah_cost, narrow.stats().depth, bvh.stats().depth);
 }
 
 TEST(Apetrei, HugeFarAndTinyCoordinates) {
@@ -250,7 +317,8 @@ TEST(Apetrei, TracesAfterRefitAgreeWithTheOracleOnTheMovedMesh) {
   // Move every vertex far (up to a third of the scene), as a deforming mesh would.
   detail::Pcg32 rng(5);
   for (auto& v : mesh.vertices) {
-    v += 0.33f * glm::vec3(rng.next_float() - 0.5f, rng.next_float() - 0.5f, rng.next_float() - 0.5f);
+    v += 0.33f *
+         glm::vec3(rng.next_float() - 0.5f, rng.next_float() - 0.5f, rng.next_float() - 0.5f);
   }
   refit(test_context(), bvh, mesh.vertices);
   std::vector<Ray> rays;

@@ -171,6 +171,8 @@ struct BuildOptions {
   bool implicit_quantize = false;
   /// Work-group size of the build kernels (Morton codes, Apetrei, the HLBVH cluster and
   /// top-level kernels); 0 picks the device default. The radix sort has its own tuned shape.
+  /// On devices other than GPUs the Apetrei kernel takes at most 256 (each work-item keeps a
+  /// private stack of 8 KB there; larger sizes are lowered to 256).
   std::size_t local_size = 0;
   /// Hlbvh: the clusters are the runs of Morton-sorted primitives whose codes share their top
   /// `cluster_bits` bits, i.e. the occupied cells of a grid of 2^cluster_bits cells over the
