@@ -98,8 +98,8 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 
 /// Which traversal kernel answers queries. All return the same hits, bit for bit.
 ///  - Auto (the default): Stack on CPU devices, Stackless on others. On PoCL's CPU device Stack
-///    (with its 4-wide visit, TraceOptions::stack_width) traced at 1.0-4.4x Stackless's speed
-///    on the shared scenes, median 1.3 for camera rays and 3.0 for shadow rays
+///    (with its 4-wide visit, TraceOptions::stack_width) traced at 0.96-4.4x Stackless's speed
+///    on the shared scenes (two runs), median 1.2-1.3 for camera rays and 3.0 for shadow rays
 ///    (benchmarks/README.md); on GPUs Stackless's small state is what the method was designed
 ///    for (not yet measured on a GPU).
 ///  - Stack: a private stack per ray (at least 64 entries). Each visit tests the boxes of the
@@ -111,11 +111,11 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    hash (made by build() where Stackless is the Auto choice, else by the first Stackless
 ///    query: BuildOptions::stackless_hash). It was designed for GPUs; on PoCL's CPU device,
 ///    where Stack's stack stays in cache, it traces at 0.66-1.04x the binary Stack visit's
-///    speed (median 0.85) and 0.23-0.99x the 4-wide one's (benchmarks/README.md; not yet measured
-///    on a GPU). For trees deeper than 63 internal levels (Stats::depth > 63; possible with 63-bit
-///    Morton codes on clustered inputs) 64-bit keys do not suffice: Stackless then runs the Stack
-///    kernel for that tree, with the same results, and Stats::stackless_fallback says so. The
-///    method is covered by US patent 10,706,608 (README.md); Stack avoids it.
+///    speed (median 0.85-0.89) and 0.23-1.04x the 4-wide one's (benchmarks/README.md; not yet
+///    measured on a GPU). For trees deeper than 63 internal levels (Stats::depth > 63; possible
+///    with 63-bit Morton codes on clustered inputs) 64-bit keys do not suffice: Stackless then runs
+///    the Stack kernel for that tree, with the same results, and Stats::stackless_fallback says so.
+///    The method is covered by US patent 10,706,608 (README.md); Stack avoids it.
 enum class Traversal { Auto, Stack, Stackless };
 
 /// Which Morton code width orders the primitives. Auto picks the narrowest that keeps
@@ -246,7 +246,7 @@ struct TraceOptions {
   /// entry distance) pairs, 12 bytes per entry, so that a pop beyond the closest hit is
   /// dropped unread; 2 tests the two children, 4 bytes per entry. 0 (the default) takes 4 on
   /// CPU devices, where on PoCL it traced shadow rays at 2.2-3.5x the speed of 2 and camera
-  /// and diffuse rays at 0.75-1.2x, median 1.06 (benchmarks/README.md), and 2 on others (not
+  /// and diffuse rays at 0.75-1.28x, median 1.06-1.08 (benchmarks/README.md), and 2 on others (not
   /// measured on a GPU). Other values are an Error. Implicit trees have one visit, and
   /// Stackless ignores it.
   unsigned stack_width = 0;
