@@ -99,6 +99,27 @@ void set_fallback(BvhImpl& bvh) {
   bvh.bk_table = Buffer{};
 }
 
+// Clears bvh's hash and its figures, and says whether the tree needs one: not without an
+// internal node (the kernel tests a leaf root directly), not beyond kMaxStacklessDepth (the
+// fallback is set instead).
+bool reset_hash(BvhImpl& bvh) {
+  bvh.stats.hash_ms = 0.0;
+  bvh.stats.hash_bytes = 0;
+  bvh.stats.stackless_fallback = false;
+  bvh.bk_buckets = 0;
+  bvh.bk_table_size = 0;
+  bvh.bk_heads = Buffer{};
+  bvh.bk_table = Buffer{};
+  if (bvh.prim_count < 2 || bvh.info.root_count != 0 || bvh.info.root == CLBVH_INVALID) {
+    return false;
+  }
+  if (bvh.info.depth > kMaxStacklessDepth) {
+    set_fallback(bvh);
+    return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 std::size_t stack_state_bytes(std::uint32_t depth, unsigned width) {
@@ -108,19 +129,7 @@ std::size_t stack_state_bytes(std::uint32_t depth, unsigned width) {
 
 void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks) {
   bvh.bk_pending = false;
-  bvh.stats.hash_ms = 0.0;
-  bvh.stats.hash_bytes = 0;
-  bvh.stats.stackless_fallback = false;
-  bvh.bk_buckets = 0;
-  bvh.bk_table_size = 0;
-  bvh.bk_heads = Buffer{};
-  bvh.bk_table = Buffer{};
-  // No internal node: the kernel tests the leaf root directly and needs no hash.
-  if (bvh.prim_count < 2 || bvh.info.root_count != 0 || bvh.info.root == CLBVH_INVALID) return;
-  if (bvh.info.depth > kMaxStacklessDepth) {
-    set_fallback(bvh);
-    return;
-  }
+  if (!reset_hash(bvh)) return;
   const std::uint32_t inner = bvh.info.inner_nodes;
   const std::size_t local = bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
   HashScratch s = hash_scratch(ctx);
@@ -209,24 +218,11 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
 }
 
 void plan_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, bool now) {
-  bvh.bk_pending = false;
   if (now) {
     build_stackless_hash(ctx, bvh);
-    return;
+  } else {
+    bvh.bk_pending = reset_hash(bvh);
   }
-  bvh.stats.hash_ms = 0.0;
-  bvh.stats.hash_bytes = 0;
-  bvh.stats.stackless_fallback = false;
-  bvh.bk_buckets = 0;
-  bvh.bk_table_size = 0;
-  bvh.bk_heads = Buffer{};
-  bvh.bk_table = Buffer{};
-  if (bvh.prim_count < 2 || bvh.info.root_count != 0 || bvh.info.root == CLBVH_INVALID) return;
-  if (bvh.info.depth > kMaxStacklessDepth) {
-    set_fallback(bvh);
-    return;
-  }
-  bvh.bk_pending = true;
 }
 
 void ensure_stackless_hash(ContextImpl& ctx, const BvhImpl& bvh) {
