@@ -238,18 +238,25 @@ inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry*
       bin_hi[b] = (float3)(-FLT_MAX);
     }
   }
+  // The three axes' bins in one vector step, lane by lane the operations of bin_of (the
+  // partition below bins with bin_of itself). An axis of scale 0 puts everything in its bin
+  // 0, which the sweep skips.
+  const float3 scale3 = (float3)(scale[0], scale[1], scale[2]);
   for (uint p = task.begin; p < task.end; ++p) {
     const float3 lo = vload3(0, entries_in[p].lo);
     const float3 hi = vload3(0, entries_in[p].hi);
     const float3 center = lo * 0.5f + hi * 0.5f;
-    for (uint a = 0; a < 3; ++a) {
-      if (scale[a] == 0.0f) continue;
-      const uint b =
-          a * CLBVH_HLBVH_MAX_BINS + bin_of(axis_of(center, a), axis_of(clo, a), scale[a], nb);
-      bin_count[b] += 1;
-      bin_lo[b] = min(bin_lo[b], lo);
-      bin_hi[b] = max(bin_hi[b], hi);
-    }
+    const uint3 bin = min(convert_uint3_sat_rtz((center - clo) * scale3), (uint3)(nb - 1)) +
+                      (uint3)(0, CLBVH_HLBVH_MAX_BINS, 2 * CLBVH_HLBVH_MAX_BINS);
+    bin_count[bin.x] += 1;
+    bin_lo[bin.x] = min(bin_lo[bin.x], lo);
+    bin_hi[bin.x] = max(bin_hi[bin.x], hi);
+    bin_count[bin.y] += 1;
+    bin_lo[bin.y] = min(bin_lo[bin.y], lo);
+    bin_hi[bin.y] = max(bin_hi[bin.y], hi);
+    bin_count[bin.z] += 1;
+    bin_lo[bin.z] = min(bin_lo[bin.z], lo);
+    bin_hi[bin.z] = max(bin_hi[bin.z], hi);
   }
 
   // The cheapest split plane: sweep each axis from the right, then from the left, stopping
@@ -333,106 +340,270 @@ inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry*
   return nl;
 }
 
+// ---------------------------------------------------------------------------------------------
+// Full SAH sweeps over a few boxes in private memory (MacDonald & Booth 1990 as in Wald 2007,
+// section 3): the boxes sorted by centroid on each axis once, a node then one 64-bit mask per
+// axis over those sorted orders (bit r: the box of rank r belongs to it), the cost
+// A_L N_L + A_R N_R evaluated at every plane. finish_small uses them for the top levels' small
+// ranges of clusters and sah_small for the units' subtrees of primitives (cluster_sah).
+
+// The most boxes of one sweep. A unit of cluster_sah has at most this many primitives, all
+// built by sah_small in private memory; lib/hlbvh.cpp cuts larger clusters into runs of at
+// most this many (kSahChunk, the same bound). 64 rather than 32, and runs of 64 rather than
+// binned splits above that: on sponza and sibenik, whose clusters reach 653 and 1084
+// primitives, binned splits cost more per primitive than the sweep (kernel time 29.6 -> 16.1
+// ms of CPU per build on sibenik together with the sweep's other changes, SAH cost +0.6%);
+// 128 is slower again (the rank sort is quadratic).
+#define SAH_SMALL 64
+
+// The lowest set bit of a nonzero mask (OpenCL 1.2 has clz but not ctz).
+inline uint lowest_bit(ulong x) { return 63u - (uint)clz(x & (0ul - x)); }
+inline uint highest_bit(ulong x) { return 63u - (uint)clz(x); }
+
+// Half the surface areas of three boxes of extents e0, e1, e2 (lanes x, y, z; w is 0): a
+// sweep compares the costs of one node's splits only, in which the factor 2 and the unit of
+// length cancel, so the boxes come scaled and the three areas are one float4 product.
+inline float4 sweep_areas(float3 e0, float3 e1, float3 e2) {
+  const float4 x = (float4)(e0.x, e1.x, e2.x, 0.0f);
+  const float4 y = (float4)(e0.y, e1.y, e2.y, 0.0f);
+  const float4 z = (float4)(e0.z, e1.z, e2.z, 0.0f);
+  return x * y + y * z + z * x;
+}
+
+// Ranks of k <= SAH_SMALL centroids on all three axes at once, ties by index: the rank of
+// entry i on an axis is the count of the entries before it with a centroid no larger and of
+// those after it with a smaller one. k^2 comparisons of four lanes, without branches (an
+// insertion sort's data-dependent loop was a fifth of sah_small). sorted[a][r] is the entry of
+// rank r on axis a, rank_of[a][i] the rank of entry i.
+inline void sweep_rank(const float4* center, uint k, uchar sorted[3][SAH_SMALL],
+                       uchar rank_of[3][SAH_SMALL]) {
+  for (uint i = 0; i < k; ++i) {
+    const float4 c = center[i];
+    int4 rank = (int4)(0);
+    for (uint j = 0; j < i; ++j) rank -= islessequal(center[j], c);
+    for (uint j = i + 1; j < k; ++j) rank -= isless(center[j], c);
+    sorted[0][rank.x] = (uchar)i;
+    sorted[1][rank.y] = (uchar)i;
+    sorted[2][rank.z] = (uchar)i;
+    rank_of[0][i] = (uchar)rank.x;
+    rank_of[1][i] = (uchar)rank.y;
+    rank_of[2][i] = (uchar)rank.z;
+  }
+}
+
+// The cheapest split of the node of m >= 2 entries given by its masks: the three axes'
+// sweeps in one loop (three independent chains of min/max for the core to overlap) over the
+// scaled boxes slo/shi, the areas right of each plane first (the set bits from the highest),
+// then the costs from the left, the three axes in the lanes of one float4. Each axis keeps its
+// first cheapest plane and the axes are compared in order, so ties keep the lowest axis and
+// plane. With `distinct` a plane between equal centroids is no candidate (equal ones stay
+// together, as in the binned split); center is then read. Returns the axis (3: no plane was
+// a candidate), with the entries left of the plane in *left, the cost in *cost (half-areas in
+// the scaled unit) and the node's half-area in *node_area. right_area: scratch.
+inline uint sweep_split(ulong mask0, ulong mask1, ulong mask2, uint m,
+                        const uchar sorted[3][SAH_SMALL], const float3* slo, const float3* shi,
+                        const float4* center, bool distinct, float4* right_area, uint* left,
+                        float* cost, float* node_area) {
+  float3 lo0 = (float3)(FLT_MAX), lo1 = lo0, lo2 = lo0;
+  float3 hi0 = (float3)(-FLT_MAX), hi1 = hi0, hi2 = hi0;
+  ulong rest0 = mask0, rest1 = mask1, rest2 = mask2;
+  for (uint i = m; i-- > 1;) {
+    const uint r0 = highest_bit(rest0);
+    const uint r1 = highest_bit(rest1);
+    const uint r2 = highest_bit(rest2);
+    rest0 ^= 1ul << r0;
+    rest1 ^= 1ul << r1;
+    rest2 ^= 1ul << r2;
+    const uint q0 = sorted[0][r0];
+    const uint q1 = sorted[1][r1];
+    const uint q2 = sorted[2][r2];
+    lo0 = min(lo0, slo[q0]);
+    hi0 = max(hi0, shi[q0]);
+    lo1 = min(lo1, slo[q1]);
+    hi1 = max(hi1, shi[q1]);
+    lo2 = min(lo2, slo[q2]);
+    hi2 = max(hi2, shi[q2]);
+    right_area[i] = sweep_areas(hi0 - lo0, hi1 - lo1, hi2 - lo2);
+  }
+  const uint first = sorted[0][lowest_bit(mask0)];
+  *node_area =
+      sweep_areas(max(hi0, shi[first]) - min(lo0, slo[first]), (float3)(0.0f), (float3)(0.0f)).x;
+  lo0 = lo1 = lo2 = (float3)(FLT_MAX);
+  hi0 = hi1 = hi2 = (float3)(-FLT_MAX);
+  rest0 = mask0;
+  rest1 = mask1;
+  rest2 = mask2;
+  float4 best = (float4)(INFINITY);
+  int4 best_left = (int4)(0);
+  for (uint i = 1; i < m; ++i) {
+    const uint q0 = sorted[0][lowest_bit(rest0)];
+    const uint q1 = sorted[1][lowest_bit(rest1)];
+    const uint q2 = sorted[2][lowest_bit(rest2)];
+    rest0 &= rest0 - 1ul;
+    rest1 &= rest1 - 1ul;
+    rest2 &= rest2 - 1ul;
+    lo0 = min(lo0, slo[q0]);
+    hi0 = max(hi0, shi[q0]);
+    lo1 = min(lo1, slo[q1]);
+    hi1 = max(hi1, shi[q1]);
+    lo2 = min(lo2, slo[q2]);
+    hi2 = max(hi2, shi[q2]);
+    float4 c =
+        sweep_areas(hi0 - lo0, hi1 - lo1, hi2 - lo2) * (float)i + right_area[i] * (float)(m - i);
+    if (distinct) {
+      // The plane after rank i - 1 on axis a: the next entry's centroid must differ.
+      const uint n0 = sorted[0][lowest_bit(rest0)];
+      const uint n1 = sorted[1][lowest_bit(rest1)];
+      const uint n2 = sorted[2][lowest_bit(rest2)];
+      c.x = center[q0].x == center[n0].x ? INFINITY : c.x;
+      c.y = center[q1].y == center[n1].y ? INFINITY : c.y;
+      c.z = center[q2].z == center[n2].z ? INFINITY : c.z;
+    }
+    const int4 better = isless(c, best);
+    best = select(best, c, better);
+    best_left = select(best_left, (int4)((int)i), better);
+  }
+  uint axis = 3;
+  *cost = INFINITY;
+  *left = m / 2;
+  if (best.x < *cost) {
+    *cost = best.x;
+    *left = (uint)best_left.x;
+    axis = 0;
+  }
+  if (best.y < *cost) {
+    *cost = best.y;
+    *left = (uint)best_left.y;
+    axis = 1;
+  }
+  if (best.z < *cost) {
+    *cost = best.z;
+    *left = (uint)best_left.z;
+    axis = 2;
+  }
+  return axis;
+}
+
+// The first `left` entries of `mask` on `axis` (its ranks on all three axes in left_mask) and
+// the boxes of both sides, from the unscaled boxes lo/hi. Two loops, so that each side's box
+// stays in registers.
+inline void sweep_partition(ulong mask, uint m, uint axis, uint left,
+                            const uchar sorted[3][SAH_SMALL], const uchar rank_of[3][SAH_SMALL],
+                            const float3* lo, const float3* hi, ulong* left_mask, float3* side_lo,
+                            float3* side_hi) {
+  left_mask[0] = left_mask[1] = left_mask[2] = 0ul;
+  float3 left_lo = (float3)(FLT_MAX), right_lo = left_lo;
+  float3 left_hi = (float3)(-FLT_MAX), right_hi = left_hi;
+  ulong rest = mask;
+  for (uint i = 0; i < left; ++i) {
+    const uint q = sorted[axis][lowest_bit(rest)];
+    rest &= rest - 1ul;
+    left_lo = min(left_lo, lo[q]);
+    left_hi = max(left_hi, hi[q]);
+    left_mask[0] |= 1ul << rank_of[0][q];
+    left_mask[1] |= 1ul << rank_of[1][q];
+    left_mask[2] |= 1ul << rank_of[2][q];
+  }
+  for (uint i = left; i < m; ++i) {
+    const uint q = sorted[axis][lowest_bit(rest)];
+    rest &= rest - 1ul;
+    right_lo = min(right_lo, lo[q]);
+    right_hi = max(right_hi, hi[q]);
+  }
+  side_lo[0] = left_lo;
+  side_lo[1] = right_lo;
+  side_hi[0] = left_hi;
+  side_hi[1] = right_hi;
+}
+
 // Ranges of at most this many clusters are finished by the work-item that makes them: an exact
 // SAH sweep over the sorted centroids (no bins to clear), no further tasks and launches.
 #define SMALL_RANGE CLBVH_HLBVH_SMALL_RANGE
 
-// order = 0..k-1 sorted by key (stable insertion sort; k <= SMALL_RANGE).
-inline void sort_by_center(const float* key, uint k, uint* order) {
-  for (uint i = 0; i < k; ++i) {
-    uint j = i;
-    while (j > 0 && key[order[j - 1]] > key[i]) {
-      order[j] = order[j - 1];
-      --j;
-    }
-    order[j] = i;
-  }
-}
-
 // Builds the top-level subtree over entries [begin, end) (2 <= end - begin <= SMALL_RANGE) in
-// place, below split `parent` on `side`: the same cost as split_task, but evaluated at every
-// gap between the sorted centroids of each axis (stable insertion sort; ties keep the lowest
-// axis and plane). Writes the links of its splits and clusters and reorders the range.
+// place, below split `parent` on `side`: the cost of split_task evaluated at every plane
+// between distinct centroids of each axis (ties keep the lowest axis and plane; where no plane
+// separates the centroids, the median of the axis-0 order). Writes the links of its splits
+// and clusters and reorders the range into the subtree's cluster order.
 inline void finish_small(uint begin, uint end, uint parent, uint side, __global TopEntry* entries,
                          __global uint2* cluster_link, __global uint2* top_link, float area_unit) {
-  uint stack_begin[SMALL_RANGE];
-  uint stack_end[SMALL_RANGE];
+  const uint k = end - begin;
+  TopEntry e[SMALL_RANGE];
+  float3 blo[SMALL_RANGE];
+  float3 bhi[SMALL_RANGE];
+  float3 slo[SMALL_RANGE];
+  float3 shi[SMALL_RANGE];
+  float4 center[SMALL_RANGE];
+  for (uint i = 0; i < k; ++i) {
+    e[i] = entries[begin + i];
+    blo[i] = vload3(0, e[i].lo);
+    bhi[i] = vload3(0, e[i].hi);
+    center[i] = (float4)(entry_center(&entries[begin + i]), 0.0f);
+    slo[i] = blo[i] * area_unit;
+    shi[i] = bhi[i] * area_unit;
+  }
+  uchar sorted[3][SAH_SMALL];
+  uchar rank_of[3][SAH_SMALL];
+  uchar out[SMALL_RANGE];  // the entry at each position of the subtree's order
+  sweep_rank(center, k, sorted, rank_of);
+  float4 right_area[SMALL_RANGE];
+  // Pending nodes (the smaller side first: at most log2(SMALL_RANGE) + 1).
+  uchar stack_begin[SMALL_RANGE];
+  ulong stack_mask[3][SMALL_RANGE];
   uint stack_parent[SMALL_RANGE];
-  uint stack_side[SMALL_RANGE];
-  uint top = 0;
-  stack_begin[0] = begin;
-  stack_end[0] = end;
+  uchar stack_side[SMALL_RANGE];
+  stack_begin[0] = 0;
+  stack_mask[0][0] = stack_mask[1][0] = stack_mask[2][0] = (1ul << k) - 1ul;
   stack_parent[0] = parent;
-  stack_side[0] = side;
-  top = 1;
+  stack_side[0] = (uchar)side;
+  uint top = 1;
   while (top > 0) {
     --top;
-    const uint b = stack_begin[top];
-    const uint k = stack_end[top] - b;
+    const uint lb = stack_begin[top];
+    const ulong mask0 = stack_mask[0][top];
+    const ulong mask1 = stack_mask[1][top];
+    const ulong mask2 = stack_mask[2][top];
     const uint up = stack_parent[top];
     const uint up_side = stack_side[top];
-    if (k == 1) {
-      cluster_link[entries[b].id] = (uint2)(up, up_side);
-      continue;
-    }
-    TopEntry e[SMALL_RANGE];
-    float center[3][SMALL_RANGE];
-    for (uint i = 0; i < k; ++i) {
-      e[i] = entries[b + i];
-      const float3 c = entry_center(&entries[b + i]);
-      center[0][i] = c.x;
-      center[1][i] = c.y;
-      center[2][i] = c.z;
-    }
-    float best_cost = INFINITY;
-    uint best_axis = 3;  // 3: no plane separates the centroids: the object median
-    uint best_left = k / 2;
-    uint order[SMALL_RANGE];
-    for (uint a = 0; a < 3; ++a) {
-      sort_by_center(center[a], k, order);
-      float right_area[SMALL_RANGE];
-      float3 lo = (float3)(FLT_MAX);
-      float3 hi = (float3)(-FLT_MAX);
-      for (uint i = k; i-- > 1;) {
-        lo = min(lo, vload3(0, e[order[i]].lo));
-        hi = max(hi, vload3(0, e[order[i]].hi));
-        right_area[i] = top_box_area(lo, hi, area_unit);
-      }
-      lo = (float3)(FLT_MAX);
-      hi = (float3)(-FLT_MAX);
-      for (uint i = 1; i < k; ++i) {
-        lo = min(lo, vload3(0, e[order[i - 1]].lo));
-        hi = max(hi, vload3(0, e[order[i - 1]].hi));
-        // Only between distinct centroids: equal ones stay together, as in the binned split.
-        if (center[a][order[i - 1]] == center[a][order[i]]) continue;
-        const float cost =
-            top_box_area(lo, hi, area_unit) * (float)i + right_area[i] * (float)(k - i);
-        if (cost < best_cost) {
-          best_cost = cost;
-          best_axis = a;
-          best_left = i;
-        }
-      }
-    }
-    if (best_axis < 3) {
-      sort_by_center(center[best_axis], k, order);
-    } else {
-      for (uint i = 0; i < k; ++i) order[i] = i;
-    }
-    for (uint i = 0; i < k; ++i) entries[b + i] = e[order[i]];
-    const uint s = b + best_left - 1;
+    const uint m = (uint)popcount(mask0);
+    uint nl = 0;
+    float cost = 0.0f;
+    float node_area = 0.0f;
+    uint axis = sweep_split(mask0, mask1, mask2, m, sorted, slo, shi, center, true, right_area, &nl,
+                            &cost, &node_area);
+    if (axis == 3) axis = 0;  // no plane separates the centroids: the median of axis 0
+    ulong left_mask[3];
+    float3 side_lo[2];
+    float3 side_hi[2];
+    sweep_partition(axis == 0 ? mask0 : (axis == 1 ? mask1 : mask2), m, axis, nl, sorted, rank_of,
+                    blo, bhi, left_mask, side_lo, side_hi);
+    const uint s = begin + lb + nl - 1;
     top_link[s] = (uint2)(up, up_side);
-    stack_begin[top] = b + best_left;
-    stack_end[top] = b + k;
-    stack_parent[top] = s;
-    stack_side[top] = 1;
-    ++top;
-    stack_begin[top] = b;
-    stack_end[top] = b + best_left;
-    stack_parent[top] = s;
-    stack_side[top] = 0;
-    ++top;
+    const ulong child_mask[2][3] = {
+        {left_mask[0], left_mask[1], left_mask[2]},
+        {mask0 & ~left_mask[0], mask1 & ~left_mask[1], mask2 & ~left_mask[2]}};
+    const uint child_begin[2] = {lb, lb + nl};
+    const uint child_size[2] = {nl, m - nl};
+    for (uint c = 0; c < 2; ++c) {
+      if (child_size[c] != 1) continue;
+      const uint q = sorted[0][lowest_bit(child_mask[c][0])];
+      out[child_begin[c]] = (uchar)q;
+      cluster_link[e[q].id] = (uint2)(s, c);
+    }
+    const uint larger = nl >= m - nl ? 0 : 1;
+    for (uint q = 0; q < 2; ++q) {
+      const uint c = q == 0 ? larger : 1 - larger;
+      if (child_size[c] < 2) continue;
+      stack_begin[top] = (uchar)child_begin[c];
+      stack_mask[0][top] = child_mask[c][0];
+      stack_mask[1][top] = child_mask[c][1];
+      stack_mask[2][top] = child_mask[c][2];
+      stack_parent[top] = s;
+      stack_side[top] = (uchar)c;
+      ++top;
+    }
   }
+  for (uint i = 0; i < k; ++i) entries[begin + i] = e[out[i]];
 }
 
 // hlbvh_split
@@ -609,15 +780,12 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
 // ---------------------------------------------------------------------------------------------
 // SAH subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each unit's
 // subtree (a cluster's, or a small top-level subtree's: hlbvh_units) is built from its
-// primitives (at most SAH_SMALL) by a full SAH sweep (MacDonald & Booth 1990 as in Wald 2007,
-// section 3: the primitives sorted by centroid on each axis, the cost A_L N_L + A_R N_R
-// evaluated at every position, the node's primitives kept as one mask per sorted order), down
-// to one primitive per leaf or a leaf by the termination rule, then collapsed bottom-up by the same
-// SAH rule as apetrei_build (a subtree of at most max_leaf primitives becomes one leaf where
-// that is no dearer; cT = cI = 1), which is optimal for the topology. The primitives of each
-// node are a contiguous range of sorted positions, so the numbering of apetrei.cl holds: the
-// node over [b, e) split after position b + nl - 1 is stored in slot b + nl - 1, and the
-// cluster's last position stays free for the top level.
+// primitives (at most SAH_SMALL) by full SAH sweeps (sweep_split), down to one primitive per leaf
+// or a leaf by the termination rule, then collapsed bottom-up by the same SAH rule as apetrei_build
+// (a subtree of at most max_leaf primitives becomes one leaf where that is no dearer; cT = cI = 1),
+// which is optimal for the topology. The primitives of each node are a contiguous range of sorted
+// positions, so the numbering of apetrei.cl holds: the node over [b, e) split after position b + nl
+// - 1 is stored in slot b + nl - 1, and the cluster's last position stays free for the top level.
 
 // Figures of one cluster-internal slot while the SAH subtree is built (scratch).
 typedef struct SahSlot {
@@ -640,27 +808,13 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
   slot->count = count;
 }
 
-// The most primitives of a unit, all built by sah_small in private memory; lib/hlbvh.cpp cuts
-// larger clusters into runs of at most this many (kSahChunk, the same bound). 64 rather than
-// 32, and runs of 64 rather than binned splits above that: on sponza and sibenik, whose
-// clusters reach 653 and 1084 primitives, binned splits cost more per primitive than the
-// sweep (kernel time 29.6 -> 16.1 ms of CPU per build on sibenik together with the sweep's
-// other changes, SAH cost +0.6%); 128 is slower again (the rank sort is quadratic).
-#define SAH_SMALL 64
-
-// The lowest set bit of a nonzero mask (OpenCL 1.2 has clz but not ctz).
-inline uint lowest_bit(ulong x) { return 63u - (uint)clz(x & (0ul - x)); }
-inline uint highest_bit(ulong x) { return 63u - (uint)clz(x); }
-
 // The sweep over the range [b, e) of at most SAH_SMALL primitives, on private copies (the
 // numbering of this section): `list` holds the range's primitives (their Morton positions) and
 // gets them back in the subtree's leaf order; the range's root links itself into
 // nodes[parent].child[up_side] (nothing when parent is CLBVH_INVALID, as for a whole unit);
-// every split is appended to node_list[*listed] (parents first).
-// The primitives are sorted once per axis; a node is then one 64-bit mask per axis over those
-// sorted orders (bit r: the primitive of rank r belongs to it), so that a sweep walks the set
-// bits in order and a partition is a few masks in registers, not a stable partition through
-// memory per axis.
+// every split is appended to node_list[*listed] (parents first). The sweeps of the section
+// "Full SAH sweeps" above: a node is one mask per axis, so a sweep walks the set bits in order
+// and a partition is a few masks in registers, not a stable partition through memory per axis.
 inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* list,
                       __global const float* boxes, __global BvhNode* nodes,
                       __global uint* node_list, uint* listed, __global SahSlot* slots,
@@ -668,6 +822,10 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
   const uint k = e - b;
   float3 blo[SAH_SMALL];
   float3 bhi[SAH_SMALL];
+  // The boxes in units of the scene's largest extent, for the sweeps' areas (no extent
+  // overflows there; scaling by a positive factor keeps every min and max).
+  float3 slo[SAH_SMALL];
+  float3 shi[SAH_SMALL];
   float4 center[SAH_SMALL];  // x, y, z: the centroid; w unused
   uint prim[SAH_SMALL];
   uchar sorted[3][SAH_SMALL];   // the primitive (0..k-1) of each rank, per axis
@@ -679,24 +837,12 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     blo[i] = sah_box_lo(boxes, p);
     bhi[i] = sah_box_hi(boxes, p);
     center[i] = (float4)(blo[i] * 0.5f + bhi[i] * 0.5f, 0.0f);
+    slo[i] = blo[i] * area_unit;
+    shi[i] = bhi[i] * area_unit;
   }
-  // Sorted by centroid on all three axes at once, ties by Morton position: the list of a
-  // range handed here is ascending in position (hlbvh_cluster_sah's stable partitions keep it
-  // so), so the rank of entry i on an axis is the count of the entries before it with a
-  // centroid no larger and of those after it with a smaller one. k^2 comparisons of four lanes,
-  // without branches (an insertion sort's data-dependent loop was a fifth of this function).
-  for (uint i = 0; i < k; ++i) {
-    const float4 c = center[i];
-    int4 rank = (int4)(0);
-    for (uint j = 0; j < i; ++j) rank -= islessequal(center[j], c);
-    for (uint j = i + 1; j < k; ++j) rank -= isless(center[j], c);
-    sorted[0][rank.x] = (uchar)i;
-    sorted[1][rank.y] = (uchar)i;
-    sorted[2][rank.z] = (uchar)i;
-    rank_of[0][i] = (uchar)rank.x;
-    rank_of[1][i] = (uchar)rank.y;
-    rank_of[2][i] = (uchar)rank.z;
-  }
+  // Sorted by centroid on all three axes, ties by Morton position: the list of a range handed
+  // here is ascending in position (hlbvh_cluster_sah's stable partitions keep it so).
+  sweep_rank(center, k, sorted, rank_of);
   // Pending nodes: their first position, their masks, their parent's slot and side. The
   // smaller side is taken first, so at most log2(SAH_SMALL) + 1 are pending.
   uchar stack_begin[SAH_SMALL];
@@ -710,7 +856,7 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
   stack_parent[0] = parent;
   stack_side[0] = (uchar)up_side;
   if (k == 1) out[0] = 0;
-  float right_area[3][SAH_SMALL];
+  float4 right_area[SAH_SMALL];  // the three axes' areas right of each plane
   while (top > 0) {
     --top;
     const uint lb = stack_begin[top];
@@ -721,83 +867,12 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     const uint up_s = stack_side[top];
     const uint m = (uint)popcount(mask0);
     if (m == 1) continue;  // only a one-primitive root gets here; it needs no node
-    // The three axes' sweeps in one loop (three independent chains of min/max for the core to
-    // overlap): the areas right of each plane (the set bits from the highest), then the costs
-    // from the left. Each axis keeps its first cheapest plane, and the axes are compared in
-    // order, so ties keep the lowest axis and plane.
-    float3 lo0 = (float3)(FLT_MAX), lo1 = lo0, lo2 = lo0;
-    float3 hi0 = (float3)(-FLT_MAX), hi1 = hi0, hi2 = hi0;
-    ulong rest0 = mask0, rest1 = mask1, rest2 = mask2;
-    for (uint i = m; i-- > 1;) {
-      const uint r0 = highest_bit(rest0);
-      const uint r1 = highest_bit(rest1);
-      const uint r2 = highest_bit(rest2);
-      rest0 ^= 1ul << r0;
-      rest1 ^= 1ul << r1;
-      rest2 ^= 1ul << r2;
-      const uint q0 = sorted[0][r0];
-      const uint q1 = sorted[1][r1];
-      const uint q2 = sorted[2][r2];
-      lo0 = min(lo0, blo[q0]);
-      hi0 = max(hi0, bhi[q0]);
-      lo1 = min(lo1, blo[q1]);
-      hi1 = max(hi1, bhi[q1]);
-      lo2 = min(lo2, blo[q2]);
-      hi2 = max(hi2, bhi[q2]);
-      right_area[0][i] = top_box_area(lo0, hi0, area_unit);
-      right_area[1][i] = top_box_area(lo1, hi1, area_unit);
-      right_area[2][i] = top_box_area(lo2, hi2, area_unit);
-    }
-    const uint first = sorted[0][lowest_bit(mask0)];
-    const float node_area = top_box_area(min(lo0, blo[first]), max(hi0, bhi[first]), area_unit);
-    lo0 = lo1 = lo2 = (float3)(FLT_MAX);
-    hi0 = hi1 = hi2 = (float3)(-FLT_MAX);
-    rest0 = mask0;
-    rest1 = mask1;
-    rest2 = mask2;
-    float cost0 = INFINITY, cost1 = INFINITY, cost2 = INFINITY;
-    uint left0 = m / 2, left1 = m / 2, left2 = m / 2;
-    for (uint i = 1; i < m; ++i) {
-      const uint r0 = lowest_bit(rest0);
-      const uint r1 = lowest_bit(rest1);
-      const uint r2 = lowest_bit(rest2);
-      rest0 &= rest0 - 1ul;
-      rest1 &= rest1 - 1ul;
-      rest2 &= rest2 - 1ul;
-      const uint q0 = sorted[0][r0];
-      const uint q1 = sorted[1][r1];
-      const uint q2 = sorted[2][r2];
-      lo0 = min(lo0, blo[q0]);
-      hi0 = max(hi0, bhi[q0]);
-      lo1 = min(lo1, blo[q1]);
-      hi1 = max(hi1, bhi[q1]);
-      lo2 = min(lo2, blo[q2]);
-      hi2 = max(hi2, bhi[q2]);
-      const float nl = (float)i;
-      const float nr = (float)(m - i);
-      const float c0 = top_box_area(lo0, hi0, area_unit) * nl + right_area[0][i] * nr;
-      const float c1 = top_box_area(lo1, hi1, area_unit) * nl + right_area[1][i] * nr;
-      const float c2 = top_box_area(lo2, hi2, area_unit) * nl + right_area[2][i] * nr;
-      left0 = c0 < cost0 ? i : left0;
-      cost0 = c0 < cost0 ? c0 : cost0;
-      left1 = c1 < cost1 ? i : left1;
-      cost1 = c1 < cost1 ? c1 : cost1;
-      left2 = c2 < cost2 ? i : left2;
-      cost2 = c2 < cost2 ? c2 : cost2;
-    }
-    float best_cost = cost0;
-    uint best_axis = 0;
-    uint best_left = left0;
-    if (cost1 < best_cost) {
-      best_cost = cost1;
-      best_axis = 1;
-      best_left = left1;
-    }
-    if (cost2 < best_cost) {
-      best_cost = cost2;
-      best_axis = 2;
-      best_left = left2;
-    }
+    uint best_left = 0;
+    float best_cost = 0.0f;
+    float node_area = 0.0f;
+    uint best_axis = sweep_split(mask0, mask1, mask2, m, sorted, slo, shi, center, false,
+                                 right_area, &best_left, &best_cost, &node_area);
+    if (best_axis == 3) best_axis = 0;  // (every plane is a candidate: not reached)
     // A range of at most max_leaf primitives below the root stays one leaf where that costs no
     // more than its best split with both sides as leaves (the termination rule of Wald 2007,
     // section 3, with cT = cI = 1): building the subtree below it only for the collapse to
@@ -821,24 +896,12 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     slots[s].count = m;
     if (up != CLBVH_INVALID) nodes[up].child[up_s].ref = s;
     // The left side: the best axis's first best_left ranks, mapped to the ranks of the other
-    // axes; the right side is the rest of each mask. The sides' boxes on the way.
-    const ulong best_mask = best_axis == 0 ? mask0 : (best_axis == 1 ? mask1 : mask2);
-    ulong left_mask[3] = {0ul, 0ul, 0ul};
-    float3 side_lo[2] = {(float3)(FLT_MAX), (float3)(FLT_MAX)};
-    float3 side_hi[2] = {(float3)(-FLT_MAX), (float3)(-FLT_MAX)};
-    ulong rest = best_mask;
-    for (uint i = 0; i < m; ++i) {
-      const uint q = sorted[best_axis][lowest_bit(rest)];
-      rest &= rest - 1ul;
-      const uint right = i >= best_left;
-      side_lo[right] = min(side_lo[right], blo[q]);
-      side_hi[right] = max(side_hi[right], bhi[q]);
-      if (!right) {
-        left_mask[0] |= 1ul << rank_of[0][q];
-        left_mask[1] |= 1ul << rank_of[1][q];
-        left_mask[2] |= 1ul << rank_of[2][q];
-      }
-    }
+    // axes; the right side is the rest of each mask.
+    ulong left_mask[3];
+    float3 side_lo[2];
+    float3 side_hi[2];
+    sweep_partition(best_axis == 0 ? mask0 : (best_axis == 1 ? mask1 : mask2), m, best_axis,
+                    best_left, sorted, rank_of, blo, bhi, left_mask, side_lo, side_hi);
     const ulong child_mask[2][3] = {
         {left_mask[0], left_mask[1], left_mask[2]},
         {mask0 & ~left_mask[0], mask1 & ~left_mask[1], mask2 & ~left_mask[2]}};
