@@ -197,10 +197,17 @@ int run_render(const std::vector<std::string>& args) {
   std::printf("  SAH cost         %.2f\n", stats.sah_cost);
   std::printf(
       "  build ms         %.2f total (median of 5 warm builds); device stages: upload %.2f, "
-      "bounds %.2f, codes %.2f, sort %.2f, build+collapse %.2f, top levels %.2f, "
-      "stackless hash %.2f\n",
-      stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms, st.top_ms,
-      stats.hash_ms);
+      "bounds %.2f, codes %.2f, sort %.2f, build+collapse %.2f, top levels %.2f",
+      stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms, st.top_ms);
+  // An implicit tree needs no stackless hash; the others make it in build() only where
+  // Stackless is the traversal that Auto takes (else the first Stackless query makes it).
+  if (implicit) {
+    std::printf("\n");
+  } else if (traversal == Traversal::Stackless || stats.hash_ms > 0) {
+    std::printf(", stackless hash %.2f\n", stats.hash_ms);
+  } else {
+    std::printf(" (no stackless hash: the first Stackless query makes it)\n");
+  }
   std::printf("  primary          %.2f MRays/s (%zu rays, closest hit, %d x %d)\n",
               mrays(primary.size(), primary_ms), primary.size(), opt.width, opt.height);
   std::printf("  shadow           %.2f MRays/s (any hit)\n", mrays(shadow.size(), shadow_ms));
