@@ -399,11 +399,13 @@ inline void sweep_rank(const float4* center, uint k, uchar sorted[3][SAH_SMALL],
 // plane. With `distinct` a plane between equal centroids is no candidate (equal ones stay
 // together, as in the binned split); center is then read. Returns the axis (3: no plane was
 // a candidate), with the entries left of the plane in *left, the cost in *cost (half-areas in
-// the scaled unit) and the node's half-area in *node_area. right_area: scratch.
-inline uint sweep_split(ulong mask0, ulong mask1, ulong mask2, uint m,
-                        const uchar sorted[3][SAH_SMALL], const float3* slo, const float3* shi,
-                        const float4* center, bool distinct, float4* right_area, uint* left,
-                        float* cost, float* node_area) {
+// the scaled unit) and the node's half-area in *node_area. right_area: scratch. Inline (a
+// call per node kept out of line cost 15% of hlbvh_cluster_sah's time, same-process A/B on
+// sibenik and bunny: most nodes are small).
+CLBVH_INLINE uint sweep_split(ulong mask0, ulong mask1, ulong mask2, uint m,
+                              const uchar sorted[3][SAH_SMALL], const float3* slo,
+                              const float3* shi, const float4* center, bool distinct,
+                              float4* right_area, uint* left, float* cost, float* node_area) {
   float3 lo0 = (float3)(FLT_MAX), lo1 = lo0, lo2 = lo0;
   float3 hi0 = (float3)(-FLT_MAX), hi1 = hi0, hi2 = hi0;
   ulong rest0 = mask0, rest1 = mask1, rest2 = mask2;
@@ -487,10 +489,11 @@ inline uint sweep_split(ulong mask0, ulong mask1, ulong mask2, uint m,
 // The first `left` entries of `mask` on `axis` (its ranks on all three axes in left_mask) and
 // the boxes of both sides, from the unscaled boxes lo/hi. Two loops, so that each side's box
 // stays in registers.
-inline void sweep_partition(ulong mask, uint m, uint axis, uint left,
-                            const uchar sorted[3][SAH_SMALL], const uchar rank_of[3][SAH_SMALL],
-                            const float3* lo, const float3* hi, ulong* left_mask, float3* side_lo,
-                            float3* side_hi) {
+CLBVH_INLINE void sweep_partition(ulong mask, uint m, uint axis, uint left,
+                                  const uchar sorted[3][SAH_SMALL],
+                                  const uchar rank_of[3][SAH_SMALL], const float3* lo,
+                                  const float3* hi, ulong* left_mask, float3* side_lo,
+                                  float3* side_hi) {
   left_mask[0] = left_mask[1] = left_mask[2] = 0ul;
   float3 left_lo = (float3)(FLT_MAX), right_lo = left_lo;
   float3 left_hi = (float3)(-FLT_MAX), right_hi = left_hi;
