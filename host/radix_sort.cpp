@@ -12,6 +12,10 @@ constexpr unsigned kMaxBitsPerPass = 8;
 constexpr std::size_t kMaxCount = std::size_t{1} << 31;  // keeps every kernel index in a uint
 constexpr std::size_t kCpuChunkAlign = 16;               // keys; a 64-byte line of uint keys
 constexpr std::size_t kCpuBlocksPerUnit = 8;             // default chunks per compute unit
+// Default chunks hold at least this many keys: a block's fixed cost (clearing and flushing a
+// write-combining line per digit, 256 of them) would otherwise outweigh its keys on small
+// sorts (6,320 keys: 16 blocks of 400).
+constexpr std::size_t kCpuMinChunk = 4096;
 constexpr std::size_t kCpuLocal = 1;  // one block per group: groups balance the cores
 // A cpu-shaped work-item keeps up to 50 KB of private arrays (write-combining lines), which
 // PoCL places on its thread stack once per work-item of a group: 256 x 50 KB overflows the
@@ -118,6 +122,7 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
     plan.blocks = config.blocks != 0
                       ? config.blocks
                       : kCpuBlocksPerUnit * std::max<std::size_t>(ctx.limits().compute_units, 1);
+    plan.default_blocks = config.blocks == 0;
     plan.split_min_count = config.split_min_count != 0 ? config.split_min_count
                            : key_bits == 64            ? kCpuSplitMinCount64
                                                        : kCpuSplitMinCount32;
@@ -191,8 +196,11 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   cl::Kernel& scatter = key_kernel(ctx, "cpu_scatter", key_bits);
   cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
 
-  // Blocks own whole 64-byte lines of keys; every block is non-empty.
-  const std::size_t chunk = round_up((n + plan.blocks - 1) / plan.blocks, kCpuChunkAlign);
+  // Blocks own whole 64-byte lines of keys; every block is non-empty. A default plan keeps
+  // blocks of at least kCpuMinChunk keys.
+  const std::size_t wanted =
+      plan.default_blocks ? std::clamp<std::size_t>(n / kCpuMinChunk, 1, plan.blocks) : plan.blocks;
+  const std::size_t chunk = round_up((n + wanted - 1) / wanted, kCpuChunkAlign);
   const std::size_t blocks = (n + chunk - 1) / chunk;
   const unsigned bits = plan.bits_per_pass;
   const std::size_t table = (std::size_t{1} << bits) * blocks;

@@ -45,6 +45,7 @@ struct SortPlan {
   std::size_t local = 0;            // count, scatter (and Cpu bucket) kernels
   std::size_t scan_local = 0;       // the table scans
   std::size_t blocks = 0;           // Cpu: chunks requested; Gpu: keys per work-item
+  bool default_blocks = false;      // Cpu: blocks is the default (fewer for small sorts)
   std::size_t split_min_count = 0;  // Cpu: smallest n for the top-digit split
 };
 
