@@ -1,13 +1,16 @@
-// `clbvh bench build`: every builder over the same scenes, builds interleaved round by round,
-// one JSON line per (scene, builder). Schema: benchmarks/README.md.
+// `clbvh bench build`: every builder over the same scenes, builds interleaved round by round
+// (with Embree's LOW and MEDIUM builds in every round where Embree is linked), one JSON line per
+// (scene, builder). Schema: benchmarks/README.md.
 #include "benchmarks/build_bench.hpp"
 
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
 #include <iostream>
+#include <memory>
 #include <sstream>
 
+#include "benchmarks/embree_peer.hpp"
 #include "clbvh/clbvh.hpp"
 #include "host/bvh_impl.hpp"
 #include "lib/stackless.hpp"
@@ -25,11 +28,14 @@ struct BuilderRun {
   Builder builder;
   unsigned implicit_leaf_size;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
   bool quantize = false;        // Implicit: BuildOptions::implicit_quantize
+  bool cluster_sah = false;     // Hlbvh: BuildOptions::cluster_sah
 };
 
-// Implicit with exact boxes at every leaf size, and quantised at auto and at leaf size 1.
+// HLBVH default and cluster_sah; Implicit with exact boxes at every leaf size, and quantised at
+// auto and at leaf size 1.
 constexpr BuilderRun kBuilders[] = {{"apetrei", Builder::Apetrei, 0},
                                     {"hlbvh", Builder::Hlbvh, 0},
+                                    {"hlbvh_sah", Builder::Hlbvh, 0, false, true},
                                     {"implicit", Builder::Implicit, 0},
                                     {"implicit", Builder::Implicit, 1},
                                     {"implicit", Builder::Implicit, 2},
@@ -78,13 +84,27 @@ int run_build_bench(const std::vector<std::string>& args) {
       options[b].builder = kBuilders[b].builder;
       options[b].implicit_leaf_size = kBuilders[b].implicit_leaf_size;
       options[b].implicit_quantize = kBuilders[b].quantize;
+      options[b].cluster_sah = kBuilders[b].cluster_sah;
       build(context, mesh, options[b]);  // warm-up: JIT and buffers
     }
+    // Embree's fresh LOW and MEDIUM builds in the same rounds: the ratios to them are taken
+    // round by round, so that a noisy machine slows both sides of each ratio alike.
+    std::unique_ptr<EmbreePeer> peer;
+    if (embree_available()) {
+      peer = std::make_unique<EmbreePeer>(mesh);
+      peer->build(EmbreeQuality::Low, 1);  // warm-up: Embree's threads and allocator
+      peer->build(EmbreeQuality::Medium, 1);
+    }
     std::vector<double> total[kCount], sort[kCount], codes[kCount], bounds[kCount], upload[kCount],
-        tree[kCount], top[kCount], hash[kCount], tree_ratio[kCount], total_ratio[kCount];
+        tree[kCount], top[kCount], hash[kCount], tree_ratio[kCount], total_ratio[kCount],
+        vs_low[kCount], vs_medium[kCount], embree_low, embree_medium;
     Bvh::Stats stats[kCount];
     for (int r = 0; r < runs; ++r) {
       std::cerr << "\r" << name << ": round " << r + 1 << "/" << runs << "   " << std::flush;
+      if (peer) {
+        embree_low.push_back(peer->build(EmbreeQuality::Low, 1).median);
+        embree_medium.push_back(peer->build(EmbreeQuality::Medium, 1).median);
+      }
       for (std::size_t b = 0; b < kCount; ++b) {
         const Bvh bvh = build(context, mesh, options[b]);
         // The stackless hash, left by build() to the first Stackless query on CPU devices:
@@ -102,6 +122,10 @@ int run_build_bench(const std::vector<std::string>& args) {
         hash[b].push_back(s.hash_ms);
         tree_ratio[b].push_back(tree[0].back() / s.stages.build_ms);
         total_ratio[b].push_back(total[0].back() / s.build_ms);
+        if (peer) {
+          vs_low[b].push_back(s.build_ms / embree_low.back());
+          vs_medium[b].push_back(s.build_ms / embree_medium.back());
+        }
       }
     }
     std::cerr << "\n";
@@ -122,8 +146,14 @@ int run_build_bench(const std::vector<std::string>& args) {
            << ",\"sort_ms\":" << median(sort[b]) << ",\"tree_ms\":" << median(tree[b])
            << ",\"top_ms\":" << median(top[b]) << ",\"hash_ms\":" << median(hash[b])
            << ",\"tree_speedup_vs_apetrei\":" << median(tree_ratio[b])
-           << ",\"build_speedup_vs_apetrei\":" << median(total_ratio[b])
-           << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
+           << ",\"build_speedup_vs_apetrei\":" << median(total_ratio[b]);
+      if (peer) {
+        line << ",\"embree_low_ms\":" << median(embree_low)
+             << ",\"embree_medium_ms\":" << median(embree_medium)
+             << ",\"build_vs_embree_low\":" << median(vs_low[b])
+             << ",\"build_vs_embree_medium\":" << median(vs_medium[b]);
+      }
+      line << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
            << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth << ",\"bytes\":" << s.bytes
            << ",\"bytes_per_tri\":"
            << static_cast<double>(s.bytes) /
