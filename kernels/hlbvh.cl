@@ -370,6 +370,12 @@ inline float4 sweep_areas(float3 e0, float3 e1, float3 e2) {
   return x * y + y * z + z * x;
 }
 
+// Grows the box lo, hi by the box blo, bhi.
+CLBVH_INLINE void sweep_grow(float3* lo, float3* hi, float3 blo, float3 bhi) {
+  *lo = min(*lo, blo);
+  *hi = max(*hi, bhi);
+}
+
 // Ranks of k <= SAH_SMALL centroids on all three axes at once, ties by index: the rank of
 // entry i on an axis is the count of the entries before it with a centroid no larger and of
 // those after it with a smaller one. k^2 comparisons of four lanes, without branches (an
@@ -419,12 +425,9 @@ CLBVH_INLINE uint sweep_split(ulong mask0, ulong mask1, ulong mask2, uint m,
     const uint q0 = sorted[0][r0];
     const uint q1 = sorted[1][r1];
     const uint q2 = sorted[2][r2];
-    lo0 = min(lo0, slo[q0]);
-    hi0 = max(hi0, shi[q0]);
-    lo1 = min(lo1, slo[q1]);
-    hi1 = max(hi1, shi[q1]);
-    lo2 = min(lo2, slo[q2]);
-    hi2 = max(hi2, shi[q2]);
+    sweep_grow(&lo0, &hi0, slo[q0], shi[q0]);
+    sweep_grow(&lo1, &hi1, slo[q1], shi[q1]);
+    sweep_grow(&lo2, &hi2, slo[q2], shi[q2]);
     right_area[i] = sweep_areas(hi0 - lo0, hi1 - lo1, hi2 - lo2);
   }
   const uint first = sorted[0][lowest_bit(mask0)];
@@ -444,12 +447,9 @@ CLBVH_INLINE uint sweep_split(ulong mask0, ulong mask1, ulong mask2, uint m,
     rest0 &= rest0 - 1ul;
     rest1 &= rest1 - 1ul;
     rest2 &= rest2 - 1ul;
-    lo0 = min(lo0, slo[q0]);
-    hi0 = max(hi0, shi[q0]);
-    lo1 = min(lo1, slo[q1]);
-    hi1 = max(hi1, shi[q1]);
-    lo2 = min(lo2, slo[q2]);
-    hi2 = max(hi2, shi[q2]);
+    sweep_grow(&lo0, &hi0, slo[q0], shi[q0]);
+    sweep_grow(&lo1, &hi1, slo[q1], shi[q1]);
+    sweep_grow(&lo2, &hi2, slo[q2], shi[q2]);
     float4 c =
         sweep_areas(hi0 - lo0, hi1 - lo1, hi2 - lo2) * (float)i + right_area[i] * (float)(m - i);
     if (distinct) {
@@ -519,6 +519,46 @@ CLBVH_INLINE void sweep_partition(ulong mask, uint m, uint axis, uint left,
   side_hi[1] = right_hi;
 }
 
+// A node pending in a sweep build: its masks over the three sorted orders, its first position
+// in the range, its parent's split and side.
+typedef struct SweepNode {
+  ulong mask[3];
+  uint parent;
+  uchar begin;
+  uchar side;
+} SweepNode;
+
+// The builds take the smaller side of each split first, so at most log2(SAH_SMALL) + 1 = 7
+// nodes are pending: a node pushes two only where both sides have two or more entries, and
+// the smaller, taken next, has at most half of them.
+#define SWEEP_PENDING 8
+
+// The masks of both sides of `node` split with left_mask on the left (left first).
+CLBVH_INLINE void sweep_sides(const SweepNode* node, const ulong* left_mask, ulong side[2][3]) {
+  for (uint a = 0; a < 3; ++a) {
+    side[0][a] = left_mask[a];
+    side[1][a] = node->mask[a] & ~left_mask[a];
+  }
+}
+
+// Pushes the sides of at least two entries of `node` (its first `left` of m entries on the
+// left) as the children of split s, the larger first.
+CLBVH_INLINE void sweep_push(SweepNode* stack, uint* top, const SweepNode* node,
+                             const ulong side[2][3], uint left, uint m, uint s) {
+  const uint begin[2] = {node->begin, node->begin + left};
+  const uint size[2] = {left, m - left};
+  const uint larger = left >= m - left ? 0 : 1;
+  for (uint q = 0; q < 2; ++q) {
+    const uint c = q == 0 ? larger : 1 - larger;
+    if (size[c] < 2) continue;
+    SweepNode* child = &stack[(*top)++];
+    for (uint a = 0; a < 3; ++a) child->mask[a] = side[c][a];
+    child->parent = s;
+    child->begin = (uchar)begin[c];
+    child->side = (uchar)c;
+  }
+}
+
 // Ranges of at most this many clusters are finished by the work-item that makes them: an exact
 // SAH sweep over the sorted centroids (no bins to clear), no further tasks and launches.
 #define SMALL_RANGE CLBVH_HLBVH_SMALL_RANGE
@@ -550,24 +590,17 @@ inline void finish_small(uint begin, uint end, uint parent, uint side, __global 
   uchar out[SMALL_RANGE];  // the entry at each position of the subtree's order
   sweep_rank(center, k, sorted, rank_of);
   float4 right_area[SMALL_RANGE];
-  // Pending nodes (the smaller side first: at most log2(SMALL_RANGE) + 1).
-  uchar stack_begin[SMALL_RANGE];
-  ulong stack_mask[3][SMALL_RANGE];
-  uint stack_parent[SMALL_RANGE];
-  uchar stack_side[SMALL_RANGE];
-  stack_begin[0] = 0;
-  stack_mask[0][0] = stack_mask[1][0] = stack_mask[2][0] = (1ul << k) - 1ul;
-  stack_parent[0] = parent;
-  stack_side[0] = (uchar)side;
+  SweepNode stack[SWEEP_PENDING];
+  stack[0].mask[0] = stack[0].mask[1] = stack[0].mask[2] = (1ul << k) - 1ul;
+  stack[0].parent = parent;
+  stack[0].begin = 0;
+  stack[0].side = (uchar)side;
   uint top = 1;
   while (top > 0) {
-    --top;
-    const uint lb = stack_begin[top];
-    const ulong mask0 = stack_mask[0][top];
-    const ulong mask1 = stack_mask[1][top];
-    const ulong mask2 = stack_mask[2][top];
-    const uint up = stack_parent[top];
-    const uint up_side = stack_side[top];
+    const SweepNode node = stack[--top];
+    const ulong mask0 = node.mask[0];
+    const ulong mask1 = node.mask[1];
+    const ulong mask2 = node.mask[2];
     const uint m = (uint)popcount(mask0);
     uint nl = 0;
     float cost = 0.0f;
@@ -580,31 +613,19 @@ inline void finish_small(uint begin, uint end, uint parent, uint side, __global 
     float3 side_hi[2];
     sweep_partition(axis == 0 ? mask0 : (axis == 1 ? mask1 : mask2), m, axis, nl, sorted, rank_of,
                     blo, bhi, left_mask, side_lo, side_hi);
-    const uint s = begin + lb + nl - 1;
-    top_link[s] = (uint2)(up, up_side);
-    const ulong child_mask[2][3] = {
-        {left_mask[0], left_mask[1], left_mask[2]},
-        {mask0 & ~left_mask[0], mask1 & ~left_mask[1], mask2 & ~left_mask[2]}};
-    const uint child_begin[2] = {lb, lb + nl};
+    const uint s = begin + node.begin + nl - 1;
+    top_link[s] = (uint2)(node.parent, node.side);
+    ulong side_mask[2][3];
+    sweep_sides(&node, left_mask, side_mask);
+    const uint child_begin[2] = {node.begin, node.begin + nl};
     const uint child_size[2] = {nl, m - nl};
     for (uint c = 0; c < 2; ++c) {
       if (child_size[c] != 1) continue;
-      const uint q = sorted[0][lowest_bit(child_mask[c][0])];
+      const uint q = sorted[0][lowest_bit(side_mask[c][0])];
       out[child_begin[c]] = (uchar)q;
       cluster_link[e[q].id] = (uint2)(s, c);
     }
-    const uint larger = nl >= m - nl ? 0 : 1;
-    for (uint q = 0; q < 2; ++q) {
-      const uint c = q == 0 ? larger : 1 - larger;
-      if (child_size[c] < 2) continue;
-      stack_begin[top] = (uchar)child_begin[c];
-      stack_mask[0][top] = child_mask[c][0];
-      stack_mask[1][top] = child_mask[c][1];
-      stack_mask[2][top] = child_mask[c][2];
-      stack_parent[top] = s;
-      stack_side[top] = (uchar)c;
-      ++top;
-    }
+    sweep_push(stack, &top, &node, side_mask, nl, m, s);
   }
   for (uint i = 0; i < k; ++i) entries[begin + i] = e[out[i]];
 }
@@ -846,28 +867,19 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
   // Sorted by centroid on all three axes, ties by Morton position: the list of a range handed
   // here is ascending in position (hlbvh_cluster_sah's stable partitions keep it so).
   sweep_rank(center, k, sorted, rank_of);
-  // Pending nodes: their first position, their masks, their parent's slot and side. The
-  // smaller side is taken first, so at most log2(SAH_SMALL) + 1 are pending.
-  uchar stack_begin[SAH_SMALL];
-  ulong stack_mask[3][SAH_SMALL];
-  uint stack_parent[SAH_SMALL];
-  uchar stack_side[SAH_SMALL];
-  const ulong all = k == 64 ? ~0ul : (1ul << k) - 1ul;
+  SweepNode stack[SWEEP_PENDING];
+  stack[0].mask[0] = stack[0].mask[1] = stack[0].mask[2] = k == 64 ? ~0ul : (1ul << k) - 1ul;
+  stack[0].parent = parent;
+  stack[0].begin = 0;
+  stack[0].side = (uchar)up_side;
   uint top = 1;
-  stack_begin[0] = 0;
-  stack_mask[0][0] = stack_mask[1][0] = stack_mask[2][0] = all;
-  stack_parent[0] = parent;
-  stack_side[0] = (uchar)up_side;
   if (k == 1) out[0] = 0;
   float4 right_area[SAH_SMALL];  // the three axes' areas right of each plane
   while (top > 0) {
-    --top;
-    const uint lb = stack_begin[top];
-    const ulong mask0 = stack_mask[0][top];
-    const ulong mask1 = stack_mask[1][top];
-    const ulong mask2 = stack_mask[2][top];
-    const uint up = stack_parent[top];
-    const uint up_s = stack_side[top];
+    const SweepNode node = stack[--top];
+    const ulong mask0 = node.mask[0];
+    const ulong mask1 = node.mask[1];
+    const ulong mask2 = node.mask[2];
     const uint m = (uint)popcount(mask0);
     if (m == 1) continue;  // only a one-primitive root gets here; it needs no node
     uint best_left = 0;
@@ -883,21 +895,22 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     // still decides every node that is built, so this only leaves out subtrees that are
     // dearer than the leaf by the estimate; a side of two or three primitives costed as a
     // leaf is an upper bound of its subtree's cost.
-    if (up != CLBVH_INVALID && m <= max_leaf && node_area * (float)m <= node_area + best_cost) {
-      nodes[up].child[up_s].ref = b + lb;
-      nodes[up].child[up_s].count = m;
+    if (node.parent != CLBVH_INVALID && m <= max_leaf &&
+        node_area * (float)m <= node_area + best_cost) {
+      nodes[node.parent].child[node.side].ref = b + node.begin;
+      nodes[node.parent].child[node.side].count = m;
       ulong rest = mask0;
       for (uint i = 0; i < m; ++i) {
-        out[lb + i] = sorted[0][lowest_bit(rest)];
+        out[node.begin + i] = sorted[0][lowest_bit(rest)];
         rest &= rest - 1ul;
       }
       continue;
     }
-    const uint s = b + lb + best_left - 1;
+    const uint s = b + node.begin + best_left - 1;
     node_list[(*listed)++] = s;
-    slots[s].begin = b + lb;
+    slots[s].begin = b + node.begin;
     slots[s].count = m;
-    if (up != CLBVH_INVALID) nodes[up].child[up_s].ref = s;
+    if (node.parent != CLBVH_INVALID) nodes[node.parent].child[node.side].ref = s;
     // The left side: the best axis's first best_left ranks, mapped to the ranks of the other
     // axes; the right side is the rest of each mask.
     ulong left_mask[3];
@@ -905,29 +918,17 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     float3 side_hi[2];
     sweep_partition(best_axis == 0 ? mask0 : (best_axis == 1 ? mask1 : mask2), m, best_axis,
                     best_left, sorted, rank_of, blo, bhi, left_mask, side_lo, side_hi);
-    const ulong child_mask[2][3] = {
-        {left_mask[0], left_mask[1], left_mask[2]},
-        {mask0 & ~left_mask[0], mask1 & ~left_mask[1], mask2 & ~left_mask[2]}};
-    const uint child_begin[2] = {lb, lb + best_left};
+    ulong side_mask[2][3];
+    sweep_sides(&node, left_mask, side_mask);
+    const uint child_begin[2] = {node.begin, node.begin + best_left};
     const uint child_size[2] = {best_left, m - best_left};
     for (uint c = 0; c < 2; ++c) {
       const bool one = child_size[c] == 1;
       store_box_child(&nodes[s].child[c], side_lo[c], side_hi[c],
                       one ? b + child_begin[c] : CLBVH_INVALID, one ? 1u : 0u);
-      if (one) out[child_begin[c]] = sorted[0][lowest_bit(child_mask[c][0])];
+      if (one) out[child_begin[c]] = sorted[0][lowest_bit(side_mask[c][0])];
     }
-    const uint larger = best_left >= m - best_left ? 0 : 1;
-    for (uint q = 0; q < 2; ++q) {
-      const uint c = q == 0 ? larger : 1 - larger;
-      if (child_size[c] < 2) continue;
-      stack_begin[top] = (uchar)child_begin[c];
-      stack_mask[0][top] = child_mask[c][0];
-      stack_mask[1][top] = child_mask[c][1];
-      stack_mask[2][top] = child_mask[c][2];
-      stack_parent[top] = s;
-      stack_side[top] = (uchar)c;
-      ++top;
-    }
+    sweep_push(stack, &top, &node, side_mask, best_left, m, s);
   }
   for (uint i = 0; i < k; ++i) list[b + i] = prim[out[i]];
 }
