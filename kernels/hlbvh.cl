@@ -102,6 +102,33 @@ __kernel void hlbvh_count_boundaries(__global const uint* keys, uint wide, uint 
   counts[g] = ends;
 }
 
+// hlbvh_prefix_histogram
+// Index space: chunks work-items (any local size), chunked as hlbvh_count_boundaries.
+// For the cluster counts of every prefix length at once (cluster_sah's choice of cluster
+// bits, lib/hlbvh.cpp): each pair of neighbouring sorted keys that differ ends a cluster for
+// every prefix that reaches their highest differing bit, so the count of clusters of the top
+// p bits of W-bit codes is 1 + the pairs whose highest differing bit is W - p or above.
+// In:  [0] sorted keys (uint, or ulong when [1] wide != 0), [2] n, [3] per_item, [4] chunks
+// In/out: [5] histogram: 64 uints, zero on entry; histogram[b] gains the pairs whose highest
+//      differing bit is b (atomic additions, one per bit that occurs in a chunk).
+__kernel void hlbvh_prefix_histogram(__global const uint* keys, uint wide, uint n, uint per_item,
+                                     uint chunks, __global uint* histogram) {
+  const uint g = get_global_id(0);
+  if (g >= chunks) return;
+  const ulong first = (ulong)g * per_item;
+  const ulong last = min((ulong)n - 1, first + per_item);
+  uint counts[64];
+  for (uint b = 0; b < 64; ++b) counts[b] = 0;
+  __global const ulong* keys64 = (__global const ulong*)keys;
+  for (ulong k = first; k < last; ++k) {
+    const ulong x = wide ? keys64[k] ^ keys64[k + 1] : (ulong)(keys[k] ^ keys[k + 1]);
+    if (x != 0) ++counts[63u - (uint)clz(x)];
+  }
+  for (uint b = 0; b < 64; ++b) {
+    if (counts[b] != 0) atomic_add(&histogram[b], counts[b]);
+  }
+}
+
 // hlbvh_scan_counts
 // Index space: one work-group of any size.
 // In:  [0] counts (one per chunk of hlbvh_count_boundaries), [1] chunks, [2] n

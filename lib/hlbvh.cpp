@@ -96,6 +96,43 @@ std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std
   return clusters;
 }
 
+// cluster_sah's cluster bits (BuildOptions::cluster_bits_max): the fewest in [min_bits,
+// max_bits] that give at least one cluster per kSahPrimsPerCluster primitives, else max_bits;
+// the counts of every prefix length from one histogram of the highest differing bit of
+// neighbouring sorted keys (one blocking read). n >= 2, 1 <= min_bits < max_bits <= code bits.
+constexpr std::uint32_t kSahPrimsPerCluster = 8;
+
+unsigned choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, unsigned code_bits, unsigned min_bits,
+                             unsigned max_bits) {
+  const std::uint32_t n = bvh.prim_count;
+  const cl_uint wide = code_bits == 63 ? 1u : 0u;
+  const std::size_t positions = std::size_t{n} - 1;
+  const std::size_t chunks = std::clamp<std::size_t>((positions + 255) / 256, 1, 4096);
+  const auto per_item = static_cast<cl_uint>((positions + chunks - 1) / chunks);
+  Buffer& histogram = ctx.scratch("hlbvh prefix histogram");
+  ctx.ensure(histogram, 64 * sizeof(cl_uint), "hlbvh prefix histogram");
+  const cl_uint zero = 0;
+  check(ctx.queue().enqueueFillBuffer(histogram.mem, zero, 0, 64 * sizeof(cl_uint)),
+        "clEnqueueFillBuffer", "clearing the HLBVH prefix histogram");
+  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_prefix_histogram");
+  ContextImpl::set_args(kernel, bvh.keys, wide, cl_uint{n}, per_item, static_cast<cl_uint>(chunks),
+                        histogram);
+  ctx.launch(kernel, chunks,
+             bvh.local_size != 0
+                 ? bvh.local_size
+                 : ctx.local_size(kernel, "hlbvh_prefix_histogram", build_local(ctx, bvh), true));
+  std::vector<cl_uint> pairs(64);
+  ctx.read(histogram, pairs.data(), 64 * sizeof(cl_uint), "the HLBVH prefix histogram");
+  // clusters(p) = 1 + the pairs whose highest differing bit is code_bits - p or above.
+  std::uint64_t clusters = 1;
+  for (unsigned b = code_bits; b-- > code_bits - min_bits;) clusters += pairs[b];
+  for (unsigned bits = min_bits; bits < max_bits; ++bits) {
+    if (clusters * kSahPrimsPerCluster >= n) return bits;
+    clusters += pairs[code_bits - bits - 1];
+  }
+  return max_bits;
+}
+
 // Above this many primitives cluster_sah lays the clusters out in the top tree's order and
 // rebuilds units of at most this many (SAH_UNIT in kernels/hlbvh.cl).
 constexpr std::uint32_t kSahUnit = 32;
@@ -342,13 +379,18 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
                        const BuildOptions& options) {
   const std::uint32_t n = bvh.prim_count;
   const unsigned code_bits = bvh.stats.morton_bits;
-  const unsigned prefix = std::min(options.cluster_bits, code_bits);
-  const auto shift = static_cast<std::uint32_t>(code_bits - prefix);
   HlbvhScratch hs = hlbvh_scratch(ctx);
   HlbvhTimes times;
 
   // The clusters.
   const cl::Event t0 = ctx.marker();
+  unsigned prefix = std::min(options.cluster_bits, code_bits);
+  const unsigned prefix_max = std::min(options.cluster_bits_max, code_bits);
+  if (options.cluster_sah && prefix > 0 && prefix_max > prefix && n >= 2) {
+    prefix = choose_cluster_bits(ctx, bvh, code_bits, prefix, prefix_max);
+  }
+  bvh.stats.cluster_bits = prefix;
+  const auto shift = static_cast<std::uint32_t>(code_bits - prefix);
   std::uint32_t count = prefix == 0 || n < 2 ? 1 : find_clusters(ctx, bvh, hs, shift);
   if (options.cluster_sah && count > 1) count = chunk_clusters(ctx, hs, count, n);
   const cl::Event t1 = ctx.marker();

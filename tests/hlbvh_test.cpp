@@ -31,10 +31,12 @@ BuildOptions hlbvh(unsigned cluster_bits = 15, unsigned max_leaf = 4,
   return o;
 }
 
+// Exactly cluster_bits (no growth by cluster_bits_max): the tests name the grid they mean.
 BuildOptions hlbvh_sah(unsigned cluster_bits = 15, unsigned max_leaf = 4,
                        MortonBits bits = MortonBits::Auto, std::size_t local = 0) {
   BuildOptions o = hlbvh(cluster_bits, max_leaf, bits, local);
   o.cluster_sah = true;
+  o.cluster_bits_max = cluster_bits;
   return o;
 }
 
@@ -501,6 +503,46 @@ TEST(HlbvhClusterSah, LowersTheSahCostWhereTriangleSizesVary) {
     EXPECT_GE(sah.stats().cluster_count, radix.stats().cluster_count);  // runs of 64 at most
     EXPECT_EQ(sah.stats().triangles, c.mesh.triangles.size());
   }
+}
+
+// BuildOptions::cluster_bits_max: a sphere of 81,920 triangles occupies only about 5,000 cells
+// of the 15-bit grid, fewer than one per 8 triangles, so cluster_sah takes the fewest more bits
+// that give that many clusters (plain HLBVH's counts, which cut no runs, check both sides of
+// the choice); cluster_bits_max = cluster_bits keeps the grid, and plain HLBVH never grows.
+TEST(HlbvhClusterSah, ClusterBitsGrowToOneClusterPerEightTriangles) {
+  const Mesh sphere = scenes::icosphere(6);
+  const std::size_t n = sphere.triangles.size();
+  BuildOptions grow = hlbvh(15, 4, MortonBits::Bits30);
+  grow.cluster_sah = true;  // cluster_bits_max: the default 21
+  const Bvh grown = build(test_context(), sphere, grow);
+  const unsigned bits = grown.stats().cluster_bits;
+  std::printf("icosphere(6), %zu triangles: cluster_sah takes %u bits, %zu clusters, SAH %.3f\n", n,
+              bits, grown.stats().cluster_count, grown.stats().sah_cost);
+  ASSERT_GT(bits, 15u);
+  ASSERT_LE(bits, 21u);
+  EXPECT_GE(grown.stats().cluster_count * 8, n);
+  const Bvh at = build(test_context(), sphere, hlbvh(bits, 4, MortonBits::Bits30));
+  const Bvh below = build(test_context(), sphere, hlbvh(bits - 1, 4, MortonBits::Bits30));
+  EXPECT_EQ(at.stats().cluster_bits, bits);
+  EXPECT_GE(at.stats().cluster_count * 8, n);
+  EXPECT_LT(below.stats().cluster_count * 8, n);
+  expect_sound(sphere, grown);
+  expect_oracle_agreement(sphere, grown, random_rays(sphere, 6000, 4));
+  const Bvh kept = build(test_context(), sphere, hlbvh_sah(15, 4, MortonBits::Bits30));
+  EXPECT_EQ(kept.stats().cluster_bits, 15u);
+  EXPECT_LT(kept.stats().cluster_count * 8, n);
+  BuildOptions plain = hlbvh(15, 4, MortonBits::Bits30);
+  plain.cluster_bits_max = 30;
+  EXPECT_EQ(build(test_context(), sphere, plain).stats().cluster_bits, 15u);
+  // 1000 coincident triangles and one apart: no bits give more than two clusters, so the most
+  // bits are taken, and the coincident ones are cut into runs of 64 as before.
+  Mesh coincident{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {5, 5, 5}, {6, 5, 5}, {5, 6, 5}}, {}};
+  for (int i = 0; i < 1000; ++i) coincident.triangles.push_back({0, 1, 2});
+  coincident.triangles.push_back({3, 4, 5});
+  const Bvh same = build(test_context(), coincident, grow);
+  EXPECT_EQ(same.stats().cluster_bits, 21u);
+  EXPECT_EQ(same.stats().cluster_count, (1000u + 63) / 64 + 1);
+  expect_sound(coincident, same);
 }
 
 TEST(HlbvhClusterSah, DegenerateClusters) {

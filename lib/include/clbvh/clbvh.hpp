@@ -193,6 +193,16 @@ struct BuildOptions {
   /// (benchmarks/README.md): 15 keeps the build within 1.0-1.4x of Apetrei's; 18 lowers the
   /// SAH cost by another 3-8% for 1.1-1.5x the build time of 15.
   unsigned cluster_bits = 15;
+  /// Hlbvh with cluster_sah: where the scene has fewer than one cluster per 8 primitives at
+  /// cluster_bits bits, the build takes the fewest more bits, up to this many (and the code
+  /// width), that give at least that many (or the most bits where none does); one more kernel
+  /// and host read find the counts of every prefix length at once. Stats::cluster_bits reports
+  /// the bits used. At most cluster_bits: exactly cluster_bits. Measured (benchmarks/README.md):
+  /// cluster_sah's subtrees get cheaper as the clusters shrink while only its top levels grow,
+  /// so more bits cost it little and gain SAH where the default grid is coarse for the scene
+  /// (bear_fur's 924k triangles in 18,019 clusters at 15 bits: SAH 130.8, at 21 bits 113.0 for
+  /// a build about as fast). Plain HLBVH keeps cluster_bits (more bits cost it 2-3x the build).
+  unsigned cluster_bits_max = 21;
   /// Hlbvh: bins per axis of each top-level SAH split, 2..32 (Error otherwise). A node over m
   /// clusters uses min(top_bins, m) (more bins than clusters cost time and gain nothing
   /// measurable).
@@ -363,6 +373,9 @@ class Bvh {
     } stages;
     /// Hlbvh: clusters the primitives fell into (1 for the other builders, 0 for an empty mesh).
     std::size_t cluster_count = 0;
+    /// Hlbvh: the prefix bits of the clusters (BuildOptions::cluster_bits, or more with
+    /// cluster_sah and cluster_bits_max; at most the Morton width); 0 for the other builders.
+    unsigned cluster_bits = 0;
     /// Hlbvh: internal levels of the top tree over the clusters (0 with one cluster and for
     /// the other builders); `depth` counts them too.
     std::size_t top_depth = 0;
