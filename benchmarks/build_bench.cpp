@@ -153,7 +153,8 @@ int run_build_bench(const std::vector<std::string>& args) {
              << ",\"build_vs_embree_low\":" << median(vs_low[b])
              << ",\"build_vs_embree_medium\":" << median(vs_medium[b]);
       }
-      line << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
+      line << ",\"cluster_bits\":" << s.cluster_bits << ",\"cluster_count\":" << s.cluster_count
+           << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
            << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth << ",\"bytes\":" << s.bytes
            << ",\"bytes_per_tri\":"
            << static_cast<double>(s.bytes) /

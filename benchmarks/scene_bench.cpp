@@ -417,10 +417,11 @@ int run_scene_bench(const BenchArgs& args) {
                  << ",\"bounds_ms\":" << median(bounds) << ",\"codes_ms\":" << median(codes)
                  << ",\"sort_ms\":" << median(sort) << ",\"tree_ms\":" << median(tree)
                  << ",\"top_ms\":" << median(top) << ",\"hash_ms\":" << median(hash)
-                 << ",\"hash_bytes\":" << s.hash_bytes << ",\"cluster_count\":" << s.cluster_count
-                 << ",\"top_depth\":" << s.top_depth << ",\"sah_cost\":" << s.sah_cost
-                 << ",\"nodes\":" << s.nodes << ",\"leaves\":" << s.leaves
-                 << ",\"depth\":" << s.depth << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
+                 << ",\"hash_bytes\":" << s.hash_bytes << ",\"cluster_bits\":" << s.cluster_bits
+                 << ",\"cluster_count\":" << s.cluster_count << ",\"top_depth\":" << s.top_depth
+                 << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
+                 << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth
+                 << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
                  << static_cast<double>(s.bytes) /
                         static_cast<double>(std::max<std::size_t>(1, mesh.triangles.size()))
                  << ",\"state_bytes\":" << traversals[t].state_bytes
