@@ -219,13 +219,13 @@ struct BuildOptions {
   /// size of at most 64 Morton-ordered primitives first, which the top tree splits by their
   /// boxes (Stats::cluster_count counts the runs). The Morton codes only make the clusters and
   /// those runs, so Auto Morton bits keep 30 bits even where the codes crowd (Stats::morton_bits).
-  /// Measured on the shared scenes (benchmarks/README.md): SAH cost 8-13% below the default
-  /// HLBVH, within 2-9% of Embree's binned-SAH (MEDIUM) build in the same convention on six of
-  /// the seven scenes (26% above it on bear_fur's hair strands), fewer node visits per primary
-  /// ray; the rebuild costs about 4 times the CPU time of the Apetrei kernel it replaces (the
-  /// whole build 0.7-1.1x Embree MEDIUM's time on bunny, sponza and sibenik, 0.5-0.7x on the
-  /// scenes of 250k triangles and more, 2-3x on the 6k-triangle teapot, where fixed costs
-  /// dominate; 1.8x plain HLBVH's on a 2^20-triangle soup), and
+  /// Measured on the shared scenes (benchmarks/README.md; with cluster_bits_max's growth of
+  /// the grid): SAH cost 0.98-1.09x that of Embree's binned-SAH (MEDIUM) build in the same
+  /// convention on all seven (cluster bits 15-21), 7-23% below the default HLBVH's, fewer node
+  /// visits per primary ray; the rebuild costs about 4 times the CPU time of the Apetrei kernel
+  /// it replaces (the whole build 0.9-1.0x Embree MEDIUM's time on bunny, sponza and sibenik,
+  /// 0.6-0.8x on the scenes of 250k triangles and more, 2-3x on the 6k-triangle teapot, where
+  /// fixed costs dominate; 1.8x plain HLBVH's on a 2^20-triangle soup), and
   /// where primitives coincide the 30-bit codes it keeps cost quality (3000 coincident
   /// triangles: SAH 369 against 275 with plain HLBVH's 63-bit codes, `clbvh bench
   /// --stability`), so it is off by default (benchmarks/README.md). With one cluster (cluster_bits
