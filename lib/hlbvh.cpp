@@ -59,38 +59,55 @@ std::size_t build_local(const ContextImpl& ctx, const BvhImpl& bvh) {
   return bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
 }
 
+// The neighbour positions 0..n-2 of the sorted keys (where clusters end) in chunks of about
+// 256, at most 4096 of them (hlbvh_scan_counts is one work-group): one work-item per chunk of
+// per_item positions, for hlbvh_count_boundaries, hlbvh_write_firsts and
+// hlbvh_prefix_histogram. n >= 2.
+struct PositionChunks {
+  std::size_t chunks;
+  cl_uint per_item;
+};
+
+PositionChunks position_chunks(std::uint32_t n) {
+  const std::size_t positions = std::size_t{n} - 1;
+  const std::size_t chunks = std::clamp<std::size_t>((positions + 255) / 256, 1, 4096);
+  return {chunks, static_cast<cl_uint>((positions + chunks - 1) / chunks)};
+}
+
+// Launches one of those kernels over the chunks: BuildOptions::local_size, else the tuned size
+// (the build default if none).
+void launch_chunks(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, const char* name,
+                   const PositionChunks& c) {
+  ctx.launch(kernel, c.chunks,
+             bvh.local_size != 0 ? bvh.local_size
+                                 : ctx.local_size(kernel, name, build_local(ctx, bvh), true));
+}
+
 // Finds the clusters of the sorted keys (the runs of equal key >> shift): writes their starts
 // into s.first and returns their count (one blocking read). n >= 2.
 std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std::uint32_t shift) {
   const std::uint32_t n = bvh.prim_count;
   const cl_uint wide = bvh.stats.morton_bits == 63 ? 1u : 0u;
-  const std::size_t local = build_local(ctx, bvh);
-  // Chunks of about 256 positions, at most 4096 of them (the scan is one work-group).
-  const std::size_t positions = std::size_t{n} - 1;  // the cluster ends are among 0..n-2
-  const std::size_t chunks = std::clamp<std::size_t>((positions + 255) / 256, 1, 4096);
-  const auto per_item = static_cast<cl_uint>((positions + chunks - 1) / chunks);
-  ctx.ensure(s.chunk_counts, chunks * sizeof(cl_uint), "hlbvh chunk counts");
+  const PositionChunks c = position_chunks(n);
+  const auto chunks = static_cast<cl_uint>(c.chunks);
+  ctx.ensure(s.chunk_counts, c.chunks * sizeof(cl_uint), "hlbvh chunk counts");
   ctx.ensure(s.header, sizeof(cl_uint), "hlbvh header");
   ctx.ensure(s.first, (std::size_t{n} + 1) * sizeof(cl_uint), "hlbvh cluster starts");
 
   cl::Kernel& count = ctx.kernel("hlbvh.cl", "hlbvh_count_boundaries");
-  ContextImpl::set_args(count, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, per_item,
-                        static_cast<cl_uint>(chunks), s.chunk_counts);
-  ctx.launch(
-      count, chunks,
-      bvh.local_size != 0 ? local : ctx.local_size(count, "hlbvh_count_boundaries", local, true));
+  ContextImpl::set_args(count, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, c.per_item, chunks,
+                        s.chunk_counts);
+  launch_chunks(ctx, bvh, count, "hlbvh_count_boundaries", c);
   cl::Kernel& scan = ctx.kernel("hlbvh.cl", "hlbvh_scan_counts");
   const std::size_t scan_local =
       ctx.local_size(scan, "hlbvh_scan_counts", fit_local(ctx, scan, 64));
-  ContextImpl::set_args(scan, s.chunk_counts, static_cast<cl_uint>(chunks), cl_uint{n}, s.header,
-                        s.first, cl::Local(scan_local * sizeof(cl_uint)));
+  ContextImpl::set_args(scan, s.chunk_counts, chunks, cl_uint{n}, s.header, s.first,
+                        cl::Local(scan_local * sizeof(cl_uint)));
   ctx.launch(scan, scan_local, scan_local);
   cl::Kernel& write = ctx.kernel("hlbvh.cl", "hlbvh_write_firsts");
-  ContextImpl::set_args(write, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, per_item,
-                        static_cast<cl_uint>(chunks), s.chunk_counts, s.first);
-  ctx.launch(
-      write, chunks,
-      bvh.local_size != 0 ? local : ctx.local_size(write, "hlbvh_write_firsts", local, true));
+  ContextImpl::set_args(write, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, c.per_item, chunks,
+                        s.chunk_counts, s.first);
+  launch_chunks(ctx, bvh, write, "hlbvh_write_firsts", c);
   cl_uint clusters = 0;
   ctx.read(s.header, &clusters, sizeof clusters, "the HLBVH cluster count");
   return clusters;
@@ -106,21 +123,16 @@ unsigned choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, unsigned code_bits,
                              unsigned max_bits) {
   const std::uint32_t n = bvh.prim_count;
   const cl_uint wide = code_bits == 63 ? 1u : 0u;
-  const std::size_t positions = std::size_t{n} - 1;
-  const std::size_t chunks = std::clamp<std::size_t>((positions + 255) / 256, 1, 4096);
-  const auto per_item = static_cast<cl_uint>((positions + chunks - 1) / chunks);
+  const PositionChunks c = position_chunks(n);
   Buffer& histogram = ctx.scratch("hlbvh prefix histogram");
   ctx.ensure(histogram, 64 * sizeof(cl_uint), "hlbvh prefix histogram");
   const cl_uint zero = 0;
   check(ctx.queue().enqueueFillBuffer(histogram.mem, zero, 0, 64 * sizeof(cl_uint)),
         "clEnqueueFillBuffer", "clearing the HLBVH prefix histogram");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_prefix_histogram");
-  ContextImpl::set_args(kernel, bvh.keys, wide, cl_uint{n}, per_item, static_cast<cl_uint>(chunks),
-                        histogram);
-  ctx.launch(kernel, chunks,
-             bvh.local_size != 0
-                 ? bvh.local_size
-                 : ctx.local_size(kernel, "hlbvh_prefix_histogram", build_local(ctx, bvh), true));
+  ContextImpl::set_args(kernel, bvh.keys, wide, cl_uint{n}, c.per_item,
+                        static_cast<cl_uint>(c.chunks), histogram);
+  launch_chunks(ctx, bvh, kernel, "hlbvh_prefix_histogram", c);
   std::vector<cl_uint> pairs(64);
   ctx.read(histogram, pairs.data(), 64 * sizeof(cl_uint), "the HLBVH prefix histogram");
   // clusters(p) = 1 + the pairs whose highest differing bit is code_bits - p or above.

@@ -2,7 +2,6 @@
 #include <algorithm>
 #include <bit>
 #include <clbvh/clbvh.hpp>
-#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -23,7 +22,7 @@ std::uint32_t exponent_all_ones(float x) {
 }
 
 bool is_finite(glm::vec3 p) {
-  return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z);
+  return (exponent_all_ones(p.x) | exponent_all_ones(p.y) | exponent_all_ones(p.z)) == 0;
 }
 
 }  // namespace
@@ -36,11 +35,9 @@ void validate(const Mesh& mesh, std::string_view what) {
   }
   // Branch-free passes first (build() validates every mesh: 0.53 -> 0.25 ms for sibenik's 75k
   // triangles), then a second pass names the first offender, only where there is one.
-  std::uint32_t non_finite = 0;
-  for (const glm::vec3& v : mesh.vertices) {
-    non_finite |= exponent_all_ones(v.x) | exponent_all_ones(v.y) | exponent_all_ones(v.z);
-  }
-  if (non_finite != 0) {
+  bool all_finite = true;
+  for (const glm::vec3& v : mesh.vertices) all_finite &= is_finite(v);
+  if (!all_finite) {
     for (std::size_t i = 0; i < mesh.vertices.size(); ++i) {
       if (!is_finite(mesh.vertices[i])) {
         throw Error(name + ": vertex " + std::to_string(i) + " has a non-finite coordinate " +
@@ -53,7 +50,7 @@ void validate(const Mesh& mesh, std::string_view what) {
   for (const glm::uvec3& tri : mesh.triangles) {
     max_index = std::max(max_index, std::max(tri.x, std::max(tri.y, tri.z)));
   }
-  if (!mesh.triangles.empty() && max_index >= vertex_count) {
+  if (max_index >= vertex_count) {
     for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
       const glm::uvec3 tri = mesh.triangles[i];
       for (int k = 0; k < 3; ++k) {
