@@ -28,7 +28,7 @@ void upload_mesh(ContextImpl& ctx, const Mesh& mesh, DeviceMesh& out) {
   ctx.upload(out.triangles, std::span<const glm::uvec3>(mesh.triangles), "mesh triangles");
 }
 
-void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, Buffer& bounds,
+void compute_bounds(ContextImpl& ctx, DeviceMesh& mesh, Buffer& partials, Buffer& bounds,
                     const BoundsConfig& config) {
   const bool cpu = ctx.type() == DeviceType::Cpu;
   cl::Kernel& partial = ctx.kernel("morton.cl", "morton_bounds_partial");
@@ -54,9 +54,10 @@ void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, 
 
   ctx.ensure(partials, groups * kPartialFloats * sizeof(float), "bounds partials");
   ctx.ensure(bounds, sizeof(SceneBounds), "scene bounds");
+  ctx.ensure(mesh.centroids, 3 * n * sizeof(float), "triangle centroids");
   ContextImpl::set_args(partial, mesh.vertices, mesh.triangles, cl_uint{mesh.prim_count}, per_item,
                         cl_uint{chunked ? 1u : 0u}, partials,
-                        cl::Local(local * kPartialFloats * sizeof(float)));
+                        cl::Local(local * kPartialFloats * sizeof(float)), mesh.centroids);
   ctx.launch(partial, items, local);
   ContextImpl::set_args(final, partials, static_cast<cl_uint>(groups), bounds,
                         cl::Local(final_local * kPartialFloats * sizeof(float)));
@@ -64,22 +65,27 @@ void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, 
 }
 
 void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
-                    unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local) {
+                    unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local,
+                    MortonShape shape) {
   if (code_bits != 30 && code_bits != 63) {
     throw Error("Morton codes have 30 or 63 bits, not " + std::to_string(code_bits));
   }
   const bool wide = code_bits == 63;
-  cl::Kernel& kernel = ctx.kernel("morton.cl", wide ? "morton_codes63" : "morton_codes30");
-  if (local == 0) {
-    local = ctx.local_size(kernel, wide ? "morton_codes63" : "morton_codes30",
-                           clamp_local(ctx, kernel, 256), true);
+  if (shape == MortonShape::Auto) {
+    shape = ctx.type() == DeviceType::Cpu ? MortonShape::Lanes : MortonShape::PerTriangle;
   }
+  const bool lanes = shape == MortonShape::Lanes;
+  const char* name = lanes ? (wide ? "morton_codes63_lanes" : "morton_codes30_lanes")
+                           : (wide ? "morton_codes63" : "morton_codes30");
+  cl::Kernel& kernel = ctx.kernel("morton.cl", name);
+  // One tuning key for both shapes (the device type picks the shape).
+  const char* key = wide ? "morton_codes63" : "morton_codes30";
+  if (local == 0) local = ctx.local_size(kernel, key, clamp_local(ctx, kernel, 256), true);
   const std::size_t n = mesh.prim_count;
   ctx.ensure(keys, n * (wide ? sizeof(cl_ulong) : sizeof(cl_uint)), "Morton codes");
   ctx.ensure(values, n * sizeof(cl_uint), "primitive indices");
-  ContextImpl::set_args(kernel, mesh.vertices, mesh.triangles, cl_uint{mesh.prim_count}, bounds,
-                        keys, values);
-  ctx.launch(kernel, n, local);
+  ContextImpl::set_args(kernel, mesh.centroids, cl_uint{mesh.prim_count}, bounds, keys, values);
+  ctx.launch(kernel, lanes ? (n + kMortonPerItem - 1) / kMortonPerItem : n, local);
 }
 
 Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,

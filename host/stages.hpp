@@ -14,6 +14,7 @@ namespace clbvh::detail {
 struct DeviceMesh {
   Buffer vertices;
   Buffer triangles;
+  Buffer centroids;  // float[3 prim_count], x of every triangle, then y, then z: compute_bounds
   std::uint32_t vertex_count = 0;
   std::uint32_t prim_count = 0;
 };
@@ -29,14 +30,21 @@ struct BoundsConfig {
 };
 
 /// Reduces the scene box and the centroid box of every triangle into `bounds` (one
-/// SceneBounds). `partials` is scratch. An empty mesh gives empty boxes.
-void compute_bounds(ContextImpl& ctx, const DeviceMesh& mesh, Buffer& partials, Buffer& bounds,
+/// SceneBounds), and writes each triangle's centroid into mesh.centroids. `partials` is
+/// scratch. An empty mesh gives empty boxes.
+void compute_bounds(ContextImpl& ctx, DeviceMesh& mesh, Buffer& partials, Buffer& bounds,
                     const BoundsConfig& config = {});
 
-/// Writes the Morton code of each triangle's centroid over the centroid box in `bounds` into
-/// `keys` (uint for 30 bits, ulong for 63 bits) and the triangle index into `values`.
+/// Writes the Morton code of each triangle's centroid (mesh.centroids, from compute_bounds)
+/// over the centroid box in `bounds` into `keys` (uint for 30 bits, ulong for 63 bits) and the
+/// triangle index into `values`. `shape`: one triangle per work-item (GPUs), or kMortonPerItem
+/// consecutive triangles per work-item in vector lanes (CPUs, where a group's work-items run
+/// one after another as scalar code); Auto picks by device type. Both give the same codes.
+enum class MortonShape { Auto, PerTriangle, Lanes };
+constexpr std::size_t kMortonPerItem = 64;  // MORTON_PER_ITEM in kernels/morton.cl
 void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
-                    unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local = 0);
+                    unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local = 0,
+                    MortonShape shape = MortonShape::Auto);
 
 /// What refine_morton63 did: `ok` when the 63-bit order is in place; the time of its code and
 /// run-sorting kernels.

@@ -91,10 +91,14 @@ inline Partial reduce_group(Partial mine, __local float* scratch) {
 //   chunked == 0: g, g + items, g + 2 * items, ...     (strided, coalesced on GPUs)
 // In:  [0] vertices (float[3] each), [1] triangles (uint[3] each), [2] prim_count,
 //      [3] per_item, [4] chunked, [6] scratch (12 floats per work-item of local memory)
-// Out: [5] partials: 12 floats per work-group (scene lo/hi, centroid lo/hi).
+// Out: [5] partials: 12 floats per work-group (scene lo/hi, centroid lo/hi); [7] centroids:
+//      each triangle's centroid by axis, x of triangle i at i, y at prim_count + i, z at
+//      2 prim_count + i (the code kernels read them in sequence instead of gathering the
+//      vertices again).
 __kernel void morton_bounds_partial(__global const float* vertices, __global const uint* triangles,
                                     uint prim_count, uint per_item, uint chunked,
-                                    __global float* partials, __local float* scratch) {
+                                    __global float* partials, __local float* scratch,
+                                    __global float* centroids) {
   const uint g = get_global_id(0);
   const uint items = get_global_size(0);
   Partial mine = empty_partial();
@@ -107,6 +111,9 @@ __kernel void morton_bounds_partial(__global const float* vertices, __global con
     mine.scene_hi = fmax(mine.scene_hi, hi);
     mine.centroid_lo = fmin(mine.centroid_lo, c);
     mine.centroid_hi = fmax(mine.centroid_hi, c);
+    centroids[index] = c.x;
+    centroids[prim_count + index] = c.y;
+    centroids[2 * (ulong)prim_count + index] = c.z;
   }
   mine = reduce_group(mine, scratch);
   if (get_local_id(0) == 0) store_partial(partials + 12 * get_group_id(0), mine);
@@ -152,64 +159,160 @@ inline ulong expand_bits21(ulong x) {
 // scale), clamped to [0, cells - 1], with scale = cells / (hi - lo). A flat axis (extent 0,
 // e.g. a planar scene or one centroid) gets scale 0, so every centroid falls in cell 0 and
 // nothing divides by zero. An extent so small that cells / extent overflows gets FLT_MAX: the
-// cells are then clamped. In scalars, with the triangle and its vertices loaded as scalars and
-// a loop over the axes: 1.2-1.3x the speed of the earlier float3 form (vload3s and shuffles)
-// on bunny and on a 2^20 soup (bench build, same run, PoCL 3.1); the codes are the same bit
-// for bit (tests/morton_test.cpp against lib/reference.cpp).
-inline uint morton_cell_axis(float c, float lo, float hi, float cells) {
-  const float extent = hi - lo;
-  const float scale = fmin(extent > 0.0f ? cells / extent : 0.0f, FLT_MAX);
+// cells are then clamped. The scale is one value per axis for every triangle.
+inline float morton_scale(__global const SceneBounds* bounds, uint axis, float cells) {
+  const float extent = bounds->centroid_hi[axis] - bounds->centroid_lo[axis];
+  return fmin(extent > 0.0f ? cells / extent : 0.0f, FLT_MAX);
+}
+
+inline uint morton_cell(float c, float lo, float scale, float cells) {
   const float q = fmin((c - lo) * scale, cells - 1.0f);
   return convert_uint_rtz(fmax(q, 0.0f));
 }
 
-// The cells of triangle i's centroid on the three axes of the centroid box in `bounds`, the
-// grid `cells` per axis: in scalars, the triangle and its vertices loaded as scalars.
-inline void morton_cells(__global const float* vertices, __global const uint* triangles, uint i,
-                         __global const SceneBounds* bounds, float cells, uint q[3]) {
-  const uint t0 = triangles[3 * (size_t)i];
-  const uint t1 = triangles[3 * (size_t)i + 1];
-  const uint t2 = triangles[3 * (size_t)i + 2];
+inline uint8 morton_cell8(float8 c, float lo, float scale, float cells) {
+  const float8 q = fmin((c - (float8)(lo)) * scale, (float8)(cells - 1.0f));
+  return convert_uint8_rtz(fmax(q, (float8)(0.0f)));
+}
+
+inline uint8 expand_bits10_8(uint8 x) {
+  x &= (uint8)(0x3FFu);
+  x = (x | (x << 16)) & (uint8)(0x030000FFu);
+  x = (x | (x << 8)) & (uint8)(0x0300F00Fu);
+  x = (x | (x << 4)) & (uint8)(0x030C30C3u);
+  x = (x | (x << 2)) & (uint8)(0x09249249u);
+  return x;
+}
+
+inline ulong8 expand_bits21_8(ulong8 x) {
+  x &= (ulong8)(0x1FFFFFul);
+  x = (x | (x << 32)) & (ulong8)(0x1F00000000FFFFul);
+  x = (x | (x << 16)) & (ulong8)(0x1F0000FF0000FFul);
+  x = (x | (x << 8)) & (ulong8)(0x100F00F00F00F00Ful);
+  x = (x | (x << 4)) & (ulong8)(0x10C30C30C30C30C3ul);
+  x = (x | (x << 2)) & (ulong8)(0x1249249249249249ul);
+  return x;
+}
+
+// The 30-bit and 63-bit codes of triangle i from morton_bounds_partial's centroids.
+inline uint morton_code30(__global const float* centroids, uint n, uint i,
+                          __global const SceneBounds* bounds) {
+  uint q[3];
   for (uint k = 0; k < 3; ++k) {
-    const float a = vertices[3 * (size_t)t0 + k];
-    const float b = vertices[3 * (size_t)t1 + k];
-    const float c = vertices[3 * (size_t)t2 + k];
-    const float centroid = ((a + b) + c) * (1.0f / 3.0f);
-    q[k] = morton_cell_axis(centroid, bounds->centroid_lo[k], bounds->centroid_hi[k], cells);
+    q[k] = morton_cell(centroids[k * (size_t)n + i], bounds->centroid_lo[k],
+                       morton_scale(bounds, k, 1024.0f), 1024.0f);
   }
+  return (expand_bits10(q[0]) << 2) | (expand_bits10(q[1]) << 1) | expand_bits10(q[2]);
 }
 
-// morton_codes30 / morton_codes63
-// Index space: prim_count work-items (any local size), one per triangle.
-// In:  [0] vertices, [1] triangles, [2] prim_count, [3] bounds (the centroid box is used)
-// Out: [4] keys (uint: x in bit 29, y 28, z 27, ...; ulong: x in bit 62, ...), [5] values = i.
-__kernel void morton_codes30(__global const float* vertices, __global const uint* triangles,
-                             uint prim_count, __global const SceneBounds* bounds,
-                             __global uint* keys, __global uint* values) {
-  const uint i = get_global_id(0);
-  if (i >= prim_count) return;
-  uint q[3];
-  morton_cells(vertices, triangles, i, bounds, 1024.0f, q);
-  keys[i] = (expand_bits10(q[0]) << 2) | (expand_bits10(q[1]) << 1) | expand_bits10(q[2]);
-  values[i] = i;
-}
-
-// The 63-bit code of triangle i's centroid over the centroid box in `bounds`.
-inline ulong morton_code63(__global const float* vertices, __global const uint* triangles, uint i,
+inline ulong morton_code63(__global const float* centroids, uint n, uint i,
                            __global const SceneBounds* bounds) {
-  uint q[3];
-  morton_cells(vertices, triangles, i, bounds, 2097152.0f, q);
+  ulong q[3];
+  for (uint k = 0; k < 3; ++k) {
+    q[k] = morton_cell(centroids[k * (size_t)n + i], bounds->centroid_lo[k],
+                       morton_scale(bounds, k, 2097152.0f), 2097152.0f);
+  }
   return (expand_bits21(q[0]) << 2) | (expand_bits21(q[1]) << 1) | expand_bits21(q[2]);
 }
 
-__kernel void morton_codes63(__global const float* vertices, __global const uint* triangles,
-                             uint prim_count, __global const SceneBounds* bounds,
-                             __global ulong* keys, __global uint* values) {
+// morton_codes30 / morton_codes63
+// Index space: prim_count work-items (any local size), one per triangle (the GPU shape).
+// In:  [0] centroids (morton_bounds_partial's), [1] prim_count, [2] bounds (the centroid box)
+// Out: [3] keys (uint: x in bit 29, y 28, z 27, ...; ulong: x in bit 62, ...), [4] values = i.
+__kernel void morton_codes30(__global const float* centroids, uint prim_count,
+                             __global const SceneBounds* bounds, __global uint* keys,
+                             __global uint* values) {
   const uint i = get_global_id(0);
   if (i >= prim_count) return;
-  keys[i] = morton_code63(vertices, triangles, i, bounds);
+  keys[i] = morton_code30(centroids, prim_count, i, bounds);
   values[i] = i;
 }
+
+__kernel void morton_codes63(__global const float* centroids, uint prim_count,
+                             __global const SceneBounds* bounds, __global ulong* keys,
+                             __global uint* values) {
+  const uint i = get_global_id(0);
+  if (i >= prim_count) return;
+  keys[i] = morton_code63(centroids, prim_count, i, bounds);
+  values[i] = i;
+}
+
+// morton_codes30_lanes / morton_codes63_lanes: the CPU shape.
+// Index space: ceil(prim_count / MORTON_PER_ITEM) work-items (any local size); work-item g
+//   codes triangles [64 g, min(64 g + 64, prim_count)), eight at a time in the lanes of
+//   vectors, with the operations of morton_cell lane by lane (the same codes bit for bit).
+//   PoCL runs a group's work-items one after another as scalar code and does not vectorise
+//   the one-triangle kernels; 64 triangles per work-item share one division per axis.
+//   Measured on PoCL 3.1 (2 cores): 3.2-3.6x the one-triangle kernels on bunny and sponza
+//   (same process, alternating); with the centroids from the bounds pass instead of a second
+//   vertex gather, sponza's codes30 + codes63 went from 1.9 + 2.2 to 0.6 + 0.6 ms of device time.
+// In/out: as morton_codes30 / morton_codes63.
+#define MORTON_LANES 8
+#define MORTON_PER_ITEM 64
+
+// The centroids of triangles first .. first + 7 on each axis, and whether all eight exist
+// (else lanes past n hold copies of the last triangle's and are not stored).
+inline bool morton_load8(__global const float* centroids, uint n, uint first, float8 c[3]) {
+  if (first + MORTON_LANES <= n) {
+    for (uint k = 0; k < 3; ++k) c[k] = vload8(0, centroids + k * (size_t)n + first);
+    return true;
+  }
+  for (uint k = 0; k < 3; ++k) {
+    float v[MORTON_LANES];
+    for (uint j = 0; j < MORTON_LANES; ++j) v[j] = centroids[k * (size_t)n + min(first + j, n - 1)];
+    c[k] = vload8(0, v);
+  }
+  return false;
+}
+
+inline uint8 morton_code30_8(const uint8 q[3]) {
+  return (expand_bits10_8(q[0]) << 2) | (expand_bits10_8(q[1]) << 1) | expand_bits10_8(q[2]);
+}
+
+inline ulong8 morton_code63_8(const uint8 q[3]) {
+  return (expand_bits21_8(convert_ulong8(q[0])) << 2) |
+         (expand_bits21_8(convert_ulong8(q[1])) << 1) | expand_bits21_8(convert_ulong8(q[2]));
+}
+
+// The kernel of one code width: KEY the key type, CELLS the cells per axis, CODE8 the code of
+// eight cells.
+#define MORTON_LANES_KERNEL(NAME, KEY, KEY8, CELLS, CODE8)                            \
+  __kernel void NAME(__global const float* centroids, uint prim_count,                \
+                     __global const SceneBounds* bounds, __global KEY* keys,          \
+                     __global uint* values) {                                         \
+    const ulong wide_begin = (ulong)get_global_id(0) * MORTON_PER_ITEM;               \
+    if (wide_begin >= prim_count) return;                                             \
+    const uint begin = (uint)wide_begin;                                              \
+    const uint end = (uint)min(wide_begin + MORTON_PER_ITEM, (ulong)prim_count);      \
+    float lo[3];                                                                      \
+    float scale[3];                                                                   \
+    for (uint k = 0; k < 3; ++k) {                                                    \
+      lo[k] = bounds->centroid_lo[k];                                                 \
+      scale[k] = morton_scale(bounds, k, CELLS);                                      \
+    }                                                                                 \
+    for (uint first = begin; first < end; first += MORTON_LANES) {                    \
+      float8 c[3];                                                                    \
+      const bool full = morton_load8(centroids, prim_count, first, c);                \
+      uint8 q[3];                                                                     \
+      for (uint k = 0; k < 3; ++k) q[k] = morton_cell8(c[k], lo[k], scale[k], CELLS); \
+      const KEY8 code = CODE8(q);                                                     \
+      const uint8 index = (uint8)(first) + (uint8)(0, 1, 2, 3, 4, 5, 6, 7);           \
+      if (full) {                                                                     \
+        vstore8(code, 0, keys + first);                                               \
+        vstore8(index, 0, values + first);                                            \
+        continue;                                                                     \
+      }                                                                               \
+      KEY k[MORTON_LANES];                                                            \
+      vstore8(code, 0, k);                                                            \
+      for (uint j = 0; first + j < prim_count; ++j) {                                 \
+        keys[first + j] = k[j];                                                       \
+        values[first + j] = first + j;                                                \
+      }                                                                               \
+    }                                                                                 \
+  }
+
+MORTON_LANES_KERNEL(morton_codes30_lanes, uint, uint8, 1024.0f, morton_code30_8)
+MORTON_LANES_KERNEL(morton_codes63_lanes, ulong, ulong8, 2097152.0f, morton_code63_8)
 
 // From 30-bit to 63-bit order without a second sort (build() where too many 30-bit codes
 // repeat). The cells nest: 2^21 / extent is 2^11 times 1024 / extent and the products scale

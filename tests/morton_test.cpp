@@ -28,7 +28,8 @@ struct DeviceResult {
 };
 
 DeviceResult run_device(const Mesh& mesh, const detail::BoundsConfig& config = {},
-                        std::size_t morton_local = 0) {
+                        std::size_t morton_local = 0,
+                        detail::MortonShape shape = detail::MortonShape::Auto) {
   auto& ctx = test::test_context().impl();
   DeviceMesh dmesh;
   Buffer partials, bounds, keys, values;
@@ -37,9 +38,9 @@ DeviceResult run_device(const Mesh& mesh, const detail::BoundsConfig& config = {
   DeviceResult r{};
   ctx.read(bounds, &r.bounds, sizeof(SceneBounds), "bounds");
   const std::size_t n = mesh.triangles.size();
-  detail::compute_morton(ctx, dmesh, bounds, 30, keys, values, morton_local);
+  detail::compute_morton(ctx, dmesh, bounds, 30, keys, values, morton_local, shape);
   r.keys30 = ctx.download<std::uint32_t>(keys, n, "keys");
-  detail::compute_morton(ctx, dmesh, bounds, 63, keys, values, morton_local);
+  detail::compute_morton(ctx, dmesh, bounds, 63, keys, values, morton_local, shape);
   r.keys63 = ctx.download<std::uint64_t>(keys, n, "keys");
   r.values = ctx.download<std::uint32_t>(values, n, "values");
   return r;
@@ -53,14 +54,22 @@ void expect_bounds_equal(const SceneBounds& a, const SceneBounds& b) {
       << ") - (" << b.scene_hi[0] << ", " << b.scene_hi[1] << ", " << b.scene_hi[2] << ")";
 }
 
+// Both shapes of the code kernels (one triangle per work-item, and 64 per work-item in
+// vector lanes, whatever the device type).
 void expect_matches_reference(const Mesh& mesh, const detail::BoundsConfig& config = {},
                               std::size_t morton_local = 0) {
-  const DeviceResult r = run_device(mesh, config, morton_local);
   const SceneBounds expected = ref::scene_bounds(mesh);
-  expect_bounds_equal(r.bounds, expected);
-  EXPECT_EQ(r.keys30, ref::morton_codes30(mesh, expected));
-  EXPECT_EQ(r.keys63, ref::morton_codes63(mesh, expected));
-  for (std::size_t i = 0; i < r.values.size(); ++i) ASSERT_EQ(r.values[i], i);
+  const auto codes30 = ref::morton_codes30(mesh, expected);
+  const auto codes63 = ref::morton_codes63(mesh, expected);
+  for (auto shape : {detail::MortonShape::PerTriangle, detail::MortonShape::Lanes}) {
+    SCOPED_TRACE(shape == detail::MortonShape::Lanes ? "lanes" : "one triangle per work-item");
+    const DeviceResult r = run_device(mesh, config, morton_local, shape);
+    expect_bounds_equal(r.bounds, expected);
+    EXPECT_EQ(r.keys30, codes30);
+    EXPECT_EQ(r.keys63, codes63);
+    ASSERT_EQ(r.values.size(), mesh.triangles.size());
+    for (std::size_t i = 0; i < r.values.size(); ++i) ASSERT_EQ(r.values[i], i);
+  }
 }
 
 TEST(Morton, ExpandBitsKnownValues) {
@@ -74,6 +83,14 @@ TEST(Morton, ExpandBitsKnownValues) {
 
 TEST(Morton, RandomSoupMatchesReference) {
   expect_matches_reference(scenes::random_soup(10007, 1));
+}
+
+TEST(Morton, EveryTailOfTheLanesShape) {
+  // Counts around the lanes shape's 8 triangles per vector and 64 per work-item.
+  for (std::size_t n : {1u, 2u, 7u, 8u, 9u, 63u, 64u, 65u, 71u, 128u, 130u}) {
+    SCOPED_TRACE(std::to_string(n) + " triangles");
+    expect_matches_reference(scenes::random_soup(n, 40u + static_cast<unsigned>(n)));
+  }
 }
 
 TEST(Morton, SeveralWorkGroupShapes) {

@@ -165,8 +165,11 @@ TEST(Tuning, TunedSizesReachTheLaunchesAndExplicitSizesWin) {
   impl.kernel_times();
   Bvh bvh = build(c, mesh, bo);
   auto times = impl.kernel_times();
+  // The code kernel's shape follows the device type; the tuning key is the same.
+  const std::string codes30 =
+      c.device_type() == DeviceType::Cpu ? "morton_codes30_lanes" : "morton_codes30";
   EXPECT_EQ(times.at("apetrei_build").local, 1u);
-  EXPECT_EQ(times.at("morton_codes30").local, kRuntimeLocal);
+  EXPECT_EQ(times.at(codes30).local, kRuntimeLocal);
   EXPECT_EQ(times.at("radix_sort_cpu_count32").local,
             c.device_type() == DeviceType::Cpu ? 2u : times.at("radix_sort_cpu_count32").local);
 
@@ -174,7 +177,7 @@ TEST(Tuning, TunedSizesReachTheLaunchesAndExplicitSizesWin) {
   Bvh explicit_bvh = build(c, mesh, bo);
   times = impl.kernel_times();
   EXPECT_EQ(times.at("apetrei_build").local, 32u);
-  EXPECT_EQ(times.at("morton_codes30").local, 32u);
+  EXPECT_EQ(times.at(codes30).local, 32u);
 
   TraceOptions stack;
   stack.traversal = Traversal::Stack;
