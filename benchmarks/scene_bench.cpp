@@ -322,10 +322,12 @@ int run_scene_bench(const BenchArgs& args) {
                            ? " leaf " + std::to_string(builder.implicit_leaf_size)
                            : std::string()) +
                       ", local " + std::to_string(local));
-        // Both traversals, timed in alternation so that their ratio survives a noisy machine.
-        // "stack" is the Stack kernel with the device's default visit (4-wide on CPUs),
-        // "stack2" the binary visit (TraceOptions::stack_width 2; on implicit trees, which
-        // have one visit, the same kernel as "stack").
+        // The traversals, timed in alternation so that their ratios survive a noisy machine.
+        // "stack" is the Stack kernel one ray per work-item with the device's default visit
+        // (4-wide on CPUs), "stack2" the binary visit (TraceOptions::stack_width 2; on implicit
+        // trees, which have one visit, the same kernel as "stack"), "packet" the Stack kernel
+        // in packets of 8 rays (Packets::On; not on implicit trees, which have no packet
+        // kernel). The library's default (Packets::Auto) is one of "stack" and "packet".
         const std::uint32_t depth = bvh.impl().info.depth;
         const unsigned width = detail::stack_width(context.impl(), TraceOptions{}, "bench");
         const bool explicit_tree = !bvh.impl().implicit;
@@ -333,12 +335,15 @@ int run_scene_bench(const BenchArgs& args) {
           const char* name;
           Traversal traversal;
           unsigned stack_width;
-          std::size_t state_bytes;  // per work-item, beyond the ray and the closest hit
+          Packets packets;
+          std::size_t state_bytes;  // per ray, beyond the ray and the closest hit
         } const traversals[] = {
-            {"stack", Traversal::Stack, 0,
+            {"stack", Traversal::Stack, 0, Packets::Off,
              detail::stack_state_bytes(depth, explicit_tree ? width : 2)},
-            {"stack2", Traversal::Stack, 2, detail::stack_state_bytes(depth, 2)},
-            {"stackless", Traversal::Stackless, 0,
+            {"stack2", Traversal::Stack, 2, Packets::Off, detail::stack_state_bytes(depth, 2)},
+            {"packet", Traversal::Stack, 0, Packets::On,
+             detail::stack_state_bytes(depth, 2) * 2 / detail::kPacketRays},
+            {"stackless", Traversal::Stackless, 0, Packets::Off,
              s.stackless_fallback ? detail::stack_state_bytes(depth, explicit_tree ? width : 2)
                                   : detail::kStacklessStateBytes}};
         struct Kind {
@@ -354,7 +359,8 @@ int run_scene_bench(const BenchArgs& args) {
           std::vector<Hit> hits[kTraversals];
           std::vector<std::uint8_t> occl[kTraversals];
           const auto skipped = [&](int t) {
-            return !explicit_tree && traversals[t].stack_width == 2;
+            return !explicit_tree &&
+                   (traversals[t].stack_width == 2 || traversals[t].packets == Packets::On);
           };
           for (int r = 0; r < runs + 1; ++r) {
             for (int t = 0; t < kTraversals; ++t) {
@@ -362,6 +368,7 @@ int run_scene_bench(const BenchArgs& args) {
               TraceOptions to;
               to.traversal = traversals[t].traversal;
               to.stack_width = traversals[t].stack_width;
+              to.packets = traversals[t].packets;
               to.local_size = local;
               const auto start = Clock::now();
               if (kind.any) {
@@ -378,7 +385,10 @@ int run_scene_bench(const BenchArgs& args) {
             std::vector<TraversalCounters> counters;
             TraceOptions counted;
             counted.traversal = traversals[t].traversal;
-            counted.stack_width = traversals[t].stack_width;
+            // The packet kernel has no statistics variant: "packet" reports the binary visit's
+            // work per ray (a packet visits at least the nodes of each of its rays).
+            counted.stack_width =
+                traversals[t].packets == Packets::On ? 2u : traversals[t].stack_width;
             counted.local_size = local;
             counted.counters = &counters;
             if (kind.any) {

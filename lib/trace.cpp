@@ -4,7 +4,10 @@
 #include "lib/trace.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
+#include <glm/common.hpp>
+#include <glm/geometric.hpp>
 #include <limits>
 #include <string>
 
@@ -54,16 +57,22 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
     }
   }
   const bool stats = options.counters != nullptr;
-  const unsigned stack_size =
-      width == 4 ? stack_size_wide(bvh.info.depth) : stack_size_for_depth(bvh.info.depth);
+  const bool packets = use_packets(ctx, bvh, rays, options);
+  // Packets visit as the binary visit does, one push per visit at most.
+  const unsigned stack_size = width == 4 && !packets ? stack_size_wide(bvh.info.depth)
+                                                     : stack_size_for_depth(bvh.info.depth);
   std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size);
-  if (width == 4) defines += " -DCLBVH_STACK_WIDE=1";
-  if (stats) defines += " -DCLBVH_STATS=1";
-  cl::Kernel& kernel =
-      ctx.kernel(kFile, query.any ? "traverse_stack_any" : "traverse_stack_closest", defines);
-  const std::size_t local =
-      traversal_local(ctx, kernel, options,
-                      query.any ? "traverse_stack_any" : "traverse_stack_closest", query.call);
+  const char* name = nullptr;
+  if (packets) {
+    defines += " -DCLBVH_PACKET=1";
+    name = query.any ? "traverse_packet_any" : "traverse_packet_closest";
+  } else {
+    if (width == 4) defines += " -DCLBVH_STACK_WIDE=1";
+    if (stats) defines += " -DCLBVH_STATS=1";
+    name = query.any ? "traverse_stack_any" : "traverse_stack_closest";
+  }
+  cl::Kernel& kernel = ctx.kernel(kFile, name, defines);
+  const std::size_t local = traversal_local(ctx, kernel, options, name, query.call);
 
   const auto count = static_cast<cl_uint>(rays.size());
   Buffer& ray_buffer = ctx.scratch("trace rays");
@@ -86,7 +95,7 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
     ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
                           root_count, out_buffer, status);
   }
-  ctx.launch(kernel, rays.size(), local);
+  ctx.launch(kernel, packets ? (rays.size() + kPacketRays - 1) / kPacketRays : rays.size(), local);
 
   cl_uint flags = 0;
   ctx.read(status, &flags, sizeof flags, "traversal status");  // blocking: the kernel is done
@@ -154,6 +163,55 @@ unsigned stack_size_for_depth(std::uint32_t depth) {
 unsigned stack_size_wide(std::uint32_t depth) {
   const std::uint64_t bound = 3 * ((std::uint64_t{depth} + 1) / 2);
   return bound <= 64 ? 64u : static_cast<unsigned>(round_up(bound, 32));
+}
+
+bool coherent_rays(std::span<const Ray> rays, double diagonal) {
+  const std::size_t packets = (rays.size() + kPacketRays - 1) / kPacketRays;
+  const std::size_t samples = std::min<std::size_t>(packets, 256);
+  if (samples == 0) return true;
+  // In double: a scene of extent 1e30 has a diagonal near FLT_MAX, its rays' ends too.
+  const double length = diagonal;
+  std::size_t coherent = 0;
+  for (std::size_t k = 0; k < samples; ++k) {
+    const std::size_t first = k * packets / samples * kPacketRays;
+    const std::size_t last = std::min(first + kPacketRays, rays.size());
+    glm::dvec3 origin_lo(std::numeric_limits<double>::infinity()), origin_hi(-origin_lo);
+    glm::dvec3 end_lo = origin_lo, end_hi = origin_hi;
+    std::size_t valid = 0;
+    for (std::size_t i = first; i < last; ++i) {
+      const Ray& ray = rays[i];
+      if (ref::is_degenerate(ray)) continue;
+      const glm::dvec3 o(ray.origin);
+      const glm::dvec3 d(ray.dir);
+      const glm::dvec3 end = o + d * (std::min<double>(ray.tmax, length) / glm::length(d));
+      origin_lo = glm::min(origin_lo, o);
+      origin_hi = glm::max(origin_hi, o);
+      end_lo = glm::min(end_lo, end);
+      end_hi = glm::max(end_hi, end);
+      ++valid;
+    }
+    coherent += valid < 2 || (glm::length(origin_hi - origin_lo) <= length / 16 &&
+                              glm::length(end_hi - end_lo) <= length / 4);
+  }
+  return 2 * coherent >= samples;
+}
+
+bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
+                 const TraceOptions& options) {
+  if (options.counters != nullptr || bvh.implicit) return false;
+  switch (options.packets) {
+    case Packets::Off:
+      return false;
+    case Packets::On:
+      return true;
+    case Packets::Auto:
+      break;
+  }
+  if (ctx.type() != DeviceType::Cpu) return false;
+  const glm::dvec3 extent =
+      glm::dvec3(bvh.info.root_hi[0], bvh.info.root_hi[1], bvh.info.root_hi[2]) -
+      glm::dvec3(bvh.info.root_lo[0], bvh.info.root_lo[1], bvh.info.root_lo[2]);
+  return coherent_rays(rays, glm::length(extent));
 }
 
 Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal) {

@@ -3,12 +3,15 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <span>
 #include <string_view>
 
 #include "clbvh/clbvh.hpp"
 #include "host/context_impl.hpp"
 
 namespace clbvh::detail {
+
+struct BvhImpl;
 
 /// The work-group size of a traversal kernel: TraceOptions::local_size when set (an Error
 /// naming `call` when the kernel allows less), else the tuned size for `key` or 64 (two warps,
@@ -25,6 +28,19 @@ unsigned stack_size_for_depth(std::uint32_t depth);
 /// levels: a visit descends two levels and pushes at most three slots, so at most
 /// 3 ceil(depth / 2) entries are held; 64 up to that bound, else the bound rounded up to 32.
 unsigned stack_size_wide(std::uint32_t depth);
+
+/// Whether the rays are coherent enough in the order given for ray packets (Packets::Auto in
+/// clbvh.hpp): of up to 256 packets of kPacketRays consecutive rays spread over `rays`, at
+/// least half with the valid rays' origins within diagonal / 32 of one another and their ends
+/// as well, the end of a ray its origin plus its unit direction times min(tmax, diagonal).
+/// `diagonal` is the length of the tree's box diagonal. Packets of fewer than two valid rays
+/// count as coherent.
+bool coherent_rays(std::span<const Ray> rays, double diagonal);
+constexpr std::size_t kPacketRays = 8;  // PACKET in kernels/traverse_stack.cl
+
+/// Whether a Stack query over the binary tree traces in packets (TraceOptions::packets).
+bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
+                 const TraceOptions& options);
 
 /// The traversal that `traversal` names on this context's device (Auto: Stack on CPUs).
 Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal);

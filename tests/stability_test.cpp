@@ -545,6 +545,7 @@ TEST(Stability, KernelBuildFailureNamesTheKernelAndTheContextStaysUsable) {
   const Bvh bvh = build(broken, mesh, apetrei);
   TraceOptions stack;
   stack.traversal = Traversal::Stack;
+  stack.packets = Packets::Off;  // the one-ray kernels (the packet ones share their program)
   const std::string msg = message_of([&] { trace(broken, bvh, rays, stack); });
   EXPECT_NE(msg.find("kernel traverse_stack_closest"), std::string::npos) << msg;
   EXPECT_NE(msg.find("kernels/traverse_stack.cl"), std::string::npos) << msg;

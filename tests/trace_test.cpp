@@ -20,6 +20,7 @@
 #include <initializer_list>
 #include <limits>
 #include <map>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -634,6 +635,70 @@ TEST(Trace, AutoTraversalTakesStackOnCpus) {
   EXPECT_EQ(detail::stack_width(ctx.impl(), TraceOptions{}, "test"), 4u);
 }
 
+// Packets::Auto takes packets for rays that are coherent in the order given (camera rays in
+// row order, short rays from their hits) and not for the same rays in random order, nor where
+// the packet kernel does not apply; On and Off force it.
+TEST(Trace, PacketsFollowTheRaysCoherence) {
+  Context& ctx = test::test_context();
+  ASSERT_EQ(ctx.device_type(), DeviceType::Cpu);
+  const Mesh mesh = scenes::icosphere(3);
+  const Bvh bvh = build(ctx, mesh);
+  std::vector<Ray> camera;
+  add_camera_rays(camera, {0.3f, 0.5f, 3.0f}, {0, 0, 0}, 128, 96, 0.8f);
+  const double diagonal = 2.0 * std::sqrt(3.0);
+  EXPECT_TRUE(detail::coherent_rays(camera, diagonal));
+  const TraceOptions automatic;
+  EXPECT_TRUE(detail::use_packets(ctx.impl(), bvh.impl(), camera, automatic));
+
+  // Short rays from the hits of finer camera rays, in the same order: origins near one another.
+  std::vector<Ray> fine;
+  add_camera_rays(fine, {0.3f, 0.5f, 3.0f}, {0, 0, 0}, 512, 384, 0.8f);
+  const std::vector<Hit> hits = trace(ctx, bvh, fine);
+  std::vector<Ray> spawned;
+  detail::Pcg32 rng(7);
+  for (std::size_t i = 0; i < fine.size(); ++i) {
+    if (hits[i].prim == kMiss) continue;
+    const glm::vec3 p = fine[i].origin + hits[i].t * fine[i].dir;
+    const glm::vec3 d(rng.next_float() - 0.5f, rng.next_float() - 0.5f, rng.next_float() - 0.5f);
+    spawned.push_back(Ray{p, 1e-4f, d, 0.3f});
+  }
+  EXPECT_TRUE(detail::coherent_rays(spawned, diagonal));
+
+  std::vector<Ray> shuffled = camera;
+  std::shuffle(shuffled.begin(), shuffled.end(), std::mt19937(3));
+  EXPECT_FALSE(detail::coherent_rays(shuffled, diagonal));
+  EXPECT_FALSE(detail::use_packets(ctx.impl(), bvh.impl(), shuffled, automatic));
+  // Rays that hit nothing by definition (NaN origins) say nothing against packets.
+  EXPECT_TRUE(
+      detail::coherent_rays(std::vector<Ray>(40, Ray{{kNaN, 0, 0}, 0, {1, 0, 0}, kInf}), diagonal));
+
+  TraceOptions on, off;
+  on.packets = Packets::On;
+  off.packets = Packets::Off;
+  EXPECT_TRUE(detail::use_packets(ctx.impl(), bvh.impl(), shuffled, on));
+  EXPECT_FALSE(detail::use_packets(ctx.impl(), bvh.impl(), camera, off));
+  std::vector<TraversalCounters> counters;
+  TraceOptions counted = on;
+  counted.counters = &counters;
+  EXPECT_FALSE(detail::use_packets(ctx.impl(), bvh.impl(), camera, counted))
+      << "the statistics variant traces one ray per work-item";
+  BuildOptions implicit;
+  implicit.builder = Builder::Implicit;
+  const Bvh implicit_bvh = build(ctx, mesh, implicit);
+  EXPECT_FALSE(detail::use_packets(ctx.impl(), implicit_bvh.impl(), camera, on));
+
+  // Every tail of a packet: the same hits as one ray per work-item, on both queries.
+  for (const std::size_t count : {1u, 2u, 7u, 8u, 9u, 15u, 17u}) {
+    const std::span<const Ray> part(shuffled.data(), count);
+    std::vector<Hit> want = trace(ctx, bvh, part, off);
+    std::vector<Hit> got = trace(ctx, bvh, part, on);
+    for (std::size_t i = 0; i < count; ++i) {
+      EXPECT_TRUE(test::same_hit(got[i], want[i])) << count << " rays, ray " << i;
+    }
+    EXPECT_EQ(occluded(ctx, bvh, part, on), occluded(ctx, bvh, part, off)) << count << " rays";
+  }
+}
+
 // The binary visit (stack_width 2), the 4-wide one and the stackless kernel give the same
 // hits bit for bit on every ray of the four scenes, at both leaf sizes; the binary visit also
 // agrees with the oracle (the 4-wide one is checked against it by the tests above).
@@ -646,22 +711,27 @@ TEST(Trace, VisitWidthsAnswerTheSame) {
       build_options.max_leaf_size = leaf;
       const Bvh bvh = build(ctx, c.mesh, build_options);
       const std::string what = std::string(name) + " (max_leaf_size " + std::to_string(leaf) + ")";
-      TraceOptions wide, binary, stackless;
-      wide.traversal = binary.traversal = Traversal::Stack;
+      TraceOptions wide, binary, packets, stackless;
+      wide.traversal = binary.traversal = packets.traversal = Traversal::Stack;
       wide.stack_width = 4;
       binary.stack_width = 2;
+      wide.packets = binary.packets = Packets::Off;
+      packets.packets = Packets::On;
       stackless.traversal = Traversal::Stackless;
       const std::vector<Hit> w = trace(ctx, bvh, c.rays, wide);
       const std::vector<Hit> b = trace(ctx, bvh, c.rays, binary);
+      const std::vector<Hit> p = trace(ctx, bvh, c.rays, packets);
       const std::vector<Hit> k = trace(ctx, bvh, c.rays, stackless);
       std::size_t differ = 0;
       for (std::size_t i = 0; i < w.size(); ++i) {
-        differ += !same_hit(w[i], b[i]) || !same_hit(w[i], k[i]);
+        differ += !same_hit(w[i], b[i]) || !same_hit(w[i], p[i]) || !same_hit(w[i], k[i]);
       }
       EXPECT_EQ(differ, 0u) << what << ": the visits disagree";
       expect_hits(b, c.expected, c.rays, c.mesh, what + ", binary visit");
+      expect_hits(p, c.expected, c.rays, c.mesh, what + ", packets");
       const std::vector<std::uint8_t> wo = occluded(ctx, bvh, c.rays, wide);
       EXPECT_EQ(wo, occluded(ctx, bvh, c.rays, binary)) << what;
+      EXPECT_EQ(wo, occluded(ctx, bvh, c.rays, packets)) << what << ", packets";
       EXPECT_EQ(wo, occluded(ctx, bvh, c.rays, stackless)) << what;
     }
   }

@@ -186,7 +186,7 @@ int run_render(const std::vector<std::string>& args) {
               traversal == Traversal::Stackless ? "stackless (Binder-Keller)"
               : implicit                        ? "stack"
               : detail::stack_width(context.impl(), TraceOptions{}, "render") == 4
-                  ? "stack, 4-wide visit"
+                  ? "stack: packets of 8 coherent rays, else one ray with the 4-wide visit"
                   : "stack, binary visit");
   std::printf("  Morton bits      %u (%zu duplicate 30-bit codes)\n", stats.morton_bits,
               stats.duplicate_codes);
@@ -208,11 +208,20 @@ int run_render(const std::vector<std::string>& args) {
   } else {
     std::printf(" (no stackless hash: the first Stackless query makes it)\n");
   }
-  std::printf("  primary          %.2f MRays/s (%zu rays, closest hit, %d x %d)\n",
-              mrays(primary.size(), primary_ms), primary.size(), opt.width, opt.height);
-  std::printf("  shadow           %.2f MRays/s (any hit)\n", mrays(shadow.size(), shadow_ms));
-  std::printf("  diffuse          %.2f MRays/s (closest hit, incoherent)\n",
-              mrays(diffuse.size(), diffuse_ms));
+  // Packets::Auto's choice per ray set (one ray per work-item where it says no).
+  const auto shape = [&](std::span<const Ray> set) {
+    return traversal == Traversal::Stack &&
+                   detail::use_packets(context.impl(), bvh.impl(), set, TraceOptions{})
+               ? ", packets of 8"
+               : "";
+  };
+  std::printf("  primary          %.2f MRays/s (%zu rays, closest hit, %d x %d%s)\n",
+              mrays(primary.size(), primary_ms), primary.size(), opt.width, opt.height,
+              shape(primary));
+  std::printf("  shadow           %.2f MRays/s (any hit%s)\n", mrays(shadow.size(), shadow_ms),
+              shape(shadow));
+  std::printf("  diffuse          %.2f MRays/s (closest hit, incoherent%s)\n",
+              mrays(diffuse.size(), diffuse_ms), shape(diffuse));
   std::printf("  traversal work   %.1f node visits, %.1f triangle tests per primary ray (max %u)\n",
               visits / rays, tests / rays, max_visits);
   std::printf("  images           %s, %s\n\n", shaded_path.c_str(), heat_path.c_str());

@@ -46,15 +46,18 @@ struct TraversalChoice {
   const char* name;
   Traversal traversal;
   unsigned stack_width = 0;  // TraceOptions::stack_width (0: the device's, 4-wide on CPUs)
+  Packets packets = Packets::Off;
   void apply(TraceOptions& t) const {
     t.traversal = traversal;
     t.stack_width = stack_width;
+    t.packets = packets;
   }
 };
 
 inline constexpr TraversalChoice kStabilityTraversals[] = {
     {"stack", Traversal::Stack},
     {"stack2", Traversal::Stack, 2},
+    {"packets", Traversal::Stack, 0, Packets::On},
     {"stackless", Traversal::Stackless},
 };
 

@@ -118,6 +118,26 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    The method is covered by US patent 10,706,608 (README.md); Stack avoids it.
 enum class Traversal { Auto, Stack, Stackless };
 
+/// Whether the Stack kernel traces rays in packets: PACKET (8) consecutive rays of the query
+/// per work-item, one per vector lane, a node visited when any of them needs it (the same hits
+/// bit for bit, see kernels/traverse_stack.cl). On PoCL's CPU device, where a work-group's
+/// work-items run one after another as scalar code, the lanes do that work at once: on the
+/// shared scenes camera rays traced at 1.9-3.1x the one-ray kernel's speed, shadow and diffuse
+/// rays from their hits in pixel order at 0.90-2.4x, and the same diffuse rays in random order
+/// at 0.66-0.80x (benchmarks/README.md).
+///  - Auto (the default): packets on CPU devices when the rays are coherent in the order given:
+///    in a sample of up to 256 packets spread over the query, at least half have their valid
+///    rays' origins in a box of diagonal at most 1/16 of the tree's, and their ends (origin +
+///    unit direction x min(tmax, the tree's diagonal)) in a box of at most 1/4 of it. Camera
+///    rays in row or tile order pass, as do shadow rays and short diffuse rays spawned from
+///    their hits in that order; rays in random order, and long diffuse rays, do not. On other
+///    devices one ray per work-item.
+///  - Off: one ray per work-item (the visit of TraceOptions::stack_width).
+///  - On: packets on any device.
+/// Packets apply to the Stack kernel over the binary trees of Apetrei and Hlbvh; implicit trees,
+/// Stackless, and the statistics variant (TraceOptions::counters) trace one ray per work-item.
+enum class Packets { Auto, Off, On };
+
 /// Which Morton code width orders the primitives. Auto picks the narrowest that keeps
 /// duplicate codes rare for the scene.
 enum class MortonBits { Auto, Bits30, Bits63 };
@@ -262,6 +282,8 @@ struct TraceOptions {
   /// measured on a GPU). Other values are an Error. Implicit trees have one visit, and
   /// Stackless ignores it.
   unsigned stack_width = 0;
+  /// Ray packets of the Stack kernel (see Packets): Auto by default.
+  Packets packets = Packets::Auto;
   /// Work-group size of the traversal kernel; 0 picks the device default.
   std::size_t local_size = 0;
   /// When not null, the statistics variant of the kernel runs (a separate build of the
