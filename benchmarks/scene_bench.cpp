@@ -408,6 +408,10 @@ int run_scene_bench(const BenchArgs& args) {
                     ? any_mismatches(mesh, *kind.rays, occl[t], sample, oracle_any[ki])
                     : closest_mismatches(mesh, *kind.rays, hits[t], sample, oracle_closest[ki]);
             const double ms = median(times[t]);
+            // What Packets::Auto would take for these rays on this device.
+            const bool packets_auto =
+                explicit_tree &&
+                detail::use_packets(context.impl(), bvh.impl(), *kind.rays, TraceOptions{});
             std::ostringstream line;
             line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
                  << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
@@ -421,13 +425,14 @@ int run_scene_bench(const BenchArgs& args) {
                  << ",\"implicit_quantized\":" << (s.implicit_quantized ? "true" : "false")
                  << ",\"traversal\":\"" << traversals[t].name
                  << "\",\"stackless_fallback\":" << (s.stackless_fallback ? "true" : "false")
-                 << ",\"ray_kind\":\"" << kind.name << "\",\"rays\":" << kind.rays->size()
-                 << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits
-                 << ",\"build_ms\":" << median(total) << ",\"upload_ms\":" << median(upload)
-                 << ",\"bounds_ms\":" << median(bounds) << ",\"codes_ms\":" << median(codes)
-                 << ",\"sort_ms\":" << median(sort) << ",\"tree_ms\":" << median(tree)
-                 << ",\"top_ms\":" << median(top) << ",\"hash_ms\":" << median(hash)
-                 << ",\"hash_bytes\":" << s.hash_bytes << ",\"cluster_bits\":" << s.cluster_bits
+                 << ",\"packets_auto\":" << (packets_auto ? "true" : "false") << ",\"ray_kind\":\""
+                 << kind.name << "\",\"rays\":" << kind.rays->size() << ",\"wg\":" << local
+                 << ",\"morton_bits\":" << s.morton_bits << ",\"build_ms\":" << median(total)
+                 << ",\"upload_ms\":" << median(upload) << ",\"bounds_ms\":" << median(bounds)
+                 << ",\"codes_ms\":" << median(codes) << ",\"sort_ms\":" << median(sort)
+                 << ",\"tree_ms\":" << median(tree) << ",\"top_ms\":" << median(top)
+                 << ",\"hash_ms\":" << median(hash) << ",\"hash_bytes\":" << s.hash_bytes
+                 << ",\"cluster_bits\":" << s.cluster_bits
                  << ",\"cluster_count\":" << s.cluster_count << ",\"top_depth\":" << s.top_depth
                  << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
                  << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth

@@ -104,7 +104,8 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    for (not yet measured on a GPU).
 ///  - Stack: a private stack per ray (at least 64 entries). Each visit tests the boxes of the
 ///    children of the node's two children (or a child's own box where it is a leaf) at once,
-///    four to a vector (stack_width 4), or the node's two children (stack_width 2).
+///    four to a vector (stack_width 4), or the node's two children (stack_width 2). On CPU
+///    devices coherent rays go in packets of 8 with one stack (TraceOptions::packets).
 ///  - Stackless: Binder & Keller 2016, "Efficient Stackless Hierarchy Traversal on GPUs with
 ///    Backtracking in Constant Time" (HPG 2016): 24 bytes of state per ray (the current node, a
 ///    64-bit key, a 64-bit trail and one cached hash result), backtracking through a perfect
@@ -122,9 +123,10 @@ enum class Traversal { Auto, Stack, Stackless };
 /// per work-item, one per vector lane, a node visited when any of them needs it (the same hits
 /// bit for bit, see kernels/traverse_stack.cl). On PoCL's CPU device, where a work-group's
 /// work-items run one after another as scalar code, the lanes do that work at once: on the
-/// shared scenes camera rays traced at 1.9-3.1x the one-ray kernel's speed, shadow and diffuse
-/// rays from their hits in pixel order at 0.90-2.4x, and the same diffuse rays in random order
-/// at 0.66-0.80x (benchmarks/README.md).
+/// shared scenes camera rays traced at 1.3-3.1x the one-ray kernel's speed (1.8-2.7x at 1024 x
+/// 1024), shadow rays and short diffuse rays from their hits in pixel order at 0.90-2.4x,
+/// unbounded diffuse rays at 0.68-1.44x, and rays in random order at 0.66-0.80x
+/// (benchmarks/README.md, "Ray packets").
 ///  - Auto (the default): packets on CPU devices when the rays are coherent in the order given:
 ///    in a sample of up to 256 packets spread over the query, at least half have their valid
 ///    rays' origins in a box of diagonal at most 1/16 of the tree's, and their ends (origin +
