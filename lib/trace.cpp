@@ -171,6 +171,7 @@ bool coherent_rays(std::span<const Ray> rays, double diagonal) {
   if (samples == 0) return true;
   // In double: a scene of extent 1e30 has a diagonal near FLT_MAX, its rays' ends too.
   const double length = diagonal;
+  std::size_t considered = 0;
   std::size_t coherent = 0;
   for (std::size_t k = 0; k < samples; ++k) {
     const std::size_t first = k * packets / samples * kPacketRays;
@@ -190,10 +191,14 @@ bool coherent_rays(std::span<const Ray> rays, double diagonal) {
       end_hi = glm::max(end_hi, end);
       ++valid;
     }
-    coherent += valid < 2 || (glm::length(origin_hi - origin_lo) <= length / 16 &&
-                              glm::length(end_hi - end_lo) <= length / 4);
+    // A packet of fewer than two valid rays (e.g. shadow or diffuse rays of camera rays that
+    // missed) says nothing either way.
+    if (valid < 2) continue;
+    ++considered;
+    coherent += glm::length(origin_hi - origin_lo) <= length / 16 &&
+                glm::length(end_hi - end_lo) <= length / 4;
   }
-  return 2 * coherent >= samples;
+  return 2 * coherent >= considered;
 }
 
 bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,

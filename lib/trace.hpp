@@ -34,7 +34,7 @@ unsigned stack_size_wide(std::uint32_t depth);
 /// least half with the valid rays' origins within diagonal / 32 of one another and their ends
 /// as well, the end of a ray its origin plus its unit direction times min(tmax, diagonal).
 /// `diagonal` is the length of the tree's box diagonal. Packets of fewer than two valid rays
-/// count as coherent.
+/// are not counted (true when no packet has two).
 bool coherent_rays(std::span<const Ray> rays, double diagonal);
 constexpr std::size_t kPacketRays = 8;  // PACKET in kernels/traverse_stack.cl
 

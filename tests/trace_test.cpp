@@ -668,6 +668,13 @@ TEST(Trace, PacketsFollowTheRaysCoherence) {
   std::shuffle(shuffled.begin(), shuffled.end(), std::mt19937(3));
   EXPECT_FALSE(detail::coherent_rays(shuffled, diagonal));
   EXPECT_FALSE(detail::use_packets(ctx.impl(), bvh.impl(), shuffled, automatic));
+  // Packets of fewer than two valid rays are not counted: incoherent rays among many that
+  // miss by definition (the secondary rays of camera rays that missed) stay incoherent.
+  std::vector<Ray> sparse;
+  for (std::size_t i = 0; i < shuffled.size(); ++i) {
+    sparse.push_back(i % 16 < 2 ? shuffled[i] : Ray{{0, 0, 0}, 1.0f, {1, 0, 0}, 0.0f});
+  }
+  EXPECT_FALSE(detail::coherent_rays(sparse, diagonal));
   // Rays that hit nothing by definition (NaN origins) say nothing against packets.
   EXPECT_TRUE(
       detail::coherent_rays(std::vector<Ray>(40, Ray{{kNaN, 0, 0}, 0, {1, 0, 0}, kInf}), diagonal));
