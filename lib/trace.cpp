@@ -174,7 +174,12 @@ bool coherent_rays(std::span<const Ray> rays, double diagonal) {
   std::size_t considered = 0;
   std::size_t coherent = 0;
   for (std::size_t k = 0; k < samples; ++k) {
-    const std::size_t first = k * packets / samples * kPacketRays;
+    // Packets at golden-ratio steps through the query: an even stride could fall on the same
+    // image column every time (the first pixels of each row of camera rays, say).
+    const double at = std::fmod(0.5 + 0.6180339887498949 * static_cast<double>(k), 1.0);
+    const std::size_t packet =
+        std::min(packets - 1, static_cast<std::size_t>(at * static_cast<double>(packets)));
+    const std::size_t first = packet * kPacketRays;
     const std::size_t last = std::min(first + kPacketRays, rays.size());
     glm::dvec3 origin_lo(std::numeric_limits<double>::infinity()), origin_hi(-origin_lo);
     glm::dvec3 end_lo = origin_lo, end_hi = origin_hi;

@@ -30,11 +30,12 @@ unsigned stack_size_for_depth(std::uint32_t depth);
 unsigned stack_size_wide(std::uint32_t depth);
 
 /// Whether the rays are coherent enough in the order given for ray packets (Packets::Auto in
-/// clbvh.hpp): of up to 256 packets of kPacketRays consecutive rays spread over `rays`, at
-/// least half with the valid rays' origins within diagonal / 32 of one another and their ends
-/// as well, the end of a ray its origin plus its unit direction times min(tmax, diagonal).
-/// `diagonal` is the length of the tree's box diagonal. Packets of fewer than two valid rays
-/// are not counted (true when no packet has two).
+/// clbvh.hpp): of up to 256 packets of kPacketRays consecutive rays taken at golden-ratio steps
+/// through `rays` (an even stride could keep to one image column), at least half of those with
+/// two or more valid rays have these rays' origins in a box of diagonal at most diagonal / 16
+/// and their ends in one of at most diagonal / 4, the end of a ray its origin plus its unit
+/// direction times min(tmax, diagonal). `diagonal` is the length of the tree's box diagonal.
+/// True when no sampled packet has two valid rays.
 bool coherent_rays(std::span<const Ray> rays, double diagonal);
 constexpr std::size_t kPacketRays = 8;  // PACKET in kernels/traverse_stack.cl
 

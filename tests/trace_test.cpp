@@ -675,6 +675,14 @@ TEST(Trace, PacketsFollowTheRaysCoherence) {
     sparse.push_back(i % 16 < 2 ? shuffled[i] : Ray{{0, 0, 0}, 1.0f, {1, 0, 0}, 0.0f});
   }
   EXPECT_FALSE(detail::coherent_rays(sparse, diagonal));
+  // The sample does not keep to one image column: 256 rows of 256 rays whose first 16 miss by
+  // definition (an even stride of 32 packets would see only those).
+  std::vector<Ray> rows;
+  for (std::size_t i = 0; i < 256 * 256; ++i) {
+    rows.push_back(i % 256 < 16 ? Ray{{0, 0, 0}, 1.0f, {1, 0, 0}, 0.0f}
+                                : shuffled[i % shuffled.size()]);
+  }
+  EXPECT_FALSE(detail::coherent_rays(rows, diagonal));
   // Rays that hit nothing by definition (NaN origins) say nothing against packets.
   EXPECT_TRUE(
       detail::coherent_rays(std::vector<Ray>(40, Ray{{kNaN, 0, 0}, 0, {1, 0, 0}, kInf}), diagonal));
