@@ -136,13 +136,15 @@ def chart_build_vs_sah(rows, out, caption, wanted):
 
 
 def chart_time_to_image(rows, out, caption, wanted):
-    # Primary rays; ours with the stack traversal at the default work-group size.
+    # Primary rays; ours with the library's default traversal on the device (the stack kernel,
+    # in packets where Packets::Auto takes them) at the default work-group size.
     curves = defaultdict(OrderedDict)
     scene_rays = {}
     for r in rows:
         if r.get("ray_kind") != "primary" or (wanted and r.get("scene") not in wanted):
             continue
-        if r.get("bench") == "scene" and r.get("traversal") == "stack" and r.get("wg", 0) == 0:
+        default = "packet" if r.get("packets_auto") else "stack"
+        if r.get("bench") == "scene" and r.get("traversal") == default and r.get("wg", 0) == 0:
             name = r["builder"]
         elif r.get("bench") == "embree" and r.get("quality"):
             name = "embree " + r["quality"]
