@@ -123,17 +123,17 @@ enum class Traversal { Auto, Stack, Stackless };
 /// per work-item, one per vector lane, a node visited when any of them needs it (the same hits
 /// bit for bit, see kernels/traverse_stack.cl). On PoCL's CPU device, where a work-group's
 /// work-items run one after another as scalar code, the lanes do that work at once: on the
-/// shared scenes camera rays traced at 1.3-3.1x the one-ray kernel's speed (1.8-2.7x at 1024 x
-/// 1024), shadow rays and short diffuse rays from their hits in pixel order at 0.90-2.4x,
-/// unbounded diffuse rays at 0.68-1.44x, and rays in random order at 0.66-0.80x
-/// (benchmarks/README.md, "Ray packets").
+/// shared scenes camera rays traced at 1.1-3.1x the one-ray kernel's speed (1.8-2.7x at 1024 x
+/// 1024), shadow rays from their hits in pixel order at 0.89-2.5x, diffuse rays of a tenth of
+/// the scene at 1.15-1.29x, unbounded diffuse rays at 0.68-1.44x, and rays in random order at
+/// 0.66-0.80x (benchmarks/README.md, "Ray packets").
 ///  - Auto (the default): packets on CPU devices when the rays are coherent in the order given:
-///    in a sample of up to 256 packets spread over the query, at least half of those with two
-///    or more valid rays have these rays' origins in a box of diagonal at most 1/16 of the
-///    tree's, and their ends (origin + unit direction x min(tmax, the tree's diagonal)) in a
-///    box of at most 1/4 of it. Camera rays in row or tile order pass, as do shadow rays and
-///    short diffuse rays spawned from their hits in that order; rays in random order, and long
-///    diffuse rays, do not. On other devices one ray per work-item.
+///    in a sample of up to 256 packets at golden-ratio steps through the query, at least half
+///    of those with two or more valid rays have these rays' origins in a box of diagonal at
+///    most 1/16 of the tree's, and their ends (origin + unit direction x min(tmax, the tree's
+///    diagonal)) in a box of at most 1/4 of it. Camera rays in row or tile order pass, as do
+///    shadow rays and short diffuse rays spawned from their hits in that order; rays in random
+///    order, and long diffuse rays, do not. On other devices one ray per work-item.
 ///  - Off: one ray per work-item (the visit of TraceOptions::stack_width).
 ///  - On: packets on any device.
 /// Packets apply to the Stack kernel over the binary trees of Apetrei and Hlbvh; implicit trees,
