@@ -354,6 +354,10 @@ int run_scene_bench(const BenchArgs& args) {
             {"primary", &primary, false}, {"shadow", &shadow, true}, {"diffuse", &diffuse, false}};
         for (std::size_t ki = 0; ki < std::size(kinds); ++ki) {
           const Kind& kind = kinds[ki];
+          // What Packets::Auto takes for these rays on this device (one answer per ray kind).
+          const bool packets_auto =
+              explicit_tree &&
+              detail::use_packets(context.impl(), bvh.impl(), *kind.rays, TraceOptions{});
           constexpr int kTraversals = static_cast<int>(sizeof traversals / sizeof traversals[0]);
           std::vector<double> times[kTraversals];
           std::vector<Hit> hits[kTraversals];
@@ -408,10 +412,6 @@ int run_scene_bench(const BenchArgs& args) {
                     ? any_mismatches(mesh, *kind.rays, occl[t], sample, oracle_any[ki])
                     : closest_mismatches(mesh, *kind.rays, hits[t], sample, oracle_closest[ki]);
             const double ms = median(times[t]);
-            // What Packets::Auto would take for these rays on this device.
-            const bool packets_auto =
-                explicit_tree &&
-                detail::use_packets(context.impl(), bvh.impl(), *kind.rays, TraceOptions{});
             std::ostringstream line;
             line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
                  << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""

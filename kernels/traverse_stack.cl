@@ -723,7 +723,9 @@ CLBVH_INLINE void packet_leaf(const PacketRays* p, PacketState* s, __global cons
 }
 
 // One packet visit of internal node `node`: as traverse_visit, on the lanes. Returns false
-// when the packet is done (stack empty, or every lane done), else sets *node.
+// when the packet is done (the stack empty), else sets *node. A lane that is done (any hit)
+// or idle has box_tmax -inf: it enters no box, and once every lane is done the pops are all
+// dropped, so the packet ends after this visit.
 CLBVH_INLINE bool packet_visit(const PacketRays* p, PacketState* s, uint* node,
                                __global const float4* nodes, __global const float* tris,
                                __global const uint* order, bool any, __global uint* status) {

@@ -168,9 +168,6 @@ unsigned stack_size_wide(std::uint32_t depth) {
 bool coherent_rays(std::span<const Ray> rays, double diagonal) {
   const std::size_t packets = (rays.size() + kPacketRays - 1) / kPacketRays;
   const std::size_t samples = std::min<std::size_t>(packets, 256);
-  if (samples == 0) return true;
-  // In double: a scene of extent 1e30 has a diagonal near FLT_MAX, its rays' ends too.
-  const double length = diagonal;
   std::size_t considered = 0;
   std::size_t coherent = 0;
   for (std::size_t k = 0; k < samples; ++k) {
@@ -189,7 +186,8 @@ bool coherent_rays(std::span<const Ray> rays, double diagonal) {
       if (ref::is_degenerate(ray)) continue;
       const glm::dvec3 o(ray.origin);
       const glm::dvec3 d(ray.dir);
-      const glm::dvec3 end = o + d * (std::min<double>(ray.tmax, length) / glm::length(d));
+      // In double: a scene of extent 1e30 has a diagonal near FLT_MAX, its rays' ends too.
+      const glm::dvec3 end = o + d * (std::min<double>(ray.tmax, diagonal) / glm::length(d));
       origin_lo = glm::min(origin_lo, o);
       origin_hi = glm::max(origin_hi, o);
       end_lo = glm::min(end_lo, end);
@@ -200,8 +198,8 @@ bool coherent_rays(std::span<const Ray> rays, double diagonal) {
     // missed) says nothing either way.
     if (valid < 2) continue;
     ++considered;
-    coherent += glm::length(origin_hi - origin_lo) <= length / 16 &&
-                glm::length(end_hi - end_lo) <= length / 4;
+    coherent += glm::length(origin_hi - origin_lo) <= diagonal / 16 &&
+                glm::length(end_hi - end_lo) <= diagonal / 4;
   }
   return 2 * coherent >= considered;
 }
