@@ -66,6 +66,16 @@ target_compile_definitions(clbvh PRIVATE CL_HPP_TARGET_OPENCL_VERSION=300
 target_compile_options(clbvh PRIVATE -ffp-contract=off)
 target_link_libraries(clbvh PUBLIC glm::glm PRIVATE OpenCL::OpenCL tinyobjloader::tinyobjloader ZLIB::ZLIB
                       $<BUILD_INTERFACE:clbvh_warnings>)
+# The brute-force oracle is the test suite's ground truth and its largest host cost: under
+# AddressSanitizer it ran 5x slower and made up 98% of the time of the slowest sanitized tests
+# (Trace.MatchesOracleOnIcosphere 64 s against 12 s plain), and UBSan's pointer-overflow checks
+# of its corner indexing cost as much again. Its loops read only the corner array they size
+# themselves, so the sanitized build leaves out those two checks there (and keeps it at -O2
+# where scripts/sanitize.sh compiles the rest at -O1); the rest of UBSan stays.
+if(CLBVH_SANITIZE)
+  set_source_files_properties(${PROJECT_SOURCE_DIR}/lib/oracle.cpp PROPERTIES
+                              COMPILE_OPTIONS "-fno-sanitize=address,pointer-overflow;-O2")
+endif()
 
 # (opencl.hpp of Debian 12 fails to compile with a minimum of 120: it then calls a helper it
 # only defines below 120; 110 keeps the 1.2 API and compiles.)

@@ -5,7 +5,11 @@ set -euo pipefail
 source "$(dirname "$0")/setup.sh"
 clbvh_install_packages
 CLBVH_BUILD="$CLBVH_ROOT/build-asan"
-clbvh_build -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCLBVH_SANITIZE=ON
+# -O1 -g1, as AddressSanitizer's documentation advises (-O1 or higher for speed; line tables
+# are all its reports need): the sanitized test files compile in about half the time of -O2
+# -g (tests/trace_test.cpp: 28 s against 60 s). CMakeLists.txt keeps the oracle at -O2.
+clbvh_build -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+  -DCLBVH_SANITIZE=ON
 # The kernels are the same programs as in build/ (same source, options and device), so the
 # sanitized run shares build/'s PoCL cache instead of compiling every kernel again.
 mkdir -p "$CLBVH_ROOT/build/pocl-cache"
