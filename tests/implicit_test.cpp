@@ -25,6 +25,7 @@
 #include "lib/random.hpp"
 #include "tests/support/rays.hpp"
 #include "tests/support/test_context.hpp"
+#include "tests/support/traversal_cases.hpp"
 #include "tests/support/tree_check.hpp"
 
 namespace clbvh {
@@ -159,153 +160,31 @@ TEST(ImplicitIndex, EmptyTree) {
   EXPECT_FALSE(detail::oibvh_is_real(s, 0));
 }
 
-// --- Rays and the oracle (as tests/stackless_test.cpp builds them) ---------------------------
+// --- Rays and the oracle ---------------------------------------------------------------------
 
-using test::agrees_with_oracle;
 using test::bits;
-using test::bounds_of;
-using test::describe;
 using test::same_hit;
 
-// About 9k rays: a 48 x 48 camera from `eye`; random rays from the enlarged box; rays aimed at
-// random triangle points (tmax inf, 1 = at the target, 0.5); axis-parallel rays with +-0
-// components; rays along triangle edges (grazing).
+// The scenes, rays and the stackless-against-stack check are shared with the stackless tests
+// (tests/support/traversal_cases.hpp); these tests' rays come from seeds 201 to 205, about 9k
+// per scene.
+constexpr test::RayMixSizes kRaySizes{48, 2500, 2500, 900, 67};
+
 std::vector<Ray> ray_mix(const Mesh& mesh, glm::vec3 eye, std::uint32_t seed) {
-  detail::Pcg32 rng(seed);
-  auto uniform = [&](float lo, float hi) { return lo + (hi - lo) * rng.next_float(); };
-  auto in_box = [&](glm::vec3 lo, glm::vec3 hi) {
-    return glm::vec3(uniform(lo.x, hi.x), uniform(lo.y, hi.y), uniform(lo.z, hi.z));
-  };
-  auto direction = [&] {
-    for (;;) {
-      const glm::vec3 d = in_box(glm::vec3(-1.0f), glm::vec3(1.0f));
-      const float len2 = glm::dot(d, d);
-      if (len2 > 1e-4f && len2 <= 1.0f) return d;
-    }
-  };
-  auto on_triangle = [&](std::size_t i) {
-    const glm::uvec3 t = mesh.triangles[i];
-    float u = rng.next_float(), v = rng.next_float();
-    if (u + v > 1.0f) {
-      u = 1.0f - u;
-      v = 1.0f - v;
-    }
-    const glm::vec3 a = mesh.vertices[t.x];
-    return a + u * (mesh.vertices[t.y] - a) + v * (mesh.vertices[t.z] - a);
-  };
-  const std::size_t n = mesh.triangles.size();
-  const Aabb box = bounds_of(mesh);
-  const glm::vec3 pad = (box.upper - box.lower) * 0.25f + glm::vec3(1e-3f);
-  const glm::vec3 centre = 0.5f * (box.lower + box.upper);
-  const glm::vec3 forward = glm::normalize(centre - eye);
-  const glm::vec3 helper = std::fabs(forward.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
-  const glm::vec3 right = glm::normalize(glm::cross(forward, helper));
-  const glm::vec3 up = glm::cross(right, forward);
-  std::vector<Ray> rays;
-  for (int y = 0; y < 48; ++y) {
-    for (int x = 0; x < 48; ++x) {
-      const float px = (static_cast<float>(x) + 0.5f) / 24.0f - 1.0f;
-      const float py = (static_cast<float>(y) + 0.5f) / 24.0f - 1.0f;
-      rays.push_back({eye, 0.0f, forward + 0.8f * px * right + 0.8f * py * up, kInf});
-    }
-  }
-  for (int i = 0; i < 2500; ++i) {
-    rays.push_back({in_box(box.lower - pad, box.upper + pad), 0.0f, direction(), kInf});
-  }
-  for (int i = 0; i < 2500; ++i) {
-    const glm::vec3 origin = in_box(box.lower - pad, box.upper + pad);
-    const glm::vec3 target = on_triangle(rng.next_u32() % n);
-    const float tmax = i % 3 == 0 ? kInf : (i % 3 == 1 ? 1.0f : 0.5f);
-    rays.push_back({origin, 0.0f, target - origin, tmax});
-  }
-  for (int i = 0; i < 900; ++i) {
-    glm::vec3 d((rng.next_u32() & 1) ? 0.0f : -0.0f, (rng.next_u32() & 1) ? 0.0f : -0.0f,
-                (rng.next_u32() & 1) ? 0.0f : -0.0f);
-    d[i % 3] = (i / 3) % 2 == 0 ? 1.0f : -1.0f;
-    rays.push_back({in_box(box.lower - pad * 0.4f, box.upper + pad * 0.4f), 0.0f, d, kInf});
-  }
-  for (int i = 0; i < 200; ++i) {
-    const glm::uvec3 t = mesh.triangles[rng.next_u32() % n];
-    const glm::vec3 v[3] = {mesh.vertices[t.x], mesh.vertices[t.y], mesh.vertices[t.z]};
-    const glm::vec3 a = v[i % 3];
-    const glm::vec3 b = v[(i + 1) % 3];
-    rays.push_back({a, 0.0f, b - a, kInf});
-    rays.push_back({a, -1.0f, b - a, 2.0f});
-    rays.push_back({a - (b - a), 0.0f, b - a, kInf});
-  }
-  return rays;
+  return test::ray_mix(mesh, eye, seed, kRaySizes);
 }
 
-struct Case {
-  Mesh mesh;
-  std::vector<Ray> rays;
-  std::vector<Hit> expected;
-};
+using Case = test::TraversalCase;
+using test::expect_stackless_matches_stack;
 
 const Case& scene_case(const std::string& name) {
-  static std::map<std::string, Case> cases;
-  if (auto it = cases.find(name); it != cases.end()) return it->second;
-  Case c;
-  if (name == "icosphere") {
-    c.mesh = scenes::icosphere(4);  // 5120 triangles
-    c.rays = ray_mix(c.mesh, {0.5f, 1.0f, 3.0f}, 201);
-  } else if (name == "random_soup") {
-    c.mesh = scenes::random_soup(4000, 9);
-    c.rays = ray_mix(c.mesh, {0.5f, 0.7f, -1.5f}, 202);
-  } else if (name == "closed_room") {
-    c.mesh = scenes::closed_room(12);  // 1728 triangles, camera inside
-    c.rays = ray_mix(c.mesh, {0.3f, 0.2f, 0.6f}, 203);
-  } else if (name == "teapot_in_stadium") {
-    c.mesh = scenes::dense_object_in_room(3);  // 1280 + 12 triangles
-    c.rays = ray_mix(c.mesh, {0.0f, 0.005f, 0.05f}, 204);
-  } else {
-    c.mesh = scenes::demo();  // 31088 triangles, camera inside the room
-    c.rays = ray_mix(c.mesh, {0.0f, 0.1f, 0.9f}, 205);
-  }
-  c.expected = ref::trace_brute(c.mesh, c.rays);
-  return cases.emplace(name, std::move(c)).first->second;
+  return test::traversal_case(name, 201, kRaySizes);
 }
 
 TraceOptions with(Traversal traversal) {
   TraceOptions options;
   options.traversal = traversal;
   return options;
-}
-
-// Every ray: stackless == stack bit for bit, the stack kernel == the oracle (up to its
-// artifacts), the same any-hit answers, and occluded() agreeing with the closest hit.
-void expect_traversals_match(Context& ctx, const Bvh& bvh, const Mesh& mesh,
-                             std::span<const Ray> rays, const std::vector<Hit>& expected,
-                             const std::string& what) {
-  const std::vector<Hit> stack = trace(ctx, bvh, rays, with(Traversal::Stack));
-  const std::vector<Hit> bk = trace(ctx, bvh, rays, with(Traversal::Stackless));
-  const std::vector<std::uint8_t> stack_any = occluded(ctx, bvh, rays, with(Traversal::Stack));
-  const std::vector<std::uint8_t> bk_any = occluded(ctx, bvh, rays, with(Traversal::Stackless));
-  ASSERT_EQ(stack.size(), rays.size());
-  ASSERT_EQ(bk_any.size(), rays.size());
-  std::size_t differ = 0, wrong = 0, any_differ = 0, any_wrong = 0;
-  for (std::size_t i = 0; i < rays.size(); ++i) {
-    if (!same_hit(bk[i], stack[i]) && ++differ <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " stackless " << describe(bk[i]) << ", stack "
-                    << describe(stack[i]);
-    }
-    if (!agrees_with_oracle(mesh, rays[i], stack[i], expected[i]) && ++wrong <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " stack " << describe(stack[i]) << ", oracle "
-                    << describe(expected[i]);
-    }
-    if (bk_any[i] != stack_any[i] && ++any_differ <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " occluded: stackless " << int{bk_any[i]}
-                    << ", stack " << int{stack_any[i]};
-    }
-    if (stack_any[i] != (stack[i].prim != kMiss ? 1 : 0) && ++any_wrong <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " occluded " << int{stack_any[i]}
-                    << " but the closest hit is " << describe(stack[i]);
-    }
-  }
-  EXPECT_EQ(differ, 0u) << what << ": stackless closest hits that differ from the stack's";
-  EXPECT_EQ(wrong, 0u) << what << ": closest hits that differ from the oracle's";
-  EXPECT_EQ(any_differ, 0u) << what << ": stackless any-hit answers that differ";
-  EXPECT_EQ(any_wrong, 0u) << what << ": any-hit answers that contradict the closest hit";
 }
 
 BuildOptions implicit(unsigned leaf_size, bool quantize = false) {
@@ -595,7 +474,7 @@ TEST(Implicit, BoxesEqualTheSerialReferenceAroundTheSubtreeSizes) {
         const std::string what = std::to_string(n) + " triangles, implicit_leaf_size " +
                                  std::to_string(leaf) + (quantize ? ", quantised" : ", exact");
         expect_reference_tree(ctx, mesh, bvh, what);
-        expect_traversals_match(ctx, bvh, mesh, rays, expected, what);
+        expect_stackless_matches_stack(ctx, bvh, mesh, rays, expected, what);
       }
     }
   }
@@ -647,7 +526,7 @@ TEST(Implicit, AutoTakesLargeLeavesWhereBoxesCoincide) {
   EXPECT_EQ(bvh.stats().implicit_leaf_size, 16u);
   expect_reference_tree(ctx, mesh, bvh, "3000 copies, auto");
   const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 208);
-  expect_traversals_match(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), "3000 copies");
+  expect_stackless_matches_stack(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), "3000 copies");
 }
 
 // Work-group sizes 1, 16, 64 and 256 give the same tree (the global size is rounded up).
@@ -704,7 +583,7 @@ void check_scene(const std::string& name) {
                                std::to_string(bvh.stats().implicit_leaf_size) +
                                (quantize ? ", quantised)" : ", exact)");
       EXPECT_EQ(bvh.stats().implicit_quantized, quantize) << what;
-      expect_traversals_match(ctx, bvh, c.mesh, c.rays, c.expected, what);
+      expect_stackless_matches_stack(ctx, bvh, c.mesh, c.rays, c.expected, what);
     }
   }
 }
@@ -813,7 +692,7 @@ TEST(Implicit, TinyMeshesAndEqualCentroids) {
         const std::string what =
             name + ", implicit_leaf_size " + std::to_string(leaf) + (quantize ? ", quantised" : "");
         expect_reference_tree(ctx, mesh, bvh, what);
-        expect_traversals_match(ctx, bvh, mesh, rays, expected, what);
+        expect_stackless_matches_stack(ctx, bvh, mesh, rays, expected, what);
       }
     }
   }
@@ -838,7 +717,7 @@ TEST(Implicit, Refit) {
       EXPECT_EQ(bvh.stats().implicit_quantized, quantize) << what;
       expect_reference_tree(ctx, moved, bvh, what, true);
       const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 206);
-      expect_traversals_match(ctx, bvh, moved, rays, ref::trace_brute(moved, rays), what);
+      expect_stackless_matches_stack(ctx, bvh, moved, rays, ref::trace_brute(moved, rays), what);
     }
   }
 }
@@ -884,7 +763,7 @@ TEST(Implicit, QuantizationFallsBackToExactBoxesBeyondTheGrid) {
     const std::string what = "far triangles, implicit_leaf_size " + std::to_string(leaf);
     EXPECT_FALSE(bvh.stats().implicit_quantized) << what;
     expect_reference_tree(ctx, far, bvh, what);
-    expect_traversals_match(ctx, bvh, far, rays, ref::trace_brute(far, rays), what);
+    expect_stackless_matches_stack(ctx, bvh, far, rays, ref::trace_brute(far, rays), what);
     // The far triangles come near: the same topology, quantised again.
     Mesh near = far;
     for (glm::vec3& v : near.vertices) {
@@ -893,7 +772,8 @@ TEST(Implicit, QuantizationFallsBackToExactBoxesBeyondTheGrid) {
     refit(ctx, bvh, near.vertices);
     EXPECT_TRUE(bvh.stats().implicit_quantized) << what << ", refitted near";
     expect_reference_tree(ctx, near, bvh, what + ", refitted near", true);
-    expect_traversals_match(ctx, bvh, near, rays, ref::trace_brute(near, rays), what + " near");
+    expect_stackless_matches_stack(ctx, bvh, near, rays, ref::trace_brute(near, rays),
+                                   what + " near");
     // And far again: exact boxes again.
     refit(ctx, bvh, far.vertices);
     EXPECT_FALSE(bvh.stats().implicit_quantized) << what << ", refitted far";

@@ -30,6 +30,7 @@
 #include "tests/support/rays.hpp"
 #include "tests/support/stability.hpp"
 #include "tests/support/test_context.hpp"
+#include "tests/support/traversal_cases.hpp"
 #include "tests/support/tree_check.hpp"
 
 namespace clbvh {
@@ -37,136 +38,23 @@ namespace {
 
 // The ray helpers, hit comparison and deep-tree scenes are shared with the other traversal
 // tests (tests/support/rays.hpp, tests/support/stability.hpp).
-using test::agrees_with_oracle;
-using test::bounds_of;
 using test::deep_rays;
-using test::describe;
 using test::geometric_series;
 using test::kInf;
-using test::RayMaker;
 using test::same_hit;
 
-// About 12k rays: a 64 x 64 pinhole camera from `eye` towards the scene centre; random rays
-// from the enlarged box; rays aimed at random triangle points (tmax inf, 1 = at the target,
-// 0.5); axis-parallel rays with +-0 components; rays along triangle edges (grazing).
-std::vector<Ray> ray_mix(const Mesh& mesh, glm::vec3 eye, std::uint32_t seed) {
-  RayMaker rm(seed);
-  const Aabb box = bounds_of(mesh);
-  const glm::vec3 pad = (box.upper - box.lower) * 0.25f;
-  const glm::vec3 centre = 0.5f * (box.lower + box.upper);
-  std::vector<Ray> rays;
-  const glm::vec3 forward = glm::normalize(centre - eye);
-  const glm::vec3 helper = std::fabs(forward.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
-  const glm::vec3 right = glm::normalize(glm::cross(forward, helper));
-  const glm::vec3 up = glm::cross(right, forward);
-  for (int y = 0; y < 64; ++y) {
-    for (int x = 0; x < 64; ++x) {
-      const float px = (static_cast<float>(x) + 0.5f) / 32.0f - 1.0f;
-      const float py = (static_cast<float>(y) + 0.5f) / 32.0f - 1.0f;
-      rays.push_back({eye, 0.0f, forward + 0.8f * px * right + 0.8f * py * up, kInf});
-    }
-  }
-  for (int i = 0; i < 3000; ++i) {
-    rays.push_back({rm.in_box(box.lower - pad, box.upper + pad), 0.0f, rm.direction(), kInf});
-  }
-  for (int i = 0; i < 3000; ++i) {
-    const glm::vec3 origin = rm.in_box(box.lower - pad, box.upper + pad);
-    const glm::vec3 target = rm.on_triangle(mesh, rm.index(mesh.triangles.size()));
-    const float tmax = i % 3 == 0 ? kInf : (i % 3 == 1 ? 1.0f : 0.5f);
-    rays.push_back({origin, 0.0f, target - origin, tmax});
-  }
-  for (int i = 0; i < 1200; ++i) {
-    glm::vec3 d(rm.coin() ? 0.0f : -0.0f, rm.coin() ? 0.0f : -0.0f, rm.coin() ? 0.0f : -0.0f);
-    d[i % 3] = (i / 3) % 2 == 0 ? 1.0f : -1.0f;
-    rays.push_back({rm.in_box(box.lower - pad * 0.4f, box.upper + pad * 0.4f), 0.0f, d, kInf});
-  }
-  for (int i = 0; i < 300; ++i) {
-    const glm::uvec3 t = mesh.triangles[rm.index(mesh.triangles.size())];
-    const glm::vec3 v[3] = {mesh.vertices[t.x], mesh.vertices[t.y], mesh.vertices[t.z]};
-    const int e = i % 3;
-    const glm::vec3 a = v[e];
-    const glm::vec3 b = v[(e + 1) % 3];
-    rays.push_back({a, 0.0f, b - a, kInf});
-    rays.push_back({a, -1.0f, b - a, 2.0f});
-    rays.push_back({a - (b - a), 0.0f, b - a, kInf});
-  }
-  return rays;
-}
+// The scenes, rays and the stackless-against-stack check are shared with the implicit-tree
+// tests (tests/support/traversal_cases.hpp); these tests' rays come from seeds 101 to 105.
+using test::expect_stackless_matches_stack;
+using test::ray_mix;
+using Case = test::TraversalCase;
 
-// --- The oracle, with trace_test.cpp's allowance for its float artifacts ---------------------
-
-// A scene, its rays and the oracle's closest hits, computed once per process.
-struct Case {
-  Mesh mesh;
-  std::vector<Ray> rays;
-  std::vector<Hit> expected;
-};
-
-const Case& scene_case(const std::string& name) {
-  static std::map<std::string, Case> cases;
-  if (auto it = cases.find(name); it != cases.end()) return it->second;
-  Case c;
-  if (name == "icosphere") {
-    c.mesh = scenes::icosphere(4);  // 5120 triangles
-    c.rays = ray_mix(c.mesh, {0.5f, 1.0f, 3.0f}, 101);
-  } else if (name == "random_soup") {
-    c.mesh = scenes::random_soup(4000, 9);
-    c.rays = ray_mix(c.mesh, {0.5f, 0.7f, -1.5f}, 102);
-  } else if (name == "closed_room") {
-    c.mesh = scenes::closed_room(12);  // 1728 triangles, camera inside
-    c.rays = ray_mix(c.mesh, {0.3f, 0.2f, 0.6f}, 103);
-  } else if (name == "teapot_in_stadium") {
-    c.mesh = scenes::dense_object_in_room(3);  // 1280 + 12 triangles
-    c.rays = ray_mix(c.mesh, {0.0f, 0.005f, 0.05f}, 104);
-  } else {
-    c.mesh = scenes::demo();  // 31088 triangles, camera inside the room
-    c.rays = ray_mix(c.mesh, {0.0f, 0.1f, 0.9f}, 105);
-  }
-  c.expected = ref::trace_brute(c.mesh, c.rays);
-  return cases.emplace(name, std::move(c)).first->second;
-}
+const Case& scene_case(const std::string& name) { return test::traversal_case(name, 101); }
 
 TraceOptions with(Traversal traversal) {
   TraceOptions options;
   options.traversal = traversal;
   return options;
-}
-
-// Checks on every ray: stackless == stack bit for bit (closest hit) and equal (any hit), and
-// the stack kernel == the oracle (up to the oracle's artifacts).
-void expect_stackless_matches(Context& ctx, const Bvh& bvh, const Mesh& mesh,
-                              std::span<const Ray> rays, const std::vector<Hit>& expected,
-                              const std::string& what) {
-  const std::vector<Hit> stack = trace(ctx, bvh, rays, with(Traversal::Stack));
-  const std::vector<Hit> bk = trace(ctx, bvh, rays, with(Traversal::Stackless));
-  const std::vector<std::uint8_t> stack_any = occluded(ctx, bvh, rays, with(Traversal::Stack));
-  const std::vector<std::uint8_t> bk_any = occluded(ctx, bvh, rays, with(Traversal::Stackless));
-  ASSERT_EQ(bk.size(), rays.size());
-  ASSERT_EQ(bk_any.size(), rays.size());
-  std::size_t differ = 0, wrong = 0, any_differ = 0, any_wrong = 0;
-  for (std::size_t i = 0; i < rays.size(); ++i) {
-    if (!same_hit(bk[i], stack[i]) && ++differ <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " " << describe(rays[i]) << "\n  stackless "
-                    << describe(bk[i]) << "\n  stack     " << describe(stack[i]);
-    }
-    if (!agrees_with_oracle(mesh, rays[i], stack[i], expected[i]) && ++wrong <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " " << describe(rays[i]) << "\n  stack  "
-                    << describe(stack[i]) << "\n  oracle " << describe(expected[i]);
-    }
-    if (bk_any[i] != stack_any[i] && ++any_differ <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " occluded: stackless " << int{bk_any[i]}
-                    << ", stack " << int{stack_any[i]};
-    }
-    // occluded() agrees with the closest hit (and so with the oracle).
-    if (bk_any[i] != (bk[i].prim != kMiss ? 1 : 0) && ++any_wrong <= 3) {
-      ADD_FAILURE() << what << ": ray " << i << " occluded " << int{bk_any[i]}
-                    << " but the closest hit is " << describe(bk[i]);
-    }
-  }
-  EXPECT_EQ(differ, 0u) << what << ": closest hits that differ from the stack kernel's";
-  EXPECT_EQ(wrong, 0u) << what << ": closest hits that differ from the oracle's";
-  EXPECT_EQ(any_differ, 0u) << what << ": any-hit answers that differ from the stack kernel's";
-  EXPECT_EQ(any_wrong, 0u) << what << ": any-hit answers that contradict the closest hit";
 }
 
 struct BuilderCase {
@@ -190,7 +78,7 @@ void check_scene(const std::string& name) {
       ASSERT_FALSE(bvh.stats().stackless_fallback) << name;
       const std::string what = name + " (" + b.name + ", max_leaf_size " + std::to_string(leaf) +
                                ", depth " + std::to_string(bvh.stats().depth) + ")";
-      expect_stackless_matches(ctx, bvh, c.mesh, c.rays, c.expected, what);
+      expect_stackless_matches_stack(ctx, bvh, c.mesh, c.rays, c.expected, what);
     }
   }
 }
@@ -318,8 +206,8 @@ TEST(Stackless, RefitKeepsTheHash) {
     refit(ctx, bvh, moved.vertices);
     EXPECT_EQ(bvh.stats().hash_bytes, hash_bytes);
     const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 106);
-    expect_stackless_matches(ctx, bvh, moved, rays, ref::trace_brute(moved, rays),
-                             std::string("refit ") + b.name);
+    expect_stackless_matches_stack(ctx, bvh, moved, rays, ref::trace_brute(moved, rays),
+                                   std::string("refit ") + b.name);
   }
 }
 
@@ -340,7 +228,7 @@ TEST(Stackless, TinyMeshes) {
       if (bvh.impl().info.root_count > 0) {
         EXPECT_EQ(bvh.stats().hash_bytes, 0u);
       }
-      expect_stackless_matches(
+      expect_stackless_matches_stack(
           ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays),
           std::to_string(n) + " triangles, max_leaf_size " + std::to_string(leaf));
     }
@@ -363,7 +251,7 @@ void check_deep(const Mesh& mesh, const BuildOptions& options, const std::string
     EXPECT_EQ(s.hash_bytes, 0u);
   }
   const std::vector<Ray> rays = deep_rays(mesh, 108);
-  expect_stackless_matches(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), what);
+  expect_stackless_matches_stack(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), what);
 }
 
 // Deeper than 63 levels: Stats reports the fallback to the stack kernel, and every ray is
@@ -530,7 +418,7 @@ TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
     }
     const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
     const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
-    expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, what);
+    expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, what);
   }
 }
 
@@ -577,12 +465,12 @@ TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
     EXPECT_EQ(bvh.impl().bk_table_size, *fits);
     expect_hash_finds_every_node(ctx, bvh, c.mesh, "capacity below seed 0's table");
   }
-  expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, "capacity below seed 0's table");
+  expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, "capacity below seed 0's table");
   // No room at all: every attempt fails (some bucket holds two keys), the stack kernel runs.
   detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.table_capacity = 1});
   EXPECT_TRUE(bvh.stats().stackless_fallback);
   EXPECT_EQ(bvh.stats().hash_bytes, 0u);
-  expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, "no scratch table");
+  expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, "no scratch table");
 }
 
 // The most entries any pool group needs under the hash `bvh` has: a bucket's keys beyond its
@@ -630,7 +518,7 @@ TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
       EXPECT_EQ(bvh.impl().bk_bucket_seed, fits - need_of_seed.begin()) << what;
       expect_hash_finds_every_node(ctx, bvh, c.mesh, what);
     }
-    expect_stackless_matches(ctx, bvh, c.mesh, rays, expected, what);
+    expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, what);
   }
 }
 
