@@ -21,11 +21,14 @@ typedef struct ChildAux {
   uint leaves;  // reachable leaves in the child's subtree
 } ChildAux;
 
+// Boxes here use min/max, not fmin/fmax: the vertices are finite (validate), so the NaN
+// handling of fmin/fmax would only cost time.
+
 // Surface area of a box in units of the scene's largest extent (`scale` = 1 / that extent), so
 // that scenes of size 1e30 or 1e-30 neither overflow nor underflow; the SAH cost is a ratio of
 // areas and the collapse decisions compare costs, so neither depends on the unit.
 inline float box_area(float3 lo, float3 hi, float scale) {
-  const float3 e = fmax(hi - lo, (float3)(0.0f)) * scale;
+  const float3 e = max(hi - lo, (float3)(0.0f)) * scale;
   return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
 }
 
@@ -225,8 +228,8 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
       const float3 a = vload3(0, tris[i].v);
       const float3 b = vload3(1, tris[i].v);
       const float3 c = vload3(2, tris[i].v);
-      cur.lo = fmin(fmin(a, b), c);
-      cur.hi = fmax(fmax(a, b), c);
+      cur.lo = min(min(a, b), c);
+      cur.hi = max(max(a, b), c);
       cur.l = cur.r = cur.ref = i;
       cur.count = 1;
       cur.aux.cost = box_area(cur.lo, cur.hi, scale);
@@ -304,8 +307,8 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
         left = side == 0 ? cur.aux : sa;
         right = side == 0 ? sa : cur.aux;
       }
-      cur = apetrei_merge(left, right, parent, new_l, new_r, fmin(cur.lo, sib_lo),
-                          fmax(cur.hi, sib_hi), scale, keys, wide, n, max_leaf, refit, nodes, info,
+      cur = apetrei_merge(left, right, parent, new_l, new_r, min(cur.lo, sib_lo),
+                          max(cur.hi, sib_hi), scale, keys, wide, n, max_leaf, refit, nodes, info,
                           clustered, cluster_shift, cluster_first, cluster_count, clusters);
     }
     if (!root) continue;

@@ -3,15 +3,19 @@
 // lib/reference.cpp; both compute the centroid and the quantisation with the same operations
 // in the same order, so the codes match bit for bit.
 
-// The centroid of triangle i, (a + b + c) * (1/3), in this order on both sides.
+// The centroid of triangle i, (a + b + c) * (1/3), in this order on both sides. The boxes use
+// min/max, not fmin/fmax: build() and refit() take finite vertices only (validate), and
+// fmin/fmax's NaN handling made morton_bounds_partial take 1.6-1.8x as long on PoCL (sponza,
+// sibenik; kernels/hlbvh.cl's binning says the same). The quantisation below keeps fmin/fmax:
+// an overflowing centroid sum can make it see inf - inf.
 inline float3 triangle_centroid(__global const float* vertices, __global const uint* triangles,
                                 uint i, float3* lo, float3* hi) {
   const uint3 t = vload3(i, triangles);
   const float3 a = load_vertex(vertices, t.x);
   const float3 b = load_vertex(vertices, t.y);
   const float3 c = load_vertex(vertices, t.z);
-  *lo = fmin(fmin(a, b), c);
-  *hi = fmax(fmax(a, b), c);
+  *lo = min(min(a, b), c);
+  *hi = max(max(a, b), c);
   const float3 sum = (a + b) + c;
   return sum * (1.0f / 3.0f);
 }
@@ -29,10 +33,10 @@ inline Partial empty_partial(void) {
 
 inline Partial merge_partial(Partial a, Partial b) {
   Partial p;
-  p.scene_lo = fmin(a.scene_lo, b.scene_lo);
-  p.scene_hi = fmax(a.scene_hi, b.scene_hi);
-  p.centroid_lo = fmin(a.centroid_lo, b.centroid_lo);
-  p.centroid_hi = fmax(a.centroid_hi, b.centroid_hi);
+  p.scene_lo = min(a.scene_lo, b.scene_lo);
+  p.scene_hi = max(a.scene_hi, b.scene_hi);
+  p.centroid_lo = min(a.centroid_lo, b.centroid_lo);
+  p.centroid_hi = max(a.centroid_hi, b.centroid_hi);
   return p;
 }
 
@@ -107,10 +111,10 @@ __kernel void morton_bounds_partial(__global const float* vertices, __global con
     if (index >= prim_count) break;
     float3 lo, hi;
     const float3 c = triangle_centroid(vertices, triangles, (uint)index, &lo, &hi);
-    mine.scene_lo = fmin(mine.scene_lo, lo);
-    mine.scene_hi = fmax(mine.scene_hi, hi);
-    mine.centroid_lo = fmin(mine.centroid_lo, c);
-    mine.centroid_hi = fmax(mine.centroid_hi, c);
+    mine.scene_lo = min(mine.scene_lo, lo);
+    mine.scene_hi = max(mine.scene_hi, hi);
+    mine.centroid_lo = min(mine.centroid_lo, c);
+    mine.centroid_hi = max(mine.centroid_hi, c);
     centroids[index] = c.x;
     centroids[prim_count + index] = c.y;
     centroids[2 * (ulong)prim_count + index] = c.z;
