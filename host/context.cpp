@@ -90,8 +90,8 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   }
 }
 
-std::size_t ContextImpl::local_size(cl::Kernel& kernel, std::string_view key,
-                                    std::size_t fallback, bool runtime_ok) {
+std::size_t ContextImpl::local_size(cl::Kernel& kernel, std::string_view key, std::size_t fallback,
+                                    bool runtime_ok) {
   const auto it = tuning_.sizes.find(key);
   if (it == tuning_.sizes.end()) return fallback;
   if (it->second == kRuntimeLocal) return runtime_ok ? kRuntimeLocal : fallback;
@@ -244,9 +244,9 @@ void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t loca
   const std::size_t global = runtime ? items : round_up(items, local);
   cl::Event recorded;
   if (recording_ && event == nullptr) event = &recorded;
-  cl_int code = queue_.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(global),
-                                            runtime ? cl::NullRange : cl::NDRange(local), nullptr,
-                                            event);
+  cl_int code =
+      queue_.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(global),
+                                  runtime ? cl::NullRange : cl::NDRange(local), nullptr, event);
   if (code != CL_SUCCESS) {
     throw_cl_error(code, "clEnqueueNDRangeKernel",
                    "launching kernel " + kernel_name(kernel) + " (global " +
@@ -320,24 +320,32 @@ Context::~Context() = default;
 Context::Context(Context&&) noexcept = default;
 Context& Context::operator=(Context&&) noexcept = default;
 
-std::string Context::device_name() const { return impl_->device_name(); }
-std::string Context::platform_name() const { return impl_->platform_name(); }
-DeviceType Context::device_type() const { return impl_->type(); }
-std::string Context::selection_reason() const { return impl_->selection_reason(); }
+detail::ContextImpl& Context::impl() {
+  if (!impl_) throw Error("clbvh::Context: this object was moved from; use the one it moved to");
+  return *impl_;
+}
+
+const detail::ContextImpl& Context::impl() const { return const_cast<Context*>(this)->impl(); }
+
+std::string Context::device_name() const { return impl().device_name(); }
+std::string Context::platform_name() const { return impl().platform_name(); }
+DeviceType Context::device_type() const { return impl().type(); }
+std::string Context::selection_reason() const { return impl().selection_reason(); }
 
 std::string Context::describe() const {
-  const auto& d = impl_->device();
-  const auto& l = impl_->limits();
+  const detail::ContextImpl& ctx = impl();
+  const auto& d = ctx.device();
+  const auto& l = ctx.limits();
   std::ostringstream out;
   auto text = [&](auto value) {
     std::string s = value;
     while (!s.empty() && s.back() == '\0') s.pop_back();
     return s;
   };
-  out << "device:            " << impl_->device_name() << " (" << detail::type_name(impl_->type())
+  out << "device:            " << ctx.device_name() << " (" << detail::type_name(ctx.type())
       << ")\n"
-      << "platform:          " << impl_->platform_name() << "\n"
-      << "chosen because:    " << impl_->selection_reason() << "\n"
+      << "platform:          " << ctx.platform_name() << "\n"
+      << "chosen because:    " << ctx.selection_reason() << "\n"
       << "OpenCL version:    " << text(d.getInfo<CL_DEVICE_VERSION>()) << "\n"
       << "OpenCL C version:  " << text(d.getInfo<CL_DEVICE_OPENCL_C_VERSION>()) << "\n"
       << "driver version:    " << text(d.getInfo<CL_DRIVER_VERSION>()) << "\n"
@@ -347,15 +355,14 @@ std::string Context::describe() const {
       << "max allocation:    " << detail::format_bytes(l.max_alloc) << "\n"
       << "local memory:      " << detail::format_bytes(l.local_mem) << "\n"
       << "exact fp32 divide: " << (l.correctly_rounded_divide ? "yes" : "no") << "\n"
-      << "kernel options:    " << impl_->build_options("") << "\n"
+      << "kernel options:    " << ctx.build_options("") << "\n"
       << "tuned work-groups: ";
-  if (impl_->tuning_loaded()) {
-    out << impl_->tuning().sizes.size() << " from " << impl_->tuning_path() << "\n";
+  if (ctx.tuning_loaded()) {
+    out << ctx.tuning().sizes.size() << " from " << ctx.tuning_path() << "\n";
   } else {
-    const std::string& path = impl_->tuning_path();
+    const std::string& path = ctx.tuning_path();
     out << "none, defaults ("
-        << (path.empty() ? "no tuning file" : path + " not found; `clbvh tune` writes it")
-        << ")\n";
+        << (path.empty() ? "no tuning file" : path + " not found; `clbvh tune` writes it") << ")\n";
   }
   return out.str();
 }

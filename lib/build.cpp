@@ -127,7 +127,17 @@ Bvh::Bvh() : impl_(std::make_unique<detail::BvhImpl>()) {}
 Bvh::~Bvh() = default;
 Bvh::Bvh(Bvh&&) noexcept = default;
 Bvh& Bvh::operator=(Bvh&&) noexcept = default;
-const Bvh::Stats& Bvh::stats() const { return impl_->stats; }
+const Bvh::Stats& Bvh::stats() const {
+  static const Stats empty{};
+  return impl_ ? impl_->stats : empty;
+}
+
+detail::BvhImpl& Bvh::impl() {
+  if (!impl_) throw Error("clbvh::Bvh: this object was moved from; assign it a build() first");
+  return *impl_;
+}
+
+const detail::BvhImpl& Bvh::impl() const { return const_cast<Bvh*>(this)->impl(); }
 
 Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   using namespace detail;

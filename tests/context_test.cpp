@@ -3,7 +3,11 @@
 #include <gtest/gtest.h>
 
 #include <cstdlib>
+#include <functional>
+#include <limits>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "host/bvh_impl.hpp"
 #include "host/context_impl.hpp"
@@ -133,6 +137,37 @@ TEST(Context, NoPoolKeepsNoBuffersAndABvhMayOutliveItsContext) {
   EXPECT_EQ(survivor.stats().triangles, 500u);
   const std::string msg = message_of([&] { trace(test::test_context(), survivor, {}); });
   EXPECT_NE(msg.find("another Context"), std::string::npos) << msg;
+}
+
+// A moved-from Context or Bvh raises Error wherever it is used (it used to dereference null);
+// a moved-from Bvh still reports empty stats, and the objects they moved to work.
+TEST(Context, MovedFromContextAndBvhAreClearErrors) {
+  Context source;
+  const Context target = std::move(source);
+  const Mesh mesh = scenes::icosphere(2);
+  const std::vector<Ray> rays = {
+      {{0, 0, 3}, 0.0f, {0, 0, -1}, std::numeric_limits<float>::infinity()}};
+  std::string msg = message_of([&] { build(source, mesh); });
+  EXPECT_NE(msg.find("Context: this object was moved from"), std::string::npos) << msg;
+  msg = message_of([&] { (void)source.device_name(); });
+  EXPECT_NE(msg.find("moved from"), std::string::npos) << msg;
+  EXPECT_FALSE(target.device_name().empty());
+
+  Context& ctx = test::test_context();
+  Bvh bvh = build(ctx, mesh);
+  const Bvh moved = std::move(bvh);
+  EXPECT_EQ(bvh.stats().triangles,
+            0u);  // NOLINT(bugprone-use-after-move,clang-analyzer-cplusplus.Move)
+  for (const auto& use : std::vector<std::function<void()>>{
+           [&] { trace(ctx, bvh, rays); },  // NOLINT(bugprone-use-after-move)
+           [&] { occluded(ctx, bvh, rays); }, [&] { refit(ctx, bvh, mesh.vertices); }}) {
+    msg = message_of(use);
+    EXPECT_NE(msg.find("Bvh: this object was moved from"), std::string::npos) << msg;
+  }
+  EXPECT_EQ(moved.stats().triangles, mesh.triangles.size());
+  EXPECT_NE(trace(ctx, moved, rays)[0].prim, kMiss);
+  bvh = build(ctx, mesh);  // assigning a build makes it usable again
+  EXPECT_NE(trace(ctx, bvh, rays)[0].prim, kMiss);
 }
 
 TEST(Context, EmbeddedKernelsAreOpenClC12) {

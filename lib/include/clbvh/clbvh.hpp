@@ -353,9 +353,10 @@ class Context {
   /// A multi-line report of the device: name, platform, driver, limits.
   std::string describe() const;
 
-  /// The implementation, for the library's own algorithms and tests.
-  detail::ContextImpl& impl() { return *impl_; }
-  const detail::ContextImpl& impl() const { return *impl_; }
+  /// The implementation, for the library's own algorithms and tests. Every use of a
+  /// moved-from Context (this and every call above, build(), trace(), ...) throws Error.
+  detail::ContextImpl& impl();
+  const detail::ContextImpl& impl() const;
 
  private:
   std::unique_ptr<detail::ContextImpl> impl_;
@@ -366,7 +367,8 @@ class BvhImpl;
 }
 
 /// A BVH on the device of the Context that built it, with the triangles in its own order.
-/// Movable, not copyable; usable only with that Context (others raise Error).
+/// Movable, not copyable; usable only with that Context (others raise Error). A moved-from
+/// Bvh reports empty stats() and raises Error everywhere else.
 class Bvh {
  public:
   /// Figures of a build; every field is measured, none estimated.
@@ -429,10 +431,14 @@ class Bvh {
   Bvh(const Bvh&) = delete;
   Bvh& operator=(const Bvh&) = delete;
 
+  /// The figures of the build (all zero for a default-constructed or moved-from Bvh).
   const Stats& stats() const;
 
-  detail::BvhImpl& impl() { return *impl_; }
-  const detail::BvhImpl& impl() const { return *impl_; }
+  /// The implementation, for the library's own algorithms and tests. Every use of a
+  /// moved-from Bvh other than stats(), assignment and destruction (refit(), trace(), ...)
+  /// throws Error.
+  detail::BvhImpl& impl();
+  const detail::BvhImpl& impl() const;
 
  private:
   std::unique_ptr<detail::BvhImpl> impl_;
