@@ -156,8 +156,8 @@ TEST(Context, MovedFromContextAndBvhAreClearErrors) {
   Context& ctx = test::test_context();
   Bvh bvh = build(ctx, mesh);
   const Bvh moved = std::move(bvh);
-  EXPECT_EQ(bvh.stats().triangles,
-            0u);  // NOLINT(bugprone-use-after-move,clang-analyzer-cplusplus.Move)
+  // NOLINTNEXTLINE(bugprone-use-after-move,clang-analyzer-cplusplus.Move): what is tested
+  EXPECT_EQ(bvh.stats().triangles, 0u);
   for (const auto& use : std::vector<std::function<void()>>{
            [&] { trace(ctx, bvh, rays); },  // NOLINT(bugprone-use-after-move)
            [&] { occluded(ctx, bvh, rays); }, [&] { refit(ctx, bvh, mesh.vertices); }}) {
