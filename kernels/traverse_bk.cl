@@ -63,8 +63,8 @@
 // the stack kernel's speed on bunny and on sponza, where this formulation gave 0.84-0.89 and
 // 0.75 in the same session. So one formulation, as traverse_stack.cl has.
 //
-// Tie rule and miss record: those of traverse_stack.cl (smallest t, then smallest caller
-// triangle index; t = +inf, u = v = 0, prim = 0xFFFFFFFF).
+// Tie rule and miss record: common.h (RayHit; smallest t, then smallest caller triangle index;
+// t = +inf, u = v = 0, prim = 0xFFFFFFFF).
 //
 // ---- The perfect hash (FKS: Fredman, Komlos, Szemeredi 1984, "Storing a Sparse Table with
 // O(1) Worst Case Access Time", JACM 31(3)) ------------------------------------------------
@@ -87,16 +87,10 @@
 // fails, or a table above 4k + 64 slots (or above the scratch table) makes the host start
 // again with another h1 seed.
 
-#ifndef CLBVH_STATS
-#define CLBVH_STATS 0
-#endif
-
 #if CLBVH_STATS
 #define BK_STATS_ARG , __global uint* counters
-#define BK_STATS_COUNT(x) (++(x))
 #else
 #define BK_STATS_ARG
-#define BK_STATS_COUNT(x) ((void)0)
 #endif
 
 // Seeds tried per bucket before the build gives up on the bucket function (each try succeeds
@@ -502,17 +496,13 @@ __kernel void traverse_bk_lookup(__global const ulong* keys, uint count,
 
 // The traversal state of one ray.
 typedef struct BkTraversal {
-  float t;         // closest hit so far; starts at the ray's tmax
-  float u, v;      // its barycentrics
-  uint prim;       // its caller triangle index, CLBVH_INVALID while none
-  float box_tmax;  // t widened for the box test (box_widen_up in common.h)
-  uint node;       // the internal node to visit next
-  uint pending;    // the deepest postponed node while known to pass its test, else CLBVH_INVALID
-  ulong key;       // its key (see the top of the file)
-  ulong trail;     // postponed siblings, one bit per level above (see the top of the file)
+  RayHit hit;    // the closest hit so far (common.h)
+  uint node;     // the internal node to visit next
+  uint pending;  // the deepest postponed node while known to pass its test, else CLBVH_INVALID
+  ulong key;     // its key (see the top of the file)
+  ulong trail;   // postponed siblings, one bit per level above (see the top of the file)
 #if CLBVH_STATS
   uint visits;  // internal nodes fetched
-  uint tests;   // ray/triangle tests
 #endif
 } BkTraversal;
 
@@ -525,51 +515,21 @@ typedef struct BkHash {
 } BkHash;
 
 inline void bk_init(BkTraversal* s, float tmax) {
-  s->t = tmax;
-  s->box_tmax = box_widen_up(tmax);
-  s->u = 0.0f;
-  s->v = 0.0f;
-  s->prim = CLBVH_INVALID;
+  ray_hit_init(&s->hit, tmax);
   s->node = CLBVH_INVALID;
   s->pending = CLBVH_INVALID;
   s->key = 1;
   s->trail = 0;
 #if CLBVH_STATS
   s->visits = 0;
-  s->tests = 0;
 #endif
 }
 
-// Tests the triangles at sorted positions first .. first + count - 1, as traverse_stack.cl's
-// intersect_leaf. Closest hit: keeps the nearest (tie rule above) and returns false. Any hit:
-// returns true at the first hit.
+// common.h's intersect_leaf, left to the compiler to inline or not, as this kernel always had
+// it (forced inline at its four call sites, the stackless kernels' code grows by 15-30%).
 inline bool bk_intersect_leaf(const TraceRay* ray, BkTraversal* s, __global const float* tris,
                               __global const uint* order, uint first, uint count, bool any) {
-  for (uint k = 0; k < count; ++k) {
-    const uint pos = first + k;
-    __global const float* tv = tris + 9 * (size_t)pos;
-    const float3 a = vload3(0, tv);
-    const float3 b = vload3(1, tv);
-    const float3 c = vload3(2, tv);
-    float t, u, v;
-    BK_STATS_COUNT(s->tests);
-    if (intersect_triangle(ray, a, b, c, s->t, &t, &u, &v)) {
-      if (any) {
-        s->prim = order[pos];
-        return true;
-      }
-      // t <= s->t here, so this is "nearer, or as near with a smaller index".
-      const uint prim = order[pos];
-      if (t < s->t || prim < s->prim) {
-        s->t = t;
-        s->box_tmax = box_widen_up(t);
-        s->u = u;
-        s->v = v;
-        s->prim = prim;
-      }
-    }
-  }
-  return false;
+  return intersect_leaf(ray, &s->hit, tris, order, first, count, any);
 }
 
 // Backtracking in constant time per postponed node: climbs to the deepest postponed node and
@@ -596,7 +556,7 @@ inline bool bk_backtrack(const TraceRay* ray, BkTraversal* s, __global const flo
     __global const float4* slot = nodes + 4 * (size_t)parent + 2 * (size_t)(s->key & 1ul);
     const float4 lo = slot[0];
     float entry;
-    if (any || intersect_box(ray, lo.xyz, slot[1].xyz, ray->box_tmin, s->box_tmax, &entry)) {
+    if (any || intersect_box(ray, lo.xyz, slot[1].xyz, ray->box_tmin, s->hit.box_tmax, &entry)) {
       s->node = as_uint(lo.w);
       return true;
     }
@@ -617,14 +577,14 @@ CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const f
   const float4 hi0 = node[1];
   const float4 lo1 = node[2];
   const float4 hi1 = node[3];
-  BK_STATS_COUNT(s->visits);
+  STATS_COUNT(s->visits);
   const uint ref0 = as_uint(lo0.w);
   const uint count0 = as_uint(hi0.w);
   const uint ref1 = as_uint(lo1.w);
   const uint count1 = as_uint(hi1.w);
   float entry0, entry1;
   bool box0, box1;
-  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->box_tmax, &box0, &box1, &entry0,
+  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->hit.box_tmax, &box0, &box1, &entry0,
                  &entry1);
   const bool hit0 = box0 && (count0 != 0 || ref0 != CLBVH_INVALID);
   const bool hit1 = box1 && (count1 != 0 || ref1 != CLBVH_INVALID);
@@ -632,17 +592,17 @@ CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const f
   const bool leaf0 = hit0 && count0 != 0;
   const bool leaf1 = hit1 && count1 != 0;
   if (leaf0 || leaf1) {
-    const float box_tmax = s->box_tmax;
+    const float box_tmax = s->hit.box_tmax;
     if (leaf0 && bk_intersect_leaf(ray, s, tris, order, ref0, count0, any)) return false;
     if (leaf1 && bk_intersect_leaf(ray, s, tris, order, ref1, count1, any)) return false;
     // A nearer closest hit: the cached postponed node may be missed now, so it is dropped and
     // backtracking re-tests it.
-    if (s->box_tmax != box_tmax) s->pending = CLBVH_INVALID;
+    if (s->hit.box_tmax != box_tmax) s->pending = CLBVH_INVALID;
   }
 
   // Internal children, re-checked against a closest hit the leaves may just have shortened.
-  const bool go0 = hit0 && count0 == 0 && entry0 <= s->box_tmax;
-  const bool go1 = hit1 && count1 == 0 && entry1 <= s->box_tmax;
+  const bool go0 = hit0 && count0 == 0 && entry0 <= s->hit.box_tmax;
+  const bool go1 = hit1 && count1 == 0 && entry1 <= s->hit.box_tmax;
   if (go0 || go1) {
     // Both: the nearer first (child 0 on a tie), the other postponed and cached.
     const bool first1 = go0 && go1 ? entry1 < entry0 : go1;
@@ -681,7 +641,7 @@ inline void bk_traverse_ray(float8 r, __global const float4* nodes, __global con
 }
 
 #if CLBVH_STATS
-#define BK_WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).tests), (i), counters)
+#define BK_WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).hit.tests), (i), counters)
 #else
 #define BK_WRITE_COUNTERS(i, s) ((void)0)
 #endif
@@ -707,8 +667,7 @@ __kernel void traverse_bk_closest(__global const float8* rays, uint ray_count,
   const BkHash hash = {heads, table, buckets, bucket_seed};
   BkTraversal s;
   bk_traverse_ray(rays[i], nodes, tris, order, root, root_count, false, &hash, &s);
-  hits[i] = s.prim == CLBVH_INVALID ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
-                                    : (float4)(s.t, s.u, s.v, as_float(s.prim));
+  hits[i] = hit_record(&s.hit);
   BK_WRITE_COUNTERS(i, s);
 }
 
@@ -726,7 +685,7 @@ __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
   const BkHash hash = {heads, table, buckets, bucket_seed};
   BkTraversal s;
   bk_traverse_ray(rays[i], nodes, tris, order, root, root_count, true, &hash, &s);
-  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
   BK_WRITE_COUNTERS(i, s);
 }
 
@@ -765,7 +724,7 @@ inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const Oib
     float3 lo, hi;
     oibvh_node_box(tree, node, level, node - oibvh_virtual_above(tree->shape, level), &lo, &hi);
     float entry;
-    if (intersect_box(ray, lo, hi, ray->box_tmin, s->box_tmax, &entry)) {
+    if (intersect_box(ray, lo, hi, ray->box_tmin, s->hit.box_tmax, &entry)) {
       s->node = node;
       return true;
     }
@@ -780,12 +739,12 @@ CLBVH_INLINE bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, const O
                                     bool any) {
   bool hit0, hit1, leaves;
   float entry0, entry1;
-  const uint c0 =
-      oibvh_test_children(ray, tree, s->node, s->box_tmax, &hit0, &hit1, &entry0, &entry1, &leaves);
+  const uint c0 = oibvh_test_children(ray, tree, s->node, s->hit.box_tmax, &hit0, &hit1, &entry0,
+                                      &entry1, &leaves);
   const OibvhShape shape = tree->shape;
-  BK_STATS_COUNT(s->visits);
+  STATS_COUNT(s->visits);
   if (leaves) {
-    const float box_tmax = s->box_tmax;
+    const float box_tmax = s->hit.box_tmax;
     if (hit0 && bk_intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0),
                                   oibvh_leaf_count(shape, c0), any)) {
       return false;
@@ -795,10 +754,10 @@ CLBVH_INLINE bool bk_implicit_visit(const TraceRay* ray, BkTraversal* s, const O
       return false;
     }
     // A nearer closest hit: the cached postponed node may be missed now.
-    if (s->box_tmax != box_tmax) s->pending = CLBVH_INVALID;
+    if (s->hit.box_tmax != box_tmax) s->pending = CLBVH_INVALID;
   } else {
-    const bool go0 = hit0 && entry0 <= s->box_tmax;
-    const bool go1 = hit1 && entry1 <= s->box_tmax;
+    const bool go0 = hit0 && entry0 <= s->hit.box_tmax;
+    const bool go1 = hit1 && entry1 <= s->hit.box_tmax;
     if (go0 || go1) {
       // Both: the nearer first (child 0 on a tie), the other postponed and cached.
       const bool first1 = go0 && go1 ? entry1 < entry0 : go1;
@@ -840,8 +799,7 @@ __kernel void traverse_bk_implicit_closest(__global const float8* rays, uint ray
   const OibvhTree tree = {boxes, frames, shape, at};
   BkTraversal s;
   bk_implicit_traverse_ray(rays[i], &tree, tris, order, false, &s);
-  hits[i] = s.prim == CLBVH_INVALID ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
-                                    : (float4)(s.t, s.u, s.v, as_float(s.prim));
+  hits[i] = hit_record(&s.hit);
   BK_WRITE_COUNTERS(i, s);
 }
 
@@ -859,6 +817,6 @@ __kernel void traverse_bk_implicit_any(__global const float8* rays, uint ray_cou
   const OibvhTree tree = {boxes, frames, shape, at};
   BkTraversal s;
   bk_implicit_traverse_ray(rays[i], &tree, tris, order, true, &s);
-  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
   BK_WRITE_COUNTERS(i, s);
 }

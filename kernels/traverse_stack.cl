@@ -46,16 +46,10 @@
 // stops that ray (its result is then meaningless; the host raises clbvh::Error). It cannot
 // happen when STACK_SIZE is chosen as above.
 //
-// Tie rule of the closest hit, as ref::trace_brute: the smallest t; among triangles hit at
-// exactly that t (+0 == -0), the smallest caller triangle index (order[]).
-// Miss record, as ref::kNoHit: t = +inf, u = v = 0, prim = 0xFFFFFFFF (clbvh::kMiss), for
-// valid rays that hit nothing and for invalid rays (ray_is_valid in common.h) alike.
+// Tie rule of the closest hit and miss record: common.h (RayHit), as ref::trace_brute.
 
 #ifndef STACK_SIZE
 #define STACK_SIZE 64
-#endif
-#ifndef CLBVH_STATS
-#define CLBVH_STATS 0
 #endif
 #ifndef CLBVH_STACK_WIDE
 #define CLBVH_STACK_WIDE 0
@@ -63,70 +57,28 @@
 
 #if CLBVH_STATS
 #define STATS_ARG , __global uint* counters
-#define STATS_COUNT(x) (++(x))
 #else
 #define STATS_ARG
-#define STATS_COUNT(x) ((void)0)
 #endif
 
 // The traversal state of one ray.
 typedef struct Traversal {
-  float t;         // closest hit so far; starts at the ray's tmax
-  float u, v;      // its barycentrics
-  uint prim;       // its caller triangle index, CLBVH_INVALID while none
-  float box_tmax;  // t widened for the box test (box_widen_up in common.h)
-  uint node;       // the internal node to visit next
-  uint sp;         // entries on the stack
+  RayHit hit;  // the closest hit so far (common.h)
+  uint node;   // the internal node to visit next
+  uint sp;     // entries on the stack
 #if CLBVH_STATS
   uint visits;  // internal nodes fetched
-  uint tests;   // ray/triangle tests
 #endif
   uint stack[STACK_SIZE];  // internal nodes still to visit, the top at sp - 1
 } Traversal;
 
 inline void traversal_init(Traversal* s, float tmax) {
-  s->t = tmax;
-  s->box_tmax = box_widen_up(tmax);
-  s->u = 0.0f;
-  s->v = 0.0f;
-  s->prim = CLBVH_INVALID;
+  ray_hit_init(&s->hit, tmax);
   s->node = CLBVH_INVALID;
   s->sp = 0;
 #if CLBVH_STATS
   s->visits = 0;
-  s->tests = 0;
 #endif
-}
-
-// Tests the triangles at sorted positions first .. first + count - 1. Closest hit: keeps the
-// nearest (tie rule above) and returns false. Any hit: returns true at the first hit.
-CLBVH_INLINE bool intersect_leaf(const TraceRay* ray, Traversal* s, __global const float* tris,
-                                 __global const uint* order, uint first, uint count, bool any) {
-  for (uint k = 0; k < count; ++k) {
-    const uint pos = first + k;
-    __global const float* tv = tris + 9 * (size_t)pos;
-    const float3 a = vload3(0, tv);
-    const float3 b = vload3(1, tv);
-    const float3 c = vload3(2, tv);
-    float t, u, v;
-    STATS_COUNT(s->tests);
-    if (intersect_triangle(ray, a, b, c, s->t, &t, &u, &v)) {
-      if (any) {
-        s->prim = order[pos];
-        return true;
-      }
-      // t <= s->t here, so this is "nearer, or as near with a smaller index".
-      const uint prim = order[pos];
-      if (t < s->t || prim < s->prim) {
-        s->t = t;
-        s->box_tmax = box_widen_up(t);
-        s->u = u;
-        s->v = v;
-        s->prim = prim;
-      }
-    }
-  }
-  return false;
 }
 
 // One visit of internal node s->node (see the top of the file). Returns false when the ray is
@@ -147,21 +99,21 @@ CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global con
   const uint count1 = as_uint(hi1.w);
   float entry0, entry1;
   bool box0, box1;
-  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->box_tmax, &box0, &box1, &entry0,
+  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->hit.box_tmax, &box0, &box1, &entry0,
                  &entry1);
   const bool hit0 = box0 && (count0 != 0 || ref0 != CLBVH_INVALID);
   const bool hit1 = box1 && (count1 != 0 || ref1 != CLBVH_INVALID);
 
-  if (hit0 && count0 != 0 && intersect_leaf(ray, s, tris, order, ref0, count0, any)) {
+  if (hit0 && count0 != 0 && intersect_leaf(ray, &s->hit, tris, order, ref0, count0, any)) {
     return false;
   }
-  if (hit1 && count1 != 0 && intersect_leaf(ray, s, tris, order, ref1, count1, any)) {
+  if (hit1 && count1 != 0 && intersect_leaf(ray, &s->hit, tris, order, ref1, count1, any)) {
     return false;
   }
 
   // Internal children, re-checked against a closest hit the leaves may just have shortened.
-  const bool go0 = hit0 && count0 == 0 && entry0 <= s->box_tmax;
-  const bool go1 = hit1 && count1 == 0 && entry1 <= s->box_tmax;
+  const bool go0 = hit0 && count0 == 0 && entry0 <= s->hit.box_tmax;
+  const bool go1 = hit1 && count1 == 0 && entry1 <= s->hit.box_tmax;
   if (go0 && go1) {
     if (s->sp == STACK_SIZE) {
       atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
@@ -261,7 +213,7 @@ CLBVH_INLINE bool traverse_visit4(const TraceRay* ray, Traversal* s, Stack4* st,
       ray, (float4)(lo[0].x, lo[1].x, lo[2].x, lo[3].x),
       (float4)(lo[0].y, lo[1].y, lo[2].y, lo[3].y), (float4)(lo[0].z, lo[1].z, lo[2].z, lo[3].z),
       (float4)(hi[0].x, hi[1].x, hi[2].x, hi[3].x), (float4)(hi[0].y, hi[1].y, hi[2].y, hi[3].y),
-      (float4)(hi[0].z, hi[1].z, hi[2].z, hi[3].z), ray->box_tmin, s->box_tmax, &entry4);
+      (float4)(hi[0].z, hi[1].z, hi[2].z, hi[3].z), ray->box_tmin, s->hit.box_tmax, &entry4);
   const int4 hit4 = box & ((count4 != (uint4)(0u)) | (ref4 != (uint4)(CLBVH_INVALID)));
   const uint ref[4] = {ref4.s0, ref4.s1, ref4.s2, ref4.s3};
   const uint count[4] = {count4.s0, count4.s1, count4.s2, count4.s3};
@@ -274,7 +226,7 @@ CLBVH_INLINE bool traverse_visit4(const TraceRay* ray, Traversal* s, Stack4* st,
       s->node = ref[k];
       return true;
     }
-    if (intersect_leaf(ray, s, tris, order, ref[k], count[k], any)) return false;
+    if (intersect_leaf(ray, &s->hit, tris, order, ref[k], count[k], any)) return false;
   } else if (bits != 0) {
     // The hit slots by entry distance, nearest first (equal entries keep slot order).
     uint slot[4];
@@ -290,9 +242,9 @@ CLBVH_INLINE bool traverse_visit4(const TraceRay* ray, Traversal* s, Stack4* st,
     }
     for (uint j = 0; j < m; ++j) {
       const uint k = slot[j];
-      if (entry[k] > s->box_tmax) break;  // culled by a hit found in this visit: so is the rest
+      if (entry[k] > s->hit.box_tmax) break;  // culled by a hit found in this visit: so is the rest
       if (count[k] != 0) {
-        if (intersect_leaf(ray, s, tris, order, ref[k], count[k], any)) return false;
+        if (intersect_leaf(ray, &s->hit, tris, order, ref[k], count[k], any)) return false;
         continue;
       }
       // The first internal slot: visited next; the slots behind it are pushed, farthest first.
@@ -313,12 +265,13 @@ CLBVH_INLINE bool traverse_visit4(const TraceRay* ray, Traversal* s, Stack4* st,
   }
   while (s->sp > 0) {
     --s->sp;
-    if (st->entry[s->sp] > s->box_tmax) continue;
+    if (st->entry[s->sp] > s->hit.box_tmax) continue;
     if (st->count[s->sp] == 0) {
       s->node = st->ref[s->sp];
       return true;
     }
-    if (intersect_leaf(ray, s, tris, order, st->ref[s->sp], st->count[s->sp], any)) return false;
+    if (intersect_leaf(ray, &s->hit, tris, order, st->ref[s->sp], st->count[s->sp], any))
+      return false;
   }
   return false;
 }
@@ -333,20 +286,15 @@ CLBVH_INLINE bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __globa
   if (!ray_is_valid(r.s012, r.s3, r.s456, r.s7) || root == CLBVH_INVALID) return false;
   *ray = make_trace_ray(r);
   if (root_count > 0) {
-    intersect_leaf(ray, s, tris, order, root, root_count, any);
+    intersect_leaf(ray, &s->hit, tris, order, root, root_count, any);
     return false;
   }
   s->node = root;
   return true;
 }
 
-inline void write_hit(__global float4* hits, uint i, const Traversal* s) {
-  hits[i] = s->prim == CLBVH_INVALID ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
-                                     : (float4)(s->t, s->u, s->v, as_float(s->prim));
-}
-
 #if CLBVH_STATS
-#define WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).tests), (i), counters)
+#define WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).hit.tests), (i), counters)
 #else
 #define WRITE_COUNTERS(i, s) ((void)0)
 #endif
@@ -385,7 +333,7 @@ __kernel void traverse_stack_closest(__global const float8* rays, uint ray_count
   if (i >= ray_count) return;
   Traversal s;
   traverse_ray(i, rays, nodes, tris, order, root, root_count, false, status, &s);
-  write_hit(hits, i, &s);
+  hits[i] = hit_record(&s.hit);
   WRITE_COUNTERS(i, s);
 }
 
@@ -401,7 +349,7 @@ __kernel void traverse_stack_any(__global const float8* rays, uint ray_count,
   if (i >= ray_count) return;
   Traversal s;
   traverse_ray(i, rays, nodes, tris, order, root, root_count, true, status, &s);
-  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
   WRITE_COUNTERS(i, s);
 }
 
@@ -418,22 +366,22 @@ CLBVH_INLINE bool traverse_implicit_visit(const TraceRay* ray, Traversal* s, con
                                           bool any, __global uint* status) {
   bool hit0, hit1, leaves;
   float entry0, entry1;
-  const uint c0 =
-      oibvh_test_children(ray, tree, s->node, s->box_tmax, &hit0, &hit1, &entry0, &entry1, &leaves);
+  const uint c0 = oibvh_test_children(ray, tree, s->node, s->hit.box_tmax, &hit0, &hit1, &entry0,
+                                      &entry1, &leaves);
   const OibvhShape shape = tree->shape;
   STATS_COUNT(s->visits);
   if (leaves) {
-    if (hit0 && intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0),
+    if (hit0 && intersect_leaf(ray, &s->hit, tris, order, oibvh_leaf_first(shape, c0),
                                oibvh_leaf_count(shape, c0), any)) {
       return false;
     }
-    if (hit1 && intersect_leaf(ray, s, tris, order, oibvh_leaf_first(shape, c0 + 1u),
+    if (hit1 && intersect_leaf(ray, &s->hit, tris, order, oibvh_leaf_first(shape, c0 + 1u),
                                oibvh_leaf_count(shape, c0 + 1u), any)) {
       return false;
     }
   } else {
-    const bool go0 = hit0 && entry0 <= s->box_tmax;
-    const bool go1 = hit1 && entry1 <= s->box_tmax;
+    const bool go0 = hit0 && entry0 <= s->hit.box_tmax;
+    const bool go1 = hit1 && entry1 <= s->hit.box_tmax;
     if (go0 && go1) {
       if (s->sp == STACK_SIZE) {
         atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
@@ -485,7 +433,7 @@ __kernel void traverse_stack_implicit_closest(__global const float8* rays, uint 
   const OibvhTree tree = {boxes, frames, shape, at};
   Traversal s;
   traverse_implicit_ray(i, rays, &tree, tris, order, false, status, &s);
-  write_hit(hits, i, &s);
+  hits[i] = hit_record(&s.hit);
   WRITE_COUNTERS(i, s);
 }
 
@@ -504,7 +452,7 @@ __kernel void traverse_stack_implicit_any(__global const float8* rays, uint ray_
   const OibvhTree tree = {boxes, frames, shape, at};
   Traversal s;
   traverse_implicit_ray(i, rays, &tree, tris, order, true, status, &s);
-  occluded[i] = s.prim != CLBVH_INVALID ? 1 : 0;
+  occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
   WRITE_COUNTERS(i, s);
 }
 
