@@ -150,6 +150,9 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   if (!(options.duplicate_threshold >= 0.0 && options.duplicate_threshold <= 1.0)) {
     throw Error("build: BuildOptions::duplicate_threshold must lie in [0, 1]");
   }
+  if (!(options.wide_codes_threshold >= 0.0 && options.wide_codes_threshold <= 1.0)) {
+    throw Error("build: BuildOptions::wide_codes_threshold must lie in [0, 1]");
+  }
   if (options.top_bins < 2 || options.top_bins > kMaxTopBins) {
     throw Error("build: BuildOptions::top_bins must lie in [2, " + std::to_string(kMaxTopBins) +
                 "], not " + std::to_string(options.top_bins));
@@ -203,8 +206,9 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
     const bool codes_for_clusters_only =
         options.cluster_sah && options.cluster_bits <= 30 &&
         (options.builder == Builder::Hlbvh || options.builder == Builder::Auto);
-    if (options.morton_bits == MortonBits::Auto && crowded && !codes_for_clusters_only) {
-      // Too many primitives share cells: 63-bit codes separate them (Stats reports it). Their
+    const bool widen = fraction > options.wide_codes_threshold;
+    if (options.morton_bits == MortonBits::Auto && widen && !codes_for_clusters_only) {
+      // Nearly all primitives share cells: 63-bit codes separate them (Stats reports it). Their
       // order follows from the 30-bit one by sorting each run of equal 30-bit codes
       // (host/stages.hpp), else by a sort from scratch. Measured (bench build, same run): the
       // code and sort stages together 2.1x faster on sponza and sibenik, 1.6x on bear_fur; the

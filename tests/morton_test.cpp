@@ -262,6 +262,32 @@ TEST(Morton, RefiningDeclinesCellsThatDoNotNest) {
   EXPECT_FALSE(refine_on_device(mesh).ok);
 }
 
+// Auto Morton bits widens to 63 bits above wide_codes_threshold of repeated 30-bit codes, and
+// only there; duplicate_threshold decides the builder alone. A value outside [0, 1] is an Error.
+TEST(Morton, WideCodesThresholdDecidesTheWidth) {
+  const Mesh mesh = clumps(300, 5, 1);  // 1200 of 1502 codes repeat (80%)
+  auto& ctx = test::test_context();
+  BuildOptions options;
+  options.builder = Builder::Apetrei;
+  const Bvh narrow = build(ctx, mesh, options);
+  const double fraction = static_cast<double>(narrow.stats().duplicate_codes) /
+                          static_cast<double>(mesh.triangles.size());
+  ASSERT_GT(fraction, 0.5);
+  ASSERT_LT(fraction, options.wide_codes_threshold);
+  EXPECT_EQ(narrow.stats().morton_bits, 30u);
+  options.wide_codes_threshold = 0.5;
+  EXPECT_EQ(build(ctx, mesh, options).stats().morton_bits, 63u);
+  options.builder = Builder::Auto;
+  options.wide_codes_threshold = 0.9;
+  const Bvh automatic = build(ctx, mesh, options);
+  EXPECT_EQ(automatic.stats().builder, Builder::Hlbvh) << "above duplicate_threshold";
+  EXPECT_EQ(automatic.stats().morton_bits, 30u);
+  for (const double bad : {-0.1, 1.5, std::nan("")}) {
+    options.wide_codes_threshold = bad;
+    EXPECT_THROW(build(ctx, mesh, options), Error) << bad;
+  }
+}
+
 TEST(Morton, AutoWidthBuildsTheTreeOfForced63BitCodes) {
   // build() widens crowded scenes' codes by refining the 30-bit order, or where it declines
   // (long runs, cells that do not nest) by sorting again: the same keys, order and tree.
@@ -273,6 +299,7 @@ TEST(Morton, AutoWidthBuildsTheTreeOfForced63BitCodes) {
     SCOPED_TRACE(std::to_string(mesh.triangles.size()) + " triangles");
     BuildOptions options;
     options.builder = Builder::Apetrei;
+    options.wide_codes_threshold = 0.01;  // the widening itself is tested, on every mesh
     const Bvh widened = build(ctx, mesh, options);
     ASSERT_EQ(widened.stats().morton_bits, 63u) << widened.stats().duplicate_codes << " duplicates";
     options.morton_bits = MortonBits::Bits63;

@@ -185,11 +185,21 @@ TEST(Stability, DeepTreeBeyond63LevelsAndTheStack) {
   // follows the depth (checked in check_case for every run).
 }
 
-// A shallower chain under Auto codes: Auto widens to 63 bits (the chain crowds the 30-bit grid)
-// and the tree stays within the stackless limit or falls back, as the depth says.
+// A shallower chain under Auto codes: the chain crowds the 30-bit grid (every 2^-i below
+// 2^-10 falls into the corner's cell), but fewer than BuildOptions::wide_codes_threshold of
+// the codes repeat, so Auto keeps 30 bits and the corner's cell becomes one balanced subtree
+// instead of a chain; with either width the tree stays within the stackless limit or falls
+// back, as the depth says (check_case).
 TEST(Stability, DeepTreeUnderAutoCodes) {
   const Runs runs = check_case("deep: geometric series, 16 at the corner");
-  EXPECT_EQ(run_of(runs, "apetrei/stack").stats.morton_bits, 63u);
+  const Bvh::Stats& s = run_of(runs, "apetrei/stack").stats;
+  const double fraction = static_cast<double>(s.duplicate_codes) / static_cast<double>(s.triangles);
+  std::printf("[   NOTE   ] %zu of %zu 30-bit codes repeat (%.2f)\n", s.duplicate_codes,
+              s.triangles, fraction);
+  EXPECT_GT(fraction, BuildOptions{}.duplicate_threshold) << "the chain crowds the grid";
+  EXPECT_LE(fraction, BuildOptions{}.wide_codes_threshold);
+  EXPECT_EQ(s.morton_bits, 30u);
+  EXPECT_EQ(run_of(runs, "auto/stack").stats.builder, Builder::Hlbvh);
 }
 
 // --- Precision -------------------------------------------------------------------------------

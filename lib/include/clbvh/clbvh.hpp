@@ -149,7 +149,7 @@ struct BuildOptions {
   /// Which builder makes the tree (Stats::builder reports it). Auto takes Hlbvh when more
   /// than `duplicate_threshold` of the primitives share their 30-bit Morton code with another
   /// (detail crowded into small parts of a large box: a teapot in a stadium, furnished
-  /// interiors; the same test that makes Auto Morton bits choose 63), else Apetrei; with
+  /// interiors; Auto Morton bits asks the same of `wide_codes_threshold`), else Apetrei; with
   /// morton_bits = Bits63 nothing is measured and Auto takes Apetrei. Measured (benchmarks/
   /// README.md): on the crowded scenes (sponza, sibenik, conference, a teapot in a stadium)
   /// HLBVH's SAH cost is 22-41% below Apetrei's and it traces 1.1-2.4x faster for at most
@@ -163,15 +163,23 @@ struct BuildOptions {
   /// speed, so its build + trace time is the lowest only below 1.5k-19k rays per build on the
   /// shared scenes and the demo room (0.05-0.25 rays per triangle; benchmarks/README.md).
   Builder builder = Builder::Auto;
-  /// Morton code width. Auto takes 30 bits unless more than `duplicate_threshold` of the
-  /// primitives share their code with another, then 63 bits: the 63-bit order follows from
-  /// the 30-bit one by sorting each run of equal 30-bit codes (the same order as a sort of
-  /// the 63-bit codes; a run longer than 4096 primitives sorts them all again). The code
+  /// Morton code width. Auto takes 30 bits unless more than `wide_codes_threshold` of the
+  /// primitives share their 30-bit code with another, then 63 bits: the 63-bit order follows
+  /// from the 30-bit one by sorting each run of equal 30-bit codes (the same order as a sort
+  /// of the 63-bit codes; a run longer than 4096 primitives sorts them all again). The code
   /// and sort stages then take 0.5-0.6x the time of a second full pass (sponza, sibenik,
   /// bear_fur).
   MortonBits morton_bits = MortonBits::Auto;
-  /// Fraction of duplicate 30-bit codes above which Auto switches to 63 bits.
+  /// Fraction of duplicate 30-bit codes above which Auto takes HLBVH (see `builder`).
   double duplicate_threshold = 0.01;
+  /// Fraction of duplicate 30-bit codes above which Auto Morton bits takes 63 bits, in [0, 1].
+  /// Measured (benchmarks/README.md, "Morton code width"): 63-bit codes left the SAH cost and
+  /// the node visits per camera ray of Apetrei and HLBVH trees unchanged (to 0.01% and 2
+  /// decimals) on sponza (9% duplicates), sibenik (9%), conference (85%) and a teapot in a
+  /// room at 54%, and cut the visits by 15-17% at 97% and 36-50% at 99.7-99.9% (the teapot in
+  /// ever larger rooms), while the 63-bit pass costs about 1.1 ms of sponza's 10-12 ms
+  /// Apetrei build.
+  double wide_codes_threshold = 0.9;
   /// How many rays the caller means to trace with the tree before building it again (0:
   /// unknown). Builder::Auto takes Implicit when 0 < rays_per_build <= triangles / 8: the
   /// break-even ray counts measured against the best other builder lie at 0.05-0.25 rays per
