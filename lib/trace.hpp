@@ -11,7 +11,7 @@
 
 namespace clbvh::detail {
 
-struct BvhImpl;
+class BvhImpl;
 
 /// The work-group size of a traversal kernel: TraceOptions::local_size when set (an Error
 /// naming `call` when the kernel allows less), else the tuned size for `key` or 64 (two warps,
