@@ -339,10 +339,16 @@ CLBVH_INLINE bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, fl
 #ifndef CLBVH_STATS
 #define CLBVH_STATS 0
 #endif
+// The statistics variant (CLBVH_STATS 1) counts into its traversal state (`visits` there,
+// `hit.tests` here), takes one more kernel argument and writes both per ray.
 #if CLBVH_STATS
 #define STATS_COUNT(x) (++(x))
+#define STATS_ARG , __global uint* counters
+#define WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).hit.tests), (i), counters)
 #else
 #define STATS_COUNT(x) ((void)0)
+#define STATS_ARG
+#define WRITE_COUNTERS(i, s) ((void)0)
 #endif
 
 typedef struct RayHit {

@@ -87,12 +87,6 @@
 // fails, or a table above 4k + 64 slots (or above the scratch table) makes the host start
 // again with another h1 seed.
 
-#if CLBVH_STATS
-#define BK_STATS_ARG , __global uint* counters
-#else
-#define BK_STATS_ARG
-#endif
-
 // Seeds tried per bucket before the build gives up on the bucket function (each try succeeds
 // with probability > 1/2).
 #define BK_SEED_TRIES 256u
@@ -640,12 +634,6 @@ inline void bk_traverse_ray(float8 r, __global const float4* nodes, __global con
   }
 }
 
-#if CLBVH_STATS
-#define BK_WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).hit.tests), (i), counters)
-#else
-#define BK_WRITE_COUNTERS(i, s) ((void)0)
-#endif
-
 // traverse_bk_closest
 // Index space: one work-item per ray, global size rounded up to the local size; work-items
 //   at or past ray_count do nothing.
@@ -660,15 +648,14 @@ __kernel void traverse_bk_closest(__global const float8* rays, uint ray_count,
                                   __global const float4* nodes, __global const float* tris,
                                   __global const uint* order, uint root, uint root_count,
                                   __global const uint2* heads, __global const uint* table,
-                                  uint buckets, uint bucket_seed,
-                                  __global float4* hits BK_STATS_ARG) {
+                                  uint buckets, uint bucket_seed, __global float4* hits STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   const BkHash hash = {heads, table, buckets, bucket_seed};
   BkTraversal s;
   bk_traverse_ray(rays[i], nodes, tris, order, root, root_count, false, &hash, &s);
   hits[i] = hit_record(&s.hit);
-  BK_WRITE_COUNTERS(i, s);
+  WRITE_COUNTERS(i, s);
 }
 
 // traverse_bk_any
@@ -679,14 +666,14 @@ __kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
                               __global const float4* nodes, __global const float* tris,
                               __global const uint* order, uint root, uint root_count,
                               __global const uint2* heads, __global const uint* table, uint buckets,
-                              uint bucket_seed, __global uchar* occluded BK_STATS_ARG) {
+                              uint bucket_seed, __global uchar* occluded STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   const BkHash hash = {heads, table, buckets, bucket_seed};
   BkTraversal s;
   bk_traverse_ray(rays[i], nodes, tris, order, root, root_count, true, &hash, &s);
   occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
-  BK_WRITE_COUNTERS(i, s);
+  WRITE_COUNTERS(i, s);
 }
 
 // ---- Ostensibly-implicit trees (kernels/oibvh.cl; the index map in types.h) -----------------
@@ -793,14 +780,14 @@ __kernel void traverse_bk_implicit_closest(__global const float8* rays, uint ray
                                            __global const float* boxes, __global const float* tris,
                                            __global const uint* order, OibvhShape shape,
                                            __global const uint4* frames, OibvhFrames at,
-                                           __global float4* hits BK_STATS_ARG) {
+                                           __global float4* hits STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   const OibvhTree tree = {boxes, frames, shape, at};
   BkTraversal s;
   bk_implicit_traverse_ray(rays[i], &tree, tris, order, false, &s);
   hits[i] = hit_record(&s.hit);
-  BK_WRITE_COUNTERS(i, s);
+  WRITE_COUNTERS(i, s);
 }
 
 // traverse_bk_implicit_any
@@ -811,12 +798,12 @@ __kernel void traverse_bk_implicit_any(__global const float8* rays, uint ray_cou
                                        __global const float* boxes, __global const float* tris,
                                        __global const uint* order, OibvhShape shape,
                                        __global const uint4* frames, OibvhFrames at,
-                                       __global uchar* occluded BK_STATS_ARG) {
+                                       __global uchar* occluded STATS_ARG) {
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   const OibvhTree tree = {boxes, frames, shape, at};
   BkTraversal s;
   bk_implicit_traverse_ray(rays[i], &tree, tris, order, true, &s);
   occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
-  BK_WRITE_COUNTERS(i, s);
+  WRITE_COUNTERS(i, s);
 }

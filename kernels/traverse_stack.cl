@@ -55,12 +55,6 @@
 #define CLBVH_STACK_WIDE 0
 #endif
 
-#if CLBVH_STATS
-#define STATS_ARG , __global uint* counters
-#else
-#define STATS_ARG
-#endif
-
 // The traversal state of one ray.
 typedef struct Traversal {
   RayHit hit;  // the closest hit so far (common.h)
@@ -292,12 +286,6 @@ CLBVH_INLINE bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __globa
   s->node = root;
   return true;
 }
-
-#if CLBVH_STATS
-#define WRITE_COUNTERS(i, s) vstore2((uint2)((s).visits, (s).hit.tests), (i), counters)
-#else
-#define WRITE_COUNTERS(i, s) ((void)0)
-#endif
 
 // Work-item i (< ray_count) runs its ray's loop to the end.
 CLBVH_INLINE void traverse_ray(uint i, __global const float8* rays, __global const float4* nodes,

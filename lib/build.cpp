@@ -7,6 +7,9 @@
 
 #include <chrono>
 #include <cmath>
+#include <initializer_list>
+#include <string>
+#include <utility>
 
 #include "host/bvh_impl.hpp"
 #include "host/radix_sort.hpp"
@@ -147,11 +150,12 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   if (options.builder == Builder::Implicit) {
     check_implicit_options(options.implicit_leaf_size, mesh.triangles.size(), "build");
   }
-  if (!(options.duplicate_threshold >= 0.0 && options.duplicate_threshold <= 1.0)) {
-    throw Error("build: BuildOptions::duplicate_threshold must lie in [0, 1]");
-  }
-  if (!(options.wide_codes_threshold >= 0.0 && options.wide_codes_threshold <= 1.0)) {
-    throw Error("build: BuildOptions::wide_codes_threshold must lie in [0, 1]");
+  for (const auto& [value, name] :
+       {std::pair{options.duplicate_threshold, "duplicate_threshold"},
+        std::pair{options.wide_codes_threshold, "wide_codes_threshold"}}) {
+    if (!(value >= 0.0 && value <= 1.0)) {  // NaN fails too
+      throw Error(std::string("build: BuildOptions::") + name + " must lie in [0, 1]");
+    }
   }
   if (options.top_bins < 2 || options.top_bins > kMaxTopBins) {
     throw Error("build: BuildOptions::top_bins must lie in [2, " + std::to_string(kMaxTopBins) +
