@@ -23,11 +23,11 @@ constexpr std::size_t kCpuLocal = 1;  // one block per group: groups balance the
 constexpr std::size_t kCpuMaxLocal = 16;
 constexpr std::size_t kCpuScanLocal = 64;
 // From this many pairs on, the cpu shape splits by the top digit first. Measured on PoCL (2
-// cores, 8 MiB L3), against std::stable_sort of the same pairs: 32-bit keys, plain passes win
-// at 2^20 (7.1x against 5.8x), the split wins at 2^23 (8.9x against 7.0x) and ties at 2^21;
-// 64-bit keys (8 passes) gain from the split already at 2^19 and 2^20 (4.1x against 3.1x).
-constexpr std::size_t kCpuSplitMinCount32 = std::size_t{1} << 21;
-constexpr std::size_t kCpuSplitMinCount64 = std::size_t{1} << 19;
+// cores), median device times of random keys, split / plain, in the same process: 32-bit keys
+// (4 passes of 30 bits, as Morton codes) 1.0 at 2^14, 0.60-0.92 from 24,000 to 2^20 pairs
+// (66,000: 0.69-0.75), 1.0 at 2^21, 1.7 at 4,000; 63-bit keys 0.66 at 2^14, 0.53 at 2^18, 1.0 at
+// 8,000. Below 2^14 the 256 buckets hold too few keys to pay for the extra launches.
+constexpr std::size_t kCpuSplitMinCount = std::size_t{1} << 14;
 constexpr std::size_t kGpuLocal = 128;
 constexpr std::size_t kGpuPerItem = 4;
 constexpr std::size_t kGpuLocalBudget = 32 * 1024;  // bytes per group a default may use
@@ -123,9 +123,7 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
                       ? config.blocks
                       : kCpuBlocksPerUnit * std::max<std::size_t>(ctx.limits().compute_units, 1);
     plan.default_blocks = config.blocks == 0;
-    plan.split_min_count = config.split_min_count != 0 ? config.split_min_count
-                           : key_bits == 64            ? kCpuSplitMinCount64
-                                                       : kCpuSplitMinCount32;
+    plan.split_min_count = config.split_min_count != 0 ? config.split_min_count : kCpuSplitMinCount;
     return plan;
   }
 

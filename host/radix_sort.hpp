@@ -33,8 +33,8 @@ struct SortConfig {
   /// (0: 4); the tile must fit the device's local memory.
   std::size_t blocks = 0;
   /// Cpu: from this many pairs on, split by the top digit first and finish each bucket in
-  /// cache, when no bucket holds more than a core's share (0: 2^21 for 32-bit keys, 2^19 for
-  /// 64-bit; 1: always). Gpu: unused.
+  /// cache, when no bucket holds more than a core's share (0: 2^14 for 32- and 64-bit keys;
+  /// 1: always; SIZE_MAX: never). Gpu: unused.
   std::size_t split_min_count = 0;
 };
 

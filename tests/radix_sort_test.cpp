@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <limits>
 #include <numeric>
 #include <string>
 #include <vector>
@@ -133,13 +134,15 @@ SortConfig with(SortVariant variant, unsigned bits = 0, std::size_t local = 0,
   return c;
 }
 
-// The three code paths: Cpu with plain LSD passes (the default below 2^21 pairs), Cpu split by
-// the top digit first (forced here at every size), and Gpu.
+// The three code paths: Cpu with plain LSD passes (the default below 2^14 pairs, forced here at
+// every size), Cpu split by the top digit first (forced here at every size), and Gpu.
 struct Shape {
   SortVariant variant;
   std::size_t split_min_count;
 };
-const Shape kShapes[] = {{SortVariant::Cpu, 0}, {SortVariant::Cpu, 1}, {SortVariant::Gpu, 0}};
+const Shape kShapes[] = {{SortVariant::Cpu, std::numeric_limits<std::size_t>::max()},
+                         {SortVariant::Cpu, 1},
+                         {SortVariant::Gpu, 0}};
 
 SortConfig with(const Shape& shape, unsigned bits = 0, std::size_t local = 0,
                 std::size_t blocks = 0) {
