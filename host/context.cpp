@@ -265,6 +265,13 @@ void ContextImpl::write(Buffer& buffer, const void* data, std::size_t bytes,
         "uploading " + std::string(what));
 }
 
+void ContextImpl::write_async(Buffer& buffer, const void* data, std::size_t bytes,
+                              std::string_view what) {
+  if (bytes == 0) return;
+  check(queue_.enqueueWriteBuffer(buffer.mem, CL_FALSE, 0, bytes, data), "clEnqueueWriteBuffer",
+        "uploading " + std::string(what));
+}
+
 void ContextImpl::read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what) {
   if (bytes == 0) return;
   check(queue_.enqueueReadBuffer(buffer.mem, CL_TRUE, 0, bytes, data), "clEnqueueReadBuffer",

@@ -5,6 +5,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <exception>
 #include <map>
 #include <memory>
 #include <span>
@@ -129,15 +130,19 @@ class ContextImpl {
   /// event; kernel_times() finishes the queue and returns the device time (ms) per kernel
   /// name since the last call, then forgets it.
   struct KernelTime {
-    double ms = 0;             // device time, summed over the launches
+    double ms = 0;  // device time, summed over the launches
     std::size_t launches = 0;
-    std::size_t local = 0;     // local size of the last launch (kRuntimeLocal: NULL)
+    std::size_t local = 0;  // local size of the last launch (kRuntimeLocal: NULL)
   };
+
   void record_kernel_times(bool on) { recording_ = on; }
   std::map<std::string, KernelTime> kernel_times();
 
   /// Blocking copies between host memory and a buffer; `what` names the data in errors.
   void write(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
+  /// A copy into a buffer that only enqueues: `data` must stay valid and unchanged until the
+  /// queue has run it (a later blocking read or finish()).
+  void write_async(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
   void read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);
 
   template <class T>
@@ -218,6 +223,22 @@ class ContextImpl {
     cl::Event event;
   };
   std::vector<Recorded> recorded_;
+};
+
+/// Waits for the context's queue when its scope is left by an exception, so that no copy
+/// enqueued by write_async still reads host memory that the unwinding frees.
+class DrainOnUnwind {
+ public:
+  explicit DrainOnUnwind(ContextImpl& ctx) : ctx_(ctx), exceptions_(std::uncaught_exceptions()) {}
+  DrainOnUnwind(const DrainOnUnwind&) = delete;
+  DrainOnUnwind& operator=(const DrainOnUnwind&) = delete;
+  ~DrainOnUnwind() {
+    if (std::uncaught_exceptions() > exceptions_) ctx_.queue().finish();  // errors: nothing to add
+  }
+
+ private:
+  ContextImpl& ctx_;
+  int exceptions_;
 };
 
 /// The name of a kernel object, for messages.

@@ -24,8 +24,12 @@ void upload_mesh(ContextImpl& ctx, const Mesh& mesh, DeviceMesh& out) {
   static_assert(sizeof(glm::vec3) == 12 && sizeof(glm::uvec3) == 12);
   out.vertex_count = static_cast<std::uint32_t>(mesh.vertices.size());
   out.prim_count = static_cast<std::uint32_t>(mesh.triangles.size());
-  ctx.upload(out.vertices, std::span<const glm::vec3>(mesh.vertices), "mesh vertices");
-  ctx.upload(out.triangles, std::span<const glm::uvec3>(mesh.triangles), "mesh triangles");
+  const std::size_t vertex_bytes = mesh.vertices.size() * sizeof(glm::vec3);
+  const std::size_t triangle_bytes = mesh.triangles.size() * sizeof(glm::uvec3);
+  ctx.ensure(out.vertices, vertex_bytes, "mesh vertices");
+  ctx.ensure(out.triangles, triangle_bytes, "mesh triangles");
+  ctx.write_async(out.vertices, mesh.vertices.data(), vertex_bytes, "mesh vertices");
+  ctx.write_async(out.triangles, mesh.triangles.data(), triangle_bytes, "mesh triangles");
 }
 
 void compute_bounds(ContextImpl& ctx, DeviceMesh& mesh, Buffer& partials, Buffer& bounds,

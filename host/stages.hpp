@@ -19,7 +19,9 @@ struct DeviceMesh {
   std::uint32_t prim_count = 0;
 };
 
-/// Uploads `mesh` (which must already be validated) into `out`, reusing its buffers.
+/// Enqueues the upload of `mesh` into `out`, reusing its buffers, without waiting for it: the
+/// mesh must outlive the copies (until a blocking read or finish), and be validated before a
+/// kernel reads `out`.
 void upload_mesh(ContextImpl& ctx, const Mesh& mesh, DeviceMesh& out);
 
 /// Work-group shape of the bounds reduction. 0 means the default for the device type.

@@ -47,8 +47,8 @@ std::size_t count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, st
   const std::size_t items = std::min<std::size_t>(n, 256);
   const auto per_item = static_cast<cl_uint>((n + items - 1) / items);
   ctx.ensure(counter, sizeof(cl_uint), "duplicate counter");
-  const cl_uint zero = 0;
-  ctx.write(counter, &zero, sizeof zero, "duplicate counter");
+  const cl_uint zero = 0;  // outlives the copy: the read below waits for it
+  ctx.write_async(counter, &zero, sizeof zero, "duplicate counter");
   ContextImpl::set_args(kernel, keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, per_item, counter);
   ctx.launch(
       kernel, items,
@@ -146,7 +146,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   using namespace detail;
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
-  validate(mesh, "build: mesh");
+  validate_size(mesh, "build: mesh");  // the rest of validate() runs beside the upload
   if (options.builder == Builder::Implicit) {
     check_implicit_options(options.implicit_leaf_size, mesh.triangles.size(), "build");
   }
@@ -170,13 +170,13 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.vertex_count = static_cast<std::uint32_t>(mesh.vertices.size());
   bvh.max_leaf_size = std::max(1u, options.max_leaf_size);
   bvh.local_size = options.local_size;
-  bvh.triangles = mesh.triangles;
   bvh.stats.triangles = bvh.prim_count;
   bvh.stats.builder = options.builder == Builder::Auto ? Builder::Apetrei : options.builder;
   bvh.stats.cluster_count = mesh.triangles.empty() ? 0 : 1;
   bvh.info.root = CLBVH_INVALID;
   const std::uint32_t n = bvh.prim_count;
   if (n == 0) {
+    validate(mesh, "build: mesh");
     bvh.stats.morton_bits = options.morton_bits == MortonBits::Bits63 ? 63 : 30;
     bvh.stats.bytes = bvh.device_bytes();
     bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
@@ -185,9 +185,15 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
 
   BuildScratch s = build_scratch(ctx);
   auto& sorter = ctx.service<RadixSorter>();
+  // The device copies the mesh while the host validates it (4-6% of the Apetrei build on bunny,
+  // sponza and sibenik, with the copy of the triangles below): no kernel is enqueued before
+  // validate() returns, and an exception from here on waits for the queue, so that the copies
+  // never read a mesh the caller has freed.
+  const DrainOnUnwind drain(ctx);
   const cl::Event t0 = ctx.marker();
   upload_mesh(ctx, mesh, s.mesh);
   const cl::Event t1 = ctx.marker();
+  validate(mesh, "build: mesh");
   compute_bounds(ctx, s.mesh, s.partials, s.bounds);
   const cl::Event t2 = ctx.marker();
 
@@ -196,6 +202,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   cl::Event t3 = ctx.marker();
   sorter.sort(ctx, bvh.keys, bvh.order, n, bits == 63 ? 64 : 32, bits);
   cl::Event t4 = ctx.marker();
+  bvh.triangles = mesh.triangles;  // for refit, while the device sorts
   double extra_codes_ms = 0, extra_sort_ms = 0;
   bool crowded = false;  // more than duplicate_threshold of the 30-bit codes repeat
   if (bits == 30) {

@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <string_view>
 
 #include "host/bvh_impl.hpp"
 #include "host/context_impl.hpp"
@@ -15,6 +16,9 @@ namespace clbvh::detail {
 inline constexpr unsigned kMaxTopBins = CLBVH_HLBVH_MAX_BINS;
 
 /// The context's scratch buffers of a build (shared by every build and refit on it).
+/// validate()'s first check alone: at most 2^32 - 2 triangles (an Error naming `what`).
+void validate_size(const Mesh& mesh, std::string_view what);
+
 struct BuildScratch {
   Buffer& partials;
   Buffer& bounds;

@@ -7,6 +7,7 @@
 #include <string>
 #include <string_view>
 
+#include "lib/build.hpp"
 #include "lib/format.hpp"
 
 namespace clbvh {
@@ -27,12 +28,16 @@ bool is_finite(glm::vec3 p) {
 
 }  // namespace
 
-void validate(const Mesh& mesh, std::string_view what) {
-  const std::string name(what);
+void detail::validate_size(const Mesh& mesh, std::string_view what) {
   if (mesh.triangles.size() > kMaxTriangles) {
-    throw Error(name + ": " + std::to_string(mesh.triangles.size()) +
+    throw Error(std::string(what) + ": " + std::to_string(mesh.triangles.size()) +
                 " triangles exceed the limit of " + std::to_string(kMaxTriangles));
   }
+}
+
+void validate(const Mesh& mesh, std::string_view what) {
+  detail::validate_size(mesh, what);
+  const std::string name(what);
   // Branch-free passes first (build() validates every mesh: 0.53 -> 0.25 ms for sibenik's 75k
   // triangles), then a second pass names the first offender, only where there is one.
   bool all_finite = true;

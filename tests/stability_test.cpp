@@ -15,6 +15,7 @@
 #include <cstdio>
 #include <functional>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -393,6 +394,14 @@ TEST(Stability, BadMeshesAreClearErrors) {
     mesh.triangles[9].z = 0xFFFFFFFFu;
     msg = message_of([&] { build(ctx, mesh, options); });
     EXPECT_NE(msg.find("triangle 9"), std::string::npos) << b.name << ": " << msg;
+  }
+  // build() copies the mesh to the device while it validates it: a mesh it rejects may be
+  // freed at once (the copy has finished; the sanitized suite would see a late read).
+  for (int round = 0; round < 8; ++round) {
+    auto doomed = std::make_unique<Mesh>(scenes::random_soup(20000, 3));
+    doomed->vertices.back().x = kNaN;
+    EXPECT_FALSE(message_of([&] { build(ctx, *doomed); }).empty());
+    doomed.reset();
   }
   // refit with a non-finite vertex or the wrong count.
   for (const test::BuilderChoice& b : test::kStabilityBuilders) {
