@@ -6,7 +6,6 @@
 #include "lib/build.hpp"
 
 #include <chrono>
-#include <cmath>
 #include <initializer_list>
 #include <string>
 #include <utility>
@@ -14,7 +13,6 @@
 #include "host/bvh_impl.hpp"
 #include "host/radix_sort.hpp"
 #include "host/stages.hpp"
-#include "lib/format.hpp"
 #include "lib/implicit.hpp"
 #include "lib/stackless.hpp"
 #include "lib/trace.hpp"
@@ -103,9 +101,10 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
                         cl_uint{bvh.max_leaf_size}, cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags,
                         s.aux, s.info, s.bounds, cl_uint{clusters.shift}, first,
                         cl_uint{clusters.count}, records, cl_uint{chunk});
-  std::size_t local = bvh.local_size != 0
-                          ? bvh.local_size
-                          : ctx.local_size(kernel, "apetrei_build", default_build_local(ctx), true);
+  const std::size_t fallback =
+      ctx.type() == DeviceType::Cpu ? kApetreiCpuLocal : default_build_local(ctx);
+  std::size_t local = bvh.local_size != 0 ? bvh.local_size
+                                          : ctx.local_size(kernel, "apetrei_build", fallback, true);
   // PoCL keeps each work-item's private stack (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes) on
   // its thread stack once per work-item of a group: 4096 x 8 KB overflows it (a crash), the
   // cap's 2 MB does not. A NULL local size (kRuntimeLocal) would let PoCL pick up to 4096.
@@ -305,19 +304,21 @@ void refit(Context& context, Bvh& result, std::span<const glm::vec3> vertices) {
     throw Error("refit: the BVH was built over " + std::to_string(bvh.vertex_count) +
                 " vertices but " + std::to_string(vertices.size()) + " were given");
   }
-  for (std::size_t i = 0; i < vertices.size(); ++i) {
-    const glm::vec3 v = vertices[i];
-    if (!std::isfinite(v.x) || !std::isfinite(v.y) || !std::isfinite(v.z)) {
-      throw Error("refit: vertex " + std::to_string(i) + " has a non-finite coordinate " +
-                  format_vec3(v));
-    }
+  if (bvh.prim_count == 0) {
+    validate_vertices(vertices, "refit");
+    return;
   }
-  if (bvh.prim_count == 0) return;
+  // As in build(): the device copies while the host checks the vertices.
+  const DrainOnUnwind drain(ctx);
   BuildScratch s = build_scratch(ctx);
   s.mesh.vertex_count = bvh.vertex_count;
   s.mesh.prim_count = bvh.prim_count;
-  ctx.upload(s.mesh.vertices, vertices, "refit vertices");
-  ctx.upload(s.mesh.triangles, std::span<const glm::uvec3>(bvh.triangles), "refit triangles");
+  ctx.ensure(s.mesh.vertices, vertices.size_bytes(), "refit vertices");
+  ctx.ensure(s.mesh.triangles, bvh.triangles.size() * sizeof(glm::uvec3), "refit triangles");
+  ctx.write_async(s.mesh.vertices, vertices.data(), vertices.size_bytes(), "refit vertices");
+  ctx.write_async(s.mesh.triangles, bvh.triangles.data(), bvh.triangles.size() * sizeof(glm::uvec3),
+                  "refit triangles");
+  validate_vertices(vertices, "refit");
   compute_bounds(ctx, s.mesh, s.partials, s.bounds);
   if (bvh.implicit) {
     refit_implicit(ctx, bvh, s);

@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <span>
 #include <string_view>
 
 #include "host/bvh_impl.hpp"
@@ -18,6 +19,9 @@ inline constexpr unsigned kMaxTopBins = CLBVH_HLBVH_MAX_BINS;
 /// The context's scratch buffers of a build (shared by every build and refit on it).
 /// validate()'s first check alone: at most 2^32 - 2 triangles (an Error naming `what`).
 void validate_size(const Mesh& mesh, std::string_view what);
+/// validate()'s vertex check alone: every coordinate finite (an Error naming `what` and the
+/// first offending vertex).
+void validate_vertices(std::span<const glm::vec3> vertices, std::string_view what);
 
 struct BuildScratch {
   Buffer& partials;
@@ -54,6 +58,13 @@ struct ApetreiClusters {
 /// chunk and meets other work-items through atomic exchanges only at the chunk's edges
 /// (kernels/apetrei.cl, with the measurement). 32 to 128 measured alike on bunny.
 inline constexpr std::size_t kApetreiChunk = 64;
+
+/// The default work-group of apetrei_build on CPU devices (others: default_build_local). The
+/// private stacks of a group's work-items lie side by side (8 KB each on PoCL), so small
+/// groups keep them in cache: against 64, the whole Apetrei build took 0.945-0.969x the time
+/// at 8 on bunny, sponza and sibenik, 0.975x on conference, 0.977x on teapot and 1.003x on
+/// bear_fur (in-process alternation, medians of 15-40 rounds, 2026-12-20; 4 and 16 alike).
+inline constexpr std::size_t kApetreiCpuLocal = 8;
 
 /// The largest work-group of apetrei_build on devices other than GPUs (larger sizes, also
 /// explicit ones, are lowered to it): see run_apetrei.

@@ -35,21 +35,24 @@ void detail::validate_size(const Mesh& mesh, std::string_view what) {
   }
 }
 
-void validate(const Mesh& mesh, std::string_view what) {
-  detail::validate_size(mesh, what);
-  const std::string name(what);
-  // Branch-free passes first (build() validates every mesh: 0.53 -> 0.25 ms for sibenik's 75k
-  // triangles), then a second pass names the first offender, only where there is one.
+// Branch-free passes first (build() validates every mesh: 0.53 -> 0.25 ms for sibenik's 75k
+// triangles), then a second pass names the first offender, only where there is one.
+void detail::validate_vertices(std::span<const glm::vec3> vertices, std::string_view what) {
   bool all_finite = true;
-  for (const glm::vec3& v : mesh.vertices) all_finite &= is_finite(v);
-  if (!all_finite) {
-    for (std::size_t i = 0; i < mesh.vertices.size(); ++i) {
-      if (!is_finite(mesh.vertices[i])) {
-        throw Error(name + ": vertex " + std::to_string(i) + " has a non-finite coordinate " +
-                    detail::format_vec3(mesh.vertices[i]));
-      }
+  for (const glm::vec3& v : vertices) all_finite &= is_finite(v);
+  if (all_finite) return;
+  for (std::size_t i = 0; i < vertices.size(); ++i) {
+    if (!is_finite(vertices[i])) {
+      throw Error(std::string(what) + ": vertex " + std::to_string(i) +
+                  " has a non-finite coordinate " + detail::format_vec3(vertices[i]));
     }
   }
+}
+
+void validate(const Mesh& mesh, std::string_view what) {
+  detail::validate_size(mesh, what);
+  detail::validate_vertices(mesh.vertices, what);
+  const std::string name(what);
   const std::size_t vertex_count = mesh.vertices.size();
   std::uint32_t max_index = 0;
   for (const glm::uvec3& tri : mesh.triangles) {
