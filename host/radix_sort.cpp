@@ -37,8 +37,7 @@ constexpr std::size_t kSubBins = 16;     // 2^RADIX_SORT_SUB_BITS
 const char* const kFile = "radix_sort.cl";
 
 // The paths of the cpu shape, as RADIX_SORT_SPLIT / _PLAIN / _ALWAYS in kernels/radix_sort.cl.
-constexpr cl_uint kSplit = 0;
-constexpr cl_uint kPlain = 1;
+constexpr cl_uint kSplit = 0;  // (1, RADIX_SORT_PLAIN: radix_sort_cpu_choose's other answer)
 constexpr cl_uint kAlways = 2;
 
 std::size_t kernel_max_local(ContextImpl& ctx, cl::Kernel& kernel) {
@@ -225,32 +224,42 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   };
 
   const unsigned passes = (significant_bits + bits - 1) / bits;
-  const bool split = passes > 1 && n >= plan.split_min_count;
-  if (split) {
-    // Split path: count and scan the top digit, let the device keep this path or fall back to
-    // plain passes from the bucket sizes, then split by the top digit and sort each bucket by
-    // the lower digits in cache. Both paths make `passes` passes and end in the same buffer.
+  if (passes > 1 && n >= plan.split_min_count) {
+    // Split path: count and scan the top digit, let the device choose this path or plain
+    // passes from the bucket sizes, then split by the top digit and sort each bucket by the
+    // lower digits in cache. Both paths make `passes` passes and end in the same buffer.
     const unsigned top_shift = significant_bits - bits;
     count_and_scan(*keys, top_shift, bits, kAlways);
     cl::Kernel& choose = ctx.kernel(kFile, "radix_sort_cpu_choose");
     ContextImpl::set_args(choose, offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(n),
                           cl_uint(std::max<std::uint32_t>(ctx.limits().compute_units, 1)), mode_);
     ctx.launch(choose, 1, 1);
-    scatter_pass(*keys, *values, scratch_keys_, scratch_values_, top_shift, bits, kSplit);
-    cl::Kernel& buckets = key_kernel(ctx, "cpu_buckets", key_bits);
-    ContextImpl::set_args(buckets, scratch_keys_, scratch_values_, *keys, *values, cl_uint(n),
-                          offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(top_shift),
-                          cl_uint(bits), mode_);
-    ctx.launch(buckets, std::size_t{1} << bits, plan.local);
+    // The host reads the choice (one round trip) and enqueues only that path's kernels: the
+    // other path's kernels would each return at once, but cost a launch (about 20 us on PoCL:
+    // 12 of them were 3-4% of sponza's Apetrei build).
+    cl_uint mode = kSplit;
+    ctx.read(mode_, &mode, sizeof mode, "radix sort mode");
+    if (mode == kSplit) {
+      scatter_pass(*keys, *values, scratch_keys_, scratch_values_, top_shift, bits, kSplit);
+      cl::Kernel& buckets = key_kernel(ctx, "cpu_buckets", key_bits);
+      ContextImpl::set_args(buckets, scratch_keys_, scratch_values_, *keys, *values, cl_uint(n),
+                            offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(top_shift),
+                            cl_uint(bits), mode_);
+      ctx.launch(buckets, std::size_t{1} << bits, plan.local);
+      if (passes % 2 == 1) {  // the result lies where `passes` plain passes would leave it
+        keys = &scratch_keys_;
+        values = &scratch_values_;
+      }
+      return;
+    }
   }
-  // Plain path (a no-op on the device when the split path ran): LSD passes, lowest digit first.
+  // Plain path: LSD passes, lowest digit first.
   Buffer* out_keys = &scratch_keys_;
   Buffer* out_values = &scratch_values_;
   for (unsigned shift = 0; shift < significant_bits; shift += bits) {
     const unsigned width = std::min(bits, significant_bits - shift);
-    const cl_uint when = split ? kPlain : kAlways;
-    count_and_scan(*keys, shift, width, when);
-    scatter_pass(*keys, *values, *out_keys, *out_values, shift, width, when);
+    count_and_scan(*keys, shift, width, kAlways);
+    scatter_pass(*keys, *values, *out_keys, *out_values, shift, width, kAlways);
     std::swap(keys, out_keys);
     std::swap(values, out_values);
   }

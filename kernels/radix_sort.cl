@@ -212,11 +212,12 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 //          radix_sort_cpu_buckets sorts each top-digit bucket by the lower digits while it
 //          sits in one core's cache: one pass over memory instead of one per digit. The host
 //          asks for it from SortConfig::split_min_count pairs on; radix_sort_cpu_choose then
-//          falls back to plain on the device (no host round trip) when one bucket holds more
-//          than a core's share of the keys, where that bucket would serialise on one core.
-// Both paths make the same number of passes, so the result lands in the same buffer. Kernels
-// of the path not taken return at once (mode[0] != when); `when` = RADIX_SORT_ALWAYS runs
-// regardless.
+//          picks plain instead when one bucket holds more than a core's share of the keys,
+//          where that bucket would serialise on one core. The host reads the choice and
+//          enqueues only the kernels of the path chosen.
+// Both paths make the same number of passes, so the result lands in the same buffer. A
+// kernel given a path (`when`) other than the one in mode[0] returns at once; `when` =
+// RADIX_SORT_ALWAYS runs regardless.
 //
 // radix_sort_cpu_count<BITS>: digit histograms of contiguous chunks.
 // Index space: one work-item per block, any group size; items >= blocks return. Block b owns
