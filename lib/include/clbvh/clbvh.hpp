@@ -253,7 +253,7 @@ struct BuildOptions {
   /// the grid): SAH cost 0.98-1.09x that of Embree's binned-SAH (MEDIUM) build in the same
   /// convention on all seven (cluster bits 15-21), 7-23% below the default HLBVH's, fewer node
   /// visits per primary ray; the rebuild costs about 4 times the CPU time of the Apetrei kernel
-  /// it replaces (the whole build 0.9-1.0x Embree MEDIUM's time on bunny, sponza and sibenik,
+  /// it replaces (the whole build 0.78-0.93x Embree MEDIUM's time on bunny, sponza and sibenik,
   /// 0.6-0.8x on the scenes of 250k triangles and more, 2-3x on the 6k-triangle teapot, where
   /// fixed costs dominate; 1.8x plain HLBVH's on a 2^20-triangle soup), and
   /// where primitives coincide the 30-bit codes it keeps cost quality (3000 coincident
