@@ -212,13 +212,17 @@ void bench_size(Context& context, const Options& opt, std::size_t n, std::uint64
       const DeviceTiming t = run_device<Key>(ctx, sorter, original_keys, original_values, work_keys,
                                              work_values, host, config, opt.runs);
       const bool cpu = plan.variant == SortVariant::Cpu;
-      // Whether the Cpu shape split by the top digit (random keys never make it fall back).
-      const bool split = cpu && n >= plan.split_min_count && key_bits > plan.bits_per_pass;
+      // Whether the Cpu shape sorted in one work-item, or split by the top digit (random keys
+      // never make it fall back).
+      const bool small = cpu && n < plan.small_below;
+      const bool split =
+          cpu && !small && n >= plan.split_min_count && key_bits > plan.bits_per_pass;
       std::ostringstream line;
       line << "{\"stage\":\"sort\",\"device\":" << json_string(context.device_name())
            << ",\"variant\":\"" << (cpu ? "cpu" : "gpu") << "\",\"n\":" << n
            << ",\"key_bits\":" << key_bits << ",\"bits_per_pass\":" << plan.bits_per_pass
            << ",\"wg\":" << plan.local << ",\"blocks\":" << plan.blocks
+           << ",\"small\":" << (small ? "true" : "false")
            << ",\"split\":" << (split ? "true" : "false") << ",\"default\":"
            << (config.bits_per_pass == 0 && config.local == 0 && config.blocks == 0 &&
                        config.split_min_count == 0

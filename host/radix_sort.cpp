@@ -28,6 +28,13 @@ constexpr std::size_t kCpuScanLocal = 64;
 // (66,000: 0.69-0.75), 1.0 at 2^21, 1.7 at 4,000; 63-bit keys 0.66 at 2^14, 0.53 at 2^18, 1.0 at
 // 8,000. Below 2^14 the 256 buckets hold too few keys to pay for the extra launches.
 constexpr std::size_t kCpuSplitMinCount = std::size_t{1} << 14;
+// Below this many pairs, one work-item sorts them all in one launch (radix_sort_cpu_small):
+// there the launches of the passes cost more than the keys. Measured on PoCL (2 cores), one
+// work-item / the best of the plain and split paths, median wall times of 30-40 sorts of random
+// keys, 30-bit: 0.30 at 2,000 pairs, 0.43 at 6,320, 0.54 at 12,000, 0.56 at 2^14, 0.77-0.98 at
+// 2^15, 0.88 at 45,000, 0.95-1.00 at 66,000; 63-bit: 0.27 at 2,000, 0.40 at 6,320, 0.46 at 2^14,
+// 0.70 at 2^15. The one work-item leaves the other cores idle, so the bound stays below the ties.
+constexpr std::size_t kCpuSmallBelow = std::size_t{1} << 15;
 constexpr std::size_t kGpuLocal = 128;
 constexpr std::size_t kGpuPerItem = 4;
 constexpr std::size_t kGpuLocalBudget = 32 * 1024;  // bytes per group a default may use
@@ -123,6 +130,7 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
                       : kCpuBlocksPerUnit * std::max<std::size_t>(ctx.limits().compute_units, 1);
     plan.default_blocks = config.blocks == 0;
     plan.split_min_count = config.split_min_count != 0 ? config.split_min_count : kCpuSplitMinCount;
+    plan.small_below = config.small_below != 0 ? config.small_below : kCpuSmallBelow;
     return plan;
   }
 
@@ -224,6 +232,19 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   };
 
   const unsigned passes = (significant_bits + bits - 1) / bits;
+  // Few pairs: one work-item sorts them all in its cache, every pass in one launch, where the
+  // launches of the passes would cost more than their keys.
+  if (n < plan.small_below) {
+    cl::Kernel& small = key_kernel(ctx, "cpu_small", key_bits);
+    ContextImpl::set_args(small, *keys, *values, scratch_keys_, scratch_values_, cl_uint(n),
+                          cl_uint(significant_bits), cl_uint(bits));
+    ctx.launch(small, 1, 1);
+    if (passes % 2 == 1) {  // the result lies where `passes` plain passes would leave it
+      keys = &scratch_keys_;
+      values = &scratch_values_;
+    }
+    return;
+  }
   if (passes > 1 && n >= plan.split_min_count) {
     // Split path: count and scan the top digit, let the device choose this path or plain
     // passes from the bucket sizes, then split by the top digit and sort each bucket by the

@@ -9,12 +9,13 @@
 namespace clbvh::detail {
 
 /// The shape of the sort. Cpu: a few work-items, each owning one long contiguous chunk with a
-/// private histogram; from split_min_count pairs on it first splits by the top digit and then
-/// sorts each bucket in cache (on PoCL, 2 mostly idle cores, `clbvh bench sort --quick`
+/// private histogram (below small_below pairs one work-item sorts them all in one launch);
+/// from split_min_count pairs on it first splits by the top digit and then sorts each bucket
+/// in cache (on PoCL, 2 mostly idle cores, `clbvh bench sort --quick`
 /// 2026-12-20: 32-bit pairs 12.1x std::stable_sort at 2^20, 10.4x at 2^23; 64-bit 5.6x at
-/// 2^20; about half that while another job holds a core). Gpu: many work-groups over small tiles ranked in local memory (on PoCL 0.5-0.75x
-/// std::stable_sort). Auto: Cpu on CPU devices, Gpu on every other device. Both are correct
-/// everywhere.
+/// 2^20; about half that while another job holds a core). Gpu: many work-groups over small tiles
+/// ranked in local memory (on PoCL 0.5-0.75x std::stable_sort). Auto: Cpu on CPU devices, Gpu on
+/// every other device. Both are correct everywhere.
 enum class SortVariant { Auto, Cpu, Gpu };
 
 /// Tuning of RadixSorter::sort. Every 0 means the variant's default for the device.
@@ -36,6 +37,9 @@ struct SortConfig {
   /// cache, when no bucket holds more than a core's share (0: 2^14 for 32- and 64-bit keys;
   /// 1: always; SIZE_MAX: never). Gpu: unused.
   std::size_t split_min_count = 0;
+  /// Cpu: below this many pairs one work-item sorts them all, every pass in one launch (0: the
+  /// default, kCpuSmallBelow in host/radix_sort.cpp; 1: never; SIZE_MAX: always). Gpu: unused.
+  std::size_t small_below = 0;
 };
 
 /// A SortConfig with every default filled in and every size clamped, as sort() runs it.
@@ -47,6 +51,7 @@ struct SortPlan {
   std::size_t blocks = 0;           // Cpu: chunks requested; Gpu: keys per work-item
   bool default_blocks = false;      // Cpu: blocks is the default (fewer for small sorts)
   std::size_t split_min_count = 0;  // Cpu: smallest n for the top-digit split
+  std::size_t small_below = 0;      // Cpu: below this n, one work-item sorts all
 };
 
 /// Sorts pairs on the device and keeps its scratch buffers between calls (they only grow), so

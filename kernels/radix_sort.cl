@@ -246,6 +246,12 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 // Outputs: the bucket sorted, in out_* after an odd number of low passes and in keys/values
 //   after an even number; the same for every bucket.
 //
+// radix_sort_cpu_small<BITS>: the whole sort by one work-item (few pairs).
+// Index space: one work-item (others return). Inputs: keys, values[0, n); significant_bits, in
+//   passes of bits_per_pass (the last takes what is left), as cpu_buckets' low passes over
+//   the range [0, n). Outputs: as cpu_buckets: the pairs sorted in out_* after an odd number of
+//   passes, in keys/values after an even number, where the plain passes would leave them.
+//
 // radix_sort_gpu_count<BITS>: digit histograms of tiles, in local memory.
 // Index space: one work-group of L items per tile of tile = L * per_item keys; group g owns keys
 //   [g * tile, min((g + 1) * tile, n)). Items read the tile with stride L (coalesced).
@@ -317,15 +323,11 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
     RADIX_SORT_STREAM_FENCE();                                                                     \
   }                                                                                                \
                                                                                                    \
-  __kernel void radix_sort_cpu_buckets##BITS(                                                      \
+  /* Sorts keys[begin, end) (with values) stably by the low `low_bits` bits, bits_per_pass at      \
+     a time, ping-ponging with out_* inside the range (the result: see cpu_buckets). */            \
+  inline void radix_sort_cpu_range##BITS(                                                          \
       __global KEY* keys, __global uint* values, __global KEY* out_keys,                           \
-      __global uint* out_values, uint n, __global const uint* offsets, uint blocks, uint top_bits, \
-      uint low_bits, uint bits_per_pass, __global const uint* mode) {                              \
-    const uint bucket = get_global_id(0);                                                          \
-    const uint buckets = 1u << top_bits;                                                           \
-    if (bucket >= buckets || mode[0] != RADIX_SORT_SPLIT) return;                                  \
-    const uint begin = offsets[bucket * blocks];                                                   \
-    const uint end = bucket + 1 < buckets ? offsets[(bucket + 1) * blocks] : n;                    \
+      __global uint* out_values, uint begin, uint end, uint low_bits, uint bits_per_pass) {        \
     const uint passes = (low_bits + bits_per_pass - 1) / bits_per_pass;                            \
     /* pos: the current pass's counts, then positions; next: the next pass's counts, gathered      \
        while the current pass scatters (the histogram of a bucket does not depend on order) */     \
@@ -370,6 +372,27 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
       src_values = dst_values;                                                                     \
       dst_values = swap_values;                                                                    \
     }                                                                                              \
+  }                                                                                                \
+                                                                                                   \
+  __kernel void radix_sort_cpu_buckets##BITS(                                                      \
+      __global KEY* keys, __global uint* values, __global KEY* out_keys,                           \
+      __global uint* out_values, uint n, __global const uint* offsets, uint blocks, uint top_bits, \
+      uint low_bits, uint bits_per_pass, __global const uint* mode) {                              \
+    const uint bucket = get_global_id(0);                                                          \
+    const uint buckets = 1u << top_bits;                                                           \
+    if (bucket >= buckets || mode[0] != RADIX_SORT_SPLIT) return;                                  \
+    const uint begin = offsets[bucket * blocks];                                                   \
+    const uint end = bucket + 1 < buckets ? offsets[(bucket + 1) * blocks] : n;                    \
+    radix_sort_cpu_range##BITS(keys, values, out_keys, out_values, begin, end, low_bits,           \
+                               bits_per_pass);                                                     \
+  }                                                                                                \
+                                                                                                   \
+  __kernel void radix_sort_cpu_small##BITS(__global KEY* keys, __global uint* values,              \
+                                           __global KEY* out_keys, __global uint* out_values,      \
+                                           uint n, uint significant_bits, uint bits_per_pass) {    \
+    if (get_global_id(0) != 0) return;                                                             \
+    radix_sort_cpu_range##BITS(keys, values, out_keys, out_values, 0, n, significant_bits,         \
+                               bits_per_pass);                                                     \
   }                                                                                                \
                                                                                                    \
   __kernel void radix_sort_gpu_count##BITS(__global const KEY* keys, uint n, uint per_item,        \

@@ -79,8 +79,8 @@ std::string describe(const SortConfig& c, std::size_t n, unsigned key_bits, unsi
                         : c.variant == SortVariant::Gpu ? "Gpu"
                                                         : "Auto";
   return std::string(variant) + " split_min_count=" + std::to_string(c.split_min_count) +
-         " n=" + std::to_string(n) + " key_bits=" + std::to_string(key_bits) +
-         " significant=" + std::to_string(sig) +
+         " small_below=" + std::to_string(c.small_below) + " n=" + std::to_string(n) +
+         " key_bits=" + std::to_string(key_bits) + " significant=" + std::to_string(sig) +
          " bits_per_pass=" + std::to_string(c.bits_per_pass) + " local=" + std::to_string(c.local) +
          " blocks=" + std::to_string(c.blocks);
 }
@@ -134,20 +134,26 @@ SortConfig with(SortVariant variant, unsigned bits = 0, std::size_t local = 0,
   return c;
 }
 
-// The three code paths: Cpu with plain LSD passes (the default below 2^14 pairs, forced here at
-// every size), Cpu split by the top digit first (forced here at every size), and Gpu.
+// The four code paths, each forced here at every size: Cpu by one work-item (the default below
+// 2^15 pairs), Cpu with plain LSD passes, Cpu split by the top digit first (the default from
+// 2^15 on), and Gpu.
+constexpr std::size_t kAlways = 1;  // split_min_count: split from 1 pair on
+constexpr std::size_t kNever = std::numeric_limits<std::size_t>::max();
 struct Shape {
   SortVariant variant;
   std::size_t split_min_count;
+  std::size_t small_below;  // 1: never one work-item
 };
-const Shape kShapes[] = {{SortVariant::Cpu, std::numeric_limits<std::size_t>::max()},
-                         {SortVariant::Cpu, 1},
-                         {SortVariant::Gpu, 0}};
+const Shape kShapes[] = {{SortVariant::Cpu, kNever, kNever},
+                         {SortVariant::Cpu, kNever, 1},
+                         {SortVariant::Cpu, kAlways, 1},
+                         {SortVariant::Gpu, 0, 0}};
 
 SortConfig with(const Shape& shape, unsigned bits = 0, std::size_t local = 0,
                 std::size_t blocks = 0) {
   SortConfig c = with(shape.variant, bits, local, blocks);
   c.split_min_count = shape.split_min_count;
+  c.small_below = shape.small_below;
   return c;
 }
 

@@ -151,7 +151,8 @@ TEST(Tuning, TunedSizesReachTheLaunchesAndExplicitSizesWin) {
   o.tuning_file = path;
   Context c(o);
   auto& impl = c.impl();
-  const Mesh mesh = scenes::icosphere(3);
+  // 81,920 triangles: enough for the sort's passes (below 2^15 pairs one work-item sorts).
+  const Mesh mesh = scenes::icosphere(6);
   std::vector<Ray> rays;
   for (int i = 0; i < 300; ++i) {
     const float a = 0.02f * static_cast<float>(i);
