@@ -60,10 +60,11 @@ struct ApetreiClusters {
 inline constexpr std::size_t kApetreiChunk = 64;
 
 /// The default work-group of apetrei_build on CPU devices (others: default_build_local). The
-/// private stacks of a group's work-items lie side by side (8 KB each on PoCL), so small
-/// groups keep them in cache: against 64, the whole Apetrei build took 0.945-0.969x the time
-/// at 8 on bunny, sponza and sibenik, 0.975x on conference, 0.977x on teapot and 1.003x on
-/// bear_fur (in-process alternation, medians of 15-40 rounds, 2026-12-20; 4 and 16 alike).
+/// private stacks of a group's work-items lie side by side (8 KB each on PoCL), which small
+/// groups likely keep in cache (not measured): against 64, the whole Apetrei build took
+/// 0.945-0.969x the time at 8 on bunny, sponza and sibenik, 0.975x on conference, 0.977x on
+/// teapot and 1.003x on bear_fur (in-process alternation, medians of 15-40 rounds,
+/// 2026-12-20; 4 and 16 alike).
 inline constexpr std::size_t kApetreiCpuLocal = 8;
 
 /// The largest work-group of apetrei_build on devices other than GPUs (larger sizes, also
