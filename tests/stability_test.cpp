@@ -396,7 +396,7 @@ TEST(Stability, BadMeshesAreClearErrors) {
     EXPECT_NE(msg.find("triangle 9"), std::string::npos) << b.name << ": " << msg;
   }
   // build() copies the mesh to the device while it validates it: a mesh it rejects may be
-  // freed at once (the copy has finished; the sanitized suite would see a late read).
+  // freed at once, as the copy has finished by then (the sanitized suite runs this too).
   for (int round = 0; round < 8; ++round) {
     auto doomed = std::make_unique<Mesh>(scenes::random_soup(20000, 3));
     doomed->vertices.back().x = kNaN;
