@@ -416,6 +416,14 @@ TEST(Stability, BadMeshesAreClearErrors) {
     moved.pop_back();
     EXPECT_NE(message_of([&] { refit(ctx, bvh, moved); }).find("vertices"), std::string::npos)
         << b.name;
+    // refit() too copies the vertices while it checks them: rejected ones may be freed at once.
+    for (int round = 0; round < 4; ++round) {
+      auto doomed = std::make_unique<std::vector<glm::vec3>>(mesh.vertices);
+      (*doomed)[7].x = kInf;
+      EXPECT_NE(message_of([&] { refit(ctx, bvh, *doomed); }).find("vertex 7"), std::string::npos)
+          << b.name;
+      doomed.reset();
+    }
     // The BVH is untouched and still answers as the oracle.
     const std::vector<Ray> rays = test::mixed_rays(mesh, {0.5f, 0.5f, 3.0f}, 231, 300);
     const std::vector<Hit> want = ref::trace_brute(mesh, rays);
