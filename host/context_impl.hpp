@@ -150,6 +150,12 @@ class ContextImpl {
     ensure(buffer, data.size_bytes(), what);
     write(buffer, data.data(), data.size_bytes(), what);
   }
+  /// upload() through write_async: `data` must outlive the copy.
+  template <class T>
+  void upload_async(Buffer& buffer, std::span<const T> data, std::string_view what) {
+    ensure(buffer, data.size_bytes(), what);
+    write_async(buffer, data.data(), data.size_bytes(), what);
+  }
   template <class T>
   std::vector<T> download(const Buffer& buffer, std::size_t count, std::string_view what) {
     std::vector<T> out(count);

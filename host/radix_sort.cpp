@@ -43,9 +43,8 @@ constexpr std::size_t kSubBins = 16;     // 2^RADIX_SORT_SUB_BITS
 
 const char* const kFile = "radix_sort.cl";
 
-// The paths of the cpu shape, as RADIX_SORT_SPLIT / _PLAIN / _ALWAYS in kernels/radix_sort.cl.
-constexpr cl_uint kSplit = 0;  // (1, RADIX_SORT_PLAIN: radix_sort_cpu_choose's other answer)
-constexpr cl_uint kAlways = 2;
+// radix_sort_cpu_choose's answer for the split path, RADIX_SORT_SPLIT in kernels/radix_sort.cl.
+constexpr cl_uint kSplit = 0;
 
 std::size_t kernel_max_local(ContextImpl& ctx, cl::Kernel& kernel) {
   cl_int code = CL_SUCCESS;
@@ -197,41 +196,16 @@ void RadixSorter::sort(ContextImpl& ctx, Buffer& keys, Buffer& values, std::size
 
 void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std::size_t n,
                            unsigned key_bits, unsigned significant_bits, const SortPlan& plan) {
-  cl::Kernel& count = key_kernel(ctx, "cpu_count", key_bits);
-  cl::Kernel& scatter = key_kernel(ctx, "cpu_scatter", key_bits);
-  cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
-
-  // Blocks own whole 64-byte lines of keys; every block is non-empty. A default plan keeps
-  // blocks of at least kCpuMinChunk keys.
-  const std::size_t wanted =
-      plan.default_blocks ? std::clamp<std::size_t>(n / kCpuMinChunk, 1, plan.blocks) : plan.blocks;
-  const std::size_t chunk = round_up((n + wanted - 1) / wanted, kCpuChunkAlign);
-  const std::size_t blocks = (n + chunk - 1) / chunk;
   const unsigned bits = plan.bits_per_pass;
-  const std::size_t table = (std::size_t{1} << bits) * blocks;
-  ctx.ensure(counts_, table * sizeof(cl_uint), "radix sort digit counts");
-  ctx.ensure(offsets_, table * sizeof(cl_uint), "radix sort digit offsets");
-  ctx.ensure(mode_, sizeof(cl_uint), "radix sort mode");
-
-  // The two halves of one pass over the whole array, each run on the path `when` names (the
-  // split path decides between them which path the sort takes).
-  auto count_and_scan = [&](Buffer& in_keys, unsigned shift, unsigned width, cl_uint when) {
-    ContextImpl::set_args(count, in_keys, cl_uint(n), cl_uint(chunk), cl_uint(blocks),
-                          cl_uint(shift), cl_uint(width), counts_, mode_, when);
-    ctx.launch(count, blocks, plan.local);
-    ContextImpl::set_args(scan, counts_, offsets_, cl_uint((std::size_t{1} << width) * blocks),
-                          mode_, when, cl::Local(plan.scan_local * sizeof(cl_uint)));
-    ctx.launch(scan, plan.scan_local, plan.scan_local);
-  };
-  auto scatter_pass = [&](Buffer& in_keys, Buffer& in_values, Buffer& out_keys, Buffer& out_values,
-                          unsigned shift, unsigned width, cl_uint when) {
-    ContextImpl::set_args(scatter, in_keys, in_values, out_keys, out_values, cl_uint(n),
-                          cl_uint(chunk), cl_uint(blocks), cl_uint(shift), cl_uint(width), offsets_,
-                          mode_, when);
-    ctx.launch(scatter, blocks, plan.local);
-  };
-
   const unsigned passes = (significant_bits + bits - 1) / bits;
+  // The small and split paths sort between the caller's buffers and the scratch ones in their
+  // kernels; the result then lies where `passes` plain passes would leave it.
+  auto as_plain_passes = [&] {
+    if (passes % 2 == 1) {
+      keys = &scratch_keys_;
+      values = &scratch_values_;
+    }
+  };
   // Few pairs: one work-item sorts them all in its cache, every pass in one launch, where the
   // launches of the passes would cost more than their keys.
   if (n < plan.small_below) {
@@ -239,38 +213,62 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
     ContextImpl::set_args(small, *keys, *values, scratch_keys_, scratch_values_, cl_uint(n),
                           cl_uint(significant_bits), cl_uint(bits));
     ctx.launch(small, 1, 1);
-    if (passes % 2 == 1) {  // the result lies where `passes` plain passes would leave it
-      keys = &scratch_keys_;
-      values = &scratch_values_;
-    }
+    as_plain_passes();
     return;
   }
+
+  cl::Kernel& count = key_kernel(ctx, "cpu_count", key_bits);
+  cl::Kernel& scatter = key_kernel(ctx, "cpu_scatter", key_bits);
+  cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
+  // Blocks own whole 64-byte lines of keys; every block is non-empty. A default plan keeps
+  // blocks of at least kCpuMinChunk keys.
+  const std::size_t wanted =
+      plan.default_blocks ? std::clamp<std::size_t>(n / kCpuMinChunk, 1, plan.blocks) : plan.blocks;
+  const std::size_t chunk = round_up((n + wanted - 1) / wanted, kCpuChunkAlign);
+  const std::size_t blocks = (n + chunk - 1) / chunk;
+  const std::size_t table = (std::size_t{1} << bits) * blocks;
+  ctx.ensure(counts_, table * sizeof(cl_uint), "radix sort digit counts");
+  ctx.ensure(offsets_, table * sizeof(cl_uint), "radix sort digit offsets");
+
+  // The two halves of one pass over the whole array.
+  auto count_and_scan = [&](Buffer& in_keys, unsigned shift, unsigned width) {
+    ContextImpl::set_args(count, in_keys, cl_uint(n), cl_uint(chunk), cl_uint(blocks),
+                          cl_uint(shift), cl_uint(width), counts_);
+    ctx.launch(count, blocks, plan.local);
+    ContextImpl::set_args(scan, counts_, offsets_, cl_uint((std::size_t{1} << width) * blocks),
+                          cl::Local(plan.scan_local * sizeof(cl_uint)));
+    ctx.launch(scan, plan.scan_local, plan.scan_local);
+  };
+  auto scatter_pass = [&](Buffer& in_keys, Buffer& in_values, Buffer& out_keys, Buffer& out_values,
+                          unsigned shift, unsigned width) {
+    ContextImpl::set_args(scatter, in_keys, in_values, out_keys, out_values, cl_uint(n),
+                          cl_uint(chunk), cl_uint(blocks), cl_uint(shift), cl_uint(width),
+                          offsets_);
+    ctx.launch(scatter, blocks, plan.local);
+  };
+
   if (passes > 1 && n >= plan.split_min_count) {
     // Split path: count and scan the top digit, let the device choose this path or plain
     // passes from the bucket sizes, then split by the top digit and sort each bucket by the
-    // lower digits in cache. Both paths make `passes` passes and end in the same buffer.
+    // lower digits in cache. The host reads the choice (one round trip) and enqueues only that
+    // path's kernels (each launch costs about 20 us on PoCL).
     const unsigned top_shift = significant_bits - bits;
-    count_and_scan(*keys, top_shift, bits, kAlways);
+    count_and_scan(*keys, top_shift, bits);
     cl::Kernel& choose = ctx.kernel(kFile, "radix_sort_cpu_choose");
+    ctx.ensure(mode_, sizeof(cl_uint), "radix sort mode");
     ContextImpl::set_args(choose, offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(n),
                           cl_uint(std::max<std::uint32_t>(ctx.limits().compute_units, 1)), mode_);
     ctx.launch(choose, 1, 1);
-    // The host reads the choice (one round trip) and enqueues only that path's kernels: the
-    // other path's kernels would each return at once, but cost a launch (about 20 us on PoCL:
-    // 12 of them were 3-4% of sponza's Apetrei build).
     cl_uint mode = kSplit;
     ctx.read(mode_, &mode, sizeof mode, "radix sort mode");
     if (mode == kSplit) {
-      scatter_pass(*keys, *values, scratch_keys_, scratch_values_, top_shift, bits, kSplit);
+      scatter_pass(*keys, *values, scratch_keys_, scratch_values_, top_shift, bits);
       cl::Kernel& buckets = key_kernel(ctx, "cpu_buckets", key_bits);
       ContextImpl::set_args(buckets, scratch_keys_, scratch_values_, *keys, *values, cl_uint(n),
                             offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(top_shift),
-                            cl_uint(bits), mode_);
+                            cl_uint(bits));
       ctx.launch(buckets, std::size_t{1} << bits, plan.local);
-      if (passes % 2 == 1) {  // the result lies where `passes` plain passes would leave it
-        keys = &scratch_keys_;
-        values = &scratch_values_;
-      }
+      as_plain_passes();
       return;
     }
   }
@@ -279,8 +277,8 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   Buffer* out_values = &scratch_values_;
   for (unsigned shift = 0; shift < significant_bits; shift += bits) {
     const unsigned width = std::min(bits, significant_bits - shift);
-    count_and_scan(*keys, shift, width, kAlways);
-    scatter_pass(*keys, *values, *out_keys, *out_values, shift, width, kAlways);
+    count_and_scan(*keys, shift, width);
+    scatter_pass(*keys, *values, *out_keys, *out_values, shift, width);
     std::swap(keys, out_keys);
     std::swap(values, out_values);
   }
@@ -301,7 +299,6 @@ void RadixSorter::sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   }
   ctx.ensure(counts_, table * sizeof(cl_uint), "radix sort digit counts");
   ctx.ensure(offsets_, table * sizeof(cl_uint), "radix sort digit offsets");
-  ctx.ensure(mode_, sizeof(cl_uint), "radix sort mode");  // unread: every kernel runs
 
   Buffer* out_keys = &scratch_keys_;
   Buffer* out_values = &scratch_values_;
@@ -328,7 +325,7 @@ void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t lo
   cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
   const std::size_t segment = local * kScanRounds;
   if (count <= segment) {  // one group scans it all
-    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(count), mode_, kAlways,
+    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(count),
                           cl::Local(local * sizeof(cl_uint)));
     ctx.launch(scan, local, local);
     return;
@@ -342,7 +339,7 @@ void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t lo
   ContextImpl::set_args(reduce, counts_, cl_uint(count), cl_uint(segment), partials_,
                         cl::Local(local * sizeof(cl_uint)));
   ctx.launch(reduce, segments * local, local);
-  ContextImpl::set_args(scan, partials_, partial_offsets_, cl_uint(segments), mode_, kAlways,
+  ContextImpl::set_args(scan, partials_, partial_offsets_, cl_uint(segments),
                         cl::Local(local * sizeof(cl_uint)));
   ctx.launch(scan, local, local);
   ContextImpl::set_args(apply, counts_, offsets_, cl_uint(count), cl_uint(segment),

@@ -20,16 +20,13 @@ std::size_t clamp_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local)
 
 }  // namespace
 
-void upload_mesh(ContextImpl& ctx, const Mesh& mesh, DeviceMesh& out) {
+void upload_mesh(ContextImpl& ctx, std::span<const glm::vec3> vertices,
+                 std::span<const glm::uvec3> triangles, DeviceMesh& out) {
   static_assert(sizeof(glm::vec3) == 12 && sizeof(glm::uvec3) == 12);
-  out.vertex_count = static_cast<std::uint32_t>(mesh.vertices.size());
-  out.prim_count = static_cast<std::uint32_t>(mesh.triangles.size());
-  const std::size_t vertex_bytes = mesh.vertices.size() * sizeof(glm::vec3);
-  const std::size_t triangle_bytes = mesh.triangles.size() * sizeof(glm::uvec3);
-  ctx.ensure(out.vertices, vertex_bytes, "mesh vertices");
-  ctx.ensure(out.triangles, triangle_bytes, "mesh triangles");
-  ctx.write_async(out.vertices, mesh.vertices.data(), vertex_bytes, "mesh vertices");
-  ctx.write_async(out.triangles, mesh.triangles.data(), triangle_bytes, "mesh triangles");
+  out.vertex_count = static_cast<std::uint32_t>(vertices.size());
+  out.prim_count = static_cast<std::uint32_t>(triangles.size());
+  ctx.upload_async(out.vertices, vertices, "mesh vertices");
+  ctx.upload_async(out.triangles, triangles, "mesh triangles");
 }
 
 void compute_bounds(ContextImpl& ctx, DeviceMesh& mesh, Buffer& partials, Buffer& bounds,

@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <span>
 
 #include "host/context_impl.hpp"
 #include "kernels/types.h"
@@ -19,10 +20,11 @@ struct DeviceMesh {
   std::uint32_t prim_count = 0;
 };
 
-/// Enqueues the upload of `mesh` into `out`, reusing its buffers, without waiting for it: the
-/// mesh must outlive the copies (until a blocking read or finish), and be validated before a
-/// kernel reads `out`.
-void upload_mesh(ContextImpl& ctx, const Mesh& mesh, DeviceMesh& out);
+/// Enqueues the upload of a mesh's arrays into `out`, reusing its buffers, without waiting for
+/// it: the arrays must outlive the copies (until a blocking read or finish), and be validated
+/// before a kernel reads `out`.
+void upload_mesh(ContextImpl& ctx, std::span<const glm::vec3> vertices,
+                 std::span<const glm::uvec3> triangles, DeviceMesh& out);
 
 /// Work-group shape of the bounds reduction. 0 means the default for the device type.
 struct BoundsConfig {

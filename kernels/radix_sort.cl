@@ -20,14 +20,9 @@
 #define RADIX_SORT_SUB_BITS 4      // the gpu tile ranking splits a digit into 4-bit steps
 #define RADIX_SORT_LINE 16         // entries per write-combining line (64 bytes of uint)
 
-// Which path of the cpu shape runs (mode[0], written by radix_sort_cpu_choose).
+// The path of the cpu shape that radix_sort_cpu_choose picks (mode[0], read by the host).
 #define RADIX_SORT_SPLIT 0u
 #define RADIX_SORT_PLAIN 1u
-#define RADIX_SORT_ALWAYS 2u  // a `when` that runs on either path
-
-inline bool radix_sort_skip(__global const uint* mode, uint when) {
-  return when != RADIX_SORT_ALWAYS && mode[0] != when;
-}
 
 // A store of a whole aligned line that bypasses the cache where the compiler has the builtin
 // (clang, so PoCL); elsewhere a plain vector store. Streaming stores are weakly ordered:
@@ -131,11 +126,10 @@ inline void radix_sort_local_scan(__local uint* data, uint count, __local uint* 
 // radix_sort_scan: exclusive prefix sum of a whole table by one work-group.
 // Index space: exactly one work-group, of any size L. Work-item i owns the contiguous run
 //   [i * run, (i + 1) * run) with run = ceil(count / L), so it is correct for any count and L.
-// Inputs: in[0, count). Outputs: out[i] = in[0] + ... + in[i - 1] (out may equal in); nothing
-//   when radix_sort_skip(mode, when) (see the cpu shape below). Local: tmp, L uints.
+// Inputs: in[0, count). Outputs: out[i] = in[0] + ... + in[i - 1] (out may equal in).
+//   Local: tmp, L uints.
 __kernel void radix_sort_scan(__global const uint* in, __global uint* out, uint count,
-                              __global const uint* mode, uint when, __local uint* tmp) {
-  if (radix_sort_skip(mode, when)) return;  // uniform over the one group
+                              __local uint* tmp) {
   const uint size = get_local_size(0);
   const uint run = (count + size - 1) / size;
   const uint begin = min((uint)get_local_id(0) * run, count);
@@ -206,7 +200,9 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 
 // ---- the key-dependent kernels, once per key type -----------------------------------------------
 //
-// The cpu shape has two paths:
+// The cpu shape has three paths:
+//   small: below SortConfig::small_below pairs, radix_sort_cpu_small makes every pass in one
+//          work-item and one launch.
 //   plain: the classic LSD passes, lowest digit first.
 //   split: one pass on the top digit over the whole array (count, scan, scatter), then
 //          radix_sort_cpu_buckets sorts each top-digit bucket by the lower digits while it
@@ -215,9 +211,7 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 //          picks plain instead when one bucket holds more than a core's share of the keys,
 //          where that bucket would serialise on one core. The host reads the choice and
 //          enqueues only the kernels of the path chosen.
-// Both paths make the same number of passes, so the result lands in the same buffer. A
-// kernel given a path (`when`) other than the one in mode[0] returns at once; `when` =
-// RADIX_SORT_ALWAYS runs regardless.
+// All paths make the same number of passes, so the result lands in the same buffer.
 //
 // radix_sort_cpu_count<BITS>: digit histograms of contiguous chunks.
 // Index space: one work-item per block, any group size; items >= blocks return. Block b owns
@@ -271,211 +265,211 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 // Outputs: out_keys, out_values[0, n), stably sorted by the digit.
 // Local: tile_keys (2 * tile keys), tile_values (2 * tile uints), counts (2^min(4, digit_bits)
 //   * L uints), starts (2^digit_bits uints), tmp (L uints).
-#define RADIX_SORT_KEY_KERNELS(KEY, KEY16, BITS)                                                   \
-  __kernel void radix_sort_cpu_count##BITS(                                                        \
-      __global const KEY* keys, uint n, uint chunk, uint blocks, uint shift, uint digit_bits,      \
-      __global uint* table, __global const uint* mode, uint when) {                                \
-    const uint block = get_global_id(0);                                                           \
-    if (block >= blocks || radix_sort_skip(mode, when)) return;                                    \
-    const uint digits = 1u << digit_bits;                                                          \
-    const KEY mask = (KEY)(digits - 1u);                                                           \
-    uint hist[4 * RADIX_SORT_MAX_DIGITS];                                                          \
-    for (uint d = 0; d < 4 * digits; ++d) hist[d] = 0;                                             \
-    const uint begin = block * chunk;                                                              \
-    const uint end = min(begin + chunk, n);                                                        \
-    uint i = begin;                                                                                \
-    for (; i + 4 <= end; i += 4) {                                                                 \
-      ++hist[(uint)((keys[i] >> shift) & mask)];                                                   \
-      ++hist[digits + (uint)((keys[i + 1] >> shift) & mask)];                                      \
-      ++hist[2 * digits + (uint)((keys[i + 2] >> shift) & mask)];                                  \
-      ++hist[3 * digits + (uint)((keys[i + 3] >> shift) & mask)];                                  \
-    }                                                                                              \
-    for (; i < end; ++i) ++hist[(uint)((keys[i] >> shift) & mask)];                                \
-    for (uint d = 0; d < digits; ++d) {                                                            \
-      table[d * blocks + block] =                                                                  \
-          hist[d] + hist[digits + d] + hist[2 * digits + d] + hist[3 * digits + d];                \
-    }                                                                                              \
-  }                                                                                                \
-                                                                                                   \
-  __kernel void radix_sort_cpu_scatter##BITS(                                                      \
-      __global const KEY* keys, __global const uint* values, __global KEY* out_keys,               \
-      __global uint* out_values, uint n, uint chunk, uint blocks, uint shift, uint digit_bits,     \
-      __global const uint* offsets, __global const uint* mode, uint when) {                        \
-    const uint block = get_global_id(0);                                                           \
-    if (block >= blocks || radix_sort_skip(mode, when)) return;                                    \
-    const uint digits = 1u << digit_bits;                                                          \
-    const KEY mask = (KEY)(digits - 1u);                                                           \
-    uint pos[RADIX_SORT_MAX_DIGITS];   /* next output position of each digit */                    \
-    uint first[RADIX_SORT_MAX_DIGITS]; /* this block's first position of each digit */             \
-    KEY line_keys[RADIX_SORT_MAX_DIGITS * RADIX_SORT_LINE];                                        \
-    uint line_values[RADIX_SORT_MAX_DIGITS * RADIX_SORT_LINE];                                     \
-    for (uint d = 0; d < digits; ++d) first[d] = pos[d] = offsets[d * blocks + block];             \
-    const uint begin = block * chunk;                                                              \
-    const uint end = min(begin + chunk, n);                                                        \
-    for (uint i = begin; i < end; ++i) {                                                           \
-      const KEY key = keys[i];                                                                     \
-      const uint d = (uint)((key >> shift) & mask);                                                \
-      const uint p = pos[d]++;                                                                     \
-      RADIX_SORT_WC_PUT(KEY16, out_keys, out_values, line_keys, line_values, first, d, p, key,     \
-                        values[i]);                                                                \
-    }                                                                                              \
-    RADIX_SORT_WC_FLUSH(out_keys, out_values, line_keys, line_values, first, pos, digits)          \
-    RADIX_SORT_STREAM_FENCE();                                                                     \
-  }                                                                                                \
-                                                                                                   \
-  /* Sorts keys[begin, end) (with values) stably by the low `low_bits` bits, bits_per_pass at      \
-     a time, ping-ponging with out_* inside the range (the result: see cpu_buckets). */            \
-  inline void radix_sort_cpu_range##BITS(                                                          \
-      __global KEY* keys, __global uint* values, __global KEY* out_keys,                           \
-      __global uint* out_values, uint begin, uint end, uint low_bits, uint bits_per_pass) {        \
-    const uint passes = (low_bits + bits_per_pass - 1) / bits_per_pass;                            \
-    /* pos: the current pass's counts, then positions; next: the next pass's counts, gathered      \
-       while the current pass scatters (the histogram of a bucket does not depend on order) */     \
-    uint pos[RADIX_SORT_MAX_DIGITS];                                                               \
-    uint next[RADIX_SORT_MAX_DIGITS];                                                              \
-    for (uint d = 0; d < RADIX_SORT_MAX_DIGITS; ++d) pos[d] = 0;                                   \
-    const KEY mask0 = (KEY)((1u << min(bits_per_pass, low_bits)) - 1u);                            \
-    for (uint i = begin; i < end; ++i) ++pos[(uint)(keys[i] & mask0)];                             \
-    __global KEY* src_keys = keys;                                                                 \
-    __global uint* src_values = values;                                                            \
-    __global KEY* dst_keys = out_keys;                                                             \
-    __global uint* dst_values = out_values;                                                        \
-    for (uint p = 0; p < passes; ++p) {                                                            \
-      const uint shift = p * bits_per_pass;                                                        \
-      const KEY mask = (KEY)((1u << min(bits_per_pass, low_bits - shift)) - 1u);                   \
-      /* the last pass counts nothing: shift 0, mask 0 */                                          \
-      const uint next_shift = p + 1 < passes ? shift + bits_per_pass : 0u;                         \
-      const KEY next_mask =                                                                        \
-          p + 1 < passes                                                                           \
-              ? (KEY)((1u << min(bits_per_pass, low_bits - shift - bits_per_pass)) - 1u)           \
-              : (KEY)0;                                                                            \
-      uint run = begin;                                                                            \
-      for (uint d = 0; d <= (uint)mask; ++d) {                                                     \
-        const uint count = pos[d];                                                                 \
-        pos[d] = run;                                                                              \
-        run += count;                                                                              \
-        next[d] = 0;                                                                               \
-      }                                                                                            \
-      for (uint d = (uint)mask + 1; d < RADIX_SORT_MAX_DIGITS; ++d) next[d] = 0;                   \
-      for (uint i = begin; i < end; ++i) {                                                         \
-        const KEY key = src_keys[i];                                                               \
-        const uint q = pos[(uint)((key >> shift) & mask)]++;                                       \
-        ++next[(uint)((key >> next_shift) & next_mask)];                                           \
-        dst_keys[q] = key;                                                                         \
-        dst_values[q] = src_values[i];                                                             \
-      }                                                                                            \
-      for (uint d = 0; d < RADIX_SORT_MAX_DIGITS; ++d) pos[d] = next[d];                           \
-      __global KEY* swap_keys = src_keys;                                                          \
-      src_keys = dst_keys;                                                                         \
-      dst_keys = swap_keys;                                                                        \
-      __global uint* swap_values = src_values;                                                     \
-      src_values = dst_values;                                                                     \
-      dst_values = swap_values;                                                                    \
-    }                                                                                              \
-  }                                                                                                \
-                                                                                                   \
-  __kernel void radix_sort_cpu_buckets##BITS(                                                      \
-      __global KEY* keys, __global uint* values, __global KEY* out_keys,                           \
-      __global uint* out_values, uint n, __global const uint* offsets, uint blocks, uint top_bits, \
-      uint low_bits, uint bits_per_pass, __global const uint* mode) {                              \
-    const uint bucket = get_global_id(0);                                                          \
-    const uint buckets = 1u << top_bits;                                                           \
-    if (bucket >= buckets || mode[0] != RADIX_SORT_SPLIT) return;                                  \
-    const uint begin = offsets[bucket * blocks];                                                   \
-    const uint end = bucket + 1 < buckets ? offsets[(bucket + 1) * blocks] : n;                    \
-    radix_sort_cpu_range##BITS(keys, values, out_keys, out_values, begin, end, low_bits,           \
-                               bits_per_pass);                                                     \
-  }                                                                                                \
-                                                                                                   \
-  __kernel void radix_sort_cpu_small##BITS(__global KEY* keys, __global uint* values,              \
-                                           __global KEY* out_keys, __global uint* out_values,      \
-                                           uint n, uint significant_bits, uint bits_per_pass) {    \
-    if (get_global_id(0) != 0) return;                                                             \
-    radix_sort_cpu_range##BITS(keys, values, out_keys, out_values, 0, n, significant_bits,         \
-                               bits_per_pass);                                                     \
-  }                                                                                                \
-                                                                                                   \
-  __kernel void radix_sort_gpu_count##BITS(__global const KEY* keys, uint n, uint per_item,        \
-                                           uint shift, uint digit_bits, __global uint* table,      \
-                                           __local uint* hist) {                                   \
-    const uint lid = get_local_id(0);                                                              \
-    const uint size = get_local_size(0);                                                           \
-    const uint group = get_group_id(0);                                                            \
-    const uint groups = get_num_groups(0);                                                         \
-    const uint digits = 1u << digit_bits;                                                          \
-    const KEY mask = (KEY)(digits - 1u);                                                           \
-    for (uint d = lid; d < digits; d += size) hist[d] = 0;                                         \
-    barrier(CLK_LOCAL_MEM_FENCE);                                                                  \
-    const uint tile = size * per_item;                                                             \
-    const uint base = group * tile;                                                                \
-    const uint count = min(tile, n - base);                                                        \
-    for (uint j = lid; j < count; j += size) {                                                     \
-      atomic_inc(&hist[(uint)((keys[base + j] >> shift) & mask)]);                                 \
-    }                                                                                              \
-    barrier(CLK_LOCAL_MEM_FENCE);                                                                  \
-    for (uint d = lid; d < digits; d += size) table[d * groups + group] = hist[d];                 \
-  }                                                                                                \
-                                                                                                   \
-  __kernel void radix_sort_gpu_scatter##BITS(                                                      \
-      __global const KEY* keys, __global const uint* values, __global KEY* out_keys,               \
-      __global uint* out_values, uint n, uint per_item, uint shift, uint digit_bits,               \
-      __global const uint* table, __global const uint* offsets, __local KEY* tile_keys,            \
-      __local uint* tile_values, __local uint* counts, __local uint* starts, __local uint* tmp) {  \
-    const uint lid = get_local_id(0);                                                              \
-    const uint size = get_local_size(0);                                                           \
-    const uint group = get_group_id(0);                                                            \
-    const uint groups = get_num_groups(0);                                                         \
-    const uint digits = 1u << digit_bits;                                                          \
-    const uint tile = size * per_item;                                                             \
-    const uint base = group * tile;                                                                \
-    const uint count = min(tile, n - base);                                                        \
-    __local KEY* src_keys = tile_keys;                                                             \
-    __local KEY* dst_keys = tile_keys + tile;                                                      \
-    __local uint* src_values = tile_values;                                                        \
-    __local uint* dst_values = tile_values + tile;                                                 \
-    for (uint j = lid; j < tile; j += size) {                                                      \
-      src_keys[j] = j < count ? keys[base + j] : (KEY)(~(KEY)0);                                   \
-      src_values[j] = j < count ? values[base + j] : 0u;                                           \
-    }                                                                                              \
-    /* starts[d]: first tile position of digit d, then the shift to its global position */         \
-    for (uint d = lid; d < digits; d += size) starts[d] = table[d * groups + group];               \
-    barrier(CLK_LOCAL_MEM_FENCE);                                                                  \
-    radix_sort_local_scan(starts, digits, tmp);                                                    \
-    for (uint d = lid; d < digits; d += size) {                                                    \
-      starts[d] = offsets[d * groups + group] - starts[d];                                         \
-    }                                                                                              \
-    const uint first = lid * per_item;                                                             \
-    for (uint sub = 0; sub < digit_bits; sub += RADIX_SORT_SUB_BITS) {                             \
-      const uint bins = 1u << min((uint)RADIX_SORT_SUB_BITS, digit_bits - sub);                    \
-      const KEY sub_mask = (KEY)(bins - 1u);                                                       \
-      const uint sub_shift = shift + sub;                                                          \
-      for (uint b = 0; b < bins; ++b) counts[b * size + lid] = 0;                                  \
-      for (uint k = 0; k < per_item; ++k) {                                                        \
-        ++counts[(uint)((src_keys[first + k] >> sub_shift) & sub_mask) * size + lid];              \
-      }                                                                                            \
-      barrier(CLK_LOCAL_MEM_FENCE);                                                                \
-      radix_sort_local_scan(counts, bins* size, tmp);                                              \
-      for (uint k = 0; k < per_item; ++k) {                                                        \
-        const KEY key = src_keys[first + k];                                                       \
-        const uint p = counts[(uint)((key >> sub_shift) & sub_mask) * size + lid]++;               \
-        dst_keys[p] = key;                                                                         \
-        dst_values[p] = src_values[first + k];                                                     \
-      }                                                                                            \
-      barrier(CLK_LOCAL_MEM_FENCE);                                                                \
-      __local KEY* swap_keys = src_keys;                                                           \
-      src_keys = dst_keys;                                                                         \
-      dst_keys = swap_keys;                                                                        \
-      __local uint* swap_values = src_values;                                                      \
-      src_values = dst_values;                                                                     \
-      dst_values = swap_values;                                                                    \
-    }                                                                                              \
-    const KEY mask = (KEY)(digits - 1u);                                                           \
-    for (uint j = lid; j < count; j += size) {                                                     \
-      const KEY key = src_keys[j];                                                                 \
-      const uint p = starts[(uint)((key >> shift) & mask)] + j;                                    \
-      out_keys[p] = key;                                                                           \
-      out_values[p] = src_values[j];                                                               \
-    }                                                                                              \
+#define RADIX_SORT_KEY_KERNELS(KEY, KEY16, BITS)                                                  \
+  __kernel void radix_sort_cpu_count##BITS(__global const KEY* keys, uint n, uint chunk,          \
+                                           uint blocks, uint shift, uint digit_bits,              \
+                                           __global uint* table) {                                \
+    const uint block = get_global_id(0);                                                          \
+    if (block >= blocks) return;                                                                  \
+    const uint digits = 1u << digit_bits;                                                         \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    uint hist[4 * RADIX_SORT_MAX_DIGITS];                                                         \
+    for (uint d = 0; d < 4 * digits; ++d) hist[d] = 0;                                            \
+    const uint begin = block * chunk;                                                             \
+    const uint end = min(begin + chunk, n);                                                       \
+    uint i = begin;                                                                               \
+    for (; i + 4 <= end; i += 4) {                                                                \
+      ++hist[(uint)((keys[i] >> shift) & mask)];                                                  \
+      ++hist[digits + (uint)((keys[i + 1] >> shift) & mask)];                                     \
+      ++hist[2 * digits + (uint)((keys[i + 2] >> shift) & mask)];                                 \
+      ++hist[3 * digits + (uint)((keys[i + 3] >> shift) & mask)];                                 \
+    }                                                                                             \
+    for (; i < end; ++i) ++hist[(uint)((keys[i] >> shift) & mask)];                               \
+    for (uint d = 0; d < digits; ++d) {                                                           \
+      table[d * blocks + block] =                                                                 \
+          hist[d] + hist[digits + d] + hist[2 * digits + d] + hist[3 * digits + d];               \
+    }                                                                                             \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_cpu_scatter##BITS(                                                     \
+      __global const KEY* keys, __global const uint* values, __global KEY* out_keys,              \
+      __global uint* out_values, uint n, uint chunk, uint blocks, uint shift, uint digit_bits,    \
+      __global const uint* offsets) {                                                             \
+    const uint block = get_global_id(0);                                                          \
+    if (block >= blocks) return;                                                                  \
+    const uint digits = 1u << digit_bits;                                                         \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    uint pos[RADIX_SORT_MAX_DIGITS];   /* next output position of each digit */                   \
+    uint first[RADIX_SORT_MAX_DIGITS]; /* this block's first position of each digit */            \
+    KEY line_keys[RADIX_SORT_MAX_DIGITS * RADIX_SORT_LINE];                                       \
+    uint line_values[RADIX_SORT_MAX_DIGITS * RADIX_SORT_LINE];                                    \
+    for (uint d = 0; d < digits; ++d) first[d] = pos[d] = offsets[d * blocks + block];            \
+    const uint begin = block * chunk;                                                             \
+    const uint end = min(begin + chunk, n);                                                       \
+    for (uint i = begin; i < end; ++i) {                                                          \
+      const KEY key = keys[i];                                                                    \
+      const uint d = (uint)((key >> shift) & mask);                                               \
+      const uint p = pos[d]++;                                                                    \
+      RADIX_SORT_WC_PUT(KEY16, out_keys, out_values, line_keys, line_values, first, d, p, key,    \
+                        values[i]);                                                               \
+    }                                                                                             \
+    RADIX_SORT_WC_FLUSH(out_keys, out_values, line_keys, line_values, first, pos, digits)         \
+    RADIX_SORT_STREAM_FENCE();                                                                    \
+  }                                                                                               \
+                                                                                                  \
+  /* Sorts keys[begin, end) (with values) stably by the low `low_bits` bits, bits_per_pass at     \
+     a time, ping-ponging with out_* inside the range (the result: see cpu_buckets). */           \
+  inline void radix_sort_cpu_range##BITS(                                                         \
+      __global KEY* keys, __global uint* values, __global KEY* out_keys,                          \
+      __global uint* out_values, uint begin, uint end, uint low_bits, uint bits_per_pass) {       \
+    const uint passes = (low_bits + bits_per_pass - 1) / bits_per_pass;                           \
+    /* pos: the current pass's counts, then positions; next: the next pass's counts, gathered     \
+       while the current pass scatters (the histogram of a bucket does not depend on order) */    \
+    uint pos[RADIX_SORT_MAX_DIGITS];                                                              \
+    uint next[RADIX_SORT_MAX_DIGITS];                                                             \
+    for (uint d = 0; d < RADIX_SORT_MAX_DIGITS; ++d) pos[d] = 0;                                  \
+    const KEY mask0 = (KEY)((1u << min(bits_per_pass, low_bits)) - 1u);                           \
+    for (uint i = begin; i < end; ++i) ++pos[(uint)(keys[i] & mask0)];                            \
+    __global KEY* src_keys = keys;                                                                \
+    __global uint* src_values = values;                                                           \
+    __global KEY* dst_keys = out_keys;                                                            \
+    __global uint* dst_values = out_values;                                                       \
+    for (uint p = 0; p < passes; ++p) {                                                           \
+      const uint shift = p * bits_per_pass;                                                       \
+      const KEY mask = (KEY)((1u << min(bits_per_pass, low_bits - shift)) - 1u);                  \
+      /* the last pass counts nothing: shift 0, mask 0 */                                         \
+      const uint next_shift = p + 1 < passes ? shift + bits_per_pass : 0u;                        \
+      const KEY next_mask =                                                                       \
+          p + 1 < passes                                                                          \
+              ? (KEY)((1u << min(bits_per_pass, low_bits - shift - bits_per_pass)) - 1u)          \
+              : (KEY)0;                                                                           \
+      uint run = begin;                                                                           \
+      for (uint d = 0; d <= (uint)mask; ++d) {                                                    \
+        const uint count = pos[d];                                                                \
+        pos[d] = run;                                                                             \
+        run += count;                                                                             \
+        next[d] = 0;                                                                              \
+      }                                                                                           \
+      for (uint d = (uint)mask + 1; d < RADIX_SORT_MAX_DIGITS; ++d) next[d] = 0;                  \
+      for (uint i = begin; i < end; ++i) {                                                        \
+        const KEY key = src_keys[i];                                                              \
+        const uint q = pos[(uint)((key >> shift) & mask)]++;                                      \
+        ++next[(uint)((key >> next_shift) & next_mask)];                                          \
+        dst_keys[q] = key;                                                                        \
+        dst_values[q] = src_values[i];                                                            \
+      }                                                                                           \
+      for (uint d = 0; d < RADIX_SORT_MAX_DIGITS; ++d) pos[d] = next[d];                          \
+      __global KEY* swap_keys = src_keys;                                                         \
+      src_keys = dst_keys;                                                                        \
+      dst_keys = swap_keys;                                                                       \
+      __global uint* swap_values = src_values;                                                    \
+      src_values = dst_values;                                                                    \
+      dst_values = swap_values;                                                                   \
+    }                                                                                             \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_cpu_buckets##BITS(__global KEY* keys, __global uint* values,           \
+                                             __global KEY* out_keys, __global uint* out_values,   \
+                                             uint n, __global const uint* offsets, uint blocks,   \
+                                             uint top_bits, uint low_bits, uint bits_per_pass) {  \
+    const uint bucket = get_global_id(0);                                                         \
+    const uint buckets = 1u << top_bits;                                                          \
+    if (bucket >= buckets) return;                                                                \
+    const uint begin = offsets[bucket * blocks];                                                  \
+    const uint end = bucket + 1 < buckets ? offsets[(bucket + 1) * blocks] : n;                   \
+    radix_sort_cpu_range##BITS(keys, values, out_keys, out_values, begin, end, low_bits,          \
+                               bits_per_pass);                                                    \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_cpu_small##BITS(__global KEY* keys, __global uint* values,             \
+                                           __global KEY* out_keys, __global uint* out_values,     \
+                                           uint n, uint significant_bits, uint bits_per_pass) {   \
+    if (get_global_id(0) != 0) return;                                                            \
+    radix_sort_cpu_range##BITS(keys, values, out_keys, out_values, 0, n, significant_bits,        \
+                               bits_per_pass);                                                    \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_gpu_count##BITS(__global const KEY* keys, uint n, uint per_item,       \
+                                           uint shift, uint digit_bits, __global uint* table,     \
+                                           __local uint* hist) {                                  \
+    const uint lid = get_local_id(0);                                                             \
+    const uint size = get_local_size(0);                                                          \
+    const uint group = get_group_id(0);                                                           \
+    const uint groups = get_num_groups(0);                                                        \
+    const uint digits = 1u << digit_bits;                                                         \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    for (uint d = lid; d < digits; d += size) hist[d] = 0;                                        \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                                 \
+    const uint tile = size * per_item;                                                            \
+    const uint base = group * tile;                                                               \
+    const uint count = min(tile, n - base);                                                       \
+    for (uint j = lid; j < count; j += size) {                                                    \
+      atomic_inc(&hist[(uint)((keys[base + j] >> shift) & mask)]);                                \
+    }                                                                                             \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                                 \
+    for (uint d = lid; d < digits; d += size) table[d * groups + group] = hist[d];                \
+  }                                                                                               \
+                                                                                                  \
+  __kernel void radix_sort_gpu_scatter##BITS(                                                     \
+      __global const KEY* keys, __global const uint* values, __global KEY* out_keys,              \
+      __global uint* out_values, uint n, uint per_item, uint shift, uint digit_bits,              \
+      __global const uint* table, __global const uint* offsets, __local KEY* tile_keys,           \
+      __local uint* tile_values, __local uint* counts, __local uint* starts, __local uint* tmp) { \
+    const uint lid = get_local_id(0);                                                             \
+    const uint size = get_local_size(0);                                                          \
+    const uint group = get_group_id(0);                                                           \
+    const uint groups = get_num_groups(0);                                                        \
+    const uint digits = 1u << digit_bits;                                                         \
+    const uint tile = size * per_item;                                                            \
+    const uint base = group * tile;                                                               \
+    const uint count = min(tile, n - base);                                                       \
+    __local KEY* src_keys = tile_keys;                                                            \
+    __local KEY* dst_keys = tile_keys + tile;                                                     \
+    __local uint* src_values = tile_values;                                                       \
+    __local uint* dst_values = tile_values + tile;                                                \
+    for (uint j = lid; j < tile; j += size) {                                                     \
+      src_keys[j] = j < count ? keys[base + j] : (KEY)(~(KEY)0);                                  \
+      src_values[j] = j < count ? values[base + j] : 0u;                                          \
+    }                                                                                             \
+    /* starts[d]: first tile position of digit d, then the shift to its global position */        \
+    for (uint d = lid; d < digits; d += size) starts[d] = table[d * groups + group];              \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                                 \
+    radix_sort_local_scan(starts, digits, tmp);                                                   \
+    for (uint d = lid; d < digits; d += size) {                                                   \
+      starts[d] = offsets[d * groups + group] - starts[d];                                        \
+    }                                                                                             \
+    const uint first = lid * per_item;                                                            \
+    for (uint sub = 0; sub < digit_bits; sub += RADIX_SORT_SUB_BITS) {                            \
+      const uint bins = 1u << min((uint)RADIX_SORT_SUB_BITS, digit_bits - sub);                   \
+      const KEY sub_mask = (KEY)(bins - 1u);                                                      \
+      const uint sub_shift = shift + sub;                                                         \
+      for (uint b = 0; b < bins; ++b) counts[b * size + lid] = 0;                                 \
+      for (uint k = 0; k < per_item; ++k) {                                                       \
+        ++counts[(uint)((src_keys[first + k] >> sub_shift) & sub_mask) * size + lid];             \
+      }                                                                                           \
+      barrier(CLK_LOCAL_MEM_FENCE);                                                               \
+      radix_sort_local_scan(counts, bins* size, tmp);                                             \
+      for (uint k = 0; k < per_item; ++k) {                                                       \
+        const KEY key = src_keys[first + k];                                                      \
+        const uint p = counts[(uint)((key >> sub_shift) & sub_mask) * size + lid]++;              \
+        dst_keys[p] = key;                                                                        \
+        dst_values[p] = src_values[first + k];                                                    \
+      }                                                                                           \
+      barrier(CLK_LOCAL_MEM_FENCE);                                                               \
+      __local KEY* swap_keys = src_keys;                                                          \
+      src_keys = dst_keys;                                                                        \
+      dst_keys = swap_keys;                                                                       \
+      __local uint* swap_values = src_values;                                                     \
+      src_values = dst_values;                                                                    \
+      dst_values = swap_values;                                                                   \
+    }                                                                                             \
+    const KEY mask = (KEY)(digits - 1u);                                                          \
+    for (uint j = lid; j < count; j += size) {                                                    \
+      const KEY key = src_keys[j];                                                                \
+      const uint p = starts[(uint)((key >> shift) & mask)] + j;                                   \
+      out_keys[p] = key;                                                                          \
+      out_values[p] = src_values[j];                                                              \
+    }                                                                                             \
   }
 
 RADIX_SORT_KEY_KERNELS(uint, uint16, 32)

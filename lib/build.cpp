@@ -190,7 +190,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // never read a mesh the caller has freed.
   const DrainOnUnwind drain(ctx);
   const cl::Event t0 = ctx.marker();
-  upload_mesh(ctx, mesh, s.mesh);
+  upload_mesh(ctx, mesh.vertices, mesh.triangles, s.mesh);
   const cl::Event t1 = ctx.marker();
   validate(mesh, "build: mesh");
   compute_bounds(ctx, s.mesh, s.partials, s.bounds);
@@ -311,13 +311,7 @@ void refit(Context& context, Bvh& result, std::span<const glm::vec3> vertices) {
   // As in build(): the device copies while the host checks the vertices.
   const DrainOnUnwind drain(ctx);
   BuildScratch s = build_scratch(ctx);
-  s.mesh.vertex_count = bvh.vertex_count;
-  s.mesh.prim_count = bvh.prim_count;
-  ctx.ensure(s.mesh.vertices, vertices.size_bytes(), "refit vertices");
-  ctx.ensure(s.mesh.triangles, bvh.triangles.size() * sizeof(glm::uvec3), "refit triangles");
-  ctx.write_async(s.mesh.vertices, vertices.data(), vertices.size_bytes(), "refit vertices");
-  ctx.write_async(s.mesh.triangles, bvh.triangles.data(), bvh.triangles.size() * sizeof(glm::uvec3),
-                  "refit triangles");
+  upload_mesh(ctx, vertices, bvh.triangles, s.mesh);
   validate_vertices(vertices, "refit");
   compute_bounds(ctx, s.mesh, s.partials, s.bounds);
   if (bvh.implicit) {

@@ -33,7 +33,7 @@ DeviceResult run_device(const Mesh& mesh, const detail::BoundsConfig& config = {
   auto& ctx = test::test_context().impl();
   DeviceMesh dmesh;
   Buffer partials, bounds, keys, values;
-  detail::upload_mesh(ctx, mesh, dmesh);
+  detail::upload_mesh(ctx, mesh.vertices, mesh.triangles, dmesh);
   detail::compute_bounds(ctx, dmesh, partials, bounds, config);
   DeviceResult r{};
   ctx.read(bounds, &r.bounds, sizeof(SceneBounds), "bounds");
@@ -200,7 +200,7 @@ Refined refine_on_device(const Mesh& mesh, std::size_t local = 0) {
   auto& ctx = test::test_context().impl();
   DeviceMesh dmesh;
   Buffer partials, bounds, keys30, order, keys63, codes, values, status;
-  detail::upload_mesh(ctx, mesh, dmesh);
+  detail::upload_mesh(ctx, mesh.vertices, mesh.triangles, dmesh);
   detail::compute_bounds(ctx, dmesh, partials, bounds);
   detail::compute_morton(ctx, dmesh, bounds, 30, keys30, order);
   const std::size_t n = mesh.triangles.size();
