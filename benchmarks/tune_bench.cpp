@@ -90,6 +90,8 @@ const SweepKernel kSweep[] = {
     {"hlbvh_write_firsts", "hlbvh.cl", "hlbvh_write_firsts", Work::Hlbvh, true},
     {"hlbvh_init", "hlbvh.cl", "hlbvh_init", Work::Hlbvh, false},
     {"hlbvh_split", "hlbvh.cl", "hlbvh_split", Work::Hlbvh, false},
+    {"hlbvh_top_group", "hlbvh.cl", "hlbvh_top_group", Work::Hlbvh, false},
+    {"hlbvh_top_subtrees", "hlbvh.cl", "hlbvh_top_subtrees", Work::Hlbvh, false},
     {"hlbvh_finish", "hlbvh.cl", "hlbvh_finish", Work::Hlbvh, true},
     {"oibvh_build", "oibvh.cl", "oibvh_build", Work::Implicit, false},
     {"traverse_bk_keys", "traverse_bk.cl", "traverse_bk_keys", Work::Apetrei30, true},

@@ -3,9 +3,11 @@
 // "Simpler and Faster HLBVH with Work Queues"): the Morton-sorted primitives are cut into
 // clusters, the runs whose codes share their top bits; apetrei_build (kernels/apetrei.cl) builds
 // each cluster's subtree; the kernels here find the clusters and build the levels above them
-// by binned SAH over the clusters, one kernel launch per level of the top tree. With
-// BuildOptions::cluster_sah the top tree comes first and the subtrees below it are rebuilt
-// by SAH sweeps instead of Apetrei's radix trees (the sections at the end of this file).
+// by binned SAH over the clusters: one work-group's levels and then each remaining task's
+// subtree by one work-item (hlbvh_top_group, hlbvh_top_subtrees), or one kernel launch per
+// level of the top tree (hlbvh_init, hlbvh_split). With BuildOptions::cluster_sah the top
+// tree comes first and the subtrees below it are rebuilt by SAH sweeps instead of Apetrei's
+// radix trees (the sections at the end of this file).
 //
 // Numbering: cluster j covers sorted positions [first[j], first[j + 1]) (first[C] = n). The top
 // tree over the C clusters has C - 1 internal nodes. Each is a split of a range of the final
@@ -186,15 +188,11 @@ __kernel void hlbvh_write_firsts(__global const uint* keys, uint wide, uint shif
   }
 }
 
-// hlbvh_init
-// Index space: one work-group of any size.
-// In:  [0] clusters (C records from apetrei_build), [1] C >= 2
-// Out: [2] entries: the clusters in Morton order with their boxes; [3] tasks: task 0, all
-//      clusters, with their centroid box; [4] counts: level 0 has 1 task, level 1 none yet;
-//      [5] status: both words 0. [6] scratch: 6 floats per work-item of local memory.
-__kernel void hlbvh_init(__global const HlbvhCluster* clusters, uint count,
-                         __global TopEntry* entries, __global HlbvhTask* tasks,
-                         __global uint* counts, __global uint* status, __local float* scratch) {
+// The clusters in Morton order into entries and the root task (all of them, with their
+// centroid box) into tasks[0], by one work-group of any size; status words zeroed. scratch: 6
+// floats per work-item of local memory. (hlbvh_init, hlbvh_top_group.)
+inline void init_top(__global const HlbvhCluster* clusters, uint count, __global TopEntry* entries,
+                     __global HlbvhTask* tasks, __global uint* status, __local float* scratch) {
   const uint lid = get_local_id(0);
   const uint size = get_local_size(0);
   float3 lo = (float3)(INFINITY);
@@ -228,10 +226,24 @@ __kernel void hlbvh_init(__global const HlbvhCluster* clusters, uint count,
     vstore3(lo, 0, root.lo);
     vstore3(hi, 0, root.hi);
     tasks[0] = root;
-    LEVEL_COUNT(counts, 0) = 1;
-    LEVEL_COUNT(counts, 1) = 0;
     status[0] = 0;
     status[1] = 0;
+  }
+}
+
+// hlbvh_init
+// Index space: one work-group of any size.
+// In:  [0] clusters (C records from apetrei_build), [1] C >= 2
+// Out: [2] entries: the clusters in Morton order with their boxes; [3] tasks: task 0, all
+//      clusters, with their centroid box; [4] counts: level 0 has 1 task, level 1 none yet;
+//      [5] status: both words 0. [6] scratch: 6 floats per work-item of local memory.
+__kernel void hlbvh_init(__global const HlbvhCluster* clusters, uint count,
+                         __global TopEntry* entries, __global HlbvhTask* tasks,
+                         __global uint* counts, __global uint* status, __local float* scratch) {
+  init_top(clusters, count, entries, tasks, status, scratch);
+  if (get_local_id(0) == 0) {
+    LEVEL_COUNT(counts, 0) = 1;
+    LEVEL_COUNT(counts, 1) = 0;
   }
 }
 
@@ -657,6 +669,45 @@ inline void finish_small(uint begin, uint end, uint parent, uint side, __global 
   for (uint i = 0; i < k; ++i) entries[begin + i] = e[out[i]];
 }
 
+// The children of a task that split_task split nl clusters from the left: this node is split
+// s; a side of one cluster links the cluster here, a side of up to SMALL_RANGE clusters gets
+// its whole subtree here, a larger one becomes a task (in children, left first). Returns how
+// many tasks it made (child_tasks). (hlbvh_split, hlbvh_top_group, hlbvh_top_subtrees.)
+inline uint emit_children(const HlbvhTask task, uint nl, const float3* side_lo,
+                          const float3* side_hi, __global TopEntry* entries_out,
+                          HlbvhTask* children, __global uint2* cluster_link,
+                          __global uint2* top_link, __global const SceneBounds* bounds) {
+  uint made = 0;
+  const uint s = task.begin + nl - 1;
+  top_link[s] = (uint2)(task.parent, task.side);
+  const uint child_begin[2] = {task.begin, task.begin + nl};
+  const uint child_end[2] = {task.begin + nl, task.end};
+  for (uint side = 0; side < 2; ++side) {
+    const uint child_size = child_end[side] - child_begin[side];
+    if (child_size == 1) {
+      cluster_link[entries_out[child_begin[side]].id] = (uint2)(s, side);
+    } else if (child_size <= SMALL_RANGE) {
+      finish_small(child_begin[side], child_end[side], s, side, entries_out, cluster_link, top_link,
+                   top_area_scale(bounds));
+    } else {
+      HlbvhTask child;
+      child.begin = child_begin[side];
+      child.end = child_end[side];
+      child.parent = s;
+      child.side = side;
+      vstore3(side_lo[side], 0, child.lo);
+      vstore3(side_hi[side], 0, child.hi);
+      children[made++] = child;
+    }
+  }
+  return made;
+}
+
+// How many tasks of the next level a task that splits nl clusters from the left makes.
+inline uint child_tasks(const HlbvhTask task, uint nl) {
+  return (nl > SMALL_RANGE) + (task.end - task.begin - nl > SMALL_RANGE);
+}
+
 // hlbvh_split
 // Index space: at least counts[level] work-items (any local size), one per task of this level
 // of the top tree; the others only take part in the group's slot count. Work-groups share
@@ -695,7 +746,7 @@ __kernel void hlbvh_split(uint level, uint bins, __global const TopEntry* entrie
   if (active) {
     task = tasks_in[t];
     nl = split_task(task, bins, entries_in, entries_out, bounds, status, side_lo, side_hi);
-    new_tasks = (nl > SMALL_RANGE) + (task.end - task.begin - nl > SMALL_RANGE);
+    new_tasks = child_tasks(task, nl);
   }
 
   // Queue slots for the next level: one atomic per work-group and contiguous slots for each
@@ -714,32 +765,134 @@ __kernel void hlbvh_split(uint level, uint bins, __global const TopEntry* entrie
   }
   barrier(CLK_LOCAL_MEM_FENCE);
   if (!active) return;
-  uint slot = scratch[size] + scratch[lid];
+  HlbvhTask children[2];
+  const uint made = emit_children(task, nl, side_lo, side_hi, entries_out, children, cluster_link,
+                                  top_link, bounds);
+  const uint slot = scratch[size] + scratch[lid];
+  for (uint c = 0; c < made; ++c) tasks_out[slot + c] = children[c];
+}
 
-  // This node is split s; a side of one cluster links the cluster here, a side of up to
-  // SMALL_RANGE clusters gets its whole subtree here, a larger one becomes a task of the next
-  // level.
-  const uint s = task.begin + nl - 1;
-  top_link[s] = (uint2)(task.parent, task.side);
-  const uint child_begin[2] = {task.begin, task.begin + nl};
-  const uint child_end[2] = {task.begin + nl, task.end};
-  for (uint side = 0; side < 2; ++side) {
-    const uint child_size = child_end[side] - child_begin[side];
-    if (child_size == 1) {
-      cluster_link[entries_out[child_begin[side]].id] = (uint2)(s, side);
-    } else if (child_size <= SMALL_RANGE) {
-      finish_small(child_begin[side], child_end[side], s, side, entries_out, cluster_link, top_link,
-                   top_area_scale(bounds));
-    } else {
-      HlbvhTask child;
-      child.begin = child_begin[side];
-      child.end = child_end[side];
-      child.parent = s;
-      child.side = side;
-      vstore3(side_lo[side], 0, child.lo);
-      vstore3(side_hi[side], 0, child.hi);
-      tasks_out[slot++] = child;
+// hlbvh_top_group
+// Index space: one work-group of any size. The top levels of few clusters without a launch
+// per level (lib/hlbvh.cpp picks this path): hlbvh_init, then the levels of hlbvh_split, the
+// group's work-items taking each level's tasks in turn, until a level has at least `spread`
+// tasks; hlbvh_top_subtrees then finishes each of them. The same tree as hlbvh_split's, as
+// every task writes only its own range of the entries and its own links.
+// In:  [0] clusters, [1] C >= 2, [2] bins, [3] spread >= 1, [10] bounds
+// Out: [8] cluster_link, [9] top_link, [11] status (as hlbvh_init and hlbvh_split); [12]
+//      queue: queue[0] the tasks left (0: the tree is done), queue[1] their level's parity
+//      (their tasks in tasks_b and their entries in entries_b when 1), queue[2] zero.
+// Scratch: [4] [5] entries (C each) and [6] [7] tasks (C / 2 each), ping-pong between levels;
+//      [13] local memory of 6 floats per work-item.
+__kernel void hlbvh_top_group(__global const HlbvhCluster* clusters, uint count, uint bins,
+                              uint spread, __global TopEntry* entries_a,
+                              __global TopEntry* entries_b, __global HlbvhTask* tasks_a,
+                              __global HlbvhTask* tasks_b, __global uint2* cluster_link,
+                              __global uint2* top_link, __global const SceneBounds* bounds,
+                              __global uint* status, __global uint* queue, __local float* scratch) {
+  const uint lid = get_local_id(0);
+  const uint size = get_local_size(0);
+  __local uint* next_count = (__local uint*)scratch;
+  init_top(clusters, count, entries_a, tasks_a, status, scratch);
+  // The next level reads what this work-group's other work-items wrote: a global fence (on a
+  // CPU work-items run in sequence and would see it anyway; a GPU's need not).
+  barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
+  uint tasks = 1;
+  uint level = 0;
+  for (; tasks > 0 && tasks < spread; ++level) {
+    __global const TopEntry* entries_in = level & 1 ? entries_b : entries_a;
+    __global TopEntry* entries_out = level & 1 ? entries_a : entries_b;
+    __global const HlbvhTask* tasks_in = level & 1 ? tasks_b : tasks_a;
+    __global HlbvhTask* tasks_out = level & 1 ? tasks_a : tasks_b;
+    if (lid == 0) *next_count = 0;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (uint t = lid; t < tasks; t += size) {
+      const HlbvhTask task = tasks_in[t];
+      float3 side_lo[2];
+      float3 side_hi[2];
+      const uint nl =
+          split_task(task, bins, entries_in, entries_out, bounds, status, side_lo, side_hi);
+      HlbvhTask children[2];
+      const uint made = emit_children(task, nl, side_lo, side_hi, entries_out, children,
+                                      cluster_link, top_link, bounds);
+      const uint slot = made > 0 ? atomic_add(next_count, made) : 0;
+      for (uint c = 0; c < made; ++c) tasks_out[slot + c] = children[c];
     }
+    barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
+    tasks = *next_count;  // the same for every work-item: the loop's barriers stay uniform
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid == 0) {
+    queue[0] = tasks;
+    queue[1] = level & 1;
+    queue[2] = 0;
+  }
+}
+
+// Tasks pending in one work-item's depth-first walk of hlbvh_top_subtrees. The walk takes the
+// smaller child of each split first and every task holds more than SMALL_RANGE clusters, so
+// at most log2(C / SMALL_RANGE) + 1 < 32 tasks pend for C < 2^32.
+#define TOP_PENDING 32
+
+// Finishes the subtree of task t of the tasks that hlbvh_top_group left (hlbvh_top_subtrees).
+inline void finish_subtree(uint t, uint parity0, uint bins, __global TopEntry* entries_a,
+                           __global TopEntry* entries_b, __global const HlbvhTask* tasks_a,
+                           __global const HlbvhTask* tasks_b, __global uint2* cluster_link,
+                           __global uint2* top_link, __global const SceneBounds* bounds,
+                           __global uint* status) {
+  HlbvhTask pending[TOP_PENDING];
+  uchar parity[TOP_PENDING];  // 1: the task's entries are in entries_b
+  parity[0] = (uchar)parity0;
+  pending[0] = parity[0] ? tasks_b[t] : tasks_a[t];
+  uint top = 1;
+  while (top > 0) {
+    --top;
+    const HlbvhTask task = pending[top];
+    const uint p = parity[top];
+    __global const TopEntry* entries_in = p ? entries_b : entries_a;
+    __global TopEntry* entries_out = p ? entries_a : entries_b;
+    float3 side_lo[2];
+    float3 side_hi[2];
+    const uint nl =
+        split_task(task, bins, entries_in, entries_out, bounds, status, side_lo, side_hi);
+    HlbvhTask children[2];
+    const uint made = emit_children(task, nl, side_lo, side_hi, entries_out, children, cluster_link,
+                                    top_link, bounds);
+    // The larger child pends below the smaller, which is taken next.
+    const uint first =
+        made == 2 && children[0].end - children[0].begin < children[1].end - children[1].begin ? 1
+                                                                                               : 0;
+    for (uint c = 0; c < made; ++c) {
+      if (top == TOP_PENDING) {  // not reached (see TOP_PENDING); reported, never overrun
+        atomic_or(status, CLBVH_STATUS_HLBVH_PENDING);
+        return;
+      }
+      pending[top] = children[c == 0 ? first : 1 - first];
+      parity[top++] = (uchar)(1 - p);
+    }
+  }
+}
+
+// hlbvh_top_subtrees
+// Index space: any number of work-items (any local size), each taking the tasks that
+// hlbvh_top_group left one by one from the atomic counter queue[2] (zero on entry), so that
+// the subtrees spread over the work-items whatever their sizes and however the device hands
+// out work-groups (PoCL gives each core a run of neighbouring groups, so one task per
+// work-item ran two tasks on one core). Each task's subtree is finished alone, depth first:
+// split_task and emit_children as the levels of hlbvh_split, the entries ping-pong by depth (a
+// task's range is its own in both arrays). No work-item waits for another.
+// In:  [0] bins, [7] bounds, [3] [4] tasks, [9] queue (queue[0] tasks, queue[1] their parity,
+//      from hlbvh_top_group)
+// In/out: [1] [2] entries, [9] queue[2]. Out: [5] cluster_link, [6] top_link, [8] status.
+__kernel void hlbvh_top_subtrees(uint bins, __global TopEntry* entries_a,
+                                 __global TopEntry* entries_b, __global const HlbvhTask* tasks_a,
+                                 __global const HlbvhTask* tasks_b, __global uint2* cluster_link,
+                                 __global uint2* top_link, __global const SceneBounds* bounds,
+                                 __global uint* status, __global uint* queue) {
+  const uint count = queue[0];
+  for (uint t = atomic_inc(&queue[2]); t < count; t = atomic_inc(&queue[2])) {
+    finish_subtree(t, queue[1], bins, entries_a, entries_b, tasks_a, tasks_b, cluster_link,
+                   top_link, bounds, status);
   }
 }
 

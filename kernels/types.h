@@ -89,6 +89,9 @@ typedef struct HlbvhCluster {
 
 /// Bits of BuildInfo::status set by the HLBVH top-level build (internal errors, never expected).
 #define CLBVH_STATUS_HLBVH_PARTITION 2u
+/// A depth-first walk of hlbvh_top_subtrees ran out of its pending tasks (not reached by its
+/// bound; the tree is then incomplete and build() throws).
+#define CLBVH_STATUS_HLBVH_PENDING 256u
 
 /// The most bins per axis of an HLBVH top-level split (BuildOptions::top_bins); the kernel's
 /// private bin arrays are sized by it.

@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string_view>
 
@@ -85,6 +86,17 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
 struct HlbvhTimes {
   double bottom_ms = 0;  // apetrei_build over the clusters
   double top_ms = 0;     // cluster scan, top-level levels, bottom-up finish
+};
+
+/// How the HLBVH top levels are launched, per context (ContextImpl::service): up to
+/// top_group_max clusters in two launches (hlbvh_top_group, hlbvh_top_subtrees), above it one
+/// launch per level (hlbvh_split). Unset: every count on a CPU (the two launches took
+/// 0.93-0.97x the whole build's time from 823 to 139,337 clusters, lib/hlbvh.cpp), up to
+/// kGpuTopGroupMax elsewhere (not measured: a GPU's levels are parallel where the two launches'
+/// subtrees are 128 serial walks). Tests set it to force either path.
+struct HlbvhLaunch {
+  static constexpr std::uint32_t kGpuTopGroupMax = 2048;
+  std::optional<std::uint32_t> top_group_max;
 };
 
 /// HLBVH after the Morton sort: finds the clusters (options.cluster_bits), builds their

@@ -1,8 +1,9 @@
 // HLBVH (Pantaleoni & Luebke 2010; the work-queue form of Garanzha, Pantaleoni & McAllister
 // 2011) after the shared Morton sort: clusters from a prefix of the codes, their subtrees by
-// the Apetrei kernel, the levels above them by binned SAH, one launch per level
-// (kernels/hlbvh.cl). Host round trips: the cluster count, then one read per batch of levels
-// (usually one), then the build info. BuildOptions::cluster_sah instead: the clusters (cut
+// the Apetrei kernel, the levels above them by binned SAH (kernels/hlbvh.cl): in two launches
+// (a work-group's levels, then its tasks' subtrees), or on GPUs above kGpuTopGroupMax clusters
+// one launch per level. Host round trips: the cluster count, (per level: one read per batch of
+// levels, usually one,) then the build info. BuildOptions::cluster_sah instead: the clusters (cut
 // into runs of at most kSahChunk), their boxes, the top levels, the clusters laid out in the
 // top tree's order, the units (maximal top subtrees of at most kSahUnit primitives, and the
 // larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish; two more reads
@@ -10,6 +11,8 @@
 #include <algorithm>
 #include <bit>
 #include <cstdint>
+#include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -311,10 +314,51 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   bvh.unit_count = unit_count;
 }
 
-// Enqueues the top levels over bvh.cluster_count >= 2 clusters, level by level, until no task
-// is left. A level's launch covers at most min(2^level, C / (CLBVH_HLBVH_SMALL_RANGE + 1))
-// tasks (below the root each holds more than CLBVH_HLBVH_SMALL_RANGE clusters); the host reads
-// the task counts once per batch of levels, the first sized so that it usually suffices.
+// Whether the top levels over `count` clusters take two launches (HlbvhLaunch).
+bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
+  const std::optional<std::uint32_t> most = ctx.service<HlbvhLaunch>().top_group_max;
+  return count <= most.value_or(ctx.type() == DeviceType::Cpu
+                                    ? std::numeric_limits<std::uint32_t>::max()
+                                    : HlbvhLaunch::kGpuTopGroupMax);
+}
+
+// Enqueues the top levels in two launches and no read of the task counts: one work-group
+// takes the levels until there are `spread` tasks, then workers take those tasks one by one,
+// each finishing a subtree. On a CPU the group is one work-item (its work-items would run in
+// turn on one core anyway), there is one worker per core, and 4 tasks per core even out their
+// sizes (2 to 16 per core measured within 3% of each other on 2 PoCL cores).
+void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
+                            unsigned bins) {
+  const std::uint32_t count = bvh.cluster_count;
+  const bool cpu = ctx.type() == DeviceType::Cpu;
+  const std::size_t units = std::max<std::uint32_t>(1, ctx.limits().compute_units);
+  const auto spread = static_cast<cl_uint>(cpu ? 4 * units : 64);
+  Buffer& queue = ctx.scratch("hlbvh top queue");
+  ctx.ensure(queue, 3 * sizeof(cl_uint), "hlbvh top queue");
+  cl::Kernel& group = ctx.kernel("hlbvh.cl", "hlbvh_top_group");
+  const std::size_t local =
+      bvh.local_size != 0
+          ? fit_local(ctx, group, bvh.local_size)
+          : ctx.local_size(group, "hlbvh_top_group", cpu ? 1 : fit_local(ctx, group, 64));
+  ContextImpl::set_args(group, bvh.clusters, cl_uint{count}, cl_uint{bins}, spread, *s.entries[0],
+                        *s.entries[1], *s.tasks[0], *s.tasks[1], bvh.cluster_link, bvh.top_link,
+                        b.bounds, s.status, queue, cl::Local(local * 6 * sizeof(float)));
+  ctx.launch(group, local, local);
+  cl::Kernel& subtrees = ctx.kernel("hlbvh.cl", "hlbvh_top_subtrees");
+  ContextImpl::set_args(subtrees, cl_uint{bins}, *s.entries[0], *s.entries[1], *s.tasks[0],
+                        *s.tasks[1], bvh.cluster_link, bvh.top_link, b.bounds, s.status, queue);
+  const std::size_t workers = cpu ? units : 2 * std::size_t{spread};
+  ctx.launch(subtrees, workers,
+             bvh.local_size != 0 ? bvh.local_size
+                                 : ctx.local_size(subtrees, "hlbvh_top_subtrees",
+                                                  cpu ? 1 : fit_local(ctx, subtrees, 64)));
+}
+
+// Enqueues the top levels over bvh.cluster_count >= 2 clusters: in two launches (above), or
+// level by level until no task is left. A level's launch covers at most min(2^level, C /
+// (CLBVH_HLBVH_SMALL_RANGE + 1)) tasks (below the root each holds more than
+// CLBVH_HLBVH_SMALL_RANGE clusters); the host reads the task counts once per batch of levels,
+// the first sized so that it usually suffices.
 void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s, unsigned bins) {
   const std::uint32_t count = bvh.cluster_count;
   const std::size_t max_tasks = count / 2;
@@ -322,9 +366,13 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
       std::max<std::size_t>(1, count / (CLBVH_HLBVH_SMALL_RANGE + 1));
   for (Buffer* entries : s.entries) ctx.ensure(*entries, count * kEntryBytes, "hlbvh entries");
   for (Buffer* tasks : s.tasks) ctx.ensure(*tasks, max_tasks * kTaskBytes, "hlbvh tasks");
+  ctx.ensure(s.status, 2 * sizeof(cl_uint), "hlbvh status");
+  if (top_in_two_launches(ctx, count)) {
+    build_top_two_launches(ctx, bvh, b, s, bins);
+    return;
+  }
   ctx.ensure(s.level_counts, (std::size_t{count} + 3) * kCountStride * sizeof(cl_uint),
              "hlbvh level counts");
-  ctx.ensure(s.status, 2 * sizeof(cl_uint), "hlbvh status");
 
   cl::Kernel& init = ctx.kernel("hlbvh.cl", "hlbvh_init");
   const std::size_t init_local = ctx.local_size(init, "hlbvh_init", fit_local(ctx, init, 64));
@@ -382,6 +430,11 @@ void check_status(const BuildInfo& info) {
     throw Error(
         "HLBVH: a top-level partition disagreed with its bins (an internal error; the tree was "
         "completed with median splits)");
+  }
+  if (info.status & CLBVH_STATUS_HLBVH_PENDING) {
+    throw Error(
+        "HLBVH: a top-level subtree had more pending tasks than hlbvh_top_subtrees holds (an "
+        "internal error)");
   }
 }
 

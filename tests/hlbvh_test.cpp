@@ -8,8 +8,11 @@
 #include <cstring>
 #include <filesystem>
 #include <glm/common.hpp>
+#include <optional>
 
 #include "host/bvh_impl.hpp"
+#include "host/context_impl.hpp"
+#include "lib/build.hpp"
 #include "lib/oracle.hpp"
 #include "lib/random.hpp"
 #include "tests/support/test_context.hpp"
@@ -129,6 +132,41 @@ Mesh equal_box_centres(std::size_t n) {
     m.triangles.push_back({base, base + 1, base + 2});
   }
   return m;
+}
+
+// Sets how the test context launches the HLBVH top levels (detail::HlbvhLaunch) while in
+// scope: up to `top_group_max` clusters in two launches, above it one launch per level.
+class TopLaunch {
+ public:
+  explicit TopLaunch(std::uint32_t top_group_max)
+      : knob_(test_context().impl().service<detail::HlbvhLaunch>().top_group_max), old_(knob_) {
+    knob_ = top_group_max;
+  }
+  TopLaunch(const TopLaunch&) = delete;
+  TopLaunch& operator=(const TopLaunch&) = delete;
+  ~TopLaunch() { knob_ = old_; }
+
+ private:
+  std::optional<std::uint32_t>& knob_;
+  std::optional<std::uint32_t> old_;
+};
+constexpr std::uint32_t kPerLevel = 0;
+constexpr std::uint32_t kTwoLaunches = 0xffffffffu;
+
+// A chain of top-level nodes: 40 triangles centred at x = j (distinct Morton cells) whose
+// boxes grow 8-fold in y and z with j, so the largest box dominates every split and the
+// cheapest one peels it off alone.
+Mesh growing_boxes_chain() {
+  Mesh mesh;
+  for (int j = 0; j < 40; ++j) {
+    const float h = std::ldexp(1.0f, 3 * j);
+    const float x = static_cast<float>(j);
+    const auto base = static_cast<unsigned>(mesh.vertices.size());
+    mesh.vertices.insert(mesh.vertices.end(),
+                         {{x - 0.5f, -h, -h}, {x + 0.5f, h, -h}, {x, 0.0f, h}});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+  }
+  return mesh;
 }
 
 TEST(Hlbvh, TreeIsSoundOnRandomSoup) {
@@ -254,23 +292,65 @@ TEST(Hlbvh, AllClusterCentresEqualSplitAtTheMedian) {
 }
 
 TEST(Hlbvh, DeepTopLevelChainTakesSeveralBatchesOfLevels) {
-  // 40 triangles centred at x = j (distinct Morton cells) whose boxes grow 8-fold in y and z
-  // with j: the largest box dominates every split, so the cheapest one peels it off alone
-  // and the top tree is a chain, far deeper than the first batch of levels the host enqueues
-  // (bit_width(40) + 1).
-  Mesh mesh;
-  for (int j = 0; j < 40; ++j) {
-    const float h = std::ldexp(1.0f, 3 * j);
-    const float x = static_cast<float>(j);
-    const auto base = static_cast<unsigned>(mesh.vertices.size());
-    mesh.vertices.insert(mesh.vertices.end(),
-                         {{x - 0.5f, -h, -h}, {x + 0.5f, h, -h}, {x, 0.0f, h}});
-    mesh.triangles.push_back({base, base + 1, base + 2});
-  }
+  // One launch per level: the chain is far deeper than the first batch of levels the host
+  // enqueues (bit_width(40) + 1) before it reads the task counts.
+  const Mesh mesh = growing_boxes_chain();
+  const TopLaunch per_level(kPerLevel);
   const Bvh bvh = build(test_context(), mesh, hlbvh(63, 1, MortonBits::Bits63));
   EXPECT_EQ(bvh.stats().cluster_count, 40u);
   EXPECT_GT(bvh.stats().top_depth, 30u);
   expect_sound(mesh, bvh);
+}
+
+// The top levels in two launches (hlbvh_top_group's levels, then hlbvh_top_subtrees' walks)
+// and in one launch per level (hlbvh_split) make the same tree, bit for bit, at every
+// work-group size, plain and with cluster_sah: on scenes of many clusters, a deep chain, all
+// cluster centres equal (median splits everywhere) and two clusters.
+TEST(Hlbvh, TopLevelsInTwoLaunchesAreTheTreeOfOneLaunchPerLevel) {
+  struct Case {
+    const char* name;
+    Mesh mesh;
+    BuildOptions options;
+  };
+  Mesh two{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {10, 10, 10}, {11, 10, 10}, {10, 11, 10}},
+           {{0, 1, 2}, {3, 4, 5}}};
+  const Case cases[] = {
+      {"soup", scenes::random_soup(30001, 11), hlbvh(15, 4)},
+      {"soup, cluster_sah", scenes::random_soup(30001, 11), hlbvh_sah(14, 4)},
+      {"object in a room, cluster_sah", scenes::dense_object_in_room(4, 4.0f), hlbvh_sah(9, 4)},
+      {"chain", growing_boxes_chain(), hlbvh(63, 1, MortonBits::Bits63)},
+      {"chain, cluster_sah", growing_boxes_chain(), hlbvh_sah(63, 1, MortonBits::Bits63)},
+      {"equal centres", equal_box_centres(1024), hlbvh(30, 1, MortonBits::Bits30)},
+      {"two", two, hlbvh(30, 1)},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    test::HostTree reference;
+    std::size_t top_depth = 0;
+    {
+      const TopLaunch per_level(kPerLevel);
+      const Bvh bvh = build(test_context(), c.mesh, c.options);
+      reference = test::download(test_context(), bvh);
+      top_depth = bvh.stats().top_depth;
+    }
+    ASSERT_EQ(test::check_tree(c.mesh, reference, true), "");
+    for (std::size_t local : {0u, 1u, 3u, 64u}) {
+      SCOPED_TRACE("local " + std::to_string(local));
+      const TopLaunch two_launches(kTwoLaunches);
+      BuildOptions o = c.options;
+      o.local_size = local;
+      const Bvh bvh = build(test_context(), c.mesh, o);
+      const auto tree = test::download(test_context(), bvh);
+      ASSERT_EQ(tree.info.root, reference.info.root);
+      ASSERT_EQ(tree.order, reference.order);
+      ASSERT_EQ(tree.nodes.size(), reference.nodes.size());
+      ASSERT_EQ(std::memcmp(tree.nodes.data(), reference.nodes.data(),
+                            tree.nodes.size() * sizeof(detail::BvhNode)),
+                0);
+      EXPECT_EQ(tree.info.sah_cost, reference.info.sah_cost);
+      EXPECT_EQ(bvh.stats().top_depth, top_depth);
+    }
+  }
 }
 
 TEST(Hlbvh, TinyMeshes) {
