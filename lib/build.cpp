@@ -37,23 +37,30 @@ std::size_t default_build_local(const ContextImpl& ctx) {
 
 namespace {
 
-// Counts sorted keys equal to their successor (one host round trip).
-std::size_t count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint32_t n,
-                             Buffer& counter) {
-  if (n < 2) return 0;
+// Counts sorted keys equal to their successor into *dups: at once (one host round trip), or
+// with `deferred` by a copy that only enqueues, which a later blocking read waits for (dups
+// must outlive the queue's run of it).
+void count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint32_t n,
+                      Buffer& counter, bool deferred, cl_uint* dups) {
+  *dups = 0;
+  if (n < 2) return;
   cl::Kernel& kernel = ctx.kernel("morton.cl", "morton_count_duplicates");
   const std::size_t items = std::min<std::size_t>(n, 256);
   const auto per_item = static_cast<cl_uint>((n + items - 1) / items);
   ctx.ensure(counter, sizeof(cl_uint), "duplicate counter");
-  const cl_uint zero = 0;  // outlives the copy: the read below waits for it
-  ctx.write_async(counter, &zero, sizeof zero, "duplicate counter");
+  const cl_uint zero = 0;
+  check(ctx.queue().enqueueFillBuffer(counter.mem, zero, 0, sizeof zero), "clEnqueueFillBuffer",
+        "clearing the duplicate counter");
   ContextImpl::set_args(kernel, keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, per_item, counter);
   ctx.launch(
       kernel, items,
       ctx.local_size(kernel, "morton_count_duplicates", std::min<std::size_t>(items, 16), true));
-  cl_uint dups = 0;
-  ctx.read(counter, &dups, sizeof dups, "duplicate count");
-  return dups;
+  if (deferred) {
+    check(ctx.queue().enqueueReadBuffer(counter.mem, CL_FALSE, 0, sizeof *dups, dups),
+          "clEnqueueReadBuffer", "downloading the duplicate count");
+  } else {
+    ctx.read(counter, dups, sizeof *dups, "duplicate count");
+  }
 }
 
 }  // namespace
@@ -187,7 +194,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // The device copies the mesh while the host validates it (4-6% of the Apetrei build on bunny,
   // sponza and sibenik, with the copy of the triangles below): no kernel is enqueued before
   // validate() returns, and an exception from here on waits for the queue, so that the copies
-  // never read a mesh the caller has freed.
+  // never read a mesh the caller has freed (nor write a count into a stack slot left).
+  cl_uint duplicates = 0;
   const DrainOnUnwind drain(ctx);
   const cl::Event t0 = ctx.marker();
   upload_mesh(ctx, mesh.vertices, mesh.triangles, s.mesh);
@@ -204,20 +212,31 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.triangles = mesh.triangles;  // for refit, while the device sorts
   double extra_codes_ms = 0, extra_sort_ms = 0;
   bool crowded = false;  // more than duplicate_threshold of the 30-bit codes repeat
+  // A tree for few rays: Implicit's cheaper build outweighs its slower trace.
+  const bool few_rays = options.rays_per_build != 0 && options.rays_per_build <= n / 8;
+  // HLBVH with cluster_sah uses the codes only for its clusters (their top cluster_bits bits,
+  // the same cells at either width) and for the order in which it cuts a large cluster into
+  // runs: its subtrees come from the SAH sweeps, so it keeps the 30-bit codes and skips the
+  // second code and sort pass (the same SAH cost on the shared scenes; 1.5-3 ms less on sponza
+  // and sibenik).
+  const bool codes_for_clusters_only =
+      options.cluster_sah && options.cluster_bits <= 30 &&
+      (options.builder == Builder::Hlbvh || options.builder == Builder::Auto);
+  // Where neither the builder nor the code width depends on it, the duplicate count only
+  // feeds Stats: it arrives with the builder's last read, one round trip fewer (about 0.05 ms
+  // on PoCL).
+  const bool choose_builder = options.builder == Builder::Auto && !few_rays;
+  const bool choose_bits = options.morton_bits == MortonBits::Auto && !codes_for_clusters_only;
+  const bool counted_now = choose_builder || choose_bits;
   if (bits == 30) {
-    bvh.stats.duplicate_codes = count_duplicates(ctx, bvh.keys, false, n, s.counter);
-    const double fraction = static_cast<double>(bvh.stats.duplicate_codes) / n;
+    count_duplicates(ctx, bvh.keys, false, n, s.counter, !counted_now, &duplicates);
+  }
+  if (bits == 30 && counted_now) {
+    bvh.stats.duplicate_codes = duplicates;
+    const double fraction = static_cast<double>(duplicates) / n;
     crowded = fraction > options.duplicate_threshold;
-    // HLBVH with cluster_sah uses the codes only for its clusters (their top cluster_bits
-    // bits, the same cells at either width) and for the order in which it cuts a large cluster
-    // into runs: its subtrees come from the SAH sweeps, so it keeps the 30-bit codes and
-    // skips the second code and sort pass (the same SAH cost on the shared scenes; 1.5-3 ms
-    // less on sponza and sibenik).
-    const bool codes_for_clusters_only =
-        options.cluster_sah && options.cluster_bits <= 30 &&
-        (options.builder == Builder::Hlbvh || options.builder == Builder::Auto);
     const bool widen = fraction > options.wide_codes_threshold;
-    if (options.morton_bits == MortonBits::Auto && widen && !codes_for_clusters_only) {
+    if (choose_bits && widen) {
       // Nearly all primitives share cells: 63-bit codes separate them (Stats reports it). Their
       // order follows from the 30-bit one by sorting each run of equal 30-bit codes
       // (host/stages.hpp), else by a sort from scratch. Measured (bench build, same run): the
@@ -253,8 +272,6 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // Builder::Auto (the rule and its measurements: clbvh.hpp, benchmarks/README.md): HLBVH for
   // scenes whose primitives crowd into few cells of the 30-bit grid (detail concentrated in a
   // large box), Apetrei for the evenly spread ones. Forced 63-bit codes measure nothing.
-  // A tree for few rays: Implicit's cheaper build outweighs its slower trace.
-  const bool few_rays = options.rays_per_build != 0 && options.rays_per_build <= n / 8;
   const Builder builder = options.builder != Builder::Auto ? options.builder
                           : few_rays                       ? Builder::Implicit
                           : crowded                        ? Builder::Hlbvh
@@ -277,6 +294,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
     bvh.stats.stages.build_ms = ContextImpl::elapsed_ms(t5, t6);
   }
 
+  // Every builder ends with a blocking read, after which the deferred count is in.
+  if (bits == 30 && !counted_now) bvh.stats.duplicate_codes = duplicates;
   bvh.stats.stages.upload_ms = ContextImpl::elapsed_ms(t0, t1);
   bvh.stats.stages.bounds_ms = ContextImpl::elapsed_ms(t1, t2);
   bvh.stats.stages.codes_ms = ContextImpl::elapsed_ms(t2, t3) + extra_codes_ms;

@@ -470,6 +470,16 @@ TEST(Hlbvh, StatsAreReported) {
   EXPECT_EQ(ap.stats().cluster_count, 1u);
   EXPECT_EQ(ap.stats().top_depth, 0u);
   EXPECT_EQ(ap.stats().stages.top_ms, 0.0);
+  // The duplicate count, read at once where Auto decides by it and with the last read of the
+  // build where nothing does (cluster_sah keeps the 30-bit codes): the same figure.
+  const Mesh crowded = scenes::dense_object_in_room(4, 4.0f);
+  BuildOptions sah = hlbvh();
+  sah.cluster_sah = true;
+  const Bvh decided = build(test_context(), crowded, BuildOptions{});
+  const Bvh deferred = build(test_context(), crowded, sah);
+  EXPECT_GT(decided.stats().duplicate_codes, 0u);
+  EXPECT_EQ(deferred.stats().duplicate_codes, decided.stats().duplicate_codes);
+  EXPECT_EQ(deferred.stats().morton_bits, 30u);
 }
 
 TEST(Hlbvh, AutoPicksHlbvhWhereTheCodesCrowd) {
