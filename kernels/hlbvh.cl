@@ -87,16 +87,25 @@ inline uint bin_of(float x, float lo, float scale, uint bins) {
   return min(convert_uint_sat_rtz((x - lo) * scale), bins - 1);
 }
 
+// The words of the HLBVH header (lib/hlbvh.cpp): the cluster (or unit) count, the cluster
+// count before hlbvh_chunk_clusters, the cluster bits and the shift (prefix = key >> shift).
+#define HEADER_COUNT 0
+#define HEADER_UNCHUNKED 1
+#define HEADER_BITS 2
+#define HEADER_SHIFT 3
+
 // hlbvh_count_boundaries
 // Index space: chunks work-items (any local size); work-item g counts the cluster ends k in its
 // chunk [g * per_item, (g + 1) * per_item) of the positions 0..n-2.
-// In:  [0] sorted keys (uint, or ulong when [1] wide != 0), [2] shift (prefix = key >> shift),
-//      [3] n, [4] per_item, [5] chunks
+// In:  [0] sorted keys (uint, or ulong when [1] wide != 0), [2] header (the shift), [3] n,
+//      [4] per_item, [5] chunks
 // Out: [6] counts: one uint per chunk.
-__kernel void hlbvh_count_boundaries(__global const uint* keys, uint wide, uint shift, uint n,
-                                     uint per_item, uint chunks, __global uint* counts) {
+__kernel void hlbvh_count_boundaries(__global const uint* keys, uint wide,
+                                     __global const uint* header, uint n, uint per_item,
+                                     uint chunks, __global uint* counts) {
   const uint g = get_global_id(0);
   if (g >= chunks) return;
+  const uint shift = header[HEADER_SHIFT];
   const ulong first = (ulong)g * per_item;
   const ulong last = min((ulong)n - 1, first + per_item);
   uint ends = 0;
@@ -131,10 +140,32 @@ __kernel void hlbvh_prefix_histogram(__global const uint* keys, uint wide, uint 
   }
 }
 
+// hlbvh_choose_bits
+// Index space: one work-item. cluster_sah's cluster bits (BuildOptions::cluster_bits_max) from
+// the histogram of hlbvh_prefix_histogram: the fewest in [min_bits, max_bits] that give at
+// least one cluster per `per_cluster` of the n primitives, else max_bits.
+// In:  [0] histogram, [1] code_bits (30 or 63), [2] min_bits, [3] max_bits (1 <= min_bits <
+//      max_bits <= code_bits), [4] n, [5] per_cluster
+// Out: [6] header: the bits and the shift (HEADER_BITS, HEADER_SHIFT).
+__kernel void hlbvh_choose_bits(__global const uint* histogram, uint code_bits, uint min_bits,
+                                uint max_bits, uint n, uint per_cluster, __global uint* header) {
+  if (get_global_id(0) != 0) return;
+  // clusters(p) = 1 + the pairs whose highest differing bit is code_bits - p or above.
+  ulong clusters = 1;
+  for (uint b = code_bits; b-- > code_bits - min_bits;) clusters += histogram[b];
+  uint bits = min_bits;
+  while (bits < max_bits && clusters * per_cluster < n) {
+    clusters += histogram[code_bits - bits - 1];
+    ++bits;
+  }
+  header[HEADER_BITS] = bits;
+  header[HEADER_SHIFT] = code_bits - bits;
+}
+
 // hlbvh_scan_counts
 // Index space: one work-group of any size.
 // In:  [0] counts (one per chunk of hlbvh_count_boundaries), [1] chunks, [2] n
-// Out: [0] counts replaced by their exclusive prefix sums; [3] header: header[0] = the cluster
+// Out: [0] counts replaced by their exclusive prefix sums; [3] header: HEADER_COUNT = the cluster
 //      count C (ends + 1); [4] first: first[0] = 0 and first[C] = n (the rest is written by
 //      hlbvh_write_firsts). [5] scratch: one uint per work-item of local memory.
 __kernel void hlbvh_scan_counts(__global uint* counts, uint chunks, uint n, __global uint* header,
@@ -157,7 +188,7 @@ __kernel void hlbvh_scan_counts(__global uint* counts, uint chunks, uint n, __gl
       scratch[w] = running;
       running += s;
     }
-    header[0] = running + 1;
+    header[HEADER_COUNT] = running + 1;
     first[0] = 0;
     first[running + 1] = n;
   }
@@ -172,14 +203,15 @@ __kernel void hlbvh_scan_counts(__global uint* counts, uint chunks, uint n, __gl
 
 // hlbvh_write_firsts
 // Index space: chunks work-items, the chunks of hlbvh_count_boundaries.
-// In:  [0] keys, [1] wide, [2] shift, [3] n, [4] per_item, [5] chunks, [6] offsets (the scanned
-//      counts)
+// In:  [0] keys, [1] wide, [2] header (the shift), [3] n, [4] per_item, [5] chunks, [6]
+//      offsets (the scanned counts)
 // Out: [7] first: first[j] for clusters j >= 1, the position after the (j-1)-th cluster end.
-__kernel void hlbvh_write_firsts(__global const uint* keys, uint wide, uint shift, uint n,
-                                 uint per_item, uint chunks, __global const uint* offsets,
+__kernel void hlbvh_write_firsts(__global const uint* keys, uint wide, __global const uint* header,
+                                 uint n, uint per_item, uint chunks, __global const uint* offsets,
                                  __global uint* first) {
   const uint g = get_global_id(0);
   if (g >= chunks) return;
+  const uint shift = header[HEADER_SHIFT];
   const ulong begin = (ulong)g * per_item;
   const ulong last = min((ulong)n - 1, begin + per_item);
   uint j = offsets[g];
@@ -903,20 +935,20 @@ __kernel void hlbvh_top_subtrees(uint bins, __global TopEntry* entries_a,
 // both children (topology from hlbvh_split, boxes and figures from below) and goes on. The top
 // levels are not collapsed into leaves: a leaf is a range of sorted positions, and the
 // clusters below a top node are not adjacent in that order in general.
-// In:  [0] count_at: count_at[0] = C, [1] first, [2] clusters, [3] cluster_link, [4] top_link,
+// In:  [0] header: HEADER_COUNT = C, [1] first, [2] clusters, [3] cluster_link, [4] top_link,
 //      [9] bounds
 // In/out: [6] flags (CLBVH_INVALID at the top-level slots on entry and again on exit),
 //      [10] status: [0] is copied into info, [1] set to the top tree's depth.
 // Out: [5] nodes (the top-level slots), [7] aux and [11] top_heights (scratch, 2 per split),
 //      [8] info (root, depth, counts, root box, SAH cost, status).
-__kernel void hlbvh_finish(__global const uint* count_at, __global const uint* first,
+__kernel void hlbvh_finish(__global const uint* header, __global const uint* first,
                            __global const HlbvhCluster* clusters,
                            __global const uint2* cluster_link, __global const uint2* top_link,
                            __global BvhNode* nodes, __global uint* flags, __global TopAux* aux,
                            __global BuildInfo* info, __global const SceneBounds* bounds,
                            __global uint* status, __global uint* top_heights) {
   const uint j = get_global_id(0);
-  if (j >= count_at[0]) return;
+  if (j >= header[HEADER_COUNT]) return;
   const float area_unit = top_area_scale(bounds);
   __global const HlbvhCluster* c = &clusters[j];
   float3 lo = vload3(0, c->lo);
@@ -1121,7 +1153,7 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
 // owns the positions [first[u], first[u + 1]) of every array below). Every unit has at most
 // SAH_SMALL primitives: the host cuts larger clusters into runs of at most that many
 // (hlbvh_chunk_clusters; kSahChunk in lib/hlbvh.cpp). In:  [0] first (U + 1 unit starts), [1]
-// count_at: count_at[0] = U, [2] order_in (the triangle at each position),
+// header: HEADER_COUNT = U, [2] order_in (the triangle at each position),
 //      [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit).
 // Out: [7] order_out (the triangle at each position of the new order), [8] tris (vertices in
 //      that order), [9] nodes (the unit-internal slots), [10] clusters (one record per unit,
@@ -1129,7 +1161,7 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
 //      reachable internal nodes, parents before children (what the refit walks backwards).
 // Scratch (by position): [12] boxes (6 floats each), [13] list, [14] slots (SahSlot per node
 //      slot).
-__kernel void hlbvh_cluster_sah(__global const uint* first, __global const uint* count_at,
+__kernel void hlbvh_cluster_sah(__global const uint* first, __global const uint* header,
                                 __global const uint* order_in, __global const float* vertices,
                                 __global const uint* triangles, uint max_leaf,
                                 __global const SceneBounds* bounds, __global uint* order_out,
@@ -1138,7 +1170,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, __global const uint*
                                 __global float* boxes, __global uint* list,
                                 __global SahSlot* slots) {
   const uint j = get_global_id(0);
-  if (j >= count_at[0]) return;
+  if (j >= header[HEADER_COUNT]) return;
   const float area_unit = top_area_scale(bounds);
   const uint b0 = first[j];
   const uint e0 = first[j + 1];
@@ -1474,7 +1506,7 @@ __kernel void hlbvh_units(uint count, __global const uint* first,
 // hlbvh_unit_list
 // Index space: one work-item (a serial pass over the C cluster positions).
 // In:  [0] C, [1] first (starts in the new order), [2] unit_end, [3] unit_link (by position)
-// Out: [4] header: header[0] = the unit count U; [5] units_first: U + 1 starts, ascending;
+// Out: [4] header: HEADER_COUNT = the unit count U; [5] units_first: U + 1 starts, ascending;
 //      [6] units_link: the link of each unit (parent split, side).
 __kernel void hlbvh_unit_list(uint count, __global const uint* first, __global const uint* unit_end,
                               __global const uint2* unit_link, __global uint* header,
@@ -1491,7 +1523,7 @@ __kernel void hlbvh_unit_list(uint count, __global const uint* first, __global c
     q = end > q ? end : q + 1;
   }
   units_first[u] = first[count];
-  header[0] = u;
+  header[HEADER_COUNT] = u;
 }
 
 // hlbvh_chunk_clusters
@@ -1501,11 +1533,13 @@ __kernel void hlbvh_unit_list(uint count, __global const uint* first, __global c
 // object in one Morton cell: conference's largest holds 103,284 of its 331,179) is cut into
 // runs of consecutive Morton positions, as many as it takes and of equal size within one,
 // which become clusters of their own: the top tree splits them by binned SAH over their boxes.
-// In:  [0] first (C + 1 starts), [1] C, [2] chunk
-// Out: [3] new_first (the starts of the cut clusters, then n), [4] header[0] = their count.
-__kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint chunk,
-                                   __global uint* new_first, __global uint* header) {
+// In:  [0] first (C + 1 starts), [1] chunk, [2] header: C (HEADER_COUNT)
+// Out: [3] new_first (the starts of the cut clusters, then n), [2] header: their count
+//      (HEADER_COUNT) and C (HEADER_UNCHUNKED).
+__kernel void hlbvh_chunk_clusters(__global const uint* first, uint chunk, __global uint* header,
+                                   __global uint* new_first) {
   if (get_global_id(0) != 0) return;
+  const uint count = header[HEADER_COUNT];
   uint c = 0;
   for (uint j = 0; j < count; ++j) {
     // ceil(size / chunk) runs of equal size (within one), not runs of `chunk` and a remainder.
@@ -1516,5 +1550,6 @@ __kernel void hlbvh_chunk_clusters(__global const uint* first, uint count, uint 
     }
   }
   new_first[c] = first[count];
-  header[0] = c;
+  header[HEADER_COUNT] = c;
+  header[HEADER_UNCHUNKED] = count;
 }

@@ -2,12 +2,12 @@
 // 2011) after the shared Morton sort: clusters from a prefix of the codes, their subtrees by
 // the Apetrei kernel, the levels above them by binned SAH (kernels/hlbvh.cl): in two launches
 // (a work-group's levels, then its tasks' subtrees), or on GPUs above kGpuTopGroupMax clusters
-// one launch per level. Host round trips: the cluster count, (per level: one read per batch of
-// levels, usually one,) then the build info. BuildOptions::cluster_sah instead: the clusters (cut
-// into runs of at most kSahChunk), their boxes, the top levels, the clusters laid out in the
-// top tree's order, the units (maximal top subtrees of at most kSahUnit primitives, and the
-// larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish; two more reads
-// (the chunked cluster count, the unit count).
+// one launch per level. BuildOptions::cluster_sah instead: the clusters (their bits chosen on
+// the device, cut into runs of at most kSahChunk), their boxes, the top levels, the clusters
+// laid out in the top tree's order, the units (maximal top subtrees of at most kSahUnit
+// primitives, and the larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish.
+// Host round trips: the cluster count (with cluster_sah after the cut), per level one read per
+// batch of levels (usually one; only on the per-level path), then the build info.
 #include <algorithm>
 #include <bit>
 #include <cstdint>
@@ -30,7 +30,7 @@ constexpr std::size_t kSahSlotBytes = 32;  // sizeof(SahSlot) in kernels/hlbvh.c
 /// The context's HLBVH scratch buffers.
 struct HlbvhScratch {
   Buffer& chunk_counts;  // uint per chunk of the boundary count, then its prefix sums
-  Buffer& header;        // uint[1]: the cluster count
+  Buffer& header;        // uint[4]: HEADER_* in kernels/hlbvh.cl (count, unchunked, bits, shift)
   Buffer& first;         // uint[n + 1]: cluster starts as found, before the copy into the BVH
   Buffer* entries[2];    // TopEntry[C]: the cluster order, ping-pong between levels
   Buffer* tasks[2];      // HlbvhTask[C / 2]: the work queues, ping-pong between levels
@@ -86,19 +86,23 @@ void launch_chunks(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, con
                                  : ctx.local_size(kernel, name, build_local(ctx, bvh), true));
 }
 
-// Finds the clusters of the sorted keys (the runs of equal key >> shift): writes their starts
-// into s.first and returns their count (one blocking read). n >= 2.
-std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std::uint32_t shift) {
+// The words of s.header (HEADER_* in kernels/hlbvh.cl).
+enum HeaderWord : std::size_t { kHeaderCount, kHeaderUnchunked, kHeaderBits, kHeaderShift };
+constexpr std::size_t kHeaderWords = 4;
+
+// Enqueues the search for the clusters of the sorted keys (the runs of equal key >> shift,
+// the shift at s.header[kHeaderShift]): their starts into s.first, their count into
+// s.header[kHeaderCount]. n >= 2.
+void find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s) {
   const std::uint32_t n = bvh.prim_count;
   const cl_uint wide = bvh.stats.morton_bits == 63 ? 1u : 0u;
   const PositionChunks c = position_chunks(n);
   const auto chunks = static_cast<cl_uint>(c.chunks);
   ctx.ensure(s.chunk_counts, c.chunks * sizeof(cl_uint), "hlbvh chunk counts");
-  ctx.ensure(s.header, sizeof(cl_uint), "hlbvh header");
   ctx.ensure(s.first, (std::size_t{n} + 1) * sizeof(cl_uint), "hlbvh cluster starts");
 
   cl::Kernel& count = ctx.kernel("hlbvh.cl", "hlbvh_count_boundaries");
-  ContextImpl::set_args(count, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, c.per_item, chunks,
+  ContextImpl::set_args(count, bvh.keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
                         s.chunk_counts);
   launch_chunks(ctx, bvh, count, "hlbvh_count_boundaries", c);
   cl::Kernel& scan = ctx.kernel("hlbvh.cl", "hlbvh_scan_counts");
@@ -108,22 +112,20 @@ std::uint32_t find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, std
                         cl::Local(scan_local * sizeof(cl_uint)));
   ctx.launch(scan, scan_local, scan_local);
   cl::Kernel& write = ctx.kernel("hlbvh.cl", "hlbvh_write_firsts");
-  ContextImpl::set_args(write, bvh.keys, wide, cl_uint{shift}, cl_uint{n}, c.per_item, chunks,
+  ContextImpl::set_args(write, bvh.keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
                         s.chunk_counts, s.first);
   launch_chunks(ctx, bvh, write, "hlbvh_write_firsts", c);
-  cl_uint clusters = 0;
-  ctx.read(s.header, &clusters, sizeof clusters, "the HLBVH cluster count");
-  return clusters;
 }
 
-// cluster_sah's cluster bits (BuildOptions::cluster_bits_max): the fewest in [min_bits,
-// max_bits] that give at least one cluster per kSahPrimsPerCluster primitives, else max_bits;
-// the counts of every prefix length from one histogram of the highest differing bit of
-// neighbouring sorted keys (one blocking read). n >= 2, 1 <= min_bits < max_bits <= code bits.
+// cluster_sah's cluster bits (BuildOptions::cluster_bits_max), enqueued: the fewest in
+// [min_bits, max_bits] that give at least one cluster per kSahPrimsPerCluster primitives, else
+// max_bits, into s.header (bits and shift) by hlbvh_choose_bits; the counts of every prefix
+// length come from one histogram of the highest differing bit of neighbouring sorted keys.
+// n >= 2, 1 <= min_bits < max_bits <= code bits.
 constexpr std::uint32_t kSahPrimsPerCluster = 8;
 
-unsigned choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, unsigned code_bits, unsigned min_bits,
-                             unsigned max_bits) {
+void choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, unsigned code_bits,
+                         unsigned min_bits, unsigned max_bits) {
   const std::uint32_t n = bvh.prim_count;
   const cl_uint wide = code_bits == 63 ? 1u : 0u;
   const PositionChunks c = position_chunks(n);
@@ -136,16 +138,10 @@ unsigned choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, unsigned code_bits,
   ContextImpl::set_args(kernel, bvh.keys, wide, cl_uint{n}, c.per_item,
                         static_cast<cl_uint>(c.chunks), histogram);
   launch_chunks(ctx, bvh, kernel, "hlbvh_prefix_histogram", c);
-  std::vector<cl_uint> pairs(64);
-  ctx.read(histogram, pairs.data(), 64 * sizeof(cl_uint), "the HLBVH prefix histogram");
-  // clusters(p) = 1 + the pairs whose highest differing bit is code_bits - p or above.
-  std::uint64_t clusters = 1;
-  for (unsigned b = code_bits; b-- > code_bits - min_bits;) clusters += pairs[b];
-  for (unsigned bits = min_bits; bits < max_bits; ++bits) {
-    if (clusters * kSahPrimsPerCluster >= n) return bits;
-    clusters += pairs[code_bits - bits - 1];
-  }
-  return max_bits;
+  cl::Kernel& choose = ctx.kernel("hlbvh.cl", "hlbvh_choose_bits");
+  ContextImpl::set_args(choose, histogram, cl_uint{code_bits}, cl_uint{min_bits}, cl_uint{max_bits},
+                        cl_uint{n}, cl_uint{kSahPrimsPerCluster}, s.header);
+  ctx.launch(choose, 1, 1);
 }
 
 // Above this many primitives cluster_sah lays the clusters out in the top tree's order and
@@ -205,19 +201,24 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScrat
         "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
 }
 
-// cluster_sah: cuts the clusters found in s.first (count of them) into runs of at most
-// kSahChunk primitives, in place; returns the new count (one blocking read).
-std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t count,
-                             std::uint32_t n) {
+// cluster_sah: cuts the clusters found in s.first (their count at s.header[kHeaderCount])
+// into runs of at most kSahChunk primitives, in place. The host's one read of the cluster
+// search: returns the new count (1: one cluster of at most kSahChunk primitives), and the
+// cluster bits in *bits.
+std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t n, unsigned* bits) {
   Buffer& cut = ctx.scratch("hlbvh chunked starts");
-  const std::size_t most = std::size_t{count} + n / kSahChunk + 1;
+  // At most n clusters, cut into at most n / kSahChunk + 1 more runs.
+  const std::size_t most = std::size_t{n} + n / kSahChunk + 1;
   ctx.ensure(cut, (most + 1) * sizeof(cl_uint), "hlbvh chunked starts");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_chunk_clusters");
-  ContextImpl::set_args(kernel, s.first, cl_uint{count}, cl_uint{kSahChunk}, cut, s.header);
+  ContextImpl::set_args(kernel, s.first, cl_uint{kSahChunk}, s.header, cut);
   ctx.launch(kernel, 1, 1);
-  cl_uint chunked = 0;
-  ctx.read(s.header, &chunked, sizeof chunked, "the HLBVH chunked cluster count");
-  if (chunked < count || chunked > most) {
+  cl_uint header[kHeaderWords] = {};
+  ctx.read(s.header, header, sizeof header, "the HLBVH cluster counts");
+  const std::uint32_t chunked = header[kHeaderCount];
+  const std::uint32_t count = header[kHeaderUnchunked];
+  *bits = header[kHeaderBits];
+  if (count < 1 || count > n || chunked < count || chunked > count + n / kSahChunk + 1) {
     throw Error("HLBVH: " + std::to_string(chunked) + " chunks of " + std::to_string(count) +
                 " clusters (an internal error)");
   }
@@ -454,17 +455,30 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   HlbvhScratch hs = hlbvh_scratch(ctx);
   HlbvhTimes times;
 
-  // The clusters.
+  // The clusters (with cluster_sah cut into runs), after one read of their count.
   const cl::Event t0 = ctx.marker();
   unsigned prefix = std::min(options.cluster_bits, code_bits);
   const unsigned prefix_max = std::min(options.cluster_bits_max, code_bits);
-  if (options.cluster_sah && prefix > 0 && prefix_max > prefix && n >= 2) {
-    prefix = choose_cluster_bits(ctx, bvh, code_bits, prefix, prefix_max);
+  std::uint32_t count = 1;
+  if (prefix > 0 && n >= 2) {
+    ctx.ensure(hs.header, kHeaderWords * sizeof(cl_uint), "hlbvh header");
+    if (options.cluster_sah && prefix_max > prefix) {
+      choose_cluster_bits(ctx, bvh, hs, code_bits, prefix, prefix_max);
+    } else {
+      const cl_uint2 words = {{prefix, code_bits - prefix}};
+      check(ctx.queue().enqueueFillBuffer(hs.header.mem, words, kHeaderBits * sizeof(cl_uint),
+                                          sizeof words),
+            "clEnqueueFillBuffer", "setting the HLBVH cluster shift");
+    }
+    find_clusters(ctx, bvh, hs);
+    if (options.cluster_sah) {
+      count = chunk_clusters(ctx, hs, n, &prefix);
+    } else {
+      ctx.read(hs.header, &count, sizeof count, "the HLBVH cluster count");
+    }
   }
   bvh.stats.cluster_bits = prefix;
   const auto shift = static_cast<std::uint32_t>(code_bits - prefix);
-  std::uint32_t count = prefix == 0 || n < 2 ? 1 : find_clusters(ctx, bvh, hs, shift);
-  if (options.cluster_sah && count > 1) count = chunk_clusters(ctx, hs, count, n);
   const cl::Event t1 = ctx.marker();
   bvh.stats.cluster_count = count;
   bvh.stats.top_depth = 0;

@@ -645,6 +645,13 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
   ASSERT_EQ(
       std::memcmp(tree.nodes.data(), ap.nodes.data(), tree.nodes.size() * sizeof(tree.nodes[0])),
       0);
+  // One cell holding everything (1000 copies of one triangle): the one cluster is cut into
+  // runs as any cluster above 64 primitives, which the top tree splits.
+  Mesh cell{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, {}};
+  for (int i = 0; i < 1000; ++i) cell.triangles.push_back({0, 1, 2});
+  const Bvh runs = build(test_context(), cell, hlbvh_sah(15, 4));
+  EXPECT_EQ(runs.stats().cluster_count, (1000u + 63) / 64);
+  expect_sound(cell, runs);
   // Every primitive its own cluster: nothing to sweep, the top tree is everything.
   const Mesh small = scenes::random_soup(3000, 8, 0.05f);
   const Bvh own = build(test_context(), small, hlbvh_sah(63, 4, MortonBits::Bits63));
