@@ -6,8 +6,9 @@
 // the device, cut into runs of at most kSahChunk), their boxes, the top levels, the clusters
 // laid out in the top tree's order, the units (maximal top subtrees of at most kSahUnit
 // primitives, and the larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish.
-// Host round trips: the cluster count (with cluster_sah after the cut), per level one read per
-// batch of levels (usually one; only on the per-level path), then the build info.
+// Host round trips: the cluster count (with cluster_sah after the cut), with the layout the
+// unit count, on the per-level path one read per batch of levels (usually one), then the
+// build info.
 #include <algorithm>
 #include <bit>
 #include <cstdint>
@@ -155,26 +156,28 @@ constexpr std::uint32_t kSahChunk = 64;
 static_assert(kSahUnit <= kSahChunk, "a unit of the layout must fit hlbvh_cluster_sah");
 
 // What hlbvh_cluster_sah builds and hlbvh_finish joins: the clusters, or with the layout of
-// cluster_sah the units. Their count lies on the device at hs.header[0] when the kernels run
-// (hlbvh_scan_counts, hlbvh_chunk_clusters or hlbvh_unit_list left it there, or refit_hlbvh
-// put it there), so that no read waits for the unit count; `bound` is at least the count.
+// cluster_sah the units. The host reads the unit count before it launches them: launched
+// over the cluster count instead, with the units' count read on the device, the units lay in
+// the first work-groups, which PoCL hands to one core as one run (hlbvh_cluster_sah's kernel
+// time on sibenik 1.2-1.3x).
 struct Units {
-  std::uint32_t bound;
+  std::uint32_t count;
   Buffer* ranges;  // uint[count + 1]: first positions
   Buffer* links;   // uint2[count]: (parent split, side)
 };
 
-// laid_out: cluster_sah's layout made units (bvh.unit_count, once read, is their count).
-Units units_of(BvhImpl& bvh, bool laid_out) {
-  if (laid_out) return {bvh.cluster_count, &bvh.unit_first, &bvh.unit_link};
+Units units_of(BvhImpl& bvh) {
+  if (bvh.cluster_sah && bvh.unit_count > 0) {
+    return {bvh.unit_count, &bvh.unit_first, &bvh.unit_link};
+  }
   return {bvh.cluster_count, &bvh.cluster_first, &bvh.cluster_link};
 }
 
 // Enqueues hlbvh_cluster_sah: each unit's subtree by an SAH sweep, the primitives reordered
 // within their units (bvh.order, bvh.tris), the unit records (bvh.clusters) and
 // bvh.cluster_nodes.
-void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs,
-                     const Units& units) {
+void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
+  const Units units = units_of(bvh);
   const std::uint32_t n = bvh.prim_count;
   const std::size_t words = n;
   ctx.ensure(bvh.nodes, (words - 1) * sizeof(BvhNode), "BVH nodes");
@@ -189,14 +192,14 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScrat
   ctx.ensure(list, words * sizeof(cl_uint), "hlbvh sah list");
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
-  ContextImpl::set_args(kernel, *units.ranges, hs.header, bvh.order, s.mesh.vertices,
+  ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
                         s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds, order_out, bvh.tris,
                         bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
   const std::size_t local =
       bvh.local_size != 0 ? bvh.local_size : (ctx.type() == DeviceType::Cpu ? 8 : 64);
-  ctx.launch(kernel, units.bound, local);
+  ctx.launch(kernel, units.count, local);
   check(ctx.queue().enqueueCopyBuffer(order_out.mem, bvh.order.mem, 0, 0, words * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
 }
@@ -232,17 +235,17 @@ std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t n,
 
 // Enqueues hlbvh_finish: the top levels' boxes and figures into bvh.nodes and s.info, their
 // depth into hs.status[1].
-void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs,
-                const Units& units) {
+void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs) {
   ctx.ensure(hs.top_heights, 2 * std::size_t{bvh.cluster_count} * sizeof(cl_uint),
              "hlbvh top heights");
   // The slots of the top-level splits come from the cluster starts; the records joined are
   // the units'.
+  const Units units = units_of(bvh);
   cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
-  ContextImpl::set_args(finish, hs.header, bvh.cluster_first, bvh.clusters, *units.links,
+  ContextImpl::set_args(finish, cl_uint{units.count}, bvh.cluster_first, bvh.clusters, *units.links,
                         bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds, hs.status,
                         hs.top_heights);
-  ctx.launch(finish, units.bound,
+  ctx.launch(finish, units.count,
              bvh.local_size != 0
                  ? bvh.local_size
                  : ctx.local_size(finish, "hlbvh_finish", build_local(ctx, bvh), true));
@@ -252,7 +255,7 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
 
 // cluster_sah over more than kSahUnit primitives: the clusters' boxes, the top tree over them,
 // the clusters moved into the top tree's order (bvh.cluster_first, bvh.cluster_link and
-// bvh.order by that order), then the units (bvh.unit_*; their count read without waiting).
+// bvh.order by that order), then the units (bvh.unit_*; one blocking read of their count).
 void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs,
                       unsigned bins) {
   const std::uint32_t n = bvh.prim_count;
@@ -307,19 +310,13 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   ContextImpl::set_args(list, cl_uint{count}, bvh.cluster_first, unit_end, unit_link_at, hs.header,
                         bvh.unit_first, bvh.unit_link);
   ctx.launch(list, 1, 1);
-  // The count stays at hs.header[0] for the kernels; the host gets it with the build's last
-  // read (check_units).
-  check(ctx.queue().enqueueReadBuffer(hs.header.mem, CL_FALSE, 0, sizeof bvh.unit_count,
-                                      &bvh.unit_count),
-        "clEnqueueReadBuffer", "downloading the HLBVH unit count");
-}
-
-// After the build's last read: the unit count that build_sah_layout downloaded.
-void check_units(const BvhImpl& bvh) {
-  if (bvh.unit_count < 2 || bvh.unit_count > bvh.cluster_count) {
-    throw Error("HLBVH: " + std::to_string(bvh.unit_count) + " SAH units over " +
-                std::to_string(bvh.cluster_count) + " clusters (an internal error)");
+  cl_uint unit_count = 0;
+  ctx.read(hs.header, &unit_count, sizeof unit_count, "the HLBVH unit count");
+  if (unit_count < 2 || unit_count > count) {
+    throw Error("HLBVH: " + std::to_string(unit_count) + " SAH units over " +
+                std::to_string(count) + " clusters (an internal error)");
   }
+  bvh.unit_count = unit_count;
 }
 
 // Whether the top levels over `count` clusters take two launches (HlbvhLaunch).
@@ -518,15 +515,14 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   // then the levels above them without it; then their boxes and figures bottom-up.
   if (layout) build_sah_layout(ctx, bvh, s, hs, options.top_bins);
   const cl::Event t2 = ctx.marker();
-  const Units units = units_of(bvh, layout);
   if (bvh.cluster_sah) {
-    run_cluster_sah(ctx, bvh, s, hs, units);
+    run_cluster_sah(ctx, bvh, s);
   } else {
     run_apetrei(ctx, bvh, s, false, clusters);
   }
   const cl::Event t3 = ctx.marker();
   if (!layout) build_top(ctx, bvh, s, hs, options.top_bins);
-  run_finish(ctx, bvh, s, hs, units);
+  run_finish(ctx, bvh, s, hs);
   const cl::Event t4 = ctx.marker();
   cl_uint status[2] = {0, 0};
   check(ctx.queue().enqueueReadBuffer(hs.status.mem, CL_FALSE, 0, sizeof status, status),
@@ -534,7 +530,6 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // in order: both are done
   bvh.stats.top_depth = status[1];
   check_status(bvh.info);
-  if (layout) check_units(bvh);
   times.top_ms = ContextImpl::elapsed_ms(t0, t1) + ContextImpl::elapsed_ms(t1, t2) +
                  ContextImpl::elapsed_ms(t3, t4);
   times.bottom_ms = ContextImpl::elapsed_ms(t2, t3);
@@ -546,28 +541,22 @@ void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   ctx.ensure(hs.status, 2 * sizeof(cl_uint), "hlbvh status");
   const cl_uint zero = 0;
   ctx.write(hs.status, &zero, sizeof zero, "hlbvh status");
-  // The units' count where the kernels read it (Units): the build left it in shared scratch.
-  const bool laid_out = bvh.cluster_sah && bvh.unit_count > 0;
-  const Units units = units_of(bvh, laid_out);
-  const cl_uint count = laid_out ? bvh.unit_count : bvh.cluster_count;
-  ctx.ensure(hs.header, sizeof(cl_uint), "hlbvh header");
-  check(ctx.queue().enqueueFillBuffer(hs.header.mem, count, 0, sizeof count), "clEnqueueFillBuffer",
-        "setting the HLBVH unit count");
   if (bvh.cluster_sah) {
     ensure_flags(ctx, s.flags, bvh.prim_count);
     ctx.ensure(s.aux, 2 * std::size_t{bvh.prim_count} * 16, "build child figures");
     ctx.ensure(s.info, sizeof(BuildInfo), "build info");
+    const Units units = units_of(bvh);
     cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah_refit");
-    ContextImpl::set_args(kernel, *units.ranges, count, bvh.order, s.mesh.vertices,
+    ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
                           s.mesh.triangles, bvh.cluster_nodes, s.bounds, bvh.tris, bvh.nodes,
                           bvh.clusters);
-    ctx.launch(kernel, count, build_local(ctx, bvh));
+    ctx.launch(kernel, units.count, build_local(ctx, bvh));
   } else {
     ApetreiClusters clusters{bvh.cluster_shift, bvh.cluster_count, &bvh.cluster_first,
                              &bvh.clusters};
     run_apetrei(ctx, bvh, s, true, clusters);
   }
-  run_finish(ctx, bvh, s, hs, units);
+  run_finish(ctx, bvh, s, hs);
   ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
   check_status(bvh.info);
 }
