@@ -352,11 +352,12 @@ void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, Hlb
   cl::Kernel& subtrees = ctx.kernel("hlbvh.cl", "hlbvh_top_subtrees");
   ContextImpl::set_args(subtrees, cl_uint{bins}, *s.entries[0], *s.entries[1], *s.tasks[0],
                         *s.tasks[1], bvh.cluster_link, bvh.top_link, b.bounds, s.status, queue);
-  const std::size_t workers = cpu ? units : 2 * std::size_t{spread};
-  ctx.launch(subtrees, workers,
-             bvh.local_size != 0 ? bvh.local_size
-                                 : ctx.local_size(subtrees, "hlbvh_top_subtrees",
-                                                  cpu ? 1 : fit_local(ctx, subtrees, 64)));
+  const std::size_t sub_local =
+      bvh.local_size != 0 ? bvh.local_size
+                          : ctx.local_size(subtrees, "hlbvh_top_subtrees",
+                                           cpu ? 1 : fit_local(ctx, subtrees, 64));
+  // On a CPU one work-group per core whatever its size (a group runs on one core).
+  ctx.launch(subtrees, cpu ? units * sub_local : 2 * std::size_t{spread}, sub_local);
 }
 
 // Enqueues the top levels over bvh.cluster_count >= 2 clusters: in two launches (above), or
