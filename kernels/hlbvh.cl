@@ -929,14 +929,13 @@ __kernel void hlbvh_top_subtrees(uint bins, __global TopEntry* entries_a,
 }
 
 // hlbvh_finish
-// Index space: C work-items (any local size), one per cluster (or unit); C >= 2.
+// Index space: C work-items (any local size), one per cluster; C >= 2.
 // The top tree's boxes and figures, bottom-up from the clusters as in apetrei_build: at each
 // top node the first arriving work-item stores its child slot and stops, the second merges
 // both children (topology from hlbvh_split, boxes and figures from below) and goes on. The top
 // levels are not collapsed into leaves: a leaf is a range of sorted positions, and the
 // clusters below a top node are not adjacent in that order in general.
-// In:  [0] C, [1] first, [2] clusters, [3] cluster_link, [4] top_link,
-//      [9] bounds
+// In:  [0] C, [1] first, [2] clusters, [3] cluster_link, [4] top_link, [9] bounds
 // In/out: [6] flags (CLBVH_INVALID at the top-level slots on entry and again on exit),
 //      [10] status: [0] is copied into info, [1] set to the top tree's depth.
 // Out: [5] nodes (the top-level slots), [7] aux and [11] top_heights (scratch, 2 per split),
@@ -1147,13 +1146,13 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
 }
 
 // hlbvh_cluster_sah
-// Index space: U work-items (any local size), one per unit (a cluster, or with the layout
-// of hlbvh_units a maximal top-level subtree of at most SAH_UNIT primitives); U >= 2. A work-item
-// builds its unit's subtree serially by the full sweep of sah_small; work-items share nothing (each
-// owns the positions [first[u], first[u + 1]) of every array below). Every unit has at most
-// SAH_SMALL primitives: the host cuts larger clusters into runs of at most that many
-// (hlbvh_chunk_clusters; kSahChunk in lib/hlbvh.cpp). In:  [0] first (U + 1 unit starts), [1]
-// U, [2] order_in (the triangle at each position),
+// Index space: U work-items (any local size), one per unit (a cluster, or with the layout of
+// hlbvh_units a maximal top-level subtree of at most SAH_UNIT primitives); U >= 2. A
+// work-item builds its unit's subtree serially by the full sweep of sah_small; work-items
+// share nothing (each owns the positions [first[u], first[u + 1]) of every array below).
+// Every unit has at most SAH_SMALL primitives: the host cuts larger clusters into runs of at
+// most that many (hlbvh_chunk_clusters; kSahChunk in lib/hlbvh.cpp).
+// In:  [0] first (U + 1 unit starts), [1] U, [2] order_in (the triangle at each position),
 //      [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit).
 // Out: [7] order_out (the triangle at each position of the new order), [8] tris (vertices in
 //      that order), [9] nodes (the unit-internal slots), [10] clusters (one record per unit,
