@@ -251,12 +251,13 @@ struct BuildOptions {
   /// those runs, so Auto Morton bits keep 30 bits even where the codes crowd (Stats::morton_bits).
   /// Measured on the shared scenes (benchmarks/README.md; with cluster_bits_max's growth of
   /// the grid): SAH cost 0.98-1.09x that of Embree's binned-SAH (MEDIUM) build in the same
-  /// convention on all seven (cluster bits 15-21), 7-23% below the default HLBVH's, fewer node
-  /// visits per primary ray; the rebuild costs about 4 times the CPU time of the Apetrei kernel
-  /// it replaces (the whole build 0.67-0.85x Embree MEDIUM's time on bunny, sponza and sibenik,
-  /// 0.56-0.74x on the scenes of 250k triangles and more, 1.3-1.45x on the 6k-triangle teapot
-  /// and 12x on the 36-triangle Cornell box, where fixed costs dominate, 2026-12-24; 1.8x plain
-  /// HLBVH's on a 2^20-triangle soup), and
+  /// convention on the seven larger shared scenes (cluster bits 15-21; 0.96x on the Cornell
+  /// box), 7-23% below the default HLBVH's, fewer node visits per primary ray; the rebuild
+  /// costs about 4 times the CPU time of the Apetrei kernel it replaces (the whole build
+  /// 0.67-0.80x Embree MEDIUM's time on bunny, sponza and sibenik, 0.56-0.74x on the scenes of
+  /// 250k triangles and more, 1.3-1.45x on the 6k-triangle teapot and 12x on the 36-triangle
+  /// Cornell box, where fixed costs dominate, 2026-12-24; 1.8x plain HLBVH's on a
+  /// 2^20-triangle soup), and
   /// where primitives coincide the 30-bit codes it keeps cost quality (3000 coincident
   /// triangles: SAH 369 against 275 with plain HLBVH's 63-bit codes, `clbvh bench
   /// --stability`), so it is off by default (benchmarks/README.md). With one cluster (cluster_bits
