@@ -278,6 +278,13 @@ void ContextImpl::read(const Buffer& buffer, void* data, std::size_t bytes, std:
         "downloading " + std::string(what));
 }
 
+void ContextImpl::read_async(const Buffer& buffer, void* data, std::size_t bytes,
+                             std::string_view what) {
+  if (bytes == 0) return;
+  check(queue_.enqueueReadBuffer(buffer.mem, CL_FALSE, 0, bytes, data), "clEnqueueReadBuffer",
+        "downloading " + std::string(what));
+}
+
 cl::Event ContextImpl::marker() {
   cl::Event event;
   check(queue_.enqueueMarkerWithWaitList(nullptr, &event), "clEnqueueMarkerWithWaitList",

@@ -144,6 +144,9 @@ class ContextImpl {
   /// queue has run it (a later blocking read or finish()).
   void write_async(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
   void read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);
+  /// A copy out of a buffer that only enqueues: `data` is filled once the queue has run it
+  /// (a later blocking read or finish()), and must outlive that.
+  void read_async(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);
 
   template <class T>
   void upload(Buffer& buffer, std::span<const T> data, std::string_view what) {

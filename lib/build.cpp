@@ -56,8 +56,7 @@ void count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint
       kernel, items,
       ctx.local_size(kernel, "morton_count_duplicates", std::min<std::size_t>(items, 16), true));
   if (deferred) {
-    check(ctx.queue().enqueueReadBuffer(counter.mem, CL_FALSE, 0, sizeof *dups, dups),
-          "clEnqueueReadBuffer", "downloading the duplicate count");
+    ctx.read_async(counter, dups, sizeof *dups, "duplicate count");
   } else {
     ctx.read(counter, dups, sizeof *dups, "duplicate count");
   }
@@ -228,11 +227,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   const bool choose_builder = options.builder == Builder::Auto && !few_rays;
   const bool choose_bits = options.morton_bits == MortonBits::Auto && !codes_for_clusters_only;
   const bool counted_now = choose_builder || choose_bits;
-  if (bits == 30) {
-    count_duplicates(ctx, bvh.keys, false, n, s.counter, !counted_now, &duplicates);
-  }
+  if (bits == 30) count_duplicates(ctx, bvh.keys, false, n, s.counter, !counted_now, &duplicates);
   if (bits == 30 && counted_now) {
-    bvh.stats.duplicate_codes = duplicates;
     const double fraction = static_cast<double>(duplicates) / n;
     crowded = fraction > options.duplicate_threshold;
     const bool widen = fraction > options.wide_codes_threshold;
@@ -294,8 +290,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
     bvh.stats.stages.build_ms = ContextImpl::elapsed_ms(t5, t6);
   }
 
-  // Every builder ends with a blocking read, after which the deferred count is in.
-  if (bits == 30 && !counted_now) bvh.stats.duplicate_codes = duplicates;
+  // Every builder ends with a blocking read, after which a deferred count is in too.
+  bvh.stats.duplicate_codes = duplicates;
   bvh.stats.stages.upload_ms = ContextImpl::elapsed_ms(t0, t1);
   bvh.stats.stages.bounds_ms = ContextImpl::elapsed_ms(t1, t2);
   bvh.stats.stages.codes_ms = ContextImpl::elapsed_ms(t2, t3) + extra_codes_ms;

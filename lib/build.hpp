@@ -91,7 +91,7 @@ struct HlbvhTimes {
 /// How the HLBVH top levels are launched, per context (ContextImpl::service): up to
 /// top_group_max clusters in two launches (hlbvh_top_group, hlbvh_top_subtrees), above it one
 /// launch per level (hlbvh_split). Unset: every count on a CPU (the two launches took
-/// 0.93-0.97x the whole build's time from 823 to 139,337 clusters, lib/hlbvh.cpp), up to
+/// 0.81-1.01x the whole build's time from 2,501 to 139,337 clusters, benchmarks/README.md), up to
 /// kGpuTopGroupMax elsewhere (not measured: a GPU's levels are parallel where the two launches'
 /// subtrees are 128 serial walks). Tests set it to force either path.
 struct HlbvhLaunch {

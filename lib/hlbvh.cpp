@@ -90,6 +90,7 @@ void launch_chunks(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, con
 // The words of s.header (HEADER_* in kernels/hlbvh.cl).
 enum HeaderWord : std::size_t { kHeaderCount, kHeaderUnchunked, kHeaderBits, kHeaderShift };
 constexpr std::size_t kHeaderWords = 4;
+static_assert(kHeaderShift == kHeaderBits + 1, "build_hlbvh fills the bits and shift as one pair");
 
 // Enqueues the search for the clusters of the sorted keys (the runs of equal key >> shift,
 // the shift at s.header[kHeaderShift]): their starts into s.first, their count into
@@ -319,6 +320,15 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   bvh.unit_count = unit_count;
 }
 
+// The work-group size of a top-level kernel: BuildOptions::local_size, else the tuned size,
+// else one work-item on a CPU (a group's work-items run in turn on one core) and 64 elsewhere;
+// lowered to what the kernel allows.
+std::size_t top_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, const char* key) {
+  if (bvh.local_size != 0) return fit_local(ctx, kernel, bvh.local_size);
+  return ctx.local_size(kernel, key,
+                        ctx.type() == DeviceType::Cpu ? 1 : fit_local(ctx, kernel, 64));
+}
+
 // Whether the top levels over `count` clusters take two launches (HlbvhLaunch).
 bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
   const std::optional<std::uint32_t> most = ctx.service<HlbvhLaunch>().top_group_max;
@@ -329,9 +339,8 @@ bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
 
 // Enqueues the top levels in two launches and no read of the task counts: one work-group
 // takes the levels until there are `spread` tasks, then workers take those tasks one by one,
-// each finishing a subtree. On a CPU the group is one work-item (its work-items would run in
-// turn on one core anyway), there is one worker per core, and 4 tasks per core even out their
-// sizes (2 to 16 per core measured within 3% of each other on 2 PoCL cores).
+// each finishing a subtree. On a CPU there is one worker per core, and 4 tasks per core even
+// out their sizes (2 to 16 per core measured within 3% of each other on 2 PoCL cores).
 void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
                             unsigned bins) {
   const std::uint32_t count = bvh.cluster_count;
@@ -341,10 +350,7 @@ void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, Hlb
   Buffer& queue = ctx.scratch("hlbvh top queue");
   ctx.ensure(queue, 3 * sizeof(cl_uint), "hlbvh top queue");
   cl::Kernel& group = ctx.kernel("hlbvh.cl", "hlbvh_top_group");
-  const std::size_t local =
-      bvh.local_size != 0
-          ? fit_local(ctx, group, bvh.local_size)
-          : ctx.local_size(group, "hlbvh_top_group", cpu ? 1 : fit_local(ctx, group, 64));
+  const std::size_t local = top_local(ctx, bvh, group, "hlbvh_top_group");
   ContextImpl::set_args(group, bvh.clusters, cl_uint{count}, cl_uint{bins}, spread, *s.entries[0],
                         *s.entries[1], *s.tasks[0], *s.tasks[1], bvh.cluster_link, bvh.top_link,
                         b.bounds, s.status, queue, cl::Local(local * 6 * sizeof(float)));
@@ -352,10 +358,7 @@ void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, Hlb
   cl::Kernel& subtrees = ctx.kernel("hlbvh.cl", "hlbvh_top_subtrees");
   ContextImpl::set_args(subtrees, cl_uint{bins}, *s.entries[0], *s.entries[1], *s.tasks[0],
                         *s.tasks[1], bvh.cluster_link, bvh.top_link, b.bounds, s.status, queue);
-  const std::size_t sub_local =
-      bvh.local_size != 0 ? bvh.local_size
-                          : ctx.local_size(subtrees, "hlbvh_top_subtrees",
-                                           cpu ? 1 : fit_local(ctx, subtrees, 64));
+  const std::size_t sub_local = top_local(ctx, bvh, subtrees, "hlbvh_top_subtrees");
   // On a CPU one work-group per core whatever its size (a group runs on one core).
   ctx.launch(subtrees, cpu ? units * sub_local : 2 * std::size_t{spread}, sub_local);
 }
@@ -526,8 +529,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   run_finish(ctx, bvh, s, hs);
   const cl::Event t4 = ctx.marker();
   cl_uint status[2] = {0, 0};
-  check(ctx.queue().enqueueReadBuffer(hs.status.mem, CL_FALSE, 0, sizeof status, status),
-        "clEnqueueReadBuffer", "downloading the HLBVH top-level depth");
+  ctx.read_async(hs.status, status, sizeof status, "the HLBVH top-level depth");
   ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // in order: both are done
   bvh.stats.top_depth = status[1];
   check_status(bvh.info);
