@@ -272,7 +272,7 @@ int run_tune(const TuneArgs& args) {
   co.use_tuning = false;  // measure against the built-in defaults
   Context context(co);
   detail::ContextImpl& impl = context.impl();
-  const bool cpu = context.device_type() == DeviceType::Cpu;
+  const bool cpu = context.kernel_shape() == KernelShape::Cpu;
   std::string scene;
   const Mesh mesh = tuning_mesh(args, &scene);
   std::cerr << "tune: device " << context.device_name() << ", scene " << scene << " ("

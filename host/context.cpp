@@ -1,5 +1,7 @@
 // clbvh::Context and its implementation: device set-up, program build and cache, buffers,
 // launches.
+#include <cctype>
+#include <cstdlib>
 #include <sstream>
 
 #include "host/context_impl.hpp"
@@ -50,7 +52,69 @@ auto device_info(const cl::Device& device, std::string_view what) {
   return value;
 }
 
+// Mesa's llvmpipe (behind Rusticl and Clover) counts the loop iterations of a kernel
+// invocation, all loops together, and leaves every loop once the count reaches its limit
+// (65535 in Mesa 22.3), with no error: a long loop silently does part of its work. This
+// probe runs one loop past any such limit and returns where it stopped, or SIZE_MAX.
+// Only Mesa's platforms are probed (one tiny program build); tests/portability_probe.cl
+// holds the same kernel as a reproducer.
+std::size_t probe_loop_limit(const cl::Context& context, const cl::Device& device,
+                             cl::CommandQueue& queue, std::string_view platform) {
+  if (platform.find("rusticl") == std::string_view::npos &&
+      platform.find("Clover") == std::string_view::npos) {
+    return SIZE_MAX;
+  }
+  constexpr cl_uint kTrips = 1u << 20;
+  const char* source =
+      "__kernel void clbvh_loop_probe(__global uint* out, uint trips) {\n"
+      "  uint count = 0;\n"
+      "  for (uint i = 0; i < trips; ++i) count += 1u + (out[1] & i);\n"
+      "  out[0] = count;\n"
+      "}\n";
+  cl_int code = CL_SUCCESS;
+  cl::Program program(context, source, false, &code);
+  check(code, "clCreateProgramWithSource", "loading the loop-limit probe");
+  check(program.build(std::vector<cl::Device>{device}, "-cl-std=CL1.2"), "clBuildProgram",
+        "building the loop-limit probe");
+  cl::Kernel kernel(program, "clbvh_loop_probe", &code);
+  check(code, "clCreateKernel", "creating the loop-limit probe");
+  const cl_uint zeros[2] = {0, 0};
+  cl::Buffer out(context, CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR, sizeof zeros,
+                 const_cast<cl_uint*>(zeros), &code);
+  check(code, "clCreateBuffer", "allocating the loop-limit probe");
+  check(kernel.setArg(0, out), "clSetKernelArg", "the loop-limit probe");
+  check(kernel.setArg(1, kTrips), "clSetKernelArg", "the loop-limit probe");
+  check(queue.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(1), cl::NDRange(1)),
+        "clEnqueueNDRangeKernel", "running the loop-limit probe");
+  cl_uint count = 0;
+  check(queue.enqueueReadBuffer(out, CL_TRUE, 0, sizeof count, &count), "clEnqueueReadBuffer",
+        "reading the loop-limit probe");
+  return count < kTrips ? count : SIZE_MAX;
+}
+
+KernelShape shape_from_environment() {
+  const char* env = std::getenv("CLBVH_KERNEL_SHAPE");
+  if (env == nullptr || *env == '\0') return KernelShape::Auto;
+  std::string value(env);
+  for (char& c : value) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (value == "cpu") return KernelShape::Cpu;
+  if (value == "gpu") return KernelShape::Gpu;
+  throw Error("CLBVH_KERNEL_SHAPE=" + std::string(env) + " is not cpu or gpu");
+}
+
 }  // namespace
+
+std::string_view shape_name(KernelShape shape) {
+  switch (shape) {
+    case KernelShape::Auto:
+      return "auto";
+    case KernelShape::Cpu:
+      return "cpu";
+    case KernelShape::Gpu:
+      return "gpu";
+  }
+  return "unknown";
+}
 
 ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   const auto entries = list_devices();
@@ -80,6 +144,8 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   check(code, "clCreateContext", "creating a context on " + device_name_);
   queue_ = cl::CommandQueue(context_, device_, CL_QUEUE_PROFILING_ENABLE, &code);
   check(code, "clCreateCommandQueue", "creating a queue on " + device_name_);
+  loop_limit_ = probe_loop_limit(context_, device_, queue_, platform_name_);
+  resolve_shape(options.kernel_shape);
 
   tuning_.device = device_name_;
   if (options.use_tuning) {
@@ -87,6 +153,34 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
         !options.tuning_file.empty() ? options.tuning_file : default_tuning_path(device_name_);
     tuning_ = load_tuning(tuning_path_, device_name_, limits_.max_work_group, &tuning_loaded_);
     tuning_.device = device_name_;
+  }
+}
+
+void ContextImpl::resolve_shape(KernelShape requested) {
+  if (requested != KernelShape::Auto) {
+    if (requested != KernelShape::Cpu && requested != KernelShape::Gpu) {
+      throw Error("ContextOptions::kernel_shape " + std::to_string(static_cast<int>(requested)) +
+                  " is not Auto, Cpu or Gpu");
+    }
+    shape_ = requested;
+    shape_reason_ = "ContextOptions::kernel_shape";
+    return;
+  }
+  if (const KernelShape env = shape_from_environment(); env != KernelShape::Auto) {
+    shape_ = env;
+    shape_reason_ = "CLBVH_KERNEL_SHAPE";
+    return;
+  }
+  if (type_ != DeviceType::Cpu) {
+    shape_ = KernelShape::Gpu;
+    shape_reason_ = std::string("a ") + std::string(type_name(type_)) + " device";
+  } else if (loop_limit_ != SIZE_MAX) {
+    shape_ = KernelShape::Gpu;
+    shape_reason_ = "a CPU device that stops loops after " + std::to_string(loop_limit_) +
+                    " iterations, where the gpu shape's loops are short";
+  } else {
+    shape_ = KernelShape::Cpu;
+    shape_reason_ = "a CPU device";
   }
 }
 
@@ -130,7 +224,7 @@ std::string ContextImpl::build_options(std::string_view defines) const {
   // it, so 1/d and the Morton scale match the CPU reference bit for bit.
   std::string opts = "-cl-std=CL1.2";
   if (limits_.correctly_rounded_divide) opts += " -cl-fp32-correctly-rounded-divide-sqrt";
-  opts += type_ == DeviceType::Gpu ? " -DCLBVH_GPU=1" : " -DCLBVH_GPU=0";
+  opts += shape_ == KernelShape::Gpu ? " -DCLBVH_GPU=1" : " -DCLBVH_GPU=0";
   if (!defines.empty()) opts += " " + std::string(defines);
   if (!options_.build_options.empty()) opts += " " + options_.build_options;
   return opts;
@@ -344,6 +438,8 @@ const detail::ContextImpl& Context::impl() const { return const_cast<Context*>(t
 std::string Context::device_name() const { return impl().device_name(); }
 std::string Context::platform_name() const { return impl().platform_name(); }
 DeviceType Context::device_type() const { return impl().type(); }
+KernelShape Context::kernel_shape() const { return impl().shape(); }
+std::string Context::kernel_shape_reason() const { return impl().shape_reason(); }
 std::string Context::selection_reason() const { return impl().selection_reason(); }
 
 std::string Context::describe() const {
@@ -369,6 +465,13 @@ std::string Context::describe() const {
       << "max allocation:    " << detail::format_bytes(l.max_alloc) << "\n"
       << "local memory:      " << detail::format_bytes(l.local_mem) << "\n"
       << "exact fp32 divide: " << (l.correctly_rounded_divide ? "yes" : "no") << "\n"
+      << "kernel shape:      " << detail::shape_name(ctx.shape()) << " (" << ctx.shape_reason()
+      << ")\n"
+      << "loop limit:        "
+      << (ctx.loop_limit() == SIZE_MAX
+              ? std::string("none found")
+              : std::to_string(ctx.loop_limit()) + " iterations per work-item and launch")
+      << "\n"
       << "kernel options:    " << ctx.build_options("") << "\n"
       << "tuned work-groups: ";
   if (ctx.tuning_loaded()) {

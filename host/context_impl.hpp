@@ -74,6 +74,16 @@ class ContextImpl {
   const cl::Context& context() const { return context_; }
   cl::CommandQueue& queue() { return queue_; }
   DeviceType type() const { return type_; }
+  /// The kernel shape (never Auto), resolved once at construction; every host default that
+  /// differs between the shapes asks cpu_shape(), and the kernels see it as CLBVH_GPU.
+  KernelShape shape() const { return shape_; }
+  bool cpu_shape() const { return shape_ == KernelShape::Cpu; }
+  const std::string& shape_reason() const { return shape_reason_; }
+  /// The most loop iterations one work-item may run in one launch before the implementation
+  /// cuts its loops short without an error (Mesa llvmpipe: 65535, all loops of the kernel
+  /// together); SIZE_MAX where no such limit was found. Host code that gives a work-item a
+  /// long serial run (the Cpu shape) keeps each run under it.
+  std::size_t loop_limit() const { return loop_limit_; }
   const DeviceLimits& limits() const { return limits_; }
   const std::string& device_name() const { return device_name_; }
   const std::string& platform_name() const { return platform_name_; }
@@ -198,6 +208,7 @@ class ContextImpl {
   }
 
  private:
+  void resolve_shape(KernelShape requested);
   static void set_arg(cl::Kernel& kernel, cl_uint index, const Buffer& buffer);
   template <class T>
   static void set_arg(cl::Kernel& kernel, cl_uint index, const T& value) {
@@ -212,6 +223,9 @@ class ContextImpl {
   cl::Context context_;
   cl::CommandQueue queue_;
   DeviceType type_ = DeviceType::Other;
+  KernelShape shape_ = KernelShape::Cpu;
+  std::string shape_reason_;
+  std::size_t loop_limit_ = SIZE_MAX;
   DeviceLimits limits_;
   std::string device_name_;
   std::string platform_name_;

@@ -42,5 +42,6 @@ Choice choose_device(const std::vector<DeviceEntry>& entries, std::string_view s
 
 /// "CPU", "GPU" or "other".
 std::string_view type_name(DeviceType type);
+std::string_view shape_name(KernelShape shape);
 
 }  // namespace clbvh::detail

@@ -91,7 +91,7 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
   SortPlan plan;
   switch (config.variant) {
     case SortVariant::Auto:
-      plan.variant = ctx.type() == DeviceType::Cpu ? SortVariant::Cpu : SortVariant::Gpu;
+      plan.variant = ctx.cpu_shape() ? SortVariant::Cpu : SortVariant::Gpu;
       break;
     case SortVariant::Cpu:
     case SortVariant::Gpu:

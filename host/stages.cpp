@@ -31,7 +31,7 @@ void upload_mesh(ContextImpl& ctx, std::span<const glm::vec3> vertices,
 
 void compute_bounds(ContextImpl& ctx, DeviceMesh& mesh, Buffer& partials, Buffer& bounds,
                     const BoundsConfig& config) {
-  const bool cpu = ctx.type() == DeviceType::Cpu;
+  const bool cpu = ctx.cpu_shape();
   cl::Kernel& partial = ctx.kernel("morton.cl", "morton_bounds_partial");
   cl::Kernel& final = ctx.kernel("morton.cl", "morton_bounds_final");
   const std::size_t local = config.local != 0
@@ -73,7 +73,7 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
   }
   const bool wide = code_bits == 63;
   if (shape == MortonShape::Auto) {
-    shape = ctx.type() == DeviceType::Cpu ? MortonShape::Lanes : MortonShape::PerTriangle;
+    shape = ctx.cpu_shape() ? MortonShape::Lanes : MortonShape::PerTriangle;
   }
   const bool lanes = shape == MortonShape::Lanes;
   const char* name = lanes ? (wide ? "morton_codes63_lanes" : "morton_codes30_lanes")

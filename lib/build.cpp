@@ -32,7 +32,7 @@ BuildScratch build_scratch(ContextImpl& ctx) {
 }
 
 std::size_t default_build_local(const ContextImpl& ctx) {
-  return ctx.type() == DeviceType::Cpu ? 64 : 128;
+  return ctx.cpu_shape() ? 64 : 128;
 }
 
 namespace {
@@ -79,7 +79,7 @@ void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
 
 std::uint32_t apetrei_chunk(ContextImpl& ctx, cl::Kernel& kernel) {
   // GPUs want a work-item per leaf (and kernels/apetrei.cl gives them a stack of one).
-  if (ctx.type() != DeviceType::Cpu) return 1;
+  if (!ctx.cpu_shape()) return 1;
   return static_cast<std::uint32_t>(std::min<std::size_t>(
       ctx.local_size(kernel, "apetrei_chunk", kApetreiChunk), CLBVH_APETREI_MAX_CHUNK));
 }
@@ -108,7 +108,7 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
                         s.aux, s.info, s.bounds, cl_uint{clusters.shift}, first,
                         cl_uint{clusters.count}, records, cl_uint{chunk});
   const std::size_t fallback =
-      ctx.type() == DeviceType::Cpu ? kApetreiCpuLocal : default_build_local(ctx);
+      ctx.cpu_shape() ? kApetreiCpuLocal : default_build_local(ctx);
   std::size_t local = bvh.local_size != 0 ? bvh.local_size
                                           : ctx.local_size(kernel, "apetrei_build", fallback, true);
   // PoCL keeps each work-item's private stack (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes) on

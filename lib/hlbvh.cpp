@@ -199,7 +199,7 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
   const std::size_t local =
-      bvh.local_size != 0 ? bvh.local_size : (ctx.type() == DeviceType::Cpu ? 8 : 64);
+      bvh.local_size != 0 ? bvh.local_size : (ctx.cpu_shape() ? 8 : 64);
   ctx.launch(kernel, units.count, local);
   check(ctx.queue().enqueueCopyBuffer(order_out.mem, bvh.order.mem, 0, 0, words * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
@@ -326,13 +326,13 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
 std::size_t top_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, const char* key) {
   if (bvh.local_size != 0) return fit_local(ctx, kernel, bvh.local_size);
   return ctx.local_size(kernel, key,
-                        ctx.type() == DeviceType::Cpu ? 1 : fit_local(ctx, kernel, 64));
+                        ctx.cpu_shape() ? 1 : fit_local(ctx, kernel, 64));
 }
 
 // Whether the top levels over `count` clusters take two launches (HlbvhLaunch).
 bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
   const std::optional<std::uint32_t> most = ctx.service<HlbvhLaunch>().top_group_max;
-  return count <= most.value_or(ctx.type() == DeviceType::Cpu
+  return count <= most.value_or(ctx.cpu_shape()
                                     ? std::numeric_limits<std::uint32_t>::max()
                                     : HlbvhLaunch::kGpuTopGroupMax);
 }
@@ -344,7 +344,7 @@ bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
 void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
                             unsigned bins) {
   const std::uint32_t count = bvh.cluster_count;
-  const bool cpu = ctx.type() == DeviceType::Cpu;
+  const bool cpu = ctx.cpu_shape();
   const std::size_t units = std::max<std::uint32_t>(1, ctx.limits().compute_units);
   const auto spread = static_cast<cl_uint>(cpu ? 4 * units : 64);
   Buffer& queue = ctx.scratch("hlbvh top queue");
@@ -393,7 +393,7 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
   // cores, and groups of 32 keep very many tasks from contending for the queue counter (and
   // make launches past the last level cheap); a GPU needs full groups.
   cl::Kernel& split = ctx.kernel("hlbvh.cl", "hlbvh_split");
-  const bool cpu = ctx.type() == DeviceType::Cpu;
+  const bool cpu = ctx.cpu_shape();
   // (A GPU may allow less than 64 for this kernel's large private arrays.)
   const std::size_t gpu_local = fit_local(ctx, split, 64);
   auto split_local = [&](std::size_t tasks) -> std::size_t {

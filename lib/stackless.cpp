@@ -59,7 +59,7 @@ void fill_zero(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* 
 // walks its buckets in order), short ones elsewhere (GPUs want many threads).
 static_assert(256 % CLBVH_BK_POOL_BUCKETS == 0);
 std::uint32_t scan_block(const ContextImpl& ctx) {
-  return ctx.type() == DeviceType::Cpu ? 256 : 2 * CLBVH_BK_POOL_BUCKETS;
+  return ctx.cpu_shape() ? 256 : 2 * CLBVH_BK_POOL_BUCKETS;
 }
 
 // The scratch table's slots for `buckets` buckets: 2 per bucket, plus 64. A bucket of s keys
@@ -158,7 +158,7 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
 
   // Work-items of 64 to 128 internal nodes on CPUs (each walks the top levels first: fewer
   // items, less of that), 8 to 16 elsewhere (GPUs want many threads).
-  const unsigned per_item_bits = ctx.type() == DeviceType::Cpu ? 7 : 4;
+  const unsigned per_item_bits = ctx.cpu_shape() ? 7 : 4;
   const auto top_levels =
       std::min(16u, static_cast<unsigned>(std::bit_width(inner >> per_item_bits)));
   cl::Kernel& keys = ctx.kernel(kFile, "traverse_bk_keys");

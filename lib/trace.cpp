@@ -215,7 +215,7 @@ bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray
     case Packets::Auto:
       break;
   }
-  if (ctx.type() != DeviceType::Cpu) return false;
+  if (!ctx.cpu_shape()) return false;
   const glm::dvec3 extent =
       glm::dvec3(bvh.info.root_hi[0], bvh.info.root_hi[1], bvh.info.root_hi[2]) -
       glm::dvec3(bvh.info.root_lo[0], bvh.info.root_lo[1], bvh.info.root_lo[2]);
@@ -224,11 +224,11 @@ bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray
 
 Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal) {
   if (traversal != Traversal::Auto) return traversal;
-  return ctx.type() == DeviceType::Cpu ? Traversal::Stack : Traversal::Stackless;
+  return ctx.cpu_shape() ? Traversal::Stack : Traversal::Stackless;
 }
 
 unsigned stack_width(const ContextImpl& ctx, const TraceOptions& options, std::string_view call) {
-  if (options.stack_width == 0) return ctx.type() == DeviceType::Cpu ? 4u : 2u;
+  if (options.stack_width == 0) return ctx.cpu_shape() ? 4u : 2u;
   if (options.stack_width != 2 && options.stack_width != 4) {
     throw Error(std::string(call) + ": TraceOptions::stack_width " +
                 std::to_string(options.stack_width) + " is not 0, 2 or 4");

@@ -6,12 +6,14 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "host/bvh_impl.hpp"
 #include "host/context_impl.hpp"
 #include "host/stages.hpp"
+#include "lib/trace.hpp"
 #include "tests/support/test_context.hpp"
 
 namespace clbvh {
@@ -183,6 +185,60 @@ TEST(Context, EmbeddedKernelsAreOpenClC12) {
                                          : "traverse_stack_closest"));
   }
   EXPECT_NE(ctx.build_options("").find("-cl-std=CL1.2"), std::string::npos);
+}
+
+// One kernel shape per Context: the option wins, then CLBVH_KERNEL_SHAPE; it sets CLBVH_GPU in
+// every kernel build and the host defaults that differ between the shapes.
+TEST(Context, KernelShapeIsOneSwitch) {
+  const Context& any = test::test_context();
+  EXPECT_NE(any.kernel_shape(), KernelShape::Auto);
+  for (const KernelShape shape : {KernelShape::Cpu, KernelShape::Gpu}) {
+    ContextOptions o;
+    o.device = any.device_name();
+    o.kernel_shape = shape;
+    Context c(o);
+    const bool gpu = shape == KernelShape::Gpu;
+    EXPECT_EQ(c.kernel_shape(), shape);
+    EXPECT_EQ(c.kernel_shape_reason(), "ContextOptions::kernel_shape");
+    EXPECT_NE(c.impl().build_options("").find(gpu ? "-DCLBVH_GPU=1" : "-DCLBVH_GPU=0"),
+              std::string::npos);
+    EXPECT_NE(c.describe().find(gpu ? "kernel shape:      gpu" : "kernel shape:      cpu"),
+              std::string::npos)
+        << c.describe();
+    EXPECT_EQ(detail::resolve_traversal(c.impl(), Traversal::Auto),
+              gpu ? Traversal::Stackless : Traversal::Stack);
+    // Both shapes build and trace the same answers (the oracle suites check that in depth).
+    const Mesh mesh = scenes::icosphere(2);
+    const Bvh bvh = build(c, mesh);
+    const std::vector<Ray> rays = {{{0.1f, 0.2f, 3.0f}, 0.0f, {0.0f, 0.0f, -1.0f}, 1e30f}};
+    const auto hits = trace(c, bvh, rays);
+    ASSERT_EQ(hits.size(), 1u);
+    EXPECT_NE(hits[0].prim, kMiss);
+  }
+}
+
+TEST(Context, KernelShapeFromTheEnvironment) {
+  const Context& any = test::test_context();
+  ContextOptions o;
+  o.device = any.device_name();
+  const char* was = std::getenv("CLBVH_KERNEL_SHAPE");
+  const std::optional<std::string> saved = was ? std::optional<std::string>(was) : std::nullopt;
+  ::setenv("CLBVH_KERNEL_SHAPE", "GPU", 1);
+  EXPECT_EQ(Context(o).kernel_shape(), KernelShape::Gpu);
+  EXPECT_EQ(Context(o).kernel_shape_reason(), "CLBVH_KERNEL_SHAPE");
+  ::setenv("CLBVH_KERNEL_SHAPE", "cpu", 1);
+  EXPECT_EQ(Context(o).kernel_shape(), KernelShape::Cpu);
+  o.kernel_shape = KernelShape::Gpu;  // the option wins
+  EXPECT_EQ(Context(o).kernel_shape(), KernelShape::Gpu);
+  o.kernel_shape = KernelShape::Auto;
+  ::setenv("CLBVH_KERNEL_SHAPE", "simd", 1);
+  const std::string msg = message_of([&] { Context c(o); });
+  EXPECT_NE(msg.find("CLBVH_KERNEL_SHAPE=simd is not cpu or gpu"), std::string::npos) << msg;
+  if (saved) {
+    ::setenv("CLBVH_KERNEL_SHAPE", saved->c_str(), 1);
+  } else {
+    ::unsetenv("CLBVH_KERNEL_SHAPE");
+  }
 }
 
 }  // namespace

@@ -153,12 +153,12 @@ TEST(Stackless, LocalSizesAgree) {
   }
 }
 
-// On a CPU device build() leaves the hash to the first Stackless query: a Stack query does not
-// make it, the first Stackless one does (and Stats then count it), later ones reuse it; with
-// BuildOptions::stackless_hash build() makes the same hash itself.
+// With the cpu kernel shape build() leaves the hash to the first Stackless query: a Stack query
+// does not make it, the first Stackless one does (and Stats then count it), later ones reuse
+// it; with BuildOptions::stackless_hash build() makes the same hash itself.
 TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   Context& ctx = test::test_context();
-  ASSERT_EQ(ctx.device_type(), DeviceType::Cpu);
+  if (ctx.kernel_shape() != KernelShape::Cpu) GTEST_SKIP() << "the cpu kernel shape's default";
   const Case& c = scene_case("closed_room");
   const Bvh bvh = build(ctx, c.mesh);
   EXPECT_TRUE(bvh.impl().bk_pending);

@@ -624,15 +624,16 @@ TEST(Trace, StackSizeFollowsDepth) {
   EXPECT_EQ(detail::stack_size_wide(65), 128u);  // 99
 }
 
-// Auto is the default and takes Stack on CPU devices (the test context is PoCL's), whose
-// default visit there is the 4-wide one.
+// Auto is the default and takes Stack with the cpu kernel shape, whose default visit there is
+// the 4-wide one; the gpu shape takes Stackless and the binary visit.
 TEST(Trace, AutoTraversalTakesStackOnCpus) {
   Context& ctx = test::test_context();
   EXPECT_EQ(TraceOptions{}.traversal, Traversal::Auto);
-  ASSERT_EQ(ctx.device_type(), DeviceType::Cpu);
-  EXPECT_EQ(detail::resolve_traversal(ctx.impl(), Traversal::Auto), Traversal::Stack);
+  const bool cpu = ctx.kernel_shape() == KernelShape::Cpu;
+  EXPECT_EQ(detail::resolve_traversal(ctx.impl(), Traversal::Auto),
+            cpu ? Traversal::Stack : Traversal::Stackless);
   EXPECT_EQ(detail::resolve_traversal(ctx.impl(), Traversal::Stackless), Traversal::Stackless);
-  EXPECT_EQ(detail::stack_width(ctx.impl(), TraceOptions{}, "test"), 4u);
+  EXPECT_EQ(detail::stack_width(ctx.impl(), TraceOptions{}, "test"), cpu ? 4u : 2u);
 }
 
 // Packets::Auto takes packets for rays that are coherent in the order given (camera rays in
@@ -640,7 +641,7 @@ TEST(Trace, AutoTraversalTakesStackOnCpus) {
 // the packet kernel does not apply; On and Off force it.
 TEST(Trace, PacketsFollowTheRaysCoherence) {
   Context& ctx = test::test_context();
-  ASSERT_EQ(ctx.device_type(), DeviceType::Cpu);
+  if (ctx.kernel_shape() != KernelShape::Cpu) GTEST_SKIP() << "packets are the cpu shape's";
   const Mesh mesh = scenes::icosphere(3);
   const Bvh bvh = build(ctx, mesh);
   std::vector<Ray> camera;

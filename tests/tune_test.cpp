@@ -166,13 +166,13 @@ TEST(Tuning, TunedSizesReachTheLaunchesAndExplicitSizesWin) {
   impl.kernel_times();
   Bvh bvh = build(c, mesh, bo);
   auto times = impl.kernel_times();
-  // The code kernel's shape follows the device type; the tuning key is the same.
-  const std::string codes30 =
-      c.device_type() == DeviceType::Cpu ? "morton_codes30_lanes" : "morton_codes30";
+  // The code kernel's form follows the kernel shape; the tuning key is the same.
+  const bool cpu = c.kernel_shape() == KernelShape::Cpu;
+  const std::string codes30 = cpu ? "morton_codes30_lanes" : "morton_codes30";
   EXPECT_EQ(times.at("apetrei_build").local, 1u);
   EXPECT_EQ(times.at(codes30).local, kRuntimeLocal);
   EXPECT_EQ(times.at("radix_sort_cpu_count32").local,
-            c.device_type() == DeviceType::Cpu ? 2u : times.at("radix_sort_cpu_count32").local);
+            cpu ? 2u : times.at("radix_sort_cpu_count32").local);
 
   bo.local_size = 32;  // explicit: wins over the table
   Bvh explicit_bvh = build(c, mesh, bo);

@@ -307,6 +307,14 @@ struct TraceOptions {
 /// What kind of device a Context runs on.
 enum class DeviceType { Cpu, Gpu, Other };
 
+/// Which of the two forms of the kernels and their launch defaults a Context uses. Cpu: few
+/// work-items, each looping over a long contiguous run (suits PoCL, which runs a work-group's
+/// items one after another on one thread). Gpu: one work-item per element in full groups, short
+/// loops. Both are correct on every device; they differ in speed. Auto: Gpu on GPUs and
+/// accelerators, and on CPU devices that cut long loops short (Mesa's llvmpipe, see
+/// ContextOptions::kernel_shape); Cpu on other CPU devices.
+enum class KernelShape { Auto, Cpu, Gpu };
+
 /// How a Context chooses its device. Leave everything empty for the default.
 struct ContextOptions {
   /// Device selector: "gpu", "cpu", or a substring of the device name (case-insensitive).
@@ -334,6 +342,11 @@ struct ContextOptions {
   std::string tuning_file;
   /// false: ignore any tuning file and use the built-in defaults.
   bool use_tuning = true;
+  /// The kernel shape, resolved once when the Context is made: it sets CLBVH_GPU in every
+  /// kernel build and every host default that depends on it (the sort variant, Auto's
+  /// traversal, packets and stack width, work-group sizes). Auto reads CLBVH_KERNEL_SHAPE
+  /// (cpu or gpu; any other value throws Error), else chooses by device as KernelShape says.
+  KernelShape kernel_shape = KernelShape::Auto;
 };
 
 namespace detail {
@@ -359,6 +372,9 @@ class Context {
   /// CL_PLATFORM_NAME of the chosen device's platform.
   std::string platform_name() const;
   DeviceType device_type() const;
+  /// The kernel shape in use (never Auto) and why it was chosen.
+  KernelShape kernel_shape() const;
+  std::string kernel_shape_reason() const;
   /// Why this device was chosen ("CLBVH_DEVICE=cpu", "first GPU", ...).
   std::string selection_reason() const;
   /// A multi-line report of the device: name, platform, driver, limits.
