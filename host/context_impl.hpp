@@ -79,11 +79,18 @@ class ContextImpl {
   KernelShape shape() const { return shape_; }
   bool cpu_shape() const { return shape_ == KernelShape::Cpu; }
   const std::string& shape_reason() const { return shape_reason_; }
-  /// The most loop iterations one work-item may run in one launch before the implementation
-  /// cuts its loops short without an error (Mesa llvmpipe: 65535, all loops of the kernel
-  /// together); SIZE_MAX where no such limit was found. Host code that gives a work-item a
-  /// long serial run (the Cpu shape) keeps each run under it.
+  /// The most loop iterations one work-group may run in one launch before the implementation
+  /// cuts its loops short without an error (Mesa llvmpipe: 65535, all loops of the kernel and
+  /// all items of the group together, tests/data/mesa_loop_limit.cl); SIZE_MAX where no such
+  /// limit was found. Host code that gives a work-item a long serial run (the Cpu shape) keeps
+  /// each group's runs under it.
   std::size_t loop_limit() const { return loop_limit_; }
+  /// The narrowest work-group a kernel with long per-item loops may be launched with: 1, or
+  /// where loops are limited (Mesa llvmpipe) 16. llvmpipe runs a work-group's items as the
+  /// lanes of one SIMD loop nest and counts the limit per group, and groups narrower than its
+  /// SIMD width had loops cut short far below the limit (radix_sort_cpu_buckets in groups of
+  /// one: the last seven of 256 buckets left half sorted; groups of 8 or more were right).
+  std::size_t min_loop_group() const { return loop_limit_ == SIZE_MAX ? 1 : 16; }
   const DeviceLimits& limits() const { return limits_; }
   const std::string& device_name() const { return device_name_; }
   const std::string& platform_name() const { return platform_name_; }

@@ -43,6 +43,18 @@ constexpr std::size_t kSubBins = 16;     // 2^RADIX_SORT_SUB_BITS
 
 const char* const kFile = "radix_sort.cl";
 
+// Loop iterations of one cpu-shaped work-item beyond those over its keys: the digit loops of
+// a pass (clearing, scanning and flushing 2^8 digits, the flush up to a 16-entry line each).
+constexpr std::size_t kCpuDigitLoops = (3 + 16) << kMaxBitsPerPass;
+
+// Whether a work-item that loops `keys_passes` times over keys stays within the device's loop
+// limit (ContextImpl::loop_limit; unlimited on most implementations).
+bool within_loop_limit(const ContextImpl& ctx, std::size_t keys_passes, unsigned passes) {
+  const std::size_t limit = ctx.loop_limit();
+  const std::size_t fixed = kCpuDigitLoops * (std::size_t{passes} + 1);
+  return limit == SIZE_MAX || (limit > fixed && keys_passes <= limit - fixed);
+}
+
 // radix_sort_cpu_choose's answer for the split path, RADIX_SORT_SPLIT in kernels/radix_sort.cl.
 constexpr cl_uint kSplit = 0;
 
@@ -119,6 +131,7 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
     plan.local = std::min(
         {config.local != 0 ? config.local : ctx.local_size(count, "radix_sort_pass", kCpuLocal),
          pass_max, kCpuMaxLocal});
+    plan.local = std::max(plan.local, std::min(ctx.min_loop_group(), pass_max));
     plan.scan_local =
         std::min(config.local != 0 ? config.local
                                    : ctx.local_size(ctx.kernel(kFile, "radix_sort_scan"),
@@ -208,7 +221,8 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   };
   // Few pairs: one work-item sorts them all in its cache, every pass in one launch, where the
   // launches of the passes would cost more than their keys.
-  if (n < plan.small_below) {
+  // (where the device limits a work-item's loops, only while its passes fit under the limit)
+  if (n < plan.small_below && within_loop_limit(ctx, n * (std::size_t{passes} + 1), passes)) {
     cl::Kernel& small = key_kernel(ctx, "cpu_small", key_bits);
     ContextImpl::set_args(small, *keys, *values, scratch_keys_, scratch_values_, cl_uint(n),
                           cl_uint(significant_bits), cl_uint(bits));
@@ -222,8 +236,16 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
   cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
   // Blocks own whole 64-byte lines of keys; every block is non-empty. A default plan keeps
   // blocks of at least kCpuMinChunk keys.
-  const std::size_t wanted =
+  std::size_t wanted =
       plan.default_blocks ? std::clamp<std::size_t>(n / kCpuMinChunk, 1, plan.blocks) : plan.blocks;
+  // Where the device limits a work-item's loops, more blocks keep each chunk under the limit.
+  if (ctx.loop_limit() != SIZE_MAX) {
+    const std::size_t most =
+        ctx.loop_limit() > 2 * kCpuDigitLoops
+            ? (ctx.loop_limit() - 2 * kCpuDigitLoops) / kCpuChunkAlign * kCpuChunkAlign
+            : kCpuChunkAlign;
+    wanted = std::max(wanted, (n + most - 1) / most);
+  }
   const std::size_t chunk = round_up((n + wanted - 1) / wanted, kCpuChunkAlign);
   const std::size_t blocks = (n + chunk - 1) / chunk;
   const std::size_t table = (std::size_t{1} << bits) * blocks;
@@ -247,7 +269,11 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
     ctx.launch(scatter, blocks, plan.local);
   };
 
-  if (passes > 1 && n >= plan.split_min_count) {
+  // The split path sorts a bucket of up to n / units keys (radix_sort_cpu_choose falls back to
+  // plain passes above that) in one work-item.
+  const std::size_t units = std::max<std::uint32_t>(ctx.limits().compute_units, 1);
+  if (passes > 1 && n >= plan.split_min_count &&
+      within_loop_limit(ctx, (n / units + 1) * passes, passes)) {
     // Split path: count and scan the top digit, let the device choose this path or plain
     // passes from the bucket sizes, then split by the top digit and sort each bucket by the
     // lower digits in cache. The host reads the choice (one round trip) and enqueues only that
@@ -257,7 +283,7 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
     cl::Kernel& choose = ctx.kernel(kFile, "radix_sort_cpu_choose");
     ctx.ensure(mode_, sizeof(cl_uint), "radix sort mode");
     ContextImpl::set_args(choose, offsets_, cl_uint(blocks), cl_uint(bits), cl_uint(n),
-                          cl_uint(std::max<std::uint32_t>(ctx.limits().compute_units, 1)), mode_);
+                          cl_uint(units), mode_);
     ctx.launch(choose, 1, 1);
     cl_uint mode = kSplit;
     ctx.read(mode_, &mode, sizeof mode, "radix sort mode");
