@@ -52,12 +52,13 @@ auto device_info(const cl::Device& device, std::string_view what) {
   return value;
 }
 
-// Mesa's llvmpipe (behind Rusticl and Clover) counts the loop iterations of a kernel
-// invocation, all loops together, and leaves every loop once the count reaches its limit
-// (65535 in Mesa 22.3), with no error: a long loop silently does part of its work. This
-// probe runs one loop past any such limit and returns where it stopped, or SIZE_MAX.
-// Only Mesa's platforms are probed (one tiny program build); tests/portability_probe.cl
-// holds the same kernel as a reproducer.
+// Mesa's llvmpipe (behind Rusticl and Clover) runs a work-group as one loop nest over its
+// items, counts the nest's loop iterations, all loops together, and leaves every loop once the
+// count reaches its limit (65535 in Mesa 22.3), with no error: a long loop silently does part
+// of its work, and so do the loops of the group's other items that follow it. This probe runs
+// one loop past any such limit and returns where it stopped, or SIZE_MAX. Only Mesa's
+// platforms are probed (one tiny program build); tests/data/mesa_loop_limit.cl reproduces the
+// behaviour for a whole group (Portability.LoopLimitAsReproduced).
 std::size_t probe_loop_limit(const cl::Context& context, const cl::Device& device,
                              cl::CommandQueue& queue, std::string_view platform) {
   if (platform.find("rusticl") == std::string_view::npos &&
@@ -223,7 +224,9 @@ std::string ContextImpl::build_options(std::string_view defines) const {
   // finite-math (they break the slab test). Correctly rounded divide where the device offers
   // it, so 1/d and the Morton scale match the CPU reference bit for bit.
   std::string opts = "-cl-std=CL1.2";
-  if (limits_.correctly_rounded_divide) opts += " -cl-fp32-correctly-rounded-divide-sqrt";
+  // Elsewhere clbvh_div (kernels/common.h) corrects each quotient from its exact residual.
+  opts += limits_.correctly_rounded_divide ? " -cl-fp32-correctly-rounded-divide-sqrt"
+                                           : " -DCLBVH_DIVIDE_FIXUP";
   opts += shape_ == KernelShape::Gpu ? " -DCLBVH_GPU=1" : " -DCLBVH_GPU=0";
   if (!defines.empty()) opts += " " + std::string(defines);
   if (!options_.build_options.empty()) opts += " " + options_.build_options;
@@ -464,13 +467,14 @@ std::string Context::describe() const {
       << "global memory:     " << detail::format_bytes(l.global_mem) << "\n"
       << "max allocation:    " << detail::format_bytes(l.max_alloc) << "\n"
       << "local memory:      " << detail::format_bytes(l.local_mem) << "\n"
-      << "exact fp32 divide: " << (l.correctly_rounded_divide ? "yes" : "no") << "\n"
+      << "exact fp32 divide: "
+      << (l.correctly_rounded_divide ? "yes" : "no (the kernels correct each quotient)") << "\n"
       << "kernel shape:      " << detail::shape_name(ctx.shape()) << " (" << ctx.shape_reason()
       << ")\n"
       << "loop limit:        "
       << (ctx.loop_limit() == SIZE_MAX
               ? std::string("none found")
-              : std::to_string(ctx.loop_limit()) + " iterations per work-item and launch")
+              : std::to_string(ctx.loop_limit()) + " iterations per work-group and launch")
       << "\n"
       << "kernel options:    " << ctx.build_options("") << "\n"
       << "tuned work-groups: ";

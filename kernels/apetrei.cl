@@ -35,7 +35,7 @@ inline float box_area(float3 lo, float3 hi, float scale) {
 inline float area_scale(__global const SceneBounds* bounds) {
   const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
   const float m = fmax(fmax(e.x, e.y), e.z);
-  const float s = m > 0.0f ? 1.0f / m : 1.0f;
+  const float s = m > 0.0f ? clbvh_div(1.0f, m) : 1.0f;
   return isinf(s) ? FLT_MAX : s;
 }
 
@@ -337,7 +337,7 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
     vstore3(cur.lo, 0, info->root_lo);
     vstore3(cur.hi, 0, info->root_hi);
     const float root_area = box_area(cur.lo, cur.hi, scale);
-    info->sah_cost = root_area > 0.0f ? cur.aux.cost / root_area : (float)cur.aux.leaves;
+    info->sah_cost = root_area > 0.0f ? clbvh_div(cur.aux.cost, root_area) : (float)cur.aux.leaves;
     info->status = 0;
   }
 }

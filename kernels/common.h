@@ -26,6 +26,47 @@ inline ulong clbvh_ctz64(ulong x) { return popcount((x & (0ul - x)) - 1ul); }
 // exact and quantised boxes, both traversals (same-process A/B, identical hits).
 #define CLBVH_INLINE inline __attribute__((always_inline))
 
+// Division rounded to nearest on every device, so that 1/d, the triangle test's t, u, v and the
+// Morton and binning scales equal the CPU references bit for bit. OpenCL 1.2 lets '/' be 2.5 ulp
+// off unless the program is built with -cl-fp32-correctly-rounded-divide-sqrt, which only
+// devices reporting CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT accept (Mesa's Rusticl does not). There
+// the host defines CLBVH_DIVIDE_FIXUP and the quotient q is moved by whole ulps towards the
+// smaller exact residual |fma(-q, b, a)| = |b| |a / b - q| (Markstein 2000, "IA-64 and
+// Elementary Functions", ch. 8): three steps cover 2.5 ulp, and a quotient of two floats is
+// never a midpoint between floats, so the smallest residual is the rounded quotient. NaN and
+// infinite quotients give NaN residuals and stay as they are.
+#ifdef CLBVH_DIVIDE_FIXUP
+#define CLBVH_DIVIDE_STEP(T, q, a, b)                           \
+  do {                                                          \
+    const T up_ = nextafter(q, (T)(INFINITY));                  \
+    const T down_ = nextafter(q, (T)(-INFINITY));               \
+    const T here_ = fabs(fma(-(q), b, a));                      \
+    const T above_ = fabs(fma(-up_, b, a));                     \
+    const T below_ = fabs(fma(-down_, b, a));                   \
+    q = select(q, up_, above_ < here_);                         \
+    q = select(q, down_, (below_ < here_) & (above_ >= here_)); \
+  } while (0)
+#define CLBVH_DIVIDE(T, a, b)    \
+  T q = (a) / (b);               \
+  CLBVH_DIVIDE_STEP(T, q, a, b); \
+  CLBVH_DIVIDE_STEP(T, q, a, b); \
+  CLBVH_DIVIDE_STEP(T, q, a, b); \
+  return q
+#else
+#define CLBVH_DIVIDE(T, a, b) return (a) / (b)
+#endif
+CLBVH_INLINE float clbvh_div(float a, float b) { CLBVH_DIVIDE(float, a, b); }
+CLBVH_INLINE float3 clbvh_div3(float3 a, float3 b) { CLBVH_DIVIDE(float3, a, b); }
+CLBVH_INLINE float8 clbvh_div8(float8 a, float8 b) { CLBVH_DIVIDE(float8, a, b); }
+
+// +0 for either zero: the hit's t, u and v never carry the sign of a zero, which a compiler that
+// does not keep signed zeros may flip (Mesa 22.3's gave u = -0 for a ray through a vertex where
+// the oracle has +0). lib/oracle.cpp does the same.
+CLBVH_INLINE float clbvh_plus_zero(float x) { return x == 0.0f ? 0.0f : x; }
+CLBVH_INLINE float8 clbvh_plus_zero8(float8 x) {
+  return select(x, (float8)(0.0f), x == (float8)(0.0f));
+}
+
 // A vertex of the packed float[3] array (glm::vec3 on the host is 12 bytes, float3 is 16).
 inline float3 load_vertex(__global const float* vertices, uint index) {
   return vload3(index, vertices);
@@ -119,7 +160,7 @@ CLBVH_INLINE TraceRay make_trace_ray(float8 r) {
   const float3 dir = r.s456;
   ray.tmax = r.s7;
   ray.box_tmin = box_widen_down(ray.tmin);
-  ray.inv = 1.0f / dir;
+  ray.inv = clbvh_div3((float3)(1.0f), dir);
   ray.inv_far = (float3)(add_ulp_magnitude(ray.inv.x, 2u), add_ulp_magnitude(ray.inv.y, 2u),
                          add_ulp_magnitude(ray.inv.z, 2u));
   // A nonzero component below 2^-128 in magnitude (a denormal) has a reciprocal beyond
@@ -146,7 +187,7 @@ CLBVH_INLINE TraceRay make_trace_ray(float8 r) {
     kx = ky;
     ky = swap;
   }
-  ray.shear = (float3)(d[kx] / d[kz], d[ky] / d[kz], 1.0f / d[kz]);
+  ray.shear = (float3)(clbvh_div(d[kx], d[kz]), clbvh_div(d[ky], d[kz]), clbvh_div(1.0f, d[kz]));
   ray.perm = (uint4)(kx, ky, kz, 3u);
   return ray;
 }
@@ -242,7 +283,7 @@ CLBVH_INLINE void intersect_box2(const TraceRay* ray, float4 lo0, float4 hi0, fl
 //   5. det = (U + V) + W; miss if det == 0
 //   6. T = ((U * (sz * az)) + (V * (sz * bz))) + (W * (sz * cz))
 //   7. t = T / det; miss unless tmin <= t <= tmax (both included; a NaN t misses)
-//   8. u = V / det; v = W / det  (the weights of b and c)
+//   8. u = V / det; v = W / det  (the weights of b and c); a zero t, u or v is +0
 // On a hit returns true and writes t, u, v; otherwise leaves them alone. `tmax` is the upper
 // end to test against (the current closest hit, at most ray->tmax).
 // a * b - c * d with the sign of the exact value: Kahan's algorithm with explicit fma (fused
@@ -319,13 +360,13 @@ CLBVH_INLINE bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, fl
   const float scaled_t = uavb + wc;
 
   // 7. Distance and range check.
-  const float hit_t = scaled_t / det;
+  const float hit_t = clbvh_div(scaled_t, det);
   if (!(ray->tmin <= hit_t && hit_t <= tmax)) return false;
 
   // 8. Barycentric weights of b and c.
-  *t = hit_t;
-  *u = edge_v / det;
-  *v = edge_w / det;
+  *t = clbvh_plus_zero(hit_t);
+  *u = clbvh_plus_zero(clbvh_div(edge_v, det));
+  *v = clbvh_plus_zero(clbvh_div(edge_w, det));
   return true;
 }
 

@@ -65,7 +65,7 @@ inline float top_box_area(float3 lo, float3 hi, float scale) {
 inline float top_area_scale(__global const SceneBounds* bounds) {
   const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
   const float m = fmax(fmax(e.x, e.y), e.z);
-  const float s = m > 0.0f ? 1.0f / m : 1.0f;
+  const float s = m > 0.0f ? clbvh_div(1.0f, m) : 1.0f;
   return isinf(s) ? FLT_MAX : s;
 }
 
@@ -295,7 +295,7 @@ inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry*
   float scale[3];
   for (uint a = 0; a < 3; ++a) {
     const float e = axis_of(ext, a);
-    scale[a] = e > 0.0f ? fmin((float)nb * 0.99999f / e, FLT_MAX) : 0.0f;
+    scale[a] = e > 0.0f ? fmin(clbvh_div((float)nb * 0.99999f, e), FLT_MAX) : 0.0f;
   }
 
   // Bin the clusters on all three axes.
@@ -1008,7 +1008,7 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
   vstore3(lo, 0, info->root_lo);
   vstore3(hi, 0, info->root_hi);
   const float root_area = top_box_area(lo, hi, area_unit);
-  info->sah_cost = root_area > 0.0f ? mine.cost / root_area : (float)mine.leaves;
+  info->sah_cost = root_area > 0.0f ? clbvh_div(mine.cost, root_area) : (float)mine.leaves;
   info->status = status[0];
   status[1] = top_height;
 }

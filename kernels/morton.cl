@@ -166,7 +166,7 @@ inline ulong expand_bits21(ulong x) {
 // cells are then clamped. The scale is one value per axis for every triangle.
 inline float morton_scale(__global const SceneBounds* bounds, uint axis, float cells) {
   const float extent = bounds->centroid_hi[axis] - bounds->centroid_lo[axis];
-  return fmin(extent > 0.0f ? cells / extent : 0.0f, FLT_MAX);
+  return fmin(extent > 0.0f ? clbvh_div(cells, extent) : 0.0f, FLT_MAX);
 }
 
 inline uint morton_cell(float c, float lo, float scale, float cells) {

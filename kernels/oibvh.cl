@@ -48,7 +48,7 @@ inline float oibvh_box_area(float3 lo, float3 hi, float scale) {
 inline float oibvh_area_scale(__global const SceneBounds* bounds) {
   const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
   const float m = fmax(fmax(e.x, e.y), e.z);
-  const float s = m > 0.0f ? 1.0f / m : 1.0f;
+  const float s = m > 0.0f ? clbvh_div(1.0f, m) : 1.0f;
   return isinf(s) ? FLT_MAX : s;
 }
 
@@ -244,7 +244,7 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
   for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
     const float v = c < candidates ? cost[c][0] : 0.0f;
     const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(shape.leaf_level, c));
-    top.c[c] = !root ? v : root_area > 0.0f ? v / root_area : (float)cut_leaves;
+    top.c[c] = !root ? v : root_area > 0.0f ? clbvh_div(v, root_area) : (float)cut_leaves;
   }
   costs_out[w] = top;
 }
@@ -354,7 +354,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
     const float root_area = oibvh_box_area(lo[0], hi[0], scale);
     for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
       const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(leaf_level, c));
-      top.c[c] = root_area > 0.0f ? top.c[c] / root_area : (float)cut_leaves;
+      top.c[c] = root_area > 0.0f ? clbvh_div(top.c[c], root_area) : (float)cut_leaves;
     }
   }
   costs_out[w] = top;

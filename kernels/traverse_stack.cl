@@ -638,7 +638,7 @@ CLBVH_INLINE void packet_leaf(const PacketRays* p, PacketState* s, __global cons
     const float8 wc = edge_w * sz_cz;
     const float8 uavb = ua + vb;
     const float8 scaled_t = uavb + wc;
-    const float8 hit_t = scaled_t / det;
+    const float8 hit_t = clbvh_div8(scaled_t, det);
     ok &= (p->tmin <= hit_t) & (hit_t <= s->t);
     if (!any_lanes8(ok)) continue;
     const uint prim = order[pos];
@@ -650,10 +650,10 @@ CLBVH_INLINE void packet_leaf(const PacketRays* p, PacketState* s, __global cons
     }
     // hit_t <= t here, so this is "nearer, or as near with a smaller index".
     const int8 take = ok & ((hit_t < s->t) | as_int8((uint8)(prim) < s->prim));
-    s->t = select(s->t, hit_t, take);
+    s->t = select(s->t, clbvh_plus_zero8(hit_t), take);
     s->box_tmax = select(s->box_tmax, box_widen_up8(hit_t), take);
-    s->u = select(s->u, edge_v / det, take);
-    s->v = select(s->v, edge_w / det, take);
+    s->u = select(s->u, clbvh_plus_zero8(clbvh_div8(edge_v, det)), take);
+    s->v = select(s->v, clbvh_plus_zero8(clbvh_div8(edge_w, det)), take);
     s->prim = select(s->prim, (uint8)(prim), as_uint8(take));
   }
 }

@@ -14,9 +14,13 @@
 #include "lib/oracle.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cfloat>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
+#include <glm/geometric.hpp>
+#include <limits>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -76,7 +80,7 @@ namespace {
 //   6. az = sz * az;  bz = sz * bz;  cz = sz * cz
 //      T = ((U * az) + (V * bz)) + (W * cz)
 //   7. t = T / det;  miss unless tmin <= t && t <= tmax   (a NaN t misses)
-//   8. u = V / det;  v = W / det
+//   8. u = V / det;  v = W / det   (a zero t, u or v is +0)
 //
 // Why there are no holes: each edge function has the form E(P, Q) = (Qx * Py) - (Qy * Px) for
 // the directed edge P->Q. The neighbour across the edge computes E(Q, P) from the same sheared
@@ -179,9 +183,11 @@ bool intersect_corners(const WatertightRay& wray, const float* o, float tmin, fl
   if (!(tmin <= hit_t && hit_t <= tmax)) return false;
 
   // 8. Barycentric weights of b and c.
-  t = hit_t;
-  u = edge_v / det;
-  v = edge_w / det;
+  // (a zero is +0: the kernels cannot rely on their compilers to keep signed zeros)
+  auto plus_zero = [](float x) { return x == 0.0f ? 0.0f : x; };
+  t = plus_zero(hit_t);
+  u = plus_zero(edge_v / det);
+  v = plus_zero(edge_w / det);
   return true;
 }
 
@@ -301,6 +307,58 @@ std::vector<std::uint8_t> occluded_brute(const Mesh& mesh, std::span<const Ray> 
   parallel_for(rays.size(), mesh.triangles.size(),
                [&](std::size_t i) { occluded[i] = any_hit(corners, rays[i]) ? 1 : 0; });
   return occluded;
+}
+
+bool same_hit(const Hit& a, const Hit& b) {
+  return a.prim == b.prim &&
+         std::bit_cast<std::uint32_t>(a.t) == std::bit_cast<std::uint32_t>(b.t) &&
+         std::bit_cast<std::uint32_t>(a.u) == std::bit_cast<std::uint32_t>(b.u) &&
+         std::bit_cast<std::uint32_t>(a.v) == std::bit_cast<std::uint32_t>(b.v);
+}
+
+double double_precision_weight(const Mesh& mesh, const Ray& ray, std::uint32_t prim) {
+  const glm::uvec3 t = mesh.triangles[prim];
+  const glm::dvec3 o(ray.origin), d(ray.dir);
+  const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
+  const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
+  const glm::dvec3 c = glm::dvec3(mesh.vertices[t.z]) - o;
+  const double wa = glm::dot(d, glm::cross(b, c));
+  const double wb = glm::dot(d, glm::cross(c, a));
+  const double wc = glm::dot(d, glm::cross(a, b));
+  const double sum = wa + wb + wc;
+  if (sum == 0.0) return -std::numeric_limits<double>::infinity();
+  return std::min({wa / sum, wb / sum, wc / sum});
+}
+
+namespace {
+
+constexpr double kArtifactWeight = -1e-2;
+
+bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
+  return hit.prim != kMiss && double_precision_weight(mesh, ray, hit.prim) < kArtifactWeight;
+}
+
+Hit oracle_without_artifacts(const Mesh& mesh, const Ray& ray) {
+  const WatertightRay wray(ray);
+  Hit best = kNoHit;
+  for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
+    const glm::uvec3 t = mesh.triangles[i];
+    Hit h{0.0f, 0.0f, 0.0f, static_cast<std::uint32_t>(i)};
+    if (!intersect_triangle(wray, ray, mesh.vertices[t.x], mesh.vertices[t.y], mesh.vertices[t.z],
+                            h.t, h.u, h.v) ||
+        oracle_artifact(mesh, ray, h)) {
+      continue;
+    }
+    if (best.prim == kMiss || h.t < best.t) best = h;
+  }
+  return best;
+}
+
+}  // namespace
+
+bool agrees_with_oracle(const Mesh& mesh, const Ray& ray, const Hit& got, const Hit& oracle) {
+  if (same_hit(got, oracle)) return true;
+  return oracle_artifact(mesh, ray, oracle) && same_hit(got, oracle_without_artifacts(mesh, ray));
 }
 
 }  // namespace clbvh::ref

@@ -75,4 +75,19 @@ std::vector<Hit> trace_brute(const Mesh& mesh, std::span<const Ray> rays);
 /// occluded_brute for each ray (1 = occluded, 0 = not), spread over the hardware threads.
 std::vector<std::uint8_t> occluded_brute(const Mesh& mesh, std::span<const Ray> rays);
 
+/// The same hit bit for bit: prim, t, u and v.
+bool same_hit(const Hit& a, const Hit& b);
+
+/// The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane, in double
+/// precision from the float inputs: >= 0 inside, < 0 outside (relative to the triangle); -inf
+/// when the ray is parallel to the plane.
+double double_precision_weight(const Mesh& mesh, const Ray& ray, std::uint32_t prim);
+
+/// Whether `got` (a traversal's answer) agrees with `oracle` (trace_brute's): the same hit bit
+/// for bit, or, where the oracle's float hit is an artifact (a weight below -1e-2 in double
+/// precision: two edge functions cancelled to 0 in float for a triangle far from the ray, which
+/// a BVH culls), the oracle's answer without such artifacts. Costs one trace_brute where the
+/// hits differ.
+bool agrees_with_oracle(const Mesh& mesh, const Ray& ray, const Hit& got, const Hit& oracle);
+
 }  // namespace clbvh::ref

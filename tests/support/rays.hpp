@@ -160,58 +160,9 @@ inline std::string describe(const Hit& h) {
 
 inline std::uint32_t bits(float f) { return std::bit_cast<std::uint32_t>(f); }
 
-// The same hit bit for bit: prim, t, u and v.
-inline bool same_hit(const Hit& a, const Hit& b) {
-  return a.prim == b.prim && bits(a.t) == bits(b.t) && bits(a.u) == bits(b.u) &&
-         bits(a.v) == bits(b.v);
-}
-
-// --- The oracle's float artifacts -------------------------------------------------------------
-
-// The smallest barycentric weight of the ray's crossing of triangle `prim`'s plane, in double
-// precision from the float inputs: >= 0 inside, < 0 outside (relative to the triangle, so -0.1
-// is a tenth of the triangle away); -inf when the ray is parallel to the plane.
-inline double double_precision_weight(const Mesh& mesh, const Ray& ray, std::uint32_t prim) {
-  const glm::uvec3 t = mesh.triangles[prim];
-  const glm::dvec3 o(ray.origin), d(ray.dir);
-  const glm::dvec3 a = glm::dvec3(mesh.vertices[t.x]) - o;
-  const glm::dvec3 b = glm::dvec3(mesh.vertices[t.y]) - o;
-  const glm::dvec3 c = glm::dvec3(mesh.vertices[t.z]) - o;
-  const double wa = glm::dot(d, glm::cross(b, c));
-  const double wb = glm::dot(d, glm::cross(c, a));
-  const double wc = glm::dot(d, glm::cross(a, b));
-  const double sum = wa + wb + wc;
-  if (sum == 0.0) return -std::numeric_limits<double>::infinity();
-  return std::min({wa / sum, wb / sum, wc / sum});
-}
-
-// Below a weight of -1e-2 the oracle's float "hit" is an artifact (two edge functions cancel
-// to 0 in float for a triangle far from the ray), which a BVH culls. Tests that compare with
-// the oracle on such rays accept either answer through agrees_with_oracle.
-inline bool oracle_artifact(const Mesh& mesh, const Ray& ray, const Hit& hit) {
-  return hit.prim != kMiss && double_precision_weight(mesh, ray, hit.prim) < -1e-2;
-}
-
-inline Hit oracle_without_artifacts(const Mesh& mesh, const Ray& ray) {
-  const ref::WatertightRay wray(ray);
-  Hit best = ref::kNoHit;
-  for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
-    const glm::uvec3 t = mesh.triangles[i];
-    Hit h{0.0f, 0.0f, 0.0f, static_cast<std::uint32_t>(i)};
-    if (!ref::intersect_triangle(wray, ray, mesh.vertices[t.x], mesh.vertices[t.y],
-                                 mesh.vertices[t.z], h.t, h.u, h.v) ||
-        oracle_artifact(mesh, ray, h)) {
-      continue;
-    }
-    if (best.prim == kMiss || h.t < best.t) best = h;
-  }
-  return best;
-}
-
-inline bool agrees_with_oracle(const Mesh& mesh, const Ray& ray, const Hit& got,
-                               const Hit& oracle) {
-  if (same_hit(got, oracle)) return true;
-  return oracle_artifact(mesh, ray, oracle) && same_hit(got, oracle_without_artifacts(mesh, ray));
-}
+// The oracle's comparisons (lib/oracle.hpp), shared with `clbvh verify`.
+using ref::agrees_with_oracle;
+using ref::double_precision_weight;
+using ref::same_hit;
 
 }  // namespace clbvh::test

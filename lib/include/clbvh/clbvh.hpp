@@ -35,7 +35,8 @@ struct Ray {
 static_assert(sizeof(Ray) == 32);
 
 /// The closest hit of a ray. prim is the index into Mesh::triangles as the caller gave them, or
-/// kMiss. u and v are the barycentric weights of the triangle's second and third vertex.
+/// kMiss. u and v are the barycentric weights of the triangle's second and third vertex. A zero
+/// t, u or v is always +0.
 struct Hit {
   float t;
   float u;
