@@ -24,4 +24,5 @@ export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
 cd "$CLBVH_BUILD"
 # Install.FindPackageConsumer is left to the plain run: the installed libclbvh.a is
 # instrumented here and an outside project does not link the sanitizer runtimes.
-ctest --output-on-failure -j "$(nproc 2>/dev/null || echo 2)" -E '^Install[.]' "$@"
+# (the portability label runs the plain build's tests on the other implementations: not again)
+ctest --output-on-failure -j "$(nproc 2>/dev/null || echo 2)" -E '^Install[.]' -LE portability "$@"

@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Shared set-up of run.sh and test.sh: installs missing Debian packages (as root, with apt-get,
-# non-interactively), then configures and builds into build/. Sourced, not run.
+# non-interactively; mesa-opencl-icd and oclgrind are the second and third OpenCL
+# implementations of the portability label), then configures and builds into build/. Sourced.
 set -euo pipefail
 
 CLBVH_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 CLBVH_BUILD="${CLBVH_BUILD:-$CLBVH_ROOT/build}"
 CLBVH_PACKAGES=(cmake g++ make pkg-config pocl-opencl-icd ocl-icd-opencl-dev opencl-clhpp-headers
   opencl-c-headers clinfo libglm-dev googletest libgtest-dev libtinyobjloader-dev libstb-dev
-  zlib1g-dev)
+  zlib1g-dev mesa-opencl-icd oclgrind)
 # The benchmark's extras, installed by scripts/bench.sh only (the build and the tests do without
 # them): Embree 3 as the peer in `clbvh bench`, matplotlib for benchmarks/plot.py.
 CLBVH_BENCH_PACKAGES=(libembree-dev python3-matplotlib)

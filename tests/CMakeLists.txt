@@ -36,3 +36,14 @@ if(TARGET clbvh_cli)
   set_tests_properties(Tool.InfoListsTheChosenDevice PROPERTIES LABELS unit
     ENVIRONMENT "${CLBVH_TEST_ENV}" PASS_REGULAR_EXPRESSION "a default Context chooses")
 endif()
+
+# The portability label: the Portability.* tests on every OpenCL implementation installed, each
+# with both kernel shapes (scripts/portability.sh; skipped where the implementation is absent).
+foreach(impl pocl rusticl oclgrind)
+  foreach(shape cpu gpu)
+    add_test(NAME Portability.${impl}.${shape}
+      COMMAND ${PROJECT_SOURCE_DIR}/scripts/portability.sh ${impl} ${shape} ${PROJECT_BINARY_DIR})
+    set_tests_properties(Portability.${impl}.${shape} PROPERTIES LABELS portability
+      SKIP_RETURN_CODE 77 TIMEOUT 1200)
+  endforeach()
+endforeach()

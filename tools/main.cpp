@@ -20,7 +20,10 @@ void usage(std::ostream& out) {
          "  tune [scene.obj] [--quick] [--out FILE] [--dry-run] [--kernel KEY]... [--list]\n"
          "                   work-group sweep of every kernel; writes the per-device tuning\n"
          "                   file every Context loads (default ~/.cache/clbvh/<device>.tune)\n"
+         "  verify [--tiny]  every builder x traversal, the sort and the Morton codes against\n"
+         "                   the oracle on small adversarial scenes, on the chosen device\n"
          "environment: CLBVH_DEVICE=cpu|gpu|<part of a device name> picks the device;\n"
+         "             CLBVH_KERNEL_SHAPE=cpu|gpu forces the kernel shape;\n"
          "             CLBVH_TUNING_FILE=<path> replaces the tuning file's default location\n";
 }
 
@@ -39,6 +42,7 @@ int main(int argc, char** argv) {
     if (command == "bench") return clbvh::tools::run_bench(args);
     if (command == "render") return clbvh::tools::run_render(args);
     if (command == "tune") return clbvh::tools::run_tune(args);
+    if (command == "verify") return clbvh::tools::run_verify(args);
     std::cerr << "clbvh: unknown command '" << command << "'\n";
     usage(std::cerr);
     return 2;

@@ -1,0 +1,113 @@
+// The portability label's tests. tests/CMakeLists.txt runs them once per OpenCL implementation
+// installed (PoCL, Mesa Rusticl's llvmpipe, Oclgrind) and kernel shape (CLBVH_KERNEL_SHAPE),
+// with CLBVH_TEST_SCALE=tiny under Oclgrind; the unit label runs them on the default device.
+// Each line of `clbvh verify` (lib/verify.hpp) is one test here, the stability cases follow,
+// and the reproducer of Mesa llvmpipe's loop limit checks what the Context found.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "host/context_impl.hpp"
+#include "lib/oracle.hpp"
+#include "lib/verify.hpp"
+#include "tests/support/stability.hpp"
+#include "tests/support/test_context.hpp"
+
+namespace clbvh {
+namespace {
+
+bool tiny() {
+  const char* scale = std::getenv("CLBVH_TEST_SCALE");
+  return scale != nullptr && std::string(scale) == "tiny";
+}
+
+detail::VerifyScale scale() {
+  return tiny() ? detail::VerifyScale::Tiny : detail::VerifyScale::Small;
+}
+
+void expect_group_passes(const std::string& group) {
+  std::size_t lines = 0;
+  // The whole set runs once per process; each test asserts its group's lines.
+  static const std::vector<detail::VerifyResult> results =
+      detail::verify(test::test_context(), scale());
+  for (const detail::VerifyResult& r : results) {
+    if (r.group != group) continue;
+    ++lines;
+    EXPECT_TRUE(r.passed()) << r.name << ": " << r.wrong << " of " << r.checked << " wrong"
+                            << (r.error.empty() ? "" : "; error: " + r.error)
+                            << (r.first_wrong.empty() ? "" : "; first: " + r.first_wrong);
+  }
+  EXPECT_GT(lines, 0u) << "no line of group " << group;
+}
+
+TEST(Portability, MortonCodesMatchTheReference) { expect_group_passes("morton"); }
+TEST(Portability, EverySortVariantMatchesStableSort) { expect_group_passes("sort"); }
+TEST(Portability, EveryBuilderAndTraversalAgreesWithTheOracle) { expect_group_passes("trace"); }
+
+// The stability cases (tests/support/stability.hpp) with every builder and the default
+// traversal; at the tiny scale every 25th ray.
+TEST(Portability, StabilityCasesAgreeWithTheOracle) {
+  Context& ctx = test::test_context();
+  const std::size_t stride = tiny() ? 25 : 1;
+  for (const std::string& name : test::stability_case_names()) {
+    const test::StabilityCase c = test::stability_case(name);
+    std::vector<Ray> rays;
+    for (std::size_t i = 0; i < c.rays.size(); i += stride) rays.push_back(c.rays[i]);
+    const std::vector<Hit> expected = ref::trace_brute(c.mesh, rays);
+    for (const Builder builder : {Builder::Apetrei, Builder::Hlbvh, Builder::Implicit}) {
+      BuildOptions options = c.options;
+      options.builder = builder;
+      const Bvh bvh = build(ctx, c.mesh, options);
+      const std::vector<Hit> hits = trace(ctx, bvh, rays);
+      std::size_t wrong = 0;
+      for (std::size_t i = 0; i < rays.size(); ++i) {
+        wrong += !ref::agrees_with_oracle(c.mesh, rays[i], hits[i], expected[i]);
+      }
+      EXPECT_EQ(wrong, 0u) << name << ", builder " << static_cast<int>(builder) << ": " << wrong
+                           << " of " << rays.size() << " rays differ from the oracle";
+    }
+  }
+}
+
+// The Context's loop limit (ContextImpl::loop_limit, probed on Mesa's platforms) is what the
+// reproducer shows: no limit, or the item with the long loop stopped at the limit and the
+// other items of its group cut short in their next loop.
+TEST(Portability, LoopLimitAsReproduced) {
+  auto& ctx = test::test_context().impl();
+  std::ifstream file(CLBVH_TEST_DATA_DIR "/mesa_loop_limit.cl");
+  ASSERT_TRUE(file) << "tests/data/mesa_loop_limit.cl";
+  std::stringstream source;
+  source << file.rdbuf();
+  cl_int code = CL_SUCCESS;
+  cl::Program program(ctx.context(), source.str(), false, &code);
+  ASSERT_EQ(code, CL_SUCCESS);
+  ASSERT_EQ(program.build(std::vector<cl::Device>{ctx.device()}, "-cl-std=CL1.2"), CL_SUCCESS);
+  cl::Kernel kernel(program, "mesa_loop_limit", &code);
+  ASSERT_EQ(code, CL_SUCCESS);
+  constexpr cl_uint kLong = 100000;
+  std::vector<cl_uint> trips(8, 1000);
+  trips[7] = kLong;
+  detail::Buffer out, in;
+  ctx.upload(in, std::span<const cl_uint>(trips), "trips");
+  ctx.ensure(out, 16 * sizeof(cl_uint), "out");
+  detail::ContextImpl::set_args(kernel, out, in, cl_uint{0});
+  ctx.launch(kernel, 8, 8);
+  const auto got = ctx.download<cl_uint>(out, 16, "out");
+  if (ctx.loop_limit() == SIZE_MAX) {
+    for (std::size_t i = 0; i < 8; ++i) {
+      EXPECT_EQ(got[2 * i], trips[i]) << "item " << i;
+      EXPECT_EQ(got[2 * i + 1], 100u) << "item " << i;
+    }
+  } else {
+    EXPECT_EQ(got[14], ctx.loop_limit());
+    std::size_t cut = 0;
+    for (std::size_t i = 0; i < 7; ++i) cut += got[2 * i + 1] != 100u;
+    EXPECT_GT(cut, 0u) << "the other items' second loops ran in full";
+  }
+}
+
+}  // namespace
+}  // namespace clbvh
