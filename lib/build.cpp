@@ -31,9 +31,7 @@ BuildScratch build_scratch(ContextImpl& ctx) {
           ctx.scratch("duplicate counter"),   ctx.service<MeshSlot>().mesh};
 }
 
-std::size_t default_build_local(const ContextImpl& ctx) {
-  return ctx.cpu_shape() ? 64 : 128;
-}
+std::size_t default_build_local(const ContextImpl& ctx) { return ctx.cpu_shape() ? 64 : 128; }
 
 namespace {
 
@@ -107,8 +105,7 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
                         cl_uint{bvh.max_leaf_size}, cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags,
                         s.aux, s.info, s.bounds, cl_uint{clusters.shift}, first,
                         cl_uint{clusters.count}, records, cl_uint{chunk});
-  const std::size_t fallback =
-      ctx.cpu_shape() ? kApetreiCpuLocal : default_build_local(ctx);
+  const std::size_t fallback = ctx.cpu_shape() ? kApetreiCpuLocal : default_build_local(ctx);
   std::size_t local = bvh.local_size != 0 ? bvh.local_size
                                           : ctx.local_size(kernel, "apetrei_build", fallback, true);
   // PoCL keeps each work-item's private stack (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes) on
@@ -168,6 +165,15 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   }
 
   ContextImpl& ctx = context.impl();
+  // Where the device cuts loops short (Mesa llvmpipe), a work-item's serial loops grow with the
+  // scene (chunks, subtrees, a ray's node visits up to twice the triangles): larger scenes are
+  // refused there rather than built or traced wrong.
+  if (ctx.loop_limit() != SIZE_MAX && mesh.triangles.size() > ctx.loop_limit() / 2) {
+    throw Error("build: " + std::to_string(mesh.triangles.size()) + " triangles on " +
+                ctx.device_name() + ", which leaves every loop of a work-group after " +
+                std::to_string(ctx.loop_limit()) + " iterations (Mesa llvmpipe): at most " +
+                std::to_string(ctx.loop_limit() / 2) + " triangles there");
+  }
   Bvh result;
   BvhImpl& bvh = result.impl();
   bvh.owner_pool = ctx.pool();

@@ -198,8 +198,7 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
                         bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
-  const std::size_t local =
-      bvh.local_size != 0 ? bvh.local_size : (ctx.cpu_shape() ? 8 : 64);
+  const std::size_t local = bvh.local_size != 0 ? bvh.local_size : (ctx.cpu_shape() ? 8 : 64);
   ctx.launch(kernel, units.count, local);
   check(ctx.queue().enqueueCopyBuffer(order_out.mem, bvh.order.mem, 0, 0, words * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
@@ -320,21 +319,25 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   bvh.unit_count = unit_count;
 }
 
+// Whether the top levels are built as the cpu shape builds them: one work-item through the
+// first levels, then one worker per core taking subtrees, each a long serial loop. Where the
+// device cuts loops short (Mesa llvmpipe, ContextImpl::loop_limit) those loops pass the limit
+// from a few hundred clusters on, so there the top levels take the gpu shape's launches.
+bool serial_top(const ContextImpl& ctx) { return ctx.cpu_shape() && ctx.loop_limit() == SIZE_MAX; }
+
 // The work-group size of a top-level kernel: BuildOptions::local_size, else the tuned size,
 // else one work-item on a CPU (a group's work-items run in turn on one core) and 64 elsewhere;
 // lowered to what the kernel allows.
 std::size_t top_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, const char* key) {
   if (bvh.local_size != 0) return fit_local(ctx, kernel, bvh.local_size);
-  return ctx.local_size(kernel, key,
-                        ctx.cpu_shape() ? 1 : fit_local(ctx, kernel, 64));
+  return ctx.local_size(kernel, key, serial_top(ctx) ? 1 : fit_local(ctx, kernel, 64));
 }
 
 // Whether the top levels over `count` clusters take two launches (HlbvhLaunch).
 bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
   const std::optional<std::uint32_t> most = ctx.service<HlbvhLaunch>().top_group_max;
-  return count <= most.value_or(ctx.cpu_shape()
-                                    ? std::numeric_limits<std::uint32_t>::max()
-                                    : HlbvhLaunch::kGpuTopGroupMax);
+  return count <= most.value_or(serial_top(ctx) ? std::numeric_limits<std::uint32_t>::max()
+                                                : HlbvhLaunch::kGpuTopGroupMax);
 }
 
 // Enqueues the top levels in two launches and no read of the task counts: one work-group
@@ -344,7 +347,7 @@ bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
 void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
                             unsigned bins) {
   const std::uint32_t count = bvh.cluster_count;
-  const bool cpu = ctx.cpu_shape();
+  const bool cpu = serial_top(ctx);
   const std::size_t units = std::max<std::uint32_t>(1, ctx.limits().compute_units);
   const auto spread = static_cast<cl_uint>(cpu ? 4 * units : 64);
   Buffer& queue = ctx.scratch("hlbvh top queue");
@@ -393,7 +396,7 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
   // cores, and groups of 32 keep very many tasks from contending for the queue counter (and
   // make launches past the last level cheap); a GPU needs full groups.
   cl::Kernel& split = ctx.kernel("hlbvh.cl", "hlbvh_split");
-  const bool cpu = ctx.cpu_shape();
+  const bool cpu = serial_top(ctx);
   // (A GPU may allow less than 64 for this kernel's large private arrays.)
   const std::size_t gpu_local = fit_local(ctx, split, 64);
   auto split_local = [&](std::size_t tasks) -> std::size_t {

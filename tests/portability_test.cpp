@@ -109,5 +109,18 @@ TEST(Portability, LoopLimitAsReproduced) {
   }
 }
 
+// Where loops are cut short, builds above half the limit are refused with an Error that says
+// why (build(), lib/build.cpp); elsewhere nothing is refused for it.
+TEST(Portability, ScenesBeyondTheLoopLimitAreRefused) {
+  Context& ctx = test::test_context();
+  const std::size_t limit = ctx.impl().loop_limit();
+  if (limit == SIZE_MAX) GTEST_SKIP() << "no loop limit on " << ctx.impl().device_name();
+  const std::string message =
+      test::message_of([&] { (void)build(ctx, scenes::random_soup(limit / 2 + 1, 1)); });
+  EXPECT_NE(message.find("leaves every loop of a work-group after " + std::to_string(limit)),
+            std::string::npos)
+      << message;
+}
+
 }  // namespace
 }  // namespace clbvh
