@@ -16,7 +16,8 @@ std::string_view embedded(std::string_view name) {
   for (const auto& file : embedded_files()) {
     if (file.name == name) return file.source;
   }
-  throw Error("kernel file kernels/" + std::string(name) + " is not embedded in this build");
+  throw Error("kernel file kernels/" + std::string(name) + " is not embedded in this build",
+              ErrorKind::KernelBuild);
 }
 
 std::string device_source(std::string_view file) {
@@ -247,7 +248,8 @@ cl::Program& ContextImpl::program(std::string_view file, std::string_view define
     cl_int log_code = CL_SUCCESS;
     std::string log = program.getBuildInfo<CL_PROGRAM_BUILD_LOG>(device_, &log_code);
     throw Error("building kernels/" + std::string(file) + " for " + device_name_ + " failed with " +
-                std::string(error_name(code)) + " (options: " + opts + "); build log:\n" + log);
+                    std::string(error_name(code)) + " (options: " + opts + "); build log:\n" + log,
+                ErrorKind::KernelBuild);
   }
   return programs_.emplace(std::move(key), std::move(program)).first->second;
 }
@@ -261,7 +263,8 @@ cl::Kernel& ContextImpl::kernel(std::string_view file, std::string_view name,
     prog_ptr = &program(file, defines);
   } catch (const Error& e) {
     // Name the kernel that needed the program: one file holds several kernels.
-    throw Error("kernel " + std::string(name) + ": " + e.what());
+    throw Error(e.kind, "kernel " + std::string(name) + ": " + e.what(), e.option, e.value,
+                e.limit);
   }
   cl::Program& prog = *prog_ptr;
   cl_int code = CL_SUCCESS;
@@ -311,11 +314,15 @@ void ContextImpl::ensure(Buffer& buffer, std::size_t bytes, std::string_view wha
   if (bytes <= buffer.capacity && buffer.capacity != 0) return;
   const std::size_t limit = alloc_limit();
   if (bytes > limit) {
-    throw Error("allocating " + format_bytes(bytes) + " for " + std::string(what) + " exceeds " +
-                "the largest allocation " + device_name_ + " allows (" + format_bytes(limit) +
-                (limit < limits_.max_alloc ? ", ContextOptions::max_alloc_bytes"
-                                           : ", CL_DEVICE_MAX_MEM_ALLOC_SIZE") +
-                "); use a smaller mesh or a device with more memory");
+    const bool option = limit < limits_.max_alloc;
+    throw Error(ErrorKind::OutOfMemory,
+                "allocating " + format_bytes(bytes) + " for " + std::string(what) + " exceeds " +
+                    "the largest allocation " + device_name_ + " allows (" + format_bytes(limit) +
+                    (option ? ", ContextOptions::max_alloc_bytes"
+                            : ", CL_DEVICE_MAX_MEM_ALLOC_SIZE") +
+                    "); use a smaller mesh or a device with more memory",
+                option ? "ContextOptions::max_alloc_bytes" : "", std::to_string(bytes),
+                std::to_string(limit));
   }
   const std::size_t size = std::max<std::size_t>(bytes, 16);
   pool_->give(buffer);  // the outgrown allocation, for someone else

@@ -57,7 +57,8 @@ std::vector<DeviceEntry> list_devices() {
   if (code == CL_PLATFORM_NOT_FOUND_KHR || (code == CL_SUCCESS && platforms.empty())) {
     throw Error(
         "no OpenCL platform found: install an OpenCL driver, e.g. PoCL for the CPU "
-        "(apt-get install pocl-opencl-icd ocl-icd-opencl-dev), or check OCL_ICD_VENDORS");
+        "(apt-get install pocl-opencl-icd ocl-icd-opencl-dev), or check OCL_ICD_VENDORS",
+        ErrorKind::Device);
   }
   check(code, "clGetPlatformIDs", "listing OpenCL platforms");
   std::vector<DeviceEntry> entries;
@@ -81,7 +82,8 @@ std::vector<DeviceEntry> list_devices() {
   if (entries.empty()) {
     throw Error(
         "OpenCL platforms exist but offer no device: install an OpenCL driver, e.g. PoCL for "
-        "the CPU (apt-get install pocl-opencl-icd)");
+        "the CPU (apt-get install pocl-opencl-icd)",
+        ErrorKind::Device);
   }
   return entries;
 }
@@ -117,16 +119,20 @@ Choice choose_device(const std::vector<DeviceEntry>& entries, std::string_view s
   if (wanted == "gpu" || wanted == "cpu") {
     const auto type = wanted == "gpu" ? DeviceType::Gpu : DeviceType::Cpu;
     if (const auto* e = first_of(type)) return {*e, reason};
-    throw Error(std::string(source) + "=" + std::string(selector) + " but no " +
-                std::string(type_name(type)) + " device exists; devices found:" + available());
+    throw Error(ErrorKind::InvalidArgument,
+                std::string(source) + "=" + std::string(selector) + " but no " +
+                    std::string(type_name(type)) + " device exists; devices found:" + available(),
+                std::string(source), std::string(selector));
   }
   for (const auto& e : entries) {
     if (lower(e.device_name).find(wanted) != std::string::npos) return {e, reason};
   }
-  throw Error(std::string(source) + "=" + std::string(selector) +
-              " matches no OpenCL device (give 'cpu', 'gpu' or part of a device name); devices "
-              "found:" +
-              available());
+  throw Error(ErrorKind::InvalidArgument,
+              std::string(source) + "=" + std::string(selector) +
+                  " matches no OpenCL device (give 'cpu', 'gpu' or part of a device name); "
+                  "devices found:" +
+                  available(),
+              std::string(source), std::string(selector));
 }
 
 }  // namespace clbvh::detail

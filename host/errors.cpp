@@ -91,11 +91,34 @@ std::string_view error_name(cl_int code) {
   }
 }
 
+ErrorKind error_kind(cl_int code) {
+  switch (code) {
+    case CL_MEM_OBJECT_ALLOCATION_FAILURE:
+    case CL_OUT_OF_HOST_MEMORY:
+    case CL_OUT_OF_RESOURCES:  // PoCL and most GPU drivers: memory or registers ran out
+      return ErrorKind::OutOfMemory;
+    case CL_INVALID_WORK_GROUP_SIZE:
+    case CL_INVALID_WORK_ITEM_SIZE:
+    case CL_INVALID_GLOBAL_WORK_SIZE:
+    case CL_INVALID_BUFFER_SIZE:
+      return ErrorKind::DeviceLimit;
+    case CL_BUILD_PROGRAM_FAILURE:
+    case CL_COMPILE_PROGRAM_FAILURE:
+    case CL_LINK_PROGRAM_FAILURE:
+    case CL_INVALID_BUILD_OPTIONS:
+    case CL_INVALID_COMPILER_OPTIONS:
+    case CL_INVALID_PROGRAM_EXECUTABLE:
+      return ErrorKind::KernelBuild;
+    default:
+      return ErrorKind::Device;
+  }
+}
+
 void throw_cl_error(cl_int code, std::string_view call, std::string_view what) {
   std::string message = std::string(call) + " failed with " + std::string(error_name(code)) +
                         " (" + std::to_string(code) + ")";
   if (!what.empty()) message += " while " + std::string(what);
-  throw Error(message);
+  throw Error(message, error_kind(code));
 }
 
 }  // namespace clbvh::detail

@@ -14,6 +14,9 @@
 namespace clbvh::detail {
 namespace {
 
+// Every failure of this file is about an input file.
+Error file_error(const std::string& message) { return Error(message, ErrorKind::InputFile); }
+
 std::string_view trim(std::string_view s) {
   const auto first = s.find_first_not_of(" \t\r");
   if (first == std::string_view::npos) return {};
@@ -53,9 +56,9 @@ TuningTable parse_tuning(std::string_view text, const std::string& name, std::st
     const std::string_view rest =
         space == std::string_view::npos ? std::string_view{} : trim(line.substr(space));
     if (key == "device") {
-      if (have_device) throw Error(where + "a second device line");
+      if (have_device) throw file_error(where + "a second device line");
       if (rest != device) {
-        throw Error(where + "tuned for device '" + std::string(rest) +
+        throw file_error(where + "tuned for device '" + std::string(rest) +
                     "', but this context runs on '" + std::string(device) +
                     "'; run `clbvh tune` again or remove the file");
       }
@@ -63,10 +66,10 @@ TuningTable parse_tuning(std::string_view text, const std::string& name, std::st
       have_device = true;
       continue;
     }
-    if (!have_device) throw Error(where + "an entry before the device line");
-    if (rest.empty()) throw Error(where + "'" + std::string(key) + "' has no size");
+    if (!have_device) throw file_error(where + "an entry before the device line");
+    if (rest.empty()) throw file_error(where + "'" + std::string(key) + "' has no size");
     if (rest.find_first_of(" \t") != std::string_view::npos) {
-      throw Error(where + "extra words after the size of '" + std::string(key) + "'");
+      throw file_error(where + "extra words after the size of '" + std::string(key) + "'");
     }
     std::size_t size = 0;
     if (rest == "null") {
@@ -74,20 +77,20 @@ TuningTable parse_tuning(std::string_view text, const std::string& name, std::st
     } else {
       const auto [ptr, ec] = std::from_chars(rest.data(), rest.data() + rest.size(), size);
       if (ec != std::errc() || ptr != rest.data() + rest.size() || size == 0) {
-        throw Error(where + "size '" + std::string(rest) + "' of '" + std::string(key) +
+        throw file_error(where + "size '" + std::string(rest) + "' of '" + std::string(key) +
                     "' is not a positive integer or null");
       }
       if (size > max_work_group) {
-        throw Error(where + "size " + std::to_string(size) + " of '" + std::string(key) +
+        throw file_error(where + "size " + std::to_string(size) + " of '" + std::string(key) +
                     "' exceeds the device's largest work-group (" + std::to_string(max_work_group) +
                     ")");
       }
     }
     if (!table.sizes.emplace(std::string(key), size).second) {
-      throw Error(where + "'" + std::string(key) + "' is given twice");
+      throw file_error(where + "'" + std::string(key) + "' is given twice");
     }
   }
-  if (!have_device) throw Error(name + ": no device line (not a clbvh tuning file?)");
+  if (!have_device) throw file_error(name + ": no device line (not a clbvh tuning file?)");
   return table;
 }
 
@@ -130,7 +133,7 @@ TuningTable load_tuning(const std::string& path, std::string_view device,
   std::error_code ec;
   if (path.empty() || !std::filesystem::exists(path, ec)) return {};
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error("cannot read the tuning file " + path + ": " + std::strerror(errno));
+  if (!in) throw file_error("cannot read the tuning file " + path + ": " + std::strerror(errno));
   std::ostringstream text;
   text << in.rdbuf();
   *found = true;
@@ -141,16 +144,16 @@ void save_tuning(const std::string& path, const std::string& text) {
   const std::filesystem::path p(path);
   std::error_code ec;
   if (p.has_parent_path()) std::filesystem::create_directories(p.parent_path(), ec);
-  if (ec) throw Error("cannot create " + p.parent_path().string() + ": " + ec.message());
+  if (ec) throw file_error("cannot create " + p.parent_path().string() + ": " + ec.message());
   const std::string tmp = path + ".tmp";
   {
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw Error("cannot write " + tmp + ": " + std::strerror(errno));
+    if (!out) throw file_error("cannot write " + tmp + ": " + std::strerror(errno));
     out << text;
-    if (!out.flush()) throw Error("cannot write " + tmp + ": " + std::strerror(errno));
+    if (!out.flush()) throw file_error("cannot write " + tmp + ": " + std::strerror(errno));
   }
   std::filesystem::rename(tmp, p, ec);
-  if (ec) throw Error("cannot rename " + tmp + " to " + path + ": " + ec.message());
+  if (ec) throw file_error("cannot rename " + tmp + " to " + path + ": " + ec.message());
 }
 
 }  // namespace clbvh::detail

@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <initializer_list>
+#include <sstream>
 #include <string>
 #include <utility>
 
@@ -156,12 +157,20 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
        {std::pair{options.duplicate_threshold, "duplicate_threshold"},
         std::pair{options.wide_codes_threshold, "wide_codes_threshold"}}) {
     if (!(value >= 0.0 && value <= 1.0)) {  // NaN fails too
-      throw Error(std::string("build: BuildOptions::") + name + " must lie in [0, 1]");
+      std::ostringstream text;
+      text << value;
+      throw Error(ErrorKind::InvalidArgument,
+                  std::string("build: BuildOptions::") + name + " must lie in [0, 1], not " +
+                      text.str(),
+                  std::string("BuildOptions::") + name, text.str(), "[0, 1]");
     }
   }
   if (options.top_bins < 2 || options.top_bins > kMaxTopBins) {
-    throw Error("build: BuildOptions::top_bins must lie in [2, " + std::to_string(kMaxTopBins) +
-                "], not " + std::to_string(options.top_bins));
+    throw Error(ErrorKind::InvalidArgument,
+                "build: BuildOptions::top_bins must lie in [2, " + std::to_string(kMaxTopBins) +
+                    "], not " + std::to_string(options.top_bins),
+                "BuildOptions::top_bins", std::to_string(options.top_bins),
+                "[2, " + std::to_string(kMaxTopBins) + "]");
   }
 
   ContextImpl& ctx = context.impl();

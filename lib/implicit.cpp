@@ -165,14 +165,20 @@ void read_root_box(ContextImpl& ctx, const Buffer& full, float root_box[6]) {
 void check_implicit_options(unsigned leaf_size, std::size_t prim_count, const char* call) {
   if (leaf_size != 0 &&
       (!std::has_single_bit(leaf_size) || leaf_size > (1u << CLBVH_OIBVH_MAX_SHIFT))) {
-    throw Error(std::string(call) + ": BuildOptions::implicit_leaf_size must be 0 (auto) or a " +
-                "power of two up to " + std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT) + ", not " +
-                std::to_string(leaf_size));
+    throw Error(ErrorKind::InvalidArgument,
+                std::string(call) + ": BuildOptions::implicit_leaf_size must be 0 (auto) or a " +
+                    "power of two up to " + std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT) +
+                    ", not " + std::to_string(leaf_size),
+                "BuildOptions::implicit_leaf_size", std::to_string(leaf_size),
+                std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT));
   }
   if (prim_count > kMaxImplicitPrims) {
-    throw Error(std::string(call) + ": Builder::Implicit takes at most " +
-                std::to_string(kMaxImplicitPrims) + " triangles (32-bit implicit indices), not " +
-                std::to_string(prim_count));
+    throw Error(ErrorKind::InvalidArgument,
+                std::string(call) + ": Builder::Implicit takes at most " +
+                    std::to_string(kMaxImplicitPrims) +
+                    " triangles (32-bit implicit indices), not " + std::to_string(prim_count),
+                "BuildOptions::builder", std::to_string(prim_count),
+                std::to_string(kMaxImplicitPrims));
   }
 }
 

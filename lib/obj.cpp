@@ -29,13 +29,16 @@ namespace clbvh {
 
 namespace {
 
+// Every failure of this file is about an input file.
+Error file_error(const std::string& message) { return Error(message, ErrorKind::InputFile); }
+
 /// Triangle indices are 32-bit and 0xFFFFFFFF is kMiss.
 constexpr std::size_t kMaxTriangles = 0xFFFFFFFEu;
 /// tinyobjloader counts vertices and resolves relative indices in int.
 constexpr std::size_t kMaxVertices = INT_MAX;
 
 [[noreturn]] void fail(const std::string& name, std::size_t line, const std::string& message) {
-  throw Error(name + ":" + std::to_string(line) + ": " + message);
+  throw file_error(name + ":" + std::to_string(line) + ": " + message);
 }
 
 /// A token for a message: quoted, at most 32 bytes, bytes outside printable ASCII as \xNN.
@@ -377,7 +380,7 @@ CheckedText check_text(std::string_view text, const std::string& name) {
 }
 
 [[noreturn]] void disagree(const std::string& name, const std::string& what) {
-  throw Error(name + ": tinyobjloader disagrees with clbvh's check on " + what +
+  throw file_error(name + ": tinyobjloader disagrees with clbvh's check on " + what +
               " (a bug in clbvh)");
 }
 
@@ -393,7 +396,7 @@ Mesh parse_obj(std::string_view text, const std::string& name) {
   config.vertex_color = false;
   tinyobj::ObjReader reader;
   if (!reader.ParseFromString(checked.statements, std::string(), config)) {
-    throw Error(name + ": tinyobjloader: " + reader.Error());
+    throw file_error(name + ": tinyobjloader: " + reader.Error());
   }
 
   const std::vector<tinyobj::real_t>& coords = reader.GetAttrib().vertices;
@@ -442,7 +445,7 @@ Mesh load_obj(const std::string& path) {
   const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(path.c_str(), "rb"), &gzclose);
   if (!file) {
     const int error = errno;
-    throw Error("cannot open '" + path +
+    throw file_error("cannot open '" + path +
                 "': " + (error != 0 ? std::generic_category().message(error) : "out of memory"));
   }
   const auto fail_read = [&](const char* what) {
@@ -455,7 +458,7 @@ Mesh load_obj(const std::string& path) {
     } else {
       reason.append(" (").append(message).append(")");
     }
-    throw Error("cannot read '" + path + "': " + reason);
+    throw file_error("cannot read '" + path + "': " + reason);
   };
   std::string text;
   char buffer[1 << 16];

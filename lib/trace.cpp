@@ -230,8 +230,10 @@ Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal) {
 unsigned stack_width(const ContextImpl& ctx, const TraceOptions& options, std::string_view call) {
   if (options.stack_width == 0) return ctx.cpu_shape() ? 4u : 2u;
   if (options.stack_width != 2 && options.stack_width != 4) {
-    throw Error(std::string(call) + ": TraceOptions::stack_width " +
-                std::to_string(options.stack_width) + " is not 0, 2 or 4");
+    throw Error(ErrorKind::InvalidArgument,
+                std::string(call) + ": TraceOptions::stack_width " +
+                    std::to_string(options.stack_width) + " is not 0, 2 or 4",
+                "TraceOptions::stack_width", std::to_string(options.stack_width), "0, 2 or 4");
   }
   return options.stack_width;
 }

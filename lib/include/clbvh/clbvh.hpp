@@ -13,15 +13,44 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 namespace clbvh {
 
+/// What kind of failure an Error reports, for a program that acts on it rather than printing it.
+enum class ErrorKind {
+  InvalidArgument,  // a bad option, mesh, ray span or call: change the call
+  DeviceLimit,      // valid, but beyond what this device or one of its kernels can run (a
+                    // work-group size above a kernel's limit): a smaller value may work
+  OutOfMemory,      // an allocation above the device's or ContextOptions::max_alloc_bytes'
+                    // limit, or one the device refused: a smaller mesh or ray batch may work
+  KernelBuild,      // a kernel failed to compile; the message holds the build log
+  InputFile,        // a file could not be read or written, or is malformed (OBJ, tuning file)
+  Device,           // no usable OpenCL device, or an OpenCL call failed otherwise
+};
+
 /// The library's only exception type. The message says what failed and where: the file and
 /// line of a bad OBJ, the OpenCL call and its error name (CL_OUT_OF_RESOURCES, never -5), or the
-/// kernel file and the device's build log. The library never calls exit or abort.
+/// kernel file and the device's build log. Beside it: the kind, and where one option or
+/// allocation is at fault, its name ("BuildOptions::local_size"), the value given and the limit
+/// it broke, as text (sizes in decimal; empty where they do not apply). The library never
+/// calls exit or abort.
 struct Error : std::runtime_error {
-  using std::runtime_error::runtime_error;
+  explicit Error(const std::string& message, ErrorKind what = ErrorKind::InvalidArgument)
+      : std::runtime_error(message), kind(what) {}
+  Error(ErrorKind what, const std::string& message, std::string option_name,
+        std::string given = {}, std::string bound = {})
+      : std::runtime_error(message),
+        kind(what),
+        option(std::move(option_name)),
+        value(std::move(given)),
+        limit(std::move(bound)) {}
+
+  ErrorKind kind;
+  std::string option;  // e.g. "BuildOptions::local_size", "TraceOptions::stack_width"
+  std::string value;   // the value given, e.g. "1024", "nan"
+  std::string limit;   // the limit it broke, e.g. "704" (the largest size the kernel runs)
 };
 
 /// A ray: points origin + t * dir for t in [tmin, tmax]. 32 bytes, the layout the kernels read.
