@@ -1,6 +1,11 @@
 // clbvh::Context and its implementation: device set-up, program build and cache, buffers,
 // launches.
+#include <pthread.h>
+
+#include <algorithm>
+#include <bit>
 #include <cctype>
+#include <charconv>
 #include <cstdlib>
 #include <sstream>
 
@@ -104,6 +109,60 @@ KernelShape shape_from_environment() {
   throw Error("CLBVH_KERNEL_SHAPE=" + std::string(env) + " is not cpu or gpu");
 }
 
+// Private bytes per work-item that PoCL's CPU drivers (3.1) keep on a worker thread's stack
+// for a work-group of kernel `name` built with `defines`. PoCL runs a work-group as a loop
+// over its work-items on one worker thread, and keeps a copy of each work-item's private
+// arrays per work-item of the group (the work-group function's context data: Jaaskelainen et
+// al. 2015, "pocl: A Performance-Portable OpenCL Implementation", IJPP 43(5)), on its stack,
+// so a group needs about local size x these bytes of it; beyond that it overwrites the
+// neighbouring memory and the process dies. PoCL 3.1 reports CL_KERNEL_PRIVATE_MEM_SIZE as
+// 1024 for every kernel alike, so the figures come from measurement instead: the largest
+// local size that ran, and the smallest that crashed, with the workers' stack set to 1 MiB
+// and 4 MiB (pthread_setattr_default_np before the platform starts; 81,920 triangles),
+// rounded up by 3-10%. STACK_SIZE, the traversal stack's entries, adds its bytes per entry.
+// Every kernel not listed ran groups of 4096 on a 1 MiB stack (under 256 bytes per item).
+std::size_t pocl_private_bytes(std::string_view name, std::string_view defines) {
+  std::size_t entries = 64;  // STACK_SIZE's default in traverse_stack.cl
+  if (const auto at = defines.find("-DSTACK_SIZE="); at != std::string_view::npos) {
+    const char* first = defines.data() + at + 13;
+    std::from_chars(first, defines.data() + defines.size(), entries);
+  }
+  const bool wide = defines.find("-DCLBVH_STACK_WIDE=1") != std::string_view::npos;
+  // 88 ran and 92 crashed on 1 MiB, 352 and 368 on 4 MiB: 11.4-11.9 KB (three arrays of 64
+  // boxes and costs, the gather's 64 vertex triples).
+  if (name == "oibvh_build") return 12288;
+  // 124 and 128 on 1 MiB: 8.2-8.5 KB (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes).
+  if (name == "apetrei_build") return 9216;
+  // 640 and 672 on 1 MiB with 64 entries: 1.56-1.64 KB (8 lanes of rays and hits).
+  if (name.starts_with("traverse_packet_")) return 1152 + 8 * entries;
+  // 2816 and 2944 on 1 MiB with 64 entries: 356-372 bytes.
+  if (name.starts_with("traverse_stack_implicit_")) return 160 + 4 * entries;
+  // Wide: 992 and 1024 on 1 MiB, 3968 and 4096 on 4 MiB, with 64 entries: 1.02-1.06 KB
+  // (12-byte entries); binary: 2688 and 2816 on 1 MiB, 372-390 bytes (4-byte entries).
+  if (name.starts_with("traverse_stack_")) return wide ? 320 + 12 * entries : 160 + 4 * entries;
+  // 3712 and 3840 on 1 MiB: 273-282 bytes; hlbvh_top_group 3584 and 3712: 282-292 bytes.
+  if (name.starts_with("morton_bounds_") || name == "hlbvh_top_group") return 320;
+  return 256;
+}
+
+// The stack of PoCL's worker threads: PoCL 3.1's pthread driver creates them with default
+// attributes (pthread_create with no attribute object), so they get the process's default
+// thread stack: glibc's is RLIMIT_STACK at start (8 MiB by default), or 2 MiB where that is
+// unlimited. The frames around the work-group loop keep a part of it.
+std::size_t pocl_worker_stack() {
+  std::size_t bytes = std::size_t{2} << 20;
+#ifdef __GLIBC__
+  pthread_attr_t attr;
+  if (pthread_getattr_default_np(&attr) == 0) {
+    std::size_t size = 0;
+    if (pthread_attr_getstacksize(&attr, &size) == 0 && size != 0) bytes = size;
+    pthread_attr_destroy(&attr);
+  }
+#endif
+  return bytes;
+}
+constexpr std::size_t kPoclStackReserve = std::size_t{256} << 10;
+
 }  // namespace
 
 std::string_view shape_name(KernelShape shape) {
@@ -129,6 +188,8 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   platform_name_ = choice.entry.platform_name;
   type_ = choice.entry.type;
   reason_ = choice.reason;
+  pocl_cpu_ = platform_name_.find("Portable Computing Language") != std::string::npos &&
+              (device_.getInfo<CL_DEVICE_TYPE>() & CL_DEVICE_TYPE_CPU) != 0;
 
   limits_.max_alloc = device_info<CL_DEVICE_MAX_MEM_ALLOC_SIZE>(device_, "reading the alloc limit");
   limits_.global_mem = device_info<CL_DEVICE_GLOBAL_MEM_SIZE>(device_, "reading the memory size");
@@ -189,12 +250,40 @@ void ContextImpl::resolve_shape(KernelShape requested) {
 std::size_t ContextImpl::local_size(cl::Kernel& kernel, std::string_view key, std::size_t fallback,
                                     bool runtime_ok) {
   const auto it = tuning_.sizes.find(key);
-  if (it == tuning_.sizes.end()) return fallback;
-  if (it->second == kRuntimeLocal) return runtime_ok ? kRuntimeLocal : fallback;
+  if (it == tuning_.sizes.end()) return fit_local(kernel, fallback);
+  if (it->second == kRuntimeLocal) return runtime_ok ? kRuntimeLocal : fit_local(kernel, fallback);
+  return fit_local(kernel, it->second);
+}
+
+const ContextImpl::LaunchLimit& ContextImpl::launch_limit(cl::Kernel& kernel) {
+  if (auto it = launch_limits_.find(kernel()); it != launch_limits_.end()) return it->second;
   cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(device_, &code);
+  const std::size_t wg = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(device_, &code);
   check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  return std::max<std::size_t>(1, std::min(it->second, max));
+  LaunchLimit limit;
+  limit.max_local = std::min(wg, limits_.max_work_group);
+  limit.reason = wg <= limits_.max_work_group ? "CL_KERNEL_WORK_GROUP_SIZE"
+                                              : "CL_DEVICE_MAX_WORK_GROUP_SIZE";
+  if (const auto p = private_bytes_.find(kernel()); pocl_cpu_ && p != private_bytes_.end()) {
+    const std::size_t stack = pocl_worker_stack();
+    const std::size_t usable = stack > 2 * kPoclStackReserve ? stack - kPoclStackReserve : stack / 2;
+    const std::size_t fits = std::max<std::size_t>(1, usable / p->second);
+    if (fits < limit.max_local) {
+      limit.max_local = fits;
+      limit.reason = "PoCL's worker stack of " + format_bytes(stack) + " holds " +
+                     std::to_string(fits) + " work-items of " + std::to_string(p->second) +
+                     " private bytes";
+    }
+  }
+  limit.max_local = std::max<std::size_t>(1, limit.max_local);
+  return launch_limits_.emplace(kernel(), std::move(limit)).first->second;
+}
+
+std::size_t ContextImpl::fit_local(cl::Kernel& kernel, std::size_t wanted) {
+  const std::size_t max = launch_limit(kernel).max_local;
+  if (wanted == kRuntimeLocal || wanted <= max) return std::max<std::size_t>(1, wanted);
+  // std::bit_floor(max) is a multiple of any power-of-two preferred multiple up to it.
+  return std::bit_floor(max);
 }
 
 void ContextImpl::set_local_size(std::string_view key, std::size_t size) {
@@ -271,6 +360,7 @@ cl::Kernel& ContextImpl::kernel(std::string_view file, std::string_view name,
   cl::Kernel k(prog, std::string(name).c_str(), &code);
   check(code, "clCreateKernel",
         "creating kernel " + std::string(name) + " of kernels/" + std::string(file));
+  if (pocl_cpu_) private_bytes_[k()] = pocl_private_bytes(name, build_options(defines));
   return kernels_.emplace(std::move(key), std::move(k)).first->second;
 }
 
@@ -342,7 +432,37 @@ void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t loca
                          cl::Event* event) {
   if (items == 0) return;
   if (local == 0) {
-    throw Error("kernel " + kernel_name(kernel) + ": a local size of 0 is not allowed");
+    throw Error(ErrorKind::InvalidArgument,
+                "kernel " + kernel_name(kernel) + ": a local size of 0 is not allowed" +
+                    (local_option_.empty() ? "" : " (" + local_option_ + ")"),
+                local_option_, "0", "1");
+  }
+  const LaunchLimit& limit = launch_limit(kernel);
+  if (local == kRuntimeLocal && limit.max_local < limits_.max_work_group) {
+    local = std::bit_floor(limit.max_local);  // the runtime might choose a larger group
+  }
+  if (local != kRuntimeLocal && local > limit.max_local) {
+    const std::string name = kernel_name(kernel);
+    throw Error(ErrorKind::DeviceLimit,
+                "kernel " + name + ": local size " + std::to_string(local) +
+                    " exceeds the largest work-group " + name + " runs on " + device_name_ +
+                    ", " + std::to_string(limit.max_local) + " (" + limit.reason + ")" +
+                    (local_option_.empty() ? std::string(" (an internal error: no option set it)")
+                                           : "; lower " + local_option_),
+                local_option_, std::to_string(local), std::to_string(limit.max_local));
+  }
+  {
+    cl_int code = CL_SUCCESS;
+    const cl_ulong used = kernel.getWorkGroupInfo<CL_KERNEL_LOCAL_MEM_SIZE>(device_, &code);
+    check(code, "clGetKernelWorkGroupInfo", "reading the local memory of " + kernel_name(kernel));
+    if (used > limits_.local_mem) {
+      throw Error(ErrorKind::DeviceLimit,
+                  "kernel " + kernel_name(kernel) + " needs " + format_bytes(used) +
+                      " of local memory, more than " + device_name_ + " has (" +
+                      format_bytes(limits_.local_mem) + ")" +
+                      (local_option_.empty() ? "" : "; lower " + local_option_),
+                  local_option_, std::to_string(local), std::to_string(limits_.local_mem));
+    }
   }
   const bool runtime = local == kRuntimeLocal;
   const std::size_t global = runtime ? items : round_up(items, local);

@@ -117,16 +117,39 @@ class ContextImpl {
   /// ContextOptions::max_alloc_bytes.
   std::size_t alloc_limit() const;
 
+  /// The largest work-group `kernel` can run on this device, and why: the least of
+  /// CL_KERNEL_WORK_GROUP_SIZE, CL_DEVICE_MAX_WORK_GROUP_SIZE and, on PoCL's CPU device, the
+  /// worker thread's stack over the kernel's private bytes per work-item (pocl_private_bytes
+  /// in host/context.cpp). Computed once per kernel object.
+  struct LaunchLimit {
+    std::size_t max_local = 0;  // >= 1
+    std::string reason;         // what sets it, for messages
+  };
+  const LaunchLimit& launch_limit(cl::Kernel& kernel);
+
+  /// An automatic size (a call site's default, a tuned size) lowered to what `kernel` runs:
+  /// `wanted` where it fits, else the largest power of two within launch_limit (a multiple of
+  /// CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE where that is a power of two below it).
+  std::size_t fit_local(cl::Kernel& kernel, std::size_t wanted);
+
   /// Enqueues `kernel` over `items` work-items in groups of `local` (the global size is rounded
   /// up to a multiple of `local`; kernels bounds-check against the real count themselves);
-  /// local == kRuntimeLocal passes a NULL local size (global = items, the runtime chooses).
-  /// items == 0 enqueues nothing. Failures name the kernel.
+  /// local == kRuntimeLocal passes a NULL local size (global = items, the runtime chooses),
+  /// except where the runtime could choose a group the kernel cannot run (launch_limit below
+  /// the device's maximum): then the largest power of two within the limit. items == 0
+  /// enqueues nothing. A local size above launch_limit, or a kernel needing more local memory
+  /// than the device has, is an Error of kind DeviceLimit naming the kernel, the size and the
+  /// limit, and the option that asked for the size while an ExplicitLocal is alive: nothing is
+  /// enqueued. Other failures name the kernel.
   void launch(cl::Kernel& kernel, std::size_t items, std::size_t local, cl::Event* event = nullptr);
 
+  /// The option a caller's explicit local size came from ("BuildOptions::local_size"), named
+  /// by launch's errors while set; empty when none. Set through ExplicitLocal.
+  const std::string& local_option() const { return local_option_; }
+
   /// The work-group size to launch `kernel` with: the tuned size of `key` (a kernel name, or a
-  /// group of kernels that must share one size, e.g. "radix_sort_pass") lowered to the
-  /// kernel's CL_KERNEL_WORK_GROUP_SIZE, else `fallback` (the call site's default, returned
-  /// as given). A tuned `null` gives kRuntimeLocal where `runtime_ok` (the kernel's local
+  /// group of kernels that must share one size, e.g. "radix_sort_pass"), else `fallback` (the
+  /// call site's default), either lowered to what the kernel runs (fit_local). A tuned `null` gives kRuntimeLocal where `runtime_ok` (the kernel's local
   /// memory does not depend on the size), else the fallback. Call sites ask only when the
   /// caller gave no explicit size.
   std::size_t local_size(cl::Kernel& kernel, std::string_view key, std::size_t fallback,
@@ -225,6 +248,12 @@ class ContextImpl {
 
   cl::Program& program(std::string_view file, std::string_view defines);
 
+  friend class ExplicitLocal;
+  std::string local_option_;
+  bool pocl_cpu_ = false;  // PoCL's CPU device (pthread or basic driver)
+  std::map<cl_kernel, std::size_t> private_bytes_;  // per work-item on PoCL's CPU device
+  std::map<cl_kernel, LaunchLimit> launch_limits_;
+
   cl::Platform platform_;
   cl::Device device_;
   cl::Context context_;
@@ -253,6 +282,23 @@ class ContextImpl {
     cl::Event event;
   };
   std::vector<Recorded> recorded_;
+};
+
+/// Names `option` (e.g. "BuildOptions::local_size") in the launch errors of `ctx` while alive,
+/// where the caller gave an explicit size (`size` != 0); restores the previous name after.
+class ExplicitLocal {
+ public:
+  ExplicitLocal(ContextImpl& ctx, std::string_view option, std::size_t size)
+      : ctx_(ctx), saved_(ctx.local_option_) {
+    if (size != 0) ctx.local_option_ = std::string(option);
+  }
+  ExplicitLocal(const ExplicitLocal&) = delete;
+  ExplicitLocal& operator=(const ExplicitLocal&) = delete;
+  ~ExplicitLocal() { ctx_.local_option_ = std::move(saved_); }
+
+ private:
+  ContextImpl& ctx_;
+  std::string saved_;
 };
 
 /// Waits for the context's queue when its scope is left by an exception, so that no copy

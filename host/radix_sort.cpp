@@ -59,10 +59,7 @@ bool within_loop_limit(const ContextImpl& ctx, std::size_t keys_passes, unsigned
 constexpr cl_uint kSplit = 0;
 
 std::size_t kernel_max_local(ContextImpl& ctx, cl::Kernel& kernel) {
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  return std::max<std::size_t>(max, 1);
+  return ctx.launch_limit(kernel).max_local;
 }
 
 std::string suffix(unsigned key_bits) { return key_bits == 64 ? "64" : "32"; }

@@ -12,10 +12,7 @@ constexpr std::size_t kPartialFloats = 12;
 // for are used as given, so a benchmark never measures a size it did not ask for (and an
 // impossible one fails with the device's error).
 std::size_t clamp_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  return std::min(local, max);
+  return ctx.fit_local(kernel, local);
 }
 
 }  // namespace

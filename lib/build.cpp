@@ -32,6 +32,16 @@ BuildScratch build_scratch(ContextImpl& ctx) {
           ctx.scratch("duplicate counter"),   ctx.service<MeshSlot>().mesh};
 }
 
+std::size_t lower_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, std::size_t local,
+                        std::size_t max) {
+  const std::size_t fitted = std::min({local, max, ctx.launch_limit(kernel).max_local});
+  if (fitted < local) {
+    std::size_t& lowest = bvh.stats.local_size_lowered;
+    lowest = lowest == 0 ? fitted : std::min(lowest, fitted);
+  }
+  return fitted;
+}
+
 std::size_t default_build_local(const ContextImpl& ctx) { return ctx.cpu_shape() ? 64 : 128; }
 
 namespace {
@@ -107,12 +117,17 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
                         s.aux, s.info, s.bounds, cl_uint{clusters.shift}, first,
                         cl_uint{clusters.count}, records, cl_uint{chunk});
   const std::size_t fallback = ctx.cpu_shape() ? kApetreiCpuLocal : default_build_local(ctx);
-  std::size_t local = bvh.local_size != 0 ? bvh.local_size
-                                          : ctx.local_size(kernel, "apetrei_build", fallback, true);
+  std::size_t local = ctx.local_size(kernel, "apetrei_build", fallback, true);
   // PoCL keeps each work-item's private stack (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes) on
   // its thread stack once per work-item of a group: 4096 x 8 KB overflows it (a crash), the
-  // cap's 2 MB does not. A NULL local size (kRuntimeLocal) would let PoCL pick up to 4096.
-  if (ctx.type() != DeviceType::Gpu) local = std::min(local, kApetreiMaxLocal);
+  // cap's 2 MB does not (on a stack of 8 MiB; launch_limit knows the stack). A NULL local size
+  // (kRuntimeLocal) would let PoCL pick up to 4096.
+  const std::size_t cap = ctx.type() != DeviceType::Gpu ? kApetreiMaxLocal : SIZE_MAX;
+  if (bvh.local_size != 0) {
+    local = lower_local(ctx, bvh, kernel, bvh.local_size, cap);
+  } else if (local != kRuntimeLocal || cap != SIZE_MAX) {
+    local = ctx.fit_local(kernel, std::min(local, cap));
+  }
   ctx.launch(kernel, (std::size_t{n} + chunk - 1) / chunk, local);
 }
 
@@ -183,6 +198,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
                 std::to_string(ctx.loop_limit()) + " iterations (Mesa llvmpipe): at most " +
                 std::to_string(ctx.loop_limit() / 2) + " triangles there");
   }
+  const ExplicitLocal named(ctx, "BuildOptions::local_size", options.local_size);
   Bvh result;
   BvhImpl& bvh = result.impl();
   bvh.owner_pool = ctx.pool();
@@ -330,6 +346,7 @@ void refit(Context& context, Bvh& result, std::span<const glm::vec3> vertices) {
   ContextImpl& ctx = context.impl();
   BvhImpl& bvh = result.impl();
   bvh.check_owner(ctx, "refit");
+  const ExplicitLocal named(ctx, "BuildOptions::local_size", bvh.local_size);
   if (vertices.size() != bvh.vertex_count) {
     throw Error("refit: the BVH was built over " + std::to_string(bvh.vertex_count) +
                 " vertices but " + std::to_string(vertices.size()) + " were given");

@@ -72,6 +72,13 @@ inline constexpr std::size_t kApetreiCpuLocal = 8;
 /// explicit ones, are lowered to it): see run_apetrei.
 inline constexpr std::size_t kApetreiMaxLocal = 256;
 
+/// An explicit BuildOptions::local_size `local` for a kernel whose contract lowers it
+/// (apetrei_build, the HLBVH top-level kernels, the Stackless hash kernels): `local` lowered to
+/// `max` and to ContextImpl::launch_limit, the lowered size recorded in
+/// Stats::local_size_lowered (the least).
+std::size_t lower_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, std::size_t local,
+                        std::size_t max = SIZE_MAX);
+
 /// The chunk apetrei_build runs with: 1 on GPUs; on CPU devices the tuning table's
 /// "apetrei_chunk" entry (the suite sets it to check that every chunk gives the same tree),
 /// else kApetreiChunk, at most CLBVH_APETREI_MAX_CHUNK.

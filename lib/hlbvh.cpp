@@ -53,10 +53,7 @@ HlbvhScratch hlbvh_scratch(ContextImpl& ctx) {
 
 // A wanted work-group size, lowered to what the kernel allows on this device.
 std::size_t fit_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  return std::max<std::size_t>(1, std::min(local, max));
+  return ctx.fit_local(kernel, local);
 }
 
 std::size_t build_local(const ContextImpl& ctx, const BvhImpl& bvh) {
@@ -328,8 +325,8 @@ bool serial_top(const ContextImpl& ctx) { return ctx.cpu_shape() && ctx.loop_lim
 // The work-group size of a top-level kernel: BuildOptions::local_size, else the tuned size,
 // else one work-item on a CPU (a group's work-items run in turn on one core) and 64 elsewhere;
 // lowered to what the kernel allows.
-std::size_t top_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, const char* key) {
-  if (bvh.local_size != 0) return fit_local(ctx, kernel, bvh.local_size);
+std::size_t top_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, const char* key) {
+  if (bvh.local_size != 0) return lower_local(ctx, bvh, kernel, bvh.local_size);
   return ctx.local_size(kernel, key, serial_top(ctx) ? 1 : fit_local(ctx, kernel, 64));
 }
 

@@ -35,17 +35,15 @@ constexpr cl_uint kFatal = CLBVH_STATUS_BK_TOO_DEEP;
 
 // A wanted work-group size, lowered to what the kernel allows on this device.
 std::size_t fit_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
-  return std::max<std::size_t>(1, std::min(local, max));
+  return ctx.fit_local(kernel, local);
 }
 
-// A hash-build kernel's size: BuildOptions::local_size when given, else the tuned one.
-std::size_t hash_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel,
-                       std::string_view key, std::size_t local) {
-  const std::size_t fitted = fit_local(ctx, kernel, local);
-  return bvh.local_size != 0 ? fitted : ctx.local_size(kernel, key, fitted, true);
+// A hash-build kernel's size: BuildOptions::local_size when given (lowered to the kernel's
+// limit), else the tuned one.
+std::size_t hash_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, std::string_view key,
+                       std::size_t local) {
+  if (bvh.local_size != 0) return lower_local(ctx, bvh, kernel, local);
+  return ctx.local_size(kernel, key, fit_local(ctx, kernel, local), true);
 }
 
 void fill_zero(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* what) {

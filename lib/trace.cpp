@@ -44,6 +44,7 @@ struct Query {
 void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
                    const TraceOptions& options, const Query& query, void* out,
                    std::size_t out_bytes) {
+  const ExplicitLocal named(ctx, "TraceOptions::local_size", options.local_size);
   const unsigned width = stack_width(ctx, options, query.call);  // validated for every tree
   if (bvh.implicit) {
     run_implicit_traversal(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
@@ -140,18 +141,20 @@ void check_output(const Query& query, std::size_t rays, std::size_t out) {
 
 std::size_t traversal_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOptions& options,
                             std::string_view key, std::string_view call) {
-  cl_int code = CL_SUCCESS;
-  const std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(ctx.device(), &code);
-  check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
+  const ContextImpl::LaunchLimit& limit = ctx.launch_limit(kernel);
+  const std::size_t max = limit.max_local;
   if (options.local_size == 0) {
     return ctx.local_size(kernel, key, std::max<std::size_t>(1, std::min(kDefaultLocal, max)),
                           true);
   }
   if (options.local_size > max) {
-    throw Error(std::string(call) + ": TraceOptions::local_size " +
-                std::to_string(options.local_size) + " exceeds the largest work-group " +
-                kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
-                std::to_string(max) + ")");
+    throw Error(ErrorKind::DeviceLimit,
+                std::string(call) + ": TraceOptions::local_size " +
+                    std::to_string(options.local_size) + " exceeds the largest work-group " +
+                    kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
+                    std::to_string(max) + ", " + limit.reason + ")",
+                "TraceOptions::local_size", std::to_string(options.local_size),
+                std::to_string(max));
   }
   return options.local_size;
 }

@@ -77,11 +77,20 @@ TEST(Context, AbsurdWorkGroupSizeIsAClearErrorAndTheContextStaysUsable) {
   auto& ctx = test::test_context().impl();
   BuildOptions o;
   o.local_size = std::size_t{1} << 30;
-  const std::string msg =
-      message_of([&] { build(test::test_context(), scenes::random_soup(100, 1), o); });
-  EXPECT_NE(msg.find("clEnqueueNDRangeKernel"), std::string::npos) << msg;
-  EXPECT_NE(msg.find("morton_codes30"), std::string::npos) << "names the kernel: " << msg;
-  EXPECT_NE(msg.find("CL_INVALID_WORK_GROUP_SIZE"), std::string::npos) << msg;
+  // Refused before the enqueue: the kernel, the size, the kernel's limit and the option.
+  try {
+    build(test::test_context(), scenes::random_soup(100, 1), o);
+    ADD_FAILURE() << "no clbvh::Error";
+  } catch (const Error& e) {
+    const std::string msg = e.what();
+    EXPECT_EQ(e.kind, ErrorKind::DeviceLimit) << msg;
+    EXPECT_EQ(e.option, "BuildOptions::local_size") << msg;
+    EXPECT_EQ(e.value, std::to_string(o.local_size)) << msg;
+    EXPECT_FALSE(e.limit.empty()) << msg;
+    EXPECT_LE(std::stoull(e.limit), ctx.limits().max_work_group) << msg;
+    EXPECT_NE(msg.find("morton_codes30"), std::string::npos) << "names the kernel: " << msg;
+    EXPECT_NE(msg.find("lower BuildOptions::local_size"), std::string::npos) << msg;
+  }
   ctx.finish("after a failed launch");
   EXPECT_GT(build(test::test_context(), scenes::random_soup(100, 1)).stats().leaves, 0u);
 }

@@ -598,7 +598,7 @@ TEST(Stability, AbsurdWorkGroupSizesAreClearErrorsAndTheContextStaysUsable) {
     b.apply(options);
     options.local_size = std::size_t{1} << 30;
     const std::string msg = message_of([&] { build(ctx, mesh, options); });
-    EXPECT_NE(msg.find("CL_INVALID_WORK_GROUP_SIZE"), std::string::npos) << b.name << ": " << msg;
+    EXPECT_NE(msg.find("BuildOptions::local_size"), std::string::npos) << b.name << ": " << msg;
     EXPECT_NE(msg.find("morton_codes"), std::string::npos)
         << b.name << ": names the kernel: " << msg;
   }

@@ -479,6 +479,9 @@ class Bvh {
     /// keys hold 63 levels), or, never expected, no perfect hash was found. The answers are
     /// the same either way; only the traversal state per ray differs.
     bool stackless_fallback = false;
+    /// The smallest size an explicit BuildOptions::local_size was lowered to where a kernel's
+    /// contract lowers it (see BuildOptions::local_size); 0 when none was lowered.
+    std::size_t local_size_lowered = 0;
   };
 
   Bvh();
