@@ -106,7 +106,9 @@ KernelShape shape_from_environment() {
   for (char& c : value) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   if (value == "cpu") return KernelShape::Cpu;
   if (value == "gpu") return KernelShape::Gpu;
-  throw Error("CLBVH_KERNEL_SHAPE=" + std::string(env) + " is not cpu or gpu");
+  throw Error(ErrorKind::InvalidArgument,
+              "CLBVH_KERNEL_SHAPE=" + std::string(env) + " is not cpu or gpu", "CLBVH_KERNEL_SHAPE",
+              env, "cpu or gpu");
 }
 
 // Private bytes per work-item that PoCL's CPU drivers (3.1) keep on a worker thread's stack
@@ -177,7 +179,26 @@ std::string_view shape_name(KernelShape shape) {
   return "unknown";
 }
 
+// ContextOptions::build_options come last in every build's options, so a last word that takes
+// the next word as its argument has none: PoCL 3.1's clBuildProgram then reads past the end of
+// the option list and crashes (a trailing "-I" or "-D", alone or after other options; found by
+// tests/option_sweep_test.cpp). Refused here for every implementation.
+namespace {
+void check_build_options(const std::string& extra) {
+  std::istringstream words(extra);
+  std::string last;
+  for (std::string word; words >> word;) last = word;
+  if (last == "-I" || last == "-D") {
+    throw Error(
+        ErrorKind::InvalidArgument,
+        "ContextOptions::build_options \"" + extra + "\" ends in " + last + " without its argument",
+        "ContextOptions::build_options", extra);
+  }
+}
+}  // namespace
+
 ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
+  check_build_options(options.build_options);
   const auto entries = list_devices();
   const std::string selector = selector_from(options);
   const char* source = !options.device.empty() ? "ContextOptions::device" : "CLBVH_DEVICE";
@@ -214,7 +235,16 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   if (options.use_tuning) {
     tuning_path_ =
         !options.tuning_file.empty() ? options.tuning_file : default_tuning_path(device_name_);
-    tuning_ = load_tuning(tuning_path_, device_name_, limits_.max_work_group, &tuning_loaded_);
+    try {
+      tuning_ = load_tuning(tuning_path_, device_name_, limits_.max_work_group, &tuning_loaded_);
+    } catch (const Error& e) {
+      // The message names the file and line; the option says where the path came from.
+      const char* option = !options.tuning_file.empty() ? "ContextOptions::tuning_file"
+                           : std::getenv("CLBVH_TUNING_FILE") != nullptr
+                               ? "CLBVH_TUNING_FILE"
+                               : "the default tuning file";
+      throw Error(e.kind, std::string(option) + ": " + e.what(), option, tuning_path_);
+    }
     tuning_.device = device_name_;
   }
 }
@@ -222,8 +252,10 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
 void ContextImpl::resolve_shape(KernelShape requested) {
   if (requested != KernelShape::Auto) {
     if (requested != KernelShape::Cpu && requested != KernelShape::Gpu) {
-      throw Error("ContextOptions::kernel_shape " + std::to_string(static_cast<int>(requested)) +
-                  " is not Auto, Cpu or Gpu");
+      const std::string value = std::to_string(static_cast<int>(requested));
+      throw Error(ErrorKind::InvalidArgument,
+                  "ContextOptions::kernel_shape " + value + " is not Auto, Cpu or Gpu",
+                  "ContextOptions::kernel_shape", value, "Auto, Cpu or Gpu");
     }
     shape_ = requested;
     shape_reason_ = "ContextOptions::kernel_shape";
@@ -262,11 +294,12 @@ const ContextImpl::LaunchLimit& ContextImpl::launch_limit(cl::Kernel& kernel) {
   check(code, "clGetKernelWorkGroupInfo", "reading the work-group limit of " + kernel_name(kernel));
   LaunchLimit limit;
   limit.max_local = std::min(wg, limits_.max_work_group);
-  limit.reason = wg <= limits_.max_work_group ? "CL_KERNEL_WORK_GROUP_SIZE"
-                                              : "CL_DEVICE_MAX_WORK_GROUP_SIZE";
+  limit.reason =
+      wg <= limits_.max_work_group ? "CL_KERNEL_WORK_GROUP_SIZE" : "CL_DEVICE_MAX_WORK_GROUP_SIZE";
   if (const auto p = private_bytes_.find(kernel()); pocl_cpu_ && p != private_bytes_.end()) {
     const std::size_t stack = pocl_worker_stack();
-    const std::size_t usable = stack > 2 * kPoclStackReserve ? stack - kPoclStackReserve : stack / 2;
+    const std::size_t usable =
+        stack > 2 * kPoclStackReserve ? stack - kPoclStackReserve : stack / 2;
     const std::size_t fits = std::max<std::size_t>(1, usable / p->second);
     if (fits < limit.max_local) {
       limit.max_local = fits;
@@ -277,6 +310,17 @@ const ContextImpl::LaunchLimit& ContextImpl::launch_limit(cl::Kernel& kernel) {
   }
   limit.max_local = std::max<std::size_t>(1, limit.max_local);
   return launch_limits_.emplace(kernel(), std::move(limit)).first->second;
+}
+
+void check_explicit_local(const ContextImpl& ctx, std::size_t size, std::string_view call,
+                          std::string_view option) {
+  const std::size_t max = ctx.limits().max_work_group;
+  if (size == 0 || size <= max) return;
+  throw Error(ErrorKind::DeviceLimit,
+              std::string(call) + ": " + std::string(option) + " " + std::to_string(size) +
+                  " exceeds the largest work-group " + ctx.device_name() + " runs, " +
+                  std::to_string(max) + " (CL_DEVICE_MAX_WORK_GROUP_SIZE)",
+              std::string(option), std::to_string(size), std::to_string(max));
 }
 
 std::size_t ContextImpl::fit_local(cl::Kernel& kernel, std::size_t wanted) {
@@ -336,9 +380,15 @@ cl::Program& ContextImpl::program(std::string_view file, std::string_view define
   if (code != CL_SUCCESS) {
     cl_int log_code = CL_SUCCESS;
     std::string log = program.getBuildInfo<CL_PROGRAM_BUILD_LOG>(device_, &log_code);
-    throw Error("building kernels/" + std::string(file) + " for " + device_name_ + " failed with " +
-                    std::string(error_name(code)) + " (options: " + opts + "); build log:\n" + log,
-                ErrorKind::KernelBuild);
+    // Extra options of the caller's are the likeliest cause: name them.
+    const bool extra = !options_.build_options.empty();
+    throw Error(ErrorKind::KernelBuild,
+                "building kernels/" + std::string(file) + " for " + device_name_ + " failed with " +
+                    std::string(error_name(code)) + " (options: " + opts +
+                    (extra ? "; ContextOptions::build_options \"" + options_.build_options + "\""
+                           : std::string()) +
+                    "); build log:\n" + log,
+                extra ? "ContextOptions::build_options" : "", options_.build_options);
   }
   return programs_.emplace(std::move(key), std::move(program)).first->second;
 }
@@ -405,14 +455,14 @@ void ContextImpl::ensure(Buffer& buffer, std::size_t bytes, std::string_view wha
   const std::size_t limit = alloc_limit();
   if (bytes > limit) {
     const bool option = limit < limits_.max_alloc;
-    throw Error(ErrorKind::OutOfMemory,
-                "allocating " + format_bytes(bytes) + " for " + std::string(what) + " exceeds " +
-                    "the largest allocation " + device_name_ + " allows (" + format_bytes(limit) +
-                    (option ? ", ContextOptions::max_alloc_bytes"
-                            : ", CL_DEVICE_MAX_MEM_ALLOC_SIZE") +
-                    "); use a smaller mesh or a device with more memory",
-                option ? "ContextOptions::max_alloc_bytes" : "", std::to_string(bytes),
-                std::to_string(limit));
+    throw Error(
+        ErrorKind::OutOfMemory,
+        "allocating " + format_bytes(bytes) + " for " + std::string(what) + " exceeds " +
+            "the largest allocation " + device_name_ + " allows (" + format_bytes(limit) +
+            (option ? ", ContextOptions::max_alloc_bytes" : ", CL_DEVICE_MAX_MEM_ALLOC_SIZE") +
+            "); use a smaller mesh or a device with more memory",
+        option ? "ContextOptions::max_alloc_bytes" : "", std::to_string(bytes),
+        std::to_string(limit));
   }
   const std::size_t size = std::max<std::size_t>(bytes, 16);
   pool_->give(buffer);  // the outgrown allocation, for someone else
@@ -428,6 +478,19 @@ void ContextImpl::ensure(Buffer& buffer, std::size_t bytes, std::string_view wha
   buffer.capacity = size;
 }
 
+void ContextImpl::check_local(cl::Kernel& kernel, std::size_t local) {
+  const LaunchLimit& limit = launch_limit(kernel);
+  if (local == kRuntimeLocal || local <= limit.max_local) return;
+  const std::string name = kernel_name(kernel);
+  throw Error(ErrorKind::DeviceLimit,
+              "kernel " + name + ": local size " + std::to_string(local) +
+                  " exceeds the largest work-group " + name + " runs on " + device_name_ + ", " +
+                  std::to_string(limit.max_local) + " (" + limit.reason + ")" +
+                  (local_option_.empty() ? std::string(" (an internal error: no option set it)")
+                                         : "; lower " + local_option_),
+              local_option_, std::to_string(local), std::to_string(limit.max_local));
+}
+
 void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t local,
                          cl::Event* event) {
   if (items == 0) return;
@@ -441,16 +504,7 @@ void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t loca
   if (local == kRuntimeLocal && limit.max_local < limits_.max_work_group) {
     local = std::bit_floor(limit.max_local);  // the runtime might choose a larger group
   }
-  if (local != kRuntimeLocal && local > limit.max_local) {
-    const std::string name = kernel_name(kernel);
-    throw Error(ErrorKind::DeviceLimit,
-                "kernel " + name + ": local size " + std::to_string(local) +
-                    " exceeds the largest work-group " + name + " runs on " + device_name_ +
-                    ", " + std::to_string(limit.max_local) + " (" + limit.reason + ")" +
-                    (local_option_.empty() ? std::string(" (an internal error: no option set it)")
-                                           : "; lower " + local_option_),
-                local_option_, std::to_string(local), std::to_string(limit.max_local));
-  }
+  check_local(kernel, local);
   {
     cl_int code = CL_SUCCESS;
     const cl_ulong used = kernel.getWorkGroupInfo<CL_KERNEL_LOCAL_MEM_SIZE>(device_, &code);

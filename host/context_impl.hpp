@@ -131,6 +131,10 @@ class ContextImpl {
   /// `wanted` where it fits, else the largest power of two within launch_limit (a multiple of
   /// CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE where that is a power of two below it).
   std::size_t fit_local(cl::Kernel& kernel, std::size_t wanted);
+  /// The size check of launch(), for call sites that launch narrower groups than the size
+  /// asked (oibvh_build's top levels) and still owe the caller the check of the size asked: an
+  /// explicit `local` above launch_limit is the same Error launch() gives.
+  void check_local(cl::Kernel& kernel, std::size_t local);
 
   /// Enqueues `kernel` over `items` work-items in groups of `local` (the global size is rounded
   /// up to a multiple of `local`; kernels bounds-check against the real count themselves);
@@ -149,9 +153,9 @@ class ContextImpl {
 
   /// The work-group size to launch `kernel` with: the tuned size of `key` (a kernel name, or a
   /// group of kernels that must share one size, e.g. "radix_sort_pass"), else `fallback` (the
-  /// call site's default), either lowered to what the kernel runs (fit_local). A tuned `null` gives kRuntimeLocal where `runtime_ok` (the kernel's local
-  /// memory does not depend on the size), else the fallback. Call sites ask only when the
-  /// caller gave no explicit size.
+  /// call site's default), either lowered to what the kernel runs (fit_local). A tuned `null`
+  /// gives kRuntimeLocal where `runtime_ok` (the kernel's local memory does not depend on the
+  /// size), else the fallback. Call sites ask only when the caller gave no explicit size.
   std::size_t local_size(cl::Kernel& kernel, std::string_view key, std::size_t fallback,
                          bool runtime_ok = false);
   /// The table behind local_size(): loaded from tuning_path() at start; set_local_size and
@@ -250,7 +254,7 @@ class ContextImpl {
 
   friend class ExplicitLocal;
   std::string local_option_;
-  bool pocl_cpu_ = false;  // PoCL's CPU device (pthread or basic driver)
+  bool pocl_cpu_ = false;                           // PoCL's CPU device (pthread or basic driver)
   std::map<cl_kernel, std::size_t> private_bytes_;  // per work-item on PoCL's CPU device
   std::map<cl_kernel, LaunchLimit> launch_limits_;
 
@@ -283,6 +287,12 @@ class ContextImpl {
   };
   std::vector<Recorded> recorded_;
 };
+
+/// An explicit work-group size (`size` != 0) above CL_DEVICE_MAX_WORK_GROUP_SIZE is an Error
+/// of kind DeviceLimit from `call` naming `option` ("BuildOptions::local_size"), the size and
+/// the limit: no kernel of the device runs it (and SIZE_MAX would read as kRuntimeLocal).
+void check_explicit_local(const ContextImpl& ctx, std::size_t size, std::string_view call,
+                          std::string_view option);
 
 /// Names `option` (e.g. "BuildOptions::local_size") in the launch errors of `ctx` while alive,
 /// where the caller gave an explicit size (`size` != 0); restores the previous name after.

@@ -165,6 +165,19 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
   validate_size(mesh, "build: mesh");  // the rest of validate() runs beside the upload
+  // Values outside an enum (a cast, memory from elsewhere) would take some default branch.
+  const auto check_enum = [](int value, int last, const char* name) {
+    if (value < 0 || value > last) {
+      throw Error(ErrorKind::InvalidArgument,
+                  std::string("build: BuildOptions::") + name + " " + std::to_string(value) +
+                      " is not one of the enum's values",
+                  std::string("BuildOptions::") + name, std::to_string(value),
+                  "[0, " + std::to_string(last) + "]");
+    }
+  };
+  check_enum(static_cast<int>(options.builder), static_cast<int>(Builder::Implicit), "builder");
+  check_enum(static_cast<int>(options.morton_bits), static_cast<int>(MortonBits::Bits63),
+             "morton_bits");
   if (options.builder == Builder::Implicit) {
     check_implicit_options(options.implicit_leaf_size, mesh.triangles.size(), "build");
   }
@@ -174,10 +187,10 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
     if (!(value >= 0.0 && value <= 1.0)) {  // NaN fails too
       std::ostringstream text;
       text << value;
-      throw Error(ErrorKind::InvalidArgument,
-                  std::string("build: BuildOptions::") + name + " must lie in [0, 1], not " +
-                      text.str(),
-                  std::string("BuildOptions::") + name, text.str(), "[0, 1]");
+      throw Error(
+          ErrorKind::InvalidArgument,
+          std::string("build: BuildOptions::") + name + " must lie in [0, 1], not " + text.str(),
+          std::string("BuildOptions::") + name, text.str(), "[0, 1]");
     }
   }
   if (options.top_bins < 2 || options.top_bins > kMaxTopBins) {
@@ -189,14 +202,16 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   }
 
   ContextImpl& ctx = context.impl();
+  check_explicit_local(ctx, options.local_size, "build", "BuildOptions::local_size");
   // Where the device cuts loops short (Mesa llvmpipe), a work-item's serial loops grow with the
   // scene (chunks, subtrees, a ray's node visits up to twice the triangles): larger scenes are
   // refused there rather than built or traced wrong.
   if (ctx.loop_limit() != SIZE_MAX && mesh.triangles.size() > ctx.loop_limit() / 2) {
     throw Error("build: " + std::to_string(mesh.triangles.size()) + " triangles on " +
-                ctx.device_name() + ", which leaves every loop of a work-group after " +
-                std::to_string(ctx.loop_limit()) + " iterations (Mesa llvmpipe): at most " +
-                std::to_string(ctx.loop_limit() / 2) + " triangles there");
+                    ctx.device_name() + ", which leaves every loop of a work-group after " +
+                    std::to_string(ctx.loop_limit()) + " iterations (Mesa llvmpipe): at most " +
+                    std::to_string(ctx.loop_limit() / 2) + " triangles there",
+                ErrorKind::DeviceLimit);
   }
   const ExplicitLocal named(ctx, "BuildOptions::local_size", options.local_size);
   Bvh result;

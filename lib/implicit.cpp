@@ -22,10 +22,13 @@ constexpr std::uint32_t kSubtreeLevels = 6;
 
 // The work-group size of a build kernel of this file: BuildOptions::local_size, else the tuned
 // size (clbvh tune) or the build default; never NULL: the last launches are narrower than a
-// group and take min(local, items).
+// group and take min(local, items). An explicit size above what the kernel runs is an Error
+// (ContextImpl::check_local), on every mesh alike.
 std::size_t build_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, const char* key) {
-  return bvh.local_size != 0 ? bvh.local_size
-                             : ctx.local_size(kernel, key, default_build_local(ctx), false);
+  if (bvh.local_size == 0) return ctx.local_size(kernel, key, default_build_local(ctx), false);
+  // Checked as asked, whatever the mesh: a small one launches only narrower groups.
+  ctx.check_local(kernel, bvh.local_size);
+  return bvh.local_size;
 }
 
 // Where oibvh_build writes the exact boxes: a scratch buffer when they are to be quantised (a
@@ -167,8 +170,8 @@ void check_implicit_options(unsigned leaf_size, std::size_t prim_count, const ch
       (!std::has_single_bit(leaf_size) || leaf_size > (1u << CLBVH_OIBVH_MAX_SHIFT))) {
     throw Error(ErrorKind::InvalidArgument,
                 std::string(call) + ": BuildOptions::implicit_leaf_size must be 0 (auto) or a " +
-                    "power of two up to " + std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT) +
-                    ", not " + std::to_string(leaf_size),
+                    "power of two up to " + std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT) + ", not " +
+                    std::to_string(leaf_size),
                 "BuildOptions::implicit_leaf_size", std::to_string(leaf_size),
                 std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT));
   }

@@ -118,6 +118,21 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
 bool prepare(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
              const TraceOptions& options, const Query& query) {
   bvh.check_owner(ctx, query.call);
+  // Values outside an enum (a cast, memory from elsewhere) would take some default branch.
+  const auto check_enum = [&](int value, int last, const char* name) {
+    if (value < 0 || value > last) {
+      throw Error(ErrorKind::InvalidArgument,
+                  std::string(query.call) + ": TraceOptions::" + name + " " +
+                      std::to_string(value) + " is not one of the enum's values",
+                  std::string("TraceOptions::") + name, std::to_string(value),
+                  "[0, " + std::to_string(last) + "]");
+    }
+  };
+  check_enum(static_cast<int>(options.traversal), static_cast<int>(Traversal::Stackless),
+             "traversal");
+  check_enum(static_cast<int>(options.packets), static_cast<int>(Packets::On), "packets");
+  stack_width(ctx, options, query.call);
+  check_explicit_local(ctx, options.local_size, query.call, "TraceOptions::local_size");
   if (rays.size() > std::numeric_limits<cl_uint>::max()) {
     throw Error(std::string(query.call) + ": " + std::to_string(rays.size()) +
                 " rays exceed the 2^32 - 1 one call can trace; split them");
@@ -148,13 +163,12 @@ std::size_t traversal_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOpt
                           true);
   }
   if (options.local_size > max) {
-    throw Error(ErrorKind::DeviceLimit,
-                std::string(call) + ": TraceOptions::local_size " +
-                    std::to_string(options.local_size) + " exceeds the largest work-group " +
-                    kernel_name(kernel) + " allows on " + ctx.device_name() + " (" +
-                    std::to_string(max) + ", " + limit.reason + ")",
-                "TraceOptions::local_size", std::to_string(options.local_size),
-                std::to_string(max));
+    throw Error(
+        ErrorKind::DeviceLimit,
+        std::string(call) + ": TraceOptions::local_size " + std::to_string(options.local_size) +
+            " exceeds the largest work-group " + kernel_name(kernel) + " allows on " +
+            ctx.device_name() + " (" + std::to_string(max) + ", " + limit.reason + ")",
+        "TraceOptions::local_size", std::to_string(options.local_size), std::to_string(max));
   }
   return options.local_size;
 }

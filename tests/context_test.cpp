@@ -75,24 +75,39 @@ TEST(Context, KernelBuildFailureCarriesTheBuildLog) {
 
 TEST(Context, AbsurdWorkGroupSizeIsAClearErrorAndTheContextStaysUsable) {
   auto& ctx = test::test_context().impl();
-  BuildOptions o;
-  o.local_size = std::size_t{1} << 30;
-  // Refused before the enqueue: the kernel, the size, the kernel's limit and the option.
-  try {
-    build(test::test_context(), scenes::random_soup(100, 1), o);
-    ADD_FAILURE() << "no clbvh::Error";
-  } catch (const Error& e) {
-    const std::string msg = e.what();
-    EXPECT_EQ(e.kind, ErrorKind::DeviceLimit) << msg;
-    EXPECT_EQ(e.option, "BuildOptions::local_size") << msg;
-    EXPECT_EQ(e.value, std::to_string(o.local_size)) << msg;
-    EXPECT_FALSE(e.limit.empty()) << msg;
-    EXPECT_LE(std::stoull(e.limit), ctx.limits().max_work_group) << msg;
-    EXPECT_NE(msg.find("morton_codes30"), std::string::npos) << "names the kernel: " << msg;
-    EXPECT_NE(msg.find("lower BuildOptions::local_size"), std::string::npos) << msg;
+  const std::size_t device_max = ctx.limits().max_work_group;
+  // Above the device's limit: refused before any work, naming the option and the limit.
+  // Above one kernel's limit only (oibvh_build's on PoCL, whose private arrays fill the worker
+  // stack): refused at that kernel's launch, naming the kernel too. Both leave the context as
+  // it was.
+  struct Case {
+    Builder builder;
+    std::size_t local;
+    const char* names;  // in the message
+  } const cases[] = {{Builder::Apetrei, std::size_t{1} << 30, "CL_DEVICE_MAX_WORK_GROUP_SIZE"},
+                     {Builder::Implicit, device_max, "kernel oibvh_build"}};
+  for (const Case& c : cases) {
+    BuildOptions o;
+    o.builder = c.builder;
+    o.local_size = c.local;
+    try {
+      const Bvh bvh = build(test::test_context(), scenes::random_soup(100, 1), o);
+      // Only where oibvh_build runs the device's largest group (not on PoCL's CPU device).
+      EXPECT_NE(c.builder, Builder::Implicit) << "builds at " << c.local;
+      EXPECT_GE(ctx.launch_limit(ctx.kernel("oibvh.cl", "oibvh_build")).max_local, c.local);
+    } catch (const Error& e) {
+      const std::string msg = e.what();
+      EXPECT_EQ(e.kind, ErrorKind::DeviceLimit) << msg;
+      EXPECT_EQ(e.option, "BuildOptions::local_size") << msg;
+      EXPECT_EQ(e.value, std::to_string(c.local)) << msg;
+      ASSERT_FALSE(e.limit.empty()) << msg;
+      EXPECT_LT(std::stoull(e.limit), c.local) << msg;
+      EXPECT_NE(msg.find(c.names), std::string::npos) << msg;
+      EXPECT_NE(msg.find("BuildOptions::local_size"), std::string::npos) << msg;
+    }
+    ctx.finish("after a failed launch");
+    EXPECT_GT(build(test::test_context(), scenes::random_soup(100, 1)).stats().leaves, 0u);
   }
-  ctx.finish("after a failed launch");
-  EXPECT_GT(build(test::test_context(), scenes::random_soup(100, 1)).stats().leaves, 0u);
 }
 
 TEST(Context, AllocationsBeyondTheLimitAreRefusedBeforeTheCall) {

@@ -586,8 +586,8 @@ TEST(Stability, KernelBuildFailureNamesTheKernelAndTheContextStaysUsable) {
                  "another context");
 }
 
-// Absurd work-group sizes: an Error naming the kernel and the limit or the OpenCL error, and the
-// same Context builds and traces correctly afterwards.
+// Absurd work-group sizes: an Error naming the option and the device's limit, and the same
+// Context builds and traces correctly afterwards.
 TEST(Stability, AbsurdWorkGroupSizesAreClearErrorsAndTheContextStaysUsable) {
   Context& ctx = test::test_context();
   const Mesh mesh = scenes::icosphere(2);
@@ -599,8 +599,8 @@ TEST(Stability, AbsurdWorkGroupSizesAreClearErrorsAndTheContextStaysUsable) {
     options.local_size = std::size_t{1} << 30;
     const std::string msg = message_of([&] { build(ctx, mesh, options); });
     EXPECT_NE(msg.find("BuildOptions::local_size"), std::string::npos) << b.name << ": " << msg;
-    EXPECT_NE(msg.find("morton_codes"), std::string::npos)
-        << b.name << ": names the kernel: " << msg;
+    EXPECT_NE(msg.find("CL_DEVICE_MAX_WORK_GROUP_SIZE"), std::string::npos)
+        << b.name << ": names the limit: " << msg;
   }
   BuildOptions fine;
   const Bvh bvh = build(ctx, mesh, fine);
@@ -616,9 +616,9 @@ TEST(Stability, AbsurdWorkGroupSizesAreClearErrorsAndTheContextStaysUsable) {
           trace(ctx, bvh, rays, to);
         }
       });
-      EXPECT_NE(msg.find("local_size"), std::string::npos) << t.name << ": " << msg;
-      EXPECT_NE(msg.find("traverse_"), std::string::npos)
-          << t.name << ": names the kernel: " << msg;
+      EXPECT_NE(msg.find("TraceOptions::local_size"), std::string::npos) << t.name << ": " << msg;
+      EXPECT_NE(msg.find("CL_DEVICE_MAX_WORK_GROUP_SIZE"), std::string::npos)
+          << t.name << ": names the limit: " << msg;
     }
     to.local_size = 0;
     const std::vector<Hit> got = trace(ctx, bvh, rays, to);

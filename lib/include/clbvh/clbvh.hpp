@@ -39,8 +39,8 @@ enum class ErrorKind {
 struct Error : std::runtime_error {
   explicit Error(const std::string& message, ErrorKind what = ErrorKind::InvalidArgument)
       : std::runtime_error(message), kind(what) {}
-  Error(ErrorKind what, const std::string& message, std::string option_name,
-        std::string given = {}, std::string bound = {})
+  Error(ErrorKind what, const std::string& message, std::string option_name, std::string given = {},
+        std::string bound = {})
       : std::runtime_error(message),
         kind(what),
         option(std::move(option_name)),
@@ -174,7 +174,9 @@ enum class Packets { Auto, Off, On };
 /// duplicate codes rare for the scene.
 enum class MortonBits { Auto, Bits30, Bits63 };
 
-/// Options of build().
+/// Options of build(). A value outside an option's range (a number cast to an enum that has
+/// no such value, a threshold outside [0, 1] or NaN, ...) is an Error of kind InvalidArgument
+/// whose `option` is the option ("BuildOptions::top_bins"), before any work.
 struct BuildOptions {
   /// Which builder makes the tree (Stats::builder reports it). Auto takes Hlbvh when more
   /// than `duplicate_threshold` of the primitives share their 30-bit Morton code with another
@@ -238,9 +240,16 @@ struct BuildOptions {
   /// Figures: benchmarks/README.md.
   bool implicit_quantize = false;
   /// Work-group size of the build kernels (Morton codes, Apetrei, the HLBVH cluster and
-  /// top-level kernels); 0 picks the device default. The radix sort has its own tuned shape.
-  /// On devices other than GPUs the Apetrei kernel takes at most 256 (each work-item keeps a
-  /// private stack of 8 KB there; larger sizes are lowered to 256).
+  /// top-level kernels, the implicit tree); 0 picks the device default, lowered to what each
+  /// kernel runs. The radix sort has its own tuned shape. An explicit size above
+  /// CL_DEVICE_MAX_WORK_GROUP_SIZE, or above what one of the kernels runs (its
+  /// CL_KERNEL_WORK_GROUP_SIZE; on PoCL's CPU device also the worker thread's stack over the
+  /// kernel's private bytes per work-item, which holds only a few hundred of Implicit's
+  /// oibvh_build, whose work-items keep arrays of 64 boxes), is an Error of kind DeviceLimit
+  /// naming this option, the kernel and the limit, raised before that kernel runs. Lowered
+  /// instead, and reported in Stats::local_size_lowered: the Apetrei kernel (at most 256 on
+  /// devices other than GPUs, where each work-item keeps a private stack of 8 KB), the HLBVH
+  /// top-level kernels and the Stackless hash kernels.
   std::size_t local_size = 0;
   /// Hlbvh: the clusters are the runs of Morton-sorted primitives whose codes share their top
   /// `cluster_bits` bits, i.e. the occupied cells of a grid of 2^cluster_bits cells over the
@@ -310,7 +319,8 @@ struct TraversalCounters {
   std::uint32_t triangle_tests;  // ray/triangle tests
 };
 
-/// Options of trace() and occluded().
+/// Options of trace() and occluded(), checked as BuildOptions are (before any work, also for
+/// an empty query).
 struct TraceOptions {
   /// The traversal kernel (see Traversal): Auto by default, Stack on CPU devices and
   /// Stackless on others. Stackless runs the Stack kernel on a tree where
@@ -327,7 +337,9 @@ struct TraceOptions {
   unsigned stack_width = 0;
   /// Ray packets of the Stack kernel (see Packets): Auto by default.
   Packets packets = Packets::Auto;
-  /// Work-group size of the traversal kernel; 0 picks the device default.
+  /// Work-group size of the traversal kernel; 0 picks the device default. A size above what
+  /// the kernel runs (as for BuildOptions::local_size) is an Error of kind DeviceLimit naming
+  /// this option and the limit; nothing is launched.
   std::size_t local_size = 0;
   /// When not null, the statistics variant of the kernel runs (a separate build of the
   /// kernel; the default variant has no counting code at all) and fills one entry per ray.
@@ -352,7 +364,9 @@ struct ContextOptions {
   /// GPU of any platform, else the first CPU device (PoCL).
   std::string device;
   /// Extra OpenCL C build options appended to every kernel build (e.g. "-DCLBVH_STATS=1").
-  /// Part of the program cache key.
+  /// Part of the program cache key. A build they break is an Error of kind KernelBuild naming
+  /// this option; a last word -I or -D without its argument is refused by the constructor
+  /// (PoCL crashes on it).
   std::string build_options;
   /// Refuse device allocations above this many bytes, in addition to the device's own
   /// CL_DEVICE_MAX_MEM_ALLOC_SIZE. 0 means the device limit only. Lets tests simulate a device
