@@ -9,12 +9,14 @@
 #include <glm/glm.hpp>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include "benchmarks/embree_peer.hpp"  // Spread
 #include "benchmarks/progress.hpp"
 #include "benchmarks/rays.hpp"
 #include "host/context_impl.hpp"
+#include "lib/build.hpp"  // HlbvhLaunch, kApetreiMaxLocal
 
 namespace clbvh::bench {
 namespace {
@@ -27,9 +29,15 @@ enum class Work {
   Apetrei30,
   Apetrei63,
   Hlbvh,
+  HlbvhLevels,
+  StacklessHash,
   Implicit,
   TraceStack,
   OccludedStack,
+  TracePacket,
+  OccludedPacket,
+  TraceImplicit,
+  OccludedImplicit,
   TraceBk,
   OccludedBk
 };
@@ -44,12 +52,24 @@ const char* work_name(Work w) {
       return "build_apetrei63";
     case Work::Hlbvh:
       return "build_hlbvh";
+    case Work::HlbvhLevels:
+      return "build_hlbvh_levels";
+    case Work::StacklessHash:
+      return "build_stackless_hash";
     case Work::Implicit:
       return "build_implicit";
     case Work::TraceStack:
       return "trace_stack";
     case Work::OccludedStack:
       return "occluded_stack";
+    case Work::TracePacket:
+      return "trace_packet";
+    case Work::OccludedPacket:
+      return "occluded_packet";
+    case Work::TraceImplicit:
+      return "trace_implicit";
+    case Work::OccludedImplicit:
+      return "occluded_implicit";
     case Work::TraceBk:
       return "trace_stackless";
     case Work::OccludedBk:
@@ -67,11 +87,13 @@ struct SweepKernel {
   Work work;                    // what runs it
   bool runtime_ok;              // the call site accepts NULL (kRuntimeLocal)
   const char* timed = nullptr;  // ','-separated prefixes of the kernel names timed (default: key)
-  std::size_t cpu_cap = 0;      // the call site's own cap on a CPU device (0: none)
+  std::size_t cpu_cap = 0;      // the call site's own cap with the cpu kernel shape (0: none)
+  std::size_t non_gpu_cap = 0;  // the call site's own cap on devices other than GPUs (0: none)
 };
 
 // Every kernel the library launches with a tunable size. Adding one is one line here (and the
-// ContextImpl::local_size call at its launch site), with a Work value that runs it.
+// ContextImpl::local_size call at its launch site), with a Work value that runs it: a kernel
+// that does not run in its workload is reported and left at its default.
 const SweepKernel kSweep[] = {
     {"morton_bounds_partial", "morton.cl", "morton_bounds_partial", Work::Apetrei30, false},
     {"morton_bounds_final", "morton.cl", "morton_bounds_final", Work::Apetrei30, false},
@@ -84,23 +106,32 @@ const SweepKernel kSweep[] = {
      16},
     {"radix_sort_scan", "radix_sort.cl", "radix_sort_scan", Work::Apetrei30, false},
     {"morton_gather_triangles", "morton.cl", "morton_gather_triangles", Work::Apetrei30, true},
-    {"apetrei_build", "apetrei.cl", "apetrei_build", Work::Apetrei30, true},
+    {"apetrei_build", "apetrei.cl", "apetrei_build", Work::Apetrei30, true, nullptr, 0,
+     detail::kApetreiMaxLocal},
     {"hlbvh_count_boundaries", "hlbvh.cl", "hlbvh_count_boundaries", Work::Hlbvh, true},
     {"hlbvh_scan_counts", "hlbvh.cl", "hlbvh_scan_counts", Work::Hlbvh, false},
     {"hlbvh_write_firsts", "hlbvh.cl", "hlbvh_write_firsts", Work::Hlbvh, true},
-    {"hlbvh_init", "hlbvh.cl", "hlbvh_init", Work::Hlbvh, false},
-    {"hlbvh_split", "hlbvh.cl", "hlbvh_split", Work::Hlbvh, false},
+    {"hlbvh_init", "hlbvh.cl", "hlbvh_init", Work::HlbvhLevels, false},
+    {"hlbvh_split", "hlbvh.cl", "hlbvh_split", Work::HlbvhLevels, false},
     {"hlbvh_top_group", "hlbvh.cl", "hlbvh_top_group", Work::Hlbvh, false},
     {"hlbvh_top_subtrees", "hlbvh.cl", "hlbvh_top_subtrees", Work::Hlbvh, false},
     {"hlbvh_finish", "hlbvh.cl", "hlbvh_finish", Work::Hlbvh, true},
     {"oibvh_build", "oibvh.cl", "oibvh_build", Work::Implicit, false},
-    {"traverse_bk_keys", "traverse_bk.cl", "traverse_bk_keys", Work::Apetrei30, true},
-    {"traverse_bk_scan_reduce", "traverse_bk.cl", "traverse_bk_scan_reduce", Work::Apetrei30, true},
-    {"traverse_bk_scan_top", "traverse_bk.cl", "traverse_bk_scan_top", Work::Apetrei30, false},
-    {"traverse_bk_tables", "traverse_bk.cl", "traverse_bk_tables", Work::Apetrei30, true},
+    {"traverse_bk_keys", "traverse_bk.cl", "traverse_bk_keys", Work::StacklessHash, true},
+    {"traverse_bk_scan_reduce", "traverse_bk.cl", "traverse_bk_scan_reduce", Work::StacklessHash,
+     true},
+    {"traverse_bk_scan_top", "traverse_bk.cl", "traverse_bk_scan_top", Work::StacklessHash, false},
+    {"traverse_bk_tables", "traverse_bk.cl", "traverse_bk_tables", Work::StacklessHash, true},
     {"traverse_stack_closest", "traverse_stack.cl", "traverse_stack_closest", Work::TraceStack,
      true},
     {"traverse_stack_any", "traverse_stack.cl", "traverse_stack_any", Work::OccludedStack, true},
+    {"traverse_packet_closest", "traverse_stack.cl", "traverse_packet_closest", Work::TracePacket,
+     true},
+    {"traverse_packet_any", "traverse_stack.cl", "traverse_packet_any", Work::OccludedPacket, true},
+    {"traverse_stack_implicit_closest", "traverse_stack.cl", "traverse_stack_implicit_closest",
+     Work::TraceImplicit, true},
+    {"traverse_stack_implicit_any", "traverse_stack.cl", "traverse_stack_implicit_any",
+     Work::OccludedImplicit, true},
     {"traverse_bk_closest", "traverse_bk.cl", "traverse_bk_closest", Work::TraceBk, true},
     {"traverse_bk_any", "traverse_bk.cl", "traverse_bk_any", Work::OccludedBk, true},
 };
@@ -131,7 +162,19 @@ struct Workloads {
   const Mesh& mesh;
   Bvh bvh;
   std::vector<Ray> primary, shadow;
+  std::optional<Bvh> implicit;  // built on first use
 
+  const Bvh& implicit_tree() {
+    if (!implicit) {
+      BuildOptions bo;
+      bo.builder = Builder::Implicit;
+      implicit = build(context, mesh, bo);
+    }
+    return *implicit;
+  }
+
+  // The query workloads name their kernel exactly: Stack with packets off runs
+  // traverse_stack_*, with packets on traverse_packet_* (Auto would pick either by the rays).
   void run(Work w) {
     BuildOptions bo;
     TraceOptions to;
@@ -153,17 +196,51 @@ struct Workloads {
         bo.builder = Builder::Hlbvh;
         build(context, mesh, bo);
         return;
+      case Work::HlbvhLevels: {
+        // One launch per top level (hlbvh_init, hlbvh_split), the GPU shape's path, instead of
+        // the two launches a CPU takes for any cluster count (HlbvhLaunch).
+        auto& most = context.impl().service<detail::HlbvhLaunch>().top_group_max;
+        const std::optional<std::uint32_t> kept = most;
+        most = 0;
+        bo.builder = Builder::Hlbvh;
+        try {
+          build(context, mesh, bo);
+        } catch (...) {
+          most = kept;
+          throw;
+        }
+        most = kept;
+        return;
+      }
+      case Work::StacklessHash:
+        bo.builder = Builder::Apetrei;
+        bo.morton_bits = MortonBits::Bits30;
+        bo.stackless_hash = true;  // the hash kernels run in build() on every device
+        build(context, mesh, bo);
+        return;
       case Work::Implicit:
         bo.builder = Builder::Implicit;
         build(context, mesh, bo);
         return;
       case Work::TraceStack:
+      case Work::TracePacket:
         to.traversal = Traversal::Stack;
+        to.packets = w == Work::TracePacket ? Packets::On : Packets::Off;
         trace(context, bvh, primary, to);
         return;
       case Work::OccludedStack:
+      case Work::OccludedPacket:
         to.traversal = Traversal::Stack;
+        to.packets = w == Work::OccludedPacket ? Packets::On : Packets::Off;
         occluded(context, bvh, shadow, to);
+        return;
+      case Work::TraceImplicit:
+        to.traversal = Traversal::Stack;
+        trace(context, implicit_tree(), primary, to);
+        return;
+      case Work::OccludedImplicit:
+        to.traversal = Traversal::Stack;
+        occluded(context, implicit_tree(), shadow, to);
         return;
       case Work::TraceBk:
         to.traversal = Traversal::Stackless;
@@ -176,8 +253,10 @@ struct Workloads {
     }
   }
   std::size_t items(Work w) const {
-    if (w == Work::TraceStack || w == Work::TraceBk) return primary.size();
-    if (w == Work::OccludedStack || w == Work::OccludedBk) return shadow.size();
+    if (w == Work::TraceStack || w == Work::TracePacket || w == Work::TraceImplicit ||
+        w == Work::TraceBk)
+      return primary.size();
+    if (is_query(w)) return shadow.size();
     return mesh.triangles.size();
   }
 };
@@ -186,13 +265,17 @@ struct Measured {
   Spread ms;
   std::size_t local = 0;     // the size the launches used
   std::size_t launches = 0;  // per run
-  std::string error;
+  std::string error;         // why it failed, or why it was skipped
+  bool skipped = false;      // not run: above what the kernel can run
 };
 
-// Times kernel `key` at each of `sizes` (0: the call site's default) running workload `w`,
-// summing the device time of the kernels matching `names`. Every size first runs once untimed
-// (the kernel compiles for it), then the sizes take turns, `reps` rounds, so that the load of
-// a shared machine drifts over all of them alike.
+// Times kernel `key` at each of `sizes` (0: the call site's default, first) running workload
+// `w`, summing the device time of the kernels matching `names`. Every size first runs once
+// untimed (the kernel compiles for it), then the sizes take turns, `reps` rounds, so that the
+// load of a shared machine drifts over all of them alike. A size above the least launch limit
+// of the kernel variants the default run created (ContextImpl::launch_limit: the kernel's
+// work-group limit, and on PoCL its private memory against the worker stack) is skipped with
+// the reason, never launched: the library would lower it anyway (ContextImpl::fit_local).
 std::vector<Measured> measure(detail::ContextImpl& impl, Workloads& loads, Work w, const char* key,
                               const std::vector<std::string>& names,
                               const std::vector<std::size_t>& sizes, int reps, Progress& progress) {
@@ -211,6 +294,15 @@ std::vector<Measured> measure(detail::ContextImpl& impl, Workloads& loads, Work 
       if (!m.error.empty()) continue;
       if (r == -1) {
         progress.step(std::string(key) + " " + (sizes[i] == 0 ? "default" : wg_label(sizes[i])));
+        if (i > 0 && sizes[i] != detail::kRuntimeLocal) {
+          const detail::ContextImpl::LaunchLimit limit = impl.least_launch_limit(names);
+          if (limit.max_local != 0 && sizes[i] > limit.max_local) {
+            m.skipped = true;
+            m.error = "skipped: above the largest work-group the kernel runs, " +
+                      std::to_string(limit.max_local) + " (" + limit.reason + ")";
+            continue;
+          }
+        }
       }
       select(sizes[i]);
       try {
@@ -278,7 +370,7 @@ int run_tune(const TuneArgs& args) {
   std::cerr << "tune: device " << context.device_name() << ", scene " << scene << " ("
             << mesh.triangles.size() << " triangles)\n";
 
-  Workloads loads{context, mesh, build(context, mesh), {}, {}};
+  Workloads loads{context, mesh, build(context, mesh), {}, {}, {}};
   const int side = args.quick ? 256 : 512;
   const Camera cam = framing_camera(mesh);
   loads.primary = camera_rays(cam, side, side);
@@ -290,8 +382,9 @@ int run_tune(const TuneArgs& args) {
   loads.shadow = shadow_rays(mesh, loads.primary, hits, light, 1e-4f * diag);
   const int reps = args.quick ? 5 : 9;
 
-  // The sizes of each kernel: powers of two up to the kernel's limit (every other power with
-  // --quick), then NULL where allowed.
+  // The sizes of each kernel: powers of two up to the device's limit (every other power with
+  // --quick; those above what the kernel runs are skipped with the reason, see measure), then
+  // NULL where allowed.
   struct Plan {
     const SweepKernel* k;
     std::vector<std::size_t> sizes;
@@ -310,14 +403,11 @@ int run_tune(const TuneArgs& args) {
     if (!args.only.empty() &&
         std::find(args.only.begin(), args.only.end(), k.key) == args.only.end())
       continue;
-    const char* kernel_name = k.kernel;
-    if (!cpu && std::string(k.key) == "radix_sort_pass") kernel_name = "radix_sort_gpu_count32";
-    cl::Kernel& kernel = impl.kernel(k.file, kernel_name);
-    cl_int code = CL_SUCCESS;
-    std::size_t max = kernel.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(impl.device(), &code);
-    if (code != CL_SUCCESS) max = impl.limits().max_work_group;
-    max = std::min(max, impl.limits().max_work_group);
+    std::size_t max = impl.limits().max_work_group;
     if (cpu && k.cpu_cap != 0) max = std::min(max, k.cpu_cap);
+    if (context.device_type() != DeviceType::Gpu && k.non_gpu_cap != 0) {
+      max = std::min(max, k.non_gpu_cap);
+    }
     Plan p{&k, {}};
     for (std::size_t s = 1; s <= max; s *= (args.quick ? 4 : 2)) p.sizes.push_back(s);
     if (k.runtime_ok) p.sizes.push_back(detail::kRuntimeLocal);
@@ -328,6 +418,27 @@ int run_tune(const TuneArgs& args) {
   Progress progress(steps, "tune ");
   detail::TuningTable tuned;
   tuned.device = context.device_name();
+  // The file is written after every kernel, so that an interrupted run keeps what it measured
+  // (save_tuning replaces it by a rename: never half written).
+  const std::string path = !args.write         ? std::string()
+                           : !args.out.empty() ? args.out
+                                               : detail::default_tuning_path(context.device_name());
+  if (args.write && path.empty())
+    throw Error("tune: no place for the tuning file (set HOME, XDG_CACHE_HOME or --out)");
+  std::size_t done = 0;
+  auto save = [&](bool complete) {
+    if (!args.write) return;
+    const std::time_t now = std::time(nullptr);
+    char date[32];
+    std::strftime(date, sizeof date, "%Y-%m-%d %H:%M UTC", std::gmtime(&now));
+    std::ostringstream comment;
+    comment << date << ", scene " << scene << " (" << mesh.triangles.size() << " triangles), "
+            << reps << " repeats" << (args.quick ? ", --quick" : "") << "\n";
+    if (!complete) comment << "partial: " << done << " of " << plans.size() << " kernels swept\n";
+    comment << "sizes kept only where the median beats the default's by more than 3% and the\n"
+            << "interquartile ranges of the repeats do not overlap";
+    detail::save_tuning(path, detail::format_tuning(tuned, comment.str()));
+  };
   const std::string head = "{\"device\":\"" + json_escape(context.device_name()) +
                            "\",\"scene\":\"" + json_escape(scene) +
                            "\",\"triangles\":" + std::to_string(mesh.triangles.size());
@@ -353,6 +464,7 @@ int run_tune(const TuneArgs& args) {
            << ",\"unit\":\"" << unit << "\",\"mitems_s\":"
            << (m.ms.median > 0 ? static_cast<double>(items) / m.ms.median / 1e3 : 0.0);
       if (!m.error.empty()) line << ",\"error\":\"" << json_escape(m.error) << "\"";
+      if (m.skipped) line << ",\"skipped\":true";
       line << "}";
       std::cout << line.str() << std::endl;
     };
@@ -362,11 +474,27 @@ int run_tune(const TuneArgs& args) {
         measure(impl, loads, k.work, k.key, names, sizes, reps, progress);
     const Measured& base = ms[0];
     emit(base, true, 0);
+    if (!base.error.empty()) {
+      std::cerr << "\ntune: " << k.key << " failed at its default size in workload "
+                << work_name(k.work) << ": " << base.error << "\n";
+    }
     Measured best = base;
     std::size_t best_size = 0;  // 0: the default
+    std::string skipped;
     for (std::size_t i = 1; i < sizes.size(); ++i) {
       const Measured& m = ms[i];
       emit(m, false, sizes[i]);
+      if (m.skipped) {
+        skipped += (skipped.empty() ? "" : ", ") + wg_label(sizes[i]);
+        if (i + 1 == sizes.size() || !ms[i + 1].skipped) {
+          std::cerr << "\ntune: " << k.key << ": skipped " << skipped << ", "
+                    << m.error.substr(std::string_view("skipped: ").size()) << "\n";
+          skipped.clear();
+        }
+      } else if (!m.error.empty()) {
+        std::cerr << "\ntune: " << k.key << " at " << wg_label(sizes[i]) << " failed: " << m.error
+                  << "\n";
+      }
       if (m.error.empty() && m.launches > 0 && sizes[i] != base.local &&
           m.ms.median < best.ms.median) {
         best = m;
@@ -393,24 +521,33 @@ int run_tune(const TuneArgs& args) {
          << "\",\"speedup\":"
          << (keep && best.ms.median > 0 ? base.ms.median / best.ms.median : 1.0) << "}";
     std::cout << line.str() << std::endl;
+    ++done;
+    save(false);
   }
   progress.finish();
 
   // The whole tuned table against the defaults, per workload, alternating (wall time).
   for (Work w : works) {
     std::vector<double> t_default, t_tuned;
-    for (int r = 0; r < 2 * reps + 1; ++r) {
-      for (int tuned_side = 0; tuned_side < 2; ++tuned_side) {
-        impl.clear_local_sizes();
-        if (tuned_side) {
-          for (const auto& [key, size] : tuned.sizes) impl.set_local_size(key, size);
+    try {
+      for (int r = 0; r < 2 * reps + 1; ++r) {
+        for (int tuned_side = 0; tuned_side < 2; ++tuned_side) {
+          impl.clear_local_sizes();
+          if (tuned_side) {
+            for (const auto& [key, size] : tuned.sizes) impl.set_local_size(key, size);
+          }
+          const auto start = Clock::now();
+          loads.run(w);
+          impl.finish("tuned workload");
+          const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+          if (r > 0) (tuned_side ? t_tuned : t_default).push_back(ms);
         }
-        const auto start = Clock::now();
-        loads.run(w);
-        impl.finish("tuned workload");
-        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-        if (r > 0) (tuned_side ? t_tuned : t_default).push_back(ms);
       }
+    } catch (const std::exception& e) {
+      impl.clear_local_sizes();
+      std::cerr << "tune: workload " << work_name(w) << " failed in the comparison: " << e.what()
+                << "\n";
+      continue;
     }
     impl.clear_local_sizes();
     const Spread d = spread_of(t_default), t = spread_of(t_tuned);
@@ -424,19 +561,7 @@ int run_tune(const TuneArgs& args) {
   }
 
   if (args.write) {
-    const std::string path =
-        !args.out.empty() ? args.out : detail::default_tuning_path(context.device_name());
-    if (path.empty())
-      throw Error("tune: no place for the tuning file (set HOME, XDG_CACHE_HOME or --out)");
-    const std::time_t now = std::time(nullptr);
-    char date[32];
-    std::strftime(date, sizeof date, "%Y-%m-%d %H:%M UTC", std::gmtime(&now));
-    std::ostringstream comment;
-    comment << date << ", scene " << scene << " (" << mesh.triangles.size() << " triangles), "
-            << reps << " repeats" << (args.quick ? ", --quick" : "") << "\n"
-            << "sizes kept only where the median beats the default's by more than 3% and the\n"
-            << "interquartile ranges of the repeats do not overlap";
-    detail::save_tuning(path, detail::format_tuning(tuned, comment.str()));
+    save(true);
     std::cerr << "tune: wrote " << tuned.sizes.size() << " tuned sizes to " << path << "\n";
   }
   return 0;

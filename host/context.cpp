@@ -323,6 +323,22 @@ void check_explicit_local(const ContextImpl& ctx, std::size_t size, std::string_
               std::string(option), std::to_string(size), std::to_string(max));
 }
 
+ContextImpl::LaunchLimit ContextImpl::least_launch_limit(const std::vector<std::string>& prefixes) {
+  LaunchLimit least;
+  for (auto& [key, kernel] : kernels_) {
+    const std::string_view name = std::string_view(key).substr(key.rfind('\n') + 1);
+    const bool match = std::any_of(prefixes.begin(), prefixes.end(),
+                                   [&](const std::string& p) { return name.starts_with(p); });
+    if (!match) continue;
+    const LaunchLimit& limit = launch_limit(kernel);
+    if (least.max_local == 0 || limit.max_local < least.max_local) {
+      least = limit;
+      least.reason = std::string(name) + ": " + limit.reason;
+    }
+  }
+  return least;
+}
+
 std::size_t ContextImpl::fit_local(cl::Kernel& kernel, std::size_t wanted) {
   const std::size_t max = launch_limit(kernel).max_local;
   if (wanted == kRuntimeLocal || wanted <= max) return std::max<std::size_t>(1, wanted);

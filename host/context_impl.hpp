@@ -126,6 +126,10 @@ class ContextImpl {
     std::string reason;         // what sets it, for messages
   };
   const LaunchLimit& launch_limit(cl::Kernel& kernel);
+  /// The least launch_limit over the kernels created so far whose name starts with one of
+  /// `prefixes` (the variants a workload built, for the work-group sweep); max_local is 0
+  /// where none matches.
+  LaunchLimit least_launch_limit(const std::vector<std::string>& prefixes);
 
   /// An automatic size (a call site's default, a tuned size) lowered to what `kernel` runs:
   /// `wanted` where it fits, else the largest power of two within launch_limit (a multiple of
