@@ -1,9 +1,11 @@
 // The option sweep (issue 25): every public option over its edge values (zero, one, odd sizes,
 // powers of two up to and past any device's limits, NaN and infinities for the floating ones,
-// values outside an enum), for every builder and traversal; then the tuned work-group size of
-// every kernel over the `clbvh tune --quick` candidates. Each case runs in a child process (this
-// binary again, filtered to OptionSweepChild.DISABLED_Run, the case in CLBVH_SWEEP_CASE), so a
-// crash or a hang is that case's failure and the sweep goes on. A case passes when every build
+// values outside an enum), for every builder and traversal the option reaches; then the tuned
+// work-group size of every kernel over the `clbvh tune --quick` candidates. Each option case
+// runs in a child process of its own (this binary again, filtered to
+// OptionSweepChild.DISABLED_Run, the case in CLBVH_SWEEP_CASE), so a crash or a hang is that
+// case's failure and the sweep goes on; the tuned sizes of one kernel share a child, which
+// after a crash starts again past the size that crashed. A case passes when every build
 // and query in it answers as the brute-force oracle does, or stops at a clbvh::Error whose
 // `option` field is the option swept and whose message names it. Tuned sizes are automatic:
 // the library lowers them to what a kernel runs, so there every query must answer.
@@ -289,6 +291,24 @@ struct Preset {
   std::function<void(BuildOptions&)> apply;
 };
 
+// The builder presets (by name, or "every") a case of `option` runs under.
+std::string builders_of(const std::string& option) {
+  const std::string field = option.substr(option.find("::") + 2);
+  if (option.starts_with("TraceOptions::")) return "apetrei30 implicit";
+  if (option.starts_with("ContextOptions::")) return "apetrei30 hlbvh implicit";
+  if (field == "cluster_bits" || field == "cluster_bits_max" || field == "top_bins" ||
+      field == "cluster_sah")
+    return "hlbvh cluster_sah auto";
+  if (field == "implicit_leaf_size" || field == "implicit_quantize") {
+    return "implicit implicit_q auto";
+  }
+  if (field == "max_leaf_size") return "apetrei30 apetrei63 hlbvh cluster_sah";
+  if (field == "duplicate_threshold" || field == "wide_codes_threshold" ||
+      field == "rays_per_build")
+    return "apetrei30 hlbvh auto";  // Auto reads them; the others must ignore them
+  return "every";                   // morton_bits, local_size, stackless_hash, the large cases
+}
+
 const std::vector<Preset>& builder_presets() {
   static const std::vector<Preset> presets = {
       {"apetrei30",
@@ -325,12 +345,23 @@ const test::TraversalChoice* traversal_preset(const std::string& name) {
   return nullptr;
 }
 
+// On the large mesh fewer rays, so that the oracle stays quick: camera rays, random rays and
+// rays aimed at triangles.
+std::vector<Ray> large_rays(const Mesh& mesh) {
+  test::RayMaker rm(251);
+  const Aabb box = test::bounds_of(mesh);
+  std::vector<Ray> rays;
+  test::add_camera_rays(rays, {0.5f, 0.5f, 3.0f}, 0.5f * (box.lower + box.upper), 16, 12, 0.8f);
+  test::add_random_rays(rays, rm, box, 32);
+  test::add_aimed_rays(rays, rm, mesh, box, 64);
+  return rays;
+}
+
 class Child {
  public:
   explicit Child(bool large)
       : mesh_(large ? scenes::icosphere(6) : scenes::icosphere(2)),
-        rays_(large ? test::mixed_rays(mesh_, {0.5f, 0.5f, 3.0f}, 251, 40)
-                    : test::mixed_rays(mesh_, {0.5f, 0.5f, 3.0f}, 252, 100)),
+        rays_(large ? large_rays(mesh_) : test::mixed_rays(mesh_, {0.5f, 0.5f, 3.0f}, 252, 100)),
         expected_(ref::trace_brute(mesh_, rays_)) {}
 
   // Runs `c` over every builder and traversal preset it applies to; false when anything
@@ -342,20 +373,19 @@ class Child {
     c.set(co, ignored_b, ignored_t);
     std::optional<Context> ctx;
     if (!attempt(c, "Context", [&] { ctx.emplace(co); })) return ok_;
-    const bool context_case = c.option.starts_with("ContextOptions::");
-    // PoCL compiles a kernel for each work-group size: the size cases keep to the kernels the
-    // option reaches (the build's under one traversal; the traversals' under two builders).
-    const bool build_local = c.option == "BuildOptions::local_size";
-    const bool trace_local = c.option == "TraceOptions::local_size";
-    // The presets: every builder; the case's own where it sets the builder; three builders
-    // for the context's options.
+    // Where each option acts, so that the sweep stays within a CI budget (about 300 children):
+    // a build option under the builders it reaches (and Auto) with the Stack and Stackless
+    // kernels; a trace option under every traversal over an explicit and an implicit tree
+    // (the traversal kernels differ between those only); a context option under three builders
+    // and two traversals. `every` overrides for options that reach every builder.
+    const std::string builders = builders_of(c.option);
+    const bool trace_case = c.option.starts_with("TraceOptions::");
     std::vector<const Preset*> presets;
     for (const Preset& p : builder_presets()) {
-      const std::string name = p.name;
-      if (context_case && name != "apetrei30" && name != "hlbvh" && name != "implicit") continue;
-      // Traversal kernels differ between explicit and implicit trees only.
-      if (trace_local && name != "apetrei30" && name != "implicit") continue;
-      presets.push_back(&p);
+      if (builders == "every" ||
+          (" " + builders + " ").find(std::string(" ") + p.name + " ") != std::string::npos) {
+        presets.push_back(&p);
+      }
     }
     if (c.sets_builder) presets = {nullptr};
     for (const Preset* p : presets) {
@@ -369,10 +399,8 @@ class Child {
       if (!attempt(c, where + " build", [&] { bvh.emplace(build(*ctx, mesh_, bo)); })) continue;
       for (const auto& t : test::kStabilityTraversals) {
         if (c.sets_traversal && &t != &test::kStabilityTraversals[0]) break;
-        if ((c.large || context_case) && std::string(t.name) != "stack" &&
-            std::string(t.name) != "stackless")
+        if (!trace_case && std::string(t.name) != "stack" && std::string(t.name) != "stackless")
           continue;
-        if (build_local && std::string(t.name) != "stack") continue;
         TraceOptions query;
         if (!c.sets_traversal) t.apply(query);
         c.set(unused, bo, query);
@@ -392,11 +420,23 @@ class Child {
   // Tuned work-group size `size` of kernel `k`: the workload that launches it must answer as
   // the oracle does (the library lowers a tuned size to what the kernel runs), and must have
   // launched one of its kernels.
-  bool run_tuned(const TunedKernel& k, std::size_t size) {
+  // Runs the sizes of kTunedSizes from index `first` on, one after another in one Context,
+  // announcing each on stderr ("SWEEP SIZE i") so that the parent knows which one a crash hit.
+  bool run_tuned_from(const TunedKernel& k, std::size_t first) {
     ContextOptions co;
     co.use_tuning = false;
     Context ctx(co);
+    for (std::size_t i = first; i < std::size(kTunedSizes); ++i) {
+      std::fprintf(stderr, "SWEEP SIZE %zu\n", i);
+      run_tuned(ctx, k, kTunedSizes[i]);
+    }
+    return ok_;
+  }
+
+  void run_tuned(Context& ctx, const TunedKernel& k, std::size_t size) {
     detail::ContextImpl& impl = ctx.impl();
+    impl.clear_local_sizes();
+    impl.service<detail::HlbvhLaunch>().top_group_max.reset();
     impl.set_local_size(k.key, size);
     impl.record_kernel_times(true);
     const std::string workload = k.workload;
@@ -438,7 +478,7 @@ class Child {
       for (const auto& [name, t] : times) ran = ran || (name.starts_with(p) && t.launches > 0);
     }
     if (!ran) fail(label + ": no kernel " + k.prefixes + " ran in workload " + workload);
-    return ok_;
+    impl.record_kernel_times(false);
   }
 
  private:
@@ -522,7 +562,7 @@ TEST(OptionSweepChild, DISABLED_Run) {
   if (family == "tuned") {
     const std::size_t second = rest.find(':');
     const TunedKernel& k = kTuned[std::stoul(rest.substr(0, second))];
-    ok = Child(k.large).run_tuned(k, kTunedSizes[std::stoul(rest.substr(second + 1))]);
+    ok = Child(k.large).run_tuned_from(k, std::stoul(rest.substr(second + 1)));
   } else {
     const std::vector<Case> cases = cases_of(family);
     const Case& c = cases.at(std::stoul(rest));
@@ -629,8 +669,8 @@ void expect_passes(const std::string& spec, const std::string& what) {
 }
 
 // Under AddressSanitizer (scripts/sanitize.sh runs the whole suite again, every child several
-// times slower) every third value of each option and every third tuned size: the sanitizer
-// still sees each option's code paths, and the plain run covers every value.
+// times slower) every third value of each option: the sanitizer still sees each option's code
+// paths, and the plain run covers every value.
 #if defined(__SANITIZE_ADDRESS__)
 constexpr std::size_t kStride = 3;
 #else
@@ -678,13 +718,34 @@ INSTANTIATE_TEST_SUITE_P(Options, OptionSweep, testing::ValuesIn(option_names())
 // The tuned work-group size of every kernel over the tune candidates (item 5 of issue 25).
 class TunedSizeSweep : public testing::TestWithParam<std::size_t> {};
 
+// One child runs the sizes of a kernel in turn (a Context each would double the sweep's
+// time); where one crashes or hangs, that size fails and a new child goes on from the next.
 TEST_P(TunedSizeSweep, EveryCandidateRunsAndAnswersAsTheOracle) {
   const TunedKernel& k = kTuned[GetParam()];
-  for (std::size_t s = GetParam() % kStride; s < std::size(kTunedSizes); s += kStride) {
-    expect_passes("tuned:" + std::to_string(GetParam()) + ":" + std::to_string(s),
-                  std::string(k.key) + " tuned to " +
-                      (kTunedSizes[s] == detail::kRuntimeLocal ? std::string("null")
-                                                               : std::to_string(kTunedSizes[s])));
+  const auto label = [&](std::size_t i) {
+    return std::string(k.key) + " tuned to " +
+           (kTunedSizes[i] == detail::kRuntimeLocal ? std::string("null")
+                                                    : std::to_string(kTunedSizes[i]));
+  };
+  for (std::size_t first = 0; first < std::size(kTunedSizes);) {
+    const Outcome o =
+        run_child("tuned:" + std::to_string(GetParam()) + ":" + std::to_string(first), 180.0);
+    if (o.exited && o.code == 0) break;
+    if (o.exited) {
+      ADD_FAILURE() << k.key << ": exit status " << o.code << "\n" << tail(o.output);
+      break;
+    }
+    // The size the child had started last.
+    std::size_t at = first;
+    for (std::size_t pos = o.output.find("SWEEP SIZE "); pos != std::string::npos;
+         pos = o.output.find("SWEEP SIZE ", pos + 1)) {
+      at = std::stoul(o.output.substr(pos + 11));
+    }
+    ADD_FAILURE() << label(at) << ": "
+                  << (o.timed_out ? "hung" : "crashed with signal " + std::to_string(o.signal))
+                  << "\n"
+                  << tail(o.output);
+    first = at + 1;
   }
 }
 
