@@ -130,8 +130,8 @@ std::size_t pocl_private_bytes(std::string_view name, std::string_view defines) 
     std::from_chars(first, defines.data() + defines.size(), entries);
   }
   const bool wide = defines.find("-DCLBVH_STACK_WIDE=1") != std::string_view::npos;
-  // 88 ran and 92 crashed on 1 MiB, 352 and 368 on 4 MiB: 11.4-11.9 KB (three arrays of 64
-  // boxes and costs, the gather's 64 vertex triples).
+  // 88 ran and 92 crashed on 1 MiB, 352 and 368 on 4 MiB, 720 and 730 on 8 MiB (3 runs each):
+  // 11.4-11.9 KB (three arrays of 64 boxes and costs, the gather's 64 vertex triples).
   if (name == "oibvh_build") return 12288;
   // 124 and 128 on 1 MiB: 8.2-8.5 KB (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes).
   if (name == "apetrei_build") return 9216;
