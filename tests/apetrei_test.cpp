@@ -5,6 +5,8 @@
 #include <cmath>
 
 #include "host/bvh_impl.hpp"
+#include "host/context_impl.hpp"
+#include "lib/build.hpp"
 #include "lib/oracle.hpp"
 #include "lib/random.hpp"
 #include "lib/reference.hpp"
@@ -119,6 +121,29 @@ TEST(Apetrei, DuplicateMortonCodesGiveABalancedTree) {
   expect_sound(mesh, bvh);
   EXPECT_EQ(bvh.stats().depth, 12u) << "4096 equal keys split by position: a perfect tree";
   EXPECT_EQ(bvh.stats().duplicate_codes, 4095u);
+}
+
+// BuildOptions::local_size's contract for the Apetrei kernel: above 256 on devices other than
+// GPUs (and above the kernel's own limit anywhere) it is lowered, Stats::local_size_lowered
+// says to what, and the tree is the same; a size that fits is used as given.
+TEST(Apetrei, LargeExplicitSizesAreLoweredAndReported) {
+  const Mesh mesh = scenes::random_soup(3001, 12);
+  auto& ctx = test_context().impl();
+  const auto reference = test::download(test_context(), build(test_context(), mesh, apetrei(4)));
+  const std::size_t limit = ctx.launch_limit(ctx.kernel("apetrei.cl", "apetrei_build")).max_local;
+  const std::size_t cap = test_context().device_type() == DeviceType::Gpu
+                              ? limit
+                              : std::min(limit, detail::kApetreiMaxLocal);
+  const std::size_t asked = ctx.limits().max_work_group;
+  const Bvh bvh = build(test_context(), mesh, apetrei(4, MortonBits::Auto, asked));
+  EXPECT_EQ(bvh.stats().local_size_lowered, asked > cap ? cap : 0u) << "asked " << asked;
+  const auto tree = test::download(test_context(), bvh);
+  ASSERT_EQ(tree.nodes.size(), reference.nodes.size());
+  EXPECT_EQ(std::memcmp(tree.nodes.data(), reference.nodes.data(),
+                        tree.nodes.size() * sizeof(detail::BvhNode)),
+            0);
+  EXPECT_EQ(build(test_context(), mesh, apetrei(4, MortonBits::Auto, 8)).stats().local_size_lowered,
+            0u);
 }
 
 TEST(Apetrei, SeveralLocalSizesGiveTheSameTree) {
