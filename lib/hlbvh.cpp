@@ -60,6 +60,12 @@ std::size_t build_local(const ContextImpl& ctx, const BvhImpl& bvh) {
   return bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
 }
 
+// BuildOptions::local_size as given (launch checks it), else the build default lowered to what
+// `kernel` runs (Rusticl's llvmpipe runs hlbvh_cluster_boxes in groups of at most 32).
+std::size_t auto_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel) {
+  return bvh.local_size != 0 ? bvh.local_size : fit_local(ctx, kernel, default_build_local(ctx));
+}
+
 // The neighbour positions 0..n-2 of the sorted keys (where clusters end) in chunks of about
 // 256, at most 4096 of them (hlbvh_scan_counts is one work-group): one work-item per chunk of
 // per_item positions, for hlbvh_count_boundaries, hlbvh_write_firsts and
@@ -195,7 +201,8 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
                         bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
-  const std::size_t local = bvh.local_size != 0 ? bvh.local_size : (ctx.cpu_shape() ? 8 : 64);
+  const std::size_t local =
+      bvh.local_size != 0 ? bvh.local_size : fit_local(ctx, kernel, ctx.cpu_shape() ? 8 : 64);
   ctx.launch(kernel, units.count, local);
   check(ctx.queue().enqueueCopyBuffer(order_out.mem, bvh.order.mem, 0, 0, words * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH SAH order");
@@ -257,11 +264,10 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
                       unsigned bins) {
   const std::uint32_t n = bvh.prim_count;
   const std::uint32_t count = bvh.cluster_count;
-  const std::size_t local = build_local(ctx, bvh);
   cl::Kernel& boxes = ctx.kernel("hlbvh.cl", "hlbvh_cluster_boxes");
   ContextImpl::set_args(boxes, bvh.cluster_first, cl_uint{count}, bvh.order, s.mesh.vertices,
                         s.mesh.triangles, bvh.clusters);
-  ctx.launch(boxes, count, local);
+  ctx.launch(boxes, count, auto_local(ctx, bvh, boxes));
   build_top(ctx, bvh, s, hs, bins);
 
   Buffer& at = ctx.scratch("hlbvh layout at");
@@ -283,7 +289,7 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   cl::Kernel& permute = ctx.kernel("hlbvh.cl", "hlbvh_permute");
   ContextImpl::set_args(permute, bvh.cluster_first, new_first, at, cl_uint{count}, bvh.order,
                         new_order);
-  ctx.launch(permute, count, local);
+  ctx.launch(permute, count, auto_local(ctx, bvh, permute));
   const std::size_t first_bytes = (std::size_t{count} + 1) * sizeof(cl_uint);
   check(ctx.queue().enqueueCopyBuffer(new_first.mem, bvh.cluster_first.mem, 0, 0, first_bytes),
         "clEnqueueCopyBuffer", "copying the HLBVH cluster starts in top-level order");
@@ -300,7 +306,7 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   cl::Kernel& units = ctx.kernel("hlbvh.cl", "hlbvh_units");
   ContextImpl::set_args(units, cl_uint{count}, bvh.cluster_first, bvh.cluster_link, bvh.top_link,
                         s.flags, unit_end, unit_link_at);
-  ctx.launch(units, count, local);
+  ctx.launch(units, count, auto_local(ctx, bvh, units));
   ctx.ensure(bvh.unit_first, first_bytes, "HLBVH unit starts");
   ctx.ensure(bvh.unit_link, count * kLinkBytes, "HLBVH unit links");
   cl::Kernel& list = ctx.kernel("hlbvh.cl", "hlbvh_unit_list");
@@ -553,7 +559,7 @@ void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
     ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
                           s.mesh.triangles, bvh.cluster_nodes, s.bounds, bvh.tris, bvh.nodes,
                           bvh.clusters);
-    ctx.launch(kernel, units.count, build_local(ctx, bvh));
+    ctx.launch(kernel, units.count, auto_local(ctx, bvh, kernel));
   } else {
     ApetreiClusters clusters{bvh.cluster_shift, bvh.cluster_count, &bvh.cluster_first,
                              &bvh.clusters};
