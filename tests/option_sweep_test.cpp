@@ -568,6 +568,9 @@ TEST(OptionSweepChild, DISABLED_Run) {
     const Case& c = cases.at(std::stoul(rest));
     ok = Child(c.large).run(c);
   }
+  // The parent takes exit status 0 only with this line: a child that ran no case (a filter
+  // that matched nothing) exits 0 too.
+  std::fprintf(stderr, "SWEEP DONE\n");
   std::fflush(stderr);
   std::_Exit(ok ? 0 : 1);
 }
@@ -665,6 +668,8 @@ void expect_passes(const std::string& spec, const std::string& what) {
                   << tail(o.output);
   } else if (!o.exited || o.code != 0) {
     ADD_FAILURE() << what << ": exit status " << o.code << "\n" << tail(o.output);
+  } else if (o.output.find("SWEEP DONE") == std::string::npos) {
+    ADD_FAILURE() << what << ": the child ran no case\n" << tail(o.output);
   }
 }
 
@@ -730,7 +735,12 @@ TEST_P(TunedSizeSweep, EveryCandidateRunsAndAnswersAsTheOracle) {
   for (std::size_t first = 0; first < std::size(kTunedSizes);) {
     const Outcome o =
         run_child("tuned:" + std::to_string(GetParam()) + ":" + std::to_string(first), 180.0);
-    if (o.exited && o.code == 0) break;
+    if (o.exited && o.code == 0) {
+      EXPECT_NE(o.output.find("SWEEP DONE"), std::string::npos)
+          << k.key << ": the child ran no case\n"
+          << tail(o.output);
+      break;
+    }
     if (o.exited) {
       ADD_FAILURE() << k.key << ": exit status " << o.code << "\n" << tail(o.output);
       break;
@@ -759,9 +769,17 @@ INSTANTIATE_TEST_SUITE_P(Kernels, TunedSizeSweep, testing::Range<std::size_t>(0,
 TEST(OptionSweepHarness, ACrashingChildIsReportedAsACrash) {
   const Outcome crash = run_child("crash:0", 60.0);
   EXPECT_FALSE(crash.timed_out) << crash.output;
-  EXPECT_EQ(crash.signal, SIGSEGV) << crash.output;
+  EXPECT_FALSE(crash.exited) << crash.output;
+  // SIGSEGV; under AddressSanitizer (abort_on_error=1) its handler turns it into SIGABRT.
+  EXPECT_TRUE(crash.signal == SIGSEGV || crash.signal == SIGABRT)
+      << "signal " << crash.signal << "\n"
+      << crash.output;
   const Outcome good = run_child("tuned:0:0", 60.0);
   EXPECT_TRUE(good.exited && good.code == 0) << good.output;
+  EXPECT_NE(good.output.find("SWEEP DONE"), std::string::npos) << good.output;
+  // A filter that matches no case: exit status 0 but no verdict, which the sweep fails.
+  const Outcome none = run_child("no_such_family:0", 60.0);
+  EXPECT_EQ(none.output.find("SWEEP DONE"), std::string::npos) << none.output;
 }
 
 }  // namespace
