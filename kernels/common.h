@@ -17,6 +17,13 @@ inline uint clbvh_ctz32(uint x) { return popcount((x & (0u - x)) - 1u); }
 inline ulong clbvh_ctz64(ulong x) { return popcount((x & (0ul - x)) - 1ul); }
 #endif
 
+// a - b, or 0 where b > a. Written as a - min(a, b) rather than a > b ? a - b : 0: clang folds
+// the select form into llvm.usub.sat, an intrinsic that Oclgrind's interpreter does not
+// implement, and a kernel whose call graph reaches it fails to create there; min() stays a
+// built-in call until the implementation's library is linked (PoCL's traversal kernels compile
+// to the same machine code either way).
+inline uint clbvh_sub_sat(uint a, uint b) { return a - min(a, b); }
+
 // For the functions of the traversal loops. PoCL 3.1 keeps them out of line (a call per node
 // visit with the traversal state passed through memory); forcing the ray setup, slab and
 // triangle tests inline measured 1.05x (stack) and 1.13x (stackless) the MRays/s on bunny and
@@ -105,7 +112,7 @@ inline float sub_ulp_magnitude(float x, uint ulps) {
   const uint bits = as_uint(x);
   const uint magnitude = bits & 0x7fffffffu;
   if (magnitude >= 0x7f800000u) return x;
-  return as_float((bits & 0x80000000u) | (magnitude > ulps ? magnitude - ulps : 0u));
+  return as_float((bits & 0x80000000u) | clbvh_sub_sat(magnitude, ulps));
 }
 
 // The box test's interval is the triangle test's widened by a relative 2^-20 (4-8 ulps) at

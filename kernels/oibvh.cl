@@ -53,7 +53,7 @@ inline float oibvh_area_scale(__global const SceneBounds* bounds) {
 }
 
 // The cut level of candidate c in a tree of leaf level L.
-inline uint oibvh_cut(uint leaf_level, uint c) { return leaf_level >= c ? leaf_level - c : 0u; }
+inline uint oibvh_cut(uint leaf_level, uint c) { return clbvh_sub_sat(leaf_level, c); }
 
 // Node at `level` with box area `area` over `prims` primitives, children's costs left, right.
 inline OibvhCosts oibvh_costs(uint leaf_level, uint level, uint candidates, float area, uint prims,
