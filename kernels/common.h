@@ -160,28 +160,31 @@ typedef struct TraceRay {
 //   kz = 0; if (|d.y| > |d[kz]|) kz = 1; if (|d.z| > |d[kz]|) kz = 2   (ties: lowest axis)
 //   kx = kz + 1 mod 3; ky = kx + 1 mod 3; if (d[kz] < 0) swap(kx, ky)  (keeps the winding)
 //   sx = d[kx] / d[kz];  sy = d[ky] / d[kz];  sz = 1 / d[kz]
-CLBVH_INLINE TraceRay make_trace_ray(float8 r) {
-  TraceRay ray;
-  ray.org = r.s012;
-  ray.tmin = r.s3;
+// Written through a pointer rather than returned: clang passes a returned struct through a
+// noalias sret pointer, and inlining that (always_inline inlines even at -cl-opt-disable, which
+// Oclgrind's interactive mode builds with) leaves an llvm.experimental.noalias.scope.decl call
+// that Oclgrind's interpreter does not implement. apetrei_merge does the same.
+CLBVH_INLINE void make_trace_ray(float8 r, TraceRay* ray) {
+  ray->org = r.s012;
+  ray->tmin = r.s3;
   const float3 dir = r.s456;
-  ray.tmax = r.s7;
-  ray.box_tmin = box_widen_down(ray.tmin);
-  ray.inv = clbvh_div3((float3)(1.0f), dir);
-  ray.inv_far = (float3)(add_ulp_magnitude(ray.inv.x, 2u), add_ulp_magnitude(ray.inv.y, 2u),
-                         add_ulp_magnitude(ray.inv.z, 2u));
+  ray->tmax = r.s7;
+  ray->box_tmin = box_widen_down(ray->tmin);
+  ray->inv = clbvh_div3((float3)(1.0f), dir);
+  ray->inv_far = (float3)(add_ulp_magnitude(ray->inv.x, 2u), add_ulp_magnitude(ray->inv.y, 2u),
+                          add_ulp_magnitude(ray->inv.z, 2u));
   // A nonzero component below 2^-128 in magnitude (a denormal) has a reciprocal beyond
   // FLT_MAX, which rounds to +-inf as a +-0 component's does: the slabs of that axis would
   // then read as never entered and cull boxes the ray reaches at large t (found by
   // tests/stability_test.cpp, PrecisionHugeAndDenormalDirections). For the near planes and
   // the far planes behind the origin, +-FLT_MAX is below the true magnitude, i.e. the
   // conservative side; inv_far stays +-inf (above it). An exact +-0 keeps +-inf everywhere.
-  const float3 overflowed_inv = copysign((float3)(FLT_MAX), ray.inv);
-  const int3 overflowed = isinf(ray.inv) & (dir != (float3)(0.0f));
-  ray.inv = select(ray.inv, overflowed_inv, overflowed);
-  ray.inv_back = (float3)(sub_ulp_magnitude(ray.inv.x, 2u), sub_ulp_magnitude(ray.inv.y, 2u),
-                          sub_ulp_magnitude(ray.inv.z, 2u));
-  ray.neg = as_int3(ray.inv);
+  const float3 overflowed_inv = copysign((float3)(FLT_MAX), ray->inv);
+  const int3 overflowed = isinf(ray->inv) & (dir != (float3)(0.0f));
+  ray->inv = select(ray->inv, overflowed_inv, overflowed);
+  ray->inv_back = (float3)(sub_ulp_magnitude(ray->inv.x, 2u), sub_ulp_magnitude(ray->inv.y, 2u),
+                           sub_ulp_magnitude(ray->inv.z, 2u));
+  ray->neg = as_int3(ray->inv);
 
   const float d[3] = {dir.x, dir.y, dir.z};
   uint kz = 0;
@@ -194,9 +197,8 @@ CLBVH_INLINE TraceRay make_trace_ray(float8 r) {
     kx = ky;
     ky = swap;
   }
-  ray.shear = (float3)(clbvh_div(d[kx], d[kz]), clbvh_div(d[ky], d[kz]), clbvh_div(1.0f, d[kz]));
-  ray.perm = (uint4)(kx, ky, kz, 3u);
-  return ray;
+  ray->shear = (float3)(clbvh_div(d[kx], d[kz]), clbvh_div(d[ky], d[kz]), clbvh_div(1.0f, d[kz]));
+  ray->perm = (uint4)(kx, ky, kz, 3u);
 }
 
 // Whether any lane of a comparison result is set (any() of OpenCL C, spelled out).

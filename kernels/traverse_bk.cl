@@ -616,7 +616,7 @@ CLBVH_INLINE bool bk_start(float8 r, TraceRay* ray, BkTraversal* s, __global con
                            __global const uint* order, uint root, uint root_count, bool any) {
   bk_init(s, r.s7);
   if (!ray_is_valid(r.s012, r.s3, r.s456, r.s7) || root == CLBVH_INVALID) return false;
-  *ray = make_trace_ray(r);
+  make_trace_ray(r, ray);
   if (root_count > 0) {
     bk_intersect_leaf(ray, s, tris, order, root, root_count, any);
     return false;

@@ -278,7 +278,7 @@ CLBVH_INLINE bool traversal_start(float8 r, TraceRay* ray, Traversal* s, __globa
                                   bool any) {
   traversal_init(s, r.s7);
   if (!ray_is_valid(r.s012, r.s3, r.s456, r.s7) || root == CLBVH_INVALID) return false;
-  *ray = make_trace_ray(r);
+  make_trace_ray(r, ray);
   if (root_count > 0) {
     intersect_leaf(ray, &s->hit, tris, order, root, root_count, any);
     return false;
@@ -512,8 +512,8 @@ CLBVH_INLINE void packet_start(__global const float8* rays, uint ray_count, uint
     const float8 r = i < ray_count ? rays[i] : (float8)(0.0f);
     const bool valid = i < ray_count && ray_is_valid(r.s012, r.s3, r.s456, r.s7);
     // An idle lane: tmin 1 > tmax -inf, so neither test passes.
-    const TraceRay ray =
-        make_trace_ray(valid ? r : (float8)(0.0f, 0.0f, 0.0f, 1.0f, 1.0f, 1.0f, 1.0f, -INFINITY));
+    TraceRay ray;
+    make_trace_ray(valid ? r : (float8)(0.0f, 0.0f, 0.0f, 1.0f, 1.0f, 1.0f, 1.0f, -INFINITY), &ray);
     const float3 org = ray.org, iv = ray.inv, fr = ray.inv_far, bk = ray.inv_back, shr = ray.shear;
     const int3 neg = ray.neg;
     o[0][j] = org.x, o[1][j] = org.y, o[2][j] = org.z;
