@@ -7,7 +7,9 @@
 #include <cctype>
 #include <charconv>
 #include <cstdlib>
+#include <cstring>
 #include <sstream>
+#include <vector>
 
 #include "host/context_impl.hpp"
 #include "host/device.hpp"
@@ -378,6 +380,11 @@ std::string ContextImpl::build_options(std::string_view defines) const {
   opts += limits_.correctly_rounded_divide ? " -cl-fp32-correctly-rounded-divide-sqrt"
                                            : " -DCLBVH_DIVIDE_FIXUP";
   opts += shape_ == KernelShape::Gpu ? " -DCLBVH_GPU=1" : " -DCLBVH_GPU=0";
+  // The handshake of the bottom-up builds through plain stores and fences instead of atomic
+  // words (kernels/common.h, mail_put): only where it was verified and the atomics cost most,
+  // CPU-shaped kernels on PoCL.
+  if (shape_ == KernelShape::Cpu && platform_name_ == "Portable Computing Language")
+    opts += " -DCLBVH_FENCED_HANDSHAKE=1";
   if (!defines.empty()) opts += " " + std::string(defines);
   if (!options_.build_options.empty()) opts += " " + options_.build_options;
   return opts;
@@ -564,6 +571,22 @@ void ContextImpl::write_async(Buffer& buffer, const void* data, std::size_t byte
   if (bytes == 0) return;
   check(queue_.enqueueWriteBuffer(buffer.mem, CL_FALSE, 0, bytes, data), "clEnqueueWriteBuffer",
         "uploading " + std::string(what));
+}
+
+void ContextImpl::fill(Buffer& buffer, const void* pattern, std::size_t pattern_size,
+                       std::size_t offset, std::size_t bytes, std::string_view what) {
+  if (bytes == 0) return;
+  if (platform_name_ == "Oclgrind") {
+    std::vector<unsigned char> data(bytes);
+    for (std::size_t i = 0; i < bytes; i += pattern_size)
+      std::memcpy(&data[i], pattern, pattern_size);
+    check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, offset, bytes, data.data()),
+          "clEnqueueWriteBuffer", "filling " + std::string(what));
+    return;
+  }
+  check(clEnqueueFillBuffer(queue_(), buffer.mem(), pattern, pattern_size, offset, bytes, 0,
+                            nullptr, nullptr),
+        "clEnqueueFillBuffer", "filling " + std::string(what));
 }
 
 void ContextImpl::read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what) {

@@ -192,6 +192,16 @@ class ContextImpl {
   /// queue has run it (a later blocking read or finish()).
   void write_async(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
   void read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);
+  /// Enqueues filling `bytes` bytes from `offset` with copies of the `pattern_size`-byte
+  /// pattern (clEnqueueFillBuffer). On Oclgrind a blocking write instead: its uninitialised-value
+  /// checker (21.10) treats memory filled by clEnqueueFillBuffer as never written and reports
+  /// every kernel that reads it (tests/repro/README.md).
+  void fill(Buffer& buffer, const void* pattern, std::size_t pattern_size, std::size_t offset,
+            std::size_t bytes, std::string_view what);
+  /// The same for a 32-bit pattern over the first `bytes` bytes.
+  void fill(Buffer& buffer, cl_uint pattern, std::size_t bytes, std::string_view what) {
+    fill(buffer, &pattern, sizeof pattern, 0, bytes, what);
+  }
   /// A copy out of a buffer that only enqueues: `data` is filled once the queue has run it
   /// (a later blocking read or finish()), and must outlive that.
   void read_async(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);

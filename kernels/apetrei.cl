@@ -98,22 +98,49 @@ typedef struct ApetreiNode {
   ChildAux aux;
 } ApetreiNode;
 
+// A child's words in its mailbox (common.h, mail_put): box, SAH cost and figures.
+#define APETREI_MAIL_WORDS 10u
+
+inline void mail_put_child(__global uint* box, const ApetreiNode* node) {
+  mail_put(box, 0, as_uint(node->lo.x));
+  mail_put(box, 1, as_uint(node->lo.y));
+  mail_put(box, 2, as_uint(node->lo.z));
+  mail_put(box, 3, as_uint(node->hi.x));
+  mail_put(box, 4, as_uint(node->hi.y));
+  mail_put(box, 5, as_uint(node->hi.z));
+  mail_put(box, 6, as_uint(node->aux.cost));
+  mail_put(box, 7, node->aux.height);
+  mail_put(box, 8, node->aux.inner);
+  mail_put(box, 9, node->aux.leaves);
+}
+
+inline void mail_take_child(__global uint* box, float3* lo, float3* hi, ChildAux* a) {
+  *lo = (float3)(as_float(mail_take(box, 0)), as_float(mail_take(box, 1)),
+                 as_float(mail_take(box, 2)));
+  *hi = (float3)(as_float(mail_take(box, 3)), as_float(mail_take(box, 4)),
+                 as_float(mail_take(box, 5)));
+  a->cost = as_float(mail_take(box, 6));
+  a->height = mail_take(box, 7);
+  a->inner = mail_take(box, 8);
+  a->leaves = mail_take(box, 9);
+}
+
 // Merges two sibling nodes into their parent, internal node `parent` with range [l, r] and box
 // [lo, hi]: the SAH decision (cT = cI = 1) to keep the node or to collapse its subtree into
 // one leaf where that is no dearer, or in a refit the decision the build stored. The left
 // child's cost is added first whatever the arrival order, so the figures are deterministic.
-CLBVH_INLINE ApetreiNode apetrei_merge(ChildAux left, ChildAux right, uint parent, uint l, uint r,
-                                       float3 lo, float3 hi, float scale, __global const uint* keys,
-                                       uint wide, uint n, uint max_leaf, uint refit,
-                                       __global const BvhNode* nodes,
-                                       __global const BuildInfo* info, bool clustered,
-                                       uint cluster_shift, __global const uint* cluster_first,
-                                       uint cluster_count, __global const HlbvhCluster* clusters) {
-  ApetreiNode m;
-  m.lo = lo;
-  m.hi = hi;
-  m.l = l;
-  m.r = r;
+// Written through `m` rather than returned, as make_trace_ray in common.h (Oclgrind).
+CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint l, uint r,
+                                float3 lo, float3 hi, float scale, __global const uint* keys,
+                                uint wide, uint n, uint max_leaf, uint refit,
+                                __global const BvhNode* nodes, __global const BuildInfo* info,
+                                bool clustered, uint cluster_shift,
+                                __global const uint* cluster_first, uint cluster_count,
+                                __global const HlbvhCluster* clusters, ApetreiNode* m) {
+  m->lo = lo;
+  m->hi = hi;
+  m->l = l;
+  m->r = r;
   const float area = box_area(lo, hi, scale);
   const uint prims = r - l + 1;
   const float inner_cost = area + (left.cost + right.cost);
@@ -138,21 +165,20 @@ CLBVH_INLINE ApetreiNode apetrei_merge(ChildAux left, ChildAux right, uint paren
     collapse = prims <= max_leaf && leaf_cost <= inner_cost;
   }
   if (collapse) {
-    m.ref = l;
-    m.count = prims;
-    m.aux.cost = leaf_cost;
-    m.aux.height = 0;
-    m.aux.inner = 0;
-    m.aux.leaves = 1;
+    m->ref = l;
+    m->count = prims;
+    m->aux.cost = leaf_cost;
+    m->aux.height = 0;
+    m->aux.inner = 0;
+    m->aux.leaves = 1;
   } else {
-    m.ref = parent;
-    m.count = 0;
-    m.aux.cost = inner_cost;
-    m.aux.height = 1 + max(left.height, right.height);
-    m.aux.inner = 1 + left.inner + right.inner;
-    m.aux.leaves = left.leaves + right.leaves;
+    m->ref = parent;
+    m->count = 0;
+    m->aux.cost = inner_cost;
+    m->aux.height = 1 + max(left.height, right.height);
+    m->aux.inner = 1 + left.inner + right.inner;
+    m->aux.leaves = left.leaves + right.leaves;
   }
-  return m;
 }
 
 // Leaves per work-item of apetrei_build (its `chunk`) and so its private stack: at most
@@ -205,7 +231,7 @@ CLBVH_INLINE ApetreiNode apetrei_merge(ChildAux left, ChildAux right, uint paren
 // shared, best of 6 x 9 builds): 4.19 ms at chunk 1 (the paper's form), 2.75 ms at chunk 64.
 __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
                             __global const TriVerts* tris, uint max_leaf, uint refit,
-                            __global BvhNode* nodes, __global uint* flags, __global ChildAux* aux,
+                            __global BvhNode* nodes, __global uint* flags, __global uint* aux,
                             __global BuildInfo* info, __global const SceneBounds* bounds,
                             uint cluster_shift, __global const uint* cluster_first,
                             uint cluster_count, __global HlbvhCluster* clusters, uint chunk) {
@@ -279,37 +305,29 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
       } else {
         const uint side = parent_is_right_boundary ? 0u : 1u;  // we are its left / right child
         store_child(&nodes[parent].child[side], cur.lo, cur.hi, cur.ref, cur.count);
-        aux[2 * parent + side] = cur.aux;
-        // Publish our child slot before the exchange, so the sibling that arrives second sees
-        // it in every work-group of every device (OpenCL 1.2 atomics are relaxed; x86 would
-        // hide a missing fence, a GPU's non-coherent L1 would not).
-        mem_fence(CLK_GLOBAL_MEM_FENCE);
+        __global uint* mine = aux + (2 * parent + side) * CLBVH_MAIL_WORDS;
+        mail_put_child(mine, &cur);
+        mail_publish();
         // The first arrival stores the range end its sibling lacks and stops; the second gets
         // it.
         const uint other = atomic_xchg(&flags[parent], parent_is_right_boundary ? l : r);
         if (other == CLBVH_INVALID) break;
-        // Order the reads of the sibling's slot after the exchange that proved it was written.
-        mem_fence(CLK_GLOBAL_MEM_FENCE);
-        flags[parent] = CLBVH_INVALID;  // ready for the next build; nobody reads it again now
+        flag_reset(&flags[parent]);  // ready for the next build; nobody reads it again now
+        mail_acquire();
+        mail_clear(mine, APETREI_MAIL_WORDS);
         if (parent_is_right_boundary) {
           new_r = other;
         } else {
           new_l = other;
         }
-        // The sibling's slot, read through volatile pointers so no stale copy is used.
-        volatile __global BvhChild* sib =
-            (volatile __global BvhChild*)&nodes[parent].child[1 - side];
-        volatile __global ChildAux* sib_aux =
-            (volatile __global ChildAux*)&aux[2 * parent + 1 - side];
-        sib_lo = (float3)(sib->lo[0], sib->lo[1], sib->lo[2]);
-        sib_hi = (float3)(sib->hi[0], sib->hi[1], sib->hi[2]);
-        const ChildAux sa = {sib_aux->cost, sib_aux->height, sib_aux->inner, sib_aux->leaves};
+        ChildAux sa;
+        mail_take_child(aux + (2 * parent + 1 - side) * CLBVH_MAIL_WORDS, &sib_lo, &sib_hi, &sa);
         left = side == 0 ? cur.aux : sa;
         right = side == 0 ? sa : cur.aux;
       }
-      cur = apetrei_merge(left, right, parent, new_l, new_r, min(cur.lo, sib_lo),
-                          max(cur.hi, sib_hi), scale, keys, wide, n, max_leaf, refit, nodes, info,
-                          clustered, cluster_shift, cluster_first, cluster_count, clusters);
+      apetrei_merge(left, right, parent, new_l, new_r, min(cur.lo, sib_lo), max(cur.hi, sib_hi),
+                    scale, keys, wide, n, max_leaf, refit, nodes, info, clustered, cluster_shift,
+                    cluster_first, cluster_count, clusters, &cur);
     }
     if (!root) continue;
 

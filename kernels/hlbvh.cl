@@ -46,14 +46,18 @@ inline float3 entry_center(__global const TopEntry* e) {
   return vload3(0, e->lo) * 0.5f + vload3(0, e->hi) * 0.5f;
 }
 
-// One child's figures at its parent, for the sibling that merges them (as ChildAux in
-// apetrei.cl; the same scratch buffer, used here only at the top-level slots).
+// One child's figures, as ChildAux in apetrei.cl.
 typedef struct TopAux {
   float cost;
   uint height;
   uint inner;
   uint leaves;
 } TopAux;
+
+// A top-level child's words in its mailbox at the parent (common.h, mail_put; the scratch of
+// apetrei_build, used here only at the top-level slots): box, SAH cost, figures and the
+// top-level height below it.
+#define TOP_MAIL_WORDS 11u
 
 // Surface area in units of the scene's largest extent, as box_area in apetrei.cl (the same
 // operations, so top and bottom costs add up consistently).
@@ -938,14 +942,14 @@ __kernel void hlbvh_top_subtrees(uint bins, __global TopEntry* entries_a,
 // In:  [0] C, [1] first, [2] clusters, [3] cluster_link, [4] top_link, [9] bounds
 // In/out: [6] flags (CLBVH_INVALID at the top-level slots on entry and again on exit),
 //      [10] status: [0] is copied into info, [1] set to the top tree's depth.
-// Out: [5] nodes (the top-level slots), [7] aux and [11] top_heights (scratch, 2 per split),
-//      [8] info (root, depth, counts, root box, SAH cost, status).
+// In/out: [7] aux: the mailboxes (common.h, mail_put), empty on entry and again on exit.
+// Out: [5] nodes (the top-level slots), [8] info (root, depth, counts, root box, SAH cost, status).
 __kernel void hlbvh_finish(uint count, __global const uint* first,
                            __global const HlbvhCluster* clusters,
                            __global const uint2* cluster_link, __global const uint2* top_link,
-                           __global BvhNode* nodes, __global uint* flags, __global TopAux* aux,
+                           __global BvhNode* nodes, __global uint* flags, __global uint* aux,
                            __global BuildInfo* info, __global const SceneBounds* bounds,
-                           __global uint* status, __global uint* top_heights) {
+                           __global uint* status) {
   const uint j = get_global_id(0);
   if (j >= count) return;
   const float area_unit = top_area_scale(bounds);
@@ -966,24 +970,37 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
     vstore3(hi, 0, mine_slot->hi);
     mine_slot->ref = ref;
     mine_slot->count = child_count;
-    aux[2 * slot + side] = mine;
-    top_heights[2 * s + side] = top_height;
-
-    // The protocol of apetrei_build: publish the slot before the exchange, so the sibling that
-    // arrives second sees it from any work-group of any device (OpenCL 1.2 atomics are
-    // relaxed and a GPU's L1 is not coherent across compute units); the first arrival stops.
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
+    // The mailbox protocol of apetrei_build (common.h, mail_put): the words first, then the
+    // exchange; the first arrival stops.
+    __global uint* box = aux + (2 * slot + side) * CLBVH_MAIL_WORDS;
+    mail_put(box, 0, as_uint(lo.x));
+    mail_put(box, 1, as_uint(lo.y));
+    mail_put(box, 2, as_uint(lo.z));
+    mail_put(box, 3, as_uint(hi.x));
+    mail_put(box, 4, as_uint(hi.y));
+    mail_put(box, 5, as_uint(hi.z));
+    mail_put(box, 6, as_uint(mine.cost));
+    mail_put(box, 7, mine.height);
+    mail_put(box, 8, mine.inner);
+    mail_put(box, 9, mine.leaves);
+    mail_put(box, 10, top_height);
+    mail_publish();
     if (atomic_xchg(&flags[slot], 0u) == CLBVH_INVALID) return;
-    // Order the reads of the sibling's slot after the exchange that proved it was written.
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
-    flags[slot] = CLBVH_INVALID;  // ready for the next build; nobody reads it again now
+    flag_reset(&flags[slot]);  // ready for the next build; nobody reads it again now
+    mail_acquire();
+    mail_clear(box, TOP_MAIL_WORDS);
 
-    volatile __global BvhChild* sib = (volatile __global BvhChild*)&nodes[slot].child[1 - side];
-    volatile __global TopAux* sib_aux = (volatile __global TopAux*)&aux[2 * slot + 1 - side];
-    const float3 sib_lo = (float3)(sib->lo[0], sib->lo[1], sib->lo[2]);
-    const float3 sib_hi = (float3)(sib->hi[0], sib->hi[1], sib->hi[2]);
-    const TopAux sa = {sib_aux->cost, sib_aux->height, sib_aux->inner, sib_aux->leaves};
-    top_height = 1 + max(top_height, ((volatile __global uint*)top_heights)[2 * s + 1 - side]);
+    __global uint* sib = aux + (2 * slot + 1 - side) * CLBVH_MAIL_WORDS;
+    const float3 sib_lo = (float3)(as_float(mail_take(sib, 0)), as_float(mail_take(sib, 1)),
+                                   as_float(mail_take(sib, 2)));
+    const float3 sib_hi = (float3)(as_float(mail_take(sib, 3)), as_float(mail_take(sib, 4)),
+                                   as_float(mail_take(sib, 5)));
+    TopAux sa;
+    sa.cost = as_float(mail_take(sib, 6));
+    sa.height = mail_take(sib, 7);
+    sa.inner = mail_take(sib, 8);
+    sa.leaves = mail_take(sib, 9);
+    top_height = 1 + max(top_height, mail_take(sib, 10));
     lo = fmin(lo, sib_lo);
     hi = fmax(hi, sib_hi);
     // Left before right whatever the arrival order, so the figures are deterministic.
@@ -1443,7 +1460,8 @@ __kernel void hlbvh_permute(__global const uint* first, __global const uint* new
 
 // hlbvh_units
 // Index space: C work-items (any local size), one per cluster position q; C >= 2.
-// Bottom-up over the top tree as in hlbvh_finish (the same flags protocol and fences): each
+// Bottom-up over the top tree as in hlbvh_finish (the same flags protocol; the only datum, the
+// range end, travels in the flag itself, so no mailbox): each
 // work-item carries its subtree's range of positions [a, b] of the new order; at each split
 // the first arrival stores its range end for the sibling and stops, the second has the
 // node's range. A node of more than SAH_UNIT primitives ends the walk, and each child of it
@@ -1472,13 +1490,11 @@ __kernel void hlbvh_units(uint count, __global const uint* first,
     const uint s = link.x;
     const uint side = link.y;
     const uint slot = first[s + 1] - 1;
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
     // The first arrival leaves the end of its range that its sibling lacks: a left child its
     // first position, a right child its last.
     const uint other = atomic_xchg(&flags[slot], side == 0 ? a : b);
     if (other == CLBVH_INVALID) return;
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
-    flags[slot] = CLBVH_INVALID;
+    flag_reset(&flags[slot]);
     // Our range and the sibling's.
     const uint mine_a = a;
     const uint mine_b = b;

@@ -105,6 +105,11 @@ typedef struct HlbvhCluster {
 /// waiting for their right sibling has this many entries on CPU devices; GPUs sweep one).
 #define CLBVH_APETREI_MAX_CHUNK 128u
 
+/// 32-bit words of one handshake mailbox of the bottom-up builds (kernels/common.h, mail_put):
+/// a child's box, SAH cost and figures, left at its parent for the sibling that arrives second.
+/// Two per internal node (one per child side); CLBVH_INVALID in every word between builds.
+#define CLBVH_MAIL_WORDS 12u
+
 /// What the key -> node perfect hash of the Binder-Keller traversal (kernels/traverse_bk.cl)
 /// reports back from the device in one read.
 typedef struct BkHashReport {

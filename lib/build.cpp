@@ -26,10 +26,10 @@ struct MeshSlot {
 };
 
 BuildScratch build_scratch(ContextImpl& ctx) {
-  return {ctx.scratch("bounds partials"),     ctx.scratch("scene bounds"),
-          ctx.scratch("primitive indices"),   ctx.scratch("build flags"),
-          ctx.scratch("build child figures"), ctx.scratch("build info"),
-          ctx.scratch("duplicate counter"),   ctx.service<MeshSlot>().mesh};
+  return {ctx.scratch("bounds partials"),   ctx.scratch("scene bounds"),
+          ctx.scratch("primitive indices"), ctx.scratch("build flags"),
+          ctx.scratch("build mailboxes"),   ctx.scratch("build info"),
+          ctx.scratch("duplicate counter"), ctx.service<MeshSlot>().mesh};
 }
 
 std::size_t lower_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, std::size_t local,
@@ -57,9 +57,7 @@ void count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint
   const std::size_t items = std::min<std::size_t>(n, 256);
   const auto per_item = static_cast<cl_uint>((n + items - 1) / items);
   ctx.ensure(counter, sizeof(cl_uint), "duplicate counter");
-  const cl_uint zero = 0;
-  check(ctx.queue().enqueueFillBuffer(counter.mem, zero, 0, sizeof zero), "clEnqueueFillBuffer",
-        "clearing the duplicate counter");
+  ctx.fill(counter, 0u, sizeof(cl_uint), "the duplicate counter");
   ContextImpl::set_args(kernel, keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, per_item, counter);
   ctx.launch(
       kernel, items,
@@ -79,10 +77,19 @@ void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
   const std::size_t before = flags.capacity;
   ctx.ensure(flags, count * sizeof(cl_uint), "build flags");
   if (flags.capacity != before) {
-    const cl_uint invalid = CLBVH_INVALID;
-    check(ctx.queue().enqueueFillBuffer(flags.mem, invalid, 0,
-                                        flags.capacity / sizeof(cl_uint) * sizeof(cl_uint)),
-          "clEnqueueFillBuffer", "initialising build flags");
+    ctx.fill(flags, CLBVH_INVALID, flags.capacity / sizeof(cl_uint) * sizeof(cl_uint),
+             "build flags");
+  }
+}
+
+// The mailboxes must hold CLBVH_INVALID in every word when a build kernel starts; the kernels
+// empty them again, so they are filled only when (re)allocated.
+void ensure_mail(ContextImpl& ctx, Buffer& mail, std::size_t count) {
+  const std::size_t before = mail.capacity;
+  ctx.ensure(mail, 2 * count * CLBVH_MAIL_WORDS * sizeof(cl_uint), "build mailboxes");
+  if (mail.capacity != before) {
+    ctx.fill(mail, CLBVH_INVALID, mail.capacity / sizeof(cl_uint) * sizeof(cl_uint),
+             "build mailboxes");
   }
 }
 
@@ -98,7 +105,7 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
   const std::uint32_t n = bvh.prim_count;
   const bool wide = bvh.stats.morton_bits == 63;
   ensure_flags(ctx, s.flags, n);
-  ctx.ensure(s.aux, 2 * std::size_t{n} * 16, "build child figures");
+  ensure_mail(ctx, s.aux, n);
   ctx.ensure(s.info, sizeof(BuildInfo), "build info");
   if (!refit) {
     ctx.ensure(bvh.nodes, (n - 1) * sizeof(BvhNode), "BVH nodes");

@@ -29,7 +29,7 @@ struct BuildScratch {
   Buffer& bounds;
   Buffer& values_unsorted;
   Buffer& flags;
-  Buffer& aux;
+  Buffer& aux;  // the handshake mailboxes of apetrei_build and hlbvh_finish (ensure_mail)
   Buffer& info;
   Buffer& counter;
   DeviceMesh& mesh;
@@ -44,6 +44,9 @@ std::size_t default_build_local(const ContextImpl& ctx);
 /// Fills `flags` with CLBVH_INVALID when it is (re)allocated for `count` words: what the build
 /// kernels expect on entry and restore on exit.
 void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count);
+/// The same for the handshake mailboxes of `count` leaves (2 per internal node, CLBVH_MAIL_WORDS
+/// words each; kernels/common.h, mail_put): every word CLBVH_INVALID when a build starts.
+void ensure_mail(ContextImpl& ctx, Buffer& mail, std::size_t count);
 
 /// Clusters for apetrei_build (HLBVH): no node merges across a position whose key differs from
 /// the next one in key >> shift. count <= 1 builds the one tree over all primitives, as plain

@@ -37,7 +37,6 @@ struct HlbvhScratch {
   Buffer* tasks[2];      // HlbvhTask[C / 2]: the work queues, ping-pong between levels
   Buffer& level_counts;  // uint[(C + 3) kCountStride]: tasks per level of the top tree
   Buffer& status;        // uint[2]: CLBVH_STATUS_HLBVH_* bits, the top tree's depth
-  Buffer& top_heights;   // uint[2 C]: the top-level height below each child slot (finish)
 };
 
 HlbvhScratch hlbvh_scratch(ContextImpl& ctx) {
@@ -47,8 +46,7 @@ HlbvhScratch hlbvh_scratch(ContextImpl& ctx) {
           {&ctx.scratch("hlbvh entries 0"), &ctx.scratch("hlbvh entries 1")},
           {&ctx.scratch("hlbvh tasks 0"), &ctx.scratch("hlbvh tasks 1")},
           ctx.scratch("hlbvh level counts"),
-          ctx.scratch("hlbvh status"),
-          ctx.scratch("hlbvh top heights")};
+          ctx.scratch("hlbvh status")};
 }
 
 // A wanted work-group size, lowered to what the kernel allows on this device.
@@ -136,9 +134,7 @@ void choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, unsign
   const PositionChunks c = position_chunks(n);
   Buffer& histogram = ctx.scratch("hlbvh prefix histogram");
   ctx.ensure(histogram, 64 * sizeof(cl_uint), "hlbvh prefix histogram");
-  const cl_uint zero = 0;
-  check(ctx.queue().enqueueFillBuffer(histogram.mem, zero, 0, 64 * sizeof(cl_uint)),
-        "clEnqueueFillBuffer", "clearing the HLBVH prefix histogram");
+  ctx.fill(histogram, 0u, 64 * sizeof(cl_uint), "the HLBVH prefix histogram");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_prefix_histogram");
   ContextImpl::set_args(kernel, bvh.keys, wide, cl_uint{n}, c.per_item,
                         static_cast<cl_uint>(c.chunks), histogram);
@@ -240,15 +236,12 @@ std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t n,
 // Enqueues hlbvh_finish: the top levels' boxes and figures into bvh.nodes and s.info, their
 // depth into hs.status[1].
 void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs) {
-  ctx.ensure(hs.top_heights, 2 * std::size_t{bvh.cluster_count} * sizeof(cl_uint),
-             "hlbvh top heights");
   // The slots of the top-level splits come from the cluster starts; the records joined are
   // the units'.
   const Units units = units_of(bvh);
   cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
   ContextImpl::set_args(finish, cl_uint{units.count}, bvh.cluster_first, bvh.clusters, *units.links,
-                        bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds, hs.status,
-                        hs.top_heights);
+                        bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds, hs.status);
   ctx.launch(finish, units.count,
              bvh.local_size != 0
                  ? bvh.local_size
@@ -300,9 +293,7 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
         "clEnqueueCopyBuffer", "copying the HLBVH order in top-level order");
 
   ensure_flags(ctx, s.flags, n);
-  const cl_uint zero = 0;
-  check(ctx.queue().enqueueFillBuffer(unit_end.mem, zero, 0, count * sizeof(cl_uint)),
-        "clEnqueueFillBuffer", "clearing the HLBVH unit ends");
+  ctx.fill(unit_end, 0u, count * sizeof(cl_uint), "the HLBVH unit ends");
   cl::Kernel& units = ctx.kernel("hlbvh.cl", "hlbvh_units");
   ContextImpl::set_args(units, cl_uint{count}, bvh.cluster_first, bvh.cluster_link, bvh.top_link,
                         s.flags, unit_end, unit_link_at);
@@ -473,9 +464,8 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
       choose_cluster_bits(ctx, bvh, hs, code_bits, prefix, prefix_max);
     } else {
       const cl_uint2 words = {{prefix, code_bits - prefix}};
-      check(ctx.queue().enqueueFillBuffer(hs.header.mem, words, kHeaderBits * sizeof(cl_uint),
-                                          sizeof words),
-            "clEnqueueFillBuffer", "setting the HLBVH cluster shift");
+      ctx.fill(hs.header, &words, sizeof words, kHeaderBits * sizeof(cl_uint), sizeof words,
+               "the HLBVH cluster shift");
     }
     find_clusters(ctx, bvh, hs);
     if (options.cluster_sah) {
@@ -518,7 +508,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   if (bvh.cluster_sah) {
     // hlbvh_finish expects the flags and figures of apetrei_build's scratch.
     ensure_flags(ctx, s.flags, n);
-    ctx.ensure(s.aux, 2 * std::size_t{n} * 16, "build child figures");
+    ensure_mail(ctx, s.aux, n);
     ctx.ensure(s.info, sizeof(BuildInfo), "build info");
   }
   // The top levels first with the layout; the subtrees below (the units', the clusters'),
@@ -552,7 +542,7 @@ void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   ctx.write(hs.status, &zero, sizeof zero, "hlbvh status");
   if (bvh.cluster_sah) {
     ensure_flags(ctx, s.flags, bvh.prim_count);
-    ctx.ensure(s.aux, 2 * std::size_t{bvh.prim_count} * 16, "build child figures");
+    ensure_mail(ctx, s.aux, bvh.prim_count);
     ctx.ensure(s.info, sizeof(BuildInfo), "build info");
     const Units units = units_of(bvh);
     cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah_refit");

@@ -47,9 +47,7 @@ std::size_t hash_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, std::
 }
 
 void fill_zero(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const char* what) {
-  const cl_uint zero = 0;
-  check(ctx.queue().enqueueFillBuffer(buffer.mem, zero, 0, bytes), "clEnqueueFillBuffer",
-        std::string("initialising ") + what);
+  ctx.fill(buffer, 0u, bytes, what);
 }
 
 // Buckets per work-item of the scan and of the seed search (traverse_bk_scan_reduce,
