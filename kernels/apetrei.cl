@@ -203,10 +203,11 @@ CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint
 //      cluster_count: with cluster_count >= 2, positions where key >> cluster_shift changes
 //      end clusters as described above; cluster_count <= 1 builds the one tree over [0..n-1];
 //      [15] chunk.
-// In/out: [7] flags: n - 1 words, CLBVH_INVALID on entry and again on exit.
-// Out: [6] nodes (n - 1), [8] aux (2 per node, scratch), [9] info (root, depth, counts, SAH
-//      cost; not written with clusters), [14] clusters (cluster_count records, written only
-//      with clusters).
+// In/out: [7] flags: n - 1 words, CLBVH_INVALID on entry and again on exit; [8] aux: the
+//      mailboxes (2 per node, CLBVH_MAIL_WORDS words each; common.h, mail_put), empty on entry
+//      and again on exit.
+// Out: [6] nodes (n - 1), [9] info (root, depth, counts, SAH cost; not written with
+//      clusters), [14] clusters (cluster_count records, written only with clusters).
 //
 // Apetrei's rule makes a node's parent the boundary split (l - 1 or r) with the longer common
 // prefix; the two children of a node meet there. In the paper every leaf climbs on its own
@@ -227,8 +228,9 @@ CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint
 // exchange's direction of merging never changes which child is left; tests/apetrei_test.cpp
 // compares chunks 1 to 128). On PoCL an exchange (a locked instruction on x86) waits for every
 // store before it, the child slots just written: with one leaf per work-item that wait was the
-// kernel's largest cost. Measured on bunny (2 cores, interleaved runs while the machine was
-// shared, best of 6 x 9 builds): 4.19 ms at chunk 1 (the paper's form), 2.75 ms at chunk 64.
+// kernel's largest cost, which the sweep mostly avoids. The exchange's data travels through
+// the mailboxes of common.h (mail_put), atomic words except where the host chose the fenced
+// form.
 __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
                             __global const TriVerts* tris, uint max_leaf, uint refit,
                             __global BvhNode* nodes, __global uint* flags, __global uint* aux,
