@@ -578,7 +578,7 @@ void ContextImpl::fill(Buffer& buffer, const void* pattern, std::size_t pattern_
   if (bytes == 0) return;
   if (platform_name_ == "Oclgrind") {
     std::vector<unsigned char> data(bytes);
-    for (std::size_t i = 0; i < bytes; i += pattern_size)
+    for (std::size_t i = 0; i + pattern_size <= bytes; i += pattern_size)
       std::memcpy(&data[i], pattern, pattern_size);
     check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, offset, bytes, data.data()),
           "clEnqueueWriteBuffer", "filling " + std::string(what));

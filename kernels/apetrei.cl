@@ -101,24 +101,35 @@ typedef struct ApetreiNode {
 // A child's words in its mailbox (common.h, mail_put): box, SAH cost and figures.
 #define APETREI_MAIL_WORDS 10u
 
-inline void mail_put_child(__global uint* box, const ApetreiNode* node) {
+// The fenced form (common.h) leaves the box out: the sibling reads it from the child slot in
+// the parent node, stored before the same fence.
+CLBVH_INLINE void mail_put_child(__global uint* box, const ApetreiNode* node) {
+#if !CLBVH_FENCED_HANDSHAKE
   mail_put(box, 0, as_uint(node->lo.x));
   mail_put(box, 1, as_uint(node->lo.y));
   mail_put(box, 2, as_uint(node->lo.z));
   mail_put(box, 3, as_uint(node->hi.x));
   mail_put(box, 4, as_uint(node->hi.y));
   mail_put(box, 5, as_uint(node->hi.z));
+#endif
   mail_put(box, 6, as_uint(node->aux.cost));
   mail_put(box, 7, node->aux.height);
   mail_put(box, 8, node->aux.inner);
   mail_put(box, 9, node->aux.leaves);
 }
 
-inline void mail_take_child(__global uint* box, float3* lo, float3* hi, ChildAux* a) {
+CLBVH_INLINE void mail_take_child(__global uint* box, __global const BvhChild* slot, float3* lo,
+                                  float3* hi, ChildAux* a) {
+#if CLBVH_FENCED_HANDSHAKE
+  volatile __global const BvhChild* sib = (volatile __global const BvhChild*)slot;
+  *lo = (float3)(sib->lo[0], sib->lo[1], sib->lo[2]);
+  *hi = (float3)(sib->hi[0], sib->hi[1], sib->hi[2]);
+#else
   *lo = (float3)(as_float(mail_take(box, 0)), as_float(mail_take(box, 1)),
                  as_float(mail_take(box, 2)));
   *hi = (float3)(as_float(mail_take(box, 3)), as_float(mail_take(box, 4)),
                  as_float(mail_take(box, 5)));
+#endif
   a->cost = as_float(mail_take(box, 6));
   a->height = mail_take(box, 7);
   a->inner = mail_take(box, 8);
@@ -323,7 +334,8 @@ __kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
           new_l = other;
         }
         ChildAux sa;
-        mail_take_child(aux + (2 * parent + 1 - side) * CLBVH_MAIL_WORDS, &sib_lo, &sib_hi, &sa);
+        mail_take_child(aux + (2 * parent + 1 - side) * CLBVH_MAIL_WORDS,
+                        &nodes[parent].child[1 - side], &sib_lo, &sib_hi, &sa);
         left = side == 0 ? cur.aux : sa;
         right = side == 0 ? sa : cur.aux;
       }

@@ -223,9 +223,10 @@ CLBVH_INLINE void make_trace_ray(float8 r, TraceRay* ray) {
 //
 // CLBVH_FENCED_HANDSHAKE (the host sets it for CPU-shaped kernels on PoCL, where the atomic
 // words cost most: each locked instruction waits for the stores before it): plain stores, a
-// mem_fence before the exchange and after it, volatile loads. That relies on what OpenCL 1.2
-// leaves open, a coherent memory and fences that order plain accesses for other work-groups
-// too, which holds on x86 under PoCL (the fence stops the compiler, x86 keeps stores in order).
+// mem_fence before the exchange and after it, volatile loads, and no emptying. That relies on what
+// OpenCL 1.2 leaves open, a coherent memory and fences that order plain accesses for other
+// work-groups too, which holds on x86 under PoCL (the fence stops the compiler, x86 keeps stores in
+// order).
 #if CLBVH_FENCED_HANDSHAKE
 #define mail_publish() mem_fence(CLK_GLOBAL_MEM_FENCE)
 #define mail_acquire() mem_fence(CLK_GLOBAL_MEM_FENCE)
@@ -235,10 +236,12 @@ CLBVH_INLINE void mail_put(__global uint* box, uint word, uint value) { box[word
 CLBVH_INLINE void flag_reset(__global uint* flag) { *flag = CLBVH_INVALID; }
 
 CLBVH_INLINE uint mail_take(__global uint* box, uint word) {
-  const uint value = ((volatile __global uint*)box)[word];
-  box[word] = CLBVH_INVALID;
-  return value;
+  return ((volatile __global uint*)box)[word];
 }
+
+// Nothing to empty: the fenced form never looks for the empty mark, and the host compiles
+// every program of a context in one form.
+CLBVH_INLINE void mail_clear(__global uint* box, uint words) {}
 #else
 #define mail_publish()
 #define mail_acquire()
@@ -256,13 +259,13 @@ CLBVH_INLINE uint mail_take(__global uint* box, uint word) {
   while (value == CLBVH_INVALID) value = atomic_xchg(&box[word], CLBVH_INVALID);
   return value;
 }
-#endif
 
 // Empties the second arrival's own box, which the sibling never takes: plain stores, read only
 // by the next build's kernel.
 CLBVH_INLINE void mail_clear(__global uint* box, uint words) {
   for (uint i = 0; i < words; ++i) box[i] = CLBVH_INVALID;
 }
+#endif
 
 // Whether any lane of a comparison result is set (any() of OpenCL C, spelled out).
 inline bool any_lanes4(int4 m) { return (m.s0 | m.s1 | m.s2 | m.s3) != 0; }
