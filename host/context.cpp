@@ -222,6 +222,7 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   limits_.compute_units = device_info<CL_DEVICE_MAX_COMPUTE_UNITS>(device_, "reading the CUs");
   const auto fp = device_info<CL_DEVICE_SINGLE_FP_CONFIG>(device_, "reading float caps");
   limits_.correctly_rounded_divide = (fp & CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT) != 0;
+  limits_.denormals = (fp & CL_FP_DENORM) != 0;
 
   pool_ = std::make_shared<BufferPool>(options.buffer_pool_bytes);
 
@@ -689,6 +690,8 @@ std::string Context::describe() const {
       << "local memory:      " << detail::format_bytes(l.local_mem) << "\n"
       << "exact fp32 divide: "
       << (l.correctly_rounded_divide ? "yes" : "no (the kernels correct each quotient)") << "\n"
+      << "fp32 denormals:    "
+      << (l.denormals ? "yes" : "no (ray components below 2^-126 are read as +-0)") << "\n"
       << "kernel shape:      " << detail::shape_name(ctx.shape()) << " (" << ctx.shape_reason()
       << ")\n"
       << "loop limit:        "

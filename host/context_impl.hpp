@@ -64,6 +64,7 @@ struct DeviceLimits {
   std::size_t max_work_group = 0;         // CL_DEVICE_MAX_WORK_GROUP_SIZE
   std::uint32_t compute_units = 0;        // CL_DEVICE_MAX_COMPUTE_UNITS
   bool correctly_rounded_divide = false;  // CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT
+  bool denormals = false;                 // CL_FP_DENORM (single precision)
 };
 
 class ContextImpl {

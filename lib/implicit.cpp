@@ -266,7 +266,7 @@ void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<cons
   Buffer& ray_buffer = ctx.scratch("trace rays");
   Buffer& out_buffer = ctx.scratch(any ? "trace occluded" : "trace hits");
   Buffer& status = ctx.scratch("trace status");
-  ctx.upload(ray_buffer, rays, "rays");
+  upload_rays(ctx, ray_buffer, rays);
   ctx.ensure(out_buffer, out_bytes, any ? "occluded flags" : "hits");
   const cl_uint zero = 0;
   if (stack) {

@@ -242,7 +242,7 @@ void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   const auto count = static_cast<cl_uint>(rays.size());
   Buffer& ray_buffer = ctx.scratch("trace rays");
   Buffer& out_buffer = ctx.scratch(any ? "trace occluded" : "trace hits");
-  ctx.upload(ray_buffer, rays, "rays");
+  upload_rays(ctx, ray_buffer, rays);
   ctx.ensure(out_buffer, out_bytes, any ? "occluded flags" : "hits");
   // A leaf root needs no hash: any buffer stands in for it.
   const bool hashed = bvh.bk_buckets != 0;

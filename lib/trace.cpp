@@ -79,7 +79,7 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   Buffer& ray_buffer = ctx.scratch("trace rays");
   Buffer& out_buffer = ctx.scratch(query.any ? "trace occluded" : "trace hits");
   Buffer& status = ctx.scratch("trace status");
-  ctx.upload(ray_buffer, rays, "rays");
+  upload_rays(ctx, ray_buffer, rays);
   ctx.ensure(out_buffer, out_bytes, query.any ? "occluded flags" : "hits");
   const cl_uint zero = 0;
   ctx.ensure(status, sizeof zero, "traversal status");
@@ -237,6 +237,29 @@ bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray
       glm::dvec3(bvh.info.root_hi[0], bvh.info.root_hi[1], bvh.info.root_hi[2]) -
       glm::dvec3(bvh.info.root_lo[0], bvh.info.root_lo[1], bvh.info.root_lo[2]);
   return coherent_rays(rays, glm::length(extent));
+}
+
+std::vector<Ray> effective_rays(std::span<const Ray> rays, bool denormals) {
+  std::vector<Ray> out(rays.begin(), rays.end());
+  if (denormals) return out;
+  auto flush = [](float& x) {
+    if (std::fpclassify(x) == FP_SUBNORMAL) x = std::copysign(0.0f, x);
+  };
+  for (Ray& r : out) {
+    for (int a = 0; a < 3; ++a) flush(r.origin[a]), flush(r.dir[a]);
+    flush(r.tmin);
+    flush(r.tmax);
+  }
+  return out;
+}
+
+void upload_rays(ContextImpl& ctx, Buffer& buffer, std::span<const Ray> rays) {
+  if (ctx.limits().denormals) {
+    ctx.upload(buffer, rays, "rays");
+    return;
+  }
+  const std::vector<Ray> flushed = effective_rays(rays, false);
+  ctx.upload(buffer, std::span<const Ray>(flushed), "rays");
 }
 
 Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal) {

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <span>
 #include <string_view>
+#include <vector>
 
 #include "clbvh/clbvh.hpp"
 #include "host/context_impl.hpp"
@@ -45,6 +46,15 @@ bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray
 
 /// The traversal that `traversal` names on this context's device (Auto: Stack on CPUs).
 Traversal resolve_traversal(const ContextImpl& ctx, Traversal traversal);
+
+/// Uploads the rays of a query into `buffer`. A device without single-precision denormals
+/// (CL_FP_DENORM; Mesa's Rusticl) flushes them inconsistently inside the kernels, so there
+/// every component below 2^-126 in magnitude is uploaded as a zero of its sign, and the query
+/// answers for the rays so read (as the oracle does for them: effective_rays).
+void upload_rays(ContextImpl& ctx, Buffer& buffer, std::span<const Ray> rays);
+
+/// The rays as a device with or without denormals reads them (above).
+std::vector<Ray> effective_rays(std::span<const Ray> rays, bool denormals);
 
 /// The Stack kernel's visit width for `options` (TraceOptions::stack_width; 0: 4 on CPU
 /// devices, else 2). Throws Error naming `call` for a value other than 0, 2 or 4.

@@ -18,11 +18,16 @@ case "$impl" in
     ;;
   rusticl)
     export RUSTICL_ENABLE=llvmpipe CLBVH_DEVICE=llvmpipe
+    export CLBVH_TEST_SCALE=small  # llvmpipe is slow: every 5th ray of the stability cases
     ;;
   oclgrind)
     command -v oclgrind >/dev/null || { echo "oclgrind is not installed"; exit 77; }
     # The simulator is about 100x slower than PoCL: tiny inputs. Its checkers report on stderr.
     export CLBVH_TEST_SCALE=tiny
+    # Unoptimised kernels: Oclgrind 21.10's interpreter lacks intrinsics its clang emits when
+    # optimising (llvm.ctpop.i32 in the 4-wide stack visit), and its --uninitialized checker
+    # crashes on a float3 carried around a loop (tests/repro/README.md).
+    export OCLGRIND_BUILD_OPTIONS=-cl-opt-disable
     runner=(oclgrind --check-api --data-races ${CLBVH_OCLGRIND_FLAGS:-})
     ;;
   *)

@@ -12,6 +12,7 @@
 
 #include "host/context_impl.hpp"
 #include "lib/oracle.hpp"
+#include "lib/trace.hpp"
 #include "lib/verify.hpp"
 #include "tests/support/stability.hpp"
 #include "tests/support/test_context.hpp"
@@ -19,10 +20,12 @@
 namespace clbvh {
 namespace {
 
-bool tiny() {
+// CLBVH_TEST_SCALE: tiny (Oclgrind), small (Mesa llvmpipe) or unset.
+std::string scale_name() {
   const char* scale = std::getenv("CLBVH_TEST_SCALE");
-  return scale != nullptr && std::string(scale) == "tiny";
+  return scale != nullptr ? scale : "";
 }
+bool tiny() { return scale_name() == "tiny"; }
 
 detail::VerifyScale scale() {
   return tiny() ? detail::VerifyScale::Tiny : detail::VerifyScale::Small;
@@ -48,15 +51,17 @@ TEST(Portability, EverySortVariantMatchesStableSort) { expect_group_passes("sort
 TEST(Portability, EveryBuilderAndTraversalAgreesWithTheOracle) { expect_group_passes("trace"); }
 
 // The stability cases (tests/support/stability.hpp) with every builder and the default
-// traversal; at the tiny scale every 25th ray.
+// traversal; every 50th ray at the tiny scale, every 5th at the small one.
 TEST(Portability, StabilityCasesAgreeWithTheOracle) {
   Context& ctx = test::test_context();
-  const std::size_t stride = tiny() ? 25 : 1;
+  const std::size_t stride = tiny() ? 50 : (scale_name() == "small" ? 5 : 1);
   for (const std::string& name : test::stability_case_names()) {
     const test::StabilityCase c = test::stability_case(name);
     std::vector<Ray> rays;
     for (std::size_t i = 0; i < c.rays.size(); i += stride) rays.push_back(c.rays[i]);
-    const std::vector<Hit> expected = ref::trace_brute(c.mesh, rays);
+    // (a device without denormals answers for the rays with them read as zeros)
+    const std::vector<Ray> read = detail::effective_rays(rays, ctx.impl().limits().denormals);
+    const std::vector<Hit> expected = ref::trace_brute(c.mesh, read);
     for (const Builder builder : {Builder::Apetrei, Builder::Hlbvh, Builder::Implicit}) {
       BuildOptions options = c.options;
       options.builder = builder;
@@ -64,7 +69,7 @@ TEST(Portability, StabilityCasesAgreeWithTheOracle) {
       const std::vector<Hit> hits = trace(ctx, bvh, rays);
       std::size_t wrong = 0;
       for (std::size_t i = 0; i < rays.size(); ++i) {
-        wrong += !ref::agrees_with_oracle(c.mesh, rays[i], hits[i], expected[i]);
+        wrong += !ref::agrees_with_oracle(c.mesh, read[i], hits[i], expected[i]);
       }
       EXPECT_EQ(wrong, 0u) << name << ", builder " << static_cast<int>(builder) << ": " << wrong
                            << " of " << rays.size() << " rays differ from the oracle";

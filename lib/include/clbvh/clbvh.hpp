@@ -526,7 +526,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options = {});
 /// its topology. Throws Error when the vertex count differs or a vertex is not finite.
 void refit(Context& context, Bvh& bvh, std::span<const glm::vec3> vertices);
 
-/// The closest hit of every ray (prim == kMiss where nothing is hit).
+/// The closest hit of every ray (prim == kMiss where nothing is hit). On a device without
+/// single-precision denormals (CL_FP_DENORM) ray components below 2^-126 count as zeros.
 std::vector<Hit> trace(Context& context, const Bvh& bvh, std::span<const Ray> rays,
                        const TraceOptions& options = {});
 
