@@ -28,8 +28,10 @@ def rows(build):
         "|---|---|---|---|---|---|---|",
     ]
     for r in results:
-        version = " / ".join(v for v in (r.get("opencl", ""), "driver " + r.get("driver", "")) if v)
+        version = r.get("driver", "")
         checker = str(r["checker_reports"]) if r["implementation"] == "oclgrind" else "-"
+        if r.get("died_after_tests"):
+            checker += "; the process died after the tests (heap corruption)"
         lines.append(
             f"| {r.get('platform') or r['implementation']} | {version} | {r['device']} | "
             f"{r['shape']} | {r['passed']} of {r['tests']} ({r['seconds']} s) | {checker} | "
