@@ -6,6 +6,7 @@
 #include <bit>
 #include <cctype>
 #include <charconv>
+#include <chrono>
 #include <cstdlib>
 #include <cstring>
 #include <sstream>
@@ -67,11 +68,21 @@ auto device_info(const cl::Device& device, std::string_view what) {
 // one loop past any such limit and returns where it stopped, or SIZE_MAX. Only Mesa's
 // platforms are probed (one tiny program build); tests/data/mesa_loop_limit.cl reproduces the
 // behaviour for a whole group (Portability.LoopLimitAsReproduced).
-std::size_t probe_loop_limit(const cl::Context& context, const cl::Device& device,
-                             cl::CommandQueue& queue, std::string_view platform) {
+//
+// The same launch tells whether the device's profiling timestamps can be used: Rusticl in
+// Mesa 22.3 reports the same two values (2 and 3) as CL_PROFILING_COMMAND_START and _END of
+// every command, so a device time read from them is 1 ns or 0. The probe's loop of a million
+// dependent additions takes far longer than 1 us on any device.
+struct MesaProbe {
+  std::size_t loop_limit = SIZE_MAX;
+  bool profiling = true;
+};
+
+MesaProbe probe_mesa(const cl::Context& context, const cl::Device& device, cl::CommandQueue& queue,
+                     std::string_view platform) {
   if (platform.find("rusticl") == std::string_view::npos &&
       platform.find("Clover") == std::string_view::npos) {
-    return SIZE_MAX;
+    return {};
   }
   constexpr cl_uint kTrips = 1u << 20;
   const char* source =
@@ -93,12 +104,20 @@ std::size_t probe_loop_limit(const cl::Context& context, const cl::Device& devic
   check(code, "clCreateBuffer", "allocating the loop-limit probe");
   check(kernel.setArg(0, out), "clSetKernelArg", "the loop-limit probe");
   check(kernel.setArg(1, kTrips), "clSetKernelArg", "the loop-limit probe");
-  check(queue.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(1), cl::NDRange(1)),
+  cl::Event run;
+  check(queue.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(1), cl::NDRange(1), nullptr,
+                                   &run),
         "clEnqueueNDRangeKernel", "running the loop-limit probe");
   cl_uint count = 0;
   check(queue.enqueueReadBuffer(out, CL_TRUE, 0, sizeof count, &count), "clEnqueueReadBuffer",
         "reading the loop-limit probe");
-  return count < kTrips ? count : SIZE_MAX;
+  cl_ulong start = 0, end = 0;
+  MesaProbe probe;
+  probe.profiling = run.getProfilingInfo(CL_PROFILING_COMMAND_START, &start) == CL_SUCCESS &&
+                    run.getProfilingInfo(CL_PROFILING_COMMAND_END, &end) == CL_SUCCESS &&
+                    end > start && end - start >= 1000;
+  probe.loop_limit = count < kTrips ? count : SIZE_MAX;
+  return probe;
 }
 
 KernelShape shape_from_environment() {
@@ -231,7 +250,9 @@ ContextImpl::ContextImpl(const ContextOptions& options) : options_(options) {
   check(code, "clCreateContext", "creating a context on " + device_name_);
   queue_ = cl::CommandQueue(context_, device_, CL_QUEUE_PROFILING_ENABLE, &code);
   check(code, "clCreateCommandQueue", "creating a queue on " + device_name_);
-  loop_limit_ = probe_loop_limit(context_, device_, queue_, platform_name_);
+  const MesaProbe probe = probe_mesa(context_, device_, queue_, platform_name_);
+  loop_limit_ = probe.loop_limit;
+  profiling_ = probe.profiling;
   resolve_shape(options.kernel_shape);
 
   tuning_.device = device_name_;
@@ -357,14 +378,18 @@ void ContextImpl::set_local_size(std::string_view key, std::size_t size) {
 std::map<std::string, ContextImpl::KernelTime> ContextImpl::kernel_times() {
   finish("timing kernels");
   std::map<std::string, KernelTime> out;
-  for (const auto& [name, local, event] : recorded_) {
-    cl_ulong start = 0, end = 0;
-    check(event.getProfilingInfo(CL_PROFILING_COMMAND_START, &start), "clGetEventProfilingInfo",
-          "reading the start of " + name);
-    check(event.getProfilingInfo(CL_PROFILING_COMMAND_END, &end), "clGetEventProfilingInfo",
-          "reading the end of " + name);
+  for (const auto& [name, local, event, host_ms] : recorded_) {
     KernelTime& t = out[name];
-    t.ms += end > start ? static_cast<double>(end - start) * 1e-6 : 0.0;
+    if (profiling_) {
+      cl_ulong start = 0, end = 0;
+      check(event.getProfilingInfo(CL_PROFILING_COMMAND_START, &start), "clGetEventProfilingInfo",
+            "reading the start of " + name);
+      check(event.getProfilingInfo(CL_PROFILING_COMMAND_END, &end), "clGetEventProfilingInfo",
+            "reading the end of " + name);
+      t.ms += end > start ? static_cast<double>(end - start) * 1e-6 : 0.0;
+    } else {
+      t.ms += host_ms;
+    }
     ++t.launches;
     t.local = local;
   }
@@ -546,6 +571,10 @@ void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t loca
   const std::size_t global = runtime ? items : round_up(items, local);
   cl::Event recorded;
   if (recording_ && event == nullptr) event = &recorded;
+  // Without usable timestamps a recorded launch is timed on the host, alone on the queue.
+  const bool host_timed = recording_ && !profiling_;
+  if (host_timed) finish("timing kernel " + kernel_name(kernel));
+  const auto host_start = std::chrono::steady_clock::now();
   cl_int code =
       queue_.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(global),
                                   runtime ? cl::NullRange : cl::NDRange(local), nullptr, event);
@@ -556,7 +585,14 @@ void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t loca
                        (runtime ? std::string("NULL") : std::to_string(local)) + ")");
   }
   if (recording_) {
-    recorded_.push_back({kernel_name(kernel), runtime ? kRuntimeLocal : local, *event});
+    double host_ms = 0;
+    if (host_timed) {
+      finish("timing kernel " + kernel_name(kernel));
+      host_ms =
+          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - host_start)
+              .count();
+    }
+    recorded_.push_back({kernel_name(kernel), runtime ? kRuntimeLocal : local, *event, host_ms});
   }
 }
 
@@ -603,14 +639,24 @@ void ContextImpl::read_async(const Buffer& buffer, void* data, std::size_t bytes
         "downloading " + std::string(what));
 }
 
-cl::Event ContextImpl::marker() {
-  cl::Event event;
-  check(queue_.enqueueMarkerWithWaitList(nullptr, &event), "clEnqueueMarkerWithWaitList",
+ContextImpl::Mark ContextImpl::marker() {
+  Mark mark;
+  if (!profiling_) {
+    finish("marking a stage boundary");
+    mark.host = std::chrono::steady_clock::now();
+    return mark;
+  }
+  check(queue_.enqueueMarkerWithWaitList(nullptr, &mark.event), "clEnqueueMarkerWithWaitList",
         "marking a stage boundary");
-  return event;
+  return mark;
 }
 
-double ContextImpl::elapsed_ms(const cl::Event& from, const cl::Event& to) {
+double ContextImpl::elapsed_ms(const Mark& from_mark, const Mark& to_mark) {
+  if (from_mark.event() == nullptr || to_mark.event() == nullptr) {
+    return std::chrono::duration<double, std::milli>(to_mark.host - from_mark.host).count();
+  }
+  const cl::Event& from = from_mark.event;
+  const cl::Event& to = to_mark.event;
   cl_ulong start = 0, end = 0;
   check(from.getProfilingInfo(CL_PROFILING_COMMAND_END, &start), "clGetEventProfilingInfo",
         "reading a stage start time");
@@ -698,6 +744,10 @@ std::string Context::describe() const {
       << (ctx.loop_limit() == SIZE_MAX
               ? std::string("none found")
               : std::to_string(ctx.loop_limit()) + " iterations per work-group and launch")
+      << "\n"
+      << "stage times:       "
+      << (ctx.profiling() ? "device timestamps (OpenCL profiling)"
+                          : "host clock (the device's profiling timestamps are unusable)")
       << "\n"
       << "kernel options:    " << ctx.build_options("") << "\n"
       << "tuned work-groups: ";

@@ -3,6 +3,7 @@
 // interface and never create queues or programs themselves.
 #pragma once
 
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <exception>
@@ -179,7 +180,7 @@ class ContextImpl {
   /// event; kernel_times() finishes the queue and returns the device time (ms) per kernel
   /// name since the last call, then forgets it.
   struct KernelTime {
-    double ms = 0;  // device time, summed over the launches
+    double ms = 0;  // device time summed over the launches (wall time where !profiling())
     std::size_t launches = 0;
     std::size_t local = 0;  // local size of the last launch (kRuntimeLocal: NULL)
   };
@@ -225,10 +226,18 @@ class ContextImpl {
     return out;
   }
 
-  /// A marker on the queue; the device time between two markers (CL_PROFILING_COMMAND_END of
-  /// each) is the time of the commands between them. Read after the queue has finished.
-  cl::Event marker();
-  static double elapsed_ms(const cl::Event& from, const cl::Event& to);
+  /// A stage boundary: a marker on the queue, the device time between two markers
+  /// (CL_PROFILING_COMMAND_END of each) being the time of the commands between them, read after
+  /// the queue has finished. Where the device's timestamps are unusable (profiling() false) the
+  /// queue is finished and the host clock read instead: wall time, with a wait per boundary.
+  struct Mark {
+    cl::Event event;  // null when the host clock was read
+    std::chrono::steady_clock::time_point host{};
+  };
+  Mark marker();
+  static double elapsed_ms(const Mark& from, const Mark& to);
+  /// Whether CL_PROFILING_COMMAND_START/END give device times (not on Mesa 22.3's Rusticl).
+  bool profiling() const { return profiling_; }
 
   /// Waits for everything enqueued so far.
   void finish(std::string_view what);
@@ -281,6 +290,7 @@ class ContextImpl {
   KernelShape shape_ = KernelShape::Cpu;
   std::string shape_reason_;
   std::size_t loop_limit_ = SIZE_MAX;
+  bool profiling_ = true;
   DeviceLimits limits_;
   std::string device_name_;
   std::string platform_name_;
@@ -299,6 +309,7 @@ class ContextImpl {
     std::string name;
     std::size_t local;
     cl::Event event;
+    double host_ms;  // the launch's wall time where profiling_ is false
   };
   std::vector<Recorded> recorded_;
 };

@@ -102,14 +102,14 @@ Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer&
   ctx.ensure(scratch.status, sizeof(cl_uint), "Morton refinement status");
   const cl_uint zero = 0;
   ctx.write(scratch.status, &zero, sizeof zero, "Morton refinement status");
-  const cl::Event t0 = ctx.marker();
+  const ContextImpl::Mark t0 = ctx.marker();
   compute_morton(ctx, mesh, bounds, 63, scratch.codes, scratch.values, local);
   ContextImpl::set_args(codes, scratch.codes, n, keys30, order, keys63, scratch.status);
   ctx.launch(codes, n, codes_local);
-  const cl::Event t1 = ctx.marker();
+  const ContextImpl::Mark t1 = ctx.marker();
   ContextImpl::set_args(runs, keys30, n, cl_uint{kMaxRefineRun}, keys63, order, scratch.status);
   ctx.launch(runs, n, runs_local);
-  const cl::Event t2 = ctx.marker();
+  const ContextImpl::Mark t2 = ctx.marker();
   cl_uint flags = 0;
   ctx.read(scratch.status, &flags, sizeof flags, "Morton refinement status");  // blocking
   return {flags == 0, ContextImpl::elapsed_ms(t0, t1), ContextImpl::elapsed_ms(t1, t2)};

@@ -249,18 +249,18 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // never read a mesh the caller has freed (nor write a count into a stack slot left).
   cl_uint duplicates = 0;
   const DrainOnUnwind drain(ctx);
-  const cl::Event t0 = ctx.marker();
+  const ContextImpl::Mark t0 = ctx.marker();
   upload_mesh(ctx, mesh.vertices, mesh.triangles, s.mesh);
-  const cl::Event t1 = ctx.marker();
+  const ContextImpl::Mark t1 = ctx.marker();
   validate(mesh, "build: mesh");
   compute_bounds(ctx, s.mesh, s.partials, s.bounds);
-  const cl::Event t2 = ctx.marker();
+  const ContextImpl::Mark t2 = ctx.marker();
 
   unsigned bits = options.morton_bits == MortonBits::Bits63 ? 63 : 30;
   compute_morton(ctx, s.mesh, s.bounds, bits, bvh.keys, bvh.order, options.local_size);
-  cl::Event t3 = ctx.marker();
+  const ContextImpl::Mark t3 = ctx.marker();
   sorter.sort(ctx, bvh.keys, bvh.order, n, bits == 63 ? 64 : 32, bits);
-  cl::Event t4 = ctx.marker();
+  const ContextImpl::Mark t4 = ctx.marker();
   bvh.triangles = mesh.triangles;  // for refit, while the device sorts
   double extra_codes_ms = 0, extra_sort_ms = 0;
   bool crowded = false;  // more than duplicate_threshold of the 30-bit codes repeat
@@ -305,11 +305,11 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
       if (refined.ok) {
         std::swap(bvh.keys, wide);
       } else {
-        const cl::Event r0 = ctx.marker();
+        const ContextImpl::Mark r0 = ctx.marker();
         compute_morton(ctx, s.mesh, s.bounds, bits, bvh.keys, bvh.order, options.local_size);
-        const cl::Event r1 = ctx.marker();
+        const ContextImpl::Mark r1 = ctx.marker();
         sorter.sort(ctx, bvh.keys, bvh.order, n, 64, bits);
-        const cl::Event r2 = ctx.marker();
+        const ContextImpl::Mark r2 = ctx.marker();
         ctx.finish("re-sorting with 63-bit Morton codes");
         extra_codes_ms += ContextImpl::elapsed_ms(r0, r1);
         extra_sort_ms += ContextImpl::elapsed_ms(r1, r2);
@@ -336,9 +336,9 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
     bvh.stats.stages.build_ms = times.bottom_ms;
     bvh.stats.stages.top_ms = times.top_ms;
   } else {
-    const cl::Event t5 = ctx.marker();
+    const ContextImpl::Mark t5 = ctx.marker();
     run_apetrei(ctx, bvh, s, false);
-    const cl::Event t6 = ctx.marker();
+    const ContextImpl::Mark t6 = ctx.marker();
     ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // blocking: the build is done
     bvh.stats.stages.build_ms = ContextImpl::elapsed_ms(t5, t6);
   }

@@ -454,7 +454,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   HlbvhTimes times;
 
   // The clusters (with cluster_sah cut into runs), after one read of their count.
-  const cl::Event t0 = ctx.marker();
+  const ContextImpl::Mark t0 = ctx.marker();
   unsigned prefix = std::min(options.cluster_bits, code_bits);
   const unsigned prefix_max = std::min(options.cluster_bits_max, code_bits);
   std::uint32_t count = 1;
@@ -476,7 +476,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   }
   bvh.stats.cluster_bits = prefix;
   const auto shift = static_cast<std::uint32_t>(code_bits - prefix);
-  const cl::Event t1 = ctx.marker();
+  const ContextImpl::Mark t1 = ctx.marker();
   bvh.stats.cluster_count = count;
   bvh.stats.top_depth = 0;
   bvh.cluster_sah = false;
@@ -484,7 +484,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
     // One cluster: the Apetrei tree, nothing above it.
     bvh.cluster_count = 1;
     run_apetrei(ctx, bvh, s, false);
-    const cl::Event t2 = ctx.marker();
+    const ContextImpl::Mark t2 = ctx.marker();
     ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
     times.top_ms = ContextImpl::elapsed_ms(t0, t1);
     times.bottom_ms = ContextImpl::elapsed_ms(t1, t2);
@@ -514,16 +514,16 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   // The top levels first with the layout; the subtrees below (the units', the clusters'),
   // then the levels above them without it; then their boxes and figures bottom-up.
   if (layout) build_sah_layout(ctx, bvh, s, hs, options.top_bins);
-  const cl::Event t2 = ctx.marker();
+  const ContextImpl::Mark t2 = ctx.marker();
   if (bvh.cluster_sah) {
     run_cluster_sah(ctx, bvh, s);
   } else {
     run_apetrei(ctx, bvh, s, false, clusters);
   }
-  const cl::Event t3 = ctx.marker();
+  const ContextImpl::Mark t3 = ctx.marker();
   if (!layout) build_top(ctx, bvh, s, hs, options.top_bins);
   run_finish(ctx, bvh, s, hs);
-  const cl::Event t4 = ctx.marker();
+  const ContextImpl::Mark t4 = ctx.marker();
   cl_uint status[2] = {0, 0};
   ctx.read_async(hs.status, status, sizeof status, "the HLBVH top-level depth");
   ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // in order: both are done

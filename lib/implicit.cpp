@@ -197,7 +197,7 @@ double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned 
   ctx.ensure(bvh.tris, std::size_t{n} * sizeof(TriVerts), "sorted triangles");
   ctx.ensure(s.info, sizeof(BuildInfo), "build info");
 
-  const cl::Event t0 = ctx.marker();
+  const ContextImpl::Mark t0 = ctx.marker();
   const OibvhCosts costs = run_levels(ctx, bvh, s, built, candidates, full);
   // The lowest SAH cost; a tie keeps the smaller leaves.
   unsigned best = 0;
@@ -220,7 +220,7 @@ double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned 
   }
   store_boxes(ctx, bvh, s, chosen, *source, &sah);
   ctx.pool()->give(built_boxes);
-  const cl::Event t1 = ctx.marker();
+  const ContextImpl::Mark t1 = ctx.marker();
   ctx.finish("building the implicit tree");
   bvh.implicit_shift = chosen.leaf_shift;
   fill_info(bvh, chosen, sah, root_box);

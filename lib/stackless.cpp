@@ -167,7 +167,7 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
       ctx.local_size(top, "traverse_bk_scan_top", fit_local(ctx, top, 256));
   const std::size_t tables_local = hash_local(ctx, bvh, tables, "traverse_bk_tables", local);
 
-  const cl::Event start = ctx.marker();
+  const ContextImpl::Mark start = ctx.marker();
   bool done = false;
   BkHashReport report{};
   for (std::uint32_t attempt = 0; attempt < kAttempts && !done; ++attempt) {
@@ -203,7 +203,7 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
             "clEnqueueCopyBuffer", "copying the perfect hash table");
     }
   }
-  const cl::Event end = ctx.marker();
+  const ContextImpl::Mark end = ctx.marker();
   ctx.finish("building the perfect hash");
   bvh.stats.hash_ms = ContextImpl::elapsed_ms(start, end);
   if (!done) {

@@ -459,7 +459,9 @@ class Bvh {
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
     unsigned morton_bits = 0;            // 30 or 63
     std::size_t duplicate_codes = 0;     // primitives whose 30-bit code repeats an earlier one
-    /// Device time per stage, from OpenCL profiling events (ms). collapse_ms is 0 for
+    /// Device time per stage, from OpenCL profiling events (ms); on a device whose profiling
+    /// timestamps are unusable (Mesa 22.3's Rusticl) wall time instead, the queue finished at
+    /// each stage boundary (`clbvh info`: "stage times"). collapse_ms is 0 for
     /// Apetrei, whose SAH collapse runs inside the build kernel (its time is in build_ms).
     /// For Hlbvh, build_ms is the Apetrei kernel over the clusters and top_ms the rest.
     struct Stages {
