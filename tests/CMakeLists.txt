@@ -47,3 +47,13 @@ foreach(impl pocl rusticl oclgrind)
       SKIP_RETURN_CODE 77 TIMEOUT 1200)
   endforeach()
 endforeach()
+
+# docs/RESULTS.md is what scripts/results.py writes from the committed benchmark lines.
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME Docs.ResultsPageIsGeneratedFromTheBenchmarkLines
+    COMMAND Python3::Interpreter scripts/results.py --check docs/RESULTS.md
+            docs/bench_quick.jsonl.gz
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(Docs.ResultsPageIsGeneratedFromTheBenchmarkLines PROPERTIES LABELS unit)
+endif()
