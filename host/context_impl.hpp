@@ -31,8 +31,8 @@ struct Buffer {
 /// Device buffers released by destroyed BVHs (and outgrown scratch buffers), kept for the next
 /// allocation of the same size: rebuilding a mesh of the same size (a frame of an animation,
 /// a benchmark's repeated build) then reuses memory the device has already touched instead of
-/// paying first-touch page faults (0.2-0.4 GB/s on our CPU devices, research/pocl.md section
-/// 4: 1M triangles' nodes and triangles are 100 MB, about 0.3 s). Only exact sizes are reused,
+/// paying first-touch page faults (on CPU devices the kernel maps fresh pages on first write,
+/// a cost of the order of the build itself for a large mesh). Only exact sizes are reused,
 /// so Bvh::Stats::bytes never counts a larger recycled allocation. Shared by the context and
 /// the BVHs built on it (a BVH may outlive its context); not thread-safe, like Context.
 class BufferPool {

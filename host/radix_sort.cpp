@@ -22,18 +22,13 @@ constexpr std::size_t kCpuLocal = 1;  // one block per group: groups balance the
 // default 8 MB stack, 16 x 50 KB does not.
 constexpr std::size_t kCpuMaxLocal = 16;
 constexpr std::size_t kCpuScanLocal = 64;
-// From this many pairs on, the cpu shape splits by the top digit first. Measured on PoCL (2
-// cores), median device times of random keys, split / plain, in the same process: 32-bit keys
-// (4 passes of 30 bits, as Morton codes) 1.0 at 2^14, 0.60-0.92 from 24,000 to 2^20 pairs
-// (66,000: 0.69-0.75), 1.0 at 2^21, 1.7 at 4,000; 63-bit keys 0.66 at 2^14, 0.53 at 2^18, 1.0 at
-// 8,000. Below 2^14 the 256 buckets hold too few keys to pay for the extra launches.
+// From this many pairs on, the cpu shape splits by the top digit first, where the split and the
+// plain passes tie for 32-bit keys (docs/DECISIONS.md). Below it the 256 buckets hold too few
+// keys to pay for the extra launches.
 constexpr std::size_t kCpuSplitMinCount = std::size_t{1} << 14;
 // Below this many pairs, one work-item sorts them all in one launch (radix_sort_cpu_small):
-// there the launches of the passes cost more than the keys. Measured on PoCL (2 cores), one
-// work-item / the best of the plain and split paths, median wall times of 30-40 sorts of random
-// keys, 30-bit: 0.30 at 2,000 pairs, 0.43 at 6,320, 0.54 at 12,000, 0.56 at 2^14, 0.77-0.98 at
-// 2^15, 0.88 at 45,000, 0.95-1.00 at 66,000; 63-bit: 0.27 at 2,000, 0.40 at 6,320, 0.46 at 2^14,
-// 0.70 at 2^15. The one work-item leaves the other cores idle, so the bound stays below the ties.
+// there the launches of the passes cost more than the keys (docs/DECISIONS.md). The one
+// work-item leaves the other cores idle, so the bound stays below where the paths tie.
 constexpr std::size_t kCpuSmallBelow = std::size_t{1} << 15;
 constexpr std::size_t kGpuLocal = 128;
 constexpr std::size_t kGpuPerItem = 4;
@@ -274,7 +269,7 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
     // Split path: count and scan the top digit, let the device choose this path or plain
     // passes from the bucket sizes, then split by the top digit and sort each bucket by the
     // lower digits in cache. The host reads the choice (one round trip) and enqueues only that
-    // path's kernels (each launch costs about 20 us on PoCL).
+    // path's kernels (every launch has a fixed cost, even one that returns at once).
     const unsigned top_shift = significant_bits - bits;
     count_and_scan(*keys, top_shift, bits);
     cl::Kernel& choose = ctx.kernel(kFile, "radix_sort_cpu_choose");

@@ -11,11 +11,9 @@ namespace clbvh::detail {
 /// The shape of the sort. Cpu: a few work-items, each owning one long contiguous chunk with a
 /// private histogram (below small_below pairs one work-item sorts them all in one launch);
 /// from split_min_count pairs on it first splits by the top digit and then sorts each bucket
-/// in cache (on PoCL, 2 mostly idle cores, `clbvh bench sort --quick`
-/// 2026-12-20: 32-bit pairs 12.1x std::stable_sort at 2^20, 10.4x at 2^23; 64-bit 5.6x at
-/// 2^20; about half that while another job holds a core). Gpu: many work-groups over small tiles
-/// ranked in local memory (on PoCL 0.5-0.75x std::stable_sort). Auto: Cpu on CPU devices, Gpu on
-/// every other device. Both are correct everywhere.
+/// in cache. Gpu: many work-groups over small tiles ranked in local memory (slower than Cpu on
+/// PoCL; `clbvh bench sort` compares both with std::stable_sort). Auto: Cpu on CPU devices, Gpu
+/// on every other device. Both are correct everywhere.
 enum class SortVariant { Auto, Cpu, Gpu };
 
 /// Tuning of RadixSorter::sort. Every 0 means the variant's default for the device.

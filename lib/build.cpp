@@ -243,8 +243,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
 
   BuildScratch s = build_scratch(ctx);
   auto& sorter = ctx.service<RadixSorter>();
-  // The device copies the mesh while the host validates it (4-6% of the Apetrei build on bunny,
-  // sponza and sibenik, with the copy of the triangles below): no kernel is enqueued before
+  // The device copies the mesh while the host validates it (and copies the triangles below,
+  // docs/DECISIONS.md): no kernel is enqueued before
   // validate() returns, and an exception from here on waits for the queue, so that the copies
   // never read a mesh the caller has freed (nor write a count into a stack slot left).
   cl_uint duplicates = 0;
@@ -269,14 +269,12 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // HLBVH with cluster_sah uses the codes only for its clusters (their top cluster_bits bits,
   // the same cells at either width) and for the order in which it cuts a large cluster into
   // runs: its subtrees come from the SAH sweeps, so it keeps the 30-bit codes and skips the
-  // second code and sort pass (the same SAH cost on the shared scenes; 1.5-3 ms less on sponza
-  // and sibenik).
+  // second code and sort pass.
   const bool codes_for_clusters_only =
       options.cluster_sah && options.cluster_bits <= 30 &&
       (options.builder == Builder::Hlbvh || options.builder == Builder::Auto);
   // Where neither the builder nor the code width depends on it, the duplicate count only
-  // feeds Stats: it arrives with the builder's last read, one round trip fewer (about 0.05 ms
-  // on PoCL).
+  // feeds Stats: it arrives with the builder's last read, one round trip fewer.
   const bool choose_builder = options.builder == Builder::Auto && !few_rays;
   const bool choose_bits = options.morton_bits == MortonBits::Auto && !codes_for_clusters_only;
   const bool counted_now = choose_builder || choose_bits;
@@ -288,9 +286,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
     if (choose_bits && widen) {
       // Nearly all primitives share cells: 63-bit codes separate them (Stats reports it). Their
       // order follows from the 30-bit one by sorting each run of equal 30-bit codes
-      // (host/stages.hpp), else by a sort from scratch. Measured (bench build, same run): the
-      // code and sort stages together 2.1x faster on sponza and sibenik, 1.6x on bear_fur; the
-      // whole Apetrei build 1.41-1.45x and 1.22x.
+      // (host/stages.hpp), else by a sort from scratch, which costs more (docs/DECISIONS.md).
       bits = 63;
       Buffer& wide = ctx.scratch("63-bit Morton codes");  // becomes bvh.keys: of exact size
       if (wide.capacity != std::max<std::size_t>(std::size_t{n} * sizeof(cl_ulong), 16)) {
@@ -318,7 +314,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   }
   bvh.stats.morton_bits = bits;
 
-  // Builder::Auto (the rule and its measurements: clbvh.hpp, benchmarks/README.md): HLBVH for
+  // Builder::Auto (the rule: clbvh.hpp; its measurements: docs/DECISIONS.md): HLBVH for
   // scenes whose primitives crowd into few cells of the 30-bit grid (detail concentrated in a
   // large box), Apetrei for the evenly spread ones. Forced 63-bit codes measure nothing.
   const Builder builder = options.builder != Builder::Auto ? options.builder

@@ -60,15 +60,12 @@ struct ApetreiClusters {
 
 /// Sorted leaves per work-item of apetrei_build on CPU devices, where each work-item sweeps its
 /// chunk and meets other work-items through atomic exchanges only at the chunk's edges
-/// (kernels/apetrei.cl, with the measurement). 32 to 128 measured alike on bunny.
+/// (kernels/apetrei.cl); 32 to 128 run alike (docs/DECISIONS.md).
 inline constexpr std::size_t kApetreiChunk = 64;
 
 /// The default work-group of apetrei_build on CPU devices (others: default_build_local). The
 /// private stacks of a group's work-items lie side by side (8 KB each on PoCL), which small
-/// groups likely keep in cache (not measured): against 64, the whole Apetrei build took
-/// 0.945-0.969x the time at 8 on bunny, sponza and sibenik, 0.975x on conference, 0.977x on
-/// teapot and 1.003x on bear_fur (in-process alternation, medians of 15-40 rounds,
-/// 2026-12-20; 4 and 16 alike).
+/// groups likely keep in cache; 8 builds faster than 64 (docs/DECISIONS.md).
 inline constexpr std::size_t kApetreiCpuLocal = 8;
 
 /// The largest work-group of apetrei_build on devices other than GPUs (larger sizes, also
@@ -100,10 +97,10 @@ struct HlbvhTimes {
 
 /// How the HLBVH top levels are launched, per context (ContextImpl::service): up to
 /// top_group_max clusters in two launches (hlbvh_top_group, hlbvh_top_subtrees), above it one
-/// launch per level (hlbvh_split). Unset: every count on a CPU (the two launches took
-/// 0.81-1.01x the whole build's time from 2,501 to 139,337 clusters, benchmarks/README.md), up to
-/// kGpuTopGroupMax elsewhere (not measured: a GPU's levels are parallel where the two launches'
-/// subtrees are 128 serial walks). Tests set it to force either path.
+/// launch per level (hlbvh_split). Unset: every count on a CPU (where the two launches win at
+/// every cluster count, docs/DECISIONS.md), up to kGpuTopGroupMax elsewhere (a guess: a GPU's
+/// levels are parallel where the two launches' subtrees are 128 serial walks). Tests set it to
+/// force either path.
 struct HlbvhLaunch {
   static constexpr std::uint32_t kGpuTopGroupMax = 2048;
   std::optional<std::uint32_t> top_group_max;

@@ -158,8 +158,7 @@ static_assert(kSahUnit <= kSahChunk, "a unit of the layout must fit hlbvh_cluste
 // What hlbvh_cluster_sah builds and hlbvh_finish joins: the clusters, or with the layout of
 // cluster_sah the units. The host reads the unit count before it launches them: launched
 // over the cluster count instead, with the units' count read on the device, the units lay in
-// the first work-groups, which PoCL hands to one core as one run (hlbvh_cluster_sah's kernel
-// time on sibenik 1.2-1.3x).
+// the first work-groups, which PoCL hands to one core as one run (docs/DECISIONS.md).
 struct Units {
   std::uint32_t count;
   Buffer* ranges;  // uint[count + 1]: first positions
@@ -337,7 +336,7 @@ bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
 // Enqueues the top levels in two launches and no read of the task counts: one work-group
 // takes the levels until there are `spread` tasks, then workers take those tasks one by one,
 // each finishing a subtree. On a CPU there is one worker per core, and 4 tasks per core even
-// out their sizes (2 to 16 per core measured within 3% of each other on 2 PoCL cores).
+// out their sizes (2 to 16 per core run alike).
 void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
                             unsigned bins) {
   const std::uint32_t count = bvh.cluster_count;

@@ -35,8 +35,8 @@ void detail::validate_size(const Mesh& mesh, std::string_view what) {
   }
 }
 
-// Branch-free passes first (build() validates every mesh: 0.53 -> 0.25 ms for sibenik's 75k
-// triangles), then a second pass names the first offender, only where there is one.
+// Branch-free passes first (build() validates every mesh, so the common case must be cheap),
+// then a second pass names the first offender, only where there is one.
 void detail::validate_vertices(std::span<const glm::vec3> vertices, std::string_view what) {
   bool all_finite = true;
   for (const glm::vec3& v : vertices) all_finite &= is_finite(v);

@@ -4,7 +4,7 @@
 // contraction into FMA is off for this file (the pragma below; -ffp-contract=off on the command
 // line says the same). A fused a*b - c*d rounds once instead of twice, which breaks the exact
 // negation of a shared edge's function in its two triangles, and with it watertightness
-// (research/algorithms.md section 6.2).
+// (Woop, Benthin & Wald 2013, "Watertight Ray/Triangle Intersection").
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(__GNUC__)

@@ -15,8 +15,8 @@
 namespace clbvh::detail {
 
 /// The deepest tree (Bvh::Stats::depth, internal levels) the stackless kernel takes: a node at
-/// internal level L has a key of L + 1 bits, so 64-bit keys would hold 64 levels; 63 is the
-/// bound research/algorithms.md section 5.3 states, kept for one level of margin.
+/// internal level L has a key of L + 1 bits, so 64-bit keys would hold 64 levels; 63 keeps one
+/// level of margin.
 inline constexpr std::uint32_t kMaxStacklessDepth = 63;
 
 /// Bytes of traversal state per work-item beyond the ray and the closest hit: the stackless

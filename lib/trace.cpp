@@ -28,8 +28,8 @@ static_assert(sizeof(Ray) == 32 && offsetof(Ray, tmin) == 12 && offsetof(Ray, di
               "the kernels read Ray as float8 (origin, tmin, dir, tmax)");
 static_assert(sizeof(TraversalCounters) == 8, "the kernels write counters as uint2");
 
-// Work-group size when TraceOptions::local_size is 0. Traversal does not care much on PoCL
-// (research/pocl.md section 5) and 64 is two warps / one wavefront on GPUs.
+// Work-group size when TraceOptions::local_size is 0. PoCL runs a group's work-items as one
+// loop, so traversal does not care much there; 64 is two warps / one wavefront on GPUs.
 constexpr std::size_t kDefaultLocal = 64;
 
 const char* const kFile = "traverse_stack.cl";

@@ -16,7 +16,8 @@ class BvhImpl;
 
 /// The work-group size of a traversal kernel: TraceOptions::local_size when set (an Error
 /// naming `call` when the kernel allows less), else the tuned size for `key` or 64 (two warps,
-/// one wavefront; PoCL does not care much, research/pocl.md section 5), capped by the kernel.
+/// one wavefront on GPUs; PoCL runs a group's items as one loop, so any size suits it), capped
+/// by the kernel.
 std::size_t traversal_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOptions& options,
                             std::string_view key, std::string_view call);
 
