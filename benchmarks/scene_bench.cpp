@@ -194,7 +194,7 @@ int run_scene_bench(const BenchArgs& args) {
   };
   // Implicit at every leaf size, and at the size it picks by itself with exact boxes (its
   // default) and quantised; --quick keeps the three builders' defaults, HLBVH's cluster_sah and
-  // Implicit's quantised boxes (the two-minute budget of benchmarks/README.md).
+  // Implicit's quantised boxes, so that --quick finishes in a few minutes.
   const BuilderRun all_builders[] = {{"apetrei", Builder::Apetrei},
                                      {"hlbvh", Builder::Hlbvh},
                                      {"implicit", Builder::Implicit, 0},

@@ -12,7 +12,7 @@ struct BenchArgs {
   bool quick = false;              // 256x256 rays, one work-group size, demo + three shared scenes
   bool skip_shared = false;        // only the embedded scenes
   bool sweep = true;               // also the work-group sweep (benchmarks/tune_bench.hpp)
-  std::string shared_scenes;       // folder of OBJ files (../shared/scenes)
+  std::string shared_scenes;       // folder of OBJ files (--scenes, CLBVH_SCENES or the default)
   std::vector<std::string> files;  // explicit OBJ files instead of the default scene list
 };
 
