@@ -578,10 +578,14 @@ void ContextImpl::fill(Buffer& buffer, const void* pattern, std::size_t pattern_
                        std::size_t offset, std::size_t bytes, std::string_view what) {
   if (bytes == 0) return;
   if (platform_name_ == "Oclgrind") {
-    std::vector<unsigned char> data(bytes);
+    // The whole buffer from offset 0 (its checker forgets all but a write's own length from
+    // offset 0, tests/repro/README.md): read back what lies outside [offset, offset + bytes).
+    const bool whole = offset == 0 && bytes == buffer.capacity;
+    std::vector<unsigned char> data(buffer.capacity);
+    if (!whole) read(buffer, data.data(), data.size(), what);
     for (std::size_t i = 0; i + pattern_size <= bytes; i += pattern_size)
-      std::memcpy(&data[i], pattern, pattern_size);
-    check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, offset, bytes, data.data()),
+      std::memcpy(&data[offset + i], pattern, pattern_size);
+    check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, 0, data.size(), data.data()),
           "clEnqueueWriteBuffer", "filling " + std::string(what));
     return;
   }

@@ -194,9 +194,10 @@ class ContextImpl {
   void write_async(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
   void read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);
   /// Enqueues filling `bytes` bytes from `offset` with copies of the `pattern_size`-byte
-  /// pattern (clEnqueueFillBuffer). On Oclgrind a blocking write instead: its uninitialised-value
-  /// checker (21.10) treats memory filled by clEnqueueFillBuffer as never written and reports
-  /// every kernel that reads it (tests/repro/README.md).
+  /// pattern (clEnqueueFillBuffer). On Oclgrind a blocking write of the whole buffer instead,
+  /// the bytes outside the fill read back first: its uninitialised-value checker (21.10) treats
+  /// memory filled by clEnqueueFillBuffer as never written, and after a host write of part of a
+  /// buffer knows only the write's length from offset 0 as written (tests/repro/README.md).
   void fill(Buffer& buffer, const void* pattern, std::size_t pattern_size, std::size_t offset,
             std::size_t bytes, std::string_view what);
   /// The same for a 32-bit pattern over the first `bytes` bytes.

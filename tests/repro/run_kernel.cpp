@@ -1,6 +1,7 @@
 // Runs the kernel `k(__global uint* out, uint n)` of a .cl file on the first device whose name
-// contains DEVICE, `out` zeroed (FILL=1: filled with all ones by clEnqueueFillBuffer), and
-// prints out[0..global).
+// contains DEVICE, `out` zeroed (FILL=1: filled with all ones by clEnqueueFillBuffer; WRITE_AT=i:
+// then out[i] = n written from the host by clEnqueueWriteBuffer, one uint at byte offset 4 i),
+// and prints out[0..global).
 //   g++ -std=c++17 run_kernel.cpp -o run_kernel -lOpenCL
 //   RUSTICL_ENABLE=llvmpipe ./run_kernel rusticl_mem_fence_loop.cl llvmpipe 16 16 5
 #define CL_TARGET_OPENCL_VERSION 120
@@ -62,6 +63,10 @@ int main(int argc, char** argv) {
     const cl_uint ones = 0xFFFFFFFFu;
     clEnqueueFillBuffer(queue, buffer, &ones, sizeof ones, 0, out.size() * sizeof(cl_uint), 0,
                         nullptr, nullptr);
+  }
+  if (const char* at = std::getenv("WRITE_AT")) {
+    clEnqueueWriteBuffer(queue, buffer, CL_TRUE, std::strtoul(at, nullptr, 10) * sizeof(cl_uint),
+                         sizeof n, &n, 0, nullptr, nullptr);
   }
   clSetKernelArg(kernel, 0, sizeof buffer, &buffer);
   clSetKernelArg(kernel, 1, sizeof n, &n);
