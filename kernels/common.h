@@ -304,27 +304,45 @@ CLBVH_INLINE bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float
   return tnear <= tfar;
 }
 
+// The 8-wide vector (a, b) as one shuffle: the IR that (float8)(a, b) has once optimised,
+// without the two shuffles with undefined lanes that it is unoptimised, on which Oclgrind
+// 21.10's uninitialised-value checker dies (tests/repro/README.md).
+CLBVH_INLINE float8 concat8(float4 a, float4 b) {
+#ifdef __clang__
+  return __builtin_shufflevector(a, b, 0, 1, 2, 3, 4, 5, 6, 7);
+#else
+  return (float8)(a, b);
+#endif
+}
+CLBVH_INLINE int8 concat8_int(int4 a, int4 b) {
+#ifdef __clang__
+  return __builtin_shufflevector(a, b, 0, 1, 2, 3, 4, 5, 6, 7);
+#else
+  return (int8)(a, b);
+#endif
+}
+
 // intersect_box for the two children of a node at once, as one 8-wide vector per step (lanes
 // 0-2: child 0's axes, 4-6: child 1's; lanes 3 and 7 carry the child words and are ignored):
 // the same operations in the same order per lane, so each result equals intersect_box's.
 CLBVH_INLINE void intersect_box2(const TraceRay* ray, float4 lo0, float4 hi0, float4 lo1,
                                  float4 hi1, float tmin, float tmax, bool* hit0, bool* hit1,
                                  float* entry0, float* entry1) {
-  const float8 lo = (float8)(lo0, lo1);
-  const float8 hi = (float8)(hi0, hi1);
+  const float8 lo = concat8(lo0, lo1);
+  const float8 hi = concat8(hi0, hi1);
   const float4 org4 = (float4)(ray->org, 0.0f);
   const float4 inv4 = (float4)(ray->inv, 0.0f);
   const float4 far4 = (float4)(ray->inv_far, 0.0f);
   const float4 back4 = (float4)(ray->inv_back, 0.0f);
   const int4 neg4 = (int4)(ray->neg, 0);
-  const float8 org = (float8)(org4, org4);
-  const int8 neg = (int8)(neg4, neg4);
+  const float8 org = concat8(org4, org4);
+  const int8 neg = concat8_int(neg4, neg4);
   const float8 near = select(lo, hi, neg);
   const float8 far = select(hi, lo, neg);
-  const float8 tn = (near - org) * (float8)(inv4, inv4);
+  const float8 tn = (near - org) * concat8(inv4, inv4);
   const float8 to_far = far - org;
   const float8 tf =
-      to_far * select((float8)(far4, far4), (float8)(back4, back4), as_int8(to_far) ^ neg);
+      to_far * select(concat8(far4, far4), concat8(back4, back4), as_int8(to_far) ^ neg);
   float tnear0 = tmin, tnear1 = tmin, tfar0 = tmax, tfar1 = tmax;
   tnear0 = tn.s0 > tnear0 ? tn.s0 : tnear0;
   tnear1 = tn.s4 > tnear1 ? tn.s4 : tnear1;
