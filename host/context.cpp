@@ -574,19 +574,28 @@ void ContextImpl::write_async(Buffer& buffer, const void* data, std::size_t byte
         "uploading " + std::string(what));
 }
 
+void ContextImpl::write_whole(Buffer& buffer, std::size_t offset, const void* data,
+                              std::size_t bytes, std::string_view what) {
+  if (offset == 0 && bytes == buffer.capacity) {
+    check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, 0, bytes, data), "clEnqueueWriteBuffer",
+          "uploading " + std::string(what));
+    return;
+  }
+  std::vector<unsigned char> whole(buffer.capacity);
+  read(buffer, whole.data(), whole.size(), what);
+  std::memcpy(&whole[offset], data, bytes);
+  check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, 0, whole.size(), whole.data()),
+        "clEnqueueWriteBuffer", "uploading " + std::string(what));
+}
+
 void ContextImpl::fill(Buffer& buffer, const void* pattern, std::size_t pattern_size,
                        std::size_t offset, std::size_t bytes, std::string_view what) {
   if (bytes == 0) return;
   if (platform_name_ == "Oclgrind") {
-    // The whole buffer from offset 0 (its checker forgets all but a write's own length from
-    // offset 0, tests/repro/README.md): read back what lies outside [offset, offset + bytes).
-    const bool whole = offset == 0 && bytes == buffer.capacity;
-    std::vector<unsigned char> data(buffer.capacity);
-    if (!whole) read(buffer, data.data(), data.size(), what);
+    std::vector<unsigned char> data(bytes);
     for (std::size_t i = 0; i + pattern_size <= bytes; i += pattern_size)
-      std::memcpy(&data[offset + i], pattern, pattern_size);
-    check(queue_.enqueueWriteBuffer(buffer.mem, CL_TRUE, 0, data.size(), data.data()),
-          "clEnqueueWriteBuffer", "filling " + std::string(what));
+      std::memcpy(&data[i], pattern, pattern_size);
+    write_whole(buffer, offset, data.data(), bytes, what);
     return;
   }
   check(clEnqueueFillBuffer(queue_(), buffer.mem(), pattern, pattern_size, offset, bytes, 0,

@@ -194,10 +194,9 @@ class ContextImpl {
   void write_async(Buffer& buffer, const void* data, std::size_t bytes, std::string_view what);
   void read(const Buffer& buffer, void* data, std::size_t bytes, std::string_view what);
   /// Enqueues filling `bytes` bytes from `offset` with copies of the `pattern_size`-byte
-  /// pattern (clEnqueueFillBuffer). On Oclgrind a blocking write of the whole buffer instead,
-  /// the bytes outside the fill read back first: its uninitialised-value checker (21.10) treats
-  /// memory filled by clEnqueueFillBuffer as never written, and after a host write of part of a
-  /// buffer knows only the write's length from offset 0 as written (tests/repro/README.md).
+  /// pattern (clEnqueueFillBuffer). On Oclgrind a blocking write instead (write_whole): its
+  /// uninitialised-value checker (21.10) treats memory filled by clEnqueueFillBuffer as never
+  /// written (tests/repro/README.md).
   void fill(Buffer& buffer, const void* pattern, std::size_t pattern_size, std::size_t offset,
             std::size_t bytes, std::string_view what);
   /// The same for a 32-bit pattern over the first `bytes` bytes.
@@ -267,6 +266,13 @@ class ContextImpl {
   static void check_arg(cl::Kernel& kernel, cl_uint index, cl_int code);
 
   cl::Program& program(std::string_view file, std::string_view defines);
+  /// Oclgrind: `bytes` bytes of `data` at `offset` by a blocking write of the whole buffer, the
+  /// bytes outside them read back first. Its uninitialised-value checker (21.10) knows, after a
+  /// host write, only the write's length from offset 0 as written (tests/repro/README.md). Not
+  /// used by write(): an upload from offset 0 then leaves the bytes past it unwritten to the
+  /// checker, so that a kernel reading past an upload is still reported.
+  void write_whole(Buffer& buffer, std::size_t offset, const void* data, std::size_t bytes,
+                   std::string_view what);
 
   friend class ExplicitLocal;
   std::string local_option_;
