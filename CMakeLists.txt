@@ -37,7 +37,7 @@ if(CLBVH_SANITIZE)
 endif()
 
 # --- kernels embedded as strings at build time --------------------------------------------
-file(GLOB CLBVH_KERNEL_FILES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/kernels/*.cl
+file(GLOB_RECURSE CLBVH_KERNEL_FILES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/kernels/*.cl
      ${PROJECT_SOURCE_DIR}/kernels/*.h)
 set(CLBVH_EMBEDDED ${PROJECT_BINARY_DIR}/generated/embedded_kernels.cpp)
 add_custom_command(

@@ -1,7 +1,8 @@
-# Writes OUTPUT: a C++ file holding every file of KERNEL_DIR (*.h, *.cl) as a byte array, so the
-# library never reads kernel sources at run time. Invoked by the build with cmake -P.
-file(GLOB headers RELATIVE ${KERNEL_DIR} ${KERNEL_DIR}/*.h)
-file(GLOB programs RELATIVE ${KERNEL_DIR} ${KERNEL_DIR}/*.cl)
+# Writes OUTPUT: a C++ file holding every file below KERNEL_DIR (*.h, *.cl) as a byte array,
+# named by its path relative to KERNEL_DIR ("math/watertight.h"), so the library never reads
+# kernel sources at run time. Invoked by the build with cmake -P.
+file(GLOB_RECURSE headers RELATIVE ${KERNEL_DIR} ${KERNEL_DIR}/*.h)
+file(GLOB_RECURSE programs RELATIVE ${KERNEL_DIR} ${KERNEL_DIR}/*.cl)
 list(SORT headers)
 list(SORT programs)
 set(body "")

@@ -28,16 +28,45 @@ std::string_view embedded(std::string_view name) {
               ErrorKind::KernelBuild);
 }
 
-std::string device_source(std::string_view file) {
-  // Shared headers first, each opened with #line so build logs name the real file and line.
-  std::string source;
-  for (std::string_view header : {"types.h", "common.h"}) {
-    source += "#line 1 \"" + std::string(header) + "\"\n";
-    source += embedded(header);
-    source += '\n';
+// `name`'s text with every line `#include "path"` replaced by that embedded file (a path
+// relative to the including file's folder, else to kernels/), expanded in turn: the sources
+// are embedded, so the device compiler has no folder to search. A file is expanded at each
+// include, as a preprocessor would (the shared headers have include guards; the lane bodies
+// of math/ are meant to be included several times); #line keeps build logs naming the real
+// file and line. Other #include lines (<...>, the C++ side of the shared headers) stay.
+void expand_includes(std::string_view name, int depth, std::string& out) {
+  if (depth > 16) {
+    throw Error("kernel file kernels/" + std::string(name) + ": includes nested too deep",
+                ErrorKind::KernelBuild);
   }
-  source += "#line 1 \"" + std::string(file) + "\"\n";
-  source += embedded(file);
+  const std::string_view text = embedded(name);
+  const std::size_t slash = name.rfind('/');
+  const std::string folder(slash == std::string_view::npos ? "" : name.substr(0, slash + 1));
+  out += "#line 1 \"" + std::string(name) + "\"\n";
+  std::size_t line = 1;
+  for (std::size_t at = 0; at < text.size(); ++line) {
+    const std::size_t end = std::min(text.find('\n', at), text.size());
+    const std::string_view row = text.substr(at, end - at);
+    at = end + 1;
+    constexpr std::string_view kInclude = "#include \"";
+    if (row.starts_with(kInclude) && row.size() > kInclude.size() + 1 && row.back() == '"') {
+      const std::string path(row.substr(kInclude.size(), row.size() - kInclude.size() - 1));
+      const bool local = std::ranges::any_of(
+          embedded_files(), [&](const EmbeddedFile& f) { return f.name == folder + path; });
+      expand_includes(local ? folder + path : path, depth + 1, out);
+      out += "#line " + std::to_string(line + 1) + " \"" + std::string(name) + "\"\n";
+      continue;
+    }
+    out += row;
+    out += '\n';
+  }
+}
+
+std::string device_source(std::string_view file) {
+  // Shared headers first, then the program, each with what it includes.
+  std::string source;
+  for (std::string_view header : {"types.h", "common.h"}) expand_includes(header, 0, source);
+  expand_includes(file, 0, source);
   return source;
 }
 

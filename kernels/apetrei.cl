@@ -24,21 +24,6 @@ typedef struct ChildAux {
 // Boxes here use min/max, not fmin/fmax: the vertices are finite (validate), so the NaN
 // handling of fmin/fmax would only cost time.
 
-// Surface area of a box in units of the scene's largest extent (`scale` = 1 / that extent), so
-// that scenes of size 1e30 or 1e-30 neither overflow nor underflow; the SAH cost is a ratio of
-// areas and the collapse decisions compare costs, so neither depends on the unit.
-inline float box_area(float3 lo, float3 hi, float scale) {
-  const float3 e = max(hi - lo, (float3)(0.0f)) * scale;
-  return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
-}
-
-inline float area_scale(__global const SceneBounds* bounds) {
-  const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
-  const float m = fmax(fmax(e.x, e.y), e.z);
-  const float s = m > 0.0f ? clbvh_div(1.0f, m) : 1.0f;
-  return isinf(s) ? FLT_MAX : s;
-}
-
 // The split value between sorted positions k and k + 1: the XOR of the keys extended by the
 // position (key << 32 | k), compared lexicographically. A smaller value means a longer common
 // prefix. The position tie-break makes every value distinct, so duplicate Morton codes give a
@@ -55,16 +40,6 @@ inline bool delta_less(__global const uint* keys, uint wide, uint a, uint b) {
     if (da != db) return da < db;
   }
   return (a ^ (a + 1)) < (b ^ (b + 1));
-}
-
-// Whether sorted position k (k < n - 1) ends a cluster: the prefixes key >> shift of k and
-// k + 1 differ. A shift of the code width (30 or 63) leaves no prefix, so no position does.
-inline bool cluster_end_at(__global const uint* keys, uint wide, uint shift, uint k) {
-  if (wide) {
-    __global const ulong* keys64 = (__global const ulong*)keys;
-    return (keys64[k] >> shift) != (keys64[k + 1] >> shift);
-  }
-  return (keys[k] >> shift) != (keys[k + 1] >> shift);
 }
 
 // The index of the cluster that starts at sorted position l: the j with first[j] == l, by

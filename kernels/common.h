@@ -64,15 +64,30 @@ inline uint clbvh_sub_sat(uint a, uint b) { return a - min(a, b); }
 #endif
 CLBVH_INLINE float clbvh_div(float a, float b) { CLBVH_DIVIDE(float, a, b); }
 CLBVH_INLINE float3 clbvh_div3(float3 a, float3 b) { CLBVH_DIVIDE(float3, a, b); }
+CLBVH_INLINE float4 clbvh_div4(float4 a, float4 b) { CLBVH_DIVIDE(float4, a, b); }
 CLBVH_INLINE float8 clbvh_div8(float8 a, float8 b) { CLBVH_DIVIDE(float8, a, b); }
 
 // +0 for either zero: the hit's t, u and v never carry the sign of a zero, which a compiler that
 // does not keep signed zeros may flip (Mesa 22.3's gave u = -0 for a ray through a vertex where
 // the oracle has +0). lib/oracle.cpp does the same.
 CLBVH_INLINE float clbvh_plus_zero(float x) { return x == 0.0f ? 0.0f : x; }
+CLBVH_INLINE float4 clbvh_plus_zero4(float4 x) {
+  return select(x, (float4)(0.0f), x == (float4)(0.0f));
+}
 CLBVH_INLINE float8 clbvh_plus_zero8(float8 x) {
   return select(x, (float8)(0.0f), x == (float8)(0.0f));
 }
+
+// Whether any lane of a comparison result is set (any() of OpenCL C, spelled out).
+inline bool any_lanes4(int4 m) { return (m.s0 | m.s1 | m.s2 | m.s3) != 0; }
+inline bool any_lanes8(int8 m) {
+  return (m.s0 | m.s1 | m.s2 | m.s3 | m.s4 | m.s5 | m.s6 | m.s7) < 0;
+}
+
+// The triangle test and the ray frame, written once for the kernels and the CPU oracle, and
+// the slab test's distances, written once for every traversal's layout.
+#include "math/slab.h"
+#include "math/watertight.h"
 
 // A vertex of the packed float[3] array (glm::vec3 on the host is 12 bytes, float3 is 16).
 inline float3 load_vertex(__global const float* vertices, uint index) {
@@ -155,11 +170,7 @@ typedef struct TraceRay {
 // cannot make a touched box look missed. That widening moves a far distance up only where it
 // is positive; behind the origin (tmin < 0) the reciprocal 2 ulps smaller in magnitude does.
 //
-// Watertight triangle test (Woop, Benthin, Wald 2013, "Watertight Ray/Triangle Intersection",
-// JCGT 2(1), section 3), in the order of lib/oracle.cpp's WatertightRay:
-//   kz = 0; if (|d.y| > |d[kz]|) kz = 1; if (|d.z| > |d[kz]|) kz = 2   (ties: lowest axis)
-//   kx = kz + 1 mod 3; ky = kx + 1 mod 3; if (d[kz] < 0) swap(kx, ky)  (keeps the winding)
-//   sx = d[kx] / d[kz];  sy = d[ky] / d[kz];  sz = 1 / d[kz]
+// Watertight triangle test: the frame of watertight_frame (math/watertight.h).
 // Written through a pointer rather than returned: clang passes a returned struct through a
 // noalias sret pointer, and inlining that (always_inline inlines even at -cl-opt-disable, which
 // Oclgrind's interactive mode builds with) leaves an llvm.experimental.noalias.scope.decl call
@@ -186,19 +197,11 @@ CLBVH_INLINE void make_trace_ray(float8 r, TraceRay* ray) {
                            sub_ulp_magnitude(ray->inv.z, 2u));
   ray->neg = as_int3(ray->inv);
 
-  const float d[3] = {dir.x, dir.y, dir.z};
-  uint kz = 0;
-  if (fabs(d[1]) > fabs(d[kz])) kz = 1;
-  if (fabs(d[2]) > fabs(d[kz])) kz = 2;
-  uint kx = kz == 2 ? 0 : kz + 1;
-  uint ky = kx == 2 ? 0 : kx + 1;
-  if (d[kz] < 0.0f) {
-    const uint swap = kx;
-    kx = ky;
-    ky = swap;
-  }
-  ray->shear = (float3)(clbvh_div(d[kx], d[kz]), clbvh_div(d[ky], d[kz]), clbvh_div(1.0f, d[kz]));
-  ray->perm = (uint4)(kx, ky, kz, 3u);
+  int kx, ky, kz;
+  float sx, sy, sz;
+  watertight_frame(dir.x, dir.y, dir.z, &kx, &ky, &kz, &sx, &sy, &sz);
+  ray->shear = (float3)(sx, sy, sz);
+  ray->perm = (uint4)((uint)kx, (uint)ky, (uint)kz, 3u);
 }
 
 // Handshake mailboxes of the bottom-up builds (apetrei_build, hlbvh_finish): at each node the
@@ -267,8 +270,36 @@ CLBVH_INLINE void mail_clear(__global uint* box, uint words) {
 }
 #endif
 
-// Whether any lane of a comparison result is set (any() of OpenCL C, spelled out).
-inline bool any_lanes4(int4 m) { return (m.s0 | m.s1 | m.s2 | m.s3) != 0; }
+// --- Build helpers: the SAH's areas and the clusters of sorted keys ----------------------
+
+// Surface area of a box in units of the scene's largest extent (`scale` = 1 / that extent), so
+// that scenes of size 1e30 or 1e-30 neither overflow nor underflow; the SAH cost is a ratio of
+// areas and the collapse decisions compare costs, so neither depends on the unit.
+// max, not fmax: the corners are finite (validate) or an empty box's +-inf, never NaN, so the
+// NaN handling of fmax would only cost time.
+inline float box_area(float3 lo, float3 hi, float scale) {
+  const float3 e = max(hi - lo, (float3)(0.0f)) * scale;
+  return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
+}
+
+// 1 / the scene's largest extent (1 for a flat or empty scene, FLT_MAX where it overflows).
+inline float area_scale(__global const SceneBounds* bounds) {
+  const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
+  const float m = fmax(fmax(e.x, e.y), e.z);
+  const float s = m > 0.0f ? clbvh_div(1.0f, m) : 1.0f;
+  return isinf(s) ? FLT_MAX : s;
+}
+
+// Whether sorted position k (k < n - 1) of the sorted Morton keys (uint, or ulong when `wide`)
+// ends a cluster (HLBVH, Apetrei's clustered build): the prefixes key >> shift of k and
+// k + 1 differ. A shift of the code width (30 or 63) leaves no prefix, so no position does.
+inline bool cluster_end_at(__global const uint* keys, uint wide, uint shift, ulong k) {
+  if (wide) {
+    __global const ulong* keys64 = (__global const ulong*)keys;
+    return (keys64[k] >> shift) != (keys64[k + 1] >> shift);
+  }
+  return (keys[k] >> shift) != (keys[k + 1] >> shift);
+}
 
 // --- Boxes -----------------------------------------------------------------------------------
 
@@ -286,12 +317,8 @@ inline bool any_lanes4(int4 m) { return (m.s0 | m.s1 | m.s2 | m.s3) != 0; }
 // constrains nothing: such a box counts as hit, the conservative answer.
 CLBVH_INLINE bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float tmin, float tmax,
                                 float* entry) {
-  const float3 near = select(lo, hi, ray->neg);
-  const float3 far = select(hi, lo, ray->neg);
-  const float3 tn = (near - ray->org) * ray->inv;
-  const float3 to_far = far - ray->org;
-  // The sign of tf is the sign of to_far times that of inv: pick the reciprocal that moves tf up.
-  const float3 tf = to_far * select(ray->inv_far, ray->inv_back, as_int3(to_far) ^ ray->neg);
+  float3 tn, tf;
+  slab_distances3(lo, hi, ray->org, ray->inv, ray->inv_far, ray->inv_back, ray->neg, &tn, &tf);
   float tnear = tmin;
   float tfar = tmax;
   tnear = tn.x > tnear ? tn.x : tnear;
@@ -335,14 +362,9 @@ CLBVH_INLINE void intersect_box2(const TraceRay* ray, float4 lo0, float4 hi0, fl
   const float4 far4 = (float4)(ray->inv_far, 0.0f);
   const float4 back4 = (float4)(ray->inv_back, 0.0f);
   const int4 neg4 = (int4)(ray->neg, 0);
-  const float8 org = concat8(org4, org4);
-  const int8 neg = concat8_int(neg4, neg4);
-  const float8 near = select(lo, hi, neg);
-  const float8 far = select(hi, lo, neg);
-  const float8 tn = (near - org) * concat8(inv4, inv4);
-  const float8 to_far = far - org;
-  const float8 tf =
-      to_far * select(concat8(far4, far4), concat8(back4, back4), as_int8(to_far) ^ neg);
+  float8 tn, tf;
+  slab_distances8(lo, hi, concat8(org4, org4), concat8(inv4, inv4), concat8(far4, far4),
+                  concat8(back4, back4), concat8_int(neg4, neg4), &tn, &tf);
   float tnear0 = tmin, tnear1 = tmin, tfar0 = tmax, tfar1 = tmax;
   tnear0 = tn.s0 > tnear0 ? tn.s0 : tnear0;
   tnear1 = tn.s4 > tnear1 ? tn.s4 : tnear1;
@@ -362,105 +384,48 @@ CLBVH_INLINE void intersect_box2(const TraceRay* ray, float4 lo0, float4 hi0, fl
   *hit1 = tnear1 <= tfar1;
 }
 
-// --- Triangles -------------------------------------------------------------------------------
+// One binary node's fetch and box tests, as traverse_visit and bk_visit make them: the node's
+// two BvhChild records as float4 pairs (lo.xyz, ref) and (hi.xyz, count), both boxes tested
+// against [ray->box_tmin, box_tmax]. hitN: the box is hit and the child exists (a leaf, or
+// an internal node other than CLBVH_INVALID); entryN: its entry distance.
+typedef struct NodeVisit {
+  uint ref0, count0, ref1, count1;
+  float entry0, entry1;
+  bool hit0, hit1;
+} NodeVisit;
 
-// The watertight ray/triangle test (Woop, Benthin, Wald 2013) with the operations of
-// lib/oracle.cpp's intersect_triangle in the same order, each rounded once (contraction is off
-// for this file, see the pragma above; never write mad or fma here), so that with a correctly
-// rounded division the hits are bit-identical to the oracle's:
-//   1. translate:  a' = a - org  (per axis; the same for b, c), then take (kx, ky, kz)
-//   2. shear:      ax = ax - sx * az;  ay = ay - sy * az  (each product rounded first)
-//   3. U = cx * by - cy * bx;  V = ax * cy - ay * cx;  W = bx * ay - by * ax
-//   4. miss if (U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)   (0 counts as inside)
-//   3b. if U, V or W == 0: all three again as difference_of_products (exact signs)
-//   5. det = (U + V) + W; miss if det == 0
-//   6. T = ((U * (sz * az)) + (V * (sz * bz))) + (W * (sz * cz))
-//   7. t = T / det; miss unless tmin <= t <= tmax (both included; a NaN t misses)
-//   8. u = V / det; v = W / det  (the weights of b and c); a zero t, u or v is +0
-// On a hit returns true and writes t, u, v; otherwise leaves them alone. `tmax` is the upper
-// end to test against (the current closest hit, at most ray->tmax).
-// a * b - c * d with the sign of the exact value: Kahan's algorithm with explicit fma (fused
-// whatever FP_CONTRACT says), the same as difference_of_products in lib/oracle.cpp.
-inline float difference_of_products(float a, float b, float c, float d) {
-  const float w = c * d;
-  const float e = fma(-c, d, w);
-  const float f = fma(a, b, -w);
-  return f + e;
+CLBVH_INLINE void visit_node(const TraceRay* ray, __global const float4* nodes, uint index,
+                             float box_tmax, NodeVisit* n) {
+  __global const float4* node = nodes + 4 * (size_t)index;
+  const float4 lo0 = node[0];
+  const float4 hi0 = node[1];
+  const float4 lo1 = node[2];
+  const float4 hi1 = node[3];
+  n->ref0 = as_uint(lo0.w);
+  n->count0 = as_uint(hi0.w);
+  n->ref1 = as_uint(lo1.w);
+  n->count1 = as_uint(hi1.w);
+  bool box0, box1;
+  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, box_tmax, &box0, &box1, &n->entry0,
+                 &n->entry1);
+  n->hit0 = box0 && (n->count0 != 0 || n->ref0 != CLBVH_INVALID);
+  n->hit1 = box1 && (n->count1 != 0 || n->ref1 != CLBVH_INVALID);
 }
 
+// --- Triangles -------------------------------------------------------------------------------
+
+// The watertight ray/triangle test (math/watertight.h, the oracle's own): step 1 here,
+// translating each vertex to the origin (one rounding per axis) and permuting it into the
+// ray's frame with one shuffle (exact), then watertight_hit. On a hit returns true and writes
+// t, u, v; otherwise leaves them alone. `tmax` is the upper end to test against (the current
+// closest hit, at most ray->tmax).
 CLBVH_INLINE bool intersect_triangle(const TraceRay* ray, float3 a, float3 b, float3 c, float tmax,
                                      float* t, float* u, float* v) {
-  // 1. Translate to the origin, then permute into the ray's frame (exact).
-  const float3 ta = a - ray->org;
-  const float3 tb = b - ray->org;
-  const float3 tc = c - ray->org;
-  const float4 pa = shuffle((float4)(ta, 0.0f), ray->perm);
-  const float4 pb = shuffle((float4)(tb, 0.0f), ray->perm);
-  const float4 pc = shuffle((float4)(tc, 0.0f), ray->perm);
-
-  // 2. Shear so that the ray runs along +z.
-  const float sx = ray->shear.x;
-  const float sy = ray->shear.y;
-  const float sx_az = sx * pa.z;
-  const float ax = pa.x - sx_az;
-  const float sy_az = sy * pa.z;
-  const float ay = pa.y - sy_az;
-  const float sx_bz = sx * pb.z;
-  const float bx = pb.x - sx_bz;
-  const float sy_bz = sy * pb.z;
-  const float by = pb.y - sy_bz;
-  const float sx_cz = sx * pc.z;
-  const float cx = pc.x - sx_cz;
-  const float sy_cz = sy * pc.z;
-  const float cy = pc.y - sy_cz;
-
-  // 3. Scaled barycentrics.
-  const float cx_by = cx * by;
-  const float cy_bx = cy * bx;
-  float edge_u = cx_by - cy_bx;
-  const float ax_cy = ax * cy;
-  const float ay_cx = ay * cx;
-  float edge_v = ax_cy - ay_cx;
-  const float bx_ay = bx * ay;
-  const float by_ax = by * ax;
-  float edge_w = bx_ay - by_ax;
-  // 3b. A zero may be a value lost to rounding: recompute all three with exact signs.
-  if (edge_u == 0.0f || edge_v == 0.0f || edge_w == 0.0f) {
-    edge_u = difference_of_products(cx, by, cy, bx);
-    edge_v = difference_of_products(ax, cy, ay, cx);
-    edge_w = difference_of_products(bx, ay, by, ax);
-  }
-
-  // 4. Mixed signs: outside.
-  const bool any_negative = edge_u < 0.0f || edge_v < 0.0f || edge_w < 0.0f;
-  const bool any_positive = edge_u > 0.0f || edge_v > 0.0f || edge_w > 0.0f;
-  if (any_negative && any_positive) return false;
-
-  // 5. Determinant.
-  const float uv = edge_u + edge_v;
-  const float det = uv + edge_w;
-  if (det == 0.0f) return false;
-
-  // 6. Scaled distance.
-  const float sz = ray->shear.z;
-  const float sz_az = sz * pa.z;
-  const float sz_bz = sz * pb.z;
-  const float sz_cz = sz * pc.z;
-  const float ua = edge_u * sz_az;
-  const float vb = edge_v * sz_bz;
-  const float wc = edge_w * sz_cz;
-  const float uavb = ua + vb;
-  const float scaled_t = uavb + wc;
-
-  // 7. Distance and range check.
-  const float hit_t = clbvh_div(scaled_t, det);
-  if (!(ray->tmin <= hit_t && hit_t <= tmax)) return false;
-
-  // 8. Barycentric weights of b and c.
-  *t = clbvh_plus_zero(hit_t);
-  *u = clbvh_plus_zero(clbvh_div(edge_v, det));
-  *v = clbvh_plus_zero(clbvh_div(edge_w, det));
-  return true;
+  const float4 pa = shuffle((float4)(a - ray->org, 0.0f), ray->perm);
+  const float4 pb = shuffle((float4)(b - ray->org, 0.0f), ray->perm);
+  const float4 pc = shuffle((float4)(c - ray->org, 0.0f), ray->perm);
+  return watertight_hit(ray->shear.x, ray->shear.y, ray->shear.z, pa.x, pa.y, pa.z, pb.x, pb.y,
+                        pb.z, pc.x, pc.y, pc.z, ray->tmin, tmax, 1, t, u, v) != 0;
 }
 
 // --- The closest hit so far (kernels/traverse_stack.cl, kernels/traverse_bk.cl) ------------

@@ -59,29 +59,6 @@ typedef struct TopAux {
 // top-level height below it.
 #define TOP_MAIL_WORDS 11u
 
-// Surface area in units of the scene's largest extent, as box_area in apetrei.cl (the same
-// operations, so top and bottom costs add up consistently).
-inline float top_box_area(float3 lo, float3 hi, float scale) {
-  const float3 e = fmax(hi - lo, (float3)(0.0f)) * scale;
-  return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
-}
-
-inline float top_area_scale(__global const SceneBounds* bounds) {
-  const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
-  const float m = fmax(fmax(e.x, e.y), e.z);
-  const float s = m > 0.0f ? clbvh_div(1.0f, m) : 1.0f;
-  return isinf(s) ? FLT_MAX : s;
-}
-
-// Whether sorted position k (k < n - 1) ends a cluster (as cluster_end_at in apetrei.cl).
-inline bool ends_cluster(__global const uint* keys, uint wide, uint shift, ulong k) {
-  if (wide) {
-    __global const ulong* keys64 = (__global const ulong*)keys;
-    return (keys64[k] >> shift) != (keys64[k + 1] >> shift);
-  }
-  return (keys[k] >> shift) != (keys[k + 1] >> shift);
-}
-
 inline float axis_of(float3 v, uint axis) { return axis == 0 ? v.x : (axis == 1 ? v.y : v.z); }
 
 // The bin of coordinate x over [lo, lo + bins / scale): one function for binning and for
@@ -113,7 +90,7 @@ __kernel void hlbvh_count_boundaries(__global const uint* keys, uint wide,
   const ulong first = (ulong)g * per_item;
   const ulong last = min((ulong)n - 1, first + per_item);
   uint ends = 0;
-  for (ulong k = first; k < last; ++k) ends += ends_cluster(keys, wide, shift, k);
+  for (ulong k = first; k < last; ++k) ends += cluster_end_at(keys, wide, shift, k);
   counts[g] = ends;
 }
 
@@ -220,7 +197,7 @@ __kernel void hlbvh_write_firsts(__global const uint* keys, uint wide, __global 
   const ulong last = min((ulong)n - 1, begin + per_item);
   uint j = offsets[g];
   for (ulong k = begin; k < last; ++k) {
-    if (ends_cluster(keys, wide, shift, k)) first[++j] = (uint)(k + 1);
+    if (cluster_end_at(keys, wide, shift, k)) first[++j] = (uint)(k + 1);
   }
 }
 
@@ -290,7 +267,7 @@ __kernel void hlbvh_init(__global const HlbvhCluster* clusters, uint count,
 inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry* entries_in,
                        __global TopEntry* entries_out, __global const SceneBounds* bounds,
                        __global uint* status, float3* side_lo, float3* side_hi) {
-  const float area_unit = top_area_scale(bounds);
+  const float area_unit = area_scale(bounds);
   const uint m = task.end - task.begin;
   const uint nb = min(min(bins, (uint)CLBVH_HLBVH_MAX_BINS), m);
   const float3 clo = vload3(0, task.lo);
@@ -355,7 +332,7 @@ inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry*
       lo = min(lo, bin_lo[k]);
       hi = max(hi, bin_hi[k]);
       count += bin_count[k];
-      right_area[b] = top_box_area(lo, hi, area_unit);
+      right_area[b] = box_area(lo, hi, area_unit);
       right_count[b] = count;
     }
     lo = (float3)(FLT_MAX);
@@ -366,7 +343,7 @@ inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry*
       if (bin_count[k] == 0) continue;
       if (count > 0) {
         const float cost =
-            top_box_area(lo, hi, area_unit) * (float)count + right_area[b] * (float)right_count[b];
+            box_area(lo, hi, area_unit) * (float)count + right_area[b] * (float)right_count[b];
         if (cost < best_cost) {
           best_cost = cost;
           best_axis = a;
@@ -724,7 +701,7 @@ inline uint emit_children(const HlbvhTask task, uint nl, const float3* side_lo,
       cluster_link[entries_out[child_begin[side]].id] = (uint2)(s, side);
     } else if (child_size <= SMALL_RANGE) {
       finish_small(child_begin[side], child_end[side], s, side, entries_out, cluster_link, top_link,
-                   top_area_scale(bounds));
+                   area_scale(bounds));
     } else {
       HlbvhTask child;
       child.begin = child_begin[side];
@@ -952,7 +929,7 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
                            __global uint* status) {
   const uint j = get_global_id(0);
   if (j >= count) return;
-  const float area_unit = top_area_scale(bounds);
+  const float area_unit = area_scale(bounds);
   __global const HlbvhCluster* c = &clusters[j];
   float3 lo = vload3(0, c->lo);
   float3 hi = vload3(0, c->hi);
@@ -1006,7 +983,7 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
     // Left before right whatever the arrival order, so the figures are deterministic.
     const TopAux left = side == 0 ? mine : sa;
     const TopAux right = side == 0 ? sa : mine;
-    mine.cost = top_box_area(lo, hi, area_unit) + (left.cost + right.cost);
+    mine.cost = box_area(lo, hi, area_unit) + (left.cost + right.cost);
     mine.height = 1 + max(left.height, right.height);
     mine.inner = 1 + left.inner + right.inner;
     mine.leaves = left.leaves + right.leaves;
@@ -1024,7 +1001,7 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
   info->leaves = mine.leaves;
   vstore3(lo, 0, info->root_lo);
   vstore3(hi, 0, info->root_hi);
-  const float root_area = top_box_area(lo, hi, area_unit);
+  const float root_area = box_area(lo, hi, area_unit);
   info->sah_cost = root_area > 0.0f ? clbvh_div(mine.cost, root_area) : (float)mine.leaves;
   info->status = status[0];
   status[1] = top_height;
@@ -1187,7 +1164,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
                                 __global SahSlot* slots) {
   const uint j = get_global_id(0);
   if (j >= count) return;
-  const float area_unit = top_area_scale(bounds);
+  const float area_unit = area_scale(bounds);
   const uint b0 = first[j];
   const uint e0 = first[j + 1];
   const uint k = e0 - b0;
@@ -1233,7 +1210,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
       lo = min(lo, clo);
       hi = max(hi, chi);
       if (child->count > 0) {
-        cost += top_box_area(clo, chi, area_unit) * (float)child->count;
+        cost += box_area(clo, chi, area_unit) * (float)child->count;
         leaves += 1;
         continue;
       }
@@ -1249,7 +1226,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
       }
       cost += below->cost;
     }
-    const float area = top_box_area(lo, hi, area_unit);
+    const float area = box_area(lo, hi, area_unit);
     const uint m = slots[s].count;
     const float inner_cost = area + cost;
     const float leaf_cost = area * (float)m;
@@ -1271,7 +1248,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     vstore3(hi, 0, record.hi);
     record.ref = b0;
     record.count = 1;
-    record.cost = top_box_area(lo, hi, area_unit);
+    record.cost = box_area(lo, hi, area_unit);
     record.height = 0;
     record.inner = 0;
     record.leaves = 1;
@@ -1323,7 +1300,7 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
                                       __global BvhNode* nodes, __global HlbvhCluster* clusters) {
   const uint j = get_global_id(0);
   if (j >= count) return;
-  const float area_unit = top_area_scale(bounds);
+  const float area_unit = area_scale(bounds);
   const uint b0 = first[j];
   const uint e0 = first[j + 1];
   for (uint p = b0; p < e0; ++p) {
@@ -1344,7 +1321,7 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
         hi = max(hi, x);
       }
     }
-    cost = top_box_area(lo, hi, area_unit) * (float)record->count;
+    cost = box_area(lo, hi, area_unit) * (float)record->count;
   } else {
     for (uint i = record->inner; i-- > 0;) {
       const uint s = node_list[b0 + i];
@@ -1360,12 +1337,12 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
               chi = max(chi, x);
             }
           }
-          cost += top_box_area(clo, chi, area_unit) * (float)child->count;
+          cost += box_area(clo, chi, area_unit) * (float)child->count;
         } else {
           __global const BvhNode* below = &nodes[child->ref];
           clo = min(vload3(0, below->child[0].lo), vload3(0, below->child[1].lo));
           chi = max(vload3(0, below->child[0].hi), vload3(0, below->child[1].hi));
-          cost += top_box_area(clo, chi, area_unit);
+          cost += box_area(clo, chi, area_unit);
         }
         vstore3(clo, 0, child->lo);
         vstore3(chi, 0, child->hi);
@@ -1374,7 +1351,7 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
     const uint root = record->ref;
     lo = min(vload3(0, nodes[root].child[0].lo), vload3(0, nodes[root].child[1].lo));
     hi = max(vload3(0, nodes[root].child[0].hi), vload3(0, nodes[root].child[1].hi));
-    cost += top_box_area(lo, hi, area_unit);
+    cost += box_area(lo, hi, area_unit);
   }
   vstore3(lo, 0, record->lo);
   vstore3(hi, 0, record->hi);

@@ -38,20 +38,6 @@
 // area * primitives, above it area + (left + right), below it nothing; the root's costs divided
 // by the root area are the SAH costs (cT = cI = 1, the convention of apetrei.cl).
 
-// Surface area in units of the scene's largest extent, as box_area in apetrei.cl (the same
-// formula and unit, so SAH costs compare across builders).
-inline float oibvh_box_area(float3 lo, float3 hi, float scale) {
-  const float3 e = fmax(hi - lo, (float3)(0.0f)) * scale;
-  return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
-}
-
-inline float oibvh_area_scale(__global const SceneBounds* bounds) {
-  const float3 e = vload3(0, bounds->scene_hi) - vload3(0, bounds->scene_lo);
-  const float m = fmax(fmax(e.x, e.y), e.z);
-  const float s = m > 0.0f ? clbvh_div(1.0f, m) : 1.0f;
-  return isinf(s) ? FLT_MAX : s;
-}
-
 // The cut level of candidate c in a tree of leaf level L.
 inline uint oibvh_cut(uint leaf_level, uint c) { return clbvh_sub_sat(leaf_level, c); }
 
@@ -163,7 +149,7 @@ CLBVH_INLINE void oibvh_gather_single_leaves(uint base, uint count, float scale,
     const float3 h = fmax(fmax(a[k], b[k]), c[k]);
     lo[k] = l;
     hi[k] = h;
-    cost0[k] = oibvh_box_area(l, h, scale);
+    cost0[k] = box_area(l, h, scale);
     oibvh_store_box(boxes, mem + k, l, h);
   }
 }
@@ -191,7 +177,7 @@ CLBVH_INLINE uint oibvh_bottom_level(OibvhShape shape, uint w, uint step, uint b
       l = fmin(l, lo[2u * j + 1u]);
       h = fmax(h, hi[2u * j + 1u]);
     }
-    const float area = oibvh_box_area(l, h, scale);
+    const float area = box_area(l, h, scale);
     for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
       if (c < step) {
         cost[c][j] = area + (cost[c][2u * j] + (right ? cost[c][2u * j + 1u] : 0.0f));
@@ -227,7 +213,7 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
     oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
     for (uint j = 0; j < count; ++j) {
       const uint prims = min(1u << shape.leaf_shift, shape.n - ((base + j) << shape.leaf_shift));
-      cost[0][j] = oibvh_box_area(lo[j], hi[j], scale) * (float)prims;
+      cost[0][j] = box_area(lo[j], hi[j], scale) * (float)prims;
       oibvh_store_box(boxes, mem + j, lo[j], hi[j]);
     }
   }
@@ -239,7 +225,7 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
   oibvh_bottom_level(shape, w, 6u, count, scale, lo, hi, cost, boxes);
   // The top hands its figures on as oibvh_build's (zero past `candidates`), or is the root.
   const bool root = shape.leaf_level == OIBVH_SUBTREE_LEVELS;
-  const float root_area = oibvh_box_area(lo[0], hi[0], scale);
+  const float root_area = box_area(lo[0], hi[0], scale);
   OibvhCosts top;
   for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
     const float v = c < candidates ? cost[c][0] : 0.0f;
@@ -277,7 +263,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
   const uint real_bottom = oibvh_level_real(shape, bottom);
   if (base >= real_bottom) return;
   const uint leaf_level = shape.leaf_level;
-  const float scale = oibvh_area_scale(bounds);
+  const float scale = area_scale(bounds);
   if (bottom == leaf_level && steps == OIBVH_SUBTREE_LEVELS) {
     oibvh_build_bottom(shape, w, candidates, scale, vertices, triangles, order, tris, boxes,
                        costs_out);
@@ -294,7 +280,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
     oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
     for (uint j = 0; j < count; ++j) {
       const uint i = (1u << bottom) - 1u + base + j;
-      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(lo[j], hi[j], scale),
+      cost[j] = oibvh_costs(leaf_level, bottom, candidates, box_area(lo[j], hi[j], scale),
                             oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &none, &none);
       oibvh_store_box(boxes, oibvh_mem(shape, i), lo[j], hi[j]);
     }
@@ -314,7 +300,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
         h = fmax(h, rh);
         right = costs_in[2u * p + 1u];
       }
-      cost[j] = oibvh_costs(leaf_level, bottom, candidates, oibvh_box_area(l, h, scale),
+      cost[j] = oibvh_costs(leaf_level, bottom, candidates, box_area(l, h, scale),
                             oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
       lo[j] = l;
       hi[j] = h;
@@ -340,7 +326,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
         right = cost[2u * j + 1u];
       }
       const uint i = (1u << level) - 1u + level_base + j;
-      cost[j] = oibvh_costs(leaf_level, level, candidates, oibvh_box_area(l, h, scale),
+      cost[j] = oibvh_costs(leaf_level, level, candidates, box_area(l, h, scale),
                             oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
       lo[j] = l;
       hi[j] = h;
@@ -351,7 +337,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
   // The top of the subtree hands its figures to the next launch (or reports the SAH costs).
   OibvhCosts top = cost[0];
   if (bottom == steps) {
-    const float root_area = oibvh_box_area(lo[0], hi[0], scale);
+    const float root_area = box_area(lo[0], hi[0], scale);
     for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
       const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(leaf_level, c));
       top.c[c] = root_area > 0.0f ? clbvh_div(top.c[c], root_area) : (float)cut_leaves;
@@ -459,7 +445,7 @@ __kernel void oibvh_quantize(OibvhShape shape, OibvhFrames frames, uint per_item
   if (w >= items) return;
   const uint begin = w * per_item;
   const uint end = min(begin + per_item, internal);
-  const float scale = oibvh_area_scale(bounds);
+  const float scale = area_scale(bounds);
   uint i = oibvh_implicit(shape, begin);  // the node of memory index p
   uint level = oibvh_level(i);
   uint next_level_first = oibvh_level_first(shape, level + 1u);
@@ -467,7 +453,7 @@ __kernel void oibvh_quantize(OibvhShape shape, OibvhFrames frames, uint per_item
   if (w == 0u) {
     float3 lo, hi;
     oibvh_load_box(full, 0u, &lo, &hi);
-    const float root_area = oibvh_box_area(lo, hi, scale);
+    const float root_area = box_area(lo, hi, scale);
     sum = root_area;
     sah[items] = root_area;
   }
@@ -489,14 +475,13 @@ __kernel void oibvh_quantize(OibvhShape shape, OibvhFrames frames, uint per_item
     oibvh_quantize_box(frame, lo, hi, &ql, &qh, &dl, &dh);
     vstore3(convert_uchar3(ql), 0, q);
     vstore3(convert_uchar3(qh), 1, q);
-    sum += oibvh_box_area(dl, dh, scale) * (leaves ? (float)oibvh_leaf_count(shape, c0) : 1.0f);
+    sum += box_area(dl, dh, scale) * (leaves ? (float)oibvh_leaf_count(shape, c0) : 1.0f);
     if (right_real) {
       oibvh_load_box(full, m0 + 1u, &lo, &hi);
       oibvh_quantize_box(frame, lo, hi, &ql, &qh, &dl, &dh);
       vstore3(convert_uchar3(ql), 2, q);
       vstore3(convert_uchar3(qh), 3, q);
-      sum +=
-          oibvh_box_area(dl, dh, scale) * (leaves ? (float)oibvh_leaf_count(shape, c0 + 1u) : 1.0f);
+      sum += box_area(dl, dh, scale) * (leaves ? (float)oibvh_leaf_count(shape, c0 + 1u) : 1.0f);
     } else {
       vstore3((uchar3)(0), 2, q);
       vstore3((uchar3)(0), 3, q);

@@ -565,23 +565,12 @@ inline bool bk_backtrack(const TraceRay* ray, BkTraversal* s, __global const flo
 CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const float4* nodes,
                            __global const float* tris, __global const uint* order, bool any,
                            const BkHash* hash) {
-  // BvhChild as float4 pairs: (lo.xyz, ref) and (hi.xyz, count).
-  __global const float4* node = nodes + 4 * (size_t)s->node;
-  const float4 lo0 = node[0];
-  const float4 hi0 = node[1];
-  const float4 lo1 = node[2];
-  const float4 hi1 = node[3];
   STATS_COUNT(s->visits);
-  const uint ref0 = as_uint(lo0.w);
-  const uint count0 = as_uint(hi0.w);
-  const uint ref1 = as_uint(lo1.w);
-  const uint count1 = as_uint(hi1.w);
-  float entry0, entry1;
-  bool box0, box1;
-  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->hit.box_tmax, &box0, &box1, &entry0,
-                 &entry1);
-  const bool hit0 = box0 && (count0 != 0 || ref0 != CLBVH_INVALID);
-  const bool hit1 = box1 && (count1 != 0 || ref1 != CLBVH_INVALID);
+  NodeVisit n;
+  visit_node(ray, nodes, s->node, s->hit.box_tmax, &n);
+  const uint ref0 = n.ref0, count0 = n.count0, ref1 = n.ref1, count1 = n.count1;
+  const float entry0 = n.entry0, entry1 = n.entry1;
+  const bool hit0 = n.hit0, hit1 = n.hit1;
 
   const bool leaf0 = hit0 && count0 != 0;
   const bool leaf1 = hit1 && count1 != 0;

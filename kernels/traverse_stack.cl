@@ -80,23 +80,12 @@ inline void traversal_init(Traversal* s, float tmax) {
 CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global const float4* nodes,
                                  __global const float* tris, __global const uint* order, bool any,
                                  __global uint* status) {
-  // BvhChild as float4 pairs: (lo.xyz, ref) and (hi.xyz, count).
-  __global const float4* node = nodes + 4 * (size_t)s->node;
-  const float4 lo0 = node[0];
-  const float4 hi0 = node[1];
-  const float4 lo1 = node[2];
-  const float4 hi1 = node[3];
   STATS_COUNT(s->visits);
-  const uint ref0 = as_uint(lo0.w);
-  const uint count0 = as_uint(hi0.w);
-  const uint ref1 = as_uint(lo1.w);
-  const uint count1 = as_uint(hi1.w);
-  float entry0, entry1;
-  bool box0, box1;
-  intersect_box2(ray, lo0, hi0, lo1, hi1, ray->box_tmin, s->hit.box_tmax, &box0, &box1, &entry0,
-                 &entry1);
-  const bool hit0 = box0 && (count0 != 0 || ref0 != CLBVH_INVALID);
-  const bool hit1 = box1 && (count1 != 0 || ref1 != CLBVH_INVALID);
+  NodeVisit n;
+  visit_node(ray, nodes, s->node, s->hit.box_tmax, &n);
+  const uint ref0 = n.ref0, count0 = n.count0, ref1 = n.ref1, count1 = n.count1;
+  const float entry0 = n.entry0, entry1 = n.entry1;
+  const bool hit0 = n.hit0, hit1 = n.hit1;
 
   if (hit0 && count0 != 0 && intersect_leaf(ray, &s->hit, tris, order, ref0, count0, any)) {
     return false;
@@ -136,15 +125,13 @@ CLBVH_INLINE int4 intersect_box4(const TraceRay* ray, float4 lox, float4 loy, fl
                                  float4* entry) {
   float4 tnear = (float4)(tmin);
   float4 tfar = (float4)(tmax);
-#define CLBVH_SLAB4(lo, hi, a)                                                             \
-  {                                                                                        \
-    const bool neg = ray->neg.a < 0;                                                       \
-    const float4 tn = ((neg ? hi : lo) - ray->org.a) * ray->inv.a;                         \
-    const float4 to_far = (neg ? lo : hi) - ray->org.a;                                    \
-    const float4 tf = to_far * select((float4)(ray->inv_far.a), (float4)(ray->inv_back.a), \
-                                      as_int4(to_far) ^ (int4)(ray->neg.a));               \
-    tnear = select(tnear, tn, tn > tnear);                                                 \
-    tfar = select(tfar, tf, tf < tfar);                                                    \
+#define CLBVH_SLAB4(lo, hi, a)                                                                    \
+  {                                                                                               \
+    float4 tn, tf;                                                                                \
+    slab_distances4(lo, hi, (float4)(ray->org.a), (float4)(ray->inv.a), (float4)(ray->inv_far.a), \
+                    (float4)(ray->inv_back.a), (int4)(ray->neg.a), &tn, &tf);                     \
+    tnear = select(tnear, tn, tn > tnear);                                                        \
+    tfar = select(tfar, tf, tf < tfar);                                                           \
   }
   CLBVH_SLAB4(lox, hix, x)
   CLBVH_SLAB4(loy, hiy, y)
@@ -479,10 +466,6 @@ typedef struct PacketState {
   float stack_entry[STACK_SIZE];  // the least entry distance of the lanes that go there
 } PacketState;
 
-inline bool any_lanes8(int8 m) {
-  return (m.s0 | m.s1 | m.s2 | m.s3 | m.s4 | m.s5 | m.s6 | m.s7) < 0;
-}
-
 inline float min_lanes8(float8 x) {
   const float4 a = fmin(x.lo, x.hi);
   const float2 b = fmin(a.lo, a.hi);
@@ -548,15 +531,12 @@ CLBVH_INLINE int8 packet_box(const PacketRays* p, float8 box_tmax, float4 lo, fl
                              float8* entry) {
   float8 tnear = p->box_tmin;
   float8 tfar = box_tmax;
-#define CLBVH_PACKET_SLAB(a, o, i, f, b, n)                                \
-  {                                                                        \
-    const float8 near = select((float8)(lo.a), (float8)(hi.a), p->n);      \
-    const float8 far = select((float8)(hi.a), (float8)(lo.a), p->n);       \
-    const float8 tn = (near - p->o) * p->i;                                \
-    const float8 to_far = far - p->o;                                      \
-    const float8 tf = to_far * select(p->f, p->b, as_int8(to_far) ^ p->n); \
-    tnear = select(tnear, tn, tn > tnear);                                 \
-    tfar = select(tfar, tf, tf < tfar);                                    \
+#define CLBVH_PACKET_SLAB(a, o, i, f, b, n)                                                  \
+  {                                                                                          \
+    float8 tn, tf;                                                                           \
+    slab_distances8((float8)(lo.a), (float8)(hi.a), p->o, p->i, p->f, p->b, p->n, &tn, &tf); \
+    tnear = select(tnear, tn, tn > tnear);                                                   \
+    tfar = select(tfar, tf, tf < tfar);                                                      \
   }
   CLBVH_PACKET_SLAB(x, ox, ix, fx, bx, nx)
   CLBVH_PACKET_SLAB(y, oy, iy, fy, by, ny)
@@ -577,13 +557,6 @@ CLBVH_INLINE void packet_vertex(const PacketRays* p, __global const float* v, fl
   *z = select(select(tz, ty, p->kz == 1), tx, p->kz == 0);
 }
 
-inline float8 difference_of_products8(float8 a, float8 b, float8 c, float8 d) {
-  const float8 w = c * d;
-  const float8 e = fma(-c, d, w);
-  const float8 f = fma(a, b, -w);
-  return f + e;
-}
-
 // intersect_triangle of the triangles at sorted positions first .. first + count - 1 on the
 // lanes of `mask`; closest hit: keeps each lane's nearest (the tie rule); any hit: a lane that
 // hits is done (t = -inf, prim set).
@@ -597,49 +570,9 @@ CLBVH_INLINE void packet_leaf(const PacketRays* p, PacketState* s, __global cons
     packet_vertex(p, tv, &pax, &pay, &paz);
     packet_vertex(p, tv + 3, &pbx, &pby, &pbz);
     packet_vertex(p, tv + 6, &pcx, &pcy, &pcz);
-    const float8 sx_az = p->sx * paz;
-    const float8 ax = pax - sx_az;
-    const float8 sy_az = p->sy * paz;
-    const float8 ay = pay - sy_az;
-    const float8 sx_bz = p->sx * pbz;
-    const float8 bx = pbx - sx_bz;
-    const float8 sy_bz = p->sy * pbz;
-    const float8 by = pby - sy_bz;
-    const float8 sx_cz = p->sx * pcz;
-    const float8 cx = pcx - sx_cz;
-    const float8 sy_cz = p->sy * pcz;
-    const float8 cy = pcy - sy_cz;
-    const float8 cx_by = cx * by;
-    const float8 cy_bx = cy * bx;
-    float8 edge_u = cx_by - cy_bx;
-    const float8 ax_cy = ax * cy;
-    const float8 ay_cx = ay * cx;
-    float8 edge_v = ax_cy - ay_cx;
-    const float8 bx_ay = bx * ay;
-    const float8 by_ax = by * ax;
-    float8 edge_w = bx_ay - by_ax;
-    const int8 zero = (edge_u == 0.0f) | (edge_v == 0.0f) | (edge_w == 0.0f);
-    if (any_lanes8(zero & mask)) {
-      edge_u = select(edge_u, difference_of_products8(cx, by, cy, bx), zero);
-      edge_v = select(edge_v, difference_of_products8(ax, cy, ay, cx), zero);
-      edge_w = select(edge_w, difference_of_products8(bx, ay, by, ax), zero);
-    }
-    const int8 negative = (edge_u < 0.0f) | (edge_v < 0.0f) | (edge_w < 0.0f);
-    const int8 positive = (edge_u > 0.0f) | (edge_v > 0.0f) | (edge_w > 0.0f);
-    const float8 uv = edge_u + edge_v;
-    const float8 det = uv + edge_w;
-    int8 ok = mask & ~(negative & positive) & (det != 0.0f);
-    if (!any_lanes8(ok)) continue;
-    const float8 sz_az = p->sz * paz;
-    const float8 sz_bz = p->sz * pbz;
-    const float8 sz_cz = p->sz * pcz;
-    const float8 ua = edge_u * sz_az;
-    const float8 vb = edge_v * sz_bz;
-    const float8 wc = edge_w * sz_cz;
-    const float8 uavb = ua + vb;
-    const float8 scaled_t = uavb + wc;
-    const float8 hit_t = clbvh_div8(scaled_t, det);
-    ok &= (p->tmin <= hit_t) & (hit_t <= s->t);
+    float8 hit_t, hit_u, hit_v;
+    const int8 ok = watertight_hit8(p->sx, p->sy, p->sz, pax, pay, paz, pbx, pby, pbz, pcx, pcy,
+                                    pcz, p->tmin, s->t, mask, &hit_t, &hit_u, &hit_v);
     if (!any_lanes8(ok)) continue;
     const uint prim = order[pos];
     if (any) {
@@ -650,10 +583,10 @@ CLBVH_INLINE void packet_leaf(const PacketRays* p, PacketState* s, __global cons
     }
     // hit_t <= t here, so this is "nearer, or as near with a smaller index".
     const int8 take = ok & ((hit_t < s->t) | as_int8((uint8)(prim) < s->prim));
-    s->t = select(s->t, clbvh_plus_zero8(hit_t), take);
+    s->t = select(s->t, hit_t, take);
     s->box_tmax = select(s->box_tmax, box_widen_up8(hit_t), take);
-    s->u = select(s->u, clbvh_plus_zero8(clbvh_div8(edge_v, det)), take);
-    s->v = select(s->v, clbvh_plus_zero8(clbvh_div8(edge_w, det)), take);
+    s->u = select(s->u, hit_u, take);
+    s->v = select(s->v, hit_v, take);
     s->prim = select(s->prim, (uint8)(prim), as_uint8(take));
   }
 }

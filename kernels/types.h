@@ -4,6 +4,8 @@
 #ifndef CLBVH_TYPES_H
 #define CLBVH_TYPES_H
 
+#include "math/shared.h"
+
 #ifdef __OPENCL_C_VERSION__
 #define CLBVH_NAMESPACE_BEGIN
 #define CLBVH_NAMESPACE_END
@@ -156,14 +158,6 @@ typedef struct BkHashReport {
 // The functions compile as OpenCL C and C++ (the tests check these very functions against a
 // naive construction). Indices are 32-bit: the host allows n < 2^31, so L <= 31.
 
-#ifdef __OPENCL_C_VERSION__
-#define CLBVH_POPCOUNT(x) popcount(x)
-#define CLBVH_CLZ(x) clz(x)
-#else
-#define CLBVH_POPCOUNT(x) static_cast<uint>(std::popcount(x))
-#define CLBVH_CLZ(x) static_cast<uint>(std::countl_zero(x))
-#endif
-
 /// The shape of an implicit tree: everything the index map needs, passed to kernels by value.
 typedef struct OibvhShape {
   uint n;               // 4 bytes: primitives (sorted positions 0 .. n - 1)
@@ -283,17 +277,6 @@ typedef struct OibvhCosts {
 #define CLBVH_OIBVH_FRAME_SLOTS 9u
 #define CLBVH_OIBVH_MIN_EXPONENT (-118)  // 2^-118: q * 2^e stays a normal float (or zero)
 #define CLBVH_OIBVH_MAX_EXPONENT 120     // 255 * 2^120 < FLT_MAX
-#ifdef __OPENCL_C_VERSION__
-#define CLBVH_AS_FLOAT(x) as_float(x)
-#define CLBVH_FMAX(a, b) fmax(a, b)
-#define CLBVH_FABS(a) fabs(a)
-#define CLBVH_ILOGB(a) ilogb(a)
-#else
-#define CLBVH_AS_FLOAT(x) std::bit_cast<float>(static_cast<uint>(x))
-#define CLBVH_FMAX(a, b) std::fmax(a, b)
-#define CLBVH_FABS(a) std::fabs(a)
-#define CLBVH_ILOGB(a) std::ilogb(a)
-#endif
 
 /// The least grid exponent of a frame axis [lo, hi]: 2^e >= 2^-20 of the larger magnitude (so
 /// the grid is exact, above), and e >= CLBVH_OIBVH_MIN_EXPONENT.
