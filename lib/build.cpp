@@ -138,6 +138,37 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
   ctx.launch(kernel, (std::size_t{n} + chunk - 1) / chunk, local);
 }
 
+// The one place that reads and writes the deprecated fields.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wdeprecated-declarations"
+BuildOptions resolve_options(const BuildOptions& options) {
+  const BuildOptions defaults{};
+  BuildOptions r = options;
+  const auto take = [](auto old, auto old_default, auto& now) {
+    if (old != old_default) now = old;
+  };
+  take(options.implicit_leaf_size, defaults.implicit_leaf_size, r.implicit.leaf_size);
+  take(options.implicit_quantize, defaults.implicit_quantize, r.implicit.quantize);
+  take(options.cluster_bits, defaults.cluster_bits, r.hlbvh.cluster_bits);
+  take(options.cluster_bits_max, defaults.cluster_bits_max, r.hlbvh.cluster_bits_max);
+  take(options.top_bins, defaults.top_bins, r.hlbvh.top_bins);
+  take(options.cluster_sah, defaults.cluster_sah, r.hlbvh.cluster_sah);
+  take(options.stackless_hash, defaults.stackless_hash, r.stackless.hash_at_build);
+  return r;
+}
+
+void mirror_deprecated(Bvh::Stats& stats) {
+  stats.implicit_leaf_size = stats.implicit.leaf_size;
+  stats.implicit_quantized = stats.implicit.quantized;
+  stats.cluster_count = stats.hlbvh.cluster_count;
+  stats.cluster_bits = stats.hlbvh.cluster_bits;
+  stats.top_depth = stats.hlbvh.top_depth;
+  stats.hash_ms = stats.stackless.hash_ms;
+  stats.hash_bytes = stats.stackless.hash_bytes;
+  stats.stackless_fallback = stats.stackless.fallback;
+}
+#pragma GCC diagnostic pop
+
 namespace {
 
 void finish_stats(BvhImpl& bvh) {
@@ -146,6 +177,7 @@ void finish_stats(BvhImpl& bvh) {
   bvh.stats.depth = bvh.info.depth;
   bvh.stats.sah_cost = bvh.info.sah_cost;
   bvh.stats.bytes = bvh.device_bytes();
+  mirror_deprecated(bvh.stats);
 }
 
 }  // namespace
@@ -167,10 +199,11 @@ detail::BvhImpl& Bvh::impl() {
 
 const detail::BvhImpl& Bvh::impl() const { return const_cast<Bvh*>(this)->impl(); }
 
-Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
+Bvh build(Context& context, const Mesh& mesh, const BuildOptions& given) {
   using namespace detail;
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
+  const BuildOptions options = resolve_options(given);
   validate_size(mesh, "build: mesh");  // the rest of validate() runs beside the upload
   // Values outside an enum (a cast, memory from elsewhere) would take some default branch.
   const auto check_enum = [](int value, int last, const char* name) {
@@ -186,7 +219,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   check_enum(static_cast<int>(options.morton_bits), static_cast<int>(MortonBits::Bits63),
              "morton_bits");
   if (options.builder == Builder::Implicit) {
-    check_implicit_options(options.implicit_leaf_size, mesh.triangles.size(), "build");
+    check_implicit_options(options.implicit.leaf_size, mesh.triangles.size(), "build");
   }
   for (const auto& [value, name] :
        {std::pair{options.duplicate_threshold, "duplicate_threshold"},
@@ -200,11 +233,12 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
           std::string("BuildOptions::") + name, text.str(), "[0, 1]");
     }
   }
-  if (options.top_bins < 2 || options.top_bins > kMaxTopBins) {
+  if (options.hlbvh.top_bins < 2 || options.hlbvh.top_bins > kMaxTopBins) {
     throw Error(ErrorKind::InvalidArgument,
-                "build: BuildOptions::top_bins must lie in [2, " + std::to_string(kMaxTopBins) +
-                    "], not " + std::to_string(options.top_bins),
-                "BuildOptions::top_bins", std::to_string(options.top_bins),
+                "build: BuildOptions::hlbvh.top_bins must lie in [2, " +
+                    std::to_string(kMaxTopBins) + "], not " +
+                    std::to_string(options.hlbvh.top_bins),
+                "BuildOptions::hlbvh.top_bins", std::to_string(options.hlbvh.top_bins),
                 "[2, " + std::to_string(kMaxTopBins) + "]");
   }
 
@@ -230,13 +264,14 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.local_size = options.local_size;
   bvh.stats.triangles = bvh.prim_count;
   bvh.stats.builder = options.builder == Builder::Auto ? Builder::Apetrei : options.builder;
-  bvh.stats.cluster_count = mesh.triangles.empty() ? 0 : 1;
+  bvh.stats.hlbvh.cluster_count = mesh.triangles.empty() ? 0 : 1;
   bvh.info.root = CLBVH_INVALID;
   const std::uint32_t n = bvh.prim_count;
   if (n == 0) {
     validate(mesh, "build: mesh");
     bvh.stats.morton_bits = options.morton_bits == MortonBits::Bits63 ? 63 : 30;
     bvh.stats.bytes = bvh.device_bytes();
+    mirror_deprecated(bvh.stats);
     bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
     return result;
   }
@@ -271,7 +306,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // runs: its subtrees come from the SAH sweeps, so it keeps the 30-bit codes and skips the
   // second code and sort pass.
   const bool codes_for_clusters_only =
-      options.cluster_sah && options.cluster_bits <= 30 &&
+      options.hlbvh.cluster_sah && options.hlbvh.cluster_bits <= 30 &&
       (options.builder == Builder::Hlbvh || options.builder == Builder::Auto);
   // Where neither the builder nor the code width depends on it, the duplicate count only
   // feeds Stats: it arrives with the builder's last read, one round trip fewer.
@@ -324,8 +359,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   bvh.stats.builder = builder;
 
   if (builder == Builder::Implicit) {
-    bvh.implicit_quantize = options.implicit_quantize;
-    bvh.stats.stages.build_ms = build_implicit(ctx, bvh, s, options.implicit_leaf_size);
+    bvh.implicit_quantize = options.implicit.quantize;
+    bvh.stats.stages.build_ms = build_implicit(ctx, bvh, s, options.implicit.leaf_size);
     ctx.pool()->give(bvh.keys);  // the implicit tree's refit needs only the order
   } else if (builder == Builder::Hlbvh) {
     const HlbvhTimes times = build_hlbvh(ctx, bvh, s, options);  // blocking: the build is done
@@ -350,9 +385,9 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& options) {
   // are its node indices: no hash), now where Stackless is the device's Auto traversal or the
   // caller asks, else on the first Stackless query.
   if (!bvh.implicit) {
-    plan_stackless_hash(
-        ctx, bvh,
-        options.stackless_hash || resolve_traversal(ctx, Traversal::Auto) == Traversal::Stackless);
+    plan_stackless_hash(ctx, bvh,
+                        options.stackless.hash_at_build ||
+                            resolve_traversal(ctx, Traversal::Auto) == Traversal::Stackless);
   }
   finish_stats(bvh);
   bvh.stats.build_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();

@@ -14,8 +14,17 @@
 
 namespace clbvh::detail {
 
-/// The largest BuildOptions::top_bins.
+/// The largest BuildOptions::hlbvh.top_bins.
 inline constexpr unsigned kMaxTopBins = CLBVH_HLBVH_MAX_BINS;
+
+/// `options` with each deprecated field (CHANGELOG.md) that differs from its default copied
+/// into the field of its group that replaced it: what build() reads. Fields left at their
+/// defaults leave the groups as they are; the deprecated fields are kept as given.
+BuildOptions resolve_options(const BuildOptions& options);
+
+/// Copies the grouped figures of `stats` into their deprecated flat fields (CHANGELOG.md), after
+/// every change to them.
+void mirror_deprecated(Bvh::Stats& stats);
 
 /// The context's scratch buffers of a build (shared by every build and refit on it).
 /// validate()'s first check alone: at most 2^32 - 2 triangles (an Error naming `what`).
@@ -106,9 +115,9 @@ struct HlbvhLaunch {
   std::optional<std::uint32_t> top_group_max;
 };
 
-/// HLBVH after the Morton sort: finds the clusters (options.cluster_bits), builds their
+/// HLBVH after the Morton sort: finds the clusters (options.hlbvh.cluster_bits), builds their
 /// subtrees with apetrei_build and the levels above by binned SAH (kernels/hlbvh.cl). Leaves
-/// bvh.info, stats.cluster_count and stats.top_depth filled in; blocks until done.
+/// bvh.info, stats.hlbvh.cluster_count and stats.hlbvh.top_depth filled in; blocks until done.
 HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
                        const BuildOptions& options);
 

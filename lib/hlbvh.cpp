@@ -2,7 +2,7 @@
 // 2011) after the shared Morton sort: clusters from a prefix of the codes, their subtrees by
 // the Apetrei kernel, the levels above them by binned SAH (kernels/hlbvh.cl): in two launches
 // (a work-group's levels, then its tasks' subtrees), or on GPUs above kGpuTopGroupMax clusters
-// one launch per level. BuildOptions::cluster_sah instead: the clusters (their bits chosen on
+// one launch per level. BuildOptions::hlbvh.cluster_sah instead: the clusters (their bits chosen on
 // the device, cut into runs of at most kSahChunk), their boxes, the top levels, the clusters
 // laid out in the top tree's order, the units (maximal top subtrees of at most kSahUnit
 // primitives, and the larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish.
@@ -120,7 +120,7 @@ void find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s) {
   launch_chunks(ctx, bvh, write, "hlbvh_write_firsts", c);
 }
 
-// cluster_sah's cluster bits (BuildOptions::cluster_bits_max), enqueued: the fewest in
+// cluster_sah's cluster bits (BuildOptions::hlbvh.cluster_bits_max), enqueued: the fewest in
 // [min_bits, max_bits] that give at least one cluster per kSahPrimsPerCluster primitives, else
 // max_bits, into s.header (bits and shift) by hlbvh_choose_bits; the counts of every prefix
 // length come from one histogram of the highest differing bit of neighbouring sorted keys.
@@ -454,12 +454,12 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
 
   // The clusters (with cluster_sah cut into runs), after one read of their count.
   const ContextImpl::Mark t0 = ctx.marker();
-  unsigned prefix = std::min(options.cluster_bits, code_bits);
-  const unsigned prefix_max = std::min(options.cluster_bits_max, code_bits);
+  unsigned prefix = std::min(options.hlbvh.cluster_bits, code_bits);
+  const unsigned prefix_max = std::min(options.hlbvh.cluster_bits_max, code_bits);
   std::uint32_t count = 1;
   if (prefix > 0 && n >= 2) {
     ctx.ensure(hs.header, kHeaderWords * sizeof(cl_uint), "hlbvh header");
-    if (options.cluster_sah && prefix_max > prefix) {
+    if (options.hlbvh.cluster_sah && prefix_max > prefix) {
       choose_cluster_bits(ctx, bvh, hs, code_bits, prefix, prefix_max);
     } else {
       const cl_uint2 words = {{prefix, code_bits - prefix}};
@@ -467,17 +467,17 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
                "the HLBVH cluster shift");
     }
     find_clusters(ctx, bvh, hs);
-    if (options.cluster_sah) {
+    if (options.hlbvh.cluster_sah) {
       count = chunk_clusters(ctx, hs, n, &prefix);
     } else {
       ctx.read(hs.header, &count, sizeof count, "the HLBVH cluster count");
     }
   }
-  bvh.stats.cluster_bits = prefix;
+  bvh.stats.hlbvh.cluster_bits = prefix;
   const auto shift = static_cast<std::uint32_t>(code_bits - prefix);
   const ContextImpl::Mark t1 = ctx.marker();
-  bvh.stats.cluster_count = count;
-  bvh.stats.top_depth = 0;
+  bvh.stats.hlbvh.cluster_count = count;
+  bvh.stats.hlbvh.top_depth = 0;
   bvh.cluster_sah = false;
   if (count <= 1) {
     // One cluster: the Apetrei tree, nothing above it.
@@ -501,7 +501,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
                                       (std::size_t{count} + 1) * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH cluster starts");
   ApetreiClusters clusters{shift, count, &bvh.cluster_first, &bvh.clusters};
-  bvh.cluster_sah = options.cluster_sah;
+  bvh.cluster_sah = options.hlbvh.cluster_sah;
   bvh.unit_count = 0;
   const bool layout = bvh.cluster_sah && n > kSahUnit;
   if (bvh.cluster_sah) {
@@ -512,7 +512,7 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   }
   // The top levels first with the layout; the subtrees below (the units', the clusters'),
   // then the levels above them without it; then their boxes and figures bottom-up.
-  if (layout) build_sah_layout(ctx, bvh, s, hs, options.top_bins);
+  if (layout) build_sah_layout(ctx, bvh, s, hs, options.hlbvh.top_bins);
   const ContextImpl::Mark t2 = ctx.marker();
   if (bvh.cluster_sah) {
     run_cluster_sah(ctx, bvh, s);
@@ -520,13 +520,13 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
     run_apetrei(ctx, bvh, s, false, clusters);
   }
   const ContextImpl::Mark t3 = ctx.marker();
-  if (!layout) build_top(ctx, bvh, s, hs, options.top_bins);
+  if (!layout) build_top(ctx, bvh, s, hs, options.hlbvh.top_bins);
   run_finish(ctx, bvh, s, hs);
   const ContextImpl::Mark t4 = ctx.marker();
   cl_uint status[2] = {0, 0};
   ctx.read_async(hs.status, status, sizeof status, "the HLBVH top-level depth");
   ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // in order: both are done
-  bvh.stats.top_depth = status[1];
+  bvh.stats.hlbvh.top_depth = status[1];
   check_status(bvh.info);
   times.top_ms = ContextImpl::elapsed_ms(t0, t1) + ContextImpl::elapsed_ms(t1, t2) +
                  ContextImpl::elapsed_ms(t3, t4);

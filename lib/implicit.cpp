@@ -80,8 +80,8 @@ void fill_info(BvhImpl& bvh, const OibvhShape& shape, float sah_cost, const floa
     info.root_lo[k] = root_box[k];
     info.root_hi[k] = root_box[3 + k];
   }
-  bvh.stats.implicit_leaf_size = 1u << shape.leaf_shift;
-  bvh.stats.implicit_quantized = bvh.implicit_quantized;
+  bvh.stats.implicit.leaf_size = 1u << shape.leaf_shift;
+  bvh.stats.implicit.quantized = bvh.implicit_quantized;
 }
 
 // `buffer` of exactly `bytes` (a refit may switch between quantised and exact boxes, and
@@ -169,10 +169,10 @@ void check_implicit_options(unsigned leaf_size, std::size_t prim_count, const ch
   if (leaf_size != 0 &&
       (!std::has_single_bit(leaf_size) || leaf_size > (1u << CLBVH_OIBVH_MAX_SHIFT))) {
     throw Error(ErrorKind::InvalidArgument,
-                std::string(call) + ": BuildOptions::implicit_leaf_size must be 0 (auto) or a " +
+                std::string(call) + ": BuildOptions::implicit.leaf_size must be 0 (auto) or a " +
                     "power of two up to " + std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT) + ", not " +
                     std::to_string(leaf_size),
-                "BuildOptions::implicit_leaf_size", std::to_string(leaf_size),
+                "BuildOptions::implicit.leaf_size", std::to_string(leaf_size),
                 std::to_string(1u << CLBVH_OIBVH_MAX_SHIFT));
   }
   if (prim_count > kMaxImplicitPrims) {

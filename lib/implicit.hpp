@@ -23,7 +23,7 @@ void check_implicit_options(unsigned leaf_size, std::size_t prim_count, const ch
 
 /// The implicit tree over bvh's sorted order (bvh.order after the Morton sort; n >= 1): the
 /// boxes (bvh.boxes), sorted triangles (bvh.tris) and the figures in bvh.info and
-/// stats.implicit_leaf_size. leaf_size 0 picks, of 1, 2, 4, 8 and 16, the leaf size with the
+/// stats.implicit.leaf_size. leaf_size 0 picks, of 1, 2, 4, 8 and 16, the leaf size with the
 /// lowest SAH cost (one build at leaf size 1 gives all five costs; the chosen tree is a prefix
 /// of its memory). Blocks until done; returns the device time (ms) of the build.
 double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned leaf_size);

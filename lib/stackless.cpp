@@ -88,7 +88,7 @@ HashScratch hash_scratch(ContextImpl& ctx) {
 }
 
 void set_fallback(BvhImpl& bvh) {
-  bvh.stats.stackless_fallback = true;
+  bvh.stats.stackless.fallback = true;
   bvh.bk_buckets = 0;
   bvh.bk_table_size = 0;
   bvh.bk_heads = Buffer{};
@@ -99,9 +99,9 @@ void set_fallback(BvhImpl& bvh) {
 // internal node (the kernel tests a leaf root directly), not beyond kMaxStacklessDepth (the
 // fallback is set instead).
 bool reset_hash(BvhImpl& bvh) {
-  bvh.stats.hash_ms = 0.0;
-  bvh.stats.hash_bytes = 0;
-  bvh.stats.stackless_fallback = false;
+  bvh.stats.stackless.hash_ms = 0.0;
+  bvh.stats.stackless.hash_bytes = 0;
+  bvh.stats.stackless.fallback = false;
   bvh.bk_buckets = 0;
   bvh.bk_table_size = 0;
   bvh.bk_heads = Buffer{};
@@ -205,12 +205,12 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
   }
   const ContextImpl::Mark end = ctx.marker();
   ctx.finish("building the perfect hash");
-  bvh.stats.hash_ms = ContextImpl::elapsed_ms(start, end);
+  bvh.stats.stackless.hash_ms = ContextImpl::elapsed_ms(start, end);
   if (!done) {
     set_fallback(bvh);
     return;
   }
-  bvh.stats.hash_bytes = bvh.bk_heads.capacity + bvh.bk_table.capacity;
+  bvh.stats.stackless.hash_bytes = bvh.bk_heads.capacity + bvh.bk_table.capacity;
 }
 
 void plan_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, bool now) {
@@ -228,6 +228,7 @@ void ensure_stackless_hash(ContextImpl& ctx, const BvhImpl& bvh) {
   auto& tree = const_cast<BvhImpl&>(bvh);
   build_stackless_hash(ctx, tree);
   tree.stats.bytes = tree.device_bytes();
+  mirror_deprecated(tree.stats);
 }
 
 void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,

@@ -41,24 +41,25 @@ struct HashTestHooks {
 };
 
 /// Builds the key -> node perfect hash of `bvh` on the device (bvh.info must be the finished
-/// tree's) and fills stats.hash_ms, hash_bytes and stackless_fallback. Needs no hash for a
-/// leaf root or an empty BVH; sets the fallback without building anything when the depth
-/// exceeds kMaxStacklessDepth. One host round trip per attempt; blocks until done.
+/// tree's) and fills stats.stackless. Needs no hash for a leaf root or an empty BVH; sets the
+/// fallback without building anything when the depth exceeds kMaxStacklessDepth. One host round
+/// trip per attempt; blocks until done.
 void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks = {});
 
-/// The end of build() for the hash: builds it now when `now` (BuildOptions::stackless_hash, or
-/// a device where Traversal::Auto means Stackless), else leaves it to the first Stackless query
-/// (bvh.bk_pending). Either way a tree deeper than kMaxStacklessDepth gets the fallback at once.
+/// The end of build() for the hash: builds it now when `now`
+/// (BuildOptions::stackless.hash_at_build, or a device where Traversal::Auto means Stackless), else
+/// leaves it to the first Stackless query (bvh.bk_pending). Either way a tree deeper than
+/// kMaxStacklessDepth gets the fallback at once.
 void plan_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, bool now);
 
 /// Builds a hash that build() left pending (the first Stackless query on the tree): the hash
-/// is a cache of the topology, so a const tree may gain it. Updates stats.hash_ms, hash_bytes,
-/// stackless_fallback and bytes. Nothing when none is pending.
+/// is a cache of the topology, so a const tree may gain it. Updates stats.stackless and
+/// stats.bytes. Nothing when none is pending.
 void ensure_stackless_hash(ContextImpl& ctx, const BvhImpl& bvh);
 
 /// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel);
 /// meaningful once ensure_stackless_hash has run.
-inline bool stackless_available(const BvhImpl& bvh) { return !bvh.stats.stackless_fallback; }
+inline bool stackless_available(const BvhImpl& bvh) { return !bvh.stats.stackless.fallback; }
 
 /// The stackless traversal of `rays` (non-empty) over `bvh` (non-empty, stackless_available):
 /// closest hits (Hit, `any` false) or occluded flags (uint8_t, `any` true) into `out`, and

@@ -217,7 +217,7 @@ std::vector<BuildCase> build_cases() {
     cases.push_back({"Apetrei" + leaves, o});
     o.builder = Builder::Hlbvh;
     cases.push_back({"HLBVH" + leaves, o});
-    o.cluster_sah = true;
+    o.hlbvh.cluster_sah = true;
     cases.push_back({"HLBVH cluster_sah" + leaves, o});
   }
   BuildOptions implicit;

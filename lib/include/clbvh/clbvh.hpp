@@ -18,6 +18,13 @@
 #include <utility>
 #include <vector>
 
+// The deprecated fields of BuildOptions and Bvh::Stats (CHANGELOG.md) warn where a program names
+// them, not in the special members that copy them.
+#if defined(__GNUC__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wdeprecated-declarations"
+#endif
+
 namespace clbvh {
 
 /// What kind of failure an Error reports, for a program that acts on it rather than printing it.
@@ -121,7 +128,7 @@ struct Aabb {
 ///    Simple Agglomerative LBVH Construction"). O(n); about 112 bytes per triangle.
 ///  - Hlbvh: Apetrei subtrees over Morton clusters, binned SAH above them (Pantaleoni & Luebke
 ///    2010; the work queues of Garanzha, Pantaleoni & McAllister 2011): a lower SAH cost for a
-///    longer build; the knobs are the BuildOptions marked "Hlbvh".
+///    longer build; the knobs are BuildOptions::hlbvh.
 ///  - Implicit: the ostensibly-implicit tree (Chitalu, Dubach & Komura 2020, "Binary
 ///    Ostensibly-Implicit Trees for Fast Collision Detection"): a perfect binary tree over the
 ///    sorted primitives in index space, only the real nodes' boxes stored (children, parent and
@@ -138,9 +145,10 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///  - Stackless: Binder & Keller 2016, "Efficient Stackless Hierarchy Traversal on GPUs with
 ///    Backtracking in Constant Time" (HPG 2016): 24 bytes of state per ray (node, 64-bit key,
 ///    64-bit trail, one cached postponed node), backtracking through a perfect hash of the
-///    internal nodes (Stats::hash_ms; made as BuildOptions::stackless_hash says). A tree deeper
-///    than 63 internal levels (Stats::depth > 63) does not fit 64-bit keys: Stackless then runs
-///    the Stack kernel for it, with the same results, and Stats::stackless_fallback says so.
+///    internal nodes (Stats::stackless.hash_ms; made as BuildOptions::stackless.hash_at_build
+///    says). A tree deeper than 63 internal levels (Stats::depth > 63) does not fit 64-bit
+///    keys: Stackless then runs the Stack kernel for it, with the same results, and
+///    Stats::stackless.fallback says so.
 ///    The method is covered by US patent 10,706,608 (README.md); Stack avoids it.
 enum class Traversal { Auto, Stack, Stackless };
 
@@ -165,9 +173,17 @@ enum class Packets { Auto, Off, On };
 /// duplicate codes rare for the scene (BuildOptions::wide_codes_threshold).
 enum class MortonBits { Auto, Bits30, Bits63 };
 
-/// Options of build(). A value outside an option's range (a number cast to an enum that has
-/// no such value, a threshold outside [0, 1] or NaN, ...) is an Error of kind InvalidArgument
-/// whose `option` is the option ("BuildOptions::top_bins"), before any work.
+/// Options of build(). The fields every builder reads are flat; the knobs of one builder or one
+/// traversal are in their own group (hlbvh, implicit, stackless), which the others ignore. A
+/// value outside an option's range (a number cast to an enum that has no such value, a
+/// threshold outside [0, 1] or NaN, ...) is an Error of kind InvalidArgument whose `option` is
+/// the option ("BuildOptions::hlbvh.top_bins"), before any work.
+///
+/// The fields that moved into the groups keep their old names for one release, [[deprecated]]
+/// (CHANGELOG.md): each is a plain member with the old default, so old code that assigns,
+/// reads, copies or designates it compiles as before. build() takes an old field that differs
+/// from its default in place of the new one; an old field left at its default leaves the new
+/// one in force. Reading an old field gives what was written to it, not the group's value.
 struct BuildOptions {
   /// Which builder makes the tree (Stats::builder reports it). Auto counts the primitives whose
   /// 30-bit Morton code repeats (one kernel and one read) and takes Hlbvh above
@@ -193,23 +209,12 @@ struct BuildOptions {
   std::uint64_t rays_per_build = 0;
   /// SAH subtree collapse: subtrees of at most this many primitives become one leaf where
   /// that lowers the SAH cost (cT = cI = 1). 1 keeps one primitive per leaf. Apetrei and
-  /// Hlbvh; Implicit uses implicit_leaf_size.
+  /// Hlbvh; Implicit uses implicit.leaf_size.
   unsigned max_leaf_size = 4;
-  /// Implicit: primitives per leaf, 0 (auto) or a power of two up to 64 (else Error,
-  /// InvalidArgument). The leaves hold consecutive runs of that many sorted primitives (the
-  /// last one fewer). 0 builds the tree of leaf size 1 and keeps the size among 1, 2, 4, 8, 16
-  /// with the lowest SAH cost (cT = cI = 1); the five costs come from that one build, since a
-  /// larger leaf size's tree is a prefix of its memory, so auto costs the build of size 1.
-  /// Stats::implicit_leaf_size reports the size used. About 2n / size stored boxes.
-  unsigned implicit_leaf_size = 0;
-  /// Implicit: store each box in 6 bytes instead of 24, its coordinates in 8 bits on an exact
-  /// power-of-two grid over an ancestor 1 to 4 levels up (kernels/types.h), rounded outward, so
-  /// no ray misses what it hits with exact boxes (the same hits, bit for bit). Saves about 40%
-  /// of the tree's bytes at leaf size 1 and raises the SAH cost (of the stored boxes) slightly;
-  /// costs a second build pass and a decode at every box test, so it traces slower. Off by
-  /// default; take it where memory is short. Stats::implicit_quantized says whether it
-  /// happened: a scene wider than about 3.39e38 on some axis keeps exact boxes.
-  bool implicit_quantize = false;
+  /// Deprecated: implicit.leaf_size.
+  [[deprecated("use BuildOptions::implicit.leaf_size")]] unsigned implicit_leaf_size = 0;
+  /// Deprecated: implicit.quantize.
+  [[deprecated("use BuildOptions::implicit.quantize")]] bool implicit_quantize = false;
   /// Work-group size of the build kernels (Morton codes, Apetrei, the HLBVH cluster and
   /// top-level kernels, the implicit tree); 0 picks the device default (or the tuning file's),
   /// lowered to what each kernel runs. The radix sort has its own tuned shape. An explicit
@@ -221,39 +226,78 @@ struct BuildOptions {
   /// the Apetrei kernel (at most 256 on devices other than GPUs, where each work-item keeps a
   /// private stack of 8 KB), the HLBVH top-level kernels and the Stackless hash kernels.
   std::size_t local_size = 0;
-  /// Hlbvh: the clusters are the runs of Morton-sorted primitives whose codes share their top
-  /// `cluster_bits` bits, i.e. the occupied cells of a grid of 2^cluster_bits cells over the
-  /// centroid box (15: 32 x 32 x 32), the same cells for 30- and 63-bit codes. Each cluster's
-  /// subtree is the Apetrei tree over its primitives; the levels above the clusters are built
-  /// by binned SAH. More bits: more clusters, more SAH levels (a lower SAH cost) and a longer
-  /// top-level build, whose work grows with the cluster count. 0 gives one cluster, i.e. the
-  /// Apetrei tree; values above the code width act as the code width.
-  unsigned cluster_bits = 15;
-  /// Hlbvh with cluster_sah: where the scene has fewer than one cluster per 8 primitives at
-  /// cluster_bits bits, the build takes the fewest more bits, up to this many (and the code
-  /// width), that give at least that many (or the most bits where none does); one more kernel
-  /// and host read find the counts of every prefix length at once. Stats::cluster_bits reports
-  /// the bits used. At most cluster_bits: exactly cluster_bits. Plain HLBVH keeps cluster_bits.
-  unsigned cluster_bits_max = 21;
-  /// Hlbvh: bins per axis of each top-level SAH split, 2..32 (else Error, InvalidArgument). A
-  /// node over m clusters uses min(top_bins, m). Cost: O(bins) per axis and node.
-  unsigned top_bins = 32;
-  /// Hlbvh: a quality pass in place of the Apetrei subtrees. The top tree over the clusters is
-  /// built first and the clusters laid out in its order; then every maximal top-level subtree
-  /// of at most 32 primitives, and every larger cluster (cut into Morton runs of at most 64,
-  /// which Stats::cluster_count counts), is rebuilt by one work-item from its primitives: a full
-  /// SAH sweep over the three sorted orders, then the optimal SAH collapse of max_leaf_size, so
-  /// leaves may merge primitives of several clusters. Cost: a lower SAH cost for a longer build
-  /// (O(k^2) per run of k <= 64 primitives). Auto Morton bits keep 30 bits for it, which costs
-  /// quality where primitives coincide; off by default. With one cluster the tree is Apetrei's.
-  /// refit() keeps the topology (Stats::top_depth counts the top levels above the subtrees).
-  bool cluster_sah = false;
-  /// When the perfect hash of Traversal::Stackless is made (Stats::hash_ms). false: by build()
-  /// only where Traversal::Auto means Stackless (non-CPU devices), elsewhere by the first
-  /// Stackless query on the tree, which then pays hash_ms once and updates hash_ms, hash_bytes,
-  /// bytes and stackless_fallback; a CPU caller who traces with Auto or Stack never pays it.
-  /// true: by build() on every device (in build_ms). Implicit trees need no hash.
-  bool stackless_hash = false;
+  /// Deprecated: hlbvh.cluster_bits.
+  [[deprecated("use BuildOptions::hlbvh.cluster_bits")]] unsigned cluster_bits = 15;
+  /// Deprecated: hlbvh.cluster_bits_max.
+  [[deprecated("use BuildOptions::hlbvh.cluster_bits_max")]] unsigned cluster_bits_max = 21;
+  /// Deprecated: hlbvh.top_bins.
+  [[deprecated("use BuildOptions::hlbvh.top_bins")]] unsigned top_bins = 32;
+  /// Deprecated: hlbvh.cluster_sah.
+  [[deprecated("use BuildOptions::hlbvh.cluster_sah")]] bool cluster_sah = false;
+  /// Deprecated: stackless.hash_at_build.
+  [[deprecated("use BuildOptions::stackless.hash_at_build")]] bool stackless_hash = false;
+
+  /// The knobs of Builder::Hlbvh (and of Auto where it takes Hlbvh).
+  struct Hlbvh {
+    /// The clusters are the runs of Morton-sorted primitives whose codes share their top
+    /// `cluster_bits` bits, i.e. the occupied cells of a grid of 2^cluster_bits cells over the
+    /// centroid box (15: 32 x 32 x 32), the same cells for 30- and 63-bit codes. Each cluster's
+    /// subtree is the Apetrei tree over its primitives; the levels above the clusters are built
+    /// by binned SAH. More bits: more clusters, more SAH levels (a lower SAH cost) and a longer
+    /// top-level build, whose work grows with the cluster count. 0 gives one cluster, i.e. the
+    /// Apetrei tree; values above the code width act as the code width.
+    unsigned cluster_bits = 15;
+    /// With cluster_sah: where the scene has fewer than one cluster per 8 primitives at
+    /// cluster_bits bits, the build takes the fewest more bits, up to this many (and the code
+    /// width), that give at least that many (or the most bits where none does); one more
+    /// kernel and host read find the counts of every prefix length at once.
+    /// Stats::hlbvh.cluster_bits reports the bits used. At most cluster_bits: exactly
+    /// cluster_bits. Plain HLBVH keeps cluster_bits.
+    unsigned cluster_bits_max = 21;
+    /// Bins per axis of each top-level SAH split, 2..32 (else Error, InvalidArgument). A node
+    /// over m clusters uses min(top_bins, m). Cost: O(bins) per axis and node.
+    unsigned top_bins = 32;
+    /// A quality pass in place of the Apetrei subtrees. The top tree over the clusters is
+    /// built first and the clusters laid out in its order; then every maximal top-level
+    /// subtree of at most 32 primitives, and every larger cluster (cut into Morton runs of at
+    /// most 64, which Stats::hlbvh.cluster_count counts), is rebuilt by one work-item from its
+    /// primitives: a full SAH sweep over the three sorted orders, then the optimal SAH collapse
+    /// of max_leaf_size, so leaves may merge primitives of several clusters. Cost: a lower SAH
+    /// cost for a longer build (O(k^2) per run of k <= 64 primitives). Auto Morton bits keep 30
+    /// bits for it, which costs quality where primitives coincide; off by default. With one
+    /// cluster the tree is Apetrei's. refit() keeps the topology (Stats::hlbvh.top_depth counts
+    /// the top levels above the subtrees).
+    bool cluster_sah = false;
+  } hlbvh;
+
+  /// The knobs of Builder::Implicit (and of Auto where it takes Implicit).
+  struct Implicit {
+    /// Primitives per leaf, 0 (auto) or a power of two up to 64 (else Error,
+    /// InvalidArgument). The leaves hold consecutive runs of that many sorted primitives (the
+    /// last one fewer). 0 builds the tree of leaf size 1 and keeps the size among 1, 2, 4, 8,
+    /// 16 with the lowest SAH cost (cT = cI = 1); the five costs come from that one build,
+    /// since a larger leaf size's tree is a prefix of its memory, so auto costs the build of
+    /// size 1. Stats::implicit.leaf_size reports the size used. About 2n / size stored boxes.
+    unsigned leaf_size = 0;
+    /// Store each box in 6 bytes instead of 24, its coordinates in 8 bits on an exact
+    /// power-of-two grid over an ancestor 1 to 4 levels up (kernels/types.h), rounded outward,
+    /// so no ray misses what it hits with exact boxes (the same hits, bit for bit). Saves about
+    /// 40% of the tree's bytes at leaf size 1 and raises the SAH cost (of the stored boxes)
+    /// slightly; costs a second build pass and a decode at every box test, so it traces slower.
+    /// Off by default; take it where memory is short. Stats::implicit.quantized says whether
+    /// it happened: a scene wider than about 3.39e38 on some axis keeps exact boxes.
+    bool quantize = false;
+  } implicit;
+
+  /// What build() prepares for Traversal::Stackless.
+  struct Stackless {
+    /// When the perfect hash of Traversal::Stackless is made (Stats::stackless.hash_ms).
+    /// false: by build() only where Traversal::Auto means Stackless (non-CPU devices),
+    /// elsewhere by the first Stackless query on the tree, which then pays hash_ms once and
+    /// updates Stats::stackless and bytes; a CPU caller who traces with Auto or Stack never
+    /// pays it. true: by build() on every device (in build_ms). Implicit trees need no hash.
+    bool hash_at_build = false;
+  } stackless;
 };
 
 /// Per-ray traversal work, from the statistics variant of the traversal kernels.
@@ -267,7 +311,7 @@ struct TraversalCounters {
 struct TraceOptions {
   /// The traversal kernel (see Traversal): Auto by default, Stack with the cpu kernel shape
   /// and Stackless with the gpu one. Stackless runs the Stack kernel on a tree where
-  /// Bvh::Stats::stackless_fallback is set.
+  /// Bvh::Stats::stackless.fallback is set.
   Traversal traversal = Traversal::Auto;
   /// The visit of the Stack kernel over the binary trees of Apetrei and Hlbvh: 4 tests the
   /// up to four grandchildren of a node in one vector step and keeps a stack of (child, entry
@@ -389,18 +433,16 @@ class BvhImpl;
 /// memory to the Context's pool (ContextOptions::buffer_pool_bytes).
 class Bvh {
  public:
-  /// Figures of a build; every field is measured, none estimated.
+  /// Figures of a build; every field is measured, none estimated. The figures every build has
+  /// are flat; those of one builder or traversal are in its group, zero for the others. The
+  /// fields that moved into the groups keep their old names for one release, [[deprecated]]
+  /// (CHANGELOG.md), holding the same values as the new ones.
   struct Stats {
-    std::size_t triangles = 0;  // primitives given
-    std::size_t nodes = 0;      // reachable internal nodes
-    std::size_t leaves = 0;     // reachable leaves
-    std::size_t depth = 0;      // internal nodes on the longest root-to-leaf path
-    std::size_t bytes = 0;      // everything the BVH holds on the device
-    /// Implicit: primitives per leaf of the tree built (BuildOptions::implicit_leaf_size, or
-    /// the size auto chose); 0 for the other builders and for an empty mesh.
-    unsigned implicit_leaf_size = 0;
-    /// Implicit: whether the boxes are stored quantised (BuildOptions::implicit_quantize).
-    bool implicit_quantized = false;
+    std::size_t triangles = 0;           // primitives given
+    std::size_t nodes = 0;               // reachable internal nodes
+    std::size_t leaves = 0;              // reachable leaves
+    std::size_t depth = 0;               // internal nodes on the longest root-to-leaf path
+    std::size_t bytes = 0;               // everything the BVH holds on the device
     double sah_cost = 0.0;               // (sum inner areas + sum leaf area * prims) / root area
     double build_ms = 0.0;               // wall time of build(): mesh in, finished tree out
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
@@ -417,33 +459,67 @@ class Bvh {
       /// figures (ms, device time); 0 for the other builders.
       double top_ms = 0;
     } stages;
-    /// Hlbvh: clusters the primitives fell into (1 for the other builders, 0 for an empty mesh).
-    std::size_t cluster_count = 0;
-    /// Hlbvh: the prefix bits of the clusters (BuildOptions::cluster_bits, or more with
-    /// cluster_sah and cluster_bits_max; at most the Morton width); 0 for the other builders.
-    unsigned cluster_bits = 0;
-    /// Hlbvh: internal levels of the top tree over the clusters (0 with one cluster and for
-    /// the other builders); `depth` counts them too.
-    std::size_t top_depth = 0;
-    /// Traversal::Stackless: device time (ms) of building the key -> node perfect hash, at the
-    /// end of build() (included in build_ms) or at the first Stackless query (see
-    /// BuildOptions::stackless_hash; 0 until then): the keys of the internal nodes with two
-    /// internal children (the only ones backtracking looks up) by a parallel top-down walk,
-    /// then a two-level FKS hash (Fredman, Komlos & Szemeredi 1984): one bucket per two
-    /// internal nodes, s^2 slots for a bucket of s >= 2 keys, the key of a one-key bucket in its
-    /// head. O(n) expected work. 0 when no hash is built (a leaf root, an empty mesh, the
-    /// fallback). refit() keeps the hash: the topology does not change.
-    double hash_ms = 0.0;
-    /// Device bytes of that hash, also counted in `bytes`: 8 per bucket and 4 per slot, about
-    /// 6 per reachable internal node.
-    std::size_t hash_bytes = 0;
-    /// True when Traversal::Stackless runs the Stack kernel for this tree: depth > 63 (64-bit
-    /// keys hold 63 levels), or, never expected, no perfect hash was found. The answers are
-    /// the same either way; only the traversal state per ray differs.
-    bool stackless_fallback = false;
     /// The smallest size an explicit BuildOptions::local_size was lowered to where a kernel's
     /// contract lowers it (see BuildOptions::local_size); 0 when none was lowered.
     std::size_t local_size_lowered = 0;
+
+    /// Figures of the HLBVH clusters.
+    struct Hlbvh {
+      /// Clusters the primitives fell into (1 for the other builders, 0 for an empty mesh).
+      std::size_t cluster_count = 0;
+      /// The prefix bits of the clusters (BuildOptions::hlbvh.cluster_bits, or more with
+      /// cluster_sah and cluster_bits_max; at most the Morton width); 0 for the other builders.
+      unsigned cluster_bits = 0;
+      /// Internal levels of the top tree over the clusters (0 with one cluster and for the
+      /// other builders); `depth` counts them too.
+      std::size_t top_depth = 0;
+    } hlbvh;
+
+    /// Figures of the implicit tree; zero for the other builders and for an empty mesh.
+    struct Implicit {
+      /// Primitives per leaf of the tree built (BuildOptions::implicit.leaf_size, or the size
+      /// auto chose).
+      unsigned leaf_size = 0;
+      /// Whether the boxes are stored quantised (BuildOptions::implicit.quantize).
+      bool quantized = false;
+    } implicit;
+
+    /// Figures of Traversal::Stackless's perfect hash.
+    struct Stackless {
+      /// Device time (ms) of building the key -> node perfect hash, at the end of build()
+      /// (included in build_ms) or at the first Stackless query (see
+      /// BuildOptions::stackless.hash_at_build; 0 until then): the keys of the internal nodes
+      /// with two internal children (the only ones backtracking looks up) by a parallel
+      /// top-down walk, then a two-level FKS hash (Fredman, Komlos & Szemeredi 1984): one
+      /// bucket per two internal nodes, s^2 slots for a bucket of s >= 2 keys, the key of a
+      /// one-key bucket in its head. O(n) expected work. 0 when no hash is built (a leaf root,
+      /// an empty mesh, the fallback). refit() keeps the hash: the topology does not change.
+      double hash_ms = 0.0;
+      /// Device bytes of that hash, also counted in `bytes`: 8 per bucket and 4 per slot,
+      /// about 6 per reachable internal node.
+      std::size_t hash_bytes = 0;
+      /// True when Traversal::Stackless runs the Stack kernel for this tree: depth > 63
+      /// (64-bit keys hold 63 levels), or, never expected, no perfect hash was found. The
+      /// answers are the same either way; only the traversal state per ray differs.
+      bool fallback = false;
+    } stackless;
+
+    /// Deprecated: implicit.leaf_size.
+    [[deprecated("use Stats::implicit.leaf_size")]] unsigned implicit_leaf_size = 0;
+    /// Deprecated: implicit.quantized.
+    [[deprecated("use Stats::implicit.quantized")]] bool implicit_quantized = false;
+    /// Deprecated: hlbvh.cluster_count.
+    [[deprecated("use Stats::hlbvh.cluster_count")]] std::size_t cluster_count = 0;
+    /// Deprecated: hlbvh.cluster_bits.
+    [[deprecated("use Stats::hlbvh.cluster_bits")]] unsigned cluster_bits = 0;
+    /// Deprecated: hlbvh.top_depth.
+    [[deprecated("use Stats::hlbvh.top_depth")]] std::size_t top_depth = 0;
+    /// Deprecated: stackless.hash_ms.
+    [[deprecated("use Stats::stackless.hash_ms")]] double hash_ms = 0.0;
+    /// Deprecated: stackless.hash_bytes.
+    [[deprecated("use Stats::stackless.hash_bytes")]] std::size_t hash_bytes = 0;
+    /// Deprecated: stackless.fallback.
+    [[deprecated("use Stats::stackless.fallback")]] bool stackless_fallback = false;
   };
 
   Bvh();
@@ -537,3 +613,7 @@ Mesh demo();
 }  // namespace scenes
 
 }  // namespace clbvh
+
+#if defined(__GNUC__)
+#pragma GCC diagnostic pop
+#endif
