@@ -46,7 +46,7 @@ class BvhImpl {
   Buffer clusters;       // HlbvhCluster[cluster_count]: each cluster's subtree root and figures
   Buffer cluster_link;   // uint2[cluster_count]: (parent split, side) of each cluster
   Buffer top_link;       // uint2[cluster_count - 1]: (parent split, side) of each top-level split
-  // BuildOptions::cluster_sah: the cluster subtrees are SAH sweeps (hlbvh_cluster_sah), not
+  // BuildOptions::hlbvh.cluster_sah: the cluster subtrees are SAH sweeps (hlbvh_cluster_sah), not
   // radix trees, so refit walks their reachable internal nodes, listed from each cluster's first
   // position, parents first (the keys then no longer give the topology).
   // With more than 32 primitives the clusters are laid out in the top tree's order first
@@ -75,7 +75,7 @@ class BvhImpl {
   // else; `nodes` and `keys` stay empty (refit needs only the order).
   bool implicit = false;
   std::uint32_t implicit_shift = 0;  // log2 of the primitives per leaf
-  bool implicit_quantize = false;    // BuildOptions::implicit_quantize (refit keeps asking)
+  bool implicit_quantize = false;    // BuildOptions::implicit.quantize (refit keeps asking)
   bool implicit_quantized = false;   // the boxes are quantised (else full precision)
   // Full precision: float[6] per real node (lo.xyz, hi.xyz), memory order (kernels/types.h).
   // Quantised: uchar[12] per internal node, its children's boxes on their frame's grid.

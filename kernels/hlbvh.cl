@@ -5,7 +5,7 @@
 // each cluster's subtree; the kernels here find the clusters and build the levels above them
 // by binned SAH over the clusters: one work-group's levels and then each remaining task's
 // subtree by one work-item (hlbvh_top_group, hlbvh_top_subtrees), or one kernel launch per
-// level of the top tree (hlbvh_init, hlbvh_split). With BuildOptions::cluster_sah the top
+// level of the top tree (hlbvh_init, hlbvh_split). With BuildOptions::hlbvh.cluster_sah the top
 // tree comes first and the subtrees below it are rebuilt by SAH sweeps instead of Apetrei's
 // radix trees (the sections at the end of this file).
 //
@@ -145,8 +145,8 @@ __kernel void hlbvh_prefix_histogram(__global const uint* keys, uint wide, uint 
 }
 
 // hlbvh_choose_bits
-// Index space: one work-item. cluster_sah's cluster bits (BuildOptions::cluster_bits_max) from
-// the histogram of hlbvh_prefix_histogram: the fewest in [min_bits, max_bits] that give at
+// Index space: one work-item. cluster_sah's cluster bits (BuildOptions::hlbvh.cluster_bits_max)
+// from the histogram of hlbvh_prefix_histogram: the fewest in [min_bits, max_bits] that give at
 // least one cluster per `per_cluster` of the n primitives, else max_bits.
 // In:  [0] histogram, [1] code_bits (30 or 63), [2] min_bits, [3] max_bits (1 <= min_bits <
 //      max_bits <= code_bits), [4] n, [5] per_cluster
@@ -1031,7 +1031,7 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
 }
 
 // ---------------------------------------------------------------------------------------------
-// SAH subtrees (BuildOptions::cluster_sah): in place of the Apetrei radix tree, each unit's
+// SAH subtrees (BuildOptions::hlbvh.cluster_sah): in place of the Apetrei radix tree, each unit's
 // subtree (a cluster's, or a small top-level subtree's: hlbvh_units) is built from its
 // primitives (at most SAH_SMALL) by full SAH sweeps (sweep_split), down to one primitive per leaf
 // or a leaf by the termination rule, then collapsed bottom-up by the same SAH rule as apetrei_build
@@ -1382,7 +1382,7 @@ __kernel void hlbvh_cluster_sah_refit(__global const uint* first, uint count,
 }
 
 // ---------------------------------------------------------------------------------------------
-// The layout of BuildOptions::cluster_sah. The top tree is built over the clusters' boxes
+// The layout of BuildOptions::hlbvh.cluster_sah. The top tree is built over the clusters' boxes
 // first; then the clusters are laid out in the top tree's order, so that every top-level node
 // covers a contiguous range of positions, and the maximal top-level subtrees of at most
 // SAH_UNIT primitives (and the clusters larger than that) become the units that

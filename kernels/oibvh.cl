@@ -360,7 +360,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
   costs_out[w] = top;
 }
 
-// ---- Quantised boxes (BuildOptions::implicit_quantize; the layout in types.h) ---------------
+// ---- Quantised boxes (BuildOptions::implicit.quantize; the layout in types.h) ---------------
 //
 // Two launches after the full-precision boxes are built (oibvh_build, into scratch): the frame
 // records, then every node's 6 bytes against its frame's record. They read only what the

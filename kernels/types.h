@@ -93,7 +93,7 @@ typedef struct HlbvhCluster {
 /// bound; the tree is then incomplete and build() throws).
 #define CLBVH_STATUS_HLBVH_PENDING 256u
 
-/// The most bins per axis of an HLBVH top-level split (BuildOptions::top_bins); the kernel's
+/// The most bins per axis of an HLBVH top-level split (BuildOptions::hlbvh.top_bins); the kernel's
 /// private bin arrays are sized by it.
 #define CLBVH_HLBVH_MAX_BINS 32u
 
@@ -245,7 +245,7 @@ inline uint oibvh_end_prim(OibvhShape s, uint i) {
   return end < s.n ? end : s.n;
 }
 
-/// Leaf sizes BuildOptions::implicit_leaf_size accepts: 2^0 .. 2^CLBVH_OIBVH_MAX_SHIFT; Auto
+/// Leaf sizes BuildOptions::implicit.leaf_size accepts: 2^0 .. 2^CLBVH_OIBVH_MAX_SHIFT; Auto
 /// compares the SAH cost of 2^0 .. 2^(CLBVH_OIBVH_AUTO_CANDIDATES - 1).
 #define CLBVH_OIBVH_MAX_SHIFT 6u
 #define CLBVH_OIBVH_AUTO_CANDIDATES 5u
@@ -257,7 +257,7 @@ typedef struct OibvhCosts {
   float c[CLBVH_OIBVH_AUTO_CANDIDATES];  // 20 bytes: candidate c: leaves of 2^c times the base
 } OibvhCosts;
 
-// ---- Quantised boxes of an implicit tree (BuildOptions::implicit_quantize; survey section
+// ---- Quantised boxes of an implicit tree (BuildOptions::implicit.quantize; survey section
 // 5.5, reduced precision) ---------------------------------------------------------------------
 //
 // Every real node but the root stores 6 bytes (at oibvh_qbox_offset, in its parent's slot),
