@@ -26,9 +26,9 @@ double median(std::vector<double> v) {
 struct BuilderRun {
   const char* name;
   Builder builder;
-  unsigned implicit_leaf_size;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
-  bool quantize = false;        // Implicit: BuildOptions::implicit_quantize
-  bool cluster_sah = false;     // Hlbvh: BuildOptions::cluster_sah
+  unsigned implicit_leaf_size;  // Implicit: BuildOptions::implicit.leaf_size (0: auto)
+  bool quantize = false;        // Implicit: BuildOptions::implicit.quantize
+  bool cluster_sah = false;     // Hlbvh: BuildOptions::hlbvh.cluster_sah
 };
 
 // HLBVH default and cluster_sah; Implicit with exact boxes at every leaf size, and quantised at
@@ -82,9 +82,9 @@ int run_build_bench(const std::vector<std::string>& args) {
     BuildOptions options[kCount];
     for (std::size_t b = 0; b < kCount; ++b) {
       options[b].builder = kBuilders[b].builder;
-      options[b].implicit_leaf_size = kBuilders[b].implicit_leaf_size;
-      options[b].implicit_quantize = kBuilders[b].quantize;
-      options[b].cluster_sah = kBuilders[b].cluster_sah;
+      options[b].implicit.leaf_size = kBuilders[b].implicit_leaf_size;
+      options[b].implicit.quantize = kBuilders[b].quantize;
+      options[b].hlbvh.cluster_sah = kBuilders[b].cluster_sah;
       build(context, mesh, options[b]);  // warm-up: JIT and buffers
     }
     // Embree's fresh LOW and MEDIUM builds in the same rounds: the ratios to them are taken
@@ -119,7 +119,7 @@ int run_build_bench(const std::vector<std::string>& args) {
         sort[b].push_back(s.stages.sort_ms);
         tree[b].push_back(s.stages.build_ms);
         top[b].push_back(s.stages.top_ms);
-        hash[b].push_back(s.hash_ms);
+        hash[b].push_back(s.stackless.hash_ms);
         tree_ratio[b].push_back(tree[0].back() / s.stages.build_ms);
         total_ratio[b].push_back(total[0].back() / s.build_ms);
         if (peer) {
@@ -134,12 +134,12 @@ int run_build_bench(const std::vector<std::string>& args) {
       std::ostringstream line;
       line << "{\"bench\":\"build\",\"device\":\"" << context.device_name() << "\",\"scene\":\""
            << name << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\""
-           << kBuilders[b].name << "\",\"implicit_leaf_size\":" << s.implicit_leaf_size
+           << kBuilders[b].name << "\",\"implicit_leaf_size\":" << s.implicit.leaf_size
            << ",\"implicit_auto\":"
            << (kBuilders[b].builder == Builder::Implicit && kBuilders[b].implicit_leaf_size == 0
                    ? "true"
                    : "false")
-           << ",\"implicit_quantized\":" << (s.implicit_quantized ? "true" : "false")
+           << ",\"implicit_quantized\":" << (s.implicit.quantized ? "true" : "false")
            << ",\"runs\":" << runs << ",\"morton_bits\":" << s.morton_bits
            << ",\"build_ms\":" << median(total[b]) << ",\"upload_ms\":" << median(upload[b])
            << ",\"bounds_ms\":" << median(bounds[b]) << ",\"codes_ms\":" << median(codes[b])
@@ -153,10 +153,10 @@ int run_build_bench(const std::vector<std::string>& args) {
              << ",\"build_vs_embree_low\":" << median(vs_low[b])
              << ",\"build_vs_embree_medium\":" << median(vs_medium[b]);
       }
-      line << ",\"cluster_bits\":" << s.cluster_bits << ",\"cluster_count\":" << s.cluster_count
-           << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
-           << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth << ",\"bytes\":" << s.bytes
-           << ",\"bytes_per_tri\":"
+      line << ",\"cluster_bits\":" << s.hlbvh.cluster_bits
+           << ",\"cluster_count\":" << s.hlbvh.cluster_count << ",\"sah_cost\":" << s.sah_cost
+           << ",\"nodes\":" << s.nodes << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth
+           << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
            << static_cast<double>(s.bytes) /
                   static_cast<double>(std::max<std::size_t>(1, mesh.triangles.size()))
            << "}";

@@ -188,9 +188,9 @@ int run_scene_bench(const BenchArgs& args) {
   struct BuilderRun {
     const char* name;
     Builder builder;
-    unsigned implicit_leaf_size = 0;  // Implicit: BuildOptions::implicit_leaf_size (0: auto)
-    bool cluster_sah = false;         // Hlbvh: BuildOptions::cluster_sah
-    bool quantize = false;            // Implicit: BuildOptions::implicit_quantize
+    unsigned implicit_leaf_size = 0;  // Implicit: BuildOptions::implicit.leaf_size (0: auto)
+    bool cluster_sah = false;         // Hlbvh: BuildOptions::hlbvh.cluster_sah
+    bool quantize = false;            // Implicit: BuildOptions::implicit.quantize
   };
   // Implicit at every leaf size, and at the size it picks by itself with exact boxes (its
   // default) and quantised; --quick keeps the three builders' defaults, HLBVH's cluster_sah and
@@ -264,7 +264,7 @@ int run_scene_bench(const BenchArgs& args) {
     // = triangles / 8, the rule's limit): the charts use that pick up to `few_rays_limit`.
     {
       auto name_of = [](Builder b) {
-        return b == Builder::Hlbvh      ? (BuildOptions{}.cluster_sah ? "hlbvh_sah" : "hlbvh")
+        return b == Builder::Hlbvh      ? (BuildOptions{}.hlbvh.cluster_sah ? "hlbvh_sah" : "hlbvh")
                : b == Builder::Implicit ? "implicit"
                                         : "apetrei";
       };
@@ -294,9 +294,9 @@ int run_scene_bench(const BenchArgs& args) {
     for (const BuilderRun& builder : builders) {
       BuildOptions bo;
       bo.builder = builder.builder;
-      bo.implicit_leaf_size = builder.implicit_leaf_size;
-      bo.cluster_sah = builder.cluster_sah;
-      bo.implicit_quantize = builder.quantize;
+      bo.implicit.leaf_size = builder.implicit_leaf_size;
+      bo.hlbvh.cluster_sah = builder.cluster_sah;
+      bo.implicit.quantize = builder.quantize;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {
@@ -312,7 +312,7 @@ int run_scene_bench(const BenchArgs& args) {
         sort.push_back(s.stages.sort_ms);
         tree.push_back(s.stages.build_ms);
         top.push_back(s.stages.top_ms);
-        hash.push_back(s.hash_ms);
+        hash.push_back(s.stackless.hash_ms);
       }
       const auto& s = bvh.stats();
 
@@ -344,7 +344,7 @@ int run_scene_bench(const BenchArgs& args) {
             {"packet", Traversal::Stack, 0, Packets::On,
              detail::stack_state_bytes(depth, 2) * 2 / detail::kPacketRays},
             {"stackless", Traversal::Stackless, 0, Packets::Off,
-             s.stackless_fallback ? detail::stack_state_bytes(depth, explicit_tree ? width : 2)
+             s.stackless.fallback ? detail::stack_state_bytes(depth, explicit_tree ? width : 2)
                                   : detail::kStacklessStateBytes}};
         struct Kind {
           const char* name;
@@ -417,26 +417,26 @@ int run_scene_bench(const BenchArgs& args) {
                  << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
                  << (scene.interior ? "inside" : "outside")
                  << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\""
-                 << builder.name << "\",\"implicit_leaf_size\":" << s.implicit_leaf_size
+                 << builder.name << "\",\"implicit_leaf_size\":" << s.implicit.leaf_size
                  << ",\"implicit_auto\":"
                  << (builder.builder == Builder::Implicit && builder.implicit_leaf_size == 0
                          ? "true"
                          : "false")
-                 << ",\"implicit_quantized\":" << (s.implicit_quantized ? "true" : "false")
+                 << ",\"implicit_quantized\":" << (s.implicit.quantized ? "true" : "false")
                  << ",\"traversal\":\"" << traversals[t].name
-                 << "\",\"stackless_fallback\":" << (s.stackless_fallback ? "true" : "false")
+                 << "\",\"stackless_fallback\":" << (s.stackless.fallback ? "true" : "false")
                  << ",\"packets_auto\":" << (packets_auto ? "true" : "false") << ",\"ray_kind\":\""
                  << kind.name << "\",\"rays\":" << kind.rays->size() << ",\"wg\":" << local
                  << ",\"morton_bits\":" << s.morton_bits << ",\"build_ms\":" << median(total)
                  << ",\"upload_ms\":" << median(upload) << ",\"bounds_ms\":" << median(bounds)
                  << ",\"codes_ms\":" << median(codes) << ",\"sort_ms\":" << median(sort)
                  << ",\"tree_ms\":" << median(tree) << ",\"top_ms\":" << median(top)
-                 << ",\"hash_ms\":" << median(hash) << ",\"hash_bytes\":" << s.hash_bytes
-                 << ",\"cluster_bits\":" << s.cluster_bits
-                 << ",\"cluster_count\":" << s.cluster_count << ",\"top_depth\":" << s.top_depth
-                 << ",\"sah_cost\":" << s.sah_cost << ",\"nodes\":" << s.nodes
-                 << ",\"leaves\":" << s.leaves << ",\"depth\":" << s.depth
-                 << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
+                 << ",\"hash_ms\":" << median(hash) << ",\"hash_bytes\":" << s.stackless.hash_bytes
+                 << ",\"cluster_bits\":" << s.hlbvh.cluster_bits
+                 << ",\"cluster_count\":" << s.hlbvh.cluster_count
+                 << ",\"top_depth\":" << s.hlbvh.top_depth << ",\"sah_cost\":" << s.sah_cost
+                 << ",\"nodes\":" << s.nodes << ",\"leaves\":" << s.leaves
+                 << ",\"depth\":" << s.depth << ",\"bytes\":" << s.bytes << ",\"bytes_per_tri\":"
                  << static_cast<double>(s.bytes) /
                         static_cast<double>(std::max<std::size_t>(1, mesh.triangles.size()))
                  << ",\"state_bytes\":" << traversals[t].state_bytes

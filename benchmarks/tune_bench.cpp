@@ -215,7 +215,7 @@ struct Workloads {
       case Work::StacklessHash:
         bo.builder = Builder::Apetrei;
         bo.morton_bits = MortonBits::Bits30;
-        bo.stackless_hash = true;  // the hash kernels run in build() on every device
+        bo.stackless.hash_at_build = true;  // the hash kernels run in build() on every device
         build(context, mesh, bo);
         return;
       case Work::Implicit:

@@ -400,7 +400,7 @@ TEST(Apetrei, BadInputIsRefused) {
   EXPECT_THROW(build(test_context(), bad_index), Error);
   BuildOptions o;
   o.builder = Builder::Implicit;
-  o.implicit_leaf_size = 3;  // not a power of two: a clear error, not another leaf size
+  o.implicit.leaf_size = 3;  // not a power of two: a clear error, not another leaf size
   EXPECT_THROW(build(test_context(), scenes::random_soup(10, 1), o), Error);
 }
 

@@ -27,7 +27,7 @@ BuildOptions hlbvh(unsigned cluster_bits = 15, unsigned max_leaf = 4,
                    MortonBits bits = MortonBits::Auto, std::size_t local = 0) {
   BuildOptions o;
   o.builder = Builder::Hlbvh;
-  o.cluster_bits = cluster_bits;
+  o.hlbvh.cluster_bits = cluster_bits;
   o.max_leaf_size = max_leaf;
   o.morton_bits = bits;
   o.local_size = local;
@@ -38,8 +38,8 @@ BuildOptions hlbvh(unsigned cluster_bits = 15, unsigned max_leaf = 4,
 BuildOptions hlbvh_sah(unsigned cluster_bits = 15, unsigned max_leaf = 4,
                        MortonBits bits = MortonBits::Auto, std::size_t local = 0) {
   BuildOptions o = hlbvh(cluster_bits, max_leaf, bits, local);
-  o.cluster_sah = true;
-  o.cluster_bits_max = cluster_bits;
+  o.hlbvh.cluster_sah = true;
+  o.hlbvh.cluster_bits_max = cluster_bits;
   return o;
 }
 
@@ -60,7 +60,7 @@ void expect_sound(const Mesh& mesh, const Bvh& bvh) {
   EXPECT_EQ(bvh.stats().leaves, f.leaves);
   EXPECT_EQ(bvh.stats().depth, f.depth);
   EXPECT_LE(f.max_leaf, std::max<std::size_t>(1, bvh.impl().max_leaf_size));
-  EXPECT_GE(bvh.stats().depth, bvh.stats().top_depth);
+  EXPECT_GE(bvh.stats().depth, bvh.stats().hlbvh.top_depth);
 }
 
 // Rays from random points in the scene box, widened by 30% on each side, towards random
@@ -176,11 +176,11 @@ TEST(Hlbvh, TreeIsSoundOnRandomSoup) {
     const Bvh bvh = build(test_context(), mesh, hlbvh(bits));
     expect_sound(mesh, bvh);
     EXPECT_EQ(bvh.stats().builder, Builder::Hlbvh);
-    EXPECT_GT(bvh.stats().cluster_count, 1u);
-    EXPECT_GT(bvh.stats().top_depth, 0u);
+    EXPECT_GT(bvh.stats().hlbvh.cluster_count, 1u);
+    EXPECT_GT(bvh.stats().hlbvh.top_depth, 0u);
     std::printf("soup 20k, cluster_bits %u: %zu clusters, top depth %zu, depth %zu, SAH %.3f\n",
-                bits, bvh.stats().cluster_count, bvh.stats().top_depth, bvh.stats().depth,
-                bvh.stats().sah_cost);
+                bits, bvh.stats().hlbvh.cluster_count, bvh.stats().hlbvh.top_depth,
+                bvh.stats().depth, bvh.stats().sah_cost);
   }
 }
 
@@ -196,7 +196,7 @@ TEST(Hlbvh, TracesAgreeWithTheOracleOnEveryRay) {
     SCOPED_TRACE(c.name);
     const Bvh bvh = build(test_context(), c.mesh, hlbvh(15, 4));
     expect_sound(c.mesh, bvh);
-    EXPECT_GT(bvh.stats().cluster_count, 1u);
+    EXPECT_GT(bvh.stats().hlbvh.cluster_count, 1u);
     expect_oracle_agreement(c.mesh, bvh, room_and_object_rays(c.mesh, 10000, 7));
   }
 }
@@ -230,7 +230,7 @@ TEST(Hlbvh, SahBelowApetreiWhereTriangleSizesVary) {
     expect_sound(c.mesh, hl);
     std::printf("%s, %zu tris: SAH Apetrei %.3f, HLBVH %.3f (%zu clusters, top depth %zu)\n",
                 c.name, c.mesh.triangles.size(), ap.stats().sah_cost, hl.stats().sah_cost,
-                hl.stats().cluster_count, hl.stats().top_depth);
+                hl.stats().hlbvh.cluster_count, hl.stats().hlbvh.top_depth);
     EXPECT_LT(hl.stats().sah_cost, ap.stats().sah_cost);
   }
 }
@@ -239,8 +239,8 @@ TEST(Hlbvh, ClusterBitsZeroIsExactlyTheApetreiTree) {
   const Mesh mesh = scenes::random_soup(5000, 5);
   const auto ap = test::download(test_context(), build(test_context(), mesh, apetrei(4)));
   const Bvh one = build(test_context(), mesh, hlbvh(0, 4));
-  EXPECT_EQ(one.stats().cluster_count, 1u);
-  EXPECT_EQ(one.stats().top_depth, 0u);
+  EXPECT_EQ(one.stats().hlbvh.cluster_count, 1u);
+  EXPECT_EQ(one.stats().hlbvh.top_depth, 0u);
   const auto hl = test::download(test_context(), one);
   EXPECT_EQ(hl.info.root, ap.info.root);
   EXPECT_EQ(hl.info.sah_cost, ap.info.sah_cost);
@@ -260,8 +260,8 @@ TEST(Hlbvh, AllPrimitivesInOneCluster) {
   }
   for (unsigned bits : {15u, 30u, 63u}) {
     const Bvh bvh = build(test_context(), mesh, hlbvh(bits, 4));
-    EXPECT_EQ(bvh.stats().cluster_count, 1u);
-    EXPECT_EQ(bvh.stats().top_depth, 0u);
+    EXPECT_EQ(bvh.stats().hlbvh.cluster_count, 1u);
+    EXPECT_EQ(bvh.stats().hlbvh.top_depth, 0u);
     expect_sound(mesh, bvh);
   }
 }
@@ -273,7 +273,7 @@ TEST(Hlbvh, EveryPrimitiveItsOwnCluster) {
        {std::pair{30u, MortonBits::Bits30}, std::pair{63u, MortonBits::Bits63}}) {
     SCOPED_TRACE("code bits " + std::to_string(bits));
     const Bvh bvh = build(test_context(), mesh, hlbvh(bits, 4, width));
-    EXPECT_EQ(bvh.stats().cluster_count,
+    EXPECT_EQ(bvh.stats().hlbvh.cluster_count,
               mesh.triangles.size() - bvh.stats().duplicate_codes * (bits == 30 ? 1 : 0));
     expect_sound(mesh, bvh);
     EXPECT_EQ(bvh.stats().leaves, mesh.triangles.size()) << "a top level never collapses";
@@ -284,10 +284,10 @@ TEST(Hlbvh, EveryPrimitiveItsOwnCluster) {
 TEST(Hlbvh, AllClusterCentresEqualSplitAtTheMedian) {
   const Mesh mesh = equal_box_centres(1024);
   const Bvh bvh = build(test_context(), mesh, hlbvh(30, 1, MortonBits::Bits30));
-  EXPECT_EQ(bvh.stats().cluster_count, 1024u);
+  EXPECT_EQ(bvh.stats().hlbvh.cluster_count, 1024u);
   expect_sound(mesh, bvh);
   // Median splits of 1024 clusters: a perfect tree of 10 levels, no chain.
-  EXPECT_EQ(bvh.stats().top_depth, 10u);
+  EXPECT_EQ(bvh.stats().hlbvh.top_depth, 10u);
   EXPECT_EQ(bvh.stats().depth, 10u);
 }
 
@@ -297,8 +297,8 @@ TEST(Hlbvh, DeepTopLevelChainTakesSeveralBatchesOfLevels) {
   const Mesh mesh = growing_boxes_chain();
   const TopLaunch per_level(kPerLevel);
   const Bvh bvh = build(test_context(), mesh, hlbvh(63, 1, MortonBits::Bits63));
-  EXPECT_EQ(bvh.stats().cluster_count, 40u);
-  EXPECT_GT(bvh.stats().top_depth, 30u);
+  EXPECT_EQ(bvh.stats().hlbvh.cluster_count, 40u);
+  EXPECT_GT(bvh.stats().hlbvh.top_depth, 30u);
   expect_sound(mesh, bvh);
 }
 
@@ -331,7 +331,7 @@ TEST(Hlbvh, TopLevelsInTwoLaunchesAreTheTreeOfOneLaunchPerLevel) {
       const TopLaunch per_level(kPerLevel);
       const Bvh bvh = build(test_context(), c.mesh, c.options);
       reference = test::download(test_context(), bvh);
-      top_depth = bvh.stats().top_depth;
+      top_depth = bvh.stats().hlbvh.top_depth;
     }
     ASSERT_EQ(test::check_tree(c.mesh, reference, true), "");
     for (std::size_t local : {0u, 1u, 3u, 64u}) {
@@ -348,7 +348,7 @@ TEST(Hlbvh, TopLevelsInTwoLaunchesAreTheTreeOfOneLaunchPerLevel) {
                             tree.nodes.size() * sizeof(detail::BvhNode)),
                 0);
       EXPECT_EQ(tree.info.sah_cost, reference.info.sah_cost);
-      EXPECT_EQ(bvh.stats().top_depth, top_depth);
+      EXPECT_EQ(bvh.stats().hlbvh.top_depth, top_depth);
     }
   }
 }
@@ -356,21 +356,21 @@ TEST(Hlbvh, TopLevelsInTwoLaunchesAreTheTreeOfOneLaunchPerLevel) {
 TEST(Hlbvh, TinyMeshes) {
   const Bvh empty = build(test_context(), Mesh{}, hlbvh());
   EXPECT_EQ(empty.stats().leaves, 0u);
-  EXPECT_EQ(empty.stats().cluster_count, 0u);
+  EXPECT_EQ(empty.stats().hlbvh.cluster_count, 0u);
   EXPECT_EQ(empty.impl().info.root, CLBVH_INVALID);
 
   Mesh one{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, {{0, 1, 2}}};
   const Bvh b1 = build(test_context(), one, hlbvh(30));
   EXPECT_EQ(b1.stats().leaves, 1u);
-  EXPECT_EQ(b1.stats().cluster_count, 1u);
+  EXPECT_EQ(b1.stats().hlbvh.cluster_count, 1u);
   expect_sound(one, b1);
 
   // Two triangles far apart: two clusters under one top-level node.
   Mesh two{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {10, 10, 10}, {11, 10, 10}, {10, 11, 10}},
            {{0, 1, 2}, {3, 4, 5}}};
   const Bvh b2 = build(test_context(), two, hlbvh(30, 1));
-  EXPECT_EQ(b2.stats().cluster_count, 2u);
-  EXPECT_EQ(b2.stats().top_depth, 1u);
+  EXPECT_EQ(b2.stats().hlbvh.cluster_count, 2u);
+  EXPECT_EQ(b2.stats().hlbvh.top_depth, 1u);
   EXPECT_EQ(b2.stats().nodes, 1u);
   EXPECT_EQ(b2.stats().leaves, 2u);
   expect_sound(two, b2);
@@ -381,8 +381,8 @@ TEST(Hlbvh, TinyMeshes) {
   three.vertices.insert(three.vertices.end(), {{-10, 0, 0}, {-9, 0, 0}, {-10, 1, 0}});
   three.triangles.push_back({6, 7, 8});
   const Bvh b3 = build(test_context(), three, hlbvh(30, 1));
-  EXPECT_EQ(b3.stats().cluster_count, 3u);
-  EXPECT_EQ(b3.stats().top_depth, 2u);
+  EXPECT_EQ(b3.stats().hlbvh.cluster_count, 3u);
+  EXPECT_EQ(b3.stats().hlbvh.top_depth, 2u);
   expect_sound(three, b3);
 }
 
@@ -391,7 +391,7 @@ TEST(Hlbvh, ThirtyAndSixtyThreeBitCodes) {
   for (MortonBits bits : {MortonBits::Bits30, MortonBits::Bits63}) {
     const Bvh bvh = build(test_context(), mesh, hlbvh(15, 4, bits));
     EXPECT_EQ(bvh.stats().morton_bits, bits == MortonBits::Bits30 ? 30u : 63u);
-    EXPECT_GT(bvh.stats().cluster_count, 1u);
+    EXPECT_GT(bvh.stats().hlbvh.cluster_count, 1u);
     expect_sound(mesh, bvh);
     expect_oracle_agreement(mesh, bvh, room_and_object_rays(mesh, 10000, 4));
   }
@@ -419,22 +419,22 @@ TEST(Hlbvh, TopBinsChangeTheTreeNotItsSoundness) {
   const Mesh mesh = scenes::demo();
   for (unsigned bins : {2u, 8u, 32u}) {
     BuildOptions o = hlbvh();
-    o.top_bins = bins;
+    o.hlbvh.top_bins = bins;
     const Bvh bvh = build(test_context(), mesh, o);
     expect_sound(mesh, bvh);
     std::printf("demo, top_bins %u: SAH %.3f\n", bins, bvh.stats().sah_cost);
   }
   BuildOptions bad = hlbvh();
-  bad.top_bins = 1;
+  bad.hlbvh.top_bins = 1;
   EXPECT_THROW(build(test_context(), mesh, bad), Error);
-  bad.top_bins = 33;
+  bad.hlbvh.top_bins = 33;
   EXPECT_THROW(build(test_context(), mesh, bad), Error);
 }
 
 TEST(Hlbvh, RefitKeepsTheTopologyAndAgreesWithTheOracle) {
   Mesh mesh = scenes::random_soup(4000, 23, 0.08f);
   Bvh bvh = build(test_context(), mesh, hlbvh(12, 4));
-  ASSERT_GT(bvh.stats().cluster_count, 1u);
+  ASSERT_GT(bvh.stats().hlbvh.cluster_count, 1u);
   const auto before = test::download(test_context(), bvh);
   detail::Pcg32 rng(6);
   for (auto& v : mesh.vertices) {
@@ -460,21 +460,21 @@ TEST(Hlbvh, StatsAreReported) {
   const Bvh bvh = build(test_context(), mesh, hlbvh());
   const auto& s = bvh.stats();
   EXPECT_EQ(s.builder, Builder::Hlbvh);
-  EXPECT_GT(s.cluster_count, 1u);
-  EXPECT_GT(s.top_depth, 0u);
-  EXPECT_LE(s.top_depth, s.depth);
+  EXPECT_GT(s.hlbvh.cluster_count, 1u);
+  EXPECT_GT(s.hlbvh.top_depth, 0u);
+  EXPECT_LE(s.hlbvh.top_depth, s.depth);
   EXPECT_GT(s.stages.top_ms, 0.0);
   EXPECT_GT(s.stages.build_ms, 0.0);
   EXPECT_GT(s.bytes, bvh.impl().nodes.capacity);
   const Bvh ap = build(test_context(), mesh, apetrei());
-  EXPECT_EQ(ap.stats().cluster_count, 1u);
-  EXPECT_EQ(ap.stats().top_depth, 0u);
+  EXPECT_EQ(ap.stats().hlbvh.cluster_count, 1u);
+  EXPECT_EQ(ap.stats().hlbvh.top_depth, 0u);
   EXPECT_EQ(ap.stats().stages.top_ms, 0.0);
   // The duplicate count, read at once where Auto decides by it and with the last read of the
   // build where nothing does (cluster_sah keeps the 30-bit codes): the same figure.
   const Mesh crowded = scenes::dense_object_in_room(4, 4.0f);
   BuildOptions sah = hlbvh();
-  sah.cluster_sah = true;
+  sah.hlbvh.cluster_sah = true;
   const Bvh decided = build(test_context(), crowded, BuildOptions{});
   const Bvh deferred = build(test_context(), crowded, sah);
   EXPECT_GT(decided.stats().duplicate_codes, 0u);
@@ -488,7 +488,7 @@ TEST(Hlbvh, AutoPicksHlbvhWhereTheCodesCrowd) {
   const Bvh crowded = build(test_context(), stadium);
   EXPECT_EQ(crowded.stats().morton_bits, 63u);
   EXPECT_EQ(crowded.stats().builder, Builder::Hlbvh);
-  EXPECT_GT(crowded.stats().cluster_count, 1u);
+  EXPECT_GT(crowded.stats().hlbvh.cluster_count, 1u);
   expect_sound(stadium, crowded);
   const Mesh soup = scenes::random_soup(10000, 12);
   const Bvh even = build(test_context(), soup);
@@ -536,7 +536,7 @@ TEST(Hlbvh, AutoPicksImplicitForFewRaysPerBuild) {
             Builder::Apetrei);
 }
 
-// BuildOptions::cluster_sah: the cluster subtrees by an SAH sweep (hlbvh_cluster_sah).
+// BuildOptions::hlbvh.cluster_sah: the cluster subtrees by an SAH sweep (hlbvh_cluster_sah).
 
 TEST(HlbvhClusterSah, TracesAgreeWithTheOracleOnEveryRay) {
   struct Case {
@@ -554,7 +554,7 @@ TEST(HlbvhClusterSah, TracesAgreeWithTheOracleOnEveryRay) {
       SCOPED_TRACE(std::string(c.name) + ", max_leaf " + std::to_string(leaf));
       const Bvh bvh = build(test_context(), c.mesh, hlbvh_sah(c.cluster_bits, leaf));
       expect_sound(c.mesh, bvh);
-      EXPECT_GT(bvh.stats().cluster_count, 1u);
+      EXPECT_GT(bvh.stats().hlbvh.cluster_count, 1u);
       expect_oracle_agreement(c.mesh, bvh, room_and_object_rays(c.mesh, 6000, 7));
       TraceOptions stack;
       stack.traversal = Traversal::Stack;
@@ -587,51 +587,52 @@ TEST(HlbvhClusterSah, LowersTheSahCostWhereTriangleSizesVary) {
         "%s, %zu tris: SAH Apetrei %.4f, HLBVH %.4f, HLBVH cluster_sah %.4f (%zu "
         "clusters)\n",
         c.name, c.mesh.triangles.size(), ap.stats().sah_cost, radix.stats().sah_cost,
-        sah.stats().sah_cost, sah.stats().cluster_count);
+        sah.stats().sah_cost, sah.stats().hlbvh.cluster_count);
     EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
     EXPECT_LT(sah.stats().sah_cost, ap.stats().sah_cost);
-    EXPECT_GE(sah.stats().cluster_count, radix.stats().cluster_count);  // runs of 64 at most
+    EXPECT_GE(sah.stats().hlbvh.cluster_count,
+              radix.stats().hlbvh.cluster_count);  // runs of 64 at most
     EXPECT_EQ(sah.stats().triangles, c.mesh.triangles.size());
   }
 }
 
-// BuildOptions::cluster_bits_max: a sphere of 81,920 triangles occupies only about 5,000 cells
-// of the 15-bit grid, fewer than one per 8 triangles, so cluster_sah takes the fewest more bits
-// that give that many clusters (plain HLBVH's counts, which cut no runs, check both sides of
+// BuildOptions::hlbvh.cluster_bits_max: a sphere of 81,920 triangles occupies only about 5,000
+// cells of the 15-bit grid, fewer than one per 8 triangles, so cluster_sah takes the fewest more
+// bits that give that many clusters (plain HLBVH's counts, which cut no runs, check both sides of
 // the choice); cluster_bits_max = cluster_bits keeps the grid, and plain HLBVH never grows.
 TEST(HlbvhClusterSah, ClusterBitsGrowToOneClusterPerEightTriangles) {
   const Mesh sphere = scenes::icosphere(6);
   const std::size_t n = sphere.triangles.size();
   BuildOptions grow = hlbvh(15, 4, MortonBits::Bits30);
-  grow.cluster_sah = true;  // cluster_bits_max: the default 21
+  grow.hlbvh.cluster_sah = true;  // cluster_bits_max: the default 21
   const Bvh grown = build(test_context(), sphere, grow);
-  const unsigned bits = grown.stats().cluster_bits;
+  const unsigned bits = grown.stats().hlbvh.cluster_bits;
   std::printf("icosphere(6), %zu triangles: cluster_sah takes %u bits, %zu clusters, SAH %.3f\n", n,
-              bits, grown.stats().cluster_count, grown.stats().sah_cost);
+              bits, grown.stats().hlbvh.cluster_count, grown.stats().sah_cost);
   ASSERT_GT(bits, 15u);
   ASSERT_LE(bits, 21u);
-  EXPECT_GE(grown.stats().cluster_count * 8, n);
+  EXPECT_GE(grown.stats().hlbvh.cluster_count * 8, n);
   const Bvh at = build(test_context(), sphere, hlbvh(bits, 4, MortonBits::Bits30));
   const Bvh below = build(test_context(), sphere, hlbvh(bits - 1, 4, MortonBits::Bits30));
-  EXPECT_EQ(at.stats().cluster_bits, bits);
-  EXPECT_GE(at.stats().cluster_count * 8, n);
-  EXPECT_LT(below.stats().cluster_count * 8, n);
+  EXPECT_EQ(at.stats().hlbvh.cluster_bits, bits);
+  EXPECT_GE(at.stats().hlbvh.cluster_count * 8, n);
+  EXPECT_LT(below.stats().hlbvh.cluster_count * 8, n);
   expect_sound(sphere, grown);
   expect_oracle_agreement(sphere, grown, random_rays(sphere, 6000, 4));
   const Bvh kept = build(test_context(), sphere, hlbvh_sah(15, 4, MortonBits::Bits30));
-  EXPECT_EQ(kept.stats().cluster_bits, 15u);
-  EXPECT_LT(kept.stats().cluster_count * 8, n);
+  EXPECT_EQ(kept.stats().hlbvh.cluster_bits, 15u);
+  EXPECT_LT(kept.stats().hlbvh.cluster_count * 8, n);
   BuildOptions plain = hlbvh(15, 4, MortonBits::Bits30);
-  plain.cluster_bits_max = 30;
-  EXPECT_EQ(build(test_context(), sphere, plain).stats().cluster_bits, 15u);
+  plain.hlbvh.cluster_bits_max = 30;
+  EXPECT_EQ(build(test_context(), sphere, plain).stats().hlbvh.cluster_bits, 15u);
   // 1000 coincident triangles and one apart: no bits give more than two clusters, so the most
   // bits are taken, and the coincident ones are cut into runs of 64 as before.
   Mesh coincident{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {5, 5, 5}, {6, 5, 5}, {5, 6, 5}}, {}};
   for (int i = 0; i < 1000; ++i) coincident.triangles.push_back({0, 1, 2});
   coincident.triangles.push_back({3, 4, 5});
   const Bvh same = build(test_context(), coincident, grow);
-  EXPECT_EQ(same.stats().cluster_bits, 21u);
-  EXPECT_EQ(same.stats().cluster_count, (1000u + 63) / 64 + 1);
+  EXPECT_EQ(same.stats().hlbvh.cluster_bits, 21u);
+  EXPECT_EQ(same.stats().hlbvh.cluster_count, (1000u + 63) / 64 + 1);
   expect_sound(coincident, same);
 }
 
@@ -640,7 +641,7 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
   const Mesh soup = scenes::random_soup(5000, 5);
   const auto ap = test::download(test_context(), build(test_context(), soup, apetrei(4)));
   const Bvh one = build(test_context(), soup, hlbvh_sah(0, 4));
-  EXPECT_EQ(one.stats().cluster_count, 1u);
+  EXPECT_EQ(one.stats().hlbvh.cluster_count, 1u);
   const auto tree = test::download(test_context(), one);
   ASSERT_EQ(
       std::memcmp(tree.nodes.data(), ap.nodes.data(), tree.nodes.size() * sizeof(tree.nodes[0])),
@@ -650,12 +651,12 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
   Mesh cell{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, {}};
   for (int i = 0; i < 1000; ++i) cell.triangles.push_back({0, 1, 2});
   const Bvh runs = build(test_context(), cell, hlbvh_sah(15, 4));
-  EXPECT_EQ(runs.stats().cluster_count, (1000u + 63) / 64);
+  EXPECT_EQ(runs.stats().hlbvh.cluster_count, (1000u + 63) / 64);
   expect_sound(cell, runs);
   // Every primitive its own cluster: nothing to sweep, the top tree is everything.
   const Mesh small = scenes::random_soup(3000, 8, 0.05f);
   const Bvh own = build(test_context(), small, hlbvh_sah(63, 4, MortonBits::Bits63));
-  EXPECT_EQ(own.stats().cluster_count, small.triangles.size());
+  EXPECT_EQ(own.stats().hlbvh.cluster_count, small.triangles.size());
   expect_sound(small, own);
   // Laid out in the top tree's order, neighbouring clusters merge into leaves (the radix
   // subtrees of plain HLBVH cannot: EveryPrimitiveItsOwnCluster).
@@ -667,7 +668,7 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
   for (unsigned bits : {6u, 12u, 30u}) {
     SCOPED_TRACE("cluster_bits " + std::to_string(bits));
     const Bvh bvh = build(test_context(), equal, hlbvh_sah(bits, 4, MortonBits::Bits30));
-    EXPECT_GT(bvh.stats().cluster_count, 1u);
+    EXPECT_GT(bvh.stats().hlbvh.cluster_count, 1u);
     expect_sound(equal, bvh);
   }
   // A cluster above 64 primitives (the object's 5120 triangles fall into at most 8 cells of
@@ -676,7 +677,7 @@ TEST(HlbvhClusterSah, DegenerateClusters) {
   const Mesh object = scenes::dense_object_in_room(4, 4.0f);
   const Bvh radix6 = build(test_context(), object, hlbvh(6, 4));
   const Bvh sah6 = build(test_context(), object, hlbvh_sah(6, 4));
-  EXPECT_GE(sah6.stats().cluster_count, radix6.stats().cluster_count + 72);
+  EXPECT_GE(sah6.stats().hlbvh.cluster_count, radix6.stats().hlbvh.cluster_count + 72);
   expect_sound(object, sah6);
   // Two and three triangles far apart.
   Mesh two{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {10, 10, 10}, {11, 10, 10}, {10, 11, 10}},
@@ -703,7 +704,7 @@ TEST(HlbvhClusterSah, ClustersAroundThePrivateSweepBound) {
       SCOPED_TRACE(std::to_string(n) + " triangles, max_leaf " + std::to_string(leaf));
       const Bvh sah = build(test_context(), mesh, hlbvh_sah(3, leaf));
       const Bvh radix = build(test_context(), mesh, hlbvh(3, leaf));
-      EXPECT_EQ(sah.stats().cluster_count, (n + 63) / 64 + 1);
+      EXPECT_EQ(sah.stats().hlbvh.cluster_count, (n + 63) / 64 + 1);
       expect_sound(mesh, sah);
       expect_oracle_agreement(mesh, sah, rays, 0.02);  // small triangles: few hits
       // The sweep's subtree over the soup against the radix tree over the same cluster. Cut
@@ -762,7 +763,7 @@ TEST(HlbvhClusterSah, RefitKeepsTheTopologyAndAgreesWithTheOracle) {
     SCOPED_TRACE("cluster_bits " + std::to_string(bits));
     Mesh mesh = scenes::random_soup(4000, 23, 0.08f);
     Bvh bvh = build(test_context(), mesh, hlbvh_sah(bits, 4));
-    ASSERT_GT(bvh.stats().cluster_count, 1u);
+    ASSERT_GT(bvh.stats().hlbvh.cluster_count, 1u);
     const auto before = test::download(test_context(), bvh);
     detail::Pcg32 rng(6);
     for (auto& v : mesh.vertices) {
@@ -805,8 +806,8 @@ TEST(HlbvhClusterSah, SharedScenesSahFigures) {
       const Bvh radix = build(test_context(), mesh, hlbvh(15, leaf));
       const Bvh sah = build(test_context(), mesh, hlbvh_sah(15, leaf));
       std::printf("%s, max_leaf %u: SAH HLBVH %.3f, cluster_sah %.3f (%zu -> %zu clusters)\n", name,
-                  leaf, radix.stats().sah_cost, sah.stats().sah_cost, radix.stats().cluster_count,
-                  sah.stats().cluster_count);
+                  leaf, radix.stats().sah_cost, sah.stats().sah_cost,
+                  radix.stats().hlbvh.cluster_count, sah.stats().hlbvh.cluster_count);
       EXPECT_LT(sah.stats().sah_cost, radix.stats().sah_cost);
       if (leaf == 4) {
         const auto tree = test::download(test_context(), sah);

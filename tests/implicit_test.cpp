@@ -190,8 +190,8 @@ TraceOptions with(Traversal traversal) {
 BuildOptions implicit(unsigned leaf_size, bool quantize = false) {
   BuildOptions options;
   options.builder = Builder::Implicit;
-  options.implicit_leaf_size = leaf_size;
-  options.implicit_quantize = quantize;
+  options.implicit.leaf_size = leaf_size;
+  options.implicit.quantize = quantize;
   return options;
 }
 
@@ -376,7 +376,7 @@ void expect_reference_tree(Context& ctx, const Mesh& mesh, const Bvh& bvh, const
                            bool refitted = false) {
   const Bvh::Stats& s = bvh.stats();
   ASSERT_EQ(s.builder, Builder::Implicit) << what;
-  const std::uint32_t leaf = s.implicit_leaf_size;
+  const std::uint32_t leaf = s.implicit.leaf_size;
   ASSERT_TRUE(std::has_single_bit(leaf)) << what;
   const Downloaded d = download(ctx, bvh);
   const auto n = static_cast<std::uint32_t>(mesh.triangles.size());
@@ -399,7 +399,7 @@ void expect_reference_tree(Context& ctx, const Mesh& mesh, const Bvh& bvh, const
   const std::vector<HostBox> want = reference_boxes(mesh, d.order, leaf, &sah);
   ASSERT_EQ(d.boxes.size(), want.size()) << what << ": stored boxes";
   const detail::BvhImpl& impl = bvh.impl();
-  EXPECT_EQ(s.implicit_quantized, d.quantized) << what;
+  EXPECT_EQ(s.implicit.quantized, d.quantized) << what;
   if (d.quantized) {
     expect_quantized_boxes(d, want, n, leaf, what);
   } else {
@@ -434,8 +434,8 @@ void expect_reference_tree(Context& ctx, const Mesh& mesh, const Bvh& bvh, const
       << what;
   EXPECT_EQ(impl.nodes.capacity, 0u) << what;
   EXPECT_EQ(impl.keys.capacity, 0u) << what;
-  EXPECT_EQ(s.hash_bytes, 0u) << what;
-  EXPECT_FALSE(s.stackless_fallback) << what;
+  EXPECT_EQ(s.stackless.hash_bytes, 0u) << what;
+  EXPECT_FALSE(s.stackless.fallback) << what;
 }
 
 constexpr unsigned kLeafSizes[] = {1, 2, 4, 8, 64, 0};
@@ -487,15 +487,15 @@ TEST(Implicit, AutoLeafSizeHasTheLowestSahCost) {
     const Mesh& mesh = scene_case(name).mesh;
     // The choice is made on the exact boxes; quantised, the same leaf size is kept.
     const Bvh chosen = build(ctx, mesh, implicit(0, false));
-    EXPECT_EQ(build(ctx, mesh, implicit(0, true)).stats().implicit_leaf_size,
-              chosen.stats().implicit_leaf_size)
+    EXPECT_EQ(build(ctx, mesh, implicit(0, true)).stats().implicit.leaf_size,
+              chosen.stats().implicit.leaf_size)
         << name;
     double best = std::numeric_limits<double>::infinity();
     for (const unsigned leaf : {1u, 2u, 4u, 8u, 16u}) {
       const Bvh fixed = build(ctx, mesh, implicit(leaf, false));
-      EXPECT_EQ(fixed.stats().implicit_leaf_size, leaf);
+      EXPECT_EQ(fixed.stats().implicit.leaf_size, leaf);
       best = std::min(best, fixed.stats().sah_cost);
-      if (leaf == chosen.stats().implicit_leaf_size) {
+      if (leaf == chosen.stats().implicit.leaf_size) {
         EXPECT_EQ(fixed.stats().sah_cost, chosen.stats().sah_cost) << name;
         const Downloaded a = download(ctx, fixed), b = download(ctx, chosen);
         ASSERT_EQ(a.boxes.size(), b.boxes.size()) << name;
@@ -506,7 +506,7 @@ TEST(Implicit, AutoLeafSizeHasTheLowestSahCost) {
     }
     EXPECT_LE(chosen.stats().sah_cost, best * (1.0 + 1e-5)) << name;
     std::printf("[   NOTE   ] %s: auto leaf size %u, SAH %.2f\n", name,
-                chosen.stats().implicit_leaf_size, chosen.stats().sah_cost);
+                chosen.stats().implicit.leaf_size, chosen.stats().sah_cost);
   }
 }
 
@@ -523,7 +523,7 @@ TEST(Implicit, AutoTakesLargeLeavesWhereBoxesCoincide) {
     for (const glm::uvec3& t : base.triangles) mesh.triangles.push_back(t + offset);
   }
   const Bvh bvh = build(ctx, mesh, implicit(0));
-  EXPECT_EQ(bvh.stats().implicit_leaf_size, 16u);
+  EXPECT_EQ(bvh.stats().implicit.leaf_size, 16u);
   expect_reference_tree(ctx, mesh, bvh, "3000 copies, auto");
   const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 208);
   expect_stackless_matches_stack(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), "3000 copies");
@@ -551,7 +551,7 @@ TEST(Implicit, StagesAreTimed) {
   EXPECT_GT(s.stages.build_ms, 0.0);
   EXPECT_GT(s.stages.sort_ms, 0.0);
   EXPECT_EQ(s.stages.top_ms, 0.0);
-  EXPECT_EQ(s.hash_ms, 0.0);
+  EXPECT_EQ(s.stackless.hash_ms, 0.0);
   EXPECT_GE(s.build_ms, s.stages.build_ms);
 }
 
@@ -563,7 +563,7 @@ TEST(Implicit, BadOptionsAreRefused) {
       build(ctx, mesh, implicit(leaf));
       FAIL() << "expected clbvh::Error for leaf size " << leaf;
     } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find("implicit_leaf_size"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("implicit.leaf_size"), std::string::npos) << e.what();
     }
   }
 }
@@ -580,9 +580,9 @@ void check_scene(const std::string& name) {
     for (const bool quantize : {true, false}) {
       const Bvh bvh = build(ctx, c.mesh, implicit(leaf, quantize));
       const std::string what = name + " (implicit_leaf_size " + std::to_string(leaf) + " -> " +
-                               std::to_string(bvh.stats().implicit_leaf_size) +
+                               std::to_string(bvh.stats().implicit.leaf_size) +
                                (quantize ? ", quantised)" : ", exact)");
-      EXPECT_EQ(bvh.stats().implicit_quantized, quantize) << what;
+      EXPECT_EQ(bvh.stats().implicit.quantized, quantize) << what;
       expect_stackless_matches_stack(ctx, bvh, c.mesh, c.rays, c.expected, what);
     }
   }
@@ -706,15 +706,15 @@ TEST(Implicit, Refit) {
   for (const unsigned leaf : {1u, 4u, 0u}) {
     for (const bool quantize : {true, false}) {
       Bvh bvh = build(ctx, mesh, implicit(leaf, quantize));
-      const unsigned size = bvh.stats().implicit_leaf_size;
+      const unsigned size = bvh.stats().implicit.leaf_size;
       Mesh moved = mesh;
       for (glm::vec3& v : moved.vertices)
         v = v * glm::vec3(1.5f, 0.7f, 1.0f) + glm::vec3(0.2f, 0, 0);
       refit(ctx, bvh, moved.vertices);
-      EXPECT_EQ(bvh.stats().implicit_leaf_size, size);
+      EXPECT_EQ(bvh.stats().implicit.leaf_size, size);
       const std::string what = "refit, implicit_leaf_size " + std::to_string(leaf) +
                                (quantize ? ", quantised" : ", exact");
-      EXPECT_EQ(bvh.stats().implicit_quantized, quantize) << what;
+      EXPECT_EQ(bvh.stats().implicit.quantized, quantize) << what;
       expect_reference_tree(ctx, moved, bvh, what, true);
       const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 206);
       expect_stackless_matches_stack(ctx, bvh, moved, rays, ref::trace_brute(moved, rays), what);
@@ -761,7 +761,7 @@ TEST(Implicit, QuantizationFallsBackToExactBoxesBeyondTheGrid) {
   for (const unsigned leaf : {1u, 0u}) {
     Bvh bvh = build(ctx, far, implicit(leaf, true));
     const std::string what = "far triangles, implicit_leaf_size " + std::to_string(leaf);
-    EXPECT_FALSE(bvh.stats().implicit_quantized) << what;
+    EXPECT_FALSE(bvh.stats().implicit.quantized) << what;
     expect_reference_tree(ctx, far, bvh, what);
     expect_stackless_matches_stack(ctx, bvh, far, rays, ref::trace_brute(far, rays), what);
     // The far triangles come near: the same topology, quantised again.
@@ -770,13 +770,13 @@ TEST(Implicit, QuantizationFallsBackToExactBoxesBeyondTheGrid) {
       if (std::abs(v.x) > 1e30f) v.x = v.x > 0 ? 3.0f + v.y : -3.0f - v.y;
     }
     refit(ctx, bvh, near.vertices);
-    EXPECT_TRUE(bvh.stats().implicit_quantized) << what << ", refitted near";
+    EXPECT_TRUE(bvh.stats().implicit.quantized) << what << ", refitted near";
     expect_reference_tree(ctx, near, bvh, what + ", refitted near", true);
     expect_stackless_matches_stack(ctx, bvh, near, rays, ref::trace_brute(near, rays),
                                    what + " near");
     // And far again: exact boxes again.
     refit(ctx, bvh, far.vertices);
-    EXPECT_FALSE(bvh.stats().implicit_quantized) << what << ", refitted far";
+    EXPECT_FALSE(bvh.stats().implicit.quantized) << what << ", refitted far";
     expect_reference_tree(ctx, far, bvh, what + ", refitted far", true);
   }
 }
@@ -800,7 +800,7 @@ TEST(Implicit, QuantizedTreeTakesAtMostHalfOfApetreisBytes) {
     std::printf(
         "[   NOTE   ] %s: bytes/triangle Apetrei %.1f, implicit exact %.1f, quantised "
         "%.1f (leaf %u); SAH exact %.3f, quantised %.3f\n",
-        name, ape, eb, qb, q.stats().implicit_leaf_size, exact.stats().sah_cost,
+        name, ape, eb, qb, q.stats().implicit.leaf_size, exact.stats().sah_cost,
         q.stats().sah_cost);
   }
 }

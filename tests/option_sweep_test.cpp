@@ -135,25 +135,29 @@ std::vector<Case> build_cases() {
     add("max_leaf_size", std::to_string(v), [v](BuildOptions& b) { b.max_leaf_size = v; });
   }
   for (unsigned v : unsigned_values({4, 16, 63, 64, 65, 128})) {
-    add("implicit_leaf_size", std::to_string(v),
-        [v](BuildOptions& b) { b.implicit_leaf_size = v; });
+    add("implicit.leaf_size", std::to_string(v),
+        [v](BuildOptions& b) { b.implicit.leaf_size = v; });
   }
   for (bool v : {false, true}) {
-    add("implicit_quantize", v ? "true" : "false",
-        [v](BuildOptions& b) { b.implicit_quantize = v; });
-    add("cluster_sah", v ? "true" : "false", [v](BuildOptions& b) { b.cluster_sah = v; });
-    add("stackless_hash", v ? "true" : "false", [v](BuildOptions& b) { b.stackless_hash = v; });
+    add("implicit.quantize", v ? "true" : "false",
+        [v](BuildOptions& b) { b.implicit.quantize = v; });
+    add("hlbvh.cluster_sah", v ? "true" : "false",
+        [v](BuildOptions& b) { b.hlbvh.cluster_sah = v; });
+    add("stackless.hash_at_build", v ? "true" : "false",
+        [v](BuildOptions& b) { b.stackless.hash_at_build = v; });
   }
   for (std::size_t v : size_values()) {
     add("local_size", v == SIZE_MAX ? "SIZE_MAX" : std::to_string(v),
         [v](BuildOptions& b) { b.local_size = v; });
   }
   for (unsigned v : unsigned_values({15, 21, 29, 30, 31, 62, 63, 64, 65})) {
-    add("cluster_bits", std::to_string(v), [v](BuildOptions& b) { b.cluster_bits = v; });
-    add("cluster_bits_max", std::to_string(v), [v](BuildOptions& b) { b.cluster_bits_max = v; });
+    add("hlbvh.cluster_bits", std::to_string(v),
+        [v](BuildOptions& b) { b.hlbvh.cluster_bits = v; });
+    add("hlbvh.cluster_bits_max", std::to_string(v),
+        [v](BuildOptions& b) { b.hlbvh.cluster_bits_max = v; });
   }
   for (unsigned v : unsigned_values({31, 32, 33, 64})) {
-    add("top_bins", std::to_string(v), [v](BuildOptions& b) { b.top_bins = v; });
+    add("hlbvh.top_bins", std::to_string(v), [v](BuildOptions& b) { b.hlbvh.top_bins = v; });
   }
   return out;
 }
@@ -296,17 +300,13 @@ std::string builders_of(const std::string& option) {
   const std::string field = option.substr(option.find("::") + 2);
   if (option.starts_with("TraceOptions::")) return "apetrei30 implicit";
   if (option.starts_with("ContextOptions::")) return "apetrei30 hlbvh implicit";
-  if (field == "cluster_bits" || field == "cluster_bits_max" || field == "top_bins" ||
-      field == "cluster_sah")
-    return "hlbvh cluster_sah auto";
-  if (field == "implicit_leaf_size" || field == "implicit_quantize") {
-    return "implicit implicit_q auto";
-  }
+  if (field.starts_with("hlbvh.")) return "hlbvh cluster_sah auto";
+  if (field.starts_with("implicit.")) return "implicit implicit_q auto";
   if (field == "max_leaf_size") return "apetrei30 apetrei63 hlbvh cluster_sah";
   if (field == "duplicate_threshold" || field == "wide_codes_threshold" ||
       field == "rays_per_build")
     return "apetrei30 hlbvh auto";  // Auto reads them; the others must ignore them
-  return "every";                   // morton_bits, local_size, stackless_hash, the large cases
+  return "every";  // morton_bits, local_size, stackless.hash_at_build, the large cases
 }
 
 const std::vector<Preset>& builder_presets() {
@@ -325,13 +325,13 @@ const std::vector<Preset>& builder_presets() {
       {"cluster_sah",
        [](BuildOptions& b) {
          b.builder = Builder::Hlbvh;
-         b.cluster_sah = true;
+         b.hlbvh.cluster_sah = true;
        }},
       {"implicit", [](BuildOptions& b) { b.builder = Builder::Implicit; }},
       {"implicit_q",
        [](BuildOptions& b) {
          b.builder = Builder::Implicit;
-         b.implicit_quantize = true;
+         b.implicit.quantize = true;
        }},
       {"auto", [](BuildOptions&) {}},
   };
@@ -458,7 +458,7 @@ class Child {
         bo.builder = Builder::Hlbvh;
       } else if (workload == "stackless_hash") {
         bo.builder = Builder::Apetrei;
-        bo.stackless_hash = true;
+        bo.stackless.hash_at_build = true;
       } else {
         for (const Preset& p : builder_presets()) {
           if (workload == p.name) p.apply(bo);
@@ -686,15 +686,23 @@ constexpr std::size_t kStride = 1;
 // the sweep and a failure names the option.
 class OptionSweep : public testing::TestWithParam<std::string> {};
 
+// The test name of an option: "BuildOptions::hlbvh.top_bins" -> "BuildOptions_hlbvh_top_bins".
+std::string param_name(const std::string& option) {
+  std::string name = option;
+  name.replace(name.find("::"), 2, "_");
+  std::replace(name.begin(), name.end(), '.', '_');
+  return name;
+}
+
 TEST_P(OptionSweep, WorksOrRaisesAnErrorNamingTheOption) {
   const std::string option = GetParam();
   std::size_t ran = 0;
   for (const char* family : {"build", "trace", "context", "large"}) {
     const std::vector<Case> cases = cases_of(family);
     for (std::size_t i = 0; i < cases.size(); ++i) {
-      const std::string name = cases[i].option.substr(cases[i].option.find("::") + 2);
-      const std::string head = cases[i].option.substr(0, cases[i].option.find("::"));
-      if (head + "_" + name != option && !(option == "large" && cases[i].large)) continue;
+      if (param_name(cases[i].option) != option && !(option == "large" && cases[i].large)) {
+        continue;
+      }
       if (option != "large" && cases[i].large) continue;
       if (ran++ % kStride != 0) continue;
       expect_passes(std::string(family) + ":" + std::to_string(i),
@@ -708,8 +716,7 @@ std::vector<std::string> option_names() {
   std::vector<std::string> out;
   for (const char* family : {"build", "trace", "context"}) {
     for (const Case& c : cases_of(family)) {
-      const std::string name =
-          c.option.substr(0, c.option.find("::")) + "_" + c.option.substr(c.option.find("::") + 2);
+      const std::string name = param_name(c.option);
       if (std::find(out.begin(), out.end(), name) == out.end()) out.push_back(name);
     }
   }

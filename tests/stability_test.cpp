@@ -85,7 +85,7 @@ Runs check_case(const std::string& name) {
       if (p.c.closed) {
         EXPECT_EQ(run.leaks, 0u) << what << ": rays escaped a closed mesh";
       }
-      EXPECT_EQ(run.stats.stackless_fallback, run.stats.depth > detail::kMaxStacklessDepth) << what;
+      EXPECT_EQ(run.stats.stackless.fallback, run.stats.depth > detail::kMaxStacklessDepth) << what;
       std::printf("[   NOTE   ] %-46s %-8s %-9s depth %3zu SAH %9.2f  %s\n", name.c_str(), b.name,
                   t.name, run.stats.depth, run.stats.sah_cost, run.did.c_str());
       runs.emplace(std::string(b.name) + "/" + t.name, std::move(run));
@@ -108,7 +108,7 @@ TEST(Stability, MortonCollapseAllCentroidsEqual) {
   EXPECT_EQ(a.stats.duplicate_codes, a.stats.triangles - 1) << "every 30-bit code is the same";
   EXPECT_EQ(a.stats.morton_bits, 63u) << "Auto widens the codes (in vain here)";
   EXPECT_EQ(run_of(runs, "auto/stack").stats.builder, Builder::Hlbvh);
-  EXPECT_EQ(run_of(runs, "hlbvh/stack").stats.cluster_count, 1u) << "one cell, one cluster";
+  EXPECT_EQ(run_of(runs, "hlbvh/stack").stats.hlbvh.cluster_count, 1u) << "one cell, one cluster";
   // With one cluster, HLBVH is exactly the Apetrei tree.
   EXPECT_DOUBLE_EQ(run_of(runs, "hlbvh/stack").stats.sah_cost, a.stats.sah_cost);
   // A balanced tree over 1000 primitives: depth near log2(1000 / max_leaf_size).
@@ -165,7 +165,8 @@ TEST(Stability, MortonCollapseTeapotInAStadium) {
       "%zu clusters), ratio hlbvh / apetrei-63 %.3f\n",
       collapsed.stats().duplicate_codes, p.c.mesh.triangles.size(), collapsed.stats().sah_cost,
       collapsed.stats().depth, apetrei.stats.sah_cost, apetrei.stats.depth, hlbvh.stats.sah_cost,
-      hlbvh.stats.depth, hlbvh.stats.cluster_count, hlbvh.stats.sah_cost / apetrei.stats.sah_cost);
+      hlbvh.stats.depth, hlbvh.stats.hlbvh.cluster_count,
+      hlbvh.stats.sah_cost / apetrei.stats.sah_cost);
   EXPECT_GT(collapsed.stats().duplicate_codes, p.c.mesh.triangles.size() / 2);
   EXPECT_LT(hlbvh.stats.sah_cost, collapsed.stats().sah_cost);
 }
@@ -173,13 +174,13 @@ TEST(Stability, MortonCollapseTeapotInAStadium) {
 // --- Deep trees ------------------------------------------------------------------------------
 
 // Deeper than the 63 levels of Binder-Keller's 64-bit keys and than the default 64-entry stack:
-// Stackless runs the stack kernel (Stats::stackless_fallback), the stack kernel sizes its stack
+// Stackless runs the stack kernel (Stats::stackless.fallback), the stack kernel sizes its stack
 // from the depth, and every answer is still the oracle's.
 TEST(Stability, DeepTreeBeyond63LevelsAndTheStack) {
   const Runs runs = check_case("deep: geometric series, 1024 at the corner");
   const StabilityRun& a = run_of(runs, "apetrei/stackless");
   EXPECT_GT(a.stats.depth, 64u) << "the Apetrei tree is a 63-level chain over 1024 primitives";
-  EXPECT_TRUE(a.stats.stackless_fallback);
+  EXPECT_TRUE(a.stats.stackless.fallback);
   EXPECT_GT(detail::stack_size_for_depth(static_cast<std::uint32_t>(a.stats.depth)), 64u);
   EXPECT_NE(a.did.find("stack kernel"), std::string::npos) << a.did;
   // HLBVH splits the chain by SAH above its clusters; whatever depth it reaches, the fallback

@@ -75,7 +75,7 @@ void check_scene(const std::string& name) {
       options.builder = b.builder;
       options.max_leaf_size = leaf;
       const Bvh bvh = build(ctx, c.mesh, options);
-      ASSERT_FALSE(bvh.stats().stackless_fallback) << name;
+      ASSERT_FALSE(bvh.stats().stackless.fallback) << name;
       const std::string what = name + " (" + b.name + ", max_leaf_size " + std::to_string(leaf) +
                                ", depth " + std::to_string(bvh.stats().depth) + ")";
       expect_stackless_matches_stack(ctx, bvh, c.mesh, c.rays, c.expected, what);
@@ -155,24 +155,24 @@ TEST(Stackless, LocalSizesAgree) {
 
 // With the cpu kernel shape build() leaves the hash to the first Stackless query: a Stack query
 // does not make it, the first Stackless one does (and Stats then count it), later ones reuse
-// it; with BuildOptions::stackless_hash build() makes the same hash itself.
+// it; with BuildOptions::stackless.hash_at_build build() makes the same hash itself.
 TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   Context& ctx = test::test_context();
   if (ctx.kernel_shape() != KernelShape::Cpu) GTEST_SKIP() << "the cpu kernel shape's default";
   const Case& c = scene_case("closed_room");
   const Bvh bvh = build(ctx, c.mesh);
   EXPECT_TRUE(bvh.impl().bk_pending);
-  EXPECT_EQ(bvh.stats().hash_bytes, 0u);
-  EXPECT_EQ(bvh.stats().hash_ms, 0.0);
+  EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
+  EXPECT_EQ(bvh.stats().stackless.hash_ms, 0.0);
   const std::size_t bytes = bvh.stats().bytes;
   const std::vector<Hit> stack = trace(ctx, bvh, c.rays, with(Traversal::Stack));
   EXPECT_TRUE(bvh.impl().bk_pending) << "a Stack query made the hash";
   const std::vector<Hit> first = trace(ctx, bvh, c.rays, with(Traversal::Stackless));
   EXPECT_FALSE(bvh.impl().bk_pending);
-  EXPECT_FALSE(bvh.stats().stackless_fallback);
-  EXPECT_GT(bvh.stats().hash_bytes, 0u);
-  EXPECT_GT(bvh.stats().hash_ms, 0.0);
-  EXPECT_EQ(bvh.stats().bytes, bytes + bvh.stats().hash_bytes);
+  EXPECT_FALSE(bvh.stats().stackless.fallback);
+  EXPECT_GT(bvh.stats().stackless.hash_bytes, 0u);
+  EXPECT_GT(bvh.stats().stackless.hash_ms, 0.0);
+  EXPECT_EQ(bvh.stats().bytes, bytes + bvh.stats().stackless.hash_bytes);
   const std::uint32_t seed = bvh.impl().bk_bucket_seed;
   const std::vector<std::uint8_t> any = occluded(ctx, bvh, c.rays, with(Traversal::Stackless));
   EXPECT_EQ(bvh.impl().bk_bucket_seed, seed);
@@ -182,10 +182,10 @@ TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   EXPECT_EQ(any, occluded(ctx, bvh, c.rays, with(Traversal::Stack)));
 
   BuildOptions eager;
-  eager.stackless_hash = true;
+  eager.stackless.hash_at_build = true;
   const Bvh made = build(ctx, c.mesh, eager);
   EXPECT_FALSE(made.impl().bk_pending);
-  EXPECT_EQ(made.stats().hash_bytes, bvh.stats().hash_bytes);
+  EXPECT_EQ(made.stats().stackless.hash_bytes, bvh.stats().stackless.hash_bytes);
   EXPECT_EQ(made.stats().bytes, bvh.stats().bytes);
   EXPECT_EQ(made.impl().bk_table_size, bvh.impl().bk_table_size);
 }
@@ -197,14 +197,14 @@ TEST(Stackless, RefitKeepsTheHash) {
   for (const BuilderCase& b : kBuilders) {
     BuildOptions options;
     options.builder = b.builder;
-    options.stackless_hash = true;
+    options.stackless.hash_at_build = true;
     Bvh bvh = build(ctx, mesh, options);
-    const std::size_t hash_bytes = bvh.stats().hash_bytes;
+    const std::size_t hash_bytes = bvh.stats().stackless.hash_bytes;
     ASSERT_GT(hash_bytes, 0u) << b.name;
     Mesh moved = mesh;
     for (glm::vec3& v : moved.vertices) v = v * glm::vec3(1.5f, 0.7f, 1.0f) + glm::vec3(0.2f, 0, 0);
     refit(ctx, bvh, moved.vertices);
-    EXPECT_EQ(bvh.stats().hash_bytes, hash_bytes);
+    EXPECT_EQ(bvh.stats().stackless.hash_bytes, hash_bytes);
     const std::vector<Ray> rays = ray_mix(moved, {0.5f, 2.0f, 3.0f}, 106);
     expect_stackless_matches_stack(ctx, bvh, moved, rays, ref::trace_brute(moved, rays),
                                    std::string("refit ") + b.name);
@@ -215,7 +215,7 @@ TEST(Stackless, RefitKeepsTheHash) {
 TEST(Stackless, TinyMeshes) {
   Context& ctx = test::test_context();
   const Bvh empty = build(ctx, Mesh{});
-  EXPECT_EQ(empty.stats().hash_bytes, 0u);
+  EXPECT_EQ(empty.stats().stackless.hash_bytes, 0u);
   const std::vector<Ray> one = {{{0, 0, 3}, 0, {0, 0, -1}, kInf}};
   EXPECT_TRUE(same_hit(trace(ctx, empty, one)[0], ref::kNoHit));
   for (const std::size_t n : {1u, 2u, 3u, 5u}) {
@@ -226,7 +226,7 @@ TEST(Stackless, TinyMeshes) {
       options.max_leaf_size = leaf;
       const Bvh bvh = build(ctx, mesh, options);
       if (bvh.impl().info.root_count > 0) {
-        EXPECT_EQ(bvh.stats().hash_bytes, 0u);
+        EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
       }
       expect_stackless_matches_stack(
           ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays),
@@ -244,11 +244,12 @@ void check_deep(const Mesh& mesh, const BuildOptions& options, const std::string
   const Bvh bvh = build(ctx, mesh, options);
   const auto& s = bvh.stats();
   std::printf("[   NOTE   ] %s: depth %zu, stackless_fallback %d, hash %zu bytes, %.3f ms\n",
-              what.c_str(), s.depth, int{s.stackless_fallback}, s.hash_bytes, s.hash_ms);
-  EXPECT_EQ(s.stackless_fallback, s.depth > detail::kMaxStacklessDepth) << what;
-  EXPECT_EQ(s.stackless_fallback, want_fallback) << what << ": depth " << s.depth;
-  if (s.stackless_fallback) {
-    EXPECT_EQ(s.hash_bytes, 0u);
+              what.c_str(), s.depth, int{s.stackless.fallback}, s.stackless.hash_bytes,
+              s.stackless.hash_ms);
+  EXPECT_EQ(s.stackless.fallback, s.depth > detail::kMaxStacklessDepth) << what;
+  EXPECT_EQ(s.stackless.fallback, want_fallback) << what << ": depth " << s.depth;
+  if (s.stackless.fallback) {
+    EXPECT_EQ(s.stackless.hash_bytes, 0u);
   }
   const std::vector<Ray> rays = deep_rays(mesh, 108);
   expect_stackless_matches_stack(ctx, bvh, mesh, rays, ref::trace_brute(mesh, rays), what);
@@ -329,10 +330,10 @@ void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh
   }
   const detail::BvhImpl& b = bvh.impl();
   if (all.empty()) {
-    EXPECT_EQ(bvh.stats().hash_bytes, 0u) << what;
+    EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u) << what;
     return;
   }
-  ASSERT_FALSE(bvh.stats().stackless_fallback) << what;
+  ASSERT_FALSE(bvh.stats().stackless.fallback) << what;
   EXPECT_LE(keys.size(), b.bk_buckets) << what;
   std::vector<std::uint64_t> just_keys;
   for (const NodeKey& k : keys) just_keys.push_back(k.key);
@@ -361,9 +362,9 @@ void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh
   for (const std::uint32_t x : table) filled += x != CLBVH_INVALID;
   EXPECT_EQ(filled + in_heads, keys.size()) << what;
   const auto& s = bvh.stats();
-  EXPECT_GT(s.hash_ms, 0.0) << what;
-  EXPECT_EQ(s.hash_bytes, b.bk_heads.capacity + b.bk_table.capacity) << what;
-  EXPECT_GE(s.bytes, s.hash_bytes + b.nodes.capacity) << what;
+  EXPECT_GT(s.stackless.hash_ms, 0.0) << what;
+  EXPECT_EQ(s.stackless.hash_bytes, b.bk_heads.capacity + b.bk_table.capacity) << what;
+  EXPECT_GE(s.bytes, s.stackless.hash_bytes + b.nodes.capacity) << what;
 }
 
 TEST(PerfectHash, EveryKeyFindsItsNodeOnEveryTreeOfTheSuite) {
@@ -409,12 +410,12 @@ TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
     Bvh bvh = build(ctx, c.mesh);
     detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = failures});
     const std::string what = std::to_string(failures) + " failed attempts";
-    EXPECT_EQ(bvh.stats().stackless_fallback, failures >= 8) << what;
+    EXPECT_EQ(bvh.stats().stackless.fallback, failures >= 8) << what;
     if (failures < 8) {
       EXPECT_EQ(bvh.impl().bk_bucket_seed, failures) << what;
       expect_hash_finds_every_node(ctx, bvh, c.mesh, what);
     } else {
-      EXPECT_EQ(bvh.stats().hash_bytes, 0u);
+      EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
     }
     const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
     const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
@@ -429,7 +430,7 @@ std::vector<std::uint32_t> per_bucket_seed(Context& ctx, Bvh& bvh, Figure figure
   std::vector<std::uint32_t> figures;
   for (std::uint32_t seed = 0; seed < 8; ++seed) {
     detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = seed});
-    EXPECT_FALSE(bvh.stats().stackless_fallback) << seed;
+    EXPECT_FALSE(bvh.stats().stackless.fallback) << seed;
     EXPECT_EQ(bvh.impl().bk_bucket_seed, seed);
     figures.push_back(figure());
   }
@@ -459,7 +460,7 @@ TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
   std::printf("[   NOTE   ] tables of bucket seeds 0-7: %u %u %u %u %u %u %u %u slots, limit %u\n",
               table_of_seed[0], table_of_seed[1], table_of_seed[2], table_of_seed[3],
               table_of_seed[4], table_of_seed[5], table_of_seed[6], table_of_seed[7], limit);
-  EXPECT_EQ(bvh.stats().stackless_fallback, fits == table_of_seed.end());
+  EXPECT_EQ(bvh.stats().stackless.fallback, fits == table_of_seed.end());
   if (fits != table_of_seed.end()) {
     EXPECT_EQ(bvh.impl().bk_bucket_seed, fits - table_of_seed.begin());
     EXPECT_EQ(bvh.impl().bk_table_size, *fits);
@@ -468,8 +469,8 @@ TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
   expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, "capacity below seed 0's table");
   // No room at all: every attempt fails (some bucket holds two keys), the stack kernel runs.
   detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.table_capacity = 1});
-  EXPECT_TRUE(bvh.stats().stackless_fallback);
-  EXPECT_EQ(bvh.stats().hash_bytes, 0u);
+  EXPECT_TRUE(bvh.stats().stackless.fallback);
+  EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
   expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, "no scratch table");
 }
 
@@ -513,7 +514,7 @@ TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
     const auto fits = std::find_if(need_of_seed.begin(), need_of_seed.end(),
                                    [&](std::uint32_t need) { return need <= room; });
     const std::string what = "pools of " + std::to_string(room) + " entries";
-    EXPECT_EQ(bvh.stats().stackless_fallback, fits == need_of_seed.end()) << what;
+    EXPECT_EQ(bvh.stats().stackless.fallback, fits == need_of_seed.end()) << what;
     if (fits != need_of_seed.end()) {
       EXPECT_EQ(bvh.impl().bk_bucket_seed, fits - need_of_seed.begin()) << what;
       expect_hash_finds_every_node(ctx, bvh, c.mesh, what);
@@ -527,7 +528,7 @@ TEST(PerfectHash, IsDeterministic) {
   Context& ctx = test::test_context();
   const Mesh mesh = scenes::random_soup(20000, 3);
   BuildOptions eager;
-  eager.stackless_hash = true;
+  eager.stackless.hash_at_build = true;
   const Bvh a = build(ctx, mesh, eager);
   const Bvh b = build(ctx, mesh, eager);
   ASSERT_EQ(a.impl().bk_table_size, b.impl().bk_table_size);
@@ -551,17 +552,18 @@ TEST(PerfectHash, CostIsReported) {
   for (const BuilderCase& b : kBuilders) {
     BuildOptions options;
     options.builder = b.builder;
-    options.stackless_hash = true;
+    options.stackless.hash_at_build = true;
     const Bvh bvh = build(ctx, mesh, options);
     const auto& s = bvh.stats();
     std::printf(
         "[   NOTE   ] %s, 200k triangles: %zu internal nodes, hash %.2f ms (build %.2f ms), "
         "%zu bytes (%.1f per node, %.1f%% of the BVH), %u buckets, %u slots\n",
-        b.name, s.nodes, s.hash_ms, s.build_ms, s.hash_bytes,
-        double(s.hash_bytes) / double(s.nodes), 100.0 * double(s.hash_bytes) / double(s.bytes),
-        bvh.impl().bk_buckets, bvh.impl().bk_table_size);
-    EXPECT_GT(s.hash_ms, 0.0);
-    EXPECT_LE(s.hash_bytes, 12 * s.nodes + 64);
+        b.name, s.nodes, s.stackless.hash_ms, s.build_ms, s.stackless.hash_bytes,
+        double(s.stackless.hash_bytes) / double(s.nodes),
+        100.0 * double(s.stackless.hash_bytes) / double(s.bytes), bvh.impl().bk_buckets,
+        bvh.impl().bk_table_size);
+    EXPECT_GT(s.stackless.hash_ms, 0.0);
+    EXPECT_LE(s.stackless.hash_bytes, 12 * s.nodes + 64);
     EXPECT_LE(bvh.impl().bk_table_size, s.nodes + 64);
   }
 }

@@ -190,7 +190,7 @@ TEST(Tuning, TunedSizesReachTheLaunchesAndExplicitSizesWin) {
   TraceOptions bk;
   bk.traversal = Traversal::Stackless;
   const auto hits_bk = trace(c, bvh, rays, bk);
-  if (!bvh.stats().stackless_fallback) {
+  if (!bvh.stats().stackless.fallback) {
     EXPECT_EQ(impl.kernel_times().at("traverse_bk_closest").local, kRuntimeLocal);
   }
   impl.record_kernel_times(false);

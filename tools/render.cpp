@@ -203,8 +203,8 @@ int run_render(const std::vector<std::string>& args) {
   // Stackless is the traversal that Auto takes (else the first Stackless query makes it).
   if (implicit) {
     std::printf("\n");
-  } else if (traversal == Traversal::Stackless || stats.hash_ms > 0) {
-    std::printf(", stackless hash %.2f\n", stats.hash_ms);
+  } else if (traversal == Traversal::Stackless || stats.stackless.hash_ms > 0) {
+    std::printf(", stackless hash %.2f\n", stats.stackless.hash_ms);
   } else {
     std::printf(" (no stackless hash: the first Stackless query makes it)\n");
   }

@@ -27,11 +27,11 @@ namespace clbvh::test {
 struct BuilderChoice {
   const char* name;
   Builder builder;
-  bool quantize = false;  // Implicit: BuildOptions::implicit_quantize
+  bool quantize = false;  // Implicit: BuildOptions::implicit.quantize
   /// `options` with this builder.
   void apply(BuildOptions& options) const {
     options.builder = builder;
-    options.implicit_quantize = quantize;
+    options.implicit.quantize = quantize;
   }
 };
 
@@ -514,14 +514,14 @@ inline std::string library_actions(const Bvh::Stats& s, const BuildOptions& opti
   if (asked == Builder::Auto) {
     parts.emplace_back(s.builder == Builder::Hlbvh ? "auto: hlbvh" : "auto: apetrei");
   }
-  if (s.builder == Builder::Hlbvh && s.cluster_count <= 1 && s.triangles > 0) {
+  if (s.builder == Builder::Hlbvh && s.hlbvh.cluster_count <= 1 && s.triangles > 0) {
     parts.emplace_back("1 cluster");
   }
-  if (traversal == Traversal::Stackless && s.stackless_fallback) {
+  if (traversal == Traversal::Stackless && s.stackless.fallback) {
     parts.push_back("stack kernel (depth " + std::to_string(s.depth) + " > 63)");
   }
   const unsigned stack = detail::stack_size_for_depth(static_cast<std::uint32_t>(s.depth));
-  if ((traversal == Traversal::Stack || s.stackless_fallback) && stack > 64) {
+  if ((traversal == Traversal::Stack || s.stackless.fallback) && stack > 64) {
     parts.push_back("stack " + std::to_string(stack) + " entries");
   }
   std::string out;

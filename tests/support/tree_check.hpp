@@ -17,7 +17,7 @@ struct HostTree {
   std::vector<detail::TriVerts> tris;
   std::vector<std::uint32_t> order;
   bool implicit = false;  // an implicit tree: nodes at the right edge may lack child 1
-  /// Quantised boxes (BuildOptions::implicit_quantize), decoded: each encloses its contents
+  /// Quantised boxes (BuildOptions::implicit.quantize), decoded: each encloses its contents
   /// but need not enclose its children's decoded boxes, so the validator checks each against
   /// the exact union of its primitives (never `exact`).
   bool quantized = false;
