@@ -602,8 +602,11 @@ void ContextImpl::launch(cl::Kernel& kernel, std::size_t items, std::size_t loca
   if (recording_ && event == nullptr) event = &recorded;
   // Without usable timestamps a recorded launch is timed on the host, alone on the queue.
   const bool host_timed = recording_ && !profiling_;
-  if (host_timed) finish("timing kernel " + kernel_name(kernel));
-  const auto host_start = std::chrono::steady_clock::now();
+  std::chrono::steady_clock::time_point host_start{};
+  if (host_timed) {
+    finish("timing kernel " + kernel_name(kernel));
+    host_start = std::chrono::steady_clock::now();
+  }
   cl_int code =
       queue_.enqueueNDRangeKernel(kernel, cl::NullRange, cl::NDRange(global),
                                   runtime ? cl::NullRange : cl::NDRange(local), nullptr, event);

@@ -10,29 +10,17 @@
 #define CLBVH_SL_NAME(n) n##3
 #define CLBVH_SL_AS_INT(x) as_int3(x)
 #include "slab_lanes.h"
-#undef CLBVH_SL_T
-#undef CLBVH_SL_M
-#undef CLBVH_SL_NAME
-#undef CLBVH_SL_AS_INT
 
 #define CLBVH_SL_T float4
 #define CLBVH_SL_M int4
 #define CLBVH_SL_NAME(n) n##4
 #define CLBVH_SL_AS_INT(x) as_int4(x)
 #include "slab_lanes.h"
-#undef CLBVH_SL_T
-#undef CLBVH_SL_M
-#undef CLBVH_SL_NAME
-#undef CLBVH_SL_AS_INT
 
 #define CLBVH_SL_T float8
 #define CLBVH_SL_M int8
 #define CLBVH_SL_NAME(n) n##8
 #define CLBVH_SL_AS_INT(x) as_int8(x)
 #include "slab_lanes.h"
-#undef CLBVH_SL_T
-#undef CLBVH_SL_M
-#undef CLBVH_SL_NAME
-#undef CLBVH_SL_AS_INT
 
 #endif  // CLBVH_MATH_SLAB_H

@@ -1,9 +1,10 @@
 // The robust slab test's distances (Ize 2013, "Robust BVH Ray Traversal", JCGT 2(2), section
 // 3), written once for every layout of the traversals. No include guard: math/slab.h includes
 // this file once per lane type, with CLBVH_SL_T (float3, float4, float8), CLBVH_SL_M (int3,
-// int4, int8) and CLBVH_SL_NAME(n) defined. A lane is one (axis, box, ray) triple: the
-// one-box test puts the three axes in lanes, the two-box test two boxes' axes, the 4-wide
-// visit four boxes on one axis, the packets eight rays on one axis.
+// int4, int8), CLBVH_SL_NAME(n) and CLBVH_SL_AS_INT(x) defined; it undefines them at its end.
+// A lane is one (axis, box, ray) triple: the one-box test puts the three axes in lanes, the
+// two-box test two boxes' axes, the 4-wide visit four boxes on one axis, the packets eight
+// rays on one axis.
 
 #define T CLBVH_SL_T
 #define M CLBVH_SL_M
@@ -27,3 +28,7 @@ CLBVH_SHARED_FN void CLBVH_SL_NAME(slab_distances)(T lo, T hi, T org, T inv, T i
 
 #undef T
 #undef M
+#undef CLBVH_SL_T
+#undef CLBVH_SL_M
+#undef CLBVH_SL_NAME
+#undef CLBVH_SL_AS_INT

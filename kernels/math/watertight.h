@@ -57,44 +57,26 @@ CLBVH_SHARED_FN void watertight_frame(float dx, float dy, float dz, int* kx, int
 #define CLBVH_WT_DIV(a, b) CLBVH_DIV1(a, b)
 #define CLBVH_WT_PLUS_ZERO(x) CLBVH_PLUS_ZERO1(x)
 #include "watertight_lanes.h"
-#undef CLBVH_WT_T
-#undef CLBVH_WT_M
-#undef CLBVH_WT_NAME
-#undef CLBVH_WT_SELECT
-#undef CLBVH_WT_ANY
-#undef CLBVH_WT_DIV
-#undef CLBVH_WT_PLUS_ZERO
 
 #ifdef __OPENCL_C_VERSION__
 // Lanes of 4 and of 8: comparisons give -1 per true lane, select picks by the sign bit.
-#define CLBVH_WT_SELECT(a, b, m) select(a, b, m)
 #define CLBVH_WT_T float4
 #define CLBVH_WT_M int4
+#define CLBVH_WT_SELECT(a, b, m) select(a, b, m)
 #define CLBVH_WT_NAME(n) n##4
 #define CLBVH_WT_ANY(m) any_lanes4(m)
 #define CLBVH_WT_DIV(a, b) clbvh_div4(a, b)
 #define CLBVH_WT_PLUS_ZERO(x) clbvh_plus_zero4(x)
 #include "watertight_lanes.h"
-#undef CLBVH_WT_T
-#undef CLBVH_WT_M
-#undef CLBVH_WT_NAME
-#undef CLBVH_WT_ANY
-#undef CLBVH_WT_DIV
-#undef CLBVH_WT_PLUS_ZERO
+
 #define CLBVH_WT_T float8
 #define CLBVH_WT_M int8
+#define CLBVH_WT_SELECT(a, b, m) select(a, b, m)
 #define CLBVH_WT_NAME(n) n##8
 #define CLBVH_WT_ANY(m) any_lanes8(m)
 #define CLBVH_WT_DIV(a, b) clbvh_div8(a, b)
 #define CLBVH_WT_PLUS_ZERO(x) clbvh_plus_zero8(x)
 #include "watertight_lanes.h"
-#undef CLBVH_WT_T
-#undef CLBVH_WT_M
-#undef CLBVH_WT_NAME
-#undef CLBVH_WT_ANY
-#undef CLBVH_WT_DIV
-#undef CLBVH_WT_PLUS_ZERO
-#undef CLBVH_WT_SELECT
 #endif
 
 CLBVH_MATH_END

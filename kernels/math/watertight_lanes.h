@@ -5,9 +5,9 @@
 //   CLBVH_WT_M       its comparison type (int, int4, int8)
 //   CLBVH_WT_NAME(n) the function name n with the type's suffix
 //   CLBVH_WT_SELECT(a, b, m), CLBVH_WT_ANY(m), CLBVH_WT_DIV(a, b), CLBVH_WT_PLUS_ZERO(x)
-// defined. A lane is one (ray, triangle) pair: the packets put 8 rays against one triangle,
-// a wide leaf puts one ray against 4 or 8 triangles; every lane runs exactly the scalar
-// statements, so each lane's hit is the scalar test's, bit for bit.
+// defined; it undefines them at its end. A lane is one (ray, triangle) pair: the packets put
+// 8 rays against one triangle, a wide leaf puts one ray against 4 or 8 triangles; every lane
+// runs exactly the scalar statements, so each lane's hit is the scalar test's, bit for bit.
 
 #define T CLBVH_WT_T
 #define M CLBVH_WT_M
@@ -114,3 +114,10 @@ CLBVH_SHARED_FN M CLBVH_WT_NAME(watertight_hit)(T sx, T sy, T sz, T pax, T pay, 
 
 #undef T
 #undef M
+#undef CLBVH_WT_T
+#undef CLBVH_WT_M
+#undef CLBVH_WT_NAME
+#undef CLBVH_WT_SELECT
+#undef CLBVH_WT_ANY
+#undef CLBVH_WT_DIV
+#undef CLBVH_WT_PLUS_ZERO
