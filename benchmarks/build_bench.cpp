@@ -14,6 +14,7 @@
 #include "clbvh/clbvh.hpp"
 #include "host/bvh_impl.hpp"
 #include "lib/stackless.hpp"
+#include "lib/workspace.hpp"
 
 namespace clbvh::bench {
 namespace {
@@ -109,7 +110,8 @@ int run_build_bench(const std::vector<std::string>& args) {
         const Bvh bvh = build(context, mesh, options[b]);
         // The stackless hash, left by build() to the first Stackless query on CPU devices:
         // made here, outside build_ms, so that hash_ms is reported on every device.
-        detail::ensure_stackless_hash(context.impl(), bvh.impl());
+        detail::ensure_stackless_hash(context.impl(), detail::workspace(context.impl()),
+                                      bvh.impl());
         const Bvh::Stats& s = bvh.stats();
         stats[b] = s;
         total[b].push_back(s.build_ms);

@@ -23,6 +23,7 @@
 #include "lib/oracle.hpp"
 #include "lib/stackless.hpp"
 #include "lib/trace.hpp"
+#include "lib/workspace.hpp"
 
 namespace clbvh::bench {
 namespace {
@@ -303,7 +304,8 @@ int run_scene_bench(const BenchArgs& args) {
         bvh = build(context, mesh, bo);
         // The stackless hash, which build() leaves to the first Stackless query on CPU
         // devices: made here, outside build_ms, so that hash_ms is reported on every device.
-        detail::ensure_stackless_hash(context.impl(), bvh.impl());
+        detail::ensure_stackless_hash(context.impl(), detail::workspace(context.impl()),
+                                      bvh.impl());
         const auto& s = bvh.stats();
         total.push_back(s.build_ms);
         upload.push_back(s.stages.upload_ms);
@@ -330,7 +332,7 @@ int run_scene_bench(const BenchArgs& args) {
         // kernel). The library's default (Packets::Auto) is one of "stack" and "packet".
         const std::uint32_t depth = bvh.impl().info.depth;
         const unsigned width = detail::stack_width(context.impl(), TraceOptions{}, "bench");
-        const bool explicit_tree = !bvh.impl().implicit;
+        const bool explicit_tree = bvh.impl().binary() != nullptr;
         struct TraversalRun {
           const char* name;
           Traversal traversal;

@@ -1,9 +1,14 @@
-// What a clbvh::Bvh holds: its device buffers and the figures of its build.
+// What a clbvh::Bvh holds: what every tree has (the owner pool, Stats, counts, the sorted
+// triangles and their order, the host copy of the triangles for refit, the build info), and
+// the tree kind as a type with exactly the device buffers of that kind (TreeKind). No flag
+// says what kind a tree is; buffers() and device_bytes() follow from the kind.
 #pragma once
 
-#include <array>
 #include <cstdint>
 #include <memory>
+#include <optional>
+#include <type_traits>
+#include <variant>
 #include <vector>
 
 #include "clbvh/clbvh.hpp"
@@ -11,6 +16,82 @@
 #include "kernels/types.h"
 
 namespace clbvh::detail {
+
+/// The key -> node perfect hash of Binder-Keller stackless traversal (lib/stackless.cpp) over
+/// a binary tree's internal nodes with two internal children: built at the end of build() or
+/// by the first Stackless query (`pending`); refit keeps it (same topology).
+struct StacklessHash {
+  Buffer heads;  // uint2[buckets]: (table base, size | seed << 8), or (node, 1)
+  Buffer table;  // uint[table_size]: the node of each used slot, CLBVH_INVALID elsewhere
+  std::uint32_t buckets = 0;      // 0: no hash (no internal node, or the stack fallback)
+  std::uint32_t bucket_seed = 0;  // seed of the bucket function h1
+  std::uint32_t table_size = 0;   // slots
+  // Still to be made: build() left it to the first Stackless query (plan_stackless_hash).
+  bool pending = false;
+};
+
+/// What every binary tree (BvhNode records) has: the nodes, the sorted Morton codes kept for
+/// refit (they decide the parent of every node), and the stackless traversal's hash.
+struct BinaryTree {
+  Buffer nodes;  // BvhNode[prim_count - 1]; info.root is the root when info.root_count == 0
+  Buffer keys;   // uint or ulong [prim_count] (morton_bits 30 / 63)
+  StacklessHash hash;
+};
+
+/// A binary radix tree over all primitives: Builder::Apetrei (Apetrei 2014), or HLBVH when the
+/// codes give one cluster.
+struct RadixTree : BinaryTree {};
+
+/// BuildOptions::hlbvh.cluster_sah: the cluster subtrees are SAH sweeps (hlbvh_cluster_sah),
+/// not radix trees, so refit walks their reachable internal nodes, listed from each cluster's
+/// first position, parents first (the keys then no longer give the topology). With more than
+/// 32 primitives the clusters are laid out in the top tree's order first (cluster_first and
+/// cluster_link are then by that order) and the units that the sweeps rebuild are the maximal
+/// top-level subtrees of at most 32 primitives and the larger clusters (kernels/hlbvh.cl,
+/// hlbvh_units); otherwise the units are the clusters (unit_count 0).
+struct SahUnits {
+  Buffer cluster_nodes;  // uint[prim_count]
+  std::uint32_t unit_count = 0;
+  Buffer unit_first;  // uint[unit_count + 1]: first position of each unit, then prim_count
+  Buffer unit_link;   // uint2[unit_count]: (parent split, side) of each unit
+};
+
+/// An HLBVH tree of two or more clusters (Pantaleoni & Luebke 2010): cluster subtrees under
+/// binned-SAH top levels, the cluster records and links kept for refit.
+struct HlbvhTree : BinaryTree {
+  std::uint32_t cluster_count = 0;  // >= 2
+  std::uint32_t cluster_shift = 0;  // cluster prefix = key >> cluster_shift
+  Buffer cluster_first;  // uint[cluster_count + 1]: first sorted position of each cluster, then n
+  Buffer clusters;       // HlbvhCluster[cluster_count]: each cluster's subtree root and figures
+  Buffer cluster_link;   // uint2[cluster_count]: (parent split, side) of each cluster
+  Buffer top_link;       // uint2[cluster_count - 1]: (parent split, side) of each top-level split
+  std::optional<SahUnits> sah;  // with BuildOptions::hlbvh.cluster_sah
+};
+
+/// Builder::Implicit (Chitalu, Dubach & Komura 2020): the boxes of the ostensibly-implicit
+/// tree, nothing else (refit needs only the order).
+struct ImplicitTree {
+  std::uint32_t shift = 0;  // log2 of the primitives per leaf
+  bool quantize = false;    // BuildOptions::implicit.quantize (refit keeps asking)
+  bool quantized = false;   // the boxes are quantised (else full precision)
+  // Full precision: float[6] per real node (lo.xyz, hi.xyz), memory order (kernels/types.h).
+  // Quantised: uchar[12] per internal node, its children's boxes on their frame's grid.
+  Buffer boxes;
+  Buffer frames;  // quantised: uint4 per frame record (kernels/types.h, OibvhFrames)
+};
+
+/// A tree of no triangles (or a Bvh not built yet): no device buffer.
+struct EmptyTree {};
+
+using TreeKind = std::variant<EmptyTree, RadixTree, HlbvhTree, ImplicitTree>;
+
+/// Visits a variant with one lambda per alternative (std::visit(Overloaded{...}, v)).
+template <class... F>
+struct Overloaded : F... {
+  using F::operator()...;
+};
+template <class... F>
+Overloaded(F...) -> Overloaded<F...>;
 
 class BvhImpl {
  public:
@@ -31,56 +112,29 @@ class BvhImpl {
   unsigned max_leaf_size = 1;
   std::size_t local_size = 0;  // of the build kernel, 0: default
 
-  // Device data used by traversal.
-  Buffer nodes;  // BvhNode[prim_count - 1]; node info.root is the root when info.root_count == 0
+  // Device data every tree kind has, used by traversal.
   Buffer tris;   // TriVerts[prim_count]: triangle vertices in sorted order
   Buffer order;  // uint[prim_count]: the caller's triangle index at each sorted position
-  // Kept for refit: the sorted Morton codes decide the parent of every node.
-  Buffer keys;                        // uint or ulong [prim_count] (morton_bits 30 / 63)
   std::vector<glm::uvec3> triangles;  // host copy of the caller's triangles, for refit
 
-  // HLBVH with two or more clusters (kept for refit; cluster_count <= 1 is a plain Apetrei tree).
-  std::uint32_t cluster_count = 0;
-  std::uint32_t cluster_shift = 0;  // cluster prefix = key >> cluster_shift
-  Buffer cluster_first;  // uint[cluster_count + 1]: first sorted position of each cluster, then n
-  Buffer clusters;       // HlbvhCluster[cluster_count]: each cluster's subtree root and figures
-  Buffer cluster_link;   // uint2[cluster_count]: (parent split, side) of each cluster
-  Buffer top_link;       // uint2[cluster_count - 1]: (parent split, side) of each top-level split
-  // BuildOptions::hlbvh.cluster_sah: the cluster subtrees are SAH sweeps (hlbvh_cluster_sah), not
-  // radix trees, so refit walks their reachable internal nodes, listed from each cluster's first
-  // position, parents first (the keys then no longer give the topology).
-  // With more than 32 primitives the clusters are laid out in the top tree's order first
-  // (cluster_first and cluster_link are then by that order) and the units that the sweeps
-  // rebuild are the maximal top-level subtrees of at most 32 primitives and the larger
-  // clusters (kernels/hlbvh.cl, hlbvh_units); otherwise the units are the clusters.
-  bool cluster_sah = false;
-  Buffer cluster_nodes;  // uint[prim_count] with cluster_sah
-  std::uint32_t unit_count = 0;
-  Buffer unit_first;  // uint[unit_count + 1]: first position of each unit, then prim_count
-  Buffer unit_link;   // uint2[unit_count]: (parent split, side) of each unit
+  TreeKind tree;
 
-  // Binder-Keller stackless traversal (lib/stackless.cpp): the key -> node perfect hash of the
-  // internal nodes with two internal children, built at the end of build() or by the first
-  // Stackless query (bk_pending); refit keeps it (same topology).
-  Buffer bk_heads;  // uint2[bk_buckets]: (table base, size | seed << 8), or (node, 1)
-  Buffer bk_table;  // uint[bk_table_size]: the node of each used slot, CLBVH_INVALID elsewhere
-  std::uint32_t bk_buckets = 0;      // 0: no hash (no internal node, or the stack fallback)
-  std::uint32_t bk_bucket_seed = 0;  // seed of the bucket function h1
-  std::uint32_t bk_table_size = 0;   // slots
-  // The hash is still to be made: build() left it to the first Stackless query
-  // (plan_stackless_hash in lib/stackless.cpp).
-  bool bk_pending = false;
-
-  // Builder::Implicit (lib/implicit.cpp): the boxes of the ostensibly-implicit tree, nothing
-  // else; `nodes` and `keys` stay empty (refit needs only the order).
-  bool implicit = false;
-  std::uint32_t implicit_shift = 0;  // log2 of the primitives per leaf
-  bool implicit_quantize = false;    // BuildOptions::implicit.quantize (refit keeps asking)
-  bool implicit_quantized = false;   // the boxes are quantised (else full precision)
-  // Full precision: float[6] per real node (lo.xyz, hi.xyz), memory order (kernels/types.h).
-  // Quantised: uchar[12] per internal node, its children's boxes on their frame's grid.
-  Buffer boxes;
-  Buffer frames;  // quantised: uint4 per frame record (kernels/types.h, OibvhFrames)
+  /// The binary tree (RadixTree or HlbvhTree), or null for an implicit or empty tree.
+  BinaryTree* binary() {
+    return std::visit(
+        [](auto& t) -> BinaryTree* {
+          if constexpr (std::is_base_of_v<BinaryTree, std::remove_reference_t<decltype(t)>>) {
+            return &t;
+          } else {
+            return nullptr;
+          }
+        },
+        tree);
+  }
+  const BinaryTree* binary() const { return const_cast<BvhImpl*>(this)->binary(); }
+  /// The implicit tree, or null.
+  ImplicitTree* implicit() { return std::get_if<ImplicitTree>(&tree); }
+  const ImplicitTree* implicit() const { return std::get_if<ImplicitTree>(&tree); }
 
   /// Throws Error unless `ctx` is the context this BVH was built on (and still alive).
   void check_owner(const ContextImpl& ctx, std::string_view call) const {
@@ -90,27 +144,54 @@ class BvhImpl {
     }
   }
 
-  /// Every device buffer the BVH owns (a new buffer must be listed here).
-  auto buffers() {
-    return std::array{&nodes,     &tris,         &order,    &keys,          &cluster_first,
-                      &clusters,  &cluster_link, &top_link, &cluster_nodes, &unit_first,
-                      &unit_link, &bk_heads,     &bk_table, &boxes,         &frames};
-  }
+  /// Calls f(Buffer&) on every device buffer the BVH owns: the nodes, the sorted triangles and
+  /// order, then those of its kind (a new buffer of a kind must be listed here).
+  template <class F>
+  void buffers(F&& f);
 
-  /// The device bytes of the BVH: its buffers (nodes, sorted triangles, order, keys, HLBVH
-  /// clusters, the stackless traversal's hash, the implicit tree's boxes and frames) and the build
-  /// info.
+  /// The device bytes of the BVH: its buffers (buffers()) and the build info.
   std::size_t device_bytes() const;
 };
 
+template <class F>
+void BvhImpl::buffers(F&& f) {
+  BinaryTree* bin = binary();
+  if (bin) f(bin->nodes);
+  f(tris);
+  f(order);
+  std::visit(
+      Overloaded{
+          [&](EmptyTree&) {}, [&](RadixTree& t) { f(t.keys); },
+          [&](HlbvhTree& t) {
+            for (Buffer* b :
+                 {&t.keys, &t.cluster_first, &t.clusters, &t.cluster_link, &t.top_link}) {
+              f(*b);
+            }
+            if (t.sah) {
+              for (Buffer* b : {&t.sah->cluster_nodes, &t.sah->unit_first, &t.sah->unit_link}) {
+                f(*b);
+              }
+            }
+          },
+          [&](ImplicitTree& t) {
+            f(t.boxes);
+            f(t.frames);
+          }},
+      tree);
+  if (bin) {
+    f(bin->hash.heads);
+    f(bin->hash.table);
+  }
+}
+
 inline BvhImpl::~BvhImpl() {
   if (!owner_pool) return;
-  for (Buffer* buffer : buffers()) owner_pool->give(*buffer);
+  buffers([&](Buffer& buffer) { owner_pool->give(buffer); });
 }
 
 inline std::size_t BvhImpl::device_bytes() const {
   std::size_t bytes = sizeof(BuildInfo);
-  for (const Buffer* buffer : const_cast<BvhImpl*>(this)->buffers()) bytes += buffer->capacity;
+  const_cast<BvhImpl*>(this)->buffers([&](const Buffer& buffer) { bytes += buffer.capacity; });
   return bytes;
 }
 

@@ -1,6 +1,7 @@
-// The OpenCL state behind clbvh::Context: device, queue, compiled programs, reusable buffers,
-// and the one launch path every kernel goes through. Algorithms in lib/ use this narrow
-// interface and never create queues or programs themselves.
+// The OpenCL state behind clbvh::Context: device, queue, compiled programs, the buffer pool,
+// per-context services (the stages' Workspace, lib/workspace.hpp), and the one launch path every
+// kernel goes through. Algorithms in lib/ use this narrow interface and never create queues or
+// programs themselves.
 #pragma once
 
 #include <chrono>
@@ -242,15 +243,8 @@ class ContextImpl {
   /// Waits for everything enqueued so far.
   void finish(std::string_view what);
 
-  /// A scratch buffer of this context, shared by every build and query (allocated once, grown
-  /// when needed), e.g. scratch("sort keys").
-  Buffer& scratch(std::string_view name) {
-    auto it = scratch_.find(name);
-    if (it == scratch_.end()) it = scratch_.emplace(std::string(name), Buffer{}).first;
-    return it->second;
-  }
-
-  /// One default-constructed T per context, for stateful helpers such as the radix sorter.
+  /// One default-constructed T per context: the stages' scratch (Workspace, lib/workspace.hpp)
+  /// and settings such as HlbvhLaunch.
   template <class T>
   T& service() {
     auto& slot = services_[std::type_index(typeid(T))];
@@ -305,7 +299,6 @@ class ContextImpl {
   ContextOptions options_;
   std::map<std::string, cl::Program, std::less<>> programs_;  // key: file + '\n' + defines
   std::map<std::string, cl::Kernel, std::less<>> kernels_;    // key: program key + '\n' + name
-  std::map<std::string, Buffer, std::less<>> scratch_;
   std::map<std::type_index, std::shared_ptr<void>> services_;
   std::shared_ptr<BufferPool> pool_;
   TuningTable tuning_;

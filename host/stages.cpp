@@ -1,4 +1,4 @@
-// Dispatch of the shared stages: kernels/morton.cl.
+// The shared stages of host/stages.hpp: launches of kernels/morton.cl.
 #include "host/stages.hpp"
 
 #include <algorithm>
@@ -84,6 +84,26 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
   ctx.ensure(values, n * sizeof(cl_uint), "primitive indices");
   ContextImpl::set_args(kernel, mesh.centroids, cl_uint{mesh.prim_count}, bounds, keys, values);
   ctx.launch(kernel, lanes ? (n + kMortonPerItem - 1) / kMortonPerItem : n, local);
+}
+
+void count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint32_t n,
+                      Buffer& counter, bool deferred, cl_uint* dups) {
+  *dups = 0;
+  if (n < 2) return;
+  cl::Kernel& kernel = ctx.kernel("morton.cl", "morton_count_duplicates");
+  const std::size_t items = std::min<std::size_t>(n, 256);
+  const auto per_item = static_cast<cl_uint>((n + items - 1) / items);
+  ctx.ensure(counter, sizeof(cl_uint), "duplicate counter");
+  ctx.fill(counter, 0u, sizeof(cl_uint), "the duplicate counter");
+  ContextImpl::set_args(kernel, keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, per_item, counter);
+  ctx.launch(
+      kernel, items,
+      ctx.local_size(kernel, "morton_count_duplicates", std::min<std::size_t>(items, 16), true));
+  if (deferred) {
+    ctx.read_async(counter, dups, sizeof *dups, "duplicate count");
+  } else {
+    ctx.read(counter, dups, sizeof *dups, "duplicate count");
+  }
 }
 
 Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,

@@ -1,5 +1,8 @@
-// The device stages every builder shares: mesh upload, scene/centroid bounds, Morton codes.
-// Each function only enqueues work on the context's in-order queue; results stay on the device.
+// The device stages every builder shares, in build() order: the mesh upload, the scene and
+// centroid bounds (BoundsScratch), the Morton codes with their duplicate count and 63-bit
+// refinement (CodesScratch), and the leaves: the triangles gathered into sorted order. All of
+// kernels/morton.cl. Each function only enqueues work on the context's in-order queue (except
+// where it says it blocks); results stay on the device.
 #pragma once
 
 #include <cstddef>
@@ -18,6 +21,24 @@ struct DeviceMesh {
   Buffer centroids;  // float[3 prim_count], x of every triangle, then y, then z: compute_bounds
   std::uint32_t vertex_count = 0;
   std::uint32_t prim_count = 0;
+};
+
+/// The scratch of the bounds stage: the per-group partial boxes, and the scene and centroid
+/// boxes (one SceneBounds) that every later stage of a build reads.
+struct BoundsScratch {
+  Buffer partials;  // "bounds partials": 12 floats per work-group of morton_bounds_partial
+  Buffer bounds;    // "scene bounds": SceneBounds
+};
+
+/// The scratch of the Morton code stage beyond the tree's own keys and order: what the 63-bit
+/// refinement (refine_morton63) writes on its way, one word for the duplicate count and then
+/// the refinement's status, and the refined codes (swapped into the tree when the refinement
+/// succeeds, so of exact size).
+struct CodesScratch {
+  Buffer values_unsorted;   // uint[n]: the refinement's codes' triangle indices (unused)
+  Buffer counter;           // uint: the duplicate count, then the refinement status
+  Buffer wide;              // ulong[n]: the refined 63-bit codes in sorted order
+  Buffer wide_by_triangle;  // ulong[n]: the 63-bit codes by triangle
 };
 
 /// Enqueues the upload of a mesh's arrays into `out`, reusing its buffers, without waiting for
@@ -72,6 +93,13 @@ struct Refine63Scratch {
 Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
                          const Buffer& keys30, Buffer& keys63, Buffer& order,
                          const Refine63Scratch& scratch, std::size_t local = 0);
+
+/// Counts sorted keys (uint, or ulong where `wide`) equal to their successor into *dups, with
+/// morton_count_duplicates into `counter`: at once (one host round trip), or with `deferred` by a
+/// copy that only enqueues, which a later blocking read waits for (dups must outlive the
+/// queue's run of it).
+void count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint32_t n,
+                      Buffer& counter, bool deferred, cl_uint* dups);
 
 /// The longest run of equal 30-bit codes refine_morton63 sorts with one work-item.
 constexpr std::uint32_t kMaxRefineRun = 4096;

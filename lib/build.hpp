@@ -1,5 +1,7 @@
-// The pieces of build() and refit() that the builders share (lib/build.cpp, lib/hlbvh.cpp):
-// the context's scratch buffers and the Apetrei launch, which HLBVH reuses for its clusters.
+// The builders of build() and refit() (lib/build.cpp) as compositions of stages: Apetrei's
+// hierarchy (lib/apetrei.cpp, which HLBVH reuses for its clusters) and HLBVH's clusters and top
+// levels (lib/hlbvh.cpp), with the scratch each owns (HierarchyScratch, HlbvhScratch, members of
+// the context's Workspace, lib/workspace.hpp). The implicit builder is lib/implicit.hpp.
 #pragma once
 
 #include <cstddef>
@@ -14,6 +16,8 @@
 
 namespace clbvh::detail {
 
+struct Workspace;
+
 /// The largest BuildOptions::hlbvh.top_bins.
 inline constexpr unsigned kMaxTopBins = CLBVH_HLBVH_MAX_BINS;
 
@@ -26,26 +30,20 @@ BuildOptions resolve_options(const BuildOptions& options);
 /// every change to them.
 void mirror_deprecated(Bvh::Stats& stats);
 
-/// The context's scratch buffers of a build (shared by every build and refit on it).
 /// validate()'s first check alone: at most 2^32 - 2 triangles (an Error naming `what`).
 void validate_size(const Mesh& mesh, std::string_view what);
 /// validate()'s vertex check alone: every coordinate finite (an Error naming `what` and the
 /// first offending vertex).
 void validate_vertices(std::span<const glm::vec3> vertices, std::string_view what);
 
-struct BuildScratch {
-  Buffer& partials;
-  Buffer& bounds;
-  Buffer& values_unsorted;
-  Buffer& flags;
-  Buffer& aux;  // the handshake mailboxes of apetrei_build and hlbvh_finish (ensure_mail)
-  Buffer& info;
-  Buffer& counter;
-  DeviceMesh& mesh;
+/// The scratch of the hierarchy stage (apetrei_build; hlbvh_finish joins the HLBVH top levels
+/// with the same handshake): the flags and mailboxes, which hold CLBVH_INVALID whenever no
+/// build kernel runs (ensure_flags, ensure_mail), and the BuildInfo the kernels report into.
+struct HierarchyScratch {
+  Buffer flags;  // uint per leaf: "build flags"
+  Buffer mail;   // the handshake mailboxes (ensure_mail): "build mailboxes"
+  Buffer info;   // BuildInfo: "build info"
 };
-
-/// The scratch buffers of `ctx`.
-BuildScratch build_scratch(ContextImpl& ctx);
 
 /// The build kernels' default work-group size on this device.
 std::size_t default_build_local(const ContextImpl& ctx);
@@ -56,6 +54,9 @@ void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count);
 /// The same for the handshake mailboxes of `count` leaves (2 per internal node, CLBVH_MAIL_WORDS
 /// words each; kernels/common.h, mail_put): every word CLBVH_INVALID when a build starts.
 void ensure_mail(ContextImpl& ctx, Buffer& mail, std::size_t count);
+/// ensure_flags and ensure_mail for `count` leaves, and the build info: what apetrei_build and
+/// hlbvh_finish expect of the hierarchy scratch.
+void ensure_hierarchy(ContextImpl& ctx, HierarchyScratch& s, std::size_t count);
 
 /// Clusters for apetrei_build (HLBVH): no node merges across a position whose key differs from
 /// the next one in key >> shift. count <= 1 builds the one tree over all primitives, as plain
@@ -93,10 +94,46 @@ std::size_t lower_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, std:
 /// else kApetreiChunk, at most CLBVH_APETREI_MAX_CHUNK.
 std::uint32_t apetrei_chunk(ContextImpl& ctx, cl::Kernel& kernel);
 
-/// Enqueues apetrei_build over bvh's sorted keys (build, or refit keeping the collapse
-/// decisions of the build). Allocates the nodes and sorted triangles on a build.
-void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
+/// The leaves and the hierarchy: gathers the sorted triangles (bvh.tris), then enqueues
+/// apetrei_build over tree.keys (build, or refit keeping the collapse decisions of the build)
+/// into tree.nodes and ws.hierarchy.info. Allocates the nodes on a build.
+void run_apetrei(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, BinaryTree& tree, bool refit,
                  const ApetreiClusters& clusters = {});
+
+/// Builder::Apetrei (Apetrei 2014) after the sort: the radix tree over `keys` (moved into the
+/// tree, which becomes bvh.tree) and bvh.info. Blocks until done; returns the device time (ms).
+double build_apetrei(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Buffer keys);
+
+/// Refit of a radix tree: apetrei_build over the same keys. Blocks until done; fills bvh.info.
+void refit_apetrei(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, RadixTree& tree);
+
+/// The scratch of the HLBVH stages (lib/hlbvh.cpp): the cluster search and cut, the top levels'
+/// work queues, the cluster_sah sweeps and the layout in the top tree's order.
+struct HlbvhScratch {
+  Buffer chunk_counts;  // uint per chunk of the boundary count, then its prefix sums
+  Buffer header;        // uint[4]: HEADER_* in kernels/hlbvh.cl (count, unchunked, bits, shift)
+  Buffer first;         // uint[n + 1]: cluster starts as found, before the copy into the BVH
+  Buffer histogram;     // uint[64]: cluster_sah's prefix histogram
+  Buffer chunked;       // uint[]: cluster_sah's cluster starts cut into runs
+  Buffer entries[2];    // TopEntry[C]: the cluster order, ping-pong between levels
+  Buffer tasks[2];      // HlbvhTask[C / 2]: the work queues, ping-pong between levels
+  Buffer level_counts;  // uint[(C + 3) kCountStride]: tasks per level of the top tree
+  Buffer status;        // uint[2]: CLBVH_STATUS_HLBVH_* bits, the top tree's depth
+  Buffer top_queue;     // uint[3]: the two-launch top levels' queue
+  // cluster_sah's sweeps: the order within the units (also the layout's new order), boxes,
+  // node lists and SAH slots per primitive.
+  Buffer sah_order;
+  Buffer sah_boxes;
+  Buffer sah_list;
+  Buffer sah_slots;
+  // cluster_sah's layout in the top tree's order: each cluster's new place, the new cluster
+  // starts and links, and the units' ends and links.
+  Buffer layout_at;
+  Buffer layout_first;
+  Buffer layout_links;
+  Buffer unit_ends;
+  Buffer unit_links;
+};
 
 /// Device times (ms) of the HLBVH stages, read after the build has finished.
 struct HlbvhTimes {
@@ -109,20 +146,22 @@ struct HlbvhTimes {
 /// launch per level (hlbvh_split). Unset: every count on a CPU (where the two launches win at
 /// every cluster count, docs/DECISIONS.md), up to kGpuTopGroupMax elsewhere (a guess: a GPU's
 /// levels are parallel where the two launches' subtrees are 128 serial walks). Tests set it to
-/// force either path.
+/// force either path. A setting, not scratch: it stays per context.
 struct HlbvhLaunch {
   static constexpr std::uint32_t kGpuTopGroupMax = 2048;
   std::optional<std::uint32_t> top_group_max;
 };
 
-/// HLBVH after the Morton sort: finds the clusters (options.hlbvh.cluster_bits), builds their
-/// subtrees with apetrei_build and the levels above by binned SAH (kernels/hlbvh.cl). Leaves
-/// bvh.info, stats.hlbvh.cluster_count and stats.hlbvh.top_depth filled in; blocks until done.
-HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
+/// Builder::Hlbvh after the Morton sort: finds the clusters (options.hlbvh.cluster_bits), builds
+/// their subtrees with apetrei_build (or SAH sweeps) and the levels above by binned SAH
+/// (kernels/hlbvh.cl). bvh.tree becomes an HlbvhTree, or with one cluster a RadixTree, holding
+/// `keys`. Leaves bvh.info, stats.hlbvh.cluster_count and stats.hlbvh.top_depth filled in;
+/// blocks until done.
+HlbvhTimes build_hlbvh(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Buffer keys,
                        const BuildOptions& options);
 
-/// Refit of an HLBVH tree: the cluster subtrees (apetrei_build refit) and then the top levels
-/// (hlbvh_finish), keeping the topology. Blocks until done; fills bvh.info.
-void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s);
+/// Refit of an HLBVH tree: the cluster subtrees (apetrei_build refit, or the sweeps' refit) and
+/// then the top levels (hlbvh_finish), keeping the topology. Blocks until done; fills bvh.info.
+void refit_hlbvh(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree);
 
 }  // namespace clbvh::detail

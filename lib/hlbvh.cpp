@@ -8,16 +8,20 @@
 // primitives, and the larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish.
 // Host round trips: the cluster count (with cluster_sah after the cut), with the layout the
 // unit count, on the per-level path one read per batch of levels (usually one), then the
-// build info.
+// build info. Stages, in build_hlbvh's order: clusters (find_cluster_count), the cluster_sah
+// layout (build_sah_layout), the subtrees (run_apetrei or run_cluster_sah), the top levels
+// (build_top), their bottom-up boxes (run_finish); the scratch is HlbvhScratch (lib/build.hpp).
 #include <algorithm>
 #include <bit>
 #include <cstdint>
 #include <limits>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "lib/build.hpp"
+#include "lib/workspace.hpp"
 
 namespace clbvh::detail {
 namespace {
@@ -27,27 +31,6 @@ constexpr std::size_t kEntryBytes = 32;    // sizeof(TopEntry) in kernels/hlbvh.
 constexpr std::size_t kLinkBytes = 8;      // uint2 (parent split, side)
 constexpr std::size_t kCountStride = 16;   // uints from one level's task count to the next's
 constexpr std::size_t kSahSlotBytes = 32;  // sizeof(SahSlot) in kernels/hlbvh.cl
-
-/// The context's HLBVH scratch buffers.
-struct HlbvhScratch {
-  Buffer& chunk_counts;  // uint per chunk of the boundary count, then its prefix sums
-  Buffer& header;        // uint[4]: HEADER_* in kernels/hlbvh.cl (count, unchunked, bits, shift)
-  Buffer& first;         // uint[n + 1]: cluster starts as found, before the copy into the BVH
-  Buffer* entries[2];    // TopEntry[C]: the cluster order, ping-pong between levels
-  Buffer* tasks[2];      // HlbvhTask[C / 2]: the work queues, ping-pong between levels
-  Buffer& level_counts;  // uint[(C + 3) kCountStride]: tasks per level of the top tree
-  Buffer& status;        // uint[2]: CLBVH_STATUS_HLBVH_* bits, the top tree's depth
-};
-
-HlbvhScratch hlbvh_scratch(ContextImpl& ctx) {
-  return {ctx.scratch("hlbvh chunk counts"),
-          ctx.scratch("hlbvh header"),
-          ctx.scratch("hlbvh cluster starts"),
-          {&ctx.scratch("hlbvh entries 0"), &ctx.scratch("hlbvh entries 1")},
-          {&ctx.scratch("hlbvh tasks 0"), &ctx.scratch("hlbvh tasks 1")},
-          ctx.scratch("hlbvh level counts"),
-          ctx.scratch("hlbvh status")};
-}
 
 // A wanted work-group size, lowered to what the kernel allows on this device.
 std::size_t fit_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
@@ -96,7 +79,7 @@ static_assert(kHeaderShift == kHeaderBits + 1, "build_hlbvh fills the bits and s
 // Enqueues the search for the clusters of the sorted keys (the runs of equal key >> shift,
 // the shift at s.header[kHeaderShift]): their starts into s.first, their count into
 // s.header[kHeaderCount]. n >= 2.
-void find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s) {
+void find_clusters(ContextImpl& ctx, BvhImpl& bvh, const Buffer& keys, HlbvhScratch& s) {
   const std::uint32_t n = bvh.prim_count;
   const cl_uint wide = bvh.stats.morton_bits == 63 ? 1u : 0u;
   const PositionChunks c = position_chunks(n);
@@ -105,7 +88,7 @@ void find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s) {
   ctx.ensure(s.first, (std::size_t{n} + 1) * sizeof(cl_uint), "hlbvh cluster starts");
 
   cl::Kernel& count = ctx.kernel("hlbvh.cl", "hlbvh_count_boundaries");
-  ContextImpl::set_args(count, bvh.keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
+  ContextImpl::set_args(count, keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
                         s.chunk_counts);
   launch_chunks(ctx, bvh, count, "hlbvh_count_boundaries", c);
   cl::Kernel& scan = ctx.kernel("hlbvh.cl", "hlbvh_scan_counts");
@@ -115,8 +98,8 @@ void find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s) {
                         cl::Local(scan_local * sizeof(cl_uint)));
   ctx.launch(scan, scan_local, scan_local);
   cl::Kernel& write = ctx.kernel("hlbvh.cl", "hlbvh_write_firsts");
-  ContextImpl::set_args(write, bvh.keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
-                        s.chunk_counts, s.first);
+  ContextImpl::set_args(write, keys, wide, s.header, cl_uint{n}, c.per_item, chunks, s.chunk_counts,
+                        s.first);
   launch_chunks(ctx, bvh, write, "hlbvh_write_firsts", c);
 }
 
@@ -127,17 +110,17 @@ void find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s) {
 // n >= 2, 1 <= min_bits < max_bits <= code bits.
 constexpr std::uint32_t kSahPrimsPerCluster = 8;
 
-void choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, unsigned code_bits,
-                         unsigned min_bits, unsigned max_bits) {
+void choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, const Buffer& keys, HlbvhScratch& s,
+                         unsigned code_bits, unsigned min_bits, unsigned max_bits) {
   const std::uint32_t n = bvh.prim_count;
   const cl_uint wide = code_bits == 63 ? 1u : 0u;
   const PositionChunks c = position_chunks(n);
-  Buffer& histogram = ctx.scratch("hlbvh prefix histogram");
+  Buffer& histogram = s.histogram;
   ctx.ensure(histogram, 64 * sizeof(cl_uint), "hlbvh prefix histogram");
   ctx.fill(histogram, 0u, 64 * sizeof(cl_uint), "the HLBVH prefix histogram");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_prefix_histogram");
-  ContextImpl::set_args(kernel, bvh.keys, wide, cl_uint{n}, c.per_item,
-                        static_cast<cl_uint>(c.chunks), histogram);
+  ContextImpl::set_args(kernel, keys, wide, cl_uint{n}, c.per_item, static_cast<cl_uint>(c.chunks),
+                        histogram);
   launch_chunks(ctx, bvh, kernel, "hlbvh_prefix_histogram", c);
   cl::Kernel& choose = ctx.kernel("hlbvh.cl", "hlbvh_choose_bits");
   ContextImpl::set_args(choose, histogram, cl_uint{code_bits}, cl_uint{min_bits}, cl_uint{max_bits},
@@ -165,35 +148,37 @@ struct Units {
   Buffer* links;   // uint2[count]: (parent split, side)
 };
 
-Units units_of(BvhImpl& bvh) {
-  if (bvh.cluster_sah && bvh.unit_count > 0) {
-    return {bvh.unit_count, &bvh.unit_first, &bvh.unit_link};
+Units units_of(HlbvhTree& tree) {
+  if (tree.sah && tree.sah->unit_count > 0) {
+    return {tree.sah->unit_count, &tree.sah->unit_first, &tree.sah->unit_link};
   }
-  return {bvh.cluster_count, &bvh.cluster_first, &bvh.cluster_link};
+  return {tree.cluster_count, &tree.cluster_first, &tree.cluster_link};
 }
 
 // Enqueues hlbvh_cluster_sah: each unit's subtree by an SAH sweep, the primitives reordered
-// within their units (bvh.order, bvh.tris), the unit records (bvh.clusters) and
-// bvh.cluster_nodes.
-void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
-  const Units units = units_of(bvh);
+// within their units (bvh.order, bvh.tris), the unit records (tree.clusters) and
+// the cluster node lists (tree.sah).
+void run_cluster_sah(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree) {
+  const Units units = units_of(tree);
+  HlbvhScratch& hs = ws.hlbvh;
+  Buffer& cluster_nodes = tree.sah->cluster_nodes;
   const std::uint32_t n = bvh.prim_count;
   const std::size_t words = n;
-  ctx.ensure(bvh.nodes, (words - 1) * sizeof(BvhNode), "BVH nodes");
+  ctx.ensure(tree.nodes, (words - 1) * sizeof(BvhNode), "BVH nodes");
   ctx.ensure(bvh.tris, words * sizeof(TriVerts), "sorted triangles");
-  ctx.ensure(bvh.cluster_nodes, words * sizeof(cl_uint), "HLBVH cluster node lists");
-  Buffer& order_out = ctx.scratch("hlbvh sah order");
-  Buffer& boxes = ctx.scratch("hlbvh sah boxes");
-  Buffer& list = ctx.scratch("hlbvh sah list");
-  Buffer& slots = ctx.scratch("hlbvh sah slots");
+  ctx.ensure(cluster_nodes, words * sizeof(cl_uint), "HLBVH cluster node lists");
+  Buffer& order_out = hs.sah_order;
+  Buffer& boxes = hs.sah_boxes;
+  Buffer& list = hs.sah_list;
+  Buffer& slots = hs.sah_slots;
   ctx.ensure(order_out, words * sizeof(cl_uint), "hlbvh sah order");
   ctx.ensure(boxes, words * 6 * sizeof(float), "hlbvh sah boxes");
   ctx.ensure(list, words * sizeof(cl_uint), "hlbvh sah list");
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
   cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
-  ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
-                        s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds, order_out, bvh.tris,
-                        bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, slots);
+  ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, ws.mesh.vertices,
+                        ws.mesh.triangles, cl_uint{bvh.max_leaf_size}, ws.bounds.bounds, order_out,
+                        bvh.tris, tree.nodes, tree.clusters, cluster_nodes, boxes, list, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
   const std::size_t local =
@@ -208,7 +193,7 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
 // search: returns the new count (1: one cluster of at most kSahChunk primitives), and the
 // cluster bits in *bits.
 std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t n, unsigned* bits) {
-  Buffer& cut = ctx.scratch("hlbvh chunked starts");
+  Buffer& cut = s.chunked;
   // At most n clusters, cut into at most n / kSahChunk + 1 more runs.
   const std::size_t most = std::size_t{n} + n / kSahChunk + 1;
   ctx.ensure(cut, (most + 1) * sizeof(cl_uint), "hlbvh chunked starts");
@@ -232,42 +217,46 @@ std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t n,
   return chunked;
 }
 
-// Enqueues hlbvh_finish: the top levels' boxes and figures into bvh.nodes and s.info, their
-// depth into hs.status[1].
-void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs) {
+// Enqueues hlbvh_finish: the top levels' boxes and figures into tree.nodes and the build info,
+// their depth into hlbvh.status[1].
+void run_finish(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree) {
   // The slots of the top-level splits come from the cluster starts; the records joined are
   // the units'.
-  const Units units = units_of(bvh);
+  const Units units = units_of(tree);
+  HierarchyScratch& s = ws.hierarchy;
   cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
-  ContextImpl::set_args(finish, cl_uint{units.count}, bvh.cluster_first, bvh.clusters, *units.links,
-                        bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds, hs.status);
+  ContextImpl::set_args(finish, cl_uint{units.count}, tree.cluster_first, tree.clusters,
+                        *units.links, tree.top_link, tree.nodes, s.flags, s.mail, s.info,
+                        ws.bounds.bounds, ws.hlbvh.status);
   ctx.launch(finish, units.count,
              bvh.local_size != 0
                  ? bvh.local_size
                  : ctx.local_size(finish, "hlbvh_finish", build_local(ctx, bvh), true));
 }
 
-void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s, unsigned bins);
+void build_top(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree, unsigned bins);
 
 // cluster_sah over more than kSahUnit primitives: the clusters' boxes, the top tree over them,
-// the clusters moved into the top tree's order (bvh.cluster_first, bvh.cluster_link and
-// bvh.order by that order), then the units (bvh.unit_*; one blocking read of their count).
-void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& hs,
+// the clusters moved into the top tree's order (tree.cluster_first, tree.cluster_link and
+// bvh.order by that order), then the units (tree.sah; one blocking read of their count).
+void build_sah_layout(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree,
                       unsigned bins) {
   const std::uint32_t n = bvh.prim_count;
-  const std::uint32_t count = bvh.cluster_count;
+  const std::uint32_t count = tree.cluster_count;
+  HlbvhScratch& hs = ws.hlbvh;
+  SahUnits& sah = *tree.sah;
   cl::Kernel& boxes = ctx.kernel("hlbvh.cl", "hlbvh_cluster_boxes");
-  ContextImpl::set_args(boxes, bvh.cluster_first, cl_uint{count}, bvh.order, s.mesh.vertices,
-                        s.mesh.triangles, bvh.clusters);
+  ContextImpl::set_args(boxes, tree.cluster_first, cl_uint{count}, bvh.order, ws.mesh.vertices,
+                        ws.mesh.triangles, tree.clusters);
   ctx.launch(boxes, count, auto_local(ctx, bvh, boxes));
-  build_top(ctx, bvh, s, hs, bins);
+  build_top(ctx, ws, bvh, tree, bins);
 
-  Buffer& at = ctx.scratch("hlbvh layout at");
-  Buffer& new_first = ctx.scratch("hlbvh layout first");
-  Buffer& new_link = ctx.scratch("hlbvh layout links");
-  Buffer& new_order = ctx.scratch("hlbvh sah order");
-  Buffer& unit_end = ctx.scratch("hlbvh unit ends");
-  Buffer& unit_link_at = ctx.scratch("hlbvh unit links");
+  Buffer& at = hs.layout_at;
+  Buffer& new_first = hs.layout_first;
+  Buffer& new_link = hs.layout_links;
+  Buffer& new_order = hs.sah_order;
+  Buffer& unit_end = hs.unit_ends;
+  Buffer& unit_link_at = hs.unit_links;
   ctx.ensure(at, count * sizeof(cl_uint), "hlbvh layout at");
   ctx.ensure(new_first, (std::size_t{count} + 1) * sizeof(cl_uint), "hlbvh layout first");
   ctx.ensure(new_link, count * kLinkBytes, "hlbvh layout links");
@@ -275,33 +264,34 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   ctx.ensure(unit_end, count * sizeof(cl_uint), "hlbvh unit ends");
   ctx.ensure(unit_link_at, count * kLinkBytes, "hlbvh unit links");
   cl::Kernel& layout = ctx.kernel("hlbvh.cl", "hlbvh_layout");
-  ContextImpl::set_args(layout, bvh.cluster_first, cl_uint{count}, bvh.cluster_link, at, new_first,
-                        new_link);
+  ContextImpl::set_args(layout, tree.cluster_first, cl_uint{count}, tree.cluster_link, at,
+                        new_first, new_link);
   ctx.launch(layout, 1, 1);
   cl::Kernel& permute = ctx.kernel("hlbvh.cl", "hlbvh_permute");
-  ContextImpl::set_args(permute, bvh.cluster_first, new_first, at, cl_uint{count}, bvh.order,
+  ContextImpl::set_args(permute, tree.cluster_first, new_first, at, cl_uint{count}, bvh.order,
                         new_order);
   ctx.launch(permute, count, auto_local(ctx, bvh, permute));
   const std::size_t first_bytes = (std::size_t{count} + 1) * sizeof(cl_uint);
-  check(ctx.queue().enqueueCopyBuffer(new_first.mem, bvh.cluster_first.mem, 0, 0, first_bytes),
+  check(ctx.queue().enqueueCopyBuffer(new_first.mem, tree.cluster_first.mem, 0, 0, first_bytes),
         "clEnqueueCopyBuffer", "copying the HLBVH cluster starts in top-level order");
-  check(ctx.queue().enqueueCopyBuffer(new_link.mem, bvh.cluster_link.mem, 0, 0, count * kLinkBytes),
-        "clEnqueueCopyBuffer", "copying the HLBVH cluster links in top-level order");
+  check(
+      ctx.queue().enqueueCopyBuffer(new_link.mem, tree.cluster_link.mem, 0, 0, count * kLinkBytes),
+      "clEnqueueCopyBuffer", "copying the HLBVH cluster links in top-level order");
   check(ctx.queue().enqueueCopyBuffer(new_order.mem, bvh.order.mem, 0, 0,
                                       std::size_t{n} * sizeof(cl_uint)),
         "clEnqueueCopyBuffer", "copying the HLBVH order in top-level order");
 
-  ensure_flags(ctx, s.flags, n);
+  ensure_flags(ctx, ws.hierarchy.flags, n);
   ctx.fill(unit_end, 0u, count * sizeof(cl_uint), "the HLBVH unit ends");
   cl::Kernel& units = ctx.kernel("hlbvh.cl", "hlbvh_units");
-  ContextImpl::set_args(units, cl_uint{count}, bvh.cluster_first, bvh.cluster_link, bvh.top_link,
-                        s.flags, unit_end, unit_link_at);
+  ContextImpl::set_args(units, cl_uint{count}, tree.cluster_first, tree.cluster_link, tree.top_link,
+                        ws.hierarchy.flags, unit_end, unit_link_at);
   ctx.launch(units, count, auto_local(ctx, bvh, units));
-  ctx.ensure(bvh.unit_first, first_bytes, "HLBVH unit starts");
-  ctx.ensure(bvh.unit_link, count * kLinkBytes, "HLBVH unit links");
+  ctx.ensure(sah.unit_first, first_bytes, "HLBVH unit starts");
+  ctx.ensure(sah.unit_link, count * kLinkBytes, "HLBVH unit links");
   cl::Kernel& list = ctx.kernel("hlbvh.cl", "hlbvh_unit_list");
-  ContextImpl::set_args(list, cl_uint{count}, bvh.cluster_first, unit_end, unit_link_at, hs.header,
-                        bvh.unit_first, bvh.unit_link);
+  ContextImpl::set_args(list, cl_uint{count}, tree.cluster_first, unit_end, unit_link_at, hs.header,
+                        sah.unit_first, sah.unit_link);
   ctx.launch(list, 1, 1);
   cl_uint unit_count = 0;
   ctx.read(hs.header, &unit_count, sizeof unit_count, "the HLBVH unit count");
@@ -309,7 +299,7 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
     throw Error("HLBVH: " + std::to_string(unit_count) + " SAH units over " +
                 std::to_string(count) + " clusters (an internal error)");
   }
-  bvh.unit_count = unit_count;
+  sah.unit_count = unit_count;
 }
 
 // Whether the top levels are built as the cpu shape builds them: one work-item through the
@@ -337,43 +327,47 @@ bool top_in_two_launches(ContextImpl& ctx, std::uint32_t count) {
 // takes the levels until there are `spread` tasks, then workers take those tasks one by one,
 // each finishing a subtree. On a CPU there is one worker per core, and 4 tasks per core even
 // out their sizes (2 to 16 per core run alike).
-void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
+void build_top_two_launches(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree,
                             unsigned bins) {
-  const std::uint32_t count = bvh.cluster_count;
+  const std::uint32_t count = tree.cluster_count;
+  HlbvhScratch& s = ws.hlbvh;
+  const Buffer& bounds = ws.bounds.bounds;
   const bool cpu = serial_top(ctx);
   const std::size_t units = std::max<std::uint32_t>(1, ctx.limits().compute_units);
   const auto spread = static_cast<cl_uint>(cpu ? 4 * units : 64);
-  Buffer& queue = ctx.scratch("hlbvh top queue");
+  Buffer& queue = s.top_queue;
   ctx.ensure(queue, 3 * sizeof(cl_uint), "hlbvh top queue");
   cl::Kernel& group = ctx.kernel("hlbvh.cl", "hlbvh_top_group");
   const std::size_t local = top_local(ctx, bvh, group, "hlbvh_top_group");
-  ContextImpl::set_args(group, bvh.clusters, cl_uint{count}, cl_uint{bins}, spread, *s.entries[0],
-                        *s.entries[1], *s.tasks[0], *s.tasks[1], bvh.cluster_link, bvh.top_link,
-                        b.bounds, s.status, queue, cl::Local(local * 6 * sizeof(float)));
+  ContextImpl::set_args(group, tree.clusters, cl_uint{count}, cl_uint{bins}, spread, s.entries[0],
+                        s.entries[1], s.tasks[0], s.tasks[1], tree.cluster_link, tree.top_link,
+                        bounds, s.status, queue, cl::Local(local * 6 * sizeof(float)));
   ctx.launch(group, local, local);
   cl::Kernel& subtrees = ctx.kernel("hlbvh.cl", "hlbvh_top_subtrees");
-  ContextImpl::set_args(subtrees, cl_uint{bins}, *s.entries[0], *s.entries[1], *s.tasks[0],
-                        *s.tasks[1], bvh.cluster_link, bvh.top_link, b.bounds, s.status, queue);
+  ContextImpl::set_args(subtrees, cl_uint{bins}, s.entries[0], s.entries[1], s.tasks[0], s.tasks[1],
+                        tree.cluster_link, tree.top_link, bounds, s.status, queue);
   const std::size_t sub_local = top_local(ctx, bvh, subtrees, "hlbvh_top_subtrees");
   // On a CPU one work-group per core whatever its size (a group runs on one core).
   ctx.launch(subtrees, cpu ? units * sub_local : 2 * std::size_t{spread}, sub_local);
 }
 
-// Enqueues the top levels over bvh.cluster_count >= 2 clusters: in two launches (above), or
+// Enqueues the top levels over tree.cluster_count >= 2 clusters: in two launches (above), or
 // level by level until no task is left. A level's launch covers at most min(2^level, C /
 // (CLBVH_HLBVH_SMALL_RANGE + 1)) tasks (below the root each holds more than
 // CLBVH_HLBVH_SMALL_RANGE clusters); the host reads the task counts once per batch of levels,
 // the first sized so that it usually suffices.
-void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s, unsigned bins) {
-  const std::uint32_t count = bvh.cluster_count;
+void build_top(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree, unsigned bins) {
+  const std::uint32_t count = tree.cluster_count;
+  HlbvhScratch& s = ws.hlbvh;
+  const Buffer& bounds = ws.bounds.bounds;
   const std::size_t max_tasks = count / 2;
   const std::size_t max_later_tasks =
       std::max<std::size_t>(1, count / (CLBVH_HLBVH_SMALL_RANGE + 1));
-  for (Buffer* entries : s.entries) ctx.ensure(*entries, count * kEntryBytes, "hlbvh entries");
-  for (Buffer* tasks : s.tasks) ctx.ensure(*tasks, max_tasks * kTaskBytes, "hlbvh tasks");
+  for (Buffer& entries : s.entries) ctx.ensure(entries, count * kEntryBytes, "hlbvh entries");
+  for (Buffer& tasks : s.tasks) ctx.ensure(tasks, max_tasks * kTaskBytes, "hlbvh tasks");
   ctx.ensure(s.status, 2 * sizeof(cl_uint), "hlbvh status");
   if (top_in_two_launches(ctx, count)) {
-    build_top_two_launches(ctx, bvh, b, s, bins);
+    build_top_two_launches(ctx, ws, bvh, tree, bins);
     return;
   }
   ctx.ensure(s.level_counts, (std::size_t{count} + 3) * kCountStride * sizeof(cl_uint),
@@ -381,7 +375,7 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
 
   cl::Kernel& init = ctx.kernel("hlbvh.cl", "hlbvh_init");
   const std::size_t init_local = ctx.local_size(init, "hlbvh_init", fit_local(ctx, init, 64));
-  ContextImpl::set_args(init, bvh.clusters, cl_uint{count}, *s.entries[0], *s.tasks[0],
+  ContextImpl::set_args(init, tree.clusters, cl_uint{count}, s.entries[0], s.tasks[0],
                         s.level_counts, s.status, cl::Local(init_local * 6 * sizeof(float)));
   ctx.launch(init, init_local, init_local);
 
@@ -405,9 +399,9 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
     for (std::size_t l = level; l < level + batch; ++l) {
       const std::size_t tasks =
           l == 0 ? 1 : (l < 63 ? std::min(std::size_t{1} << l, max_later_tasks) : max_later_tasks);
-      ContextImpl::set_args(split, static_cast<cl_uint>(l), cl_uint{bins}, *s.entries[l & 1],
-                            *s.entries[(l + 1) & 1], *s.tasks[l & 1], *s.tasks[(l + 1) & 1],
-                            s.level_counts, bvh.cluster_link, bvh.top_link, b.bounds, s.status,
+      ContextImpl::set_args(split, static_cast<cl_uint>(l), cl_uint{bins}, s.entries[l & 1],
+                            s.entries[(l + 1) & 1], s.tasks[l & 1], s.tasks[(l + 1) & 1],
+                            s.level_counts, tree.cluster_link, tree.top_link, bounds, s.status,
                             cl::Local((split_local(tasks) + 1) * sizeof(cl_uint)));
       ctx.launch(split, tasks, split_local(tasks));
     }
@@ -443,89 +437,105 @@ void check_status(const BuildInfo& info) {
   }
 }
 
-}  // namespace
-
-HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
-                       const BuildOptions& options) {
+// The clusters stage: the clusters of the sorted keys (with cluster_sah cut into runs) into
+// hs.first after one read of their count, which it returns (1: one cluster); the cluster bits
+// into *bits.
+std::uint32_t find_cluster_count(ContextImpl& ctx, HlbvhScratch& hs, BvhImpl& bvh,
+                                 const Buffer& keys, const BuildOptions& options, unsigned* bits) {
   const std::uint32_t n = bvh.prim_count;
   const unsigned code_bits = bvh.stats.morton_bits;
-  HlbvhScratch hs = hlbvh_scratch(ctx);
-  HlbvhTimes times;
-
-  // The clusters (with cluster_sah cut into runs), after one read of their count.
-  const ContextImpl::Mark t0 = ctx.marker();
   unsigned prefix = std::min(options.hlbvh.cluster_bits, code_bits);
   const unsigned prefix_max = std::min(options.hlbvh.cluster_bits_max, code_bits);
   std::uint32_t count = 1;
   if (prefix > 0 && n >= 2) {
     ctx.ensure(hs.header, kHeaderWords * sizeof(cl_uint), "hlbvh header");
     if (options.hlbvh.cluster_sah && prefix_max > prefix) {
-      choose_cluster_bits(ctx, bvh, hs, code_bits, prefix, prefix_max);
+      choose_cluster_bits(ctx, bvh, keys, hs, code_bits, prefix, prefix_max);
     } else {
       const cl_uint2 words = {{prefix, code_bits - prefix}};
       ctx.fill(hs.header, &words, sizeof words, kHeaderBits * sizeof(cl_uint), sizeof words,
                "the HLBVH cluster shift");
     }
-    find_clusters(ctx, bvh, hs);
+    find_clusters(ctx, bvh, keys, hs);
     if (options.hlbvh.cluster_sah) {
       count = chunk_clusters(ctx, hs, n, &prefix);
     } else {
       ctx.read(hs.header, &count, sizeof count, "the HLBVH cluster count");
     }
   }
+  *bits = prefix;
+  return count;
+}
+
+// The tree of `count` >= 2 clusters as bvh.tree: its keys, cluster figures and buffers, the
+// cluster starts copied in from hs.first.
+HlbvhTree& start_tree(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Buffer keys,
+                      std::uint32_t count, std::uint32_t shift, bool cluster_sah) {
+  HlbvhTree& tree = bvh.tree.emplace<HlbvhTree>();
+  tree.keys = std::move(keys);
+  tree.cluster_count = count;
+  tree.cluster_shift = shift;
+  ctx.ensure(tree.cluster_first, (std::size_t{count} + 1) * sizeof(cl_uint),
+             "HLBVH cluster starts");
+  ctx.ensure(tree.clusters, count * sizeof(HlbvhCluster), "HLBVH clusters");
+  ctx.ensure(tree.cluster_link, count * kLinkBytes, "HLBVH cluster links");
+  ctx.ensure(tree.top_link, (count - 1) * kLinkBytes, "HLBVH top-level links");
+  check(ctx.queue().enqueueCopyBuffer(ws.hlbvh.first.mem, tree.cluster_first.mem, 0, 0,
+                                      (std::size_t{count} + 1) * sizeof(cl_uint)),
+        "clEnqueueCopyBuffer", "copying the HLBVH cluster starts");
+  if (cluster_sah) tree.sah.emplace();
+  return tree;
+}
+
+}  // namespace
+
+HlbvhTimes build_hlbvh(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Buffer keys,
+                       const BuildOptions& options) {
+  const std::uint32_t n = bvh.prim_count;
+  HlbvhTimes times;
+  const ContextImpl::Mark t0 = ctx.marker();
+  unsigned prefix = 0;
+  const std::uint32_t count = find_cluster_count(ctx, ws.hlbvh, bvh, keys, options, &prefix);
   bvh.stats.hlbvh.cluster_bits = prefix;
-  const auto shift = static_cast<std::uint32_t>(code_bits - prefix);
-  const ContextImpl::Mark t1 = ctx.marker();
   bvh.stats.hlbvh.cluster_count = count;
   bvh.stats.hlbvh.top_depth = 0;
-  bvh.cluster_sah = false;
+  const ContextImpl::Mark t1 = ctx.marker();
   if (count <= 1) {
     // One cluster: the Apetrei tree, nothing above it.
-    bvh.cluster_count = 1;
-    run_apetrei(ctx, bvh, s, false);
+    RadixTree& tree = bvh.tree.emplace<RadixTree>();
+    tree.keys = std::move(keys);
+    run_apetrei(ctx, ws, bvh, tree, false);
     const ContextImpl::Mark t2 = ctx.marker();
-    ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
+    ctx.read(ws.hierarchy.info, &bvh.info, sizeof(BuildInfo), "build info");
     times.top_ms = ContextImpl::elapsed_ms(t0, t1);
     times.bottom_ms = ContextImpl::elapsed_ms(t1, t2);
     return times;
   }
 
-  // Each cluster's subtree, by the Apetrei kernel stopping at the cluster ends.
-  bvh.cluster_count = count;
-  bvh.cluster_shift = shift;
-  ctx.ensure(bvh.cluster_first, (std::size_t{count} + 1) * sizeof(cl_uint), "HLBVH cluster starts");
-  ctx.ensure(bvh.clusters, count * sizeof(HlbvhCluster), "HLBVH clusters");
-  ctx.ensure(bvh.cluster_link, count * kLinkBytes, "HLBVH cluster links");
-  ctx.ensure(bvh.top_link, (count - 1) * kLinkBytes, "HLBVH top-level links");
-  check(ctx.queue().enqueueCopyBuffer(hs.first.mem, bvh.cluster_first.mem, 0, 0,
-                                      (std::size_t{count} + 1) * sizeof(cl_uint)),
-        "clEnqueueCopyBuffer", "copying the HLBVH cluster starts");
-  ApetreiClusters clusters{shift, count, &bvh.cluster_first, &bvh.clusters};
-  bvh.cluster_sah = options.hlbvh.cluster_sah;
-  bvh.unit_count = 0;
-  const bool layout = bvh.cluster_sah && n > kSahUnit;
-  if (bvh.cluster_sah) {
-    // hlbvh_finish expects the flags and figures of apetrei_build's scratch.
-    ensure_flags(ctx, s.flags, n);
-    ensure_mail(ctx, s.aux, n);
-    ctx.ensure(s.info, sizeof(BuildInfo), "build info");
-  }
-  // The top levels first with the layout; the subtrees below (the units', the clusters'),
-  // then the levels above them without it; then their boxes and figures bottom-up.
-  if (layout) build_sah_layout(ctx, bvh, s, hs, options.hlbvh.top_bins);
+  const auto shift = static_cast<std::uint32_t>(bvh.stats.morton_bits - prefix);
+  HlbvhTree& tree =
+      start_tree(ctx, ws, bvh, std::move(keys), count, shift, options.hlbvh.cluster_sah);
+  const bool layout = tree.sah && n > kSahUnit;
+  // hlbvh_finish expects the flags and figures of apetrei_build's scratch.
+  if (tree.sah) ensure_hierarchy(ctx, ws.hierarchy, n);
+  // The top levels first with the layout; the subtrees below (the units' by SAH sweeps, the
+  // clusters' by the Apetrei kernel stopping at the cluster ends), then the levels above them
+  // without it; then their boxes and figures bottom-up.
+  if (layout) build_sah_layout(ctx, ws, bvh, tree, options.hlbvh.top_bins);
   const ContextImpl::Mark t2 = ctx.marker();
-  if (bvh.cluster_sah) {
-    run_cluster_sah(ctx, bvh, s);
+  if (tree.sah) {
+    run_cluster_sah(ctx, ws, bvh, tree);
   } else {
-    run_apetrei(ctx, bvh, s, false, clusters);
+    run_apetrei(ctx, ws, bvh, tree, false, {shift, count, &tree.cluster_first, &tree.clusters});
   }
   const ContextImpl::Mark t3 = ctx.marker();
-  if (!layout) build_top(ctx, bvh, s, hs, options.hlbvh.top_bins);
-  run_finish(ctx, bvh, s, hs);
+  if (!layout) build_top(ctx, ws, bvh, tree, options.hlbvh.top_bins);
+  run_finish(ctx, ws, bvh, tree);
   const ContextImpl::Mark t4 = ctx.marker();
   cl_uint status[2] = {0, 0};
-  ctx.read_async(hs.status, status, sizeof status, "the HLBVH top-level depth");
-  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");  // in order: both are done
+  ctx.read_async(ws.hlbvh.status, status, sizeof status, "the HLBVH top-level depth");
+  // In order: both are done.
+  ctx.read(ws.hierarchy.info, &bvh.info, sizeof(BuildInfo), "build info");
   bvh.stats.hlbvh.top_depth = status[1];
   check_status(bvh.info);
   times.top_ms = ContextImpl::elapsed_ms(t0, t1) + ContextImpl::elapsed_ms(t1, t2) +
@@ -534,28 +544,26 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
   return times;
 }
 
-void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
-  HlbvhScratch hs = hlbvh_scratch(ctx);
+void refit_hlbvh(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree) {
+  HlbvhScratch& hs = ws.hlbvh;
   ctx.ensure(hs.status, 2 * sizeof(cl_uint), "hlbvh status");
   const cl_uint zero = 0;
   ctx.write(hs.status, &zero, sizeof zero, "hlbvh status");
-  if (bvh.cluster_sah) {
-    ensure_flags(ctx, s.flags, bvh.prim_count);
-    ensure_mail(ctx, s.aux, bvh.prim_count);
-    ctx.ensure(s.info, sizeof(BuildInfo), "build info");
-    const Units units = units_of(bvh);
+  if (tree.sah) {
+    ensure_hierarchy(ctx, ws.hierarchy, bvh.prim_count);
+    const Units units = units_of(tree);
     cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah_refit");
-    ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
-                          s.mesh.triangles, bvh.cluster_nodes, s.bounds, bvh.tris, bvh.nodes,
-                          bvh.clusters);
+    ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, ws.mesh.vertices,
+                          ws.mesh.triangles, tree.sah->cluster_nodes, ws.bounds.bounds, bvh.tris,
+                          tree.nodes, tree.clusters);
     ctx.launch(kernel, units.count, auto_local(ctx, bvh, kernel));
   } else {
-    ApetreiClusters clusters{bvh.cluster_shift, bvh.cluster_count, &bvh.cluster_first,
-                             &bvh.clusters};
-    run_apetrei(ctx, bvh, s, true, clusters);
+    ApetreiClusters clusters{tree.cluster_shift, tree.cluster_count, &tree.cluster_first,
+                             &tree.clusters};
+    run_apetrei(ctx, ws, bvh, tree, true, clusters);
   }
-  run_finish(ctx, bvh, s, hs);
-  ctx.read(s.info, &bvh.info, sizeof(BuildInfo), "build info");
+  run_finish(ctx, ws, bvh, tree);
+  ctx.read(ws.hierarchy.info, &bvh.info, sizeof(BuildInfo), "build info");
   check_status(bvh.info);
 }
 

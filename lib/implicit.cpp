@@ -1,5 +1,7 @@
-// Builder::Implicit: launches of kernels/oibvh.cl after the shared Morton sort, the choice of
-// the leaf size by SAH cost, and the traversal dispatch over the implicit layout.
+// Builder::Implicit (Chitalu, Dubach & Komura 2020): launches of kernels/oibvh.cl after the
+// shared Morton sort. The levels bottom-up (the first launch also gathers the leaves' triangles),
+// the choice of the leaf size by SAH cost, and the boxes stored quantised or exact, with their
+// scratch (ImplicitScratch); refit runs the same levels at the chosen leaf size.
 #include "lib/implicit.hpp"
 
 #include <algorithm>
@@ -9,8 +11,7 @@
 #include <utility>
 #include <vector>
 
-#include "lib/stackless.hpp"
-#include "lib/trace.hpp"
+#include "lib/workspace.hpp"
 
 namespace clbvh::detail {
 namespace {
@@ -34,16 +35,16 @@ std::size_t build_local(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel
 // Where oibvh_build writes the exact boxes: a scratch buffer when they are to be quantised (a
 // step of the build), else the BVH's own (after a refit's fall back to full precision it
 // already has the exact size).
-Buffer& exact_boxes(ContextImpl& ctx, BvhImpl& bvh) {
-  return bvh.implicit_quantize ? ctx.scratch("implicit exact boxes") : bvh.boxes;
+Buffer& exact_boxes(Workspace& ws, ImplicitTree& tree) {
+  return tree.quantize ? ws.implicit.exact_boxes : tree.boxes;
 }
 
 // All levels of `shape`, bottom-up; the root's OibvhCosts (SAH cost per candidate) come back.
-OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
+OibvhCosts run_levels(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, const OibvhShape& shape,
                       unsigned candidates, Buffer& boxes) {
   cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_build");
   const std::size_t local = build_local(ctx, bvh, kernel, "oibvh_build");
-  Buffer* costs[2] = {&ctx.scratch("implicit costs a"), &ctx.scratch("implicit costs b")};
+  Buffer* costs[2] = {&ws.implicit.costs[0], &ws.implicit.costs[1]};
   // The bottom launch gathers the triangles into sorted order (no separate gather pass).
   ctx.ensure(bvh.tris, std::size_t{shape.n} * sizeof(TriVerts), "sorted triangles");
   std::uint32_t bottom = shape.leaf_level;
@@ -52,11 +53,12 @@ OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const Oib
     const std::uint32_t top = bottom - steps;
     const std::uint32_t items = (oibvh_level_real(shape, bottom) + (1u << steps) - 1) >> steps;
     Buffer& out = *costs[launch % 2];
-    const Buffer& in = launch == 0 ? s.info : *costs[(launch + 1) % 2];
+    // The first launch reads no costs: the build info stands in (any buffer would).
+    const Buffer& in = launch == 0 ? ws.hierarchy.info : *costs[(launch + 1) % 2];
     ctx.ensure(out, std::size_t{items} * sizeof(OibvhCosts), "implicit tree SAH figures");
     ContextImpl::set_args(kernel, shape, cl_uint{bottom}, cl_uint{steps}, cl_uint{candidates},
-                          s.mesh.vertices, s.mesh.triangles, bvh.order, s.bounds, in, bvh.tris,
-                          boxes, out);
+                          ws.mesh.vertices, ws.mesh.triangles, bvh.order, ws.bounds.bounds, in,
+                          bvh.tris, boxes, out);
     ctx.launch(kernel, items, std::min<std::size_t>(local, items));
     if (top == 0) {
       OibvhCosts root{};
@@ -67,7 +69,8 @@ OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const Oib
   }
 }
 
-void fill_info(BvhImpl& bvh, const OibvhShape& shape, float sah_cost, const float root_box[6]) {
+void fill_info(BvhImpl& bvh, const ImplicitTree& tree, const OibvhShape& shape, float sah_cost,
+               const float root_box[6]) {
   BuildInfo& info = bvh.info;
   info = BuildInfo{};
   info.root = 0;
@@ -81,7 +84,7 @@ void fill_info(BvhImpl& bvh, const OibvhShape& shape, float sah_cost, const floa
     info.root_hi[k] = root_box[3 + k];
   }
   bvh.stats.implicit.leaf_size = 1u << shape.leaf_shift;
-  bvh.stats.implicit.quantized = bvh.implicit_quantized;
+  bvh.stats.implicit.quantized = tree.quantized;
 }
 
 // `buffer` of exactly `bytes` (a refit may switch between quantised and exact boxes, and
@@ -94,21 +97,21 @@ void ensure_exact(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const cha
 // Internal nodes per work-item of oibvh_quantize (one SAH partial each: 1/64 come back).
 constexpr std::uint32_t kQuantizePerItem = 64;
 
-// The quantised boxes of `shape` from the exact ones in `full` into bvh.boxes and bvh.frames
-// (kernels/oibvh.cl). Blocks until done. Returns false, leaving bvh.boxes and bvh.frames
+// The quantised boxes of `shape` from the exact ones in `full` into tree.boxes and tree.frames
+// (kernels/oibvh.cl). Blocks until done. Returns false, leaving tree.boxes and tree.frames
 // empty, where some frame is too wide for the grid; else true and the SAH cost of the stored
 // boxes in *sah (unchanged for a tree that is one leaf: it stores no box).
-bool quantize(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
-              const Buffer& full, float* sah) {
+bool quantize(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, ImplicitTree& tree,
+              const OibvhShape& shape, const Buffer& full, float* sah) {
   const OibvhFrames at = oibvh_frames(shape);
   const std::uint32_t internal = shape.node_count - shape.leaves;
-  ensure_exact(ctx, bvh.frames, std::size_t{at.count} * 4 * sizeof(cl_uint),
+  ensure_exact(ctx, tree.frames, std::size_t{at.count} * 4 * sizeof(cl_uint),
                "implicit tree frames");
   // A 12-byte slot per internal node: its children's boxes (kernels/types.h).
-  ensure_exact(ctx, bvh.boxes, std::size_t{internal} * 12, "implicit tree boxes");
+  ensure_exact(ctx, tree.boxes, std::size_t{internal} * 12, "implicit tree boxes");
   const std::uint32_t items = (internal + kQuantizePerItem - 1) / kQuantizePerItem;
-  Buffer& status = ctx.scratch("implicit quantize status");
-  Buffer& parts = ctx.scratch("implicit quantize sah");
+  Buffer& status = ws.implicit.quantize_status;
+  Buffer& parts = ws.implicit.quantize_sah;
   ctx.ensure(status, sizeof(cl_uint), "implicit quantize status");
   ctx.ensure(parts, (std::size_t{items} + 1) * sizeof(float), "implicit tree SAH figures");
   const cl_uint zero = 0;
@@ -116,21 +119,21 @@ bool quantize(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape&
 
   cl::Kernel& frames = ctx.kernel(kFile, "oibvh_frame_records");
   const std::size_t frames_local = build_local(ctx, bvh, frames, "oibvh_frame_records");
-  ContextImpl::set_args(frames, shape, at, full, bvh.frames, status);
+  ContextImpl::set_args(frames, shape, at, full, tree.frames, status);
   ctx.launch(frames, at.count, std::min<std::size_t>(frames_local, at.count));
   if (items > 0) {
     cl::Kernel& kernel = ctx.kernel(kFile, "oibvh_quantize");
     const std::size_t local = build_local(ctx, bvh, kernel, "oibvh_quantize");
-    ContextImpl::set_args(kernel, shape, at, cl_uint{kQuantizePerItem}, full, bvh.frames, s.bounds,
-                          bvh.boxes, parts);
+    ContextImpl::set_args(kernel, shape, at, cl_uint{kQuantizePerItem}, full, tree.frames,
+                          ws.bounds.bounds, tree.boxes, parts);
     ctx.launch(kernel, items, std::min<std::size_t>(local, items));
   }
 
   cl_uint flags = 0;
   ctx.read(status, &flags, sizeof flags, "implicit quantize status");
   if ((flags & CLBVH_STATUS_OIBVH_UNQUANTIZABLE) != 0) {
-    ctx.pool()->give(bvh.boxes);
-    ctx.pool()->give(bvh.frames);
+    ctx.pool()->give(tree.boxes);
+    ctx.pool()->give(tree.frames);
     return false;
   }
   if (items == 0) return true;
@@ -145,15 +148,15 @@ bool quantize(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape&
 
 // The boxes of `shape` (exact in `full`, a prefix of which is this shape's tree) as the BVH
 // keeps them: quantised where asked and possible, else full precision (copied unless `full` is
-// bvh.boxes). *sah becomes the stored boxes' SAH cost when quantised. Blocks until done.
-void store_boxes(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,
-                 Buffer& full, float* sah) {
-  bvh.implicit_quantized = bvh.implicit_quantize && quantize(ctx, bvh, s, shape, full, sah);
-  if (bvh.implicit_quantized || &full == &bvh.boxes) return;
-  ctx.pool()->give(bvh.frames);
+// tree.boxes). *sah becomes the stored boxes' SAH cost when quantised. Blocks until done.
+void store_boxes(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, ImplicitTree& tree,
+                 const OibvhShape& shape, Buffer& full, float* sah) {
+  tree.quantized = tree.quantize && quantize(ctx, ws, bvh, tree, shape, full, sah);
+  if (tree.quantized || &full == &tree.boxes) return;
+  ctx.pool()->give(tree.frames);
   const std::size_t bytes = std::size_t{shape.node_count} * 6 * sizeof(float);
-  ensure_exact(ctx, bvh.boxes, bytes, "implicit tree boxes");
-  check(ctx.queue().enqueueCopyBuffer(full.mem, bvh.boxes.mem, 0, 0, bytes), "clEnqueueCopyBuffer",
+  ensure_exact(ctx, tree.boxes, bytes, "implicit tree boxes");
+  check(ctx.queue().enqueueCopyBuffer(full.mem, tree.boxes.mem, 0, 0, bytes), "clEnqueueCopyBuffer",
         "keeping the implicit tree's exact boxes");
   ctx.finish("keeping the implicit tree's exact boxes");
 }
@@ -185,20 +188,23 @@ void check_implicit_options(unsigned leaf_size, std::size_t prim_count, const ch
   }
 }
 
-double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned leaf_size) {
+double build_implicit(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh,
+                      const BuildOptions::Implicit& options) {
   const std::uint32_t n = bvh.prim_count;
+  const unsigned leaf_size = options.leaf_size;
+  ImplicitTree& tree = bvh.tree.emplace<ImplicitTree>();
+  tree.quantize = options.quantize;
   const bool pick = leaf_size == 0;
   const auto shift = pick ? 0u : static_cast<std::uint32_t>(std::countr_zero(leaf_size));
   const unsigned candidates = pick ? CLBVH_OIBVH_AUTO_CANDIDATES : 1u;
   const OibvhShape built = oibvh_shape(n, shift);
-  bvh.implicit = true;
-  Buffer& full = exact_boxes(ctx, bvh);
+  Buffer& full = exact_boxes(ws, tree);
   ctx.ensure(full, std::size_t{built.node_count} * 6 * sizeof(float), "implicit tree boxes");
   ctx.ensure(bvh.tris, std::size_t{n} * sizeof(TriVerts), "sorted triangles");
-  ctx.ensure(s.info, sizeof(BuildInfo), "build info");
+  ctx.ensure(ws.hierarchy.info, sizeof(BuildInfo), "build info");
 
   const ContextImpl::Mark t0 = ctx.marker();
-  const OibvhCosts costs = run_levels(ctx, bvh, s, built, candidates, full);
+  const OibvhCosts costs = run_levels(ctx, ws, bvh, built, candidates, full);
   // The lowest SAH cost; a tie keeps the smaller leaves.
   unsigned best = 0;
   for (unsigned c = 1; c < candidates; ++c) {
@@ -213,97 +219,31 @@ double build_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, unsigned 
   // tree's: a smaller tree moves them out of the way for store_boxes to copy its prefix.
   Buffer built_boxes;
   Buffer* source = &full;
-  if (&full == &bvh.boxes && chosen.node_count != built.node_count) {
-    built_boxes = std::move(bvh.boxes);
-    bvh.boxes = Buffer{};
+  if (&full == &tree.boxes && chosen.node_count != built.node_count) {
+    built_boxes = std::move(tree.boxes);
+    tree.boxes = Buffer{};
     source = &built_boxes;
   }
-  store_boxes(ctx, bvh, s, chosen, *source, &sah);
+  store_boxes(ctx, ws, bvh, tree, chosen, *source, &sah);
   ctx.pool()->give(built_boxes);
   const ContextImpl::Mark t1 = ctx.marker();
   ctx.finish("building the implicit tree");
-  bvh.implicit_shift = chosen.leaf_shift;
-  fill_info(bvh, chosen, sah, root_box);
+  tree.shift = chosen.leaf_shift;
+  fill_info(bvh, tree, chosen, sah, root_box);
   return ContextImpl::elapsed_ms(t0, t1);
 }
 
-void refit_implicit(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
-  const OibvhShape shape = oibvh_shape(bvh.prim_count, bvh.implicit_shift);
-  ctx.ensure(s.info, sizeof(BuildInfo), "build info");
-  Buffer& full = exact_boxes(ctx, bvh);
+void refit_implicit(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, ImplicitTree& tree) {
+  const OibvhShape shape = oibvh_shape(bvh.prim_count, tree.shift);
+  ctx.ensure(ws.hierarchy.info, sizeof(BuildInfo), "build info");
+  Buffer& full = exact_boxes(ws, tree);
   ctx.ensure(full, std::size_t{shape.node_count} * 6 * sizeof(float), "implicit tree boxes");
-  const OibvhCosts costs = run_levels(ctx, bvh, s, shape, 1, full);
+  const OibvhCosts costs = run_levels(ctx, ws, bvh, shape, 1, full);
   float sah = costs.c[0];
   float root_box[6];
   read_root_box(ctx, full, root_box);
-  store_boxes(ctx, bvh, s, shape, full, &sah);
-  fill_info(bvh, shape, sah, root_box);
-}
-
-void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
-                            const TraceOptions& options, bool any, const char* call, void* out,
-                            std::size_t out_bytes) {
-  const bool stats = options.counters != nullptr;
-  const bool stack = resolve_traversal(ctx, options.traversal) == Traversal::Stack;
-  // The stack kernel shares its program (and STACK_SIZE) with the explicit trees' kernels.
-  std::string defines;
-  if (stack) defines = "-DSTACK_SIZE=" + std::to_string(stack_size_for_depth(bvh.info.depth));
-  if (stats) defines += std::string(defines.empty() ? "" : " ") + "-DCLBVH_STATS=1";
-  if (bvh.implicit_quantized) {
-    defines += std::string(defines.empty() ? "" : " ") + "-DCLBVH_OIBVH_QUANTIZED=1";
-  }
-  const char* name = stack
-                         ? (any ? "traverse_stack_implicit_any" : "traverse_stack_implicit_closest")
-                         : (any ? "traverse_bk_implicit_any" : "traverse_bk_implicit_closest");
-  cl::Kernel& kernel = ctx.kernel(stack ? "traverse_stack.cl" : "traverse_bk.cl", name, defines);
-  const std::size_t local = traversal_local(ctx, kernel, options, name, call);
-
-  const auto count = static_cast<cl_uint>(rays.size());
-  const OibvhShape shape = oibvh_shape(bvh.prim_count, bvh.implicit_shift);
-  const OibvhFrames at = oibvh_frames(shape);
-  // Full precision, the kernels never read the frames: any valid buffer will do.
-  const Buffer& frames = bvh.implicit_quantized ? bvh.frames : bvh.boxes;
-  Buffer& ray_buffer = ctx.scratch("trace rays");
-  Buffer& out_buffer = ctx.scratch(any ? "trace occluded" : "trace hits");
-  Buffer& status = ctx.scratch("trace status");
-  upload_rays(ctx, ray_buffer, rays);
-  ctx.ensure(out_buffer, out_bytes, any ? "occluded flags" : "hits");
-  const cl_uint zero = 0;
-  if (stack) {
-    ctx.ensure(status, sizeof zero, "traversal status");
-    ctx.write(status, &zero, sizeof zero, "traversal status");
-  }
-  Buffer* counters = stats ? &ctx.scratch("trace counters") : nullptr;
-  if (counters)
-    ctx.ensure(*counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
-  if (stack && stats) {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, out_buffer, status, *counters);
-  } else if (stack) {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, out_buffer, status);
-  } else if (stats) {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, out_buffer, *counters);
-  } else {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, out_buffer);
-  }
-  ctx.launch(kernel, rays.size(), local);
-  if (stack) {
-    cl_uint flags = 0;
-    ctx.read(status, &flags, sizeof flags, "traversal status");
-    if ((flags & CLBVH_STATUS_STACK_OVERFLOW) != 0) {
-      throw Error(std::string(call) + ": the traversal stack overflowed on an implicit tree of " +
-                  "depth " + std::to_string(bvh.info.depth) + " (an internal error)");
-    }
-  }
-  ctx.read(out_buffer, out, out_bytes, any ? "occluded flags" : "hits");  // blocking
-  if (stats) {
-    options.counters->resize(rays.size());
-    ctx.read(*counters, options.counters->data(), rays.size() * sizeof(TraversalCounters),
-             "traversal counters");
-  }
+  store_boxes(ctx, ws, bvh, tree, shape, full, &sah);
+  fill_info(bvh, tree, shape, sah, root_box);
 }
 
 }  // namespace clbvh::detail

@@ -1,5 +1,8 @@
-// The Binder-Keller stackless traversal (kernels/traverse_bk.cl): the key -> node perfect hash
-// built at the end of build(), and the dispatch of its traversal kernels.
+// The Binder-Keller stackless traversal (Binder & Keller 2016, "Efficient Stackless Hierarchy
+// Traversal on GPUs with Backtracking in Constant Time"; kernels/traverse_bk.cl): the key -> node
+// perfect hash of a binary tree (StacklessHash, host/bvh_impl.hpp), built at the end of build()
+// or by the first Stackless query, with its scratch (HashScratch). The traversal's launch plan
+// is in lib/trace.cpp.
 //
 // Hash build, all on the context's in-order queue (kernels/traverse_bk.cl has the details), one
 // attempt per bucket seed 0, 1, ...: 1. the keys, by a top-down walk split over 2^L
@@ -22,6 +25,7 @@
 
 #include "lib/build.hpp"
 #include "lib/trace.hpp"
+#include "lib/workspace.hpp"
 
 namespace clbvh::detail {
 namespace {
@@ -68,49 +72,30 @@ std::uint32_t table_capacity(std::uint32_t buckets) {
       std::min<std::uint64_t>(2 * std::uint64_t{buckets} + 64, 0xFFFFFFFEu));
 }
 
-// The context's scratch buffers of the hash build.
-struct HashScratch {
-  Buffer& counts;       // uint per bucket (its keys), then per pool group (its entries)
-  Buffer& sums;         // ulong2 per block of buckets: keys and slots, then their prefix sums
-  Buffer& stash_keys;   // ulong[CLBVH_BK_STASH] per bucket
-  Buffer& stash_nodes;  // uint[CLBVH_BK_STASH] per bucket
-  Buffer& pool_keys;    // ulong[CLBVH_BK_POOL_SIZE] per pool group
-  Buffer& pool_nodes;   // uint[CLBVH_BK_POOL_SIZE] per pool group
-  Buffer& table;        // uint per slot of the scratch table
-  Buffer& report;       // BkHashReport
-};
-
-HashScratch hash_scratch(ContextImpl& ctx) {
-  return {ctx.scratch("bk bucket counts"), ctx.scratch("bk bucket sums"),
-          ctx.scratch("bk stash keys"),    ctx.scratch("bk stash nodes"),
-          ctx.scratch("bk pool keys"),     ctx.scratch("bk pool nodes"),
-          ctx.scratch("bk table"),         ctx.scratch("bk report")};
-}
-
-void set_fallback(BvhImpl& bvh) {
+void set_fallback(BvhImpl& bvh, StacklessHash& hash) {
   bvh.stats.stackless.fallback = true;
-  bvh.bk_buckets = 0;
-  bvh.bk_table_size = 0;
-  bvh.bk_heads = Buffer{};
-  bvh.bk_table = Buffer{};
+  hash.buckets = 0;
+  hash.table_size = 0;
+  hash.heads = Buffer{};
+  hash.table = Buffer{};
 }
 
-// Clears bvh's hash and its figures, and says whether the tree needs one: not without an
+// Clears the tree's hash and its figures, and says whether the tree needs one: not without an
 // internal node (the kernel tests a leaf root directly), not beyond kMaxStacklessDepth (the
 // fallback is set instead).
-bool reset_hash(BvhImpl& bvh) {
+bool reset_hash(BvhImpl& bvh, StacklessHash& hash) {
   bvh.stats.stackless.hash_ms = 0.0;
   bvh.stats.stackless.hash_bytes = 0;
   bvh.stats.stackless.fallback = false;
-  bvh.bk_buckets = 0;
-  bvh.bk_table_size = 0;
-  bvh.bk_heads = Buffer{};
-  bvh.bk_table = Buffer{};
+  hash.buckets = 0;
+  hash.table_size = 0;
+  hash.heads = Buffer{};
+  hash.table = Buffer{};
   if (bvh.prim_count < 2 || bvh.info.root_count != 0 || bvh.info.root == CLBVH_INVALID) {
     return false;
   }
   if (bvh.info.depth > kMaxStacklessDepth) {
-    set_fallback(bvh);
+    set_fallback(bvh, hash);
     return false;
   }
   return true;
@@ -123,16 +108,19 @@ std::size_t stack_state_bytes(std::uint32_t depth, unsigned width) {
   return 8 + 4 * std::size_t{stack_size_for_depth(depth)};
 }
 
-void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks) {
-  bvh.bk_pending = false;
-  if (!reset_hash(bvh)) return;
+void build_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh,
+                          const HashTestHooks& hooks) {
+  BinaryTree& tree = *bvh.binary();
+  StacklessHash& hash = tree.hash;
+  hash.pending = false;
+  if (!reset_hash(bvh, hash)) return;
   const std::uint32_t inner = bvh.info.inner_nodes;
   const std::size_t local = bvh.local_size != 0 ? bvh.local_size : default_build_local(ctx);
-  HashScratch s = hash_scratch(ctx);
+  HashScratch& s = ws.hash;
   // At most (inner - 1) / 2 nodes have two internal children, so there are no more keys than
   // buckets: the expected table is below twice the keys.
   const std::uint32_t buckets = std::max<std::uint32_t>(1, (inner + 1) / 2);
-  bvh.bk_buckets = buckets;
+  hash.buckets = buckets;
   const std::uint32_t groups = (buckets + CLBVH_BK_POOL_BUCKETS - 1) / CLBVH_BK_POOL_BUCKETS;
   const std::uint32_t block = scan_block(ctx);
   const std::uint32_t blocks = (buckets + block - 1) / block;
@@ -150,7 +138,7 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
   ctx.ensure(s.pool_nodes, std::size_t{groups} * CLBVH_BK_POOL_SIZE * 4, "perfect hash pools");
   ctx.ensure(s.table, std::size_t{capacity} * 4, "perfect hash scratch table");
   ctx.ensure(s.report, sizeof(BkHashReport), "perfect hash report");
-  ctx.ensure(bvh.bk_heads, std::size_t{buckets} * 8, "perfect hash buckets");
+  ctx.ensure(hash.heads, std::size_t{buckets} * 8, "perfect hash buckets");
 
   // Work-items of 64 to 128 internal nodes on CPUs (each walks the top levels first: fewer
   // items, less of that), 8 to 16 elsewhere (GPUs want many threads).
@@ -173,7 +161,7 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
   for (std::uint32_t attempt = 0; attempt < kAttempts && !done; ++attempt) {
     fill_zero(ctx, s.counts, count_bytes, "perfect hash bucket counts");
     fill_zero(ctx, s.report, sizeof(BkHashReport), "perfect hash report");
-    ContextImpl::set_args(keys, bvh.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
+    ContextImpl::set_args(keys, tree.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
                           cl_uint{bvh.info.depth - 1}, cl_uint{attempt}, cl_uint{buckets}, s.counts,
                           s.stash_keys, s.stash_nodes, s.pool_keys, s.pool_nodes,
                           cl_uint{pool_capacity}, s.report);
@@ -185,20 +173,20 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
     ctx.launch(top, top_local, top_local);
     ContextImpl::set_args(tables, s.counts, cl_uint{buckets}, cl_uint{block}, s.sums, s.stash_keys,
                           s.stash_nodes, s.pool_keys, s.pool_nodes, cl_uint{pool_capacity},
-                          cl_uint{attempt}, bvh.bk_heads, s.table, cl_uint{capacity}, s.report);
+                          cl_uint{attempt}, hash.heads, s.table, cl_uint{capacity}, s.report);
     ctx.launch(tables, blocks, tables_local);
     ctx.read(s.report, &report, sizeof report, "perfect hash report");  // blocking
     // The walk must reach exactly the tree's internal nodes within its depth (never expected
     // otherwise; it guards against a builder whose figures and nodes disagree).
     if (report.reachable != inner || (report.status & kFatal) != 0) break;
     done = report.status == 0 && attempt >= hooks.failed_attempts;
-    if (done) bvh.bk_bucket_seed = attempt;
+    if (done) hash.bucket_seed = attempt;
   }
   if (done) {
-    bvh.bk_table_size = report.table_size;
-    ctx.ensure(bvh.bk_table, std::size_t{report.table_size} * 4, "perfect hash table");
+    hash.table_size = report.table_size;
+    ctx.ensure(hash.table, std::size_t{report.table_size} * 4, "perfect hash table");
     if (report.table_size != 0) {
-      check(ctx.queue().enqueueCopyBuffer(s.table.mem, bvh.bk_table.mem, 0, 0,
+      check(ctx.queue().enqueueCopyBuffer(s.table.mem, hash.table.mem, 0, 0,
                                           std::size_t{report.table_size} * 4),
             "clEnqueueCopyBuffer", "copying the perfect hash table");
     }
@@ -207,82 +195,44 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
   ctx.finish("building the perfect hash");
   bvh.stats.stackless.hash_ms = ContextImpl::elapsed_ms(start, end);
   if (!done) {
-    set_fallback(bvh);
+    set_fallback(bvh, hash);
     return;
   }
-  bvh.stats.stackless.hash_bytes = bvh.bk_heads.capacity + bvh.bk_table.capacity;
+  bvh.stats.stackless.hash_bytes = hash.heads.capacity + hash.table.capacity;
 }
 
-void plan_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, bool now) {
+void plan_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, bool now) {
   if (now) {
-    build_stackless_hash(ctx, bvh);
+    build_stackless_hash(ctx, ws, bvh);
   } else {
-    bvh.bk_pending = reset_hash(bvh);
+    StacklessHash& hash = bvh.binary()->hash;
+    hash.pending = reset_hash(bvh, hash);
   }
 }
 
-void ensure_stackless_hash(ContextImpl& ctx, const BvhImpl& bvh) {
-  if (!bvh.bk_pending) return;
+void ensure_stackless_hash(ContextImpl& ctx, Workspace& ws, const BvhImpl& bvh) {
+  if (!bvh.binary()->hash.pending) return;
   // The hash depends on the topology alone, which no query changes: building it here is a
   // cache fill, not a change to the tree (and a Context, hence its trees, serves one thread).
   auto& tree = const_cast<BvhImpl&>(bvh);
-  build_stackless_hash(ctx, tree);
+  build_stackless_hash(ctx, ws, tree);
   tree.stats.bytes = tree.device_bytes();
   mirror_deprecated(tree.stats);
-}
-
-void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
-                   const TraceOptions& options, bool any, const char* call, void* out,
-                   std::size_t out_bytes) {
-  const bool stats = options.counters != nullptr;
-  cl::Kernel& kernel = ctx.kernel(kFile, any ? "traverse_bk_any" : "traverse_bk_closest",
-                                  stats ? "-DCLBVH_STATS=1" : "");
-  const std::size_t local =
-      traversal_local(ctx, kernel, options, any ? "traverse_bk_any" : "traverse_bk_closest", call);
-
-  const auto count = static_cast<cl_uint>(rays.size());
-  Buffer& ray_buffer = ctx.scratch("trace rays");
-  Buffer& out_buffer = ctx.scratch(any ? "trace occluded" : "trace hits");
-  upload_rays(ctx, ray_buffer, rays);
-  ctx.ensure(out_buffer, out_bytes, any ? "occluded flags" : "hits");
-  // A leaf root needs no hash: any buffer stands in for it.
-  const bool hashed = bvh.bk_buckets != 0;
-  const Buffer& heads = hashed ? bvh.bk_heads : bvh.nodes;
-  const Buffer& table = hashed ? bvh.bk_table : bvh.nodes;
-  const cl_uint root = bvh.info.root;
-  const cl_uint root_count = bvh.info.root_count;
-  const cl_uint buckets = bvh.bk_buckets;
-  const cl_uint bucket_seed = bvh.bk_bucket_seed;
-  if (stats) {
-    Buffer& counters = ctx.scratch("trace counters");
-    ctx.ensure(counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, heads, table, buckets, bucket_seed, out_buffer, counters);
-  } else {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, heads, table, buckets, bucket_seed, out_buffer);
-  }
-  ctx.launch(kernel, rays.size(), local);
-  ctx.read(out_buffer, out, out_bytes, any ? "occluded flags" : "hits");  // blocking
-  if (stats) {
-    options.counters->resize(rays.size());
-    ctx.read(ctx.scratch("trace counters"), options.counters->data(),
-             rays.size() * sizeof(TraversalCounters), "traversal counters");
-  }
 }
 
 std::vector<HashLookup> stackless_lookup(ContextImpl& ctx, const BvhImpl& bvh,
                                          std::span<const std::uint64_t> keys) {
   std::vector<HashLookup> found(keys.size());
   if (keys.empty()) return found;
-  ensure_stackless_hash(ctx, bvh);
-  if (bvh.bk_buckets == 0) throw Error("stackless_lookup: this BVH has no perfect hash");
+  ensure_stackless_hash(ctx, workspace(ctx), bvh);
+  const StacklessHash& hash = bvh.binary()->hash;
+  if (hash.buckets == 0) throw Error("stackless_lookup: this BVH has no perfect hash");
   Buffer key_buffer, out;
   ctx.upload(key_buffer, keys, "lookup keys");
   ctx.ensure(out, keys.size() * sizeof(HashLookup), "lookup results");
   cl::Kernel& kernel = ctx.kernel(kFile, "traverse_bk_lookup");
-  ContextImpl::set_args(kernel, key_buffer, static_cast<cl_uint>(keys.size()), bvh.bk_heads,
-                        bvh.bk_table, cl_uint{bvh.bk_buckets}, cl_uint{bvh.bk_bucket_seed}, out);
+  ContextImpl::set_args(kernel, key_buffer, static_cast<cl_uint>(keys.size()), hash.heads,
+                        hash.table, cl_uint{hash.buckets}, cl_uint{hash.bucket_seed}, out);
   ctx.launch(kernel, keys.size(), fit_local(ctx, kernel, 64));
   ctx.read(out, found.data(), found.size() * sizeof(HashLookup), "lookup results");
   return found;

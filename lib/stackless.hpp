@@ -1,6 +1,6 @@
 // Binder-Keller stackless traversal (kernels/traverse_bk.cl): the key -> node perfect hash
-// that build() makes for it, and the dispatch behind trace() and occluded() with
-// Traversal::Stackless.
+// that build() (or the first Stackless query) makes for it, with its scratch; the traversal's
+// launch plan is in lib/trace.cpp.
 #pragma once
 
 #include <cstddef>
@@ -13,6 +13,20 @@
 #include "host/context_impl.hpp"
 
 namespace clbvh::detail {
+
+struct Workspace;
+
+/// The scratch of the hash build (one attempt per bucket seed reuses it).
+struct HashScratch {
+  Buffer counts;       // uint per bucket (its keys), then per pool group (its entries)
+  Buffer sums;         // ulong2 per block of buckets: keys and slots, then their prefix sums
+  Buffer stash_keys;   // ulong[CLBVH_BK_STASH] per bucket
+  Buffer stash_nodes;  // uint[CLBVH_BK_STASH] per bucket
+  Buffer pool_keys;    // ulong[CLBVH_BK_POOL_SIZE] per pool group
+  Buffer pool_nodes;   // uint[CLBVH_BK_POOL_SIZE] per pool group
+  Buffer table;        // uint per slot of the scratch table
+  Buffer report;       // BkHashReport
+};
 
 /// The deepest tree (Bvh::Stats::depth, internal levels) the stackless kernel takes: a node at
 /// internal level L has a key of L + 1 bits, so 64-bit keys would hold 64 levels; 63 keeps one
@@ -40,33 +54,27 @@ struct HashTestHooks {
   std::uint32_t pool_capacity = 0;
 };
 
-/// Builds the key -> node perfect hash of `bvh` on the device (bvh.info must be the finished
-/// tree's) and fills stats.stackless. Needs no hash for a leaf root or an empty BVH; sets the
-/// fallback without building anything when the depth exceeds kMaxStacklessDepth. One host round
-/// trip per attempt; blocks until done.
-void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& hooks = {});
+/// Builds the key -> node perfect hash of `bvh` (a binary tree; bvh.info must be the finished
+/// tree's) on the device and fills stats.stackless. Needs no hash for a leaf root or an empty BVH;
+/// sets the fallback without building anything when the depth exceeds kMaxStacklessDepth. One host
+/// round trip per attempt; blocks until done.
+void build_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh,
+                          const HashTestHooks& hooks = {});
 
 /// The end of build() for the hash: builds it now when `now`
 /// (BuildOptions::stackless.hash_at_build, or a device where Traversal::Auto means Stackless), else
-/// leaves it to the first Stackless query (bvh.bk_pending). Either way a tree deeper than
-/// kMaxStacklessDepth gets the fallback at once.
-void plan_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, bool now);
+/// leaves it to the first Stackless query (StacklessHash::pending). Either way a tree deeper
+/// than kMaxStacklessDepth gets the fallback at once. `bvh` is a binary tree.
+void plan_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, bool now);
 
 /// Builds a hash that build() left pending (the first Stackless query on the tree): the hash
 /// is a cache of the topology, so a const tree may gain it. Updates stats.stackless and
-/// stats.bytes. Nothing when none is pending.
-void ensure_stackless_hash(ContextImpl& ctx, const BvhImpl& bvh);
+/// stats.bytes. Nothing when none is pending. `bvh` is a binary tree.
+void ensure_stackless_hash(ContextImpl& ctx, Workspace& ws, const BvhImpl& bvh);
 
 /// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel);
 /// meaningful once ensure_stackless_hash has run.
 inline bool stackless_available(const BvhImpl& bvh) { return !bvh.stats.stackless.fallback; }
-
-/// The stackless traversal of `rays` (non-empty) over `bvh` (non-empty, stackless_available):
-/// closest hits (Hit, `any` false) or occluded flags (uint8_t, `any` true) into `out`, and
-/// options.counters filled when set. `call` names the query in errors.
-void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
-                   const TraceOptions& options, bool any, const char* call, void* out,
-                   std::size_t out_bytes);
 
 /// What the hash says for each key (each must be a hashed key: that of a reachable internal
 /// node with two internal children): the node, and the table position it was read from

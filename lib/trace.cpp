@@ -1,6 +1,11 @@
-// trace() and occluded(): the stack traversal of kernels/traverse_stack.cl over a built BVH.
-// One upload of the rays, one launch, one read of the status word and one of the results;
-// every buffer is a scratch buffer of the context, reused across calls.
+// trace() and occluded(): one launch path (run_traversal) for every traversal of every tree
+// kind. Each traversal only provides a launch plan (TraversalPlan): the stack kernel over a
+// binary tree (binary or 4-wide visit, or ray packets; kernels/traverse_stack.cl), the
+// Binder-Keller stackless kernel with the tree's hash (kernels/traverse_bk.cl,
+// lib/stackless.cpp), and the stack and stackless kernels of the implicit tree. The path: one
+// upload of the rays, one launch, one read of the status word (kernels with a stack) and one
+// of the results (and of the counters); every buffer is the workspace's (TraceScratch), reused
+// across calls.
 #include "lib/trace.hpp"
 
 #include <algorithm>
@@ -10,11 +15,12 @@
 #include <glm/geometric.hpp>
 #include <limits>
 #include <string>
+#include <utility>
+#include <variant>
 
 #include "host/bvh_impl.hpp"
-#include "lib/implicit.hpp"
 #include "lib/oracle.hpp"
-#include "lib/stackless.hpp"
+#include "lib/workspace.hpp"
 
 namespace clbvh {
 namespace detail {
@@ -39,24 +45,56 @@ struct Query {
   bool any;          // any hit (occluded) or closest hit (trace)
 };
 
-// Runs the traversal kernel over `rays` and reads `out_bytes` of results into `out`. The BVH
-// is non-empty and `rays` is not.
-void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
-                   const TraceOptions& options, const Query& query, void* out,
-                   std::size_t out_bytes) {
-  const ExplicitLocal named(ctx, "TraceOptions::local_size", options.local_size);
-  const unsigned width = stack_width(ctx, options, query.call);  // validated for every tree
-  if (bvh.implicit) {
-    run_implicit_traversal(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
-    return;
+// The buffers of one query that every traversal kernel takes besides the tree's.
+struct QueryBuffers {
+  const Buffer& rays;
+  cl_uint count;
+  const Buffer& out;       // Hit per ray, or uint8_t (occluded) per ray
+  const Buffer& status;    // uint: CLBVH_STATUS_STACK_OVERFLOW (kernels with a status word)
+  const Buffer* counters;  // TraversalCounters per ray, or null
+};
+
+// What a traversal provides to the one launch path (run_traversal): the kernel (looked up by
+// the plan) and its name, the tuning key, the work-items, the function that sets every argument
+// of the kernel (the query's buffers around the tree's), and for kernels with a stack the
+// status word's overflow message (null: the kernel has no status word).
+struct TraversalPlan {
+  cl::Kernel* kernel = nullptr;
+  const char* name = nullptr;
+  std::size_t items = 0;
+  void (*set_args)(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) = nullptr;
+  unsigned stack_size = 0;
+  std::string (*overflow)(std::string_view call, const BvhImpl& bvh, unsigned stack_size) = nullptr;
+};
+
+std::string with_define(std::string defines, const char* define) {
+  if (!defines.empty()) defines += ' ';
+  return defines += define;
+}
+
+// The stack traversal of a binary tree (kernels/traverse_stack.cl): the binary visit, the
+// 4-wide visit (TraceOptions::stack_width 4) or packets of kPacketRays rays (use_packets).
+void set_stack_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
+  const BinaryTree& tree = *bvh.binary();
+  const cl_uint root = bvh.info.root;
+  const cl_uint root_count = bvh.info.root_count;
+  if (q.counters != nullptr) {
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
+                          root_count, q.out, q.status, *q.counters);
+  } else {
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
+                          root_count, q.out, q.status);
   }
-  if (resolve_traversal(ctx, options.traversal) == Traversal::Stackless) {
-    ensure_stackless_hash(ctx, bvh);
-    if (stackless_available(bvh)) {
-      run_stackless(ctx, bvh, rays, options, query.any, query.call, out, out_bytes);
-      return;
-    }
-  }
+}
+
+std::string stack_overflow(std::string_view call, const BvhImpl& bvh, unsigned stack_size) {
+  return std::string(call) + ": the traversal stack (" + std::to_string(stack_size) +
+         " entries) overflowed on a BVH of depth " + std::to_string(bvh.info.depth) +
+         " (an internal error: the stack is sized from the depth)";
+}
+
+TraversalPlan plan_stack(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
+                         const TraceOptions& options, const Query& query, unsigned width) {
   const bool stats = options.counters != nullptr;
   const bool packets = use_packets(ctx, bvh, rays, options);
   // Packets visit as the binary visit does, one push per visit at most.
@@ -73,43 +111,172 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
     name = query.any ? "traverse_stack_any" : "traverse_stack_closest";
   }
   cl::Kernel& kernel = ctx.kernel(kFile, name, defines);
-  const std::size_t local = traversal_local(ctx, kernel, options, name, query.call);
+  return {&kernel,
+          name,
+          packets ? (rays.size() + kPacketRays - 1) / kPacketRays : rays.size(),
+          set_stack_args,
+          stack_size,
+          stack_overflow};
+}
 
-  const auto count = static_cast<cl_uint>(rays.size());
-  Buffer& ray_buffer = ctx.scratch("trace rays");
-  Buffer& out_buffer = ctx.scratch(query.any ? "trace occluded" : "trace hits");
-  Buffer& status = ctx.scratch("trace status");
-  upload_rays(ctx, ray_buffer, rays);
-  ctx.ensure(out_buffer, out_bytes, query.any ? "occluded flags" : "hits");
-  const cl_uint zero = 0;
-  ctx.ensure(status, sizeof zero, "traversal status");
-  ctx.write(status, &zero, sizeof zero, "traversal status");
-
+// The stackless traversal of a binary tree with its hash (kernels/traverse_bk.cl,
+// lib/stackless.cpp).
+void set_stackless_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
+  const BinaryTree& tree = *bvh.binary();
+  const StacklessHash& hash = tree.hash;
+  // A leaf root needs no hash: any buffer stands in for it.
+  const bool hashed = hash.buckets != 0;
+  const Buffer& heads = hashed ? hash.heads : tree.nodes;
+  const Buffer& table = hashed ? hash.table : tree.nodes;
   const cl_uint root = bvh.info.root;
   const cl_uint root_count = bvh.info.root_count;
-  if (stats) {
-    Buffer& counters = ctx.scratch("trace counters");
-    ctx.ensure(counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, out_buffer, status, counters);
+  const cl_uint buckets = hash.buckets;
+  const cl_uint bucket_seed = hash.bucket_seed;
+  if (q.counters != nullptr) {
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
+                          root_count, heads, table, buckets, bucket_seed, q.out, *q.counters);
   } else {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, out_buffer, status);
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
+                          root_count, heads, table, buckets, bucket_seed, q.out);
   }
-  ctx.launch(kernel, packets ? (rays.size() + kPacketRays - 1) / kPacketRays : rays.size(), local);
+}
 
-  cl_uint flags = 0;
-  ctx.read(status, &flags, sizeof flags, "traversal status");  // blocking: the kernel is done
-  if ((flags & CLBVH_STATUS_STACK_OVERFLOW) != 0) {
-    throw Error(std::string(query.call) + ": the traversal stack (" + std::to_string(stack_size) +
-                " entries) overflowed on a BVH of depth " + std::to_string(bvh.info.depth) +
-                " (an internal error: the stack is sized from the depth)");
+TraversalPlan plan_stackless(ContextImpl& ctx, std::span<const Ray> rays,
+                             const TraceOptions& options, const Query& query) {
+  const bool stats = options.counters != nullptr;
+  const char* name = query.any ? "traverse_bk_any" : "traverse_bk_closest";
+  cl::Kernel& kernel = ctx.kernel("traverse_bk.cl", name, stats ? "-DCLBVH_STATS=1" : "");
+  return {&kernel, name, rays.size(), set_stackless_args, 0, nullptr};
+}
+
+// The traversals of an implicit tree (lib/implicit.cpp): the stack kernel (of
+// kernels/traverse_stack.cl, sharing its program and STACK_SIZE with the binary trees'
+// kernels) or the stackless one (kernels/traverse_bk.cl, the node indices as keys: no hash).
+void set_implicit_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q, bool status) {
+  const ImplicitTree& tree = *bvh.implicit();
+  const OibvhShape shape = oibvh_shape(bvh.prim_count, tree.shift);
+  const OibvhFrames at = oibvh_frames(shape);
+  // Full precision, the kernels never read the frames: any valid buffer will do.
+  const Buffer& frames = tree.quantized ? tree.frames : tree.boxes;
+  if (status && q.counters != nullptr) {
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, q.out, q.status, *q.counters);
+  } else if (status) {
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, q.out, q.status);
+  } else if (q.counters != nullptr) {
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, q.out, *q.counters);
+  } else {
+    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
+                          at, q.out);
   }
-  ctx.read(out_buffer, out, out_bytes, query.any ? "occluded flags" : "hits");
+}
+
+std::string implicit_overflow(std::string_view call, const BvhImpl& bvh, unsigned) {
+  return std::string(call) + ": the traversal stack overflowed on an implicit tree of " + "depth " +
+         std::to_string(bvh.info.depth) + " (an internal error)";
+}
+
+TraversalPlan plan_implicit(ContextImpl& ctx, const BvhImpl& bvh, const ImplicitTree& tree,
+                            std::span<const Ray> rays, const TraceOptions& options,
+                            const Query& query) {
+  const bool stats = options.counters != nullptr;
+  const bool stack = resolve_traversal(ctx, options.traversal) == Traversal::Stack;
+  const unsigned stack_size = stack ? stack_size_for_depth(bvh.info.depth) : 0;
+  std::string defines;
+  if (stack) defines = "-DSTACK_SIZE=" + std::to_string(stack_size);
+  if (stats) defines = with_define(std::move(defines), "-DCLBVH_STATS=1");
+  if (tree.quantized) defines = with_define(std::move(defines), "-DCLBVH_OIBVH_QUANTIZED=1");
+  const char* name =
+      stack ? (query.any ? "traverse_stack_implicit_any" : "traverse_stack_implicit_closest")
+            : (query.any ? "traverse_bk_implicit_any" : "traverse_bk_implicit_closest");
+  cl::Kernel& kernel = ctx.kernel(stack ? kFile : "traverse_bk.cl", name, defines);
+  if (stack) {
+    return {&kernel,
+            name,
+            rays.size(),
+            [](cl::Kernel& k, const BvhImpl& b, const QueryBuffers& q) {
+              set_implicit_args(k, b, q, true);
+            },
+            stack_size,
+            implicit_overflow};
+  }
+  return {&kernel,
+          name,
+          rays.size(),
+          [](cl::Kernel& k, const BvhImpl& b, const QueryBuffers& q) {
+            set_implicit_args(k, b, q, false);
+          },
+          0,
+          nullptr};
+}
+
+// The traversal of the query over the tree's kind: every kernel's plan.
+TraversalPlan plan_traversal(ContextImpl& ctx, Workspace& ws, const BvhImpl& bvh,
+                             std::span<const Ray> rays, const TraceOptions& options,
+                             const Query& query, unsigned width) {
+  return std::visit(
+      Overloaded{[&](const ImplicitTree& tree) {
+                   return plan_implicit(ctx, bvh, tree, rays, options, query);
+                 },
+                 [&](const BinaryTree&) {
+                   if (resolve_traversal(ctx, options.traversal) == Traversal::Stackless) {
+                     ensure_stackless_hash(ctx, ws, bvh);
+                     if (stackless_available(bvh)) return plan_stackless(ctx, rays, options, query);
+                   }
+                   return plan_stack(ctx, bvh, rays, options, query, width);
+                 },
+                 [&](const EmptyTree&) -> TraversalPlan {
+                   throw Error(std::string(query.call) +
+                               ": an empty tree has nothing to traverse " + "(an internal error)");
+                 }},
+      bvh.tree);
+}
+
+// The one launch path of every query: the plan of the tree's traversal, one upload of the
+// rays, one launch, one read of the status word (kernels with a stack) and one of the results
+// (and of the counters where asked). `bvh` is non-empty and `rays` is not; `out_bytes` of
+// results go to `out`.
+void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
+                   const TraceOptions& options, const Query& query, void* out,
+                   std::size_t out_bytes) {
+  const ExplicitLocal named(ctx, "TraceOptions::local_size", options.local_size);
+  const unsigned width = stack_width(ctx, options, query.call);  // validated for every tree
+  Workspace& ws = workspace(ctx);
+  const TraversalPlan plan = plan_traversal(ctx, ws, bvh, rays, options, query, width);
+  cl::Kernel& kernel = *plan.kernel;
+  const std::size_t local = traversal_local(ctx, kernel, options, plan.name, query.call);
+
+  TraceScratch& s = ws.trace;
+  Buffer& out_buffer = query.any ? s.occluded : s.hits;
+  const char* out_name = query.any ? "occluded flags" : "hits";
+  const bool stats = options.counters != nullptr;
+  upload_rays(ctx, s.rays, rays);
+  ctx.ensure(out_buffer, out_bytes, out_name);
+  const cl_uint zero = 0;
+  if (plan.overflow != nullptr) {
+    ctx.ensure(s.status, sizeof zero, "traversal status");
+    ctx.write(s.status, &zero, sizeof zero, "traversal status");
+  }
+  if (stats) ctx.ensure(s.counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
+  plan.set_args(kernel, bvh,
+                {s.rays, static_cast<cl_uint>(rays.size()), out_buffer, s.status,
+                 stats ? &s.counters : nullptr});
+  ctx.launch(kernel, plan.items, local);
+
+  if (plan.overflow != nullptr) {
+    cl_uint flags = 0;
+    ctx.read(s.status, &flags, sizeof flags, "traversal status");  // blocking: the kernel is done
+    if ((flags & CLBVH_STATUS_STACK_OVERFLOW) != 0) {
+      throw Error(plan.overflow(query.call, bvh, plan.stack_size));
+    }
+  }
+  ctx.read(out_buffer, out, out_bytes, out_name);  // blocking where no status read came first
   if (stats) {
     options.counters->resize(rays.size());
-    ctx.read(ctx.scratch("trace counters"), options.counters->data(),
-             rays.size() * sizeof(TraversalCounters), "traversal counters");
+    ctx.read(s.counters, options.counters->data(), rays.size() * sizeof(TraversalCounters),
+             "traversal counters");
   }
 }
 
@@ -223,7 +390,7 @@ bool coherent_rays(std::span<const Ray> rays, double diagonal) {
 
 bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
                  const TraceOptions& options) {
-  if (options.counters != nullptr || bvh.implicit) return false;
+  if (options.counters != nullptr || bvh.implicit() != nullptr) return false;
   switch (options.packets) {
     case Packets::Off:
       return false;

@@ -14,6 +14,16 @@ namespace clbvh::detail {
 
 class BvhImpl;
 
+/// The scratch of the traversal stage: the rays of a query, its results (hits of trace(),
+/// flags of occluded()), the status word of the kernels with a stack, and the counters.
+struct TraceScratch {
+  Buffer rays;      // Ray per ray: "trace rays"
+  Buffer hits;      // Hit per ray: "trace hits"
+  Buffer occluded;  // uint8_t per ray: "trace occluded"
+  Buffer status;    // uint: "trace status"
+  Buffer counters;  // TraversalCounters per ray: "trace counters"
+};
+
 /// The work-group size of a traversal kernel: TraceOptions::local_size when set (an Error
 /// naming `call` when the kernel allows less), else the tuned size for `key` or 64 (two warps,
 /// one wavefront on GPUs; PoCL runs a group's items as one loop, so any size suits it), capped

@@ -33,9 +33,9 @@ std::vector<std::uint64_t> sorted_keys(Context& context, const Bvh& bvh) {
   const std::size_t n = impl.prim_count;
   std::vector<std::uint64_t> keys(n);
   if (impl.stats.morton_bits == 63) {
-    keys = context.impl().download<std::uint64_t>(impl.keys, n, "keys");
+    keys = context.impl().download<std::uint64_t>(impl.binary()->keys, n, "keys");
   } else {
-    const auto k32 = context.impl().download<std::uint32_t>(impl.keys, n, "keys");
+    const auto k32 = context.impl().download<std::uint32_t>(impl.binary()->keys, n, "keys");
     for (std::size_t i = 0; i < n; ++i) keys[i] = k32[i];
   }
   return keys;

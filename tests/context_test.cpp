@@ -14,6 +14,7 @@
 #include "host/context_impl.hpp"
 #include "host/stages.hpp"
 #include "lib/trace.hpp"
+#include "lib/workspace.hpp"
 #include "tests/support/test_context.hpp"
 
 namespace clbvh {
@@ -127,9 +128,9 @@ TEST(Context, AllocationsBeyondTheLimitAreRefusedBeforeTheCall) {
 TEST(Context, BuffersAreReusedAcrossBuilds) {
   auto& ctx = test::test_context().impl();
   build(test::test_context(), scenes::random_soup(5000, 1));
-  const cl_mem before = ctx.scratch("bounds partials").mem();
+  const cl_mem before = detail::workspace(ctx).bounds.partials.mem();
   build(test::test_context(), scenes::random_soup(4000, 2));
-  EXPECT_EQ(ctx.scratch("bounds partials").mem(), before);
+  EXPECT_EQ(detail::workspace(ctx).bounds.partials.mem(), before);
 }
 
 TEST(Context, BuffersOfADestroyedBvhServeTheNextBuildOfTheSameSize) {
@@ -139,15 +140,15 @@ TEST(Context, BuffersOfADestroyedBvhServeTheNextBuildOfTheSameSize) {
   std::size_t bytes = 0;
   {
     const Bvh first = build(context, mesh);
-    nodes = first.impl().nodes.mem();
+    nodes = first.impl().binary()->nodes.mem();
     bytes = first.stats().bytes;
   }
   EXPECT_GT(context.impl().pool()->bytes(), 0u);
   const Bvh second = build(context, mesh);
-  EXPECT_EQ(second.impl().nodes.mem(), nodes);
+  EXPECT_EQ(second.impl().binary()->nodes.mem(), nodes);
   EXPECT_EQ(second.stats().bytes, bytes);  // only exact sizes are reused
   const Bvh third = build(context, scenes::random_soup(2999, 7));
-  EXPECT_NE(third.impl().nodes.mem(), nodes);
+  EXPECT_NE(third.impl().binary()->nodes.mem(), nodes);
   EXPECT_LT(third.stats().bytes, bytes);
 }
 

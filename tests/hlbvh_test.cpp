@@ -465,7 +465,7 @@ TEST(Hlbvh, StatsAreReported) {
   EXPECT_LE(s.hlbvh.top_depth, s.depth);
   EXPECT_GT(s.stages.top_ms, 0.0);
   EXPECT_GT(s.stages.build_ms, 0.0);
-  EXPECT_GT(s.bytes, bvh.impl().nodes.capacity);
+  EXPECT_GT(s.bytes, bvh.impl().binary()->nodes.capacity);
   const Bvh ap = build(test_context(), mesh, apetrei());
   EXPECT_EQ(ap.stats().hlbvh.cluster_count, 1u);
   EXPECT_EQ(ap.stats().hlbvh.top_depth, 0u);

@@ -246,14 +246,15 @@ Downloaded download(Context& ctx, const Bvh& bvh) {
     std::copy_n(&boxes[6 * m], 3, d.boxes[m].lo);
     std::copy_n(&boxes[6 * m + 3], 3, d.boxes[m].hi);
   }
-  if (!b.implicit_quantized) return d;
+  const detail::ImplicitTree& tree = *b.implicit();
+  if (!tree.quantized) return d;
   // The stored bytes and records, for the checks of the grid itself.
   d.quantized = true;
-  const OibvhShape shape = detail::oibvh_shape(b.prim_count, b.implicit_shift);
+  const OibvhShape shape = detail::oibvh_shape(b.prim_count, tree.shift);
   d.q = ctx.impl().download<std::uint8_t>(
-      b.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "boxes");
+      tree.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "boxes");
   d.records = ctx.impl().download<std::uint32_t>(
-      b.frames, 4 * std::size_t{detail::oibvh_frames(shape).count}, "frames");
+      tree.frames, 4 * std::size_t{detail::oibvh_frames(shape).count}, "frames");
   return d;
 }
 
@@ -399,6 +400,10 @@ void expect_reference_tree(Context& ctx, const Mesh& mesh, const Bvh& bvh, const
   const std::vector<HostBox> want = reference_boxes(mesh, d.order, leaf, &sah);
   ASSERT_EQ(d.boxes.size(), want.size()) << what << ": stored boxes";
   const detail::BvhImpl& impl = bvh.impl();
+  // An implicit tree: no BvhNode array, no Morton keys (those are the binary kinds' buffers).
+  ASSERT_NE(impl.implicit(), nullptr) << what;
+  EXPECT_EQ(impl.binary(), nullptr) << what;
+  const detail::ImplicitTree& tree = *impl.implicit();
   EXPECT_EQ(s.implicit.quantized, d.quantized) << what;
   if (d.quantized) {
     expect_quantized_boxes(d, want, n, leaf, what);
@@ -415,25 +420,22 @@ void expect_reference_tree(Context& ctx, const Mesh& mesh, const Bvh& bvh, const
   const double stored_sah = d.quantized ? sah_of(d.boxes, t) : sah;
   EXPECT_NEAR(s.sah_cost, stored_sah, 1e-3 * stored_sah) << what;
   EXPECT_GE(s.sah_cost, sah * (1.0 - 1e-5)) << what;
-  // Boxes (and frames), sorted triangles, order and the build report: no BvhNode array, no
-  // Morton keys.
+  // Boxes (and frames), sorted triangles, order and the build report.
   if (d.quantized) {
-    const auto frames = detail::oibvh_frames(detail::oibvh_shape(n, impl.implicit_shift)).count;
-    EXPECT_EQ(impl.boxes.capacity, std::max<std::size_t>(16, (want.size() - s.leaves) * 12))
+    const auto frames = detail::oibvh_frames(detail::oibvh_shape(n, tree.shift)).count;
+    EXPECT_EQ(tree.boxes.capacity, std::max<std::size_t>(16, (want.size() - s.leaves) * 12))
         << what;
-    EXPECT_EQ(impl.frames.capacity, std::max<std::size_t>(16, std::size_t{frames} * 16)) << what;
+    EXPECT_EQ(tree.frames.capacity, std::max<std::size_t>(16, std::size_t{frames} * 16)) << what;
   } else {
-    EXPECT_EQ(impl.boxes.capacity, want.size() * 24) << what;
-    EXPECT_EQ(impl.frames.capacity, 0u) << what;
+    EXPECT_EQ(tree.boxes.capacity, want.size() * 24) << what;
+    EXPECT_EQ(tree.frames.capacity, 0u) << what;
   }
   EXPECT_EQ(impl.tris.capacity, std::size_t{n} * 36) << what;
   // The order buffer comes from the radix sort's buffer swaps, so it may be a larger one.
   EXPECT_GE(impl.order.capacity, std::size_t{n} * 4) << what;
-  EXPECT_EQ(s.bytes, impl.boxes.capacity + impl.frames.capacity + impl.tris.capacity +
+  EXPECT_EQ(s.bytes, tree.boxes.capacity + tree.frames.capacity + impl.tris.capacity +
                          impl.order.capacity + sizeof(detail::BuildInfo))
       << what;
-  EXPECT_EQ(impl.nodes.capacity, 0u) << what;
-  EXPECT_EQ(impl.keys.capacity, 0u) << what;
   EXPECT_EQ(s.stackless.hash_bytes, 0u) << what;
   EXPECT_FALSE(s.stackless.fallback) << what;
 }

@@ -11,6 +11,7 @@
 #include "host/radix_sort.hpp"
 #include "host/stages.hpp"
 #include "lib/reference.hpp"
+#include "lib/workspace.hpp"
 #include "tests/support/test_context.hpp"
 
 namespace clbvh {
@@ -204,7 +205,7 @@ Refined refine_on_device(const Mesh& mesh, std::size_t local = 0) {
   detail::compute_bounds(ctx, dmesh, partials, bounds);
   detail::compute_morton(ctx, dmesh, bounds, 30, keys30, order);
   const std::size_t n = mesh.triangles.size();
-  ctx.service<detail::RadixSorter>().sort(ctx, keys30, order, n, 32, 30);
+  detail::workspace(ctx).sorter.sort(ctx, keys30, order, n, 32, 30);
   Refined r;
   r.ok = detail::refine_morton63(ctx, dmesh, bounds, keys30, keys63, order, {codes, values, status},
                                  local)
@@ -307,8 +308,8 @@ TEST(Morton, AutoWidthBuildsTheTreeOfForced63BitCodes) {
     const auto& a = widened.impl();
     const auto& b = forced.impl();
     const std::size_t n = mesh.triangles.size();
-    EXPECT_EQ(ctx.impl().download<std::uint64_t>(a.keys, n, "keys"),
-              ctx.impl().download<std::uint64_t>(b.keys, n, "keys"));
+    EXPECT_EQ(ctx.impl().download<std::uint64_t>(a.binary()->keys, n, "keys"),
+              ctx.impl().download<std::uint64_t>(b.binary()->keys, n, "keys"));
     EXPECT_EQ(ctx.impl().download<std::uint32_t>(a.order, n, "order"),
               ctx.impl().download<std::uint32_t>(b.order, n, "order"));
     EXPECT_EQ(widened.stats().sah_cost, forced.stats().sah_cost);

@@ -27,6 +27,7 @@
 #include "host/bvh_impl.hpp"
 #include "lib/oracle.hpp"
 #include "lib/random.hpp"
+#include "lib/workspace.hpp"
 #include "tests/support/rays.hpp"
 #include "tests/support/stability.hpp"
 #include "tests/support/test_context.hpp"
@@ -161,21 +162,21 @@ TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   if (ctx.kernel_shape() != KernelShape::Cpu) GTEST_SKIP() << "the cpu kernel shape's default";
   const Case& c = scene_case("closed_room");
   const Bvh bvh = build(ctx, c.mesh);
-  EXPECT_TRUE(bvh.impl().bk_pending);
+  EXPECT_TRUE(bvh.impl().binary()->hash.pending);
   EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
   EXPECT_EQ(bvh.stats().stackless.hash_ms, 0.0);
   const std::size_t bytes = bvh.stats().bytes;
   const std::vector<Hit> stack = trace(ctx, bvh, c.rays, with(Traversal::Stack));
-  EXPECT_TRUE(bvh.impl().bk_pending) << "a Stack query made the hash";
+  EXPECT_TRUE(bvh.impl().binary()->hash.pending) << "a Stack query made the hash";
   const std::vector<Hit> first = trace(ctx, bvh, c.rays, with(Traversal::Stackless));
-  EXPECT_FALSE(bvh.impl().bk_pending);
+  EXPECT_FALSE(bvh.impl().binary()->hash.pending);
   EXPECT_FALSE(bvh.stats().stackless.fallback);
   EXPECT_GT(bvh.stats().stackless.hash_bytes, 0u);
   EXPECT_GT(bvh.stats().stackless.hash_ms, 0.0);
   EXPECT_EQ(bvh.stats().bytes, bytes + bvh.stats().stackless.hash_bytes);
-  const std::uint32_t seed = bvh.impl().bk_bucket_seed;
+  const std::uint32_t seed = bvh.impl().binary()->hash.bucket_seed;
   const std::vector<std::uint8_t> any = occluded(ctx, bvh, c.rays, with(Traversal::Stackless));
-  EXPECT_EQ(bvh.impl().bk_bucket_seed, seed);
+  EXPECT_EQ(bvh.impl().binary()->hash.bucket_seed, seed);
   std::size_t differ = 0;
   for (std::size_t i = 0; i < first.size(); ++i) differ += !same_hit(first[i], stack[i]);
   EXPECT_EQ(differ, 0u);
@@ -184,10 +185,10 @@ TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   BuildOptions eager;
   eager.stackless.hash_at_build = true;
   const Bvh made = build(ctx, c.mesh, eager);
-  EXPECT_FALSE(made.impl().bk_pending);
+  EXPECT_FALSE(made.impl().binary()->hash.pending);
   EXPECT_EQ(made.stats().stackless.hash_bytes, bvh.stats().stackless.hash_bytes);
   EXPECT_EQ(made.stats().bytes, bvh.stats().bytes);
-  EXPECT_EQ(made.impl().bk_table_size, bvh.impl().bk_table_size);
+  EXPECT_EQ(made.impl().binary()->hash.table_size, bvh.impl().binary()->hash.table_size);
 }
 
 // Refit keeps the topology, so the hash built by build() stays valid for the moved triangles.
@@ -319,7 +320,8 @@ std::vector<NodeKey> cpu_keys(const test::HostTree& tree) {
 // parents of the nodes backtracking can reach.
 void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh,
                                   const std::string& what) {
-  detail::ensure_stackless_hash(ctx.impl(), bvh.impl());  // left to the first query on CPUs
+  detail::ensure_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()),
+                                bvh.impl());  // left to the first query on CPUs
   const test::HostTree tree = test::download(ctx, bvh);
   ASSERT_EQ(test::check_tree(mesh, tree, false), "") << what;
   const auto all = cpu_keys(tree);
@@ -334,11 +336,11 @@ void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh
     return;
   }
   ASSERT_FALSE(bvh.stats().stackless.fallback) << what;
-  EXPECT_LE(keys.size(), b.bk_buckets) << what;
+  EXPECT_LE(keys.size(), b.binary()->hash.buckets) << what;
   std::vector<std::uint64_t> just_keys;
   for (const NodeKey& k : keys) just_keys.push_back(k.key);
   const auto found = detail::stackless_lookup(ctx.impl(), b, just_keys);
-  std::vector<bool> used(b.bk_table_size, false);
+  std::vector<bool> used(b.binary()->hash.table_size, false);
   std::size_t wrong = 0, collisions = 0, in_heads = 0;
   for (std::size_t i = 0; i < keys.size(); ++i) {
     if (found[i].node != keys[i].node && ++wrong <= 3) {
@@ -349,22 +351,24 @@ void expect_hash_finds_every_node(Context& ctx, const Bvh& bvh, const Mesh& mesh
       ++in_heads;
       continue;
     }
-    ASSERT_LT(found[i].position, b.bk_table_size) << what;
+    ASSERT_LT(found[i].position, b.binary()->hash.table_size) << what;
     collisions += used[found[i].position];
     used[found[i].position] = true;
   }
   EXPECT_EQ(wrong, 0u) << what;
   EXPECT_EQ(collisions, 0u) << what;
   // The table holds exactly the other keys' nodes; the other slots are empty.
-  std::vector<std::uint32_t> table(b.bk_table_size);
-  ctx.impl().read(b.bk_table, table.data(), table.size() * 4, "table");
+  std::vector<std::uint32_t> table(b.binary()->hash.table_size);
+  ctx.impl().read(b.binary()->hash.table, table.data(), table.size() * 4, "table");
   std::size_t filled = 0;
   for (const std::uint32_t x : table) filled += x != CLBVH_INVALID;
   EXPECT_EQ(filled + in_heads, keys.size()) << what;
   const auto& s = bvh.stats();
   EXPECT_GT(s.stackless.hash_ms, 0.0) << what;
-  EXPECT_EQ(s.stackless.hash_bytes, b.bk_heads.capacity + b.bk_table.capacity) << what;
-  EXPECT_GE(s.bytes, s.stackless.hash_bytes + b.nodes.capacity) << what;
+  EXPECT_EQ(s.stackless.hash_bytes,
+            b.binary()->hash.heads.capacity + b.binary()->hash.table.capacity)
+      << what;
+  EXPECT_GE(s.bytes, s.stackless.hash_bytes + b.binary()->nodes.capacity) << what;
 }
 
 TEST(PerfectHash, EveryKeyFindsItsNodeOnEveryTreeOfTheSuite) {
@@ -408,11 +412,12 @@ TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
   const Case& c = scene_case("closed_room");
   for (const std::uint32_t failures : {1u, 3u, 8u}) {
     Bvh bvh = build(ctx, c.mesh);
-    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = failures});
+    detail::build_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()), bvh.impl(),
+                                 {.failed_attempts = failures});
     const std::string what = std::to_string(failures) + " failed attempts";
     EXPECT_EQ(bvh.stats().stackless.fallback, failures >= 8) << what;
     if (failures < 8) {
-      EXPECT_EQ(bvh.impl().bk_bucket_seed, failures) << what;
+      EXPECT_EQ(bvh.impl().binary()->hash.bucket_seed, failures) << what;
       expect_hash_finds_every_node(ctx, bvh, c.mesh, what);
     } else {
       EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
@@ -429,9 +434,10 @@ template <class Figure>
 std::vector<std::uint32_t> per_bucket_seed(Context& ctx, Bvh& bvh, Figure figure) {
   std::vector<std::uint32_t> figures;
   for (std::uint32_t seed = 0; seed < 8; ++seed) {
-    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.failed_attempts = seed});
+    detail::build_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()), bvh.impl(),
+                                 {.failed_attempts = seed});
     EXPECT_FALSE(bvh.stats().stackless.fallback) << seed;
-    EXPECT_EQ(bvh.impl().bk_bucket_seed, seed);
+    EXPECT_EQ(bvh.impl().binary()->hash.bucket_seed, seed);
     figures.push_back(figure());
   }
   return figures;
@@ -447,14 +453,15 @@ TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
   const Case& c = scene_case("closed_room");
   Bvh bvh = build(ctx, c.mesh);
   const std::vector<std::uint32_t> table_of_seed =
-      per_bucket_seed(ctx, bvh, [&] { return bvh.impl().bk_table_size; });
+      per_bucket_seed(ctx, bvh, [&] { return bvh.impl().binary()->hash.table_size; });
   ASSERT_FALSE(testing::Test::HasFailure());
   const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
   const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
   // Room for fewer slots than seed 0 needs: the first seed whose table fits.
   const std::uint32_t limit = table_of_seed[0] - 1;
   ASSERT_GT(limit, 0u);
-  detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.table_capacity = limit + 1});
+  detail::build_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()), bvh.impl(),
+                               {.table_capacity = limit + 1});
   const auto fits = std::find_if(table_of_seed.begin(), table_of_seed.end(),
                                  [&](std::uint32_t t) { return t <= limit; });
   std::printf("[   NOTE   ] tables of bucket seeds 0-7: %u %u %u %u %u %u %u %u slots, limit %u\n",
@@ -462,13 +469,14 @@ TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
               table_of_seed[4], table_of_seed[5], table_of_seed[6], table_of_seed[7], limit);
   EXPECT_EQ(bvh.stats().stackless.fallback, fits == table_of_seed.end());
   if (fits != table_of_seed.end()) {
-    EXPECT_EQ(bvh.impl().bk_bucket_seed, fits - table_of_seed.begin());
-    EXPECT_EQ(bvh.impl().bk_table_size, *fits);
+    EXPECT_EQ(bvh.impl().binary()->hash.bucket_seed, fits - table_of_seed.begin());
+    EXPECT_EQ(bvh.impl().binary()->hash.table_size, *fits);
     expect_hash_finds_every_node(ctx, bvh, c.mesh, "capacity below seed 0's table");
   }
   expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, "capacity below seed 0's table");
   // No room at all: every attempt fails (some bucket holds two keys), the stack kernel runs.
-  detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.table_capacity = 1});
+  detail::build_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()), bvh.impl(),
+                               {.table_capacity = 1});
   EXPECT_TRUE(bvh.stats().stackless.fallback);
   EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
   expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, "no scratch table");
@@ -479,12 +487,13 @@ TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
 // bucket sizes are in the heads' low byte).
 std::uint32_t pool_need(Context& ctx, const Bvh& bvh) {
   const detail::BvhImpl& b = bvh.impl();
-  std::vector<std::uint32_t> heads(2 * std::size_t{b.bk_buckets});
-  ctx.impl().read(b.bk_heads, heads.data(), heads.size() * 4, "heads");
+  std::vector<std::uint32_t> heads(2 * std::size_t{b.binary()->hash.buckets});
+  ctx.impl().read(b.binary()->hash.heads, heads.data(), heads.size() * 4, "heads");
   std::uint32_t most = 0;
-  for (std::uint32_t first = 0; first < b.bk_buckets; first += CLBVH_BK_POOL_BUCKETS) {
+  for (std::uint32_t first = 0; first < b.binary()->hash.buckets; first += CLBVH_BK_POOL_BUCKETS) {
     std::uint32_t need = 0;
-    for (std::uint32_t k = first; k < std::min(first + CLBVH_BK_POOL_BUCKETS, b.bk_buckets); ++k) {
+    for (std::uint32_t k = first;
+         k < std::min(first + CLBVH_BK_POOL_BUCKETS, b.binary()->hash.buckets); ++k) {
       need += std::max(heads[2 * k + 1] & 0xFFu, CLBVH_BK_STASH) - CLBVH_BK_STASH;
     }
     most = std::max(most, need);
@@ -510,13 +519,14 @@ TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
   const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(4000);
   const std::vector<Hit> expected(c.expected.begin(), c.expected.begin() + 4000);
   for (const std::uint32_t room : {need_of_seed[0] - 1, 0u}) {
-    detail::build_stackless_hash(ctx.impl(), bvh.impl(), {.pool_capacity = room + 1});
+    detail::build_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()), bvh.impl(),
+                                 {.pool_capacity = room + 1});
     const auto fits = std::find_if(need_of_seed.begin(), need_of_seed.end(),
                                    [&](std::uint32_t need) { return need <= room; });
     const std::string what = "pools of " + std::to_string(room) + " entries";
     EXPECT_EQ(bvh.stats().stackless.fallback, fits == need_of_seed.end()) << what;
     if (fits != need_of_seed.end()) {
-      EXPECT_EQ(bvh.impl().bk_bucket_seed, fits - need_of_seed.begin()) << what;
+      EXPECT_EQ(bvh.impl().binary()->hash.bucket_seed, fits - need_of_seed.begin()) << what;
       expect_hash_finds_every_node(ctx, bvh, c.mesh, what);
     }
     expect_stackless_matches_stack(ctx, bvh, c.mesh, rays, expected, what);
@@ -531,16 +541,16 @@ TEST(PerfectHash, IsDeterministic) {
   eager.stackless.hash_at_build = true;
   const Bvh a = build(ctx, mesh, eager);
   const Bvh b = build(ctx, mesh, eager);
-  ASSERT_EQ(a.impl().bk_table_size, b.impl().bk_table_size);
-  ASSERT_EQ(a.impl().bk_buckets, b.impl().bk_buckets);
+  ASSERT_EQ(a.impl().binary()->hash.table_size, b.impl().binary()->hash.table_size);
+  ASSERT_EQ(a.impl().binary()->hash.buckets, b.impl().binary()->hash.buckets);
   auto& impl = ctx.impl();
-  std::vector<std::uint32_t> ta(a.impl().bk_table_size), tb(ta.size());
-  impl.read(a.impl().bk_table, ta.data(), ta.size() * 4, "table");
-  impl.read(b.impl().bk_table, tb.data(), tb.size() * 4, "table");
+  std::vector<std::uint32_t> ta(a.impl().binary()->hash.table_size), tb(ta.size());
+  impl.read(a.impl().binary()->hash.table, ta.data(), ta.size() * 4, "table");
+  impl.read(b.impl().binary()->hash.table, tb.data(), tb.size() * 4, "table");
   EXPECT_EQ(ta, tb);
-  std::vector<std::uint32_t> ha(2 * std::size_t{a.impl().bk_buckets}), hb(ha.size());
-  impl.read(a.impl().bk_heads, ha.data(), ha.size() * 4, "heads");
-  impl.read(b.impl().bk_heads, hb.data(), hb.size() * 4, "heads");
+  std::vector<std::uint32_t> ha(2 * std::size_t{a.impl().binary()->hash.buckets}), hb(ha.size());
+  impl.read(a.impl().binary()->hash.heads, ha.data(), ha.size() * 4, "heads");
+  impl.read(b.impl().binary()->hash.heads, hb.data(), hb.size() * 4, "heads");
   EXPECT_EQ(ha, hb);
 }
 
@@ -560,11 +570,11 @@ TEST(PerfectHash, CostIsReported) {
         "%zu bytes (%.1f per node, %.1f%% of the BVH), %u buckets, %u slots\n",
         b.name, s.nodes, s.stackless.hash_ms, s.build_ms, s.stackless.hash_bytes,
         double(s.stackless.hash_bytes) / double(s.nodes),
-        100.0 * double(s.stackless.hash_bytes) / double(s.bytes), bvh.impl().bk_buckets,
-        bvh.impl().bk_table_size);
+        100.0 * double(s.stackless.hash_bytes) / double(s.bytes), bvh.impl().binary()->hash.buckets,
+        bvh.impl().binary()->hash.table_size);
     EXPECT_GT(s.stackless.hash_ms, 0.0);
     EXPECT_LE(s.stackless.hash_bytes, 12 * s.nodes + 64);
-    EXPECT_LE(bvh.impl().bk_table_size, s.nodes + 64);
+    EXPECT_LE(bvh.impl().binary()->hash.table_size, s.nodes + 64);
   }
 }
 

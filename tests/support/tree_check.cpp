@@ -58,15 +58,16 @@ std::vector<float> implicit_boxes(Context& context, const Bvh& bvh) {
   auto& ctx = context.impl();
   const auto& impl = bvh.impl();
   if (impl.prim_count == 0) return {};
-  const OibvhShape shape = oibvh_shape(impl.prim_count, impl.implicit_shift);
-  if (!impl.implicit_quantized) {
-    return ctx.download<float>(impl.boxes, 6 * std::size_t{shape.node_count}, "boxes");
+  const ImplicitTree& tree = *impl.implicit();
+  const OibvhShape shape = oibvh_shape(impl.prim_count, tree.shift);
+  if (!tree.quantized) {
+    return ctx.download<float>(tree.boxes, 6 * std::size_t{shape.node_count}, "boxes");
   }
   const auto q = ctx.download<std::uint8_t>(
-      impl.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "quantised boxes");
+      tree.boxes, 12 * std::size_t{shape.node_count - shape.leaves}, "quantised boxes");
   const OibvhFrames at = oibvh_frames(shape);
   const auto records =
-      ctx.download<std::uint32_t>(impl.frames, 4 * std::size_t{at.count}, "frame records");
+      ctx.download<std::uint32_t>(tree.frames, 4 * std::size_t{at.count}, "frame records");
   std::vector<float> boxes(6 * std::size_t{shape.node_count});
   for (int k = 0; k < 3; ++k) {  // the root (memory index 0): its exact box, in the build info
     boxes[k] = impl.info.root_lo[k];
@@ -93,11 +94,11 @@ HostTree download(Context& context, const Bvh& bvh) {
   t.info = impl.info;
   const std::size_t n = impl.prim_count;
   if (n == 0) return t;
-  if (impl.implicit) {
+  if (const detail::ImplicitTree* tree = impl.implicit()) {
     using namespace detail;
     t.implicit = true;
-    const OibvhShape shape = oibvh_shape(static_cast<uint>(n), impl.implicit_shift);
-    t.quantized = impl.implicit_quantized;
+    const OibvhShape shape = oibvh_shape(static_cast<uint>(n), tree->shift);
+    t.quantized = tree->quantized;
     const std::vector<float> boxes = implicit_boxes(context, bvh);
     const uint internal = shape.node_count - shape.leaves;  // the levels above the leaves
     t.nodes.resize(internal);
@@ -121,7 +122,7 @@ HostTree download(Context& context, const Bvh& bvh) {
       }
     }
   } else {
-    t.nodes = ctx.download<detail::BvhNode>(impl.nodes, n - 1, "nodes");
+    t.nodes = ctx.download<detail::BvhNode>(impl.binary()->nodes, n - 1, "nodes");
   }
   t.tris = ctx.download<detail::TriVerts>(impl.tris, n, "tris");
   t.order = ctx.download<std::uint32_t>(impl.order, n, "order");
