@@ -55,9 +55,9 @@ struct QueryBuffers {
 };
 
 // What a traversal provides to the one launch path (run_traversal): the kernel (looked up by
-// the plan) and its name, the tuning key, the work-items, the function that sets every argument
-// of the kernel (the query's buffers around the tree's), and for kernels with a stack the
-// status word's overflow message (null: the kernel has no status word).
+// the plan) and its name (the tuning key), the work-items, the function that sets every
+// argument of the kernel (the query's buffers around the tree's), and for kernels with a stack
+// its size and the status word's overflow message (null: the kernel has no status word).
 struct TraversalPlan {
   cl::Kernel* kernel = nullptr;
   const char* name = nullptr;
@@ -152,29 +152,45 @@ TraversalPlan plan_stackless(ContextImpl& ctx, std::span<const Ray> rays,
 // The traversals of an implicit tree (lib/implicit.cpp): the stack kernel (of
 // kernels/traverse_stack.cl, sharing its program and STACK_SIZE with the binary trees'
 // kernels) or the stackless one (kernels/traverse_bk.cl, the node indices as keys: no hash).
-void set_implicit_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q, bool status) {
+// The implicit tree's arguments: its boxes and, where quantised, frames (full precision, the
+// kernels never read the frames: any valid buffer will do).
+struct ImplicitArgs {
+  const Buffer& boxes;
+  OibvhShape shape;
+  const Buffer& frames;
+  OibvhFrames at;
+};
+
+ImplicitArgs implicit_args(const BvhImpl& bvh) {
   const ImplicitTree& tree = *bvh.implicit();
   const OibvhShape shape = oibvh_shape(bvh.prim_count, tree.shift);
-  const OibvhFrames at = oibvh_frames(shape);
-  // Full precision, the kernels never read the frames: any valid buffer will do.
-  const Buffer& frames = tree.quantized ? tree.frames : tree.boxes;
-  if (status && q.counters != nullptr) {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, q.out, q.status, *q.counters);
-  } else if (status) {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, q.out, q.status);
-  } else if (q.counters != nullptr) {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, q.out, *q.counters);
+  return {tree.boxes, shape, tree.quantized ? tree.frames : tree.boxes, oibvh_frames(shape)};
+}
+
+void set_implicit_stack_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
+  const ImplicitArgs t = implicit_args(bvh);
+  if (q.counters != nullptr) {
+    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
+                          t.at, q.out, q.status, *q.counters);
   } else {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.boxes, bvh.tris, bvh.order, shape, frames,
-                          at, q.out);
+    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
+                          t.at, q.out, q.status);
+  }
+}
+
+void set_implicit_stackless_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
+  const ImplicitArgs t = implicit_args(bvh);
+  if (q.counters != nullptr) {
+    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
+                          t.at, q.out, *q.counters);
+  } else {
+    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
+                          t.at, q.out);
   }
 }
 
 std::string implicit_overflow(std::string_view call, const BvhImpl& bvh, unsigned) {
-  return std::string(call) + ": the traversal stack overflowed on an implicit tree of " + "depth " +
+  return std::string(call) + ": the traversal stack overflowed on an implicit tree of depth " +
          std::to_string(bvh.info.depth) + " (an internal error)";
 }
 
@@ -193,23 +209,9 @@ TraversalPlan plan_implicit(ContextImpl& ctx, const BvhImpl& bvh, const Implicit
             : (query.any ? "traverse_bk_implicit_any" : "traverse_bk_implicit_closest");
   cl::Kernel& kernel = ctx.kernel(stack ? kFile : "traverse_bk.cl", name, defines);
   if (stack) {
-    return {&kernel,
-            name,
-            rays.size(),
-            [](cl::Kernel& k, const BvhImpl& b, const QueryBuffers& q) {
-              set_implicit_args(k, b, q, true);
-            },
-            stack_size,
-            implicit_overflow};
+    return {&kernel, name, rays.size(), set_implicit_stack_args, stack_size, implicit_overflow};
   }
-  return {&kernel,
-          name,
-          rays.size(),
-          [](cl::Kernel& k, const BvhImpl& b, const QueryBuffers& q) {
-            set_implicit_args(k, b, q, false);
-          },
-          0,
-          nullptr};
+  return {&kernel, name, rays.size(), set_implicit_stackless_args, 0, nullptr};
 }
 
 // The traversal of the query over the tree's kind: every kernel's plan.

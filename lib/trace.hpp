@@ -1,4 +1,5 @@
-// Internals of trace() and occluded() that tests check directly.
+// Internals of trace() and occluded() (lib/trace.cpp): the traversal stage's scratch, and the
+// sizes and choices of its launch plans, which tests check directly.
 #pragma once
 
 #include <cstddef>
