@@ -14,6 +14,7 @@
 #include <string>
 #include <string_view>
 #include <typeindex>
+#include <utility>
 #include <vector>
 
 #include "clbvh/clbvh.hpp"
@@ -23,10 +24,22 @@
 namespace clbvh::detail {
 
 /// A device buffer that keeps its allocation across uses: ensure() only reallocates when the
-/// request outgrows it (first-touch allocation is slow on the CPU devices we test on).
+/// request outgrows it (first-touch allocation is slow on the CPU devices we test on). A move
+/// leaves the source empty (capacity 0), so that a moved-from buffer is never pooled.
 struct Buffer {
   cl::Buffer mem;
   std::size_t capacity = 0;  // bytes
+
+  Buffer() = default;
+  Buffer(const Buffer&) = default;
+  Buffer& operator=(const Buffer&) = default;
+  Buffer(Buffer&& other) noexcept
+      : mem(std::move(other.mem)), capacity(std::exchange(other.capacity, 0)) {}
+  Buffer& operator=(Buffer&& other) noexcept {
+    mem = std::move(other.mem);
+    capacity = std::exchange(other.capacity, 0);
+    return *this;
+  }
 };
 
 /// Device buffers released by destroyed BVHs (and outgrown scratch buffers), kept for the next

@@ -7,6 +7,7 @@
 #include "lib/build.hpp"
 
 #include <chrono>
+#include <memory>
 #include <sstream>
 #include <string>
 #include <utility>
@@ -124,8 +125,15 @@ void start_tree(const ContextImpl& ctx, const Mesh& mesh, const BuildOptions& op
   bvh.info.root = CLBVH_INVALID;
 }
 
-// The sorted Morton codes on their way to the builder.
+// The sorted Morton codes on their way to the builder; keys not moved into a tree (an
+// exception before the builder took them) go back to the pool.
 struct Codes {
+  explicit Codes(std::shared_ptr<BufferPool> p) : pool(std::move(p)) {}
+  Codes(const Codes&) = delete;
+  Codes& operator=(const Codes&) = delete;
+  ~Codes() { pool->give(keys); }
+
+  std::shared_ptr<BufferPool> pool;
   Buffer keys;                // sorted; moved into the tree (given back by Implicit)
   unsigned bits = 30;         // 30 or 63
   cl_uint duplicates = 0;     // a deferred count lands here with the builder's last read
@@ -276,7 +284,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& given) {
   // docs/DECISIONS.md): no kernel is enqueued before validate() returns, and an exception from
   // here on waits for the queue, so that the copies never read a mesh the caller has freed (nor
   // write a count into `codes`, declared first so that it outlives the wait).
-  Codes codes;
+  Codes codes(ctx.pool());
   const DrainOnUnwind drain(ctx);
   const ContextImpl::Mark t0 = ctx.marker();
   upload_mesh(ctx, mesh.vertices, mesh.triangles, ws.mesh);
