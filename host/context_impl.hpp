@@ -1,6 +1,7 @@
-// The OpenCL state behind clbvh::Context: device, queue, compiled programs, reusable buffers,
-// and the one launch path every kernel goes through. Algorithms in lib/ use this narrow
-// interface and never create queues or programs themselves.
+// The OpenCL state behind clbvh::Context: device, queue, compiled programs, the buffer pool,
+// per-context services (the stages' Workspace, lib/workspace.hpp), and the one launch path every
+// kernel goes through. Algorithms in lib/ use this narrow interface and never create queues or
+// programs themselves.
 #pragma once
 
 #include <chrono>
@@ -13,6 +14,7 @@
 #include <string>
 #include <string_view>
 #include <typeindex>
+#include <utility>
 #include <vector>
 
 #include "clbvh/clbvh.hpp"
@@ -22,10 +24,22 @@
 namespace clbvh::detail {
 
 /// A device buffer that keeps its allocation across uses: ensure() only reallocates when the
-/// request outgrows it (first-touch allocation is slow on the CPU devices we test on).
+/// request outgrows it (first-touch allocation is slow on the CPU devices we test on). A move
+/// leaves the source empty (capacity 0), so that a moved-from buffer is never pooled.
 struct Buffer {
   cl::Buffer mem;
   std::size_t capacity = 0;  // bytes
+
+  Buffer() = default;
+  Buffer(const Buffer&) = default;
+  Buffer& operator=(const Buffer&) = default;
+  Buffer(Buffer&& other) noexcept
+      : mem(std::move(other.mem)), capacity(std::exchange(other.capacity, 0)) {}
+  Buffer& operator=(Buffer&& other) noexcept {
+    mem = std::move(other.mem);
+    capacity = std::exchange(other.capacity, 0);
+    return *this;
+  }
 };
 
 /// Device buffers released by destroyed BVHs (and outgrown scratch buffers), kept for the next
@@ -242,15 +256,8 @@ class ContextImpl {
   /// Waits for everything enqueued so far.
   void finish(std::string_view what);
 
-  /// A scratch buffer of this context, shared by every build and query (allocated once, grown
-  /// when needed), e.g. scratch("sort keys").
-  Buffer& scratch(std::string_view name) {
-    auto it = scratch_.find(name);
-    if (it == scratch_.end()) it = scratch_.emplace(std::string(name), Buffer{}).first;
-    return it->second;
-  }
-
-  /// One default-constructed T per context, for stateful helpers such as the radix sorter.
+  /// One default-constructed T per context: the stages' scratch (Workspace, lib/workspace.hpp)
+  /// and settings such as HlbvhLaunch.
   template <class T>
   T& service() {
     auto& slot = services_[std::type_index(typeid(T))];
@@ -305,7 +312,6 @@ class ContextImpl {
   ContextOptions options_;
   std::map<std::string, cl::Program, std::less<>> programs_;  // key: file + '\n' + defines
   std::map<std::string, cl::Kernel, std::less<>> kernels_;    // key: program key + '\n' + name
-  std::map<std::string, Buffer, std::less<>> scratch_;
   std::map<std::type_index, std::shared_ptr<void>> services_;
   std::shared_ptr<BufferPool> pool_;
   TuningTable tuning_;
