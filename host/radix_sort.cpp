@@ -36,7 +36,8 @@ constexpr std::size_t kGpuLocalBudget = 32 * 1024;  // bytes per group a default
 constexpr std::size_t kScanRounds = 16;  // rounds of `local` entries per multi-group segment
 constexpr std::size_t kSubBins = 16;     // 2^RADIX_SORT_SUB_BITS
 
-const char* const kFile = "radix_sort.cl";
+const char* const kFile = "build/radix_sort.cl";
+const char* const kScanFile = "build/scan.cl";
 
 // Loop iterations of one cpu-shaped work-item beyond those over its keys: the digit loops of
 // a pass (clearing, scanning and flushing 2^8 digits, the flush up to a 16-entry line each).
@@ -108,14 +109,14 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
   cl::Kernel& count = key_kernel(ctx, cpu ? "cpu_count" : "gpu_count", key_bits);
   cl::Kernel& scatter = key_kernel(ctx, cpu ? "cpu_scatter" : "gpu_scatter", key_bits);
   std::size_t pass_max = std::min(kernel_max_local(ctx, count), kernel_max_local(ctx, scatter));
-  std::size_t scan_max = kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan"));
+  std::size_t scan_max = kernel_max_local(ctx, ctx.kernel(kScanFile, "radix_sort_scan"));
   if (cpu) {
     cl::Kernel& buckets = key_kernel(ctx, "cpu_buckets", key_bits);
     pass_max = std::min(pass_max, kernel_max_local(ctx, buckets));
   } else {
     scan_max =
-        std::min({scan_max, kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_reduce")),
-                  kernel_max_local(ctx, ctx.kernel(kFile, "radix_sort_scan_apply"))});
+        std::min({scan_max, kernel_max_local(ctx, ctx.kernel(kScanFile, "radix_sort_scan_reduce")),
+                  kernel_max_local(ctx, ctx.kernel(kScanFile, "radix_sort_scan_apply"))});
   }
 
   if (cpu) {
@@ -126,7 +127,7 @@ SortPlan RadixSorter::plan(ContextImpl& ctx, unsigned key_bits, const SortConfig
     plan.local = std::max(plan.local, std::min(ctx.min_loop_group(), pass_max));
     plan.scan_local =
         std::min(config.local != 0 ? config.local
-                                   : ctx.local_size(ctx.kernel(kFile, "radix_sort_scan"),
+                                   : ctx.local_size(ctx.kernel(kScanFile, "radix_sort_scan"),
                                                     "radix_sort_scan", kCpuScanLocal),
                  scan_max);
     plan.blocks = config.blocks != 0
@@ -225,7 +226,7 @@ void RadixSorter::sort_cpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
 
   cl::Kernel& count = key_kernel(ctx, "cpu_count", key_bits);
   cl::Kernel& scatter = key_kernel(ctx, "cpu_scatter", key_bits);
-  cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
+  cl::Kernel& scan = ctx.kernel(kScanFile, "radix_sort_scan");
   // Blocks own whole 64-byte lines of keys; every block is non-empty. A default plan keeps
   // blocks of at least kCpuMinChunk keys.
   std::size_t wanted =
@@ -340,7 +341,7 @@ void RadixSorter::sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
 }
 
 void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t local) {
-  cl::Kernel& scan = ctx.kernel(kFile, "radix_sort_scan");
+  cl::Kernel& scan = ctx.kernel(kScanFile, "radix_sort_scan");
   const std::size_t segment = local * kScanRounds;
   if (count <= segment) {  // one group scans it all
     ContextImpl::set_args(scan, counts_, offsets_, cl_uint(count),
@@ -349,8 +350,8 @@ void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t lo
     return;
   }
   // Reduce segments, scan their sums in one group, then scan each segment from its base.
-  cl::Kernel& reduce = ctx.kernel(kFile, "radix_sort_scan_reduce");
-  cl::Kernel& apply = ctx.kernel(kFile, "radix_sort_scan_apply");
+  cl::Kernel& reduce = ctx.kernel(kScanFile, "radix_sort_scan_reduce");
+  cl::Kernel& apply = ctx.kernel(kScanFile, "radix_sort_scan_apply");
   const std::size_t segments = (count + segment - 1) / segment;
   ctx.ensure(partials_, segments * sizeof(cl_uint), "radix sort scan partials");
   ctx.ensure(partial_offsets_, segments * sizeof(cl_uint), "radix sort scan partials");

@@ -29,8 +29,8 @@ void upload_mesh(ContextImpl& ctx, std::span<const glm::vec3> vertices,
 void compute_bounds(ContextImpl& ctx, DeviceMesh& mesh, Buffer& partials, Buffer& bounds,
                     const BoundsConfig& config) {
   const bool cpu = ctx.cpu_shape();
-  cl::Kernel& partial = ctx.kernel("morton.cl", "morton_bounds_partial");
-  cl::Kernel& final = ctx.kernel("morton.cl", "morton_bounds_final");
+  cl::Kernel& partial = ctx.kernel("build/bounds.cl", "morton_bounds_partial");
+  cl::Kernel& final = ctx.kernel("build/bounds.cl", "morton_bounds_final");
   const std::size_t local = config.local != 0
                                 ? config.local
                                 : ctx.local_size(partial, "morton_bounds_partial",
@@ -75,7 +75,7 @@ void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& boun
   const bool lanes = shape == MortonShape::Lanes;
   const char* name = lanes ? (wide ? "morton_codes63_lanes" : "morton_codes30_lanes")
                            : (wide ? "morton_codes63" : "morton_codes30");
-  cl::Kernel& kernel = ctx.kernel("morton.cl", name);
+  cl::Kernel& kernel = ctx.kernel("build/morton.cl", name);
   // One tuning key for both shapes (the device type picks the shape).
   const char* key = wide ? "morton_codes63" : "morton_codes30";
   if (local == 0) local = ctx.local_size(kernel, key, clamp_local(ctx, kernel, 256), true);
@@ -90,8 +90,8 @@ Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer&
                          const Buffer& keys30, Buffer& keys63, Buffer& order,
                          const Refine63Scratch& scratch, std::size_t local) {
   const cl_uint n = mesh.prim_count;
-  cl::Kernel& codes = ctx.kernel("morton.cl", "morton_refine63_codes");
-  cl::Kernel& runs = ctx.kernel("morton.cl", "morton_refine63_runs");
+  cl::Kernel& codes = ctx.kernel("build/morton.cl", "morton_refine63_codes");
+  cl::Kernel& runs = ctx.kernel("build/morton.cl", "morton_refine63_runs");
   const std::size_t codes_local = local != 0 ? local
                                              : ctx.local_size(codes, "morton_refine63_codes",
                                                               clamp_local(ctx, codes, 256), true);
@@ -117,7 +117,7 @@ Refine63 refine_morton63(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer&
 
 void gather_triangles(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& order, Buffer& tris,
                       std::size_t local) {
-  cl::Kernel& kernel = ctx.kernel("morton.cl", "morton_gather_triangles");
+  cl::Kernel& kernel = ctx.kernel("build/gather.cl", "morton_gather_triangles");
   if (local == 0) {
     local = ctx.local_size(kernel, "morton_gather_triangles", clamp_local(ctx, kernel, 256), true);
   }

@@ -53,7 +53,7 @@ void count_duplicates(ContextImpl& ctx, const Buffer& keys, bool wide, std::uint
                       Buffer& counter, bool deferred, cl_uint* dups) {
   *dups = 0;
   if (n < 2) return;
-  cl::Kernel& kernel = ctx.kernel("morton.cl", "morton_count_duplicates");
+  cl::Kernel& kernel = ctx.kernel("build/morton.cl", "morton_count_duplicates");
   const std::size_t items = std::min<std::size_t>(n, 256);
   const auto per_item = static_cast<cl_uint>((n + items - 1) / items);
   ctx.ensure(counter, sizeof(cl_uint), "duplicate counter");
@@ -115,7 +115,7 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
   // Without clusters the cluster arguments are unused; any buffer stands in for them.
   const Buffer& first = clusters.count > 1 ? *clusters.first : s.info;
   const Buffer& records = clusters.count > 1 ? *clusters.records : s.info;
-  cl::Kernel& kernel = ctx.kernel("apetrei.cl", "apetrei_build");
+  cl::Kernel& kernel = ctx.kernel("build/apetrei.cl", "apetrei_build");
   // The sorted triangles first (a refit's moved vertices too); 0: the tuned or default size.
   gather_triangles(ctx, s.mesh, bvh.order, bvh.tris, bvh.local_size);
   const std::uint32_t chunk = apetrei_chunk(ctx, kernel);

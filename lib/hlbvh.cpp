@@ -104,17 +104,17 @@ void find_clusters(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s) {
   ctx.ensure(s.chunk_counts, c.chunks * sizeof(cl_uint), "hlbvh chunk counts");
   ctx.ensure(s.first, (std::size_t{n} + 1) * sizeof(cl_uint), "hlbvh cluster starts");
 
-  cl::Kernel& count = ctx.kernel("hlbvh.cl", "hlbvh_count_boundaries");
+  cl::Kernel& count = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_count_boundaries");
   ContextImpl::set_args(count, bvh.keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
                         s.chunk_counts);
   launch_chunks(ctx, bvh, count, "hlbvh_count_boundaries", c);
-  cl::Kernel& scan = ctx.kernel("hlbvh.cl", "hlbvh_scan_counts");
+  cl::Kernel& scan = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_scan_counts");
   const std::size_t scan_local =
       ctx.local_size(scan, "hlbvh_scan_counts", fit_local(ctx, scan, 64));
   ContextImpl::set_args(scan, s.chunk_counts, chunks, cl_uint{n}, s.header, s.first,
                         cl::Local(scan_local * sizeof(cl_uint)));
   ctx.launch(scan, scan_local, scan_local);
-  cl::Kernel& write = ctx.kernel("hlbvh.cl", "hlbvh_write_firsts");
+  cl::Kernel& write = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_write_firsts");
   ContextImpl::set_args(write, bvh.keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
                         s.chunk_counts, s.first);
   launch_chunks(ctx, bvh, write, "hlbvh_write_firsts", c);
@@ -135,11 +135,11 @@ void choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, unsign
   Buffer& histogram = ctx.scratch("hlbvh prefix histogram");
   ctx.ensure(histogram, 64 * sizeof(cl_uint), "hlbvh prefix histogram");
   ctx.fill(histogram, 0u, 64 * sizeof(cl_uint), "the HLBVH prefix histogram");
-  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_prefix_histogram");
+  cl::Kernel& kernel = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_prefix_histogram");
   ContextImpl::set_args(kernel, bvh.keys, wide, cl_uint{n}, c.per_item,
                         static_cast<cl_uint>(c.chunks), histogram);
   launch_chunks(ctx, bvh, kernel, "hlbvh_prefix_histogram", c);
-  cl::Kernel& choose = ctx.kernel("hlbvh.cl", "hlbvh_choose_bits");
+  cl::Kernel& choose = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_choose_bits");
   ContextImpl::set_args(choose, histogram, cl_uint{code_bits}, cl_uint{min_bits}, cl_uint{max_bits},
                         cl_uint{n}, cl_uint{kSahPrimsPerCluster}, s.header);
   ctx.launch(choose, 1, 1);
@@ -190,7 +190,7 @@ void run_cluster_sah(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
   ctx.ensure(boxes, words * 6 * sizeof(float), "hlbvh sah boxes");
   ctx.ensure(list, words * sizeof(cl_uint), "hlbvh sah list");
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
-  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
+  cl::Kernel& kernel = ctx.kernel("build/hlbvh_cluster_sah.cl", "hlbvh_cluster_sah");
   ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
                         s.mesh.triangles, cl_uint{bvh.max_leaf_size}, s.bounds, order_out, bvh.tris,
                         bvh.nodes, bvh.clusters, bvh.cluster_nodes, boxes, list, slots);
@@ -212,7 +212,7 @@ std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t n,
   // At most n clusters, cut into at most n / kSahChunk + 1 more runs.
   const std::size_t most = std::size_t{n} + n / kSahChunk + 1;
   ctx.ensure(cut, (most + 1) * sizeof(cl_uint), "hlbvh chunked starts");
-  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_chunk_clusters");
+  cl::Kernel& kernel = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_chunk_clusters");
   ContextImpl::set_args(kernel, s.first, cl_uint{kSahChunk}, s.header, cut);
   ctx.launch(kernel, 1, 1);
   cl_uint header[kHeaderWords] = {};
@@ -238,7 +238,7 @@ void run_finish(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScratch& h
   // The slots of the top-level splits come from the cluster starts; the records joined are
   // the units'.
   const Units units = units_of(bvh);
-  cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
+  cl::Kernel& finish = ctx.kernel("build/hlbvh_finish.cl", "hlbvh_finish");
   ContextImpl::set_args(finish, cl_uint{units.count}, bvh.cluster_first, bvh.clusters, *units.links,
                         bvh.top_link, bvh.nodes, s.flags, s.aux, s.info, s.bounds, hs.status);
   ctx.launch(finish, units.count,
@@ -256,7 +256,7 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
                       unsigned bins) {
   const std::uint32_t n = bvh.prim_count;
   const std::uint32_t count = bvh.cluster_count;
-  cl::Kernel& boxes = ctx.kernel("hlbvh.cl", "hlbvh_cluster_boxes");
+  cl::Kernel& boxes = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_cluster_boxes");
   ContextImpl::set_args(boxes, bvh.cluster_first, cl_uint{count}, bvh.order, s.mesh.vertices,
                         s.mesh.triangles, bvh.clusters);
   ctx.launch(boxes, count, auto_local(ctx, bvh, boxes));
@@ -274,11 +274,11 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
   ctx.ensure(new_order, std::size_t{n} * sizeof(cl_uint), "hlbvh sah order");
   ctx.ensure(unit_end, count * sizeof(cl_uint), "hlbvh unit ends");
   ctx.ensure(unit_link_at, count * kLinkBytes, "hlbvh unit links");
-  cl::Kernel& layout = ctx.kernel("hlbvh.cl", "hlbvh_layout");
+  cl::Kernel& layout = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_layout");
   ContextImpl::set_args(layout, bvh.cluster_first, cl_uint{count}, bvh.cluster_link, at, new_first,
                         new_link);
   ctx.launch(layout, 1, 1);
-  cl::Kernel& permute = ctx.kernel("hlbvh.cl", "hlbvh_permute");
+  cl::Kernel& permute = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_permute");
   ContextImpl::set_args(permute, bvh.cluster_first, new_first, at, cl_uint{count}, bvh.order,
                         new_order);
   ctx.launch(permute, count, auto_local(ctx, bvh, permute));
@@ -293,13 +293,13 @@ void build_sah_layout(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, HlbvhScra
 
   ensure_flags(ctx, s.flags, n);
   ctx.fill(unit_end, 0u, count * sizeof(cl_uint), "the HLBVH unit ends");
-  cl::Kernel& units = ctx.kernel("hlbvh.cl", "hlbvh_units");
+  cl::Kernel& units = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_units");
   ContextImpl::set_args(units, cl_uint{count}, bvh.cluster_first, bvh.cluster_link, bvh.top_link,
                         s.flags, unit_end, unit_link_at);
   ctx.launch(units, count, auto_local(ctx, bvh, units));
   ctx.ensure(bvh.unit_first, first_bytes, "HLBVH unit starts");
   ctx.ensure(bvh.unit_link, count * kLinkBytes, "HLBVH unit links");
-  cl::Kernel& list = ctx.kernel("hlbvh.cl", "hlbvh_unit_list");
+  cl::Kernel& list = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_unit_list");
   ContextImpl::set_args(list, cl_uint{count}, bvh.cluster_first, unit_end, unit_link_at, hs.header,
                         bvh.unit_first, bvh.unit_link);
   ctx.launch(list, 1, 1);
@@ -345,13 +345,13 @@ void build_top_two_launches(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, Hlb
   const auto spread = static_cast<cl_uint>(cpu ? 4 * units : 64);
   Buffer& queue = ctx.scratch("hlbvh top queue");
   ctx.ensure(queue, 3 * sizeof(cl_uint), "hlbvh top queue");
-  cl::Kernel& group = ctx.kernel("hlbvh.cl", "hlbvh_top_group");
+  cl::Kernel& group = ctx.kernel("build/hlbvh_top.cl", "hlbvh_top_group");
   const std::size_t local = top_local(ctx, bvh, group, "hlbvh_top_group");
   ContextImpl::set_args(group, bvh.clusters, cl_uint{count}, cl_uint{bins}, spread, *s.entries[0],
                         *s.entries[1], *s.tasks[0], *s.tasks[1], bvh.cluster_link, bvh.top_link,
                         b.bounds, s.status, queue, cl::Local(local * 6 * sizeof(float)));
   ctx.launch(group, local, local);
-  cl::Kernel& subtrees = ctx.kernel("hlbvh.cl", "hlbvh_top_subtrees");
+  cl::Kernel& subtrees = ctx.kernel("build/hlbvh_top.cl", "hlbvh_top_subtrees");
   ContextImpl::set_args(subtrees, cl_uint{bins}, *s.entries[0], *s.entries[1], *s.tasks[0],
                         *s.tasks[1], bvh.cluster_link, bvh.top_link, b.bounds, s.status, queue);
   const std::size_t sub_local = top_local(ctx, bvh, subtrees, "hlbvh_top_subtrees");
@@ -379,7 +379,7 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
   ctx.ensure(s.level_counts, (std::size_t{count} + 3) * kCountStride * sizeof(cl_uint),
              "hlbvh level counts");
 
-  cl::Kernel& init = ctx.kernel("hlbvh.cl", "hlbvh_init");
+  cl::Kernel& init = ctx.kernel("build/hlbvh_top.cl", "hlbvh_init");
   const std::size_t init_local = ctx.local_size(init, "hlbvh_init", fit_local(ctx, init, 64));
   ContextImpl::set_args(init, bvh.clusters, cl_uint{count}, *s.entries[0], *s.tasks[0],
                         s.level_counts, s.status, cl::Local(init_local * 6 * sizeof(float)));
@@ -388,7 +388,7 @@ void build_top(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& b, HlbvhScratch& s,
   // One task is one work-item's serial loop. On a CPU, groups of one spread the tasks over the
   // cores, and groups of 32 keep very many tasks from contending for the queue counter (and
   // make launches past the last level cheap); a GPU needs full groups.
-  cl::Kernel& split = ctx.kernel("hlbvh.cl", "hlbvh_split");
+  cl::Kernel& split = ctx.kernel("build/hlbvh_top.cl", "hlbvh_split");
   const bool cpu = serial_top(ctx);
   // (A GPU may allow less than 64 for this kernel's large private arrays.)
   const std::size_t gpu_local = fit_local(ctx, split, 64);
@@ -544,7 +544,7 @@ void refit_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s) {
     ensure_mail(ctx, s.aux, bvh.prim_count);
     ctx.ensure(s.info, sizeof(BuildInfo), "build info");
     const Units units = units_of(bvh);
-    cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah_refit");
+    cl::Kernel& kernel = ctx.kernel("build/hlbvh_cluster_sah.cl", "hlbvh_cluster_sah_refit");
     ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, s.mesh.vertices,
                           s.mesh.triangles, bvh.cluster_nodes, s.bounds, bvh.tris, bvh.nodes,
                           bvh.clusters);

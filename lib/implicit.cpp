@@ -15,7 +15,7 @@
 namespace clbvh::detail {
 namespace {
 
-const char* const kFile = "oibvh.cl";
+const char* const kFile = "build/oibvh.cl";
 
 // The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
 constexpr std::uint32_t kSubtreeLevels = 6;
@@ -255,7 +255,8 @@ void run_implicit_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<cons
   const char* name = stack
                          ? (any ? "traverse_stack_implicit_any" : "traverse_stack_implicit_closest")
                          : (any ? "traverse_bk_implicit_any" : "traverse_bk_implicit_closest");
-  cl::Kernel& kernel = ctx.kernel(stack ? "traverse_stack.cl" : "traverse_bk.cl", name, defines);
+  cl::Kernel& kernel =
+      ctx.kernel(stack ? "trace/implicit_stack.cl" : "trace/implicit_stackless.cl", name, defines);
   const std::size_t local = traversal_local(ctx, kernel, options, name, call);
 
   const auto count = static_cast<cl_uint>(rays.size());

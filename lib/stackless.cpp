@@ -26,7 +26,8 @@
 namespace clbvh::detail {
 namespace {
 
-const char* const kFile = "traverse_bk.cl";
+const char* const kFile = "trace/stackless.cl";
+const char* const kHashFile = "build/bk_hash.cl";
 
 // Bucket seeds tried before the fallback.
 constexpr std::uint32_t kAttempts = 8;
@@ -157,10 +158,10 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
   const unsigned per_item_bits = ctx.cpu_shape() ? 7 : 4;
   const auto top_levels =
       std::min(16u, static_cast<unsigned>(std::bit_width(inner >> per_item_bits)));
-  cl::Kernel& keys = ctx.kernel(kFile, "traverse_bk_keys");
-  cl::Kernel& reduce = ctx.kernel(kFile, "traverse_bk_scan_reduce");
-  cl::Kernel& top = ctx.kernel(kFile, "traverse_bk_scan_top");
-  cl::Kernel& tables = ctx.kernel(kFile, "traverse_bk_tables");
+  cl::Kernel& keys = ctx.kernel(kHashFile, "traverse_bk_keys");
+  cl::Kernel& reduce = ctx.kernel(kHashFile, "traverse_bk_scan_reduce");
+  cl::Kernel& top = ctx.kernel(kHashFile, "traverse_bk_scan_top");
+  cl::Kernel& tables = ctx.kernel(kHashFile, "traverse_bk_tables");
   const std::size_t keys_local = hash_local(ctx, bvh, keys, "traverse_bk_keys", local);
   const std::size_t reduce_local = hash_local(ctx, bvh, reduce, "traverse_bk_scan_reduce", local);
   const std::size_t top_local =
@@ -280,7 +281,7 @@ std::vector<HashLookup> stackless_lookup(ContextImpl& ctx, const BvhImpl& bvh,
   Buffer key_buffer, out;
   ctx.upload(key_buffer, keys, "lookup keys");
   ctx.ensure(out, keys.size() * sizeof(HashLookup), "lookup results");
-  cl::Kernel& kernel = ctx.kernel(kFile, "traverse_bk_lookup");
+  cl::Kernel& kernel = ctx.kernel(kHashFile, "traverse_bk_lookup");
   ContextImpl::set_args(kernel, key_buffer, static_cast<cl_uint>(keys.size()), bvh.bk_heads,
                         bvh.bk_table, cl_uint{bvh.bk_buckets}, cl_uint{bvh.bk_bucket_seed}, out);
   ctx.launch(kernel, keys.size(), fit_local(ctx, kernel, 64));

@@ -32,7 +32,8 @@ static_assert(sizeof(TraversalCounters) == 8, "the kernels write counters as uin
 // loop, so traversal does not care much there; 64 is two warps / one wavefront on GPUs.
 constexpr std::size_t kDefaultLocal = 64;
 
-const char* const kFile = "traverse_stack.cl";
+const char* const kFile = "trace/stack.cl";
+const char* const kPacketFile = "trace/packet.cl";
 
 struct Query {
   const char* call;  // "trace" or "occluded", for messages
@@ -72,7 +73,7 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
     if (stats) defines += " -DCLBVH_STATS=1";
     name = query.any ? "traverse_stack_any" : "traverse_stack_closest";
   }
-  cl::Kernel& kernel = ctx.kernel(kFile, name, defines);
+  cl::Kernel& kernel = ctx.kernel(packets ? kPacketFile : kFile, name, defines);
   const std::size_t local = traversal_local(ctx, kernel, options, name, query.call);
 
   const auto count = static_cast<cl_uint>(rays.size());

@@ -130,7 +130,8 @@ TEST(Apetrei, LargeExplicitSizesAreLoweredAndReported) {
   const Mesh mesh = scenes::random_soup(3001, 12);
   auto& ctx = test_context().impl();
   const auto reference = test::download(test_context(), build(test_context(), mesh, apetrei(4)));
-  const std::size_t limit = ctx.launch_limit(ctx.kernel("apetrei.cl", "apetrei_build")).max_local;
+  const std::size_t limit =
+      ctx.launch_limit(ctx.kernel("build/apetrei.cl", "apetrei_build")).max_local;
   const std::size_t cap = test_context().device_type() == DeviceType::Gpu
                               ? limit
                               : std::min(limit, detail::kApetreiMaxLocal);

@@ -65,7 +65,7 @@ TEST(Context, KernelBuildFailureCarriesTheBuildLog) {
   o.build_options = "-Dload_vertex=(";
   Context broken(o);
   const std::string msg = message_of([&] { build(broken, scenes::random_soup(10, 1)); });
-  EXPECT_NE(msg.find("building kernels/morton.cl"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("building kernels/build/bounds.cl"), std::string::npos) << msg;
   EXPECT_NE(msg.find("CL_BUILD_PROGRAM_FAILURE"), std::string::npos) << msg;
   EXPECT_NE(msg.find("build log"), std::string::npos) << msg;
   EXPECT_NE(msg.find("morton.cl:"), std::string::npos) << "the log names file:line: " << msg;
@@ -94,7 +94,7 @@ TEST(Context, AbsurdWorkGroupSizeIsAClearErrorAndTheContextStaysUsable) {
       const Bvh bvh = build(test::test_context(), scenes::random_soup(100, 1), o);
       // Only where oibvh_build runs the device's largest group (not on PoCL's CPU device).
       EXPECT_NE(c.builder, Builder::Implicit) << "builds at " << c.local;
-      EXPECT_GE(ctx.launch_limit(ctx.kernel("oibvh.cl", "oibvh_build")).max_local, c.local);
+      EXPECT_GE(ctx.launch_limit(ctx.kernel("build/oibvh.cl", "oibvh_build")).max_local, c.local);
     } catch (const Error& e) {
       const std::string msg = e.what();
       EXPECT_EQ(e.kind, ErrorKind::DeviceLimit) << msg;
@@ -200,13 +200,29 @@ TEST(Context, EmbeddedKernelsAreOpenClC12) {
   // Every program builds with -cl-std=CL1.2 on this device (what a GPU driver would reject,
   // such as the 2.0 built-in ctz, fails here too).
   auto& ctx = test::test_context().impl();
-  for (const char* file : {"morton.cl", "radix_sort.cl", "apetrei.cl", "traverse_stack.cl"}) {
+  const std::pair<const char*, const char*> programs[] = {
+      {"build/bounds.cl", "morton_bounds_partial"},
+      {"build/morton.cl", "morton_codes30"},
+      {"build/scan.cl", "radix_sort_scan"},
+      {"build/radix_sort.cl", "radix_sort_cpu_count32"},
+      {"build/gather.cl", "morton_gather_triangles"},
+      {"build/apetrei.cl", "apetrei_build"},
+      {"build/hlbvh_clusters.cl", "hlbvh_count_boundaries"},
+      {"build/hlbvh_top.cl", "hlbvh_split"},
+      {"build/hlbvh_finish.cl", "hlbvh_finish"},
+      {"build/hlbvh_cluster_sah.cl", "hlbvh_cluster_sah"},
+      {"build/hlbvh_layout.cl", "hlbvh_layout"},
+      {"build/oibvh.cl", "oibvh_build"},
+      {"build/bk_hash.cl", "traverse_bk_keys"},
+      {"trace/stack.cl", "traverse_stack_closest"},
+      {"trace/packet.cl", "traverse_packet_closest"},
+      {"trace/stackless.cl", "traverse_bk_closest"},
+      {"trace/implicit_stack.cl", "traverse_stack_implicit_closest"},
+      {"trace/implicit_stackless.cl", "traverse_bk_implicit_closest"},
+  };
+  for (const auto& [file, kernel] : programs) {
     SCOPED_TRACE(file);
-    EXPECT_NO_THROW(ctx.kernel(file, file == std::string("morton.cl")    ? "morton_codes30"
-                                     : file == std::string("apetrei.cl") ? "apetrei_build"
-                                     : file == std::string("radix_sort.cl")
-                                         ? "radix_sort_scan"
-                                         : "traverse_stack_closest"));
+    EXPECT_NO_THROW(ctx.kernel(file, kernel));
   }
   EXPECT_NE(ctx.build_options("").find("-cl-std=CL1.2"), std::string::npos);
 }

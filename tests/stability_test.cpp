@@ -563,7 +563,7 @@ TEST(Stability, KernelBuildFailureNamesTheKernelAndTheContextStaysUsable) {
   hlbvh.builder = Builder::Hlbvh;
   for (int attempt = 0; attempt < 2; ++attempt) {  // a failed build is not cached as good
     const std::string msg = message_of([&] { build(broken, mesh, hlbvh); });
-    EXPECT_NE(msg.find("kernels/hlbvh.cl"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("kernels/build/hlbvh_top.cl"), std::string::npos) << msg;
     EXPECT_NE(msg.find("kernel hlbvh_"), std::string::npos) << "names the kernel: " << msg;
     EXPECT_NE(msg.find("CL_BUILD_PROGRAM_FAILURE"), std::string::npos) << msg;
     EXPECT_NE(msg.find("build log"), std::string::npos) << msg;
@@ -573,10 +573,10 @@ TEST(Stability, KernelBuildFailureNamesTheKernelAndTheContextStaysUsable) {
   const Bvh bvh = build(broken, mesh, apetrei);
   TraceOptions stack;
   stack.traversal = Traversal::Stack;
-  stack.packets = Packets::Off;  // the one-ray kernels (the packet ones share their program)
+  stack.packets = Packets::Off;  // the one-ray kernels (the packet ones are a program of their own)
   const std::string msg = message_of([&] { trace(broken, bvh, rays, stack); });
   EXPECT_NE(msg.find("kernel traverse_stack_closest"), std::string::npos) << msg;
-  EXPECT_NE(msg.find("kernels/traverse_stack.cl"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("kernels/trace/stack.cl"), std::string::npos) << msg;
   EXPECT_NE(msg.find("CL_BUILD_PROGRAM_FAILURE"), std::string::npos) << msg;
   EXPECT_NE(msg.find("build log"), std::string::npos) << msg;
   const std::string any_msg = message_of([&] { occluded(broken, bvh, rays, stack); });

@@ -586,7 +586,7 @@ TEST(Trace, StackOverflowIsFlagged) {
   const detail::BvhImpl& b = bvh.impl();
   for (const char* defines : {"-DSTACK_SIZE=4", "-DSTACK_SIZE=4 -DCLBVH_STACK_WIDE=1"}) {
     for (const char* name : {"traverse_stack_closest", "traverse_stack_any"}) {
-      cl::Kernel& kernel = ctx.kernel("traverse_stack.cl", name, defines);
+      cl::Kernel& kernel = ctx.kernel("trace/stack.cl", name, defines);
       detail::Buffer ray_buffer, out, status;
       ctx.upload(ray_buffer, std::span<const Ray>(rays), "rays");
       ctx.ensure(out, rays.size() * sizeof(Hit), "hits");

@@ -209,7 +209,7 @@ TEST(Tuning, TunedSizesReachTheLaunchesAndExplicitSizesWin) {
 
 TEST(Tuning, TunedSizesAreLoweredToTheKernelLimit) {
   auto& impl = test::test_context().impl();
-  cl::Kernel& k = impl.kernel("morton.cl", "morton_codes30");
+  cl::Kernel& k = impl.kernel("build/morton.cl", "morton_codes30");
   const std::size_t max = k.getWorkGroupInfo<CL_KERNEL_WORK_GROUP_SIZE>(impl.device());
   const detail::TuningTable saved = impl.tuning();
   impl.set_local_size("morton_codes30", max * 2);

@@ -13,6 +13,9 @@
 // boundaries are the free slots of the C - 1 top-level nodes. The work-item that completes a
 // cluster's root writes the cluster's record instead of going on.
 
+#include "handshake.h"
+#include "shared.h"
+
 // One child's figures, stored at its parent for the sibling that merges them.
 typedef struct ChildAux {
   float cost;   // SAH cost of the child's subtree (not yet divided by the root area)

@@ -39,6 +39,8 @@
 // by the root area are the SAH costs (cT = cI = 1, the convention of apetrei.cl).
 
 // The cut level of candidate c in a tree of leaf level L.
+#include "shared.h"
+
 inline uint oibvh_cut(uint leaf_level, uint c) { return clbvh_sub_sat(leaf_level, c); }
 
 // Node at `level` with box area `area` over `prims` primitives, children's costs left, right.
