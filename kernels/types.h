@@ -72,6 +72,26 @@ typedef struct BuildInfo {
   uint pad[3];
 } BuildInfo;
 
+/// The scalars of one apetrei_build launch (build/apetrei.cl says what each one steers), by
+/// value as the kernel's first argument; the buffers stay arguments of their own.
+typedef struct ApetreiParams {
+  uint wide;           // 4 bytes: nonzero: the keys are ulong (63-bit codes), else uint
+  uint n;              // 4 bytes: primitives (sorted leaves), >= 1
+  uint max_leaf;       // 4 bytes: collapse subtrees of at most this many primitives (<= 1: never)
+  uint refit;          // 4 bytes: nonzero keeps the stored collapse decisions, boxes only
+  uint cluster_shift;  // 4 bytes: prefix = key >> cluster_shift with clusters
+  uint cluster_count;  // 4 bytes: >= 2: clusters end where the prefix changes; <= 1: one tree
+  uint chunk;          // 4 bytes: sorted leaves per work-item, 1 .. CLBVH_APETREI_MAX_CHUNK
+} ApetreiParams;
+
+/// The scalars of one traversal launch over a binary BVH (trace/stack.cl, trace/packet.cl,
+/// trace/stackless.cl), by value as the kernel's first argument; read once into locals.
+typedef struct TraceLaunch {
+  uint ray_count;   // 4 bytes: rays; work-items at or past it do nothing
+  uint root;        // 4 bytes: BuildInfo::root
+  uint root_count;  // 4 bytes: BuildInfo::root_count (0: internal node root; > 0: a leaf root)
+} TraceLaunch;
+
 /// Bits of the traversal/build status words.
 #define CLBVH_STATUS_STACK_OVERFLOW 1u
 
@@ -367,6 +387,10 @@ static_assert(offsetof(clbvh::detail::HlbvhCluster, hi) == offsetof(clbvh::detai
 static_assert(offsetof(clbvh::detail::HlbvhCluster, count) ==
               offsetof(clbvh::detail::BvhChild, count));
 static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
+static_assert(sizeof(clbvh::detail::ApetreiParams) == 28);
+static_assert(offsetof(clbvh::detail::ApetreiParams, chunk) == 24);
+static_assert(sizeof(clbvh::detail::TraceLaunch) == 12);
+static_assert(offsetof(clbvh::detail::TraceLaunch, root_count) == 8);
 // traverse_bk_keys reads ref and count as words 3 and 7 of a child slot; traverse_bk_tables
 // takes a bucket of two keys from its stash alone.
 static_assert(offsetof(clbvh::detail::BvhChild, ref) == 12);

@@ -119,10 +119,10 @@ void run_apetrei(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, bool refit,
   // The sorted triangles first (a refit's moved vertices too); 0: the tuned or default size.
   gather_triangles(ctx, s.mesh, bvh.order, bvh.tris, bvh.local_size);
   const std::uint32_t chunk = apetrei_chunk(ctx, kernel);
-  ContextImpl::set_args(kernel, bvh.keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, bvh.tris,
-                        cl_uint{bvh.max_leaf_size}, cl_uint{refit ? 1u : 0u}, bvh.nodes, s.flags,
-                        s.aux, s.info, s.bounds, cl_uint{clusters.shift}, first,
-                        cl_uint{clusters.count}, records, cl_uint{chunk});
+  const ApetreiParams params{
+      wide ? 1u : 0u, n, bvh.max_leaf_size, refit ? 1u : 0u, clusters.shift, clusters.count, chunk};
+  ContextImpl::set_args(kernel, params, bvh.keys, bvh.tris, bvh.nodes, s.flags, s.aux, s.info,
+                        s.bounds, first, records);
   const std::size_t fallback = ctx.cpu_shape() ? kApetreiCpuLocal : default_build_local(ctx);
   std::size_t local = ctx.local_size(kernel, "apetrei_build", fallback, true);
   // PoCL keeps each work-item's private stack (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes) on

@@ -250,18 +250,17 @@ void run_stackless(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   const bool hashed = bvh.bk_buckets != 0;
   const Buffer& heads = hashed ? bvh.bk_heads : bvh.nodes;
   const Buffer& table = hashed ? bvh.bk_table : bvh.nodes;
-  const cl_uint root = bvh.info.root;
-  const cl_uint root_count = bvh.info.root_count;
+  const TraceLaunch launch{count, bvh.info.root, bvh.info.root_count};
   const cl_uint buckets = bvh.bk_buckets;
   const cl_uint bucket_seed = bvh.bk_bucket_seed;
   if (stats) {
     Buffer& counters = ctx.scratch("trace counters");
     ctx.ensure(counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, heads, table, buckets, bucket_seed, out_buffer, counters);
+    ContextImpl::set_args(kernel, launch, ray_buffer, bvh.nodes, bvh.tris, bvh.order, heads, table,
+                          buckets, bucket_seed, out_buffer, counters);
   } else {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, heads, table, buckets, bucket_seed, out_buffer);
+    ContextImpl::set_args(kernel, launch, ray_buffer, bvh.nodes, bvh.tris, bvh.order, heads, table,
+                          buckets, bucket_seed, out_buffer);
   }
   ctx.launch(kernel, rays.size(), local);
   ctx.read(out_buffer, out, out_bytes, any ? "occluded flags" : "hits");  // blocking

@@ -86,16 +86,15 @@ void run_traversal(ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> ra
   ctx.ensure(status, sizeof zero, "traversal status");
   ctx.write(status, &zero, sizeof zero, "traversal status");
 
-  const cl_uint root = bvh.info.root;
-  const cl_uint root_count = bvh.info.root_count;
+  const TraceLaunch launch{count, bvh.info.root, bvh.info.root_count};
   if (stats) {
     Buffer& counters = ctx.scratch("trace counters");
     ctx.ensure(counters, rays.size() * sizeof(TraversalCounters), "traversal counters");
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, out_buffer, status, counters);
+    ContextImpl::set_args(kernel, launch, ray_buffer, bvh.nodes, bvh.tris, bvh.order, out_buffer,
+                          status, counters);
   } else {
-    ContextImpl::set_args(kernel, ray_buffer, count, bvh.nodes, bvh.tris, bvh.order, root,
-                          root_count, out_buffer, status);
+    ContextImpl::set_args(kernel, launch, ray_buffer, bvh.nodes, bvh.tris, bvh.order, out_buffer,
+                          status);
   }
   ctx.launch(kernel, packets ? (rays.size() + kPacketRays - 1) / kPacketRays : rays.size(), local);
 

@@ -593,9 +593,10 @@ TEST(Trace, StackOverflowIsFlagged) {
       const cl_uint zero = 0;
       ctx.ensure(status, sizeof zero, "status");
       ctx.write(status, &zero, sizeof zero, "status");
-      detail::ContextImpl::set_args(kernel, ray_buffer, static_cast<cl_uint>(rays.size()), b.nodes,
-                                    b.tris, b.order, cl_uint{b.info.root},
-                                    cl_uint{b.info.root_count}, out, status);
+      const detail::TraceLaunch launch{static_cast<cl_uint>(rays.size()), b.info.root,
+                                       b.info.root_count};
+      detail::ContextImpl::set_args(kernel, launch, ray_buffer, b.nodes, b.tris, b.order, out,
+                                    status);
       ctx.launch(kernel, rays.size(), 64);
       cl_uint flags = 0;
       ctx.read(status, &flags, sizeof flags, "status");

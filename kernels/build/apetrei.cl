@@ -182,21 +182,21 @@ CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint
 // apetrei_build
 // Index space: ceil(n / chunk) work-items (any local size); work-item w owns the sorted leaves
 //   [w * chunk, min((w + 1) * chunk, n)); n >= 1, 1 <= chunk <= APETREI_STACK.
-// In:  [0] keys (uint, or ulong when [1] wide != 0), sorted; [2] n; [3] tris: each triangle's
-//      vertices in sorted order (morton_gather_triangles); [4] max_leaf: collapse subtrees of
-//      at most this many primitives into one leaf where that lowers the SAH cost (<= 1: never);
-//      [5] refit: nonzero keeps the collapse decisions already stored in [6] (and in [14] for
-//      cluster roots) and only recomputes boxes (same keys and order as the build that made
-//      the tree); [10] bounds: the scene box, the unit of the SAH areas; [11] cluster_shift,
-//      [12] cluster_first (the first sorted position of each cluster, ascending), [13]
-//      cluster_count: with cluster_count >= 2, positions where key >> cluster_shift changes
-//      end clusters as described above; cluster_count <= 1 builds the one tree over [0..n-1];
-//      [15] chunk.
-// In/out: [7] flags: n - 1 words, CLBVH_INVALID on entry and again on exit; [8] aux: the
-//      mailboxes (2 per node, CLBVH_MAIL_WORDS words each; common.h, mail_put), empty on entry
-//      and again on exit.
-// Out: [6] nodes (n - 1), [9] info (root, depth, counts, SAH cost; not written with
-//      clusters), [14] clusters (cluster_count records, written only with clusters).
+// In:  [0] params (ApetreiParams): wide, n, max_leaf: collapse subtrees of at most this many
+//      primitives into one leaf where that lowers the SAH cost (<= 1: never); refit: nonzero
+//      keeps the collapse decisions already stored in [3] (and in [9] for cluster roots) and
+//      only recomputes boxes (same keys and order as the build that made the tree);
+//      cluster_shift, cluster_count: with cluster_count >= 2, positions where
+//      key >> cluster_shift changes end clusters as described above; cluster_count <= 1 builds
+//      the one tree over [0..n-1]; chunk. [1] keys (uint, or ulong when wide != 0), sorted;
+//      [2] tris: each triangle's vertices in sorted order (morton_gather_triangles);
+//      [7] bounds: the scene box, the unit of the SAH areas; [8] cluster_first (the first
+//      sorted position of each cluster, ascending).
+// In/out: [4] flags: n - 1 words, CLBVH_INVALID on entry and again on exit; [5] aux: the
+//      mailboxes (2 per node, CLBVH_MAIL_WORDS words each; build/handshake.h, mail_put), empty
+//      on entry and again on exit.
+// Out: [3] nodes (n - 1), [6] info (root, depth, counts, SAH cost; not written with
+//      clusters), [9] clusters (cluster_count records, written only with clusters).
 //
 // Apetrei's rule makes a node's parent the boundary split (l - 1 or r) with the longer common
 // prefix; the two children of a node meet there. In the paper every leaf climbs on its own
@@ -220,12 +220,18 @@ CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint
 // kernel's largest cost, which the sweep mostly avoids. The exchange's data travels through
 // the mailboxes of common.h (mail_put), atomic words except where the host chose the fenced
 // form.
-__kernel void apetrei_build(__global const uint* keys, uint wide, uint n,
-                            __global const TriVerts* tris, uint max_leaf, uint refit,
-                            __global BvhNode* nodes, __global uint* flags, __global uint* aux,
-                            __global BuildInfo* info, __global const SceneBounds* bounds,
-                            uint cluster_shift, __global const uint* cluster_first,
-                            uint cluster_count, __global HlbvhCluster* clusters, uint chunk) {
+__kernel void apetrei_build(ApetreiParams params, __global const uint* keys,
+                            __global const TriVerts* tris, __global BvhNode* nodes,
+                            __global uint* flags, __global uint* aux, __global BuildInfo* info,
+                            __global const SceneBounds* bounds, __global const uint* cluster_first,
+                            __global HlbvhCluster* clusters) {
+  const uint wide = params.wide;
+  const uint n = params.n;
+  const uint max_leaf = params.max_leaf;
+  const uint refit = params.refit;
+  const uint cluster_shift = params.cluster_shift;
+  const uint cluster_count = params.cluster_count;
+  const uint chunk = params.chunk;
   const ulong first_leaf = (ulong)get_global_id(0) * chunk;
   if (first_leaf >= n) return;
   const uint begin = (uint)first_leaf;

@@ -258,10 +258,13 @@ CLBVH_INLINE void packet_trace(uint first, __global const float8* rays, uint ray
 // Index space: ceil(ray_count / PACKET) work-items; work-item g traces rays
 //   [PACKET g, min(PACKET g + PACKET, ray_count)). Inputs and outputs as traverse_stack_closest
 //   and traverse_stack_any (no statistics variant).
-__kernel void traverse_packet_closest(__global const float8* rays, uint ray_count,
+__kernel void traverse_packet_closest(TraceLaunch launch, __global const float8* rays,
                                       __global const float4* nodes, __global const float* tris,
-                                      __global const uint* order, uint root, uint root_count,
-                                      __global float4* hits, __global uint* status) {
+                                      __global const uint* order, __global float4* hits,
+                                      __global uint* status) {
+  const uint ray_count = launch.ray_count;
+  const uint root = launch.root;
+  const uint root_count = launch.root_count;
   const ulong wide_first = (ulong)get_global_id(0) * PACKET;
   if (wide_first >= ray_count) return;
   const uint first = (uint)wide_first;
@@ -281,10 +284,13 @@ __kernel void traverse_packet_closest(__global const float8* rays, uint ray_coun
   }
 }
 
-__kernel void traverse_packet_any(__global const float8* rays, uint ray_count,
+__kernel void traverse_packet_any(TraceLaunch launch, __global const float8* rays,
                                   __global const float4* nodes, __global const float* tris,
-                                  __global const uint* order, uint root, uint root_count,
-                                  __global uchar* occluded, __global uint* status) {
+                                  __global const uint* order, __global uchar* occluded,
+                                  __global uint* status) {
+  const uint ray_count = launch.ray_count;
+  const uint root = launch.root;
+  const uint root_count = launch.root_count;
   const ulong wide_first = (ulong)get_global_id(0) * PACKET;
   if (wide_first >= ray_count) return;
   const uint first = (uint)wide_first;

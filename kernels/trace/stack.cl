@@ -255,17 +255,21 @@ CLBVH_INLINE void traverse_ray(uint i, __global const float8* rays, __global con
 // traverse_stack_closest
 // Index space: one work-item per ray, global size rounded up to the local size; work-items
 //   at or past ray_count do nothing.
-// In:  [0] rays (float8: origin.xyz, tmin, dir.xyz, tmax; clbvh::Ray), [1] ray_count,
-//      [2] nodes (BvhNode as 4 float4 each), [3] tris (TriVerts: 9 floats per sorted
-//      position), [4] order (caller triangle index per sorted position), [5] root and
-//      [6] root_count (BuildInfo: root_count 0: internal node root; > 0: a leaf root).
-// Out: [7] hits (float4: t, u, v, prim as uint bits; clbvh::Hit), [8] status (atomic_or of
-//      CLBVH_STATUS_STACK_OVERFLOW; the host zeroes it), [9] counters (CLBVH_STATS only:
+// In:  [0] launch (TraceLaunch: ray_count, and root and root_count as BuildInfo has them:
+//      root_count 0: internal node root; > 0: a leaf root), [1] rays (float8: origin.xyz,
+//      tmin, dir.xyz, tmax; clbvh::Ray), [2] nodes (BvhNode as 4 float4 each), [3] tris
+//      (TriVerts: 9 floats per sorted position), [4] order (caller triangle index per sorted
+//      position).
+// Out: [5] hits (float4: t, u, v, prim as uint bits; clbvh::Hit), [6] status (atomic_or of
+//      CLBVH_STATUS_STACK_OVERFLOW; the host zeroes it), [7] counters (CLBVH_STATS only:
 //      uint2 node visits, triangle tests per ray).
-__kernel void traverse_stack_closest(__global const float8* rays, uint ray_count,
+__kernel void traverse_stack_closest(TraceLaunch launch, __global const float8* rays,
                                      __global const float4* nodes, __global const float* tris,
-                                     __global const uint* order, uint root, uint root_count,
-                                     __global float4* hits, __global uint* status STATS_ARG) {
+                                     __global const uint* order, __global float4* hits,
+                                     __global uint* status STATS_ARG) {
+  const uint ray_count = launch.ray_count;
+  const uint root = launch.root;
+  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   Traversal s;
@@ -275,13 +279,16 @@ __kernel void traverse_stack_closest(__global const float8* rays, uint ray_count
 }
 
 // traverse_stack_any
-// Index space and inputs [0]-[6] as traverse_stack_closest; the search stops at the first hit
+// Index space and inputs [0]-[4] as traverse_stack_closest; the search stops at the first hit
 // within [tmin, tmax].
-// Out: [7] occluded (uchar: 1 hit, 0 none), [8] status, [9] counters as above.
-__kernel void traverse_stack_any(__global const float8* rays, uint ray_count,
+// Out: [5] occluded (uchar: 1 hit, 0 none), [6] status, [7] counters as above.
+__kernel void traverse_stack_any(TraceLaunch launch, __global const float8* rays,
                                  __global const float4* nodes, __global const float* tris,
-                                 __global const uint* order, uint root, uint root_count,
-                                 __global uchar* occluded, __global uint* status STATS_ARG) {
+                                 __global const uint* order, __global uchar* occluded,
+                                 __global uint* status STATS_ARG) {
+  const uint ray_count = launch.ray_count;
+  const uint root = launch.root;
+  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   Traversal s;

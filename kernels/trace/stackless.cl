@@ -156,18 +156,22 @@ inline void bk_traverse_ray(float8 r, __global const float4* nodes, __global con
 // traverse_bk_closest
 // Index space: one work-item per ray, global size rounded up to the local size; work-items
 //   at or past ray_count do nothing.
-// In:  [0] rays (float8: origin.xyz, tmin, dir.xyz, tmax; clbvh::Ray), [1] ray_count,
-//      [2] nodes (BvhNode as 4 float4 each), [3] tris (TriVerts: 9 floats per sorted
-//      position), [4] order (caller triangle index per sorted position), [5] root and
-//      [6] root_count (BuildInfo), [7] heads, [8] table, [9] buckets, [10] bucket_seed: the
-//      key -> node hash (traverse_bk_tables; unused when the root is a leaf).
-// Out: [11] hits (float4: t, u, v, prim as uint bits; clbvh::Hit), [12] counters (CLBVH_STATS
+// In:  [0] launch (TraceLaunch: ray_count, and root and root_count as BuildInfo has them),
+//      [1] rays (float8: origin.xyz, tmin, dir.xyz, tmax; clbvh::Ray), [2] nodes (BvhNode as
+//      4 float4 each), [3] tris (TriVerts: 9 floats per sorted position), [4] order (caller
+//      triangle index per sorted position), [5] heads, [6] table, [7] buckets,
+//      [8] bucket_seed: the key -> node hash (traverse_bk_tables; unused when the root is a
+//      leaf).
+// Out: [9] hits (float4: t, u, v, prim as uint bits; clbvh::Hit), [10] counters (CLBVH_STATS
 //      only: uint2 node visits, triangle tests per ray).
-__kernel void traverse_bk_closest(__global const float8* rays, uint ray_count,
+__kernel void traverse_bk_closest(TraceLaunch launch, __global const float8* rays,
                                   __global const float4* nodes, __global const float* tris,
-                                  __global const uint* order, uint root, uint root_count,
-                                  __global const uint2* heads, __global const uint* table,
-                                  uint buckets, uint bucket_seed, __global float4* hits STATS_ARG) {
+                                  __global const uint* order, __global const uint2* heads,
+                                  __global const uint* table, uint buckets, uint bucket_seed,
+                                  __global float4* hits STATS_ARG) {
+  const uint ray_count = launch.ray_count;
+  const uint root = launch.root;
+  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   const BkHash hash = {heads, table, buckets, bucket_seed};
@@ -178,14 +182,17 @@ __kernel void traverse_bk_closest(__global const float8* rays, uint ray_count,
 }
 
 // traverse_bk_any
-// Index space and inputs [0]-[10] as traverse_bk_closest; the search stops at the first hit
+// Index space and inputs [0]-[8] as traverse_bk_closest; the search stops at the first hit
 // within [tmin, tmax].
-// Out: [11] occluded (uchar: 1 hit, 0 none), [12] counters as above.
-__kernel void traverse_bk_any(__global const float8* rays, uint ray_count,
+// Out: [9] occluded (uchar: 1 hit, 0 none), [10] counters as above.
+__kernel void traverse_bk_any(TraceLaunch launch, __global const float8* rays,
                               __global const float4* nodes, __global const float* tris,
-                              __global const uint* order, uint root, uint root_count,
-                              __global const uint2* heads, __global const uint* table, uint buckets,
-                              uint bucket_seed, __global uchar* occluded STATS_ARG) {
+                              __global const uint* order, __global const uint2* heads,
+                              __global const uint* table, uint buckets, uint bucket_seed,
+                              __global uchar* occluded STATS_ARG) {
+  const uint ray_count = launch.ray_count;
+  const uint root = launch.root;
+  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
   if (i >= ray_count) return;
   const BkHash hash = {heads, table, buckets, bucket_seed};
