@@ -29,12 +29,9 @@ inline ulong clbvh_ctz64(ulong x) { return popcount((x & (0ul - x)) - 1ul); }
 inline uint clbvh_sub_sat(uint a, uint b) { return a - min(a, b); }
 
 // For the functions of the traversal loops. PoCL 3.1 keeps them out of line (a call per node
-// visit with the traversal state passed through memory); forcing the ray setup, slab and
-// triangle tests inline measured 1.05x (stack) and 1.13x (stackless) the MRays/s on bunny and
-// sponza, same run, identical hits; the stackless visit and start too (traverse_bk.cl) gave
-// the stackless kernel its lead over the stack kernel, but not its backtracking (slower); the
-// implicit trees' visits (traverse_stack.cl, traverse_bk.cl) 1.13-1.32x on bunny and sibenik,
-// exact and quantised boxes, both traversals (same-process A/B, identical hits).
+// visit with the traversal state passed through memory); forced inline, the ray setup, the
+// slab and triangle tests and the visits run faster with identical hits, the stackless
+// backtracking does not (docs/DECISIONS.md).
 #define CLBVH_INLINE inline __attribute__((always_inline))
 
 // Division rounded to nearest on every device, so that 1/d, the triangle test's t, u, v and the

@@ -127,12 +127,12 @@ typedef struct HlbvhCluster {
 /// waiting for their right sibling has this many entries on CPU devices; GPUs sweep one).
 #define CLBVH_APETREI_MAX_CHUNK 128u
 
-/// 32-bit words of one handshake mailbox of the bottom-up builds (kernels/common.h, mail_put):
+/// 32-bit words of one handshake mailbox of the bottom-up builds (build/handshake.h, mail_put):
 /// a child's box, SAH cost and figures, left at its parent for the sibling that arrives second.
 /// Two per internal node (one per child side); CLBVH_INVALID in every word between builds.
 #define CLBVH_MAIL_WORDS 12u
 
-/// What the key -> node perfect hash of the Binder-Keller traversal (kernels/traverse_bk.cl)
+/// What the key -> node perfect hash of the Binder-Keller traversal (build/bk_hash.cl)
 /// reports back from the device in one read.
 typedef struct BkHashReport {
   uint entries;     // keys hashed: reachable internal nodes with two internal children
@@ -144,7 +144,7 @@ typedef struct BkHashReport {
 /// The most keys one bucket of that hash may hold (its seed search keeps them in private arrays).
 #define CLBVH_BK_MAX_BUCKET 24u
 
-/// Where the hash build keeps each bucket's keys until its seed search (traverse_bk.cl, "Hash
+/// Where the hash build keeps each bucket's keys until its seed search (build/bk_hash.cl, "Hash
 /// construction"): the first CLBVH_BK_STASH keys of a bucket in its own stash, the later ones
 /// in a pool of CLBVH_BK_POOL_SIZE entries shared by a group of CLBVH_BK_POOL_BUCKETS buckets.
 #define CLBVH_BK_STASH 2u
@@ -162,7 +162,7 @@ typedef struct BkHashReport {
 #define CLBVH_STATUS_BK_POOL_FULL 128u
 
 // ---- Ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit
-// Trees for Fast Collision Detection", CGF 39(2); research/algorithms.md section 4) ---------
+// Trees for Fast Collision Detection", CGF 39(2), section 4) ------------------------------
 //
 // A perfect binary tree over t = ceil(n / 2^leaf_shift) leaves in index space: leaf p holds
 // the sorted positions [p * 2^leaf_shift, min((p + 1) * 2^leaf_shift, n)). Nodes carry their
@@ -265,7 +265,7 @@ inline uint oibvh_end_prim(OibvhShape s, uint i) {
 #define CLBVH_OIBVH_AUTO_CANDIDATES 5u
 
 /// The SAH figures of one node of an implicit tree as oibvh_build passes them between
-/// launches: the node's subtree cost under each candidate leaf size (kernels/oibvh.cl); at the
+/// launches: the node's subtree cost under each candidate leaf size (build/oibvh.cl); at the
 /// root, the SAH cost of each candidate.
 typedef struct OibvhCosts {
   float c[CLBVH_OIBVH_AUTO_CANDIDATES];  // 20 bytes: candidate c: leaves of 2^c times the base

@@ -6,7 +6,8 @@
 // the keys between k and k + 1, so its children cover [l..k] and [k+1..r]. The root is the node
 // whose range is [0..n-1]; it is reported in BuildInfo.
 //
-// Clusters (HLBVH, kernels/hlbvh.cl): with a cluster prefix, a position k whose key differs from
+// Clusters (HLBVH, build/hlbvh_clusters.cl): with a cluster prefix, a position k whose key differs
+// from
 // key k + 1 in the top bits (key >> shift) acts like an end of the array, so no node merges
 // across it and each run of equal prefixes becomes its own subtree (the subtree of the full
 // radix tree over that run). Node k of such a boundary is never written here: the C - 1
@@ -76,10 +77,10 @@ typedef struct ApetreiNode {
   ChildAux aux;
 } ApetreiNode;
 
-// A child's words in its mailbox (common.h, mail_put): box, SAH cost and figures.
+// A child's words in its mailbox (handshake.h, mail_put): box, SAH cost and figures.
 #define APETREI_MAIL_WORDS 10u
 
-// The fenced form (common.h) leaves the box out: the sibling reads it from the child slot in
+// The fenced form (handshake.h) leaves the box out: the sibling reads it from the child slot in
 // the parent node, stored before the same fence.
 CLBVH_INLINE void mail_put_child(__global uint* box, const ApetreiNode* node) {
 #if !CLBVH_FENCED_HANDSHAKE
@@ -118,7 +119,7 @@ CLBVH_INLINE void mail_take_child(__global uint* box, __global const BvhChild* s
 // [lo, hi]: the SAH decision (cT = cI = 1) to keep the node or to collapse its subtree into
 // one leaf where that is no dearer, or in a refit the decision the build stored. The left
 // child's cost is added first whatever the arrival order, so the figures are deterministic.
-// Written through `m` rather than returned, as make_trace_ray in common.h (Oclgrind).
+// Written through `m` rather than returned, as make_trace_ray in trace/ray.h (Oclgrind).
 CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint l, uint r,
                                 float3 lo, float3 hi, float scale, __global const uint* keys,
                                 uint wide, uint n, uint max_leaf, uint refit,
@@ -218,7 +219,7 @@ CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint
 // compares chunks 1 to 128). On PoCL an exchange (a locked instruction on x86) waits for every
 // store before it, the child slots just written: with one leaf per work-item that wait was the
 // kernel's largest cost, which the sweep mostly avoids. The exchange's data travels through
-// the mailboxes of common.h (mail_put), atomic words except where the host chose the fenced
+// the mailboxes of handshake.h (mail_put), atomic words except where the host chose the fenced
 // form.
 __kernel void apetrei_build(ApetreiParams params, __global const uint* keys,
                             __global const TriVerts* tris, __global BvhNode* nodes,

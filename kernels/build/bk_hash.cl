@@ -72,7 +72,7 @@ typedef struct BkChildren {
 
 // The child slots' ref and count fields are read as the words they are (BvhChild: ref is word
 // 3 of 8, count word 7): reading them through the struct in a loop over the sides, PoCL 3.1
-// kept the children in memory and the key walk took 1.5-1.6x as long (A/B, same launches).
+// kept the children in memory and the key walk took longer (docs/DECISIONS.md).
 inline BkChildren bk_children(__global const BvhNode* nodes, uint node) {
   __global const uint* words = (__global const uint*)(nodes + node);
   BkChildren c;

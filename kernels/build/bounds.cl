@@ -4,9 +4,9 @@
 //
 // The centroid of triangle i, (a + b + c) * (1/3), in this order on both sides. The boxes use
 // min/max, not fmin/fmax: build() and refit() take finite vertices only (validate), and
-// fmin/fmax's NaN handling made morton_bounds_partial take 1.6-1.8x as long on PoCL (sponza,
-// sibenik; kernels/hlbvh.cl's binning says the same). The quantisation below keeps fmin/fmax:
-// an overflowing centroid sum can make it see inf - inf.
+// fmin/fmax's NaN handling made morton_bounds_partial take longer on PoCL (docs/DECISIONS.md;
+// the HLBVH binning found the same). The quantisation (build/morton.cl) keeps fmin/fmax: an
+// overflowing centroid sum can make it see inf - inf.
 inline float3 triangle_centroid(__global const float* vertices, __global const uint* triangles,
                                 uint i, float3* lo, float3* hi) {
   const uint3 t = vload3(i, triangles);

@@ -8,9 +8,9 @@
 // Out: [4] tris: the three vertices of the triangle at each sorted position (TriVerts).
 // A kernel of its own so that its random reads are all independent: in apetrei_build they
 // would sit between atomic exchanges, which on x86 wait for every earlier load, so the cache
-// misses of one leaf could not overlap those of the next (3x slower on a 1M-triangle soup).
+// misses of one leaf could not overlap those of the next (docs/DECISIONS.md).
 // Builder::Implicit, which has no atomics, gathers in its own bottom launch instead
-// (oibvh_gather_leaves in oibvh.cl).
+// (oibvh_gather_leaves in build/oibvh.cl).
 __kernel void morton_gather_triangles(__global const float* vertices,
                                       __global const uint* triangles, __global const uint* order,
                                       uint n, __global TriVerts* tris) {

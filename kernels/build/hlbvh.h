@@ -9,7 +9,7 @@
 // cluster order: the node whose children hold cluster positions [b, b + nl) and [b + nl, e) is
 // split s = b + nl - 1, and distinct nodes have distinct splits in [0, C - 2]. Split s is stored
 // in node slot first[s + 1] - 1, the last position of cluster s: a position that ends a
-// cluster, which no bottom-level tree uses (apetrei.cl), so the C - 1 top nodes fill exactly
+// cluster, which no bottom-level tree uses (build/apetrei.cl), so the C - 1 top nodes fill exactly
 // the C - 1 free slots of the same BvhNode array.
 
 // Task counts per level, one per 64-byte line: the counter that the launch raises and the
@@ -41,7 +41,7 @@ inline float3 entry_center(__global const TopEntry* e) {
   return vload3(0, e->lo) * 0.5f + vload3(0, e->hi) * 0.5f;
 }
 
-// One child's figures, as ChildAux in apetrei.cl.
+// One child's figures, as ChildAux in build/apetrei.cl.
 typedef struct TopAux {
   float cost;
   uint height;
@@ -49,7 +49,8 @@ typedef struct TopAux {
   uint leaves;
 } TopAux;
 
-// A top-level child's words in its mailbox at the parent (common.h, mail_put; the scratch of
+// A top-level child's words in its mailbox at the parent (build/handshake.h, mail_put; the scratch
+// of
 // apetrei_build, used here only at the top-level slots): box, SAH cost, figures and the
 // top-level height below it.
 #define TOP_MAIL_WORDS 11u

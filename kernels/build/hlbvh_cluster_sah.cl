@@ -4,7 +4,8 @@
 // or a leaf by the termination rule, then collapsed bottom-up by the same SAH rule as apetrei_build
 // (a subtree of at most max_leaf primitives becomes one leaf where that is no dearer; cT = cI = 1),
 // which is optimal for the topology. The primitives of each node are a contiguous range of sorted
-// positions, so the numbering of apetrei.cl holds: the node over [b, e) split after position b + nl
+// positions, so the numbering of build/apetrei.cl holds: the node over [b, e) split after position
+// b + nl
 // - 1 is stored in slot b + nl - 1, and the cluster's last position stays free for the top level.
 
 #include "hlbvh.h"

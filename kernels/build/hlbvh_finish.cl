@@ -16,7 +16,7 @@
 // In:  [0] C, [1] first, [2] clusters, [3] cluster_link, [4] top_link, [9] bounds
 // In/out: [6] flags (CLBVH_INVALID at the top-level slots on entry and again on exit),
 //      [10] status: [0] is copied into info, [1] set to the top tree's depth.
-// In/out: [7] aux: the mailboxes (common.h, mail_put), empty on entry and again on exit.
+// In/out: [7] aux: the mailboxes (build/handshake.h, mail_put), empty on entry and again on exit.
 // Out: [5] nodes (the top-level slots), [8] info (root, depth, counts, root box, SAH cost, status).
 __kernel void hlbvh_finish(uint count, __global const uint* first,
                            __global const HlbvhCluster* clusters,
@@ -44,7 +44,8 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
     vstore3(hi, 0, mine_slot->hi);
     mine_slot->ref = ref;
     mine_slot->count = child_count;
-    // The mailbox protocol of apetrei_build (common.h, mail_put): the words first, then the
+    // The mailbox protocol of apetrei_build (build/handshake.h, mail_put): the words first, then
+    // the
     // exchange; the first arrival stops.
     __global uint* box = aux + (2 * slot + side) * CLBVH_MAIL_WORDS;
     mail_put(box, 0, as_uint(lo.x));

@@ -13,10 +13,9 @@
 // The most boxes of one sweep. A unit of cluster_sah has at most this many primitives, all
 // built by sah_small in private memory; lib/hlbvh.cpp cuts larger clusters into runs of at
 // most this many (kSahChunk, the same bound). 64 rather than 32, and runs of 64 rather than
-// binned splits above that: on sponza and sibenik, whose clusters reach 653 and 1084
-// primitives, binned splits cost more per primitive than the sweep (kernel time 29.6 -> 16.1
-// ms of CPU per build on sibenik together with the sweep's other changes, SAH cost +0.6%);
-// 128 is slower again (the rank sort is quadratic).
+// binned splits above that: on scenes whose clusters reach a thousand primitives, binned
+// splits cost more per primitive than the sweep; 128 is slower again (the rank sort is
+// quadratic). The figures are in docs/DECISIONS.md.
 #define SAH_SMALL 64
 
 // The lowest set bit of a nonzero mask (OpenCL 1.2 has clz but not ctz).
@@ -69,8 +68,7 @@ inline void sweep_rank(const float4* center, uint k, uchar sorted[3][SAH_SMALL],
 // together, as in the binned split); center is then read. Returns the axis (3: no plane was
 // a candidate), with the entries left of the plane in *left, the cost in *cost (half-areas in
 // the scaled unit) and the node's half-area in *node_area. right_area: scratch. Inline (a
-// call per node kept out of line cost 15% of hlbvh_cluster_sah's time, same-process A/B on
-// sibenik and bunny: most nodes are small).
+// call per node kept out of line cost hlbvh_cluster_sah time: most nodes are small).
 CLBVH_INLINE uint sweep_split(ulong mask0, ulong mask1, ulong mask2, uint m,
                               const uchar sorted[3][SAH_SMALL], const float3* slo,
                               const float3* shi, const float4* center, bool distinct,

@@ -73,7 +73,8 @@ __kernel void hlbvh_init(__global const HlbvhCluster* clusters, uint count,
 // Bins, splits and partitions one task (see hlbvh_split): writes the task's range of
 // entries_out and returns the size of the left part; side_lo/side_hi get the centroid boxes
 // of both parts. Boxes here are finite (validated meshes) and empty ones start at +-FLT_MAX,
-// so min/max do; fmin/fmax would add NaN handling that costs about 10% of the binning on PoCL.
+// so min/max do; fmin/fmax would add NaN handling that costs binning time on PoCL
+// (docs/DECISIONS.md).
 inline uint split_task(const HlbvhTask task, uint bins, __global const TopEntry* entries_in,
                        __global TopEntry* entries_out, __global const SceneBounds* bounds,
                        __global uint* status, float3* side_lo, float3* side_hi) {

@@ -113,10 +113,9 @@ __kernel void morton_codes63(__global const float* centroids, uint prim_count,
 //   codes triangles [64 g, min(64 g + 64, prim_count)), eight at a time in the lanes of
 //   vectors, with the operations of morton_cell lane by lane (the same codes bit for bit).
 //   PoCL runs a group's work-items one after another as scalar code and does not vectorise
-//   the one-triangle kernels; 64 triangles per work-item share one division per axis.
-//   Measured on PoCL 3.1 (2 cores): 3.2-3.6x the one-triangle kernels on bunny and sponza
-//   (same process, alternating); with the centroids from the bounds pass instead of a second
-//   vertex gather, sponza's codes30 + codes63 went from 1.9 + 2.2 to 0.6 + 0.6 ms of device time.
+//   the one-triangle kernels; 64 triangles per work-item share one division per axis, and the
+//   centroids come from the bounds pass instead of a second vertex gather (both faster on
+//   PoCL; docs/DECISIONS.md).
 // In/out: as morton_codes30 / morton_codes63.
 #define MORTON_LANES 8
 #define MORTON_PER_ITEM 64

@@ -1,14 +1,13 @@
 // The ostensibly-implicit BVH (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit Trees
-// for Fast Collision Detection", CGF 39(2); research/algorithms.md section 4): boxes only, over
+// for Fast Collision Detection", CGF 39(2), section 4): boxes only, over
 // the Morton-sorted primitives, built bottom-up. The index map (implicit index <-> memory
 // index, children, parent, ranges of primitives) is in types.h, shared with the tests.
 //
 // Storage: 6 floats per real node (lo.xyz, hi.xyz), memory index oibvh_mem(i); no child
 // references, no counts, no parent links. The sorted triangles (TriVerts) and the order are
 // what the traversal already reads. Leaving out the leaves' boxes at leaf size 1 (the
-// traversal computing them from the TriVerts it reads next) measured 1.07-1.2x the build's
-// speed and 64 bytes per triangle instead of 88, but 0.84-1.07x the trace speed (median about
-// 0.95; same-process A/B on bunny, sponza, sibenik, identical hits): not done.
+// traversal computing them from the TriVerts it reads next) builds faster and smaller but
+// traces slower: not done (docs/DECISIONS.md).
 //
 // Construction: launches over one level `bottom` at a time, in the spirit of the reference
 // code's (section 4.3), which finishes log2(G) levels per launch in a work-group's local memory
@@ -19,24 +18,17 @@
 // reads of the build, in passes that keep many cache misses in flight (oibvh_gather_leaves).
 // The next launch starts one level above the top of the last, so a tree of L levels takes
 // ceil((L + 1) / 7) launches. No atomics and no cross-group communication: every launch reads
-// only what the previous launches wrote (the queue is in order). Measured on PoCL 3.1, 2^20
-// random-soup triangles, leaf size 1, `clbvh bench build`, speed of the tree stage against the
-// Apetrei stage (its separate gather, morton_gather_triangles, and apetrei_build) in the same
-// rounds: under a load of about 9 on 2 cores, the barrier formulation with G = 64 0.65x (PoCL
-// keeps every private value live across a barrier in a per-work-item context array), the
-// per-item subtrees gathering their own triangles position by position 1.24x, with the
-// separate gather 2.2-2.3x; on a 2-core Zen 1 under a load of 2-4, the separate gather
-// 1.08-1.14x (the gather 60% of the samples), the gather in split passes in the bottom launch
-// with the bottom launch's costs specialised per level (oibvh_build_bottom) 1.48x (1.42x on
-// bear_fur, 923,818 triangles); with 6 levels per work-item and, at leaf size 1, the leaves'
-// work in the gather's last pass (oibvh_gather_single_leaves) 1.57-1.60x (bear_fur
-// 1.59-1.69x, the shared scenes 1.74-1.94x; benchmarks/README.md).
+// only what the previous launches wrote (the queue is in order). The reference's barrier
+// formulation is slower on PoCL, which keeps every private value live across a barrier in a
+// per-work-item context array; the gather in split passes, the bottom launch's costs
+// specialised per level and the leaves' work folded into the gather's last pass each made the
+// stage faster (the figures against the Apetrei stage are in docs/DECISIONS.md).
 //
 // SAH cost of several leaf sizes in the same pass: the tree with leaf size 2^(s + c) is the
 // tree with leaf size 2^s cut at level L - c (same boxes, same memory order, a prefix of the
 // memory; clamped to the root). Each node carries one cost per candidate c: at the cut level
 // area * primitives, above it area + (left + right), below it nothing; the root's costs divided
-// by the root area are the SAH costs (cT = cI = 1, the convention of apetrei.cl).
+// by the root area are the SAH costs (cT = cI = 1, the convention of build/apetrei.cl).
 
 // The cut level of candidate c in a tree of leaf level L.
 #include "shared.h"
@@ -63,14 +55,14 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
 }
 
 // Bottom positions per work-item of oibvh_build, as a power of two: 2^6 = 64 (the private
-// arrays hold 64 boxes and costs, 3.3 KB, and the bottom launch's gather 4 KB more). Without
-// the gather in the bottom launch, 16 and 32 per item measured the same; with it, 64 measured
-// 1.04x the speed of 32 and 128 no faster (a long gather run keeps more misses in flight).
+// arrays hold 64 boxes and costs, 3.3 KB, and the bottom launch's gather 4 KB more). With the
+// gather in the bottom launch, 64 is faster than 32 and 128 no faster (a long gather run
+// keeps more misses in flight; docs/DECISIONS.md).
 #define OIBVH_SUBTREE_LEVELS 6u
 #define OIBVH_SUBTREE_SIZE (1u << OIBVH_SUBTREE_LEVELS)
 
-// Sorted positions per pass of oibvh_gather_leaves: the whole item at leaf size 1 (with 32 per
-// item, runs of 16 took 1.1x and runs of 8 1.25x the time of runs of 32).
+// Sorted positions per pass of oibvh_gather_leaves: the whole item at leaf size 1 (shorter runs
+// took longer; docs/DECISIONS.md).
 #define OIBVH_GATHER_RUN 64u
 #if OIBVH_GATHER_RUN < OIBVH_SUBTREE_SIZE
 #error "oibvh_gather_single_leaves loads a whole subtree's leaves as one run"
@@ -101,8 +93,8 @@ CLBVH_INLINE void oibvh_load_run(uint first, uint run, __global const float* ver
 // box into lo[0 .. count), hi. In runs of OIBVH_GATHER_RUN positions: first every index
 // triple of the run, then every vertex, then the stores and boxes. The reads of a pass do not
 // depend on each other and its loop is short, so the out-of-order window holds the cache
-// misses of many positions at once (a loop doing all of it per position keeps 3-4 in flight:
-// measured 0.84x the separate gather plus the levels, against 1.07x with the passes split).
+// misses of many positions at once (a loop doing all of it per position keeps 3-4 in flight,
+// and was slower than the separate gather; docs/DECISIONS.md).
 CLBVH_INLINE void oibvh_gather_leaves(OibvhShape shape, uint base, uint count,
                                       __global const float* vertices,
                                       __global const uint* triangles, __global const uint* order,
@@ -131,8 +123,8 @@ CLBVH_INLINE void oibvh_gather_leaves(OibvhShape shape, uint base, uint count,
 
 // oibvh_gather_leaves at leaf size 1 (leaf base + k holds sorted position base + k), the
 // leaves' work folded into its last pass: each leaf's box into lo, hi and boxes (at memory
-// index mem + k), its SAH term (area * 1) into cost0. 1.05x the speed of the gather followed
-// by a loop over the leaves (same-run harness, 2^20 soup).
+// index mem + k), its SAH term (area * 1) into cost0: faster than the gather followed
+// by a loop over the leaves (docs/DECISIONS.md).
 CLBVH_INLINE void oibvh_gather_single_leaves(uint base, uint count, float scale,
                                              __global const float* vertices,
                                              __global const uint* triangles,

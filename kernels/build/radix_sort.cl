@@ -2,8 +2,8 @@
 // pass. Each pass counts digits per block into a [digit][block] table, scans the table
 // (digit-major, so the scan gives every (digit, block) its first output position), then
 // scatters every block in its input order, which keeps the sort stable. This is the classic
-// portable count / scan / scatter sort (research/algorithms.md section 1.4; Zagha & Blelloch,
-// "Radix sort for vector multiprocessors", 1991). Nothing here waits on another work-group:
+// portable count / scan / scatter sort (Zagha & Blelloch 1991, "Radix sort for vector
+// multiprocessors", Supercomputing '91). Nothing here waits on another work-group:
 // passes synchronise between kernel launches.
 //
 // Two shapes (host/radix_sort.cpp picks one):
@@ -118,15 +118,16 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 //   keys [b * chunk, min((b + 1) * chunk, n)); the host makes every block non-empty.
 // Inputs: keys[0, n), the digit (key >> shift) & (2^digit_bits - 1), digit_bits in 1..8.
 // Outputs: table[d * blocks + b] = how many keys of block b have digit d. Four histograms,
-//   summed at the end, break the store-to-load chains of repeated digits (2-3x faster).
+//   summed at the end, break the store-to-load chains of repeated digits (faster;
+// docs/DECISIONS.md).
 //
 // radix_sort_cpu_scatter<BITS>: each block writes its chunk in order at its scanned offsets.
 // Index space and blocks: as radix_sort_cpu_count.
 // Inputs: keys, values[0, n); offsets = exclusive scan of the count table.
 // Outputs: out_keys, out_values[0, n), stably sorted by the digit. Writes go through a private
 //   16-entry line per digit (software write-combining) and leave as whole aligned lines,
-//   streamed past the cache where the compiler offers it: 2x faster than scattered stores at
-//   8M keys on PoCL.
+//   streamed past the cache where the compiler offers it: faster than scattered stores on
+//   PoCL (docs/DECISIONS.md).
 //
 // radix_sort_cpu_buckets<BITS>: sorts each top-digit bucket by the bits below it (split only).
 // Index space: one work-item per bucket (2^top_bits items, any group size). Bucket t is

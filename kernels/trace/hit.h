@@ -6,7 +6,7 @@
 
 #include "ray.h"
 
-// --- The closest hit so far (kernels/traverse_stack.cl, kernels/traverse_bk.cl) ------------
+// --- The closest hit so far (trace/*.cl) ------------------------------------------------
 //
 // Tie rule of the closest hit, as ref::trace_brute: the smallest t; among triangles hit at
 // exactly that t (+0 == -0), the smallest caller triangle index (order[]). Miss record, as

@@ -3,7 +3,7 @@
 //
 // On an implicit tree the key IS the node: the heap number of implicit index i is i + 1 (root
 // 1, children key << 1 | side), so backtracking needs no hash: the postponed node is implicit
-// index key - 1, and its box lies at oibvh_mem(key - 1). The visit is traverse_stack.cl's
+// index key - 1, and its box lies at oibvh_mem(key - 1). The visit is trace/stack.cl's
 // traverse_implicit_visit, operation for operation (the same hits, bit for bit); a missing
 // right child (the right edge of the tree) is never hit, so it is never entered or postponed.
 // State: node, key, trail and `pending`, the node postponed last while its box test is known
@@ -24,9 +24,8 @@
 // box is re-tested against the current closest hit only where that can cull: not for the node
 // in `pending` (postponed last, and no hit has shortened the ray since), not for any-hit (its
 // bound is still the ray's tmax, against which the node was accepted), and not on quantised
-// boxes, where the decode costs more than the visits the cull saves (closest hit 0.87-0.90x
-// the stack kernel's speed with the re-test, bench --quick on the shared scenes); the next
-// visit tests the node's children anyway, as the stack kernel does after a pop.
+// boxes, where the decode costs more than the visits the cull saves (docs/DECISIONS.md); the
+// next visit tests the node's children anyway, as the stack kernel does after a pop.
 inline bool bk_implicit_backtrack(const TraceRay* ray, BkTraversal* s, const OibvhTree* tree,
                                   bool any) {
   while (s->trail != 0) {

@@ -23,8 +23,8 @@ inline bool ray_is_valid(float3 org, float tmin, float3 dir, float tmax) {
   return tmin <= tmax;
 }
 
-// x moved `ulps` units in the last place away from zero: madmann91/bvh's add_ulp_magnitude
-// (src/bvh/v2/utils.h). Infinities and NaN stay as they are, and a finite value never steps
+// x moved `ulps` units in the last place away from zero: after madmann91/bvh's
+// add_ulp_magnitude. Infinities and NaN stay as they are, and a finite value never steps
 // past infinity into the NaN encodings.
 inline float add_ulp_magnitude(float x, uint ulps) {
   const uint bits = as_uint(x);
@@ -126,8 +126,8 @@ CLBVH_INLINE void make_trace_ray(float8 r, TraceRay* ray) {
 //   tnear = max(tnear, tn), tfar = min(tfar, tf), starting from [tmin, tmax],
 // and the box is hit iff tnear <= tfar; *entry receives tnear. The max and min are written
 // `tn > tnear ? tn : tnear`: a comparison with NaN is false, so the running interval survives
-// a NaN whatever the device's fmin/fmax do (they drop NaN too, research/pocl.md section 9, but
-// cost 20% more traversal time on PoCL 3.1, measured). So the slab of an axis with a +-0
+// a NaN whatever the device's fmin/fmax do (they drop NaN too, but cost traversal time on PoCL;
+// docs/DECISIONS.md). So the slab of an axis with a +-0
 // direction component whose origin lies exactly on one of its planes (0 * inf = NaN)
 // constrains nothing: such a box counts as hit, the conservative answer.
 CLBVH_INLINE bool intersect_box(const TraceRay* ray, float3 lo, float3 hi, float tmin, float tmax,

@@ -1,12 +1,12 @@
 // Stack-based traversal of the binary BVH (kernels/types.h: BvhNode holds both children's
 // boxes, so one 64-byte fetch tests two boxes): closest hit (trace) and any hit (occluded).
 //
-// Per ray, kernels/common.h gives the robust slab test (Ize 2013, "Robust BVH Ray Traversal",
+// Per ray, trace/ray.h gives the robust slab test (Ize 2013, "Robust BVH Ray Traversal",
 // JCGT 2(2)) and the watertight triangle test (Woop, Benthin, Wald 2013, "Watertight
 // Ray/Triangle Intersection", JCGT 2(1)), the latter bit-identical to lib/oracle.cpp.
 //
 // The order of a visit: test both children's boxes against [tmin, closest hit so far] (widened
-// by a few ulps, see box_widen_up in common.h); intersect the triangles of hit leaf children at
+// by a few ulps, see box_widen_up in trace/ray.h); intersect the triangles of hit leaf children at
 // once; of the hit internal children whose entry distance is still within the closest hit, descend
 // into the nearer (entry distance; child 0 on a tie) and push the other; with none, pop. The stack
 // holds node indices only.
@@ -18,19 +18,14 @@
 // nearest first; the stack holds (child words, entry distance), so that pops beyond the closest
 // hit are dropped without a read. Same hits bit for bit (the tie rule below does not depend on
 // the visiting order). On PoCL, where a work-item's loop is scalar code, this halves the visits,
-// keeps the box tests in vector registers and has fewer unpredictable branches per level: on the
-// shared scenes 1.1-1.4x the binary visit's speed for camera rays and 1.5-3.3x for shadow and
-// diffuse rays (same-process A/B; benchmarks/README.md).
+// keeps the box tests in vector registers and has fewer unpredictable branches per level, so it
+// is faster for every ray kind (docs/DECISIONS.md).
 //
 // One work-item per ray runs its own loop to the end. A lockstep formulation (the group steps
-// together, one visit per step, a barrier and a local-memory vote per step; research/pocl.md
-// section 5 measured 1.7-3x for a traversal stand-in on PoCL) was tried and measured against
-// this one on PoCL 3.1 (2-core EPYC VM, 1M camera rays, ~100k triangles, local size 64,
-// medians of 9 interleaved runs, two sessions): closed room with spheres +3-4% closest hit,
-// -6-10% any hit; random soup -13-15% closest, -6-17% any. A separate node-fetch phase per
-// step, a branch-free stack update and local sizes 8 to 256 did not make it win either: the
-// visit is too branchy for PoCL's work-item loops to overlap several rays' node fetches. On
-// GPUs a group's work-items already run in lockstep. So there is one formulation.
+// together, one visit per step, a barrier and a local-memory vote per step) lost on PoCL
+// (docs/DECISIONS.md): the visit is too branchy for PoCL's work-item loops to overlap several
+// rays' node fetches, and on GPUs a group's work-items already run in lockstep. So there is one
+// formulation.
 //
 // Build-time defines (set by the host, part of the program cache key):
 //   STACK_SIZE   entries of the private stack (default 64). The host passes 64 when the tree
@@ -46,7 +41,7 @@
 // stops that ray (its result is then meaningless; the host raises clbvh::Error). It cannot
 // happen when STACK_SIZE is chosen as above.
 //
-// Tie rule of the closest hit and miss record: common.h (RayHit), as ref::trace_brute.
+// Tie rule of the closest hit and miss record: trace/hit.h (RayHit), as ref::trace_brute.
 
 #include "stack.h"
 
@@ -95,7 +90,7 @@ CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global con
 }
 
 #if CLBVH_STACK_WIDE
-// The robust slab test (intersect_box in common.h) of four boxes at once, one box per lane
+// The robust slab test (intersect_box in trace/ray.h) of four boxes at once, one box per lane
 // (lo_a / hi_a: the boxes' lower / upper coordinate on axis a): the same operations per lane
 // in the same order, so each lane's hit and entry equal intersect_box's for its box.
 CLBVH_INLINE int4 intersect_box4(const TraceRay* ray, float4 lox, float4 loy, float4 loz,

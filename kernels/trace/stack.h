@@ -15,7 +15,7 @@
 
 // The traversal state of one ray.
 typedef struct Traversal {
-  RayHit hit;  // the closest hit so far (common.h)
+  RayHit hit;  // the closest hit so far (hit.h)
   uint node;   // the internal node to visit next
   uint sp;     // entries on the stack
 #if CLBVH_STATS

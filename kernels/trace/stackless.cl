@@ -3,7 +3,7 @@
 // binary BVH (kernels/types.h), closest hit (trace) and any hit (occluded), and the perfect
 // hash it backtracks through, built on the device after each build.
 //
-// ---- Traversal state (research/algorithms.md section 5.1) ---------------------------------
+// ---- Traversal state (Binder & Keller 2016, section 3) ------------------------------------
 //   key:     the current internal node's heap number: a leading 1 (the root's key is 1), then
 //            one bit per level from the root down, 0 for a left child and 1 for a right child.
 //            The bit is the child's actual side, whichever child is entered first.
@@ -17,8 +17,8 @@
 // 24 bytes beyond the ray and the closest hit (the stack kernel: 8 + 4 * STACK_SIZE, 264 for
 // trees below 64 levels).
 //
-// A visit is the stack kernel's visit (traverse_stack.cl), operation for operation: test both
-// children's boxes against [tmin, closest hit so far] (widened, box_widen_up in common.h);
+// A visit is the stack kernel's visit (trace/stack.cl), operation for operation: test both
+// children's boxes against [tmin, closest hit so far] (widened, box_widen_up in trace/ray.h);
 // intersect the triangles of hit leaf children at once, child 0 first; of the hit internal
 // children whose entry is still within the closest hit, go to the nearer (child 0 on a tie):
 //   key = key << 1 | side, trail = trail << 1, and when the other one is postponed
@@ -40,27 +40,19 @@
 // subtree whose every box the stack kernel would find missed too (boxes nest, and rounding is
 // monotonic, so a child box is never hit where its parent's box is missed).
 //
-// Measured on PoCL 3.1 (2-core EPYC VM, shared; CPU time, medians of 7 interleaved rounds in
-// one process, 384 x 384 camera rays and the shadow and diffuse rays of benchmarks/rays.cpp,
-// Apetrei and HLBVH trees of bunny, sponza and sibenik, outside and inside views: 10 pairs),
-// stackless / stack speed: primary 1.22-1.35, shadow 1.11-1.26, diffuse 0.98-1.29, where the
-// version before (the parent of the deepest postponed node cached, every backtrack re-tested,
-// and a look-ahead lookup of the next target's parent after it) gave 0.84-0.97, 0.69-0.80 and
-// 0.85-0.97; identical hits. Looking ahead as before, now for the node itself, gained nothing
-// (any hit 0.97-0.99 of the speed without, on the five Apetrei views; closest hit, with the
-// re-test moved there, 0.91-0.98 on sponza), so there is none.
+// Caching the postponed node itself (not its parent) and re-testing only where a nearer hit
+// may cull is what makes this kernel faster than the stack kernel; a look-ahead lookup of the
+// next target gained nothing, so there is none (docs/DECISIONS.md).
 //
 // Depth: a node at internal level L (root 0) has a key of L + 1 bits, so 64-bit keys hold
 // trees of up to 64 internal levels; the host runs this kernel only for Stats::depth <= 63
-// (lib/stackless.hpp) and falls back to traverse_stack.cl above that.
+// (lib/stackless.hpp) and falls back to trace/stack.cl above that.
 //
 // Lockstep: a lockstep formulation of this kernel (the group steps together, one visit per
-// step, three barriers and a local vote per step) was measured on PoCL 3.1 (2-core EPYC VM,
-// 512 x 512 primary rays, CPU time of 10 traces, with a hash lookup at every backtrack): 0.77 of
-// the stack kernel's speed on bunny and on sponza, where this formulation gave 0.84-0.89 and
-// 0.75 in the same session. So one formulation, as traverse_stack.cl has.
+// step, three barriers and a local vote per step) was slower on PoCL (docs/DECISIONS.md). So
+// one formulation, as trace/stack.cl has.
 //
-// Tie rule and miss record: common.h (RayHit; smallest t, then smallest caller triangle index;
+// Tie rule and miss record: trace/hit.h (RayHit; smallest t, then smallest caller triangle index;
 // t = +inf, u = v = 0, prim = 0xFFFFFFFF).
 
 #include "bk_hash.h"
@@ -107,8 +99,7 @@ inline bool bk_backtrack(const TraceRay* ray, BkTraversal* s, __global const flo
 
 // One visit of internal node s->node (see the top of the file). Returns false when the ray is
 // done: nothing postponed is left, or an any-hit was found. Forced inline, and so is bk_start:
-// the speed measured at the top of the file needs both (with bk_start left to the compiler it
-// was 0.93-1.06 of the version before).
+// the kernel's speed needs both (docs/DECISIONS.md).
 CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const float4* nodes,
                            __global const float* tris, __global const uint* order, bool any,
                            const BkHash* hash) {

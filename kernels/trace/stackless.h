@@ -8,7 +8,7 @@
 
 // The traversal state of one ray.
 typedef struct BkTraversal {
-  RayHit hit;    // the closest hit so far (common.h)
+  RayHit hit;    // the closest hit so far (hit.h)
   uint node;     // the internal node to visit next
   uint pending;  // the deepest postponed node while known to pass its test, else CLBVH_INVALID
   ulong key;     // its key (see the top of the file)
@@ -29,8 +29,9 @@ inline void bk_init(BkTraversal* s, float tmax) {
 #endif
 }
 
-// common.h's intersect_leaf, left to the compiler to inline or not, as this kernel always had
-// it (forced inline at its four call sites, the stackless kernels' code grows by 15-30%).
+// hit.h's intersect_leaf, left to the compiler to inline or not, as this kernel always had
+// it (forced inline at its four call sites, the stackless kernels' code grows;
+// docs/DECISIONS.md).
 inline bool bk_intersect_leaf(const TraceRay* ray, BkTraversal* s, __global const float* tris,
                               __global const uint* order, uint first, uint count, bool any) {
   return intersect_leaf(ray, &s->hit, tris, order, first, count, any);
@@ -38,7 +39,7 @@ inline bool bk_intersect_leaf(const TraceRay* ray, BkTraversal* s, __global cons
 
 // Sets up a ray: loads it, tests a leaf root at once. Returns true when internal nodes remain
 // to visit (s->node is the root, s->key 1). Forced inline (see bk_visit); the implicit kernels
-// below share it, and measured the same speed either way (0.97-1.06, five views).
+// share it (inlining it there neither helps nor hurts; docs/DECISIONS.md).
 CLBVH_INLINE bool bk_start(float8 r, TraceRay* ray, BkTraversal* s, __global const float* tris,
                            __global const uint* order, uint root, uint root_count, bool any) {
   bk_init(s, r.s7);
