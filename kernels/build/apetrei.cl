@@ -7,8 +7,7 @@
 // whose range is [0..n-1]; it is reported in BuildInfo.
 //
 // Clusters (HLBVH, build/hlbvh_clusters.cl): with a cluster prefix, a position k whose key differs
-// from
-// key k + 1 in the top bits (key >> shift) acts like an end of the array, so no node merges
+// from key k + 1 in the top bits (key >> shift) acts like an end of the array, so no node merges
 // across it and each run of equal prefixes becomes its own subtree (the subtree of the full
 // radix tree over that run). Node k of such a boundary is never written here: the C - 1
 // boundaries are the free slots of the C - 1 top-level nodes. The work-item that completes a

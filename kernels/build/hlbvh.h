@@ -50,8 +50,7 @@ typedef struct TopAux {
 } TopAux;
 
 // A top-level child's words in its mailbox at the parent (build/handshake.h, mail_put; the scratch
-// of
-// apetrei_build, used here only at the top-level slots): box, SAH cost, figures and the
+// of apetrei_build, used here only at the top-level slots): box, SAH cost, figures and the
 // top-level height below it.
 #define TOP_MAIL_WORDS 11u
 

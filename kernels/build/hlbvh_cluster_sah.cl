@@ -5,8 +5,8 @@
 // (a subtree of at most max_leaf primitives becomes one leaf where that is no dearer; cT = cI = 1),
 // which is optimal for the topology. The primitives of each node are a contiguous range of sorted
 // positions, so the numbering of build/apetrei.cl holds: the node over [b, e) split after position
-// b + nl
-// - 1 is stored in slot b + nl - 1, and the cluster's last position stays free for the top level.
+// b + nl - 1
+// is stored in slot b + nl - 1, and the cluster's last position stays free for the top level.
 
 #include "hlbvh.h"
 #include "hlbvh_sweep.h"

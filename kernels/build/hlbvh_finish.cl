@@ -45,8 +45,7 @@ __kernel void hlbvh_finish(uint count, __global const uint* first,
     mine_slot->ref = ref;
     mine_slot->count = child_count;
     // The mailbox protocol of apetrei_build (build/handshake.h, mail_put): the words first, then
-    // the
-    // exchange; the first arrival stops.
+    // the exchange; the first arrival stops.
     __global uint* box = aux + (2 * slot + side) * CLBVH_MAIL_WORDS;
     mail_put(box, 0, as_uint(lo.x));
     mail_put(box, 1, as_uint(lo.y));

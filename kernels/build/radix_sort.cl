@@ -118,8 +118,8 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 //   keys [b * chunk, min((b + 1) * chunk, n)); the host makes every block non-empty.
 // Inputs: keys[0, n), the digit (key >> shift) & (2^digit_bits - 1), digit_bits in 1..8.
 // Outputs: table[d * blocks + b] = how many keys of block b have digit d. Four histograms,
-//   summed at the end, break the store-to-load chains of repeated digits (faster;
-// docs/DECISIONS.md).
+//   summed at the end, break the store-to-load chains of repeated digits
+//   (faster; docs/DECISIONS.md).
 //
 // radix_sort_cpu_scatter<BITS>: each block writes its chunk in order at its scanned offsets.
 // Index space and blocks: as radix_sort_cpu_count.
