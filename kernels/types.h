@@ -144,6 +144,19 @@ typedef struct BkHashReport {
 /// The most keys one bucket of that hash may hold (its seed search keeps them in private arrays).
 #define CLBVH_BK_MAX_BUCKET 24u
 
+/// The scalars of one attempt at the hash (traverse_bk_keys and traverse_bk_tables, build/bk_hash.cl),
+/// by value as each kernel's first argument; the host fills it once per attempt.
+typedef struct BkHashParams {
+  uint root;           // 4 bytes: the tree's root, an internal node
+  uint top_levels;     // 4 bytes: L: the key walk runs 2^L work-items
+  uint max_up;         // 4 bytes: the most levels an internal node may lie below the root
+  uint bucket_seed;    // 4 bytes: h1's seed (the attempt)
+  uint buckets;        // 4 bytes: B, the buckets of h1
+  uint pool_capacity;  // 4 bytes: entries per pool group, <= CLBVH_BK_POOL_SIZE
+  uint block;          // 4 bytes: buckets per work-item of the scan and the tables
+  uint capacity;       // 4 bytes: slots of the scratch table
+} BkHashParams;
+
 /// Where the hash build keeps each bucket's keys until its seed search (build/bk_hash.cl, "Hash
 /// construction"): the first CLBVH_BK_STASH keys of a bucket in its own stash, the later ones
 /// in a pool of CLBVH_BK_POOL_SIZE entries shared by a group of CLBVH_BK_POOL_BUCKETS buckets.
@@ -322,6 +335,13 @@ typedef struct OibvhFrames {
   uint count;                           // 4 bytes: frame records
 } OibvhFrames;
 
+/// The scalars of one oibvh_build launch (build/oibvh.cl), by value after the OibvhShape.
+typedef struct OibvhLaunch {
+  uint bottom;      // 4 bytes: the lowest level this launch makes (<= L)
+  uint steps;       // 4 bytes: levels above it, <= min(bottom, OIBVH_SUBTREE_LEVELS)
+  uint candidates;  // 4 bytes: leaf-size cuts whose SAH cost is computed
+} OibvhLaunch;
+
 /// Whether slot j >= 1 is a frame level of `s` (level L - jK > 0).
 inline bool oibvh_slot_used(OibvhShape s, uint j) {
   return j * CLBVH_OIBVH_FRAME_LEVELS < s.leaf_level;
@@ -390,6 +410,9 @@ static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
 static_assert(sizeof(clbvh::detail::ApetreiParams) == 28);
 static_assert(offsetof(clbvh::detail::ApetreiParams, chunk) == 24);
 static_assert(sizeof(clbvh::detail::TraceLaunch) == 12);
+static_assert(sizeof(clbvh::detail::BkHashParams) == 32);
+static_assert(offsetof(clbvh::detail::BkHashParams, capacity) == 28);
+static_assert(sizeof(clbvh::detail::OibvhLaunch) == 12);
 static_assert(offsetof(clbvh::detail::TraceLaunch, root_count) == 8);
 // traverse_bk_keys reads ref and count as words 3 and 7 of a child slot; traverse_bk_tables
 // takes a bucket of two keys from its stash alone.

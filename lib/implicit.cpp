@@ -54,9 +54,9 @@ OibvhCosts run_levels(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const Oib
     Buffer& out = *costs[launch % 2];
     const Buffer& in = launch == 0 ? s.info : *costs[(launch + 1) % 2];
     ctx.ensure(out, std::size_t{items} * sizeof(OibvhCosts), "implicit tree SAH figures");
-    ContextImpl::set_args(kernel, shape, cl_uint{bottom}, cl_uint{steps}, cl_uint{candidates},
-                          s.mesh.vertices, s.mesh.triangles, bvh.order, s.bounds, in, bvh.tris,
-                          boxes, out);
+    const OibvhLaunch levels{bottom, steps, candidates};
+    ContextImpl::set_args(kernel, shape, levels, s.mesh.vertices, s.mesh.triangles, bvh.order,
+                          s.bounds, in, bvh.tris, boxes, out);
     ctx.launch(kernel, items, std::min<std::size_t>(local, items));
     if (top == 0) {
       OibvhCosts root{};

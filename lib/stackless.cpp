@@ -174,19 +174,19 @@ void build_stackless_hash(ContextImpl& ctx, BvhImpl& bvh, const HashTestHooks& h
   for (std::uint32_t attempt = 0; attempt < kAttempts && !done; ++attempt) {
     fill_zero(ctx, s.counts, count_bytes, "perfect hash bucket counts");
     fill_zero(ctx, s.report, sizeof(BkHashReport), "perfect hash report");
-    ContextImpl::set_args(keys, bvh.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
-                          cl_uint{bvh.info.depth - 1}, cl_uint{attempt}, cl_uint{buckets}, s.counts,
-                          s.stash_keys, s.stash_nodes, s.pool_keys, s.pool_nodes,
-                          cl_uint{pool_capacity}, s.report);
+    const BkHashParams params{bvh.info.root, top_levels, bvh.info.depth - 1,
+                              attempt,       buckets,    pool_capacity,
+                              block,         capacity};
+    ContextImpl::set_args(keys, params, bvh.nodes, s.counts, s.stash_keys, s.stash_nodes,
+                          s.pool_keys, s.pool_nodes, s.report);
     ctx.launch(keys, std::size_t{1} << top_levels, keys_local);
     ContextImpl::set_args(reduce, s.counts, cl_uint{buckets}, cl_uint{block}, s.sums);
     ctx.launch(reduce, blocks, reduce_local);
     ContextImpl::set_args(top, s.sums, cl_uint{blocks}, s.report,
                           cl::Local(top_local * 2 * sizeof(cl_ulong)), cl_uint{capacity});
     ctx.launch(top, top_local, top_local);
-    ContextImpl::set_args(tables, s.counts, cl_uint{buckets}, cl_uint{block}, s.sums, s.stash_keys,
-                          s.stash_nodes, s.pool_keys, s.pool_nodes, cl_uint{pool_capacity},
-                          cl_uint{attempt}, bvh.bk_heads, s.table, cl_uint{capacity}, s.report);
+    ContextImpl::set_args(tables, params, s.counts, s.sums, s.stash_keys, s.stash_nodes,
+                          s.pool_keys, s.pool_nodes, bvh.bk_heads, s.table, s.report);
     ctx.launch(tables, blocks, tables_local);
     ctx.read(s.report, &report, sizeof report, "perfect hash report");  // blocking
     // The walk must reach exactly the tree's internal nodes within its depth (never expected

@@ -92,17 +92,22 @@ inline BkChildren bk_children(__global const BvhNode* nodes, uint node) {
 // stack. For each node it owns: the key (root 1, children key << 1 | side), and if both
 // children are internal, the key goes into its bucket (bk_insert). Only nodes reachable from
 // the root are visited, so node slots the tree does not use may hold anything.
-// In:  [0] nodes, [1] root (internal), [2] top_levels L, [3] max_up: the most levels an internal
-//      node may lie below the root (Stats::depth - 1 <= 62), [4] bucket_seed, [5] buckets,
-//      [11] pool_capacity (<= CLBVH_BK_POOL_SIZE).
-// Out: [6] counts (zeroed by the host; see above), [7] stash_keys, [8] stash_nodes,
-//      [9] pool_keys, [10] pool_nodes (see above), [12] report: reachable += the internal
+// In:  [0] params (BkHashParams): root (internal), top_levels L, max_up: the most levels an
+//      internal node may lie below the root (Stats::depth - 1 <= 62), bucket_seed, buckets,
+//      pool_capacity (<= CLBVH_BK_POOL_SIZE); [1] nodes.
+// Out: [2] counts (zeroed by the host; see above), [3] stash_keys, [4] stash_nodes,
+//      [5] pool_keys, [6] pool_nodes (see above), [7] report: reachable += the internal
 //      nodes owned; status |= CLBVH_STATUS_BK_TOO_DEEP for a node below max_up levels.
-__kernel void traverse_bk_keys(__global const BvhNode* nodes, uint root, uint top_levels,
-                               uint max_up, uint bucket_seed, uint buckets, __global uint* counts,
-                               __global ulong* stash_keys, __global uint* stash_nodes,
-                               __global ulong* pool_keys, __global uint* pool_nodes,
-                               uint pool_capacity, __global BkHashReport* report) {
+__kernel void traverse_bk_keys(BkHashParams params, __global const BvhNode* nodes,
+                               __global uint* counts, __global ulong* stash_keys,
+                               __global uint* stash_nodes, __global ulong* pool_keys,
+                               __global uint* pool_nodes, __global BkHashReport* report) {
+  const uint root = params.root;
+  const uint top_levels = params.top_levels;
+  const uint max_up = params.max_up;
+  const uint bucket_seed = params.bucket_seed;
+  const uint buckets = params.buckets;
+  const uint pool_capacity = params.pool_capacity;
   const uint w = get_global_id(0);
   if (w >= (1u << top_levels)) return;
   uint owned = 0;
@@ -251,23 +256,27 @@ inline uint bk_search_seed(const ulong* keys, uint size, uint* at) {
 //   slots of an s^2-slot table, and that whole table (CLBVH_INVALID where no key went). The
 //   seed found depends only on the set of keys in the bucket (not on their arrival order), so
 //   the table is deterministic. Each bucket writes only its own slots: the table needs no fill.
-// In:  [0] counts, [1] buckets, [2] block, [3] sums (scanned by traverse_bk_scan_top),
-//      [4] stash_keys, [5] stash_nodes, [6] pool_keys, [7] pool_nodes, [8] pool_capacity,
-//      [9] bucket_seed, [12] capacity: the slots of the table.
-// Out: [10] heads (uint2 per bucket: (node, 1) for one key, (table base, s | seed << 8) for
-//      s >= 2, (table base, 0) for none), [11] table (every slot below the total of
-//      traverse_bk_scan_top, when within capacity), [13] report->status |=
+// In:  [0] params (BkHashParams: buckets, block, pool_capacity, bucket_seed, capacity: the
+//      slots of the table), [1] counts, [2] sums (scanned by traverse_bk_scan_top),
+//      [3] stash_keys, [4] stash_nodes, [5] pool_keys, [6] pool_nodes.
+// Out: [7] heads (uint2 per bucket: (node, 1) for one key, (table base, s | seed << 8) for
+//      s >= 2, (table base, 0) for none), [8] table (every slot below the total of
+//      traverse_bk_scan_top, when within capacity), [9] report->status |=
 //      CLBVH_STATUS_BK_BUCKET_OVERSIZE for a bucket above CLBVH_BK_MAX_BUCKET keys,
 //      CLBVH_STATUS_BK_POOL_FULL for a pool group that lost entries, CLBVH_STATUS_BK_NO_SEED
 //      when BK_SEED_TRIES seeds all collide, CLBVH_STATUS_BK_TABLE_LARGE for a bucket whose
 //      slots end past capacity (traverse_bk_scan_top has then set it already). Such a bucket
 //      writes no table slot, and the host starts the attempt again.
-__kernel void traverse_bk_tables(__global const uint* counts, uint buckets, uint block,
+__kernel void traverse_bk_tables(BkHashParams params, __global const uint* counts,
                                  __global const ulong2* sums, __global const ulong* stash_keys,
                                  __global const uint* stash_nodes, __global const ulong* pool_keys,
-                                 __global const uint* pool_nodes, uint pool_capacity,
-                                 uint bucket_seed, __global uint2* heads, __global uint* table,
-                                 uint capacity, __global BkHashReport* report) {
+                                 __global const uint* pool_nodes, __global uint2* heads,
+                                 __global uint* table, __global BkHashReport* report) {
+  const uint buckets = params.buckets;
+  const uint block = params.block;
+  const uint pool_capacity = params.pool_capacity;
+  const uint bucket_seed = params.bucket_seed;
+  const uint capacity = params.capacity;
   const uint index = get_global_id(0);
   if (index >= (buckets + block - 1) / block) return;
   const uint begin = index * block;

@@ -237,21 +237,24 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
 //   `steps` levels above them, whose top is node w of level bottom - steps; for bottom == L it
 //   first gathers its leaves' triangles (oibvh_gather_leaves), and for steps ==
 //   OIBVH_SUBTREE_LEVELS it does all of it in oibvh_build_bottom.
-// In:  [0] shape, [1] bottom (<= L), [2] steps (<= min(bottom, OIBVH_SUBTREE_LEVELS)),
-//      [3] candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost is computed),
-//      [4] vertices (float[3] each), [5] triangles (uint[3] each), [6] order (the triangle at
-//      each sorted position; [4]-[6] read for bottom == L), [7] bounds (the scene box: the unit
-//      of the areas), [8] costs_in (OibvhCosts per position of level bottom + 1, from the
-//      previous launch; unused for bottom == L).
-// Out: [9] tris (TriVerts in sorted order; written for bottom == L), [10] boxes (6 floats per
-//      real node of levels bottom - steps .. bottom), [11] costs_out (OibvhCosts per position
+// In:  [0] shape, [1] launch (OibvhLaunch): bottom (<= L), steps (<= min(bottom,
+//      OIBVH_SUBTREE_LEVELS)), candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost
+//      is computed); [2] vertices (float[3] each), [3] triangles (uint[3] each), [4] order (the
+//      triangle at each sorted position; [2]-[4] read for bottom == L), [5] bounds (the scene
+//      box: the unit of the areas), [6] costs_in (OibvhCosts per position of level bottom + 1,
+//      from the previous launch; unused for bottom == L).
+// Out: [7] tris (TriVerts in sorted order; written for bottom == L), [8] boxes (6 floats per
+//      real node of levels bottom - steps .. bottom), [9] costs_out (OibvhCosts per position
 //      of level bottom - steps, zero past `candidates`; at the root the SAH costs, divided by
 //      the root area, or the leaf count of a candidate where the root box has no area).
-__kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candidates,
+__kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch,
                           __global const float* vertices, __global const uint* triangles,
                           __global const uint* order, __global const SceneBounds* bounds,
                           __global const OibvhCosts* costs_in, __global float* tris,
                           __global float* boxes, __global OibvhCosts* costs_out) {
+  const uint bottom = launch.bottom;
+  const uint steps = launch.steps;
+  const uint candidates = launch.candidates;
   const uint w = get_global_id(0);
   const uint base = w << steps;  // the first position of level `bottom` this item makes
   const uint real_bottom = oibvh_level_real(shape, bottom);

@@ -262,22 +262,20 @@ __kernel void traverse_packet_closest(TraceLaunch launch, __global const float8*
                                       __global const float4* nodes, __global const float* tris,
                                       __global const uint* order, __global float4* hits,
                                       __global uint* status) {
-  const uint ray_count = launch.ray_count;
-  const uint root = launch.root;
-  const uint root_count = launch.root_count;
   const ulong wide_first = (ulong)get_global_id(0) * PACKET;
-  if (wide_first >= ray_count) return;
+  if (wide_first >= launch.ray_count) return;
   const uint first = (uint)wide_first;
   PacketRays p;
   PacketState s;
-  packet_trace(first, rays, ray_count, nodes, tris, order, root, root_count, false, status, &p, &s);
+  packet_trace(first, rays, launch.ray_count, nodes, tris, order, launch.root, launch.root_count,
+               false, status, &p, &s);
   float t[PACKET], u[PACKET], v[PACKET];
   uint prim[PACKET];
   vstore8(s.t, 0, t);
   vstore8(s.u, 0, u);
   vstore8(s.v, 0, v);
   vstore8(s.prim, 0, prim);
-  for (uint j = 0; j < PACKET && first + j < ray_count; ++j) {
+  for (uint j = 0; j < PACKET && first + j < launch.ray_count; ++j) {
     hits[first + j] = prim[j] == CLBVH_INVALID
                           ? (float4)(INFINITY, 0.0f, 0.0f, as_float(CLBVH_INVALID))
                           : (float4)(t[j], u[j], v[j], as_float(prim[j]));
@@ -288,18 +286,16 @@ __kernel void traverse_packet_any(TraceLaunch launch, __global const float8* ray
                                   __global const float4* nodes, __global const float* tris,
                                   __global const uint* order, __global uchar* occluded,
                                   __global uint* status) {
-  const uint ray_count = launch.ray_count;
-  const uint root = launch.root;
-  const uint root_count = launch.root_count;
   const ulong wide_first = (ulong)get_global_id(0) * PACKET;
-  if (wide_first >= ray_count) return;
+  if (wide_first >= launch.ray_count) return;
   const uint first = (uint)wide_first;
   PacketRays p;
   PacketState s;
-  packet_trace(first, rays, ray_count, nodes, tris, order, root, root_count, true, status, &p, &s);
+  packet_trace(first, rays, launch.ray_count, nodes, tris, order, launch.root, launch.root_count,
+               true, status, &p, &s);
   uint prim[PACKET];
   vstore8(s.prim, 0, prim);
-  for (uint j = 0; j < PACKET && first + j < ray_count; ++j) {
+  for (uint j = 0; j < PACKET && first + j < launch.ray_count; ++j) {
     occluded[first + j] = prim[j] != CLBVH_INVALID ? 1 : 0;
   }
 }

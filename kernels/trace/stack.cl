@@ -262,13 +262,10 @@ __kernel void traverse_stack_closest(TraceLaunch launch, __global const float8* 
                                      __global const float4* nodes, __global const float* tris,
                                      __global const uint* order, __global float4* hits,
                                      __global uint* status STATS_ARG) {
-  const uint ray_count = launch.ray_count;
-  const uint root = launch.root;
-  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
-  if (i >= ray_count) return;
+  if (i >= launch.ray_count) return;
   Traversal s;
-  traverse_ray(i, rays, nodes, tris, order, root, root_count, false, status, &s);
+  traverse_ray(i, rays, nodes, tris, order, launch.root, launch.root_count, false, status, &s);
   hits[i] = hit_record(&s.hit);
   WRITE_COUNTERS(i, s);
 }
@@ -281,13 +278,10 @@ __kernel void traverse_stack_any(TraceLaunch launch, __global const float8* rays
                                  __global const float4* nodes, __global const float* tris,
                                  __global const uint* order, __global uchar* occluded,
                                  __global uint* status STATS_ARG) {
-  const uint ray_count = launch.ray_count;
-  const uint root = launch.root;
-  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
-  if (i >= ray_count) return;
+  if (i >= launch.ray_count) return;
   Traversal s;
-  traverse_ray(i, rays, nodes, tris, order, root, root_count, true, status, &s);
+  traverse_ray(i, rays, nodes, tris, order, launch.root, launch.root_count, true, status, &s);
   occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
   WRITE_COUNTERS(i, s);
 }

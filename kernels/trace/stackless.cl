@@ -160,14 +160,11 @@ __kernel void traverse_bk_closest(TraceLaunch launch, __global const float8* ray
                                   __global const uint* order, __global const uint2* heads,
                                   __global const uint* table, uint buckets, uint bucket_seed,
                                   __global float4* hits STATS_ARG) {
-  const uint ray_count = launch.ray_count;
-  const uint root = launch.root;
-  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
-  if (i >= ray_count) return;
+  if (i >= launch.ray_count) return;
   const BkHash hash = {heads, table, buckets, bucket_seed};
   BkTraversal s;
-  bk_traverse_ray(rays[i], nodes, tris, order, root, root_count, false, &hash, &s);
+  bk_traverse_ray(rays[i], nodes, tris, order, launch.root, launch.root_count, false, &hash, &s);
   hits[i] = hit_record(&s.hit);
   WRITE_COUNTERS(i, s);
 }
@@ -181,14 +178,11 @@ __kernel void traverse_bk_any(TraceLaunch launch, __global const float8* rays,
                               __global const uint* order, __global const uint2* heads,
                               __global const uint* table, uint buckets, uint bucket_seed,
                               __global uchar* occluded STATS_ARG) {
-  const uint ray_count = launch.ray_count;
-  const uint root = launch.root;
-  const uint root_count = launch.root_count;
   const uint i = get_global_id(0);
-  if (i >= ray_count) return;
+  if (i >= launch.ray_count) return;
   const BkHash hash = {heads, table, buckets, bucket_seed};
   BkTraversal s;
-  bk_traverse_ray(rays[i], nodes, tris, order, root, root_count, true, &hash, &s);
+  bk_traverse_ray(rays[i], nodes, tris, order, launch.root, launch.root_count, true, &hash, &s);
   occluded[i] = s.hit.prim != CLBVH_INVALID ? 1 : 0;
   WRITE_COUNTERS(i, s);
 }
