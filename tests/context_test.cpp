@@ -68,7 +68,7 @@ TEST(Context, KernelBuildFailureCarriesTheBuildLog) {
   EXPECT_NE(msg.find("building kernels/build/bounds.cl"), std::string::npos) << msg;
   EXPECT_NE(msg.find("CL_BUILD_PROGRAM_FAILURE"), std::string::npos) << msg;
   EXPECT_NE(msg.find("build log"), std::string::npos) << msg;
-  EXPECT_NE(msg.find("morton.cl:"), std::string::npos) << "the log names file:line: " << msg;
+  EXPECT_NE(msg.find("build/bounds.cl:"), std::string::npos) << "the log names file:line: " << msg;
   // Other contexts are unaffected.
   EXPECT_EQ(build(test::test_context(), scenes::random_soup(10, 1)).stats().leaves > 0, true);
 }
