@@ -52,7 +52,7 @@ class BvhImpl {
   // With more than 32 primitives the clusters are laid out in the top tree's order first
   // (cluster_first and cluster_link are then by that order) and the units that the sweeps
   // rebuild are the maximal top-level subtrees of at most 32 primitives and the larger
-  // clusters (kernels/hlbvh.cl, hlbvh_units); otherwise the units are the clusters.
+  // clusters (kernels/build/hlbvh_layout.cl, hlbvh_units); otherwise the units are the clusters.
   bool cluster_sah = false;
   Buffer cluster_nodes;  // uint[prim_count] with cluster_sah
   std::uint32_t unit_count = 0;

@@ -174,7 +174,7 @@ KernelShape shape_from_environment() {
 // rounded up by 3-10%. STACK_SIZE, the traversal stack's entries, adds its bytes per entry.
 // Every kernel not listed ran groups of 4096 on a 1 MiB stack (under 256 bytes per item).
 std::size_t pocl_private_bytes(std::string_view name, std::string_view defines) {
-  std::size_t entries = 64;  // STACK_SIZE's default in traverse_stack.cl
+  std::size_t entries = 64;  // STACK_SIZE's default in trace/stack.h
   if (const auto at = defines.find("-DSTACK_SIZE="); at != std::string_view::npos) {
     const char* first = defines.data() + at + 13;
     std::from_chars(first, defines.data() + defines.size(), entries);
@@ -436,8 +436,8 @@ std::string ContextImpl::build_options(std::string_view defines) const {
                                            : " -DCLBVH_DIVIDE_FIXUP";
   opts += shape_ == KernelShape::Gpu ? " -DCLBVH_GPU=1" : " -DCLBVH_GPU=0";
   // The handshake of the bottom-up builds through plain stores and fences instead of atomic
-  // words (kernels/common.h, mail_put): only where it was verified and the atomics cost most,
-  // CPU-shaped kernels on PoCL.
+  // words (kernels/build/handshake.h, mail_put): only where it was verified and the atomics cost
+  // most, CPU-shaped kernels on PoCL.
   if (shape_ == KernelShape::Cpu && platform_name_ == "Portable Computing Language")
     opts += " -DCLBVH_FENCED_HANDSHAKE=1";
   if (!defines.empty()) opts += " " + std::string(defines);

@@ -6,7 +6,7 @@
 
 namespace clbvh::detail {
 
-/// One file of kernels/: its name ("morton.cl", "types.h") and its text.
+/// One file of kernels/: its name ("build/morton.cl", "types.h") and its text.
 struct EmbeddedFile {
   std::string_view name;
   std::string_view source;

@@ -1,4 +1,4 @@
-// Dispatch of the radix sort: kernels/radix_sort.cl.
+// Dispatch of the radix sort: kernels/build/radix_sort.cl and kernels/build/scan.cl.
 #include "host/radix_sort.hpp"
 
 #include <algorithm>
@@ -51,7 +51,8 @@ bool within_loop_limit(const ContextImpl& ctx, std::size_t keys_passes, unsigned
   return limit == SIZE_MAX || (limit > fixed && keys_passes <= limit - fixed);
 }
 
-// radix_sort_cpu_choose's answer for the split path, RADIX_SORT_SPLIT in kernels/radix_sort.cl.
+// radix_sort_cpu_choose's answer for the split path, RADIX_SORT_SPLIT in
+// kernels/build/radix_sort.cl.
 constexpr cl_uint kSplit = 0;
 
 std::size_t kernel_max_local(ContextImpl& ctx, cl::Kernel& kernel) {

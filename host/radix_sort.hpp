@@ -1,5 +1,6 @@
 // The device radix sort every builder shares: a stable LSD sort of (key, value) pairs, keys
-// uint or ulong, values uint, on the context's in-order queue. Kernels: kernels/radix_sort.cl.
+// uint or ulong, values uint, on the context's in-order queue. Kernels:
+// kernels/build/radix_sort.cl, kernels/build/scan.cl.
 #pragma once
 
 #include <cstddef>

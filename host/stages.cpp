@@ -1,4 +1,4 @@
-// Dispatch of the shared stages: kernels/morton.cl.
+// Dispatch of the shared stages: kernels/build/bounds.cl, morton.cl and gather.cl.
 #include "host/stages.hpp"
 
 #include <algorithm>

@@ -45,7 +45,7 @@ void compute_bounds(ContextImpl& ctx, DeviceMesh& mesh, Buffer& partials, Buffer
 /// consecutive triangles per work-item in vector lanes (CPUs, where a group's work-items run
 /// one after another as scalar code); Auto picks by device type. Both give the same codes.
 enum class MortonShape { Auto, PerTriangle, Lanes };
-constexpr std::size_t kMortonPerItem = 64;  // MORTON_PER_ITEM in kernels/morton.cl
+constexpr std::size_t kMortonPerItem = 64;  // MORTON_PER_ITEM in kernels/build/morton.cl
 void compute_morton(ContextImpl& ctx, const DeviceMesh& mesh, const Buffer& bounds,
                     unsigned code_bits, Buffer& keys, Buffer& values, std::size_t local = 0,
                     MortonShape shape = MortonShape::Auto);
@@ -60,7 +60,7 @@ struct Refine63 {
 
 /// From the sorted 30-bit codes `keys30` and their `order` to the sorted 63-bit codes in
 /// `keys63` (allocated here) and `order`, the order a full sort of the 63-bit codes gives,
-/// without a second sort: kernels/morton.cl morton_refine63_*. Blocks until done. Returns
+/// without a second sort: kernels/build/morton.cl morton_refine63_*. Blocks until done. Returns
 /// ok = false, with `order` no longer sorted, where the scene's cells do not nest or a run of
 /// equal 30-bit codes exceeds kMaxRefineRun: the caller then sorts the 63-bit codes itself.
 /// `codes`, `values` and `status` are scratch.

@@ -94,7 +94,7 @@ void ensure_mail(ContextImpl& ctx, Buffer& mail, std::size_t count) {
 }
 
 std::uint32_t apetrei_chunk(ContextImpl& ctx, cl::Kernel& kernel) {
-  // GPUs want a work-item per leaf (and kernels/apetrei.cl gives them a stack of one).
+  // GPUs want a work-item per leaf (and kernels/build/apetrei.cl gives them a stack of one).
   if (!ctx.cpu_shape()) return 1;
   return static_cast<std::uint32_t>(std::min<std::size_t>(
       ctx.local_size(kernel, "apetrei_chunk", kApetreiChunk), CLBVH_APETREI_MAX_CHUNK));

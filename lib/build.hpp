@@ -54,7 +54,7 @@ std::size_t default_build_local(const ContextImpl& ctx);
 /// kernels expect on entry and restore on exit.
 void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count);
 /// The same for the handshake mailboxes of `count` leaves (2 per internal node, CLBVH_MAIL_WORDS
-/// words each; kernels/common.h, mail_put): every word CLBVH_INVALID when a build starts.
+/// words each; kernels/build/handshake.h, mail_put): every word CLBVH_INVALID when a build starts.
 void ensure_mail(ContextImpl& ctx, Buffer& mail, std::size_t count);
 
 /// Clusters for apetrei_build (HLBVH): no node merges across a position whose key differs from
@@ -69,7 +69,7 @@ struct ApetreiClusters {
 
 /// Sorted leaves per work-item of apetrei_build on CPU devices, where each work-item sweeps its
 /// chunk and meets other work-items through atomic exchanges only at the chunk's edges
-/// (kernels/apetrei.cl); 32 to 128 run alike (docs/DECISIONS.md).
+/// (kernels/build/apetrei.cl); 32 to 128 run alike (docs/DECISIONS.md).
 inline constexpr std::size_t kApetreiChunk = 64;
 
 /// The default work-group of apetrei_build on CPU devices (others: default_build_local). The
@@ -116,8 +116,9 @@ struct HlbvhLaunch {
 };
 
 /// HLBVH after the Morton sort: finds the clusters (options.hlbvh.cluster_bits), builds their
-/// subtrees with apetrei_build and the levels above by binned SAH (kernels/hlbvh.cl). Leaves
-/// bvh.info, stats.hlbvh.cluster_count and stats.hlbvh.top_depth filled in; blocks until done.
+/// subtrees with apetrei_build and the levels above by binned SAH (kernels/build/hlbvh_*.cl).
+/// Leaves bvh.info, stats.hlbvh.cluster_count and stats.hlbvh.top_depth filled in; blocks until
+/// done.
 HlbvhTimes build_hlbvh(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s,
                        const BuildOptions& options);
 

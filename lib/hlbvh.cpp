@@ -1,10 +1,10 @@
 // HLBVH (Pantaleoni & Luebke 2010; the work-queue form of Garanzha, Pantaleoni & McAllister
 // 2011) after the shared Morton sort: clusters from a prefix of the codes, their subtrees by
-// the Apetrei kernel, the levels above them by binned SAH (kernels/hlbvh.cl): in two launches
-// (a work-group's levels, then its tasks' subtrees), or on GPUs above kGpuTopGroupMax clusters
-// one launch per level. BuildOptions::hlbvh.cluster_sah instead: the clusters (their bits chosen on
-// the device, cut into runs of at most kSahChunk), their boxes, the top levels, the clusters
-// laid out in the top tree's order, the units (maximal top subtrees of at most kSahUnit
+// the Apetrei kernel, the levels above them by binned SAH (kernels/build/hlbvh_*.cl): in two
+// launches (a work-group's levels, then its tasks' subtrees), or on GPUs above kGpuTopGroupMax
+// clusters one launch per level. BuildOptions::hlbvh.cluster_sah instead: the clusters (their bits
+// chosen on the device, cut into runs of at most kSahChunk), their boxes, the top levels, the
+// clusters laid out in the top tree's order, the units (maximal top subtrees of at most kSahUnit
 // primitives, and the larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish.
 // Host round trips: the cluster count (with cluster_sah after the cut), with the layout the
 // unit count, on the per-level path one read per batch of levels (usually one), then the
@@ -22,19 +22,19 @@
 namespace clbvh::detail {
 namespace {
 
-constexpr std::size_t kTaskBytes = 40;     // sizeof(HlbvhTask) in kernels/hlbvh.cl
-constexpr std::size_t kEntryBytes = 32;    // sizeof(TopEntry) in kernels/hlbvh.cl
+constexpr std::size_t kTaskBytes = 40;     // sizeof(HlbvhTask) in kernels/build/hlbvh.h
+constexpr std::size_t kEntryBytes = 32;    // sizeof(TopEntry) in kernels/build/hlbvh.h
 constexpr std::size_t kLinkBytes = 8;      // uint2 (parent split, side)
 constexpr std::size_t kCountStride = 16;   // uints from one level's task count to the next's
-constexpr std::size_t kSahSlotBytes = 32;  // sizeof(SahSlot) in kernels/hlbvh.cl
+constexpr std::size_t kSahSlotBytes = 32;  // sizeof(SahSlot) in kernels/build/hlbvh_cluster_sah.cl
 
 /// The context's HLBVH scratch buffers.
 struct HlbvhScratch {
   Buffer& chunk_counts;  // uint per chunk of the boundary count, then its prefix sums
-  Buffer& header;        // uint[4]: HEADER_* in kernels/hlbvh.cl (count, unchunked, bits, shift)
-  Buffer& first;         // uint[n + 1]: cluster starts as found, before the copy into the BVH
-  Buffer* entries[2];    // TopEntry[C]: the cluster order, ping-pong between levels
-  Buffer* tasks[2];      // HlbvhTask[C / 2]: the work queues, ping-pong between levels
+  Buffer& header;      // uint[4]: HEADER_* in kernels/build/hlbvh.h (count, unchunked, bits, shift)
+  Buffer& first;       // uint[n + 1]: cluster starts as found, before the copy into the BVH
+  Buffer* entries[2];  // TopEntry[C]: the cluster order, ping-pong between levels
+  Buffer* tasks[2];    // HlbvhTask[C / 2]: the work queues, ping-pong between levels
   Buffer& level_counts;  // uint[(C + 3) kCountStride]: tasks per level of the top tree
   Buffer& status;        // uint[2]: CLBVH_STATUS_HLBVH_* bits, the top tree's depth
 };
@@ -88,7 +88,7 @@ void launch_chunks(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, con
                                  : ctx.local_size(kernel, name, build_local(ctx, bvh), true));
 }
 
-// The words of s.header (HEADER_* in kernels/hlbvh.cl).
+// The words of s.header (HEADER_* in kernels/build/hlbvh.h).
 enum HeaderWord : std::size_t { kHeaderCount, kHeaderUnchunked, kHeaderBits, kHeaderShift };
 constexpr std::size_t kHeaderWords = 4;
 static_assert(kHeaderShift == kHeaderBits + 1, "build_hlbvh fills the bits and shift as one pair");
@@ -146,12 +146,12 @@ void choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, HlbvhScratch& s, unsign
 }
 
 // Above this many primitives cluster_sah lays the clusters out in the top tree's order and
-// rebuilds units of at most this many (SAH_UNIT in kernels/hlbvh.cl).
+// rebuilds units of at most this many (SAH_UNIT in kernels/build/hlbvh_layout.cl).
 constexpr std::uint32_t kSahUnit = 32;
 
 // cluster_sah cuts clusters above this many primitives into runs of at most this many (one
 // work-item builds each in private memory; hlbvh_chunk_clusters). SAH_SMALL in
-// kernels/hlbvh.cl: hlbvh_cluster_sah builds units of at most that many.
+// kernels/build/hlbvh_sweep.h: hlbvh_cluster_sah builds units of at most that many.
 constexpr std::uint32_t kSahChunk = 64;
 static_assert(kSahUnit <= kSahChunk, "a unit of the layout must fit hlbvh_cluster_sah");
 

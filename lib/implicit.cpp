@@ -1,4 +1,4 @@
-// Builder::Implicit: launches of kernels/oibvh.cl after the shared Morton sort, the choice of
+// Builder::Implicit: launches of kernels/build/oibvh.cl after the shared Morton sort, the choice of
 // the leaf size by SAH cost, and the traversal dispatch over the implicit layout.
 #include "lib/implicit.hpp"
 
@@ -17,7 +17,7 @@ namespace {
 
 const char* const kFile = "build/oibvh.cl";
 
-// The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
+// The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in build/oibvh.cl).
 constexpr std::uint32_t kSubtreeLevels = 6;
 
 // The work-group size of a build kernel of this file: BuildOptions::local_size, else the tuned
@@ -95,7 +95,7 @@ void ensure_exact(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const cha
 constexpr std::uint32_t kQuantizePerItem = 64;
 
 // The quantised boxes of `shape` from the exact ones in `full` into bvh.boxes and bvh.frames
-// (kernels/oibvh.cl). Blocks until done. Returns false, leaving bvh.boxes and bvh.frames
+// (kernels/build/oibvh.cl). Blocks until done. Returns false, leaving bvh.boxes and bvh.frames
 // empty, where some frame is too wide for the grid; else true and the SAH cost of the stored
 // boxes in *sah (unchanged for a tree that is one leaf: it stores no box).
 bool quantize(ContextImpl& ctx, BvhImpl& bvh, BuildScratch& s, const OibvhShape& shape,

@@ -1,6 +1,6 @@
 // Builder::Implicit (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit Trees"): the
-// host side of kernels/oibvh.cl and of the implicit-tree traversal kernels in
-// traverse_stack.cl and traverse_bk.cl.
+// host side of kernels/build/oibvh.cl and of the implicit-tree traversal kernels in
+// trace/implicit_stack.cl and trace/implicit_stackless.cl.
 #pragma once
 
 #include <cstddef>

@@ -9,7 +9,7 @@
 namespace clbvh::ref {
 namespace {
 
-// Same order as kernels/morton.cl: (a + b) + c, then times the float nearest 1/3.
+// Same order as kernels/build/bounds.cl: (a + b) + c, then times the float nearest 1/3.
 glm::vec3 centroid(const Mesh& mesh, const glm::uvec3& t) {
   const glm::vec3 a = mesh.vertices[t.x];
   const glm::vec3 b = mesh.vertices[t.y];
@@ -27,7 +27,7 @@ glm::vec3 vmax(glm::vec3 a, glm::vec3 b) {
   return {std::fmax(a.x, b.x), std::fmax(a.y, b.y), std::fmax(a.z, b.z)};
 }
 
-// Cells per unit length along each axis; see morton_scale in kernels/morton.cl.
+// Cells per unit length along each axis; see morton_scale in kernels/build/morton.cl.
 glm::vec3 scale_of(const detail::SceneBounds& bounds, float cells) {
   const glm::vec3 extent = load(bounds.centroid_hi) - load(bounds.centroid_lo);
   glm::vec3 scale;

@@ -1,7 +1,7 @@
-// The Binder-Keller stackless traversal (kernels/traverse_bk.cl): the key -> node perfect hash
+// The Binder-Keller stackless traversal (kernels/trace/stackless.cl): the key -> node perfect hash
 // built at the end of build(), and the dispatch of its traversal kernels.
 //
-// Hash build, all on the context's in-order queue (kernels/traverse_bk.cl has the details), one
+// Hash build, all on the context's in-order queue (kernels/build/bk_hash.cl has the details), one
 // attempt per bucket seed 0, 1, ...: 1. the keys, by a top-down walk split over 2^L
 // work-items, each hashed key counted into its bucket with atomic_inc and kept in the bucket's
 // stash (or its group's pool); 2. the scan of the bucket sizes and of their squares (the table

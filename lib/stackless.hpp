@@ -1,4 +1,4 @@
-// Binder-Keller stackless traversal (kernels/traverse_bk.cl): the key -> node perfect hash
+// Binder-Keller stackless traversal (kernels/trace/stackless.cl): the key -> node perfect hash
 // that build() makes for it, and the dispatch behind trace() and occluded() with
 // Traversal::Stackless.
 #pragma once
@@ -20,12 +20,12 @@ namespace clbvh::detail {
 inline constexpr std::uint32_t kMaxStacklessDepth = 63;
 
 /// Bytes of traversal state per work-item beyond the ray and the closest hit: the stackless
-/// kernel's node index, key, trail and cached postponed node (BkTraversal in traverse_bk.cl).
+/// kernel's node index, key, trail and cached postponed node (BkTraversal in trace/stackless.h).
 inline constexpr std::size_t kStacklessStateBytes = 4 + 8 + 8 + 4;
 
 /// The same for the stack kernel on a tree of `depth` levels with the visit of
 /// TraceOptions::stack_width `width` (2 or 4): node index, stack pointer and the stack
-/// (traverse_stack.cl; 4 bytes per entry for width 2, 12 for width 4).
+/// (trace/stack.cl; 4 bytes per entry for width 2, 12 for width 4).
 std::size_t stack_state_bytes(std::uint32_t depth, unsigned width);
 
 /// Test hooks of build_stackless_hash: the first `failed_attempts` attempts count as failed (8

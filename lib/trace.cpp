@@ -1,4 +1,4 @@
-// trace() and occluded(): the stack traversal of kernels/traverse_stack.cl over a built BVH.
+// trace() and occluded(): the stack traversal of kernels/trace/stack.cl over a built BVH.
 // One upload of the rays, one launch, one read of the status word and one of the results;
 // every buffer is a scratch buffer of the context, reused across calls.
 #include "lib/trace.hpp"

@@ -21,7 +21,7 @@ class BvhImpl;
 std::size_t traversal_local(ContextImpl& ctx, cl::Kernel& kernel, const TraceOptions& options,
                             std::string_view key, std::string_view call);
 
-/// The STACK_SIZE of kernels/traverse_stack.cl for a tree of `depth` internal levels: 64 below
+/// The STACK_SIZE of kernels/trace/stack.cl for a tree of `depth` internal levels: 64 below
 /// 64 levels, else the depth rounded up to a multiple of 32 (a visit at level L holds at most
 /// L - 1 entries and pushes one more). Each distinct value is a separate program build.
 unsigned stack_size_for_depth(std::uint32_t depth);
@@ -39,7 +39,7 @@ unsigned stack_size_wide(std::uint32_t depth);
 /// direction times min(tmax, diagonal). `diagonal` is the length of the tree's box diagonal.
 /// True when no sampled packet has two valid rays.
 bool coherent_rays(std::span<const Ray> rays, double diagonal);
-constexpr std::size_t kPacketRays = 8;  // PACKET in kernels/traverse_stack.cl
+constexpr std::size_t kPacketRays = 8;  // PACKET in kernels/trace/packet.cl
 
 /// Whether a Stack query over the binary tree traces in packets (TraceOptions::packets).
 bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,

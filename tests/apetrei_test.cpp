@@ -175,8 +175,8 @@ void expect_same_info(const detail::BuildInfo& a, const detail::BuildInfo& b) {
   EXPECT_EQ(std::memcmp(a.root_hi, b.root_hi, sizeof a.root_hi), 0);
 }
 
-// Every chunk (sorted leaves per work-item, kernels/apetrei.cl) must give the tree of chunk 1,
-// the paper's one leaf per work-item, bit for bit: on CPU devices the default sweeps 64 leaves
+// Every chunk (sorted leaves per work-item, kernels/build/apetrei.cl) must give the tree of chunk
+// 1, the paper's one leaf per work-item, bit for bit: on CPU devices the default sweeps 64 leaves
 // per work-item and meets the others through the exchange only at the chunk edges. Odd chunks
 // put the edges everywhere; tiny local sizes make neighbouring chunks run concurrently.
 TEST(Apetrei, EveryChunkGivesTheSameTree) {

@@ -1,4 +1,4 @@
-// Builder::Implicit (kernels/oibvh.cl, lib/implicit.cpp, the index map in kernels/types.h):
+// Builder::Implicit (kernels/build/oibvh.cl, lib/implicit.cpp, the index map in kernels/types.h):
 //   ImplicitIndex.*  the index map the kernels use against a naive construction: an explicit
 //                    perfect tree with the virtual nodes marked, then compacted;
 //   Implicit.*       boxes against a serial CPU reference, figures, the leaf-size choice, and

@@ -1,4 +1,4 @@
-// The Binder-Keller stackless traversal (kernels/traverse_bk.cl, lib/stackless.cpp):
+// The Binder-Keller stackless traversal (kernels/trace/stackless.cl, lib/stackless.cpp):
 //   Stackless.*   the kernel against the stack kernel (the same prim and t, u, v bits on every
 //                 ray; the same any-hit answer) and both against the brute-force oracle, on
 //                 every procedural scene, builder and leaf size, plus deep trees and refit;
@@ -656,7 +656,7 @@ void visit(const CpuTree& tree, const CpuRay& ray, std::uint32_t node, bool any,
   }
 }
 
-// The stack walker of traverse_stack.cl: a popped node is visited without a test. When its
+// The stack walker of trace/stack.cl: a popped node is visited without a test. When its
 // entry is already beyond t that visit must do nothing (all its children lie beyond t too);
 // it is checked, counted and left out of `visits`, which then must equal the key/trail
 // walker's.
@@ -695,7 +695,7 @@ Walk stack_walk(const CpuTree& tree, const CpuRay& ray, std::uint32_t tmax, bool
   }
 }
 
-// The key/trail walker of traverse_bk.cl, with its one-entry cache `pending` of the deepest
+// The key/trail walker of trace/stackless.cl, with its one-entry cache `pending` of the deepest
 // postponed node itself (set at a postponement, dropped when a closest-hit query's t shrinks),
 // which backtracking enters without a lookup or a re-test. Each use of the cache is checked
 // against the map; an any-hit query backtracks without the re-test (its t never shrinks), and
