@@ -144,8 +144,8 @@ typedef struct BkHashReport {
 /// The most keys one bucket of that hash may hold (its seed search keeps them in private arrays).
 #define CLBVH_BK_MAX_BUCKET 24u
 
-/// The scalars of one attempt at the hash (traverse_bk_keys and traverse_bk_tables, build/bk_hash.cl),
-/// by value as each kernel's first argument; the host fills it once per attempt.
+/// The scalars of one attempt at the hash (traverse_bk_keys and traverse_bk_tables,
+/// build/bk_hash.cl), by value as each kernel's first argument; the host fills it once per attempt.
 typedef struct BkHashParams {
   uint root;           // 4 bytes: the tree's root, an internal node
   uint top_levels;     // 4 bytes: L: the key walk runs 2^L work-items

@@ -102,27 +102,21 @@ __kernel void traverse_bk_keys(BkHashParams params, __global const BvhNode* node
                                __global uint* counts, __global ulong* stash_keys,
                                __global uint* stash_nodes, __global ulong* pool_keys,
                                __global uint* pool_nodes, __global BkHashReport* report) {
-  const uint root = params.root;
-  const uint top_levels = params.top_levels;
-  const uint max_up = params.max_up;
-  const uint bucket_seed = params.bucket_seed;
-  const uint buckets = params.buckets;
-  const uint pool_capacity = params.pool_capacity;
   const uint w = get_global_id(0);
-  if (w >= (1u << top_levels)) return;
+  if (w >= (1u << params.top_levels)) return;
   uint owned = 0;
   bool too_deep = false;
-  uint node = root;
+  uint node = params.root;
   ulong key = 1;
   // The top levels, along the path of w.
-  for (uint d = 0; d < top_levels && node != CLBVH_INVALID; ++d) {
+  for (uint d = 0; d < params.top_levels && node != CLBVH_INVALID; ++d) {
     const BkChildren c = bk_children(nodes, node);
-    const uint below = top_levels - d;  // bits of w for levels d .. L - 1
+    const uint below = params.top_levels - d;  // bits of w for levels d .. L - 1
     if ((w & ((1u << below) - 1u)) == 0) {
       ++owned;
       if (c.inner[0] && c.inner[1]) {
-        bk_insert(key, node, bucket_seed, buckets, counts, stash_keys, stash_nodes, pool_keys,
-                  pool_nodes, pool_capacity);
+        bk_insert(key, node, params.bucket_seed, params.buckets, counts, stash_keys, stash_nodes,
+                  pool_keys, pool_nodes, params.pool_capacity);
       }
     }
     const uint side = (w >> (below - 1)) & 1u;
@@ -134,7 +128,7 @@ __kernel void traverse_bk_keys(BkHashParams params, __global const BvhNode* node
   ulong stack_key[BK_KEY_STACK];
   uint sp = 0;
   // The first key below max_up levels (max_up <= 62, so no shift wraps).
-  const ulong too_deep_key = 2ul << max_up;
+  const ulong too_deep_key = 2ul << params.max_up;
   while (node != CLBVH_INVALID) {
     if (key >= too_deep_key) {  // a tree deeper than reported
       too_deep = true;
@@ -143,8 +137,8 @@ __kernel void traverse_bk_keys(BkHashParams params, __global const BvhNode* node
     const BkChildren c = bk_children(nodes, node);
     ++owned;
     if (c.inner[0] && c.inner[1]) {
-      bk_insert(key, node, bucket_seed, buckets, counts, stash_keys, stash_nodes, pool_keys,
-                pool_nodes, pool_capacity);
+      bk_insert(key, node, params.bucket_seed, params.buckets, counts, stash_keys, stash_nodes,
+                pool_keys, pool_nodes, params.pool_capacity);
       if (sp == BK_KEY_STACK) {
         too_deep = true;
         break;
@@ -272,15 +266,10 @@ __kernel void traverse_bk_tables(BkHashParams params, __global const uint* count
                                  __global const uint* stash_nodes, __global const ulong* pool_keys,
                                  __global const uint* pool_nodes, __global uint2* heads,
                                  __global uint* table, __global BkHashReport* report) {
-  const uint buckets = params.buckets;
-  const uint block = params.block;
-  const uint pool_capacity = params.pool_capacity;
-  const uint bucket_seed = params.bucket_seed;
-  const uint capacity = params.capacity;
   const uint index = get_global_id(0);
-  if (index >= (buckets + block - 1) / block) return;
-  const uint begin = index * block;
-  const uint end = min(begin + block, buckets);
+  if (index >= (params.buckets + params.block - 1) / params.block) return;
+  const uint begin = index * params.block;
+  const uint end = min(begin + params.block, params.buckets);
   ulong2 prefix = sums[index];
   uint status = 0;
   uint pool_fill = 0;  // usable entries in the pool of the current group
@@ -289,9 +278,9 @@ __kernel void traverse_bk_tables(BkHashParams params, __global const uint* count
     const uint base = (uint)prefix.y;  // meaningful while the table is within capacity
     prefix += (ulong2)((ulong)size, bk_slots_of(size));
     if (b % CLBVH_BK_POOL_BUCKETS == 0) {
-      const uint arrived = counts[buckets + b / CLBVH_BK_POOL_BUCKETS];
-      if (arrived > pool_capacity) status |= CLBVH_STATUS_BK_POOL_FULL;
-      pool_fill = min(arrived, pool_capacity);
+      const uint arrived = counts[params.buckets + b / CLBVH_BK_POOL_BUCKETS];
+      if (arrived > params.pool_capacity) status |= CLBVH_STATUS_BK_POOL_FULL;
+      pool_fill = min(arrived, params.pool_capacity);
     }
     if (size < 2) {
       heads[b] = size == 1 ? (uint2)(stash_nodes[CLBVH_BK_STASH * b], 1u) : (uint2)(base, 0u);
@@ -303,7 +292,7 @@ __kernel void traverse_bk_tables(BkHashParams params, __global const uint* count
       continue;
     }
     const uint slots = size * size;
-    if (prefix.y > (ulong)capacity) {
+    if (prefix.y > (ulong)params.capacity) {
       status |= CLBVH_STATUS_BK_TABLE_LARGE;
       continue;
     }
@@ -343,7 +332,7 @@ __kernel void traverse_bk_tables(BkHashParams params, __global const uint* count
     const uint pool = CLBVH_BK_POOL_SIZE * (b / CLBVH_BK_POOL_BUCKETS);
     for (uint i = 0; i < pool_fill && found < size; ++i) {
       const ulong key = pool_keys[pool + i];
-      if (bk_bucket(key, bucket_seed, buckets) == b) {
+      if (bk_bucket(key, params.bucket_seed, params.buckets) == b) {
         keys[found] = key;
         nodes[found] = pool_nodes[pool + i];
         ++found;

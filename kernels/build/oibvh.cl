@@ -247,22 +247,19 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
 //      real node of levels bottom - steps .. bottom), [9] costs_out (OibvhCosts per position
 //      of level bottom - steps, zero past `candidates`; at the root the SAH costs, divided by
 //      the root area, or the leaf count of a candidate where the root box has no area).
-__kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch,
-                          __global const float* vertices, __global const uint* triangles,
-                          __global const uint* order, __global const SceneBounds* bounds,
-                          __global const OibvhCosts* costs_in, __global float* tris,
-                          __global float* boxes, __global OibvhCosts* costs_out) {
-  const uint bottom = launch.bottom;
-  const uint steps = launch.steps;
-  const uint candidates = launch.candidates;
+__kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch, __global const float* vertices,
+                          __global const uint* triangles, __global const uint* order,
+                          __global const SceneBounds* bounds, __global const OibvhCosts* costs_in,
+                          __global float* tris, __global float* boxes,
+                          __global OibvhCosts* costs_out) {
   const uint w = get_global_id(0);
-  const uint base = w << steps;  // the first position of level `bottom` this item makes
-  const uint real_bottom = oibvh_level_real(shape, bottom);
+  const uint base = w << launch.steps;  // the first position of level `bottom` this item makes
+  const uint real_bottom = oibvh_level_real(shape, launch.bottom);
   if (base >= real_bottom) return;
   const uint leaf_level = shape.leaf_level;
   const float scale = area_scale(bounds);
-  if (bottom == leaf_level && steps == OIBVH_SUBTREE_LEVELS) {
-    oibvh_build_bottom(shape, w, candidates, scale, vertices, triangles, order, tris, boxes,
+  if (launch.bottom == leaf_level && launch.steps == OIBVH_SUBTREE_LEVELS) {
+    oibvh_build_bottom(shape, w, launch.candidates, scale, vertices, triangles, order, tris, boxes,
                        costs_out);
     return;
   }
@@ -272,32 +269,33 @@ __kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch,
   OibvhCosts cost[OIBVH_SUBTREE_SIZE];
 
   // The nodes of level `bottom`: from their triangles (leaves) or their children's boxes.
-  uint count = min(real_bottom - base, 1u << steps);  // real ones in this item's run
-  if (bottom == leaf_level) {
+  uint count = min(real_bottom - base, 1u << launch.steps);  // real ones in this item's run
+  if (launch.bottom == leaf_level) {
     oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
     for (uint j = 0; j < count; ++j) {
-      const uint i = (1u << bottom) - 1u + base + j;
-      cost[j] = oibvh_costs(leaf_level, bottom, candidates, box_area(lo[j], hi[j], scale),
-                            oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &none, &none);
+      const uint i = (1u << launch.bottom) - 1u + base + j;
+      cost[j] =
+          oibvh_costs(leaf_level, launch.bottom, launch.candidates, box_area(lo[j], hi[j], scale),
+                      oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &none, &none);
       oibvh_store_box(boxes, oibvh_mem(shape, i), lo[j], hi[j]);
     }
   } else {
     for (uint j = 0; j < count; ++j) {
       const uint p = base + j;
-      const uint i = (1u << bottom) - 1u + p;
+      const uint i = (1u << launch.bottom) - 1u + p;
       float3 l, h;
       const uint m0 = oibvh_mem(shape, oibvh_left(i));
       oibvh_load_box(boxes, m0, &l, &h);
       const OibvhCosts left = costs_in[2u * p];
       OibvhCosts right = none;
-      if (2u * p + 1u < oibvh_level_real(shape, bottom + 1u)) {
+      if (2u * p + 1u < oibvh_level_real(shape, launch.bottom + 1u)) {
         float3 rl, rh;
         oibvh_load_box(boxes, m0 + 1u, &rl, &rh);
         l = fmin(l, rl);
         h = fmax(h, rh);
         right = costs_in[2u * p + 1u];
       }
-      cost[j] = oibvh_costs(leaf_level, bottom, candidates, box_area(l, h, scale),
+      cost[j] = oibvh_costs(leaf_level, launch.bottom, launch.candidates, box_area(l, h, scale),
                             oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
       lo[j] = l;
       hi[j] = h;
@@ -307,11 +305,11 @@ __kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch,
 
   // The levels above, in place: node j of the run at level bottom - s has children 2j and
   // 2j + 1 of the level below (the right one real iff 2j + 1 < the count below).
-  for (uint step = 1; step <= steps; ++step) {
-    const uint level = bottom - step;
+  for (uint step = 1; step <= launch.steps; ++step) {
+    const uint level = launch.bottom - step;
     const uint below = count;
-    const uint level_base = w << (steps - step);
-    count = min(oibvh_level_real(shape, level) - level_base, 1u << (steps - step));
+    const uint level_base = w << (launch.steps - step);
+    count = min(oibvh_level_real(shape, level) - level_base, 1u << (launch.steps - step));
     for (uint j = 0; j < count; ++j) {
       float3 l = lo[2u * j];
       float3 h = hi[2u * j];
@@ -323,7 +321,7 @@ __kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch,
         right = cost[2u * j + 1u];
       }
       const uint i = (1u << level) - 1u + level_base + j;
-      cost[j] = oibvh_costs(leaf_level, level, candidates, box_area(l, h, scale),
+      cost[j] = oibvh_costs(leaf_level, level, launch.candidates, box_area(l, h, scale),
                             oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
       lo[j] = l;
       hi[j] = h;
@@ -333,7 +331,7 @@ __kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch,
 
   // The top of the subtree hands its figures to the next launch (or reports the SAH costs).
   OibvhCosts top = cost[0];
-  if (bottom == steps) {
+  if (launch.bottom == launch.steps) {
     const float root_area = box_area(lo[0], hi[0], scale);
     for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
       const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(leaf_level, c));
