@@ -72,6 +72,26 @@ typedef struct BuildInfo {
   uint pad[3];
 } BuildInfo;
 
+/// The scalars of one apetrei_build launch (build/apetrei.cl says what each one steers), by
+/// value as the kernel's first argument; the buffers stay arguments of their own.
+typedef struct ApetreiParams {
+  uint wide;           // 4 bytes: nonzero: the keys are ulong (63-bit codes), else uint
+  uint n;              // 4 bytes: primitives (sorted leaves), >= 1
+  uint max_leaf;       // 4 bytes: collapse subtrees of at most this many primitives (<= 1: never)
+  uint refit;          // 4 bytes: nonzero keeps the stored collapse decisions, boxes only
+  uint cluster_shift;  // 4 bytes: prefix = key >> cluster_shift with clusters
+  uint cluster_count;  // 4 bytes: >= 2: clusters end where the prefix changes; <= 1: one tree
+  uint chunk;          // 4 bytes: sorted leaves per work-item, 1 .. CLBVH_APETREI_MAX_CHUNK
+} ApetreiParams;
+
+/// The scalars of one traversal launch over a binary BVH (trace/stack.cl, trace/packet.cl,
+/// trace/stackless.cl), by value as the kernel's first argument; read once into locals.
+typedef struct TraceLaunch {
+  uint ray_count;   // 4 bytes: rays; work-items at or past it do nothing
+  uint root;        // 4 bytes: BuildInfo::root
+  uint root_count;  // 4 bytes: BuildInfo::root_count (0: internal node root; > 0: a leaf root)
+} TraceLaunch;
+
 /// Bits of the traversal/build status words.
 #define CLBVH_STATUS_STACK_OVERFLOW 1u
 
@@ -107,12 +127,12 @@ typedef struct HlbvhCluster {
 /// waiting for their right sibling has this many entries on CPU devices; GPUs sweep one).
 #define CLBVH_APETREI_MAX_CHUNK 128u
 
-/// 32-bit words of one handshake mailbox of the bottom-up builds (kernels/common.h, mail_put):
+/// 32-bit words of one handshake mailbox of the bottom-up builds (build/handshake.h, mail_put):
 /// a child's box, SAH cost and figures, left at its parent for the sibling that arrives second.
 /// Two per internal node (one per child side); CLBVH_INVALID in every word between builds.
 #define CLBVH_MAIL_WORDS 12u
 
-/// What the key -> node perfect hash of the Binder-Keller traversal (kernels/traverse_bk.cl)
+/// What the key -> node perfect hash of the Binder-Keller traversal (build/bk_hash.cl)
 /// reports back from the device in one read.
 typedef struct BkHashReport {
   uint entries;     // keys hashed: reachable internal nodes with two internal children
@@ -124,7 +144,20 @@ typedef struct BkHashReport {
 /// The most keys one bucket of that hash may hold (its seed search keeps them in private arrays).
 #define CLBVH_BK_MAX_BUCKET 24u
 
-/// Where the hash build keeps each bucket's keys until its seed search (traverse_bk.cl, "Hash
+/// The scalars of one attempt at the hash (traverse_bk_keys and traverse_bk_tables,
+/// build/bk_hash.cl), by value as each kernel's first argument; the host fills it once per attempt.
+typedef struct BkHashParams {
+  uint root;           // 4 bytes: the tree's root, an internal node
+  uint top_levels;     // 4 bytes: L: the key walk runs 2^L work-items
+  uint max_up;         // 4 bytes: the most levels an internal node may lie below the root
+  uint bucket_seed;    // 4 bytes: h1's seed (the attempt)
+  uint buckets;        // 4 bytes: B, the buckets of h1
+  uint pool_capacity;  // 4 bytes: entries per pool group, <= CLBVH_BK_POOL_SIZE
+  uint block;          // 4 bytes: buckets per work-item of the scan and the tables
+  uint capacity;       // 4 bytes: slots of the scratch table
+} BkHashParams;
+
+/// Where the hash build keeps each bucket's keys until its seed search (build/bk_hash.cl, "Hash
 /// construction"): the first CLBVH_BK_STASH keys of a bucket in its own stash, the later ones
 /// in a pool of CLBVH_BK_POOL_SIZE entries shared by a group of CLBVH_BK_POOL_BUCKETS buckets.
 #define CLBVH_BK_STASH 2u
@@ -142,7 +175,7 @@ typedef struct BkHashReport {
 #define CLBVH_STATUS_BK_POOL_FULL 128u
 
 // ---- Ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit
-// Trees for Fast Collision Detection", CGF 39(2); research/algorithms.md section 4) ---------
+// Trees for Fast Collision Detection", CGF 39(2), section 4) ------------------------------
 //
 // A perfect binary tree over t = ceil(n / 2^leaf_shift) leaves in index space: leaf p holds
 // the sorted positions [p * 2^leaf_shift, min((p + 1) * 2^leaf_shift, n)). Nodes carry their
@@ -245,7 +278,7 @@ inline uint oibvh_end_prim(OibvhShape s, uint i) {
 #define CLBVH_OIBVH_AUTO_CANDIDATES 5u
 
 /// The SAH figures of one node of an implicit tree as oibvh_build passes them between
-/// launches: the node's subtree cost under each candidate leaf size (kernels/oibvh.cl); at the
+/// launches: the node's subtree cost under each candidate leaf size (build/oibvh.cl); at the
 /// root, the SAH cost of each candidate.
 typedef struct OibvhCosts {
   float c[CLBVH_OIBVH_AUTO_CANDIDATES];  // 20 bytes: candidate c: leaves of 2^c times the base
@@ -301,6 +334,13 @@ typedef struct OibvhFrames {
   uint first[CLBVH_OIBVH_FRAME_SLOTS];  // 36 bytes: first record of each slot (count if none)
   uint count;                           // 4 bytes: frame records
 } OibvhFrames;
+
+/// The scalars of one oibvh_build launch (build/oibvh.cl), by value after the OibvhShape.
+typedef struct OibvhLaunch {
+  uint bottom;      // 4 bytes: the lowest level this launch makes (<= L)
+  uint steps;       // 4 bytes: levels above it, <= min(bottom, OIBVH_SUBTREE_LEVELS)
+  uint candidates;  // 4 bytes: leaf-size cuts whose SAH cost is computed
+} OibvhLaunch;
 
 /// Whether slot j >= 1 is a frame level of `s` (level L - jK > 0).
 inline bool oibvh_slot_used(OibvhShape s, uint j) {
@@ -367,6 +407,13 @@ static_assert(offsetof(clbvh::detail::HlbvhCluster, hi) == offsetof(clbvh::detai
 static_assert(offsetof(clbvh::detail::HlbvhCluster, count) ==
               offsetof(clbvh::detail::BvhChild, count));
 static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
+static_assert(sizeof(clbvh::detail::ApetreiParams) == 28);
+static_assert(offsetof(clbvh::detail::ApetreiParams, chunk) == 24);
+static_assert(sizeof(clbvh::detail::TraceLaunch) == 12);
+static_assert(sizeof(clbvh::detail::BkHashParams) == 32);
+static_assert(offsetof(clbvh::detail::BkHashParams, capacity) == 28);
+static_assert(sizeof(clbvh::detail::OibvhLaunch) == 12);
+static_assert(offsetof(clbvh::detail::TraceLaunch, root_count) == 8);
 // traverse_bk_keys reads ref and count as words 3 and 7 of a child slot; traverse_bk_tables
 // takes a bucket of two keys from its stash alone.
 static_assert(offsetof(clbvh::detail::BvhChild, ref) == 12);

@@ -1,5 +1,5 @@
 // Builder::Apetrei (Apetrei 2014, "Fast and Simple Agglomerative LBVH Construction"): the host
-// side of kernels/apetrei.cl. The leaves (the triangles gathered into sorted order) and the
+// side of kernels/build/apetrei.cl. The leaves (the triangles gathered into sorted order) and the
 // hierarchy (apetrei_build, bottom-up over the sorted codes, collapsing small subtrees into
 // leaves) with its scratch (HierarchyScratch: flags, mailboxes, build info); HLBVH reuses
 // run_apetrei for its cluster subtrees. One launch each, no host round trip until the caller
@@ -54,7 +54,7 @@ void ensure_hierarchy(ContextImpl& ctx, HierarchyScratch& s, std::size_t count) 
 }
 
 std::uint32_t apetrei_chunk(ContextImpl& ctx, cl::Kernel& kernel) {
-  // GPUs want a work-item per leaf (and kernels/apetrei.cl gives them a stack of one).
+  // GPUs want a work-item per leaf (and kernels/build/apetrei.cl gives them a stack of one).
   if (!ctx.cpu_shape()) return 1;
   return static_cast<std::uint32_t>(std::min<std::size_t>(
       ctx.local_size(kernel, "apetrei_chunk", kApetreiChunk), CLBVH_APETREI_MAX_CHUNK));
@@ -74,14 +74,14 @@ void run_apetrei(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, BinaryTree& tree
   // Without clusters the cluster arguments are unused; any buffer stands in for them.
   const Buffer& first = clusters.count > 1 ? *clusters.first : s.info;
   const Buffer& records = clusters.count > 1 ? *clusters.records : s.info;
-  cl::Kernel& kernel = ctx.kernel("apetrei.cl", "apetrei_build");
+  cl::Kernel& kernel = ctx.kernel("build/apetrei.cl", "apetrei_build");
   // The sorted triangles first (a refit's moved vertices too); 0: the tuned or default size.
   gather_triangles(ctx, ws.mesh, bvh.order, bvh.tris, bvh.local_size);
   const std::uint32_t chunk = apetrei_chunk(ctx, kernel);
-  ContextImpl::set_args(kernel, tree.keys, cl_uint{wide ? 1u : 0u}, cl_uint{n}, bvh.tris,
-                        cl_uint{bvh.max_leaf_size}, cl_uint{refit ? 1u : 0u}, tree.nodes, s.flags,
-                        s.mail, s.info, ws.bounds.bounds, cl_uint{clusters.shift}, first,
-                        cl_uint{clusters.count}, records, cl_uint{chunk});
+  const ApetreiParams params{
+      wide ? 1u : 0u, n, bvh.max_leaf_size, refit ? 1u : 0u, clusters.shift, clusters.count, chunk};
+  ContextImpl::set_args(kernel, params, tree.keys, bvh.tris, tree.nodes, s.flags, s.mail, s.info,
+                        ws.bounds.bounds, first, records);
   const std::size_t fallback = ctx.cpu_shape() ? kApetreiCpuLocal : default_build_local(ctx);
   std::size_t local = ctx.local_size(kernel, "apetrei_build", fallback, true);
   // PoCL keeps each work-item's private stack (CLBVH_APETREI_MAX_CHUNK nodes of 64 bytes) on

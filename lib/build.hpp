@@ -70,7 +70,7 @@ struct ApetreiClusters {
 
 /// Sorted leaves per work-item of apetrei_build on CPU devices, where each work-item sweeps its
 /// chunk and meets other work-items through atomic exchanges only at the chunk's edges
-/// (kernels/apetrei.cl); 32 to 128 run alike (docs/DECISIONS.md).
+/// (kernels/build/apetrei.cl); 32 to 128 run alike (docs/DECISIONS.md).
 inline constexpr std::size_t kApetreiChunk = 64;
 
 /// The default work-group of apetrei_build on CPU devices (others: default_build_local). The
@@ -111,12 +111,12 @@ void refit_apetrei(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, RadixTree& tre
 /// work queues, the cluster_sah sweeps and the layout in the top tree's order.
 struct HlbvhScratch {
   Buffer chunk_counts;  // uint per chunk of the boundary count, then its prefix sums
-  Buffer header;        // uint[4]: HEADER_* in kernels/hlbvh.cl (count, unchunked, bits, shift)
-  Buffer first;         // uint[n + 1]: cluster starts as found, before the copy into the BVH
-  Buffer histogram;     // uint[64]: cluster_sah's prefix histogram
-  Buffer chunked;       // uint[]: cluster_sah's cluster starts cut into runs
-  Buffer entries[2];    // TopEntry[C]: the cluster order, ping-pong between levels
-  Buffer tasks[2];      // HlbvhTask[C / 2]: the work queues, ping-pong between levels
+  Buffer header;      // uint[4]: HEADER_* in kernels/build/hlbvh.h (count, unchunked, bits, shift)
+  Buffer first;       // uint[n + 1]: cluster starts as found, before the copy into the BVH
+  Buffer histogram;   // uint[64]: cluster_sah's prefix histogram
+  Buffer chunked;     // uint[]: cluster_sah's cluster starts cut into runs
+  Buffer entries[2];  // TopEntry[C]: the cluster order, ping-pong between levels
+  Buffer tasks[2];    // HlbvhTask[C / 2]: the work queues, ping-pong between levels
   Buffer level_counts;  // uint[(C + 3) kCountStride]: tasks per level of the top tree
   Buffer status;        // uint[2]: CLBVH_STATUS_HLBVH_* bits, the top tree's depth
   Buffer top_queue;     // uint[3]: the two-launch top levels' queue
@@ -154,8 +154,8 @@ struct HlbvhLaunch {
 
 /// Builder::Hlbvh after the Morton sort: finds the clusters (options.hlbvh.cluster_bits), builds
 /// their subtrees with apetrei_build (or SAH sweeps) and the levels above by binned SAH
-/// (kernels/hlbvh.cl). bvh.tree becomes an HlbvhTree, or with one cluster a RadixTree, holding
-/// `keys`. Leaves bvh.info, stats.hlbvh.cluster_count and stats.hlbvh.top_depth filled in;
+/// (kernels/build/hlbvh_*.cl). bvh.tree becomes an HlbvhTree, or with one cluster a RadixTree,
+/// holding `keys`. Leaves bvh.info, stats.hlbvh.cluster_count and stats.hlbvh.top_depth filled in;
 /// blocks until done.
 HlbvhTimes build_hlbvh(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Buffer keys,
                        const BuildOptions& options);

@@ -1,10 +1,10 @@
 // HLBVH (Pantaleoni & Luebke 2010; the work-queue form of Garanzha, Pantaleoni & McAllister
 // 2011) after the shared Morton sort: clusters from a prefix of the codes, their subtrees by
-// the Apetrei kernel, the levels above them by binned SAH (kernels/hlbvh.cl): in two launches
-// (a work-group's levels, then its tasks' subtrees), or on GPUs above kGpuTopGroupMax clusters
-// one launch per level. BuildOptions::hlbvh.cluster_sah instead: the clusters (their bits chosen on
-// the device, cut into runs of at most kSahChunk), their boxes, the top levels, the clusters
-// laid out in the top tree's order, the units (maximal top subtrees of at most kSahUnit
+// the Apetrei kernel, the levels above them by binned SAH (kernels/build/hlbvh_*.cl): in two
+// launches (a work-group's levels, then its tasks' subtrees), or on GPUs above kGpuTopGroupMax
+// clusters one launch per level. BuildOptions::hlbvh.cluster_sah instead: the clusters (their bits
+// chosen on the device, cut into runs of at most kSahChunk), their boxes, the top levels, the
+// clusters laid out in the top tree's order, the units (maximal top subtrees of at most kSahUnit
 // primitives, and the larger clusters) rebuilt by SAH sweeps, then the same bottom-up finish.
 // Host round trips: the cluster count (with cluster_sah after the cut), with the layout the
 // unit count, on the per-level path one read per batch of levels (usually one), then the
@@ -26,11 +26,11 @@
 namespace clbvh::detail {
 namespace {
 
-constexpr std::size_t kTaskBytes = 40;     // sizeof(HlbvhTask) in kernels/hlbvh.cl
-constexpr std::size_t kEntryBytes = 32;    // sizeof(TopEntry) in kernels/hlbvh.cl
+constexpr std::size_t kTaskBytes = 40;     // sizeof(HlbvhTask) in kernels/build/hlbvh.h
+constexpr std::size_t kEntryBytes = 32;    // sizeof(TopEntry) in kernels/build/hlbvh.h
 constexpr std::size_t kLinkBytes = 8;      // uint2 (parent split, side)
 constexpr std::size_t kCountStride = 16;   // uints from one level's task count to the next's
-constexpr std::size_t kSahSlotBytes = 32;  // sizeof(SahSlot) in kernels/hlbvh.cl
+constexpr std::size_t kSahSlotBytes = 32;  // sizeof(SahSlot) in kernels/build/hlbvh_cluster_sah.cl
 
 // A wanted work-group size, lowered to what the kernel allows on this device.
 std::size_t fit_local(ContextImpl& ctx, cl::Kernel& kernel, std::size_t local) {
@@ -71,7 +71,7 @@ void launch_chunks(ContextImpl& ctx, const BvhImpl& bvh, cl::Kernel& kernel, con
                                  : ctx.local_size(kernel, name, build_local(ctx, bvh), true));
 }
 
-// The words of s.header (HEADER_* in kernels/hlbvh.cl).
+// The words of s.header (HEADER_* in kernels/build/hlbvh.h).
 enum HeaderWord : std::size_t { kHeaderCount, kHeaderUnchunked, kHeaderBits, kHeaderShift };
 constexpr std::size_t kHeaderWords = 4;
 static_assert(kHeaderShift == kHeaderBits + 1, "build_hlbvh fills the bits and shift as one pair");
@@ -87,17 +87,17 @@ void find_clusters(ContextImpl& ctx, BvhImpl& bvh, const Buffer& keys, HlbvhScra
   ctx.ensure(s.chunk_counts, c.chunks * sizeof(cl_uint), "hlbvh chunk counts");
   ctx.ensure(s.first, (std::size_t{n} + 1) * sizeof(cl_uint), "hlbvh cluster starts");
 
-  cl::Kernel& count = ctx.kernel("hlbvh.cl", "hlbvh_count_boundaries");
+  cl::Kernel& count = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_count_boundaries");
   ContextImpl::set_args(count, keys, wide, s.header, cl_uint{n}, c.per_item, chunks,
                         s.chunk_counts);
   launch_chunks(ctx, bvh, count, "hlbvh_count_boundaries", c);
-  cl::Kernel& scan = ctx.kernel("hlbvh.cl", "hlbvh_scan_counts");
+  cl::Kernel& scan = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_scan_counts");
   const std::size_t scan_local =
       ctx.local_size(scan, "hlbvh_scan_counts", fit_local(ctx, scan, 64));
   ContextImpl::set_args(scan, s.chunk_counts, chunks, cl_uint{n}, s.header, s.first,
                         cl::Local(scan_local * sizeof(cl_uint)));
   ctx.launch(scan, scan_local, scan_local);
-  cl::Kernel& write = ctx.kernel("hlbvh.cl", "hlbvh_write_firsts");
+  cl::Kernel& write = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_write_firsts");
   ContextImpl::set_args(write, keys, wide, s.header, cl_uint{n}, c.per_item, chunks, s.chunk_counts,
                         s.first);
   launch_chunks(ctx, bvh, write, "hlbvh_write_firsts", c);
@@ -118,23 +118,23 @@ void choose_cluster_bits(ContextImpl& ctx, BvhImpl& bvh, const Buffer& keys, Hlb
   Buffer& histogram = s.histogram;
   ctx.ensure(histogram, 64 * sizeof(cl_uint), "hlbvh prefix histogram");
   ctx.fill(histogram, 0u, 64 * sizeof(cl_uint), "the HLBVH prefix histogram");
-  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_prefix_histogram");
+  cl::Kernel& kernel = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_prefix_histogram");
   ContextImpl::set_args(kernel, keys, wide, cl_uint{n}, c.per_item, static_cast<cl_uint>(c.chunks),
                         histogram);
   launch_chunks(ctx, bvh, kernel, "hlbvh_prefix_histogram", c);
-  cl::Kernel& choose = ctx.kernel("hlbvh.cl", "hlbvh_choose_bits");
+  cl::Kernel& choose = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_choose_bits");
   ContextImpl::set_args(choose, histogram, cl_uint{code_bits}, cl_uint{min_bits}, cl_uint{max_bits},
                         cl_uint{n}, cl_uint{kSahPrimsPerCluster}, s.header);
   ctx.launch(choose, 1, 1);
 }
 
 // Above this many primitives cluster_sah lays the clusters out in the top tree's order and
-// rebuilds units of at most this many (SAH_UNIT in kernels/hlbvh.cl).
+// rebuilds units of at most this many (SAH_UNIT in kernels/build/hlbvh_layout.cl).
 constexpr std::uint32_t kSahUnit = 32;
 
 // cluster_sah cuts clusters above this many primitives into runs of at most this many (one
 // work-item builds each in private memory; hlbvh_chunk_clusters). SAH_SMALL in
-// kernels/hlbvh.cl: hlbvh_cluster_sah builds units of at most that many.
+// kernels/build/hlbvh_sweep.h: hlbvh_cluster_sah builds units of at most that many.
 constexpr std::uint32_t kSahChunk = 64;
 static_assert(kSahUnit <= kSahChunk, "a unit of the layout must fit hlbvh_cluster_sah");
 
@@ -175,7 +175,7 @@ void run_cluster_sah(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& t
   ctx.ensure(boxes, words * 6 * sizeof(float), "hlbvh sah boxes");
   ctx.ensure(list, words * sizeof(cl_uint), "hlbvh sah list");
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
-  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah");
+  cl::Kernel& kernel = ctx.kernel("build/hlbvh_cluster_sah.cl", "hlbvh_cluster_sah");
   ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, ws.mesh.vertices,
                         ws.mesh.triangles, cl_uint{bvh.max_leaf_size}, ws.bounds.bounds, order_out,
                         bvh.tris, tree.nodes, tree.clusters, cluster_nodes, boxes, list, slots);
@@ -197,7 +197,7 @@ std::uint32_t chunk_clusters(ContextImpl& ctx, HlbvhScratch& s, std::uint32_t n,
   // At most n clusters, cut into at most n / kSahChunk + 1 more runs.
   const std::size_t most = std::size_t{n} + n / kSahChunk + 1;
   ctx.ensure(cut, (most + 1) * sizeof(cl_uint), "hlbvh chunked starts");
-  cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_chunk_clusters");
+  cl::Kernel& kernel = ctx.kernel("build/hlbvh_clusters.cl", "hlbvh_chunk_clusters");
   ContextImpl::set_args(kernel, s.first, cl_uint{kSahChunk}, s.header, cut);
   ctx.launch(kernel, 1, 1);
   cl_uint header[kHeaderWords] = {};
@@ -224,7 +224,7 @@ void run_finish(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree) 
   // the units'.
   const Units units = units_of(tree);
   HierarchyScratch& s = ws.hierarchy;
-  cl::Kernel& finish = ctx.kernel("hlbvh.cl", "hlbvh_finish");
+  cl::Kernel& finish = ctx.kernel("build/hlbvh_finish.cl", "hlbvh_finish");
   ContextImpl::set_args(finish, cl_uint{units.count}, tree.cluster_first, tree.clusters,
                         *units.links, tree.top_link, tree.nodes, s.flags, s.mail, s.info,
                         ws.bounds.bounds, ws.hlbvh.status);
@@ -245,7 +245,7 @@ void build_sah_layout(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& 
   const std::uint32_t count = tree.cluster_count;
   HlbvhScratch& hs = ws.hlbvh;
   SahUnits& sah = *tree.sah;
-  cl::Kernel& boxes = ctx.kernel("hlbvh.cl", "hlbvh_cluster_boxes");
+  cl::Kernel& boxes = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_cluster_boxes");
   ContextImpl::set_args(boxes, tree.cluster_first, cl_uint{count}, bvh.order, ws.mesh.vertices,
                         ws.mesh.triangles, tree.clusters);
   ctx.launch(boxes, count, auto_local(ctx, bvh, boxes));
@@ -263,11 +263,11 @@ void build_sah_layout(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& 
   ctx.ensure(new_order, std::size_t{n} * sizeof(cl_uint), "hlbvh sah order");
   ctx.ensure(unit_end, count * sizeof(cl_uint), "hlbvh unit ends");
   ctx.ensure(unit_link_at, count * kLinkBytes, "hlbvh unit links");
-  cl::Kernel& layout = ctx.kernel("hlbvh.cl", "hlbvh_layout");
+  cl::Kernel& layout = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_layout");
   ContextImpl::set_args(layout, tree.cluster_first, cl_uint{count}, tree.cluster_link, at,
                         new_first, new_link);
   ctx.launch(layout, 1, 1);
-  cl::Kernel& permute = ctx.kernel("hlbvh.cl", "hlbvh_permute");
+  cl::Kernel& permute = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_permute");
   ContextImpl::set_args(permute, tree.cluster_first, new_first, at, cl_uint{count}, bvh.order,
                         new_order);
   ctx.launch(permute, count, auto_local(ctx, bvh, permute));
@@ -283,13 +283,13 @@ void build_sah_layout(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& 
 
   ensure_flags(ctx, ws.hierarchy.flags, n);
   ctx.fill(unit_end, 0u, count * sizeof(cl_uint), "the HLBVH unit ends");
-  cl::Kernel& units = ctx.kernel("hlbvh.cl", "hlbvh_units");
+  cl::Kernel& units = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_units");
   ContextImpl::set_args(units, cl_uint{count}, tree.cluster_first, tree.cluster_link, tree.top_link,
                         ws.hierarchy.flags, unit_end, unit_link_at);
   ctx.launch(units, count, auto_local(ctx, bvh, units));
   ctx.ensure(sah.unit_first, first_bytes, "HLBVH unit starts");
   ctx.ensure(sah.unit_link, count * kLinkBytes, "HLBVH unit links");
-  cl::Kernel& list = ctx.kernel("hlbvh.cl", "hlbvh_unit_list");
+  cl::Kernel& list = ctx.kernel("build/hlbvh_layout.cl", "hlbvh_unit_list");
   ContextImpl::set_args(list, cl_uint{count}, tree.cluster_first, unit_end, unit_link_at, hs.header,
                         sah.unit_first, sah.unit_link);
   ctx.launch(list, 1, 1);
@@ -337,13 +337,13 @@ void build_top_two_launches(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Hlbvh
   const auto spread = static_cast<cl_uint>(cpu ? 4 * units : 64);
   Buffer& queue = s.top_queue;
   ctx.ensure(queue, 3 * sizeof(cl_uint), "hlbvh top queue");
-  cl::Kernel& group = ctx.kernel("hlbvh.cl", "hlbvh_top_group");
+  cl::Kernel& group = ctx.kernel("build/hlbvh_top.cl", "hlbvh_top_group");
   const std::size_t local = top_local(ctx, bvh, group, "hlbvh_top_group");
   ContextImpl::set_args(group, tree.clusters, cl_uint{count}, cl_uint{bins}, spread, s.entries[0],
                         s.entries[1], s.tasks[0], s.tasks[1], tree.cluster_link, tree.top_link,
                         bounds, s.status, queue, cl::Local(local * 6 * sizeof(float)));
   ctx.launch(group, local, local);
-  cl::Kernel& subtrees = ctx.kernel("hlbvh.cl", "hlbvh_top_subtrees");
+  cl::Kernel& subtrees = ctx.kernel("build/hlbvh_top.cl", "hlbvh_top_subtrees");
   ContextImpl::set_args(subtrees, cl_uint{bins}, s.entries[0], s.entries[1], s.tasks[0], s.tasks[1],
                         tree.cluster_link, tree.top_link, bounds, s.status, queue);
   const std::size_t sub_local = top_local(ctx, bvh, subtrees, "hlbvh_top_subtrees");
@@ -373,7 +373,7 @@ void build_top(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree, u
   ctx.ensure(s.level_counts, (std::size_t{count} + 3) * kCountStride * sizeof(cl_uint),
              "hlbvh level counts");
 
-  cl::Kernel& init = ctx.kernel("hlbvh.cl", "hlbvh_init");
+  cl::Kernel& init = ctx.kernel("build/hlbvh_top.cl", "hlbvh_init");
   const std::size_t init_local = ctx.local_size(init, "hlbvh_init", fit_local(ctx, init, 64));
   ContextImpl::set_args(init, tree.clusters, cl_uint{count}, s.entries[0], s.tasks[0],
                         s.level_counts, s.status, cl::Local(init_local * 6 * sizeof(float)));
@@ -382,7 +382,7 @@ void build_top(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree, u
   // One task is one work-item's serial loop. On a CPU, groups of one spread the tasks over the
   // cores, and groups of 32 keep very many tasks from contending for the queue counter (and
   // make launches past the last level cheap); a GPU needs full groups.
-  cl::Kernel& split = ctx.kernel("hlbvh.cl", "hlbvh_split");
+  cl::Kernel& split = ctx.kernel("build/hlbvh_top.cl", "hlbvh_split");
   const bool cpu = serial_top(ctx);
   // (A GPU may allow less than 64 for this kernel's large private arrays.)
   const std::size_t gpu_local = fit_local(ctx, split, 64);
@@ -552,7 +552,7 @@ void refit_hlbvh(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& tree)
   if (tree.sah) {
     ensure_hierarchy(ctx, ws.hierarchy, bvh.prim_count);
     const Units units = units_of(tree);
-    cl::Kernel& kernel = ctx.kernel("hlbvh.cl", "hlbvh_cluster_sah_refit");
+    cl::Kernel& kernel = ctx.kernel("build/hlbvh_cluster_sah.cl", "hlbvh_cluster_sah_refit");
     ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, ws.mesh.vertices,
                           ws.mesh.triangles, tree.sah->cluster_nodes, ws.bounds.bounds, bvh.tris,
                           tree.nodes, tree.clusters);

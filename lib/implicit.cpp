@@ -1,4 +1,4 @@
-// Builder::Implicit (Chitalu, Dubach & Komura 2020): launches of kernels/oibvh.cl after the
+// Builder::Implicit (Chitalu, Dubach & Komura 2020): launches of kernels/build/oibvh.cl after the
 // shared Morton sort. The levels bottom-up (the first launch also gathers the leaves' triangles),
 // the choice of the leaf size by SAH cost, and the boxes stored quantised or exact, with their
 // scratch (ImplicitScratch); refit runs the same levels at the chosen leaf size.
@@ -16,9 +16,9 @@
 namespace clbvh::detail {
 namespace {
 
-const char* const kFile = "oibvh.cl";
+const char* const kFile = "build/oibvh.cl";
 
-// The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in oibvh.cl).
+// The most levels one work-item of oibvh_build finishes (OIBVH_SUBTREE_LEVELS in build/oibvh.cl).
 constexpr std::uint32_t kSubtreeLevels = 6;
 
 // The work-group size of a build kernel of this file: BuildOptions::local_size, else the tuned
@@ -56,9 +56,9 @@ OibvhCosts run_levels(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, const Oibvh
     // The first launch reads no costs: the build info stands in (any buffer would).
     const Buffer& in = launch == 0 ? ws.hierarchy.info : *costs[(launch + 1) % 2];
     ctx.ensure(out, std::size_t{items} * sizeof(OibvhCosts), "implicit tree SAH figures");
-    ContextImpl::set_args(kernel, shape, cl_uint{bottom}, cl_uint{steps}, cl_uint{candidates},
-                          ws.mesh.vertices, ws.mesh.triangles, bvh.order, ws.bounds.bounds, in,
-                          bvh.tris, boxes, out);
+    const OibvhLaunch levels{bottom, steps, candidates};
+    ContextImpl::set_args(kernel, shape, levels, ws.mesh.vertices, ws.mesh.triangles, bvh.order,
+                          ws.bounds.bounds, in, bvh.tris, boxes, out);
     ctx.launch(kernel, items, std::min<std::size_t>(local, items));
     if (top == 0) {
       OibvhCosts root{};
@@ -98,7 +98,7 @@ void ensure_exact(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, const cha
 constexpr std::uint32_t kQuantizePerItem = 64;
 
 // The quantised boxes of `shape` from the exact ones in `full` into tree.boxes and tree.frames
-// (kernels/oibvh.cl). Blocks until done. Returns false, leaving tree.boxes and tree.frames
+// (kernels/build/oibvh.cl). Blocks until done. Returns false, leaving tree.boxes and tree.frames
 // empty, where some frame is too wide for the grid; else true and the SAH cost of the stored
 // boxes in *sah (unchanged for a tree that is one leaf: it stores no box).
 bool quantize(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, ImplicitTree& tree,

@@ -1,5 +1,5 @@
 // Builder::Implicit (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit Trees"): the
-// host side of kernels/oibvh.cl (lib/implicit.cpp). Its traversal plans are in lib/trace.cpp.
+// host side of kernels/build/oibvh.cl (lib/implicit.cpp). Its traversal plans are in lib/trace.cpp.
 #pragma once
 
 #include <cstddef>

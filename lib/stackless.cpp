@@ -1,10 +1,10 @@
 // The Binder-Keller stackless traversal (Binder & Keller 2016, "Efficient Stackless Hierarchy
-// Traversal on GPUs with Backtracking in Constant Time"; kernels/traverse_bk.cl): the key -> node
-// perfect hash of a binary tree (StacklessHash, host/bvh_impl.hpp), built at the end of build()
-// or by the first Stackless query, with its scratch (HashScratch). The traversal's launch plan
-// is in lib/trace.cpp.
+// Traversal on GPUs with Backtracking in Constant Time"; kernels/trace/stackless.cl): the key ->
+// node perfect hash of a binary tree (StacklessHash, host/bvh_impl.hpp), built at the end of
+// build() or by the first Stackless query, with its scratch (HashScratch). The traversal's launch
+// plan is in lib/trace.cpp.
 //
-// Hash build, all on the context's in-order queue (kernels/traverse_bk.cl has the details), one
+// Hash build, all on the context's in-order queue (kernels/build/bk_hash.cl has the details), one
 // attempt per bucket seed 0, 1, ...: 1. the keys, by a top-down walk split over 2^L
 // work-items, each hashed key counted into its bucket with atomic_inc and kept in the bucket's
 // stash (or its group's pool); 2. the scan of the bucket sizes and of their squares (the table
@@ -30,7 +30,7 @@
 namespace clbvh::detail {
 namespace {
 
-const char* const kFile = "traverse_bk.cl";
+const char* const kHashFile = "build/bk_hash.cl";
 
 // Bucket seeds tried before the fallback.
 constexpr std::uint32_t kAttempts = 8;
@@ -145,10 +145,10 @@ void build_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh,
   const unsigned per_item_bits = ctx.cpu_shape() ? 7 : 4;
   const auto top_levels =
       std::min(16u, static_cast<unsigned>(std::bit_width(inner >> per_item_bits)));
-  cl::Kernel& keys = ctx.kernel(kFile, "traverse_bk_keys");
-  cl::Kernel& reduce = ctx.kernel(kFile, "traverse_bk_scan_reduce");
-  cl::Kernel& top = ctx.kernel(kFile, "traverse_bk_scan_top");
-  cl::Kernel& tables = ctx.kernel(kFile, "traverse_bk_tables");
+  cl::Kernel& keys = ctx.kernel(kHashFile, "traverse_bk_keys");
+  cl::Kernel& reduce = ctx.kernel(kHashFile, "traverse_bk_scan_reduce");
+  cl::Kernel& top = ctx.kernel(kHashFile, "traverse_bk_scan_top");
+  cl::Kernel& tables = ctx.kernel(kHashFile, "traverse_bk_tables");
   const std::size_t keys_local = hash_local(ctx, bvh, keys, "traverse_bk_keys", local);
   const std::size_t reduce_local = hash_local(ctx, bvh, reduce, "traverse_bk_scan_reduce", local);
   const std::size_t top_local =
@@ -161,19 +161,19 @@ void build_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh,
   for (std::uint32_t attempt = 0; attempt < kAttempts && !done; ++attempt) {
     fill_zero(ctx, s.counts, count_bytes, "perfect hash bucket counts");
     fill_zero(ctx, s.report, sizeof(BkHashReport), "perfect hash report");
-    ContextImpl::set_args(keys, tree.nodes, cl_uint{bvh.info.root}, cl_uint{top_levels},
-                          cl_uint{bvh.info.depth - 1}, cl_uint{attempt}, cl_uint{buckets}, s.counts,
-                          s.stash_keys, s.stash_nodes, s.pool_keys, s.pool_nodes,
-                          cl_uint{pool_capacity}, s.report);
+    const BkHashParams params{bvh.info.root, top_levels, bvh.info.depth - 1,
+                              attempt,       buckets,    pool_capacity,
+                              block,         capacity};
+    ContextImpl::set_args(keys, params, tree.nodes, s.counts, s.stash_keys, s.stash_nodes,
+                          s.pool_keys, s.pool_nodes, s.report);
     ctx.launch(keys, std::size_t{1} << top_levels, keys_local);
     ContextImpl::set_args(reduce, s.counts, cl_uint{buckets}, cl_uint{block}, s.sums);
     ctx.launch(reduce, blocks, reduce_local);
     ContextImpl::set_args(top, s.sums, cl_uint{blocks}, s.report,
                           cl::Local(top_local * 2 * sizeof(cl_ulong)), cl_uint{capacity});
     ctx.launch(top, top_local, top_local);
-    ContextImpl::set_args(tables, s.counts, cl_uint{buckets}, cl_uint{block}, s.sums, s.stash_keys,
-                          s.stash_nodes, s.pool_keys, s.pool_nodes, cl_uint{pool_capacity},
-                          cl_uint{attempt}, hash.heads, s.table, cl_uint{capacity}, s.report);
+    ContextImpl::set_args(tables, params, s.counts, s.sums, s.stash_keys, s.stash_nodes,
+                          s.pool_keys, s.pool_nodes, hash.heads, s.table, s.report);
     ctx.launch(tables, blocks, tables_local);
     ctx.read(s.report, &report, sizeof report, "perfect hash report");  // blocking
     // The walk must reach exactly the tree's internal nodes within its depth (never expected
@@ -230,7 +230,7 @@ std::vector<HashLookup> stackless_lookup(ContextImpl& ctx, const BvhImpl& bvh,
   Buffer key_buffer, out;
   ctx.upload(key_buffer, keys, "lookup keys");
   ctx.ensure(out, keys.size() * sizeof(HashLookup), "lookup results");
-  cl::Kernel& kernel = ctx.kernel(kFile, "traverse_bk_lookup");
+  cl::Kernel& kernel = ctx.kernel(kHashFile, "traverse_bk_lookup");
   ContextImpl::set_args(kernel, key_buffer, static_cast<cl_uint>(keys.size()), hash.heads,
                         hash.table, cl_uint{hash.buckets}, cl_uint{hash.bucket_seed}, out);
   ctx.launch(kernel, keys.size(), fit_local(ctx, kernel, 64));

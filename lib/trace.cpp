@@ -1,11 +1,12 @@
 // trace() and occluded(): one launch path (run_traversal) for every traversal of every tree
 // kind. Each traversal only provides a launch plan (TraversalPlan): the stack kernel over a
-// binary tree (binary or 4-wide visit, or ray packets; kernels/traverse_stack.cl), the
-// Binder-Keller stackless kernel with the tree's hash (kernels/traverse_bk.cl,
-// lib/stackless.cpp), and the stack and stackless kernels of the implicit tree. The path: one
-// upload of the rays, one launch, one read of the status word (kernels with a stack) and one
-// of the results (and of the counters); every buffer is the workspace's (TraceScratch), reused
-// across calls.
+// binary tree (binary or 4-wide visit, kernels/trace/stack.cl; ray packets,
+// kernels/trace/packet.cl), the Binder-Keller stackless kernel with the tree's hash
+// (kernels/trace/stackless.cl, lib/stackless.cpp), and the stack and stackless kernels of the
+// implicit tree (kernels/trace/implicit_stack.cl, implicit_stackless.cl). The path: one upload
+// of the rays, one launch, one read of the status word (kernels with a stack) and one of the
+// results (and of the counters); every buffer is the workspace's (TraceScratch), reused across
+// calls.
 #include "lib/trace.hpp"
 
 #include <algorithm>
@@ -38,7 +39,8 @@ static_assert(sizeof(TraversalCounters) == 8, "the kernels write counters as uin
 // loop, so traversal does not care much there; 64 is two warps / one wavefront on GPUs.
 constexpr std::size_t kDefaultLocal = 64;
 
-const char* const kFile = "traverse_stack.cl";
+const char* const kFile = "trace/stack.cl";
+const char* const kPacketFile = "trace/packet.cl";
 
 struct Query {
   const char* call;  // "trace" or "occluded", for messages
@@ -72,18 +74,17 @@ std::string with_define(std::string defines, const char* define) {
   return defines += define;
 }
 
-// The stack traversal of a binary tree (kernels/traverse_stack.cl): the binary visit, the
-// 4-wide visit (TraceOptions::stack_width 4) or packets of kPacketRays rays (use_packets).
+// The stack traversal of a binary tree: the binary visit or the 4-wide visit
+// (TraceOptions::stack_width 4) of kernels/trace/stack.cl, or packets of kPacketRays rays
+// (use_packets) of kernels/trace/packet.cl.
 void set_stack_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
   const BinaryTree& tree = *bvh.binary();
-  const cl_uint root = bvh.info.root;
-  const cl_uint root_count = bvh.info.root_count;
+  const TraceLaunch launch{q.count, bvh.info.root, bvh.info.root_count};
   if (q.counters != nullptr) {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
-                          root_count, q.out, q.status, *q.counters);
+    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, q.out, q.status,
+                          *q.counters);
   } else {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
-                          root_count, q.out, q.status);
+    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, q.out, q.status);
   }
 }
 
@@ -110,7 +111,7 @@ TraversalPlan plan_stack(ContextImpl& ctx, const BvhImpl& bvh, std::span<const R
     if (stats) defines += " -DCLBVH_STATS=1";
     name = query.any ? "traverse_stack_any" : "traverse_stack_closest";
   }
-  cl::Kernel& kernel = ctx.kernel(kFile, name, defines);
+  cl::Kernel& kernel = ctx.kernel(packets ? kPacketFile : kFile, name, defines);
   return {&kernel,
           name,
           packets ? (rays.size() + kPacketRays - 1) / kPacketRays : rays.size(),
@@ -119,7 +120,7 @@ TraversalPlan plan_stack(ContextImpl& ctx, const BvhImpl& bvh, std::span<const R
           stack_overflow};
 }
 
-// The stackless traversal of a binary tree with its hash (kernels/traverse_bk.cl,
+// The stackless traversal of a binary tree with its hash (kernels/trace/stackless.cl,
 // lib/stackless.cpp).
 void set_stackless_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
   const BinaryTree& tree = *bvh.binary();
@@ -128,16 +129,15 @@ void set_stackless_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffe
   const bool hashed = hash.buckets != 0;
   const Buffer& heads = hashed ? hash.heads : tree.nodes;
   const Buffer& table = hashed ? hash.table : tree.nodes;
-  const cl_uint root = bvh.info.root;
-  const cl_uint root_count = bvh.info.root_count;
+  const TraceLaunch launch{q.count, bvh.info.root, bvh.info.root_count};
   const cl_uint buckets = hash.buckets;
   const cl_uint bucket_seed = hash.bucket_seed;
   if (q.counters != nullptr) {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
-                          root_count, heads, table, buckets, bucket_seed, q.out, *q.counters);
+    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, heads, table,
+                          buckets, bucket_seed, q.out, *q.counters);
   } else {
-    ContextImpl::set_args(kernel, q.rays, q.count, tree.nodes, bvh.tris, bvh.order, root,
-                          root_count, heads, table, buckets, bucket_seed, q.out);
+    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, heads, table,
+                          buckets, bucket_seed, q.out);
   }
 }
 
@@ -145,13 +145,13 @@ TraversalPlan plan_stackless(ContextImpl& ctx, std::span<const Ray> rays,
                              const TraceOptions& options, const Query& query) {
   const bool stats = options.counters != nullptr;
   const char* name = query.any ? "traverse_bk_any" : "traverse_bk_closest";
-  cl::Kernel& kernel = ctx.kernel("traverse_bk.cl", name, stats ? "-DCLBVH_STATS=1" : "");
+  cl::Kernel& kernel = ctx.kernel("trace/stackless.cl", name, stats ? "-DCLBVH_STATS=1" : "");
   return {&kernel, name, rays.size(), set_stackless_args, 0, nullptr};
 }
 
-// The traversals of an implicit tree (lib/implicit.cpp): the stack kernel (of
-// kernels/traverse_stack.cl, sharing its program and STACK_SIZE with the binary trees'
-// kernels) or the stackless one (kernels/traverse_bk.cl, the node indices as keys: no hash).
+// The traversals of an implicit tree (lib/implicit.cpp): the stack kernel
+// (kernels/trace/implicit_stack.cl, with the binary trees' STACK_SIZE) or the stackless one
+// (kernels/trace/implicit_stackless.cl, the node indices as keys: no hash).
 // The implicit tree's arguments: its boxes and, where quantised, frames (full precision, the
 // kernels never read the frames: any valid buffer will do).
 struct ImplicitArgs {
@@ -207,7 +207,8 @@ TraversalPlan plan_implicit(ContextImpl& ctx, const BvhImpl& bvh, const Implicit
   const char* name =
       stack ? (query.any ? "traverse_stack_implicit_any" : "traverse_stack_implicit_closest")
             : (query.any ? "traverse_bk_implicit_any" : "traverse_bk_implicit_closest");
-  cl::Kernel& kernel = ctx.kernel(stack ? kFile : "traverse_bk.cl", name, defines);
+  cl::Kernel& kernel =
+      ctx.kernel(stack ? "trace/implicit_stack.cl" : "trace/implicit_stackless.cl", name, defines);
   if (stack) {
     return {&kernel, name, rays.size(), set_implicit_stack_args, stack_size, implicit_overflow};
   }

@@ -1,14 +1,13 @@
 // The ostensibly-implicit BVH (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit Trees
-// for Fast Collision Detection", CGF 39(2); research/algorithms.md section 4): boxes only, over
+// for Fast Collision Detection", CGF 39(2), section 4): boxes only, over
 // the Morton-sorted primitives, built bottom-up. The index map (implicit index <-> memory
 // index, children, parent, ranges of primitives) is in types.h, shared with the tests.
 //
 // Storage: 6 floats per real node (lo.xyz, hi.xyz), memory index oibvh_mem(i); no child
 // references, no counts, no parent links. The sorted triangles (TriVerts) and the order are
 // what the traversal already reads. Leaving out the leaves' boxes at leaf size 1 (the
-// traversal computing them from the TriVerts it reads next) measured 1.07-1.2x the build's
-// speed and 64 bytes per triangle instead of 88, but 0.84-1.07x the trace speed (median about
-// 0.95; same-process A/B on bunny, sponza, sibenik, identical hits): not done.
+// traversal computing them from the TriVerts it reads next) builds faster and smaller but
+// traces slower: not done (docs/DECISIONS.md).
 //
 // Construction: launches over one level `bottom` at a time, in the spirit of the reference
 // code's (section 4.3), which finishes log2(G) levels per launch in a work-group's local memory
@@ -19,26 +18,21 @@
 // reads of the build, in passes that keep many cache misses in flight (oibvh_gather_leaves).
 // The next launch starts one level above the top of the last, so a tree of L levels takes
 // ceil((L + 1) / 7) launches. No atomics and no cross-group communication: every launch reads
-// only what the previous launches wrote (the queue is in order). Measured on PoCL 3.1, 2^20
-// random-soup triangles, leaf size 1, `clbvh bench build`, speed of the tree stage against the
-// Apetrei stage (its separate gather, morton_gather_triangles, and apetrei_build) in the same
-// rounds: under a load of about 9 on 2 cores, the barrier formulation with G = 64 0.65x (PoCL
-// keeps every private value live across a barrier in a per-work-item context array), the
-// per-item subtrees gathering their own triangles position by position 1.24x, with the
-// separate gather 2.2-2.3x; on a 2-core Zen 1 under a load of 2-4, the separate gather
-// 1.08-1.14x (the gather 60% of the samples), the gather in split passes in the bottom launch
-// with the bottom launch's costs specialised per level (oibvh_build_bottom) 1.48x (1.42x on
-// bear_fur, 923,818 triangles); with 6 levels per work-item and, at leaf size 1, the leaves'
-// work in the gather's last pass (oibvh_gather_single_leaves) 1.57-1.60x (bear_fur
-// 1.59-1.69x, the shared scenes 1.74-1.94x; benchmarks/README.md).
+// only what the previous launches wrote (the queue is in order). The reference's barrier
+// formulation is slower on PoCL, which keeps every private value live across a barrier in a
+// per-work-item context array; the gather in split passes, the bottom launch's costs
+// specialised per level and the leaves' work folded into the gather's last pass each made the
+// stage faster (the figures against the Apetrei stage are in docs/DECISIONS.md).
 //
 // SAH cost of several leaf sizes in the same pass: the tree with leaf size 2^(s + c) is the
 // tree with leaf size 2^s cut at level L - c (same boxes, same memory order, a prefix of the
 // memory; clamped to the root). Each node carries one cost per candidate c: at the cut level
 // area * primitives, above it area + (left + right), below it nothing; the root's costs divided
-// by the root area are the SAH costs (cT = cI = 1, the convention of apetrei.cl).
+// by the root area are the SAH costs (cT = cI = 1, the convention of build/apetrei.cl).
 
 // The cut level of candidate c in a tree of leaf level L.
+#include "shared.h"
+
 inline uint oibvh_cut(uint leaf_level, uint c) { return clbvh_sub_sat(leaf_level, c); }
 
 // Node at `level` with box area `area` over `prims` primitives, children's costs left, right.
@@ -61,14 +55,14 @@ inline void oibvh_store_box(__global float* boxes, uint m, float3 lo, float3 hi)
 }
 
 // Bottom positions per work-item of oibvh_build, as a power of two: 2^6 = 64 (the private
-// arrays hold 64 boxes and costs, 3.3 KB, and the bottom launch's gather 4 KB more). Without
-// the gather in the bottom launch, 16 and 32 per item measured the same; with it, 64 measured
-// 1.04x the speed of 32 and 128 no faster (a long gather run keeps more misses in flight).
+// arrays hold 64 boxes and costs, 3.3 KB, and the bottom launch's gather 4 KB more). With the
+// gather in the bottom launch, 64 is faster than 32 and 128 no faster (a long gather run
+// keeps more misses in flight; docs/DECISIONS.md).
 #define OIBVH_SUBTREE_LEVELS 6u
 #define OIBVH_SUBTREE_SIZE (1u << OIBVH_SUBTREE_LEVELS)
 
-// Sorted positions per pass of oibvh_gather_leaves: the whole item at leaf size 1 (with 32 per
-// item, runs of 16 took 1.1x and runs of 8 1.25x the time of runs of 32).
+// Sorted positions per pass of oibvh_gather_leaves: the whole item at leaf size 1 (shorter runs
+// took longer; docs/DECISIONS.md).
 #define OIBVH_GATHER_RUN 64u
 #if OIBVH_GATHER_RUN < OIBVH_SUBTREE_SIZE
 #error "oibvh_gather_single_leaves loads a whole subtree's leaves as one run"
@@ -99,8 +93,8 @@ CLBVH_INLINE void oibvh_load_run(uint first, uint run, __global const float* ver
 // box into lo[0 .. count), hi. In runs of OIBVH_GATHER_RUN positions: first every index
 // triple of the run, then every vertex, then the stores and boxes. The reads of a pass do not
 // depend on each other and its loop is short, so the out-of-order window holds the cache
-// misses of many positions at once (a loop doing all of it per position keeps 3-4 in flight:
-// measured 0.84x the separate gather plus the levels, against 1.07x with the passes split).
+// misses of many positions at once (a loop doing all of it per position keeps 3-4 in flight,
+// and was slower than the separate gather; docs/DECISIONS.md).
 CLBVH_INLINE void oibvh_gather_leaves(OibvhShape shape, uint base, uint count,
                                       __global const float* vertices,
                                       __global const uint* triangles, __global const uint* order,
@@ -129,8 +123,8 @@ CLBVH_INLINE void oibvh_gather_leaves(OibvhShape shape, uint base, uint count,
 
 // oibvh_gather_leaves at leaf size 1 (leaf base + k holds sorted position base + k), the
 // leaves' work folded into its last pass: each leaf's box into lo, hi and boxes (at memory
-// index mem + k), its SAH term (area * 1) into cost0. 1.05x the speed of the gather followed
-// by a loop over the leaves (same-run harness, 2^20 soup).
+// index mem + k), its SAH term (area * 1) into cost0: faster than the gather followed
+// by a loop over the leaves (docs/DECISIONS.md).
 CLBVH_INLINE void oibvh_gather_single_leaves(uint base, uint count, float scale,
                                              __global const float* vertices,
                                              __global const uint* triangles,
@@ -243,29 +237,29 @@ CLBVH_INLINE void oibvh_build_bottom(OibvhShape shape, uint w, uint candidates, 
 //   `steps` levels above them, whose top is node w of level bottom - steps; for bottom == L it
 //   first gathers its leaves' triangles (oibvh_gather_leaves), and for steps ==
 //   OIBVH_SUBTREE_LEVELS it does all of it in oibvh_build_bottom.
-// In:  [0] shape, [1] bottom (<= L), [2] steps (<= min(bottom, OIBVH_SUBTREE_LEVELS)),
-//      [3] candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost is computed),
-//      [4] vertices (float[3] each), [5] triangles (uint[3] each), [6] order (the triangle at
-//      each sorted position; [4]-[6] read for bottom == L), [7] bounds (the scene box: the unit
-//      of the areas), [8] costs_in (OibvhCosts per position of level bottom + 1, from the
-//      previous launch; unused for bottom == L).
-// Out: [9] tris (TriVerts in sorted order; written for bottom == L), [10] boxes (6 floats per
-//      real node of levels bottom - steps .. bottom), [11] costs_out (OibvhCosts per position
+// In:  [0] shape, [1] launch (OibvhLaunch): bottom (<= L), steps (<= min(bottom,
+//      OIBVH_SUBTREE_LEVELS)), candidates (1 .. CLBVH_OIBVH_AUTO_CANDIDATES cuts whose SAH cost
+//      is computed); [2] vertices (float[3] each), [3] triangles (uint[3] each), [4] order (the
+//      triangle at each sorted position; [2]-[4] read for bottom == L), [5] bounds (the scene
+//      box: the unit of the areas), [6] costs_in (OibvhCosts per position of level bottom + 1,
+//      from the previous launch; unused for bottom == L).
+// Out: [7] tris (TriVerts in sorted order; written for bottom == L), [8] boxes (6 floats per
+//      real node of levels bottom - steps .. bottom), [9] costs_out (OibvhCosts per position
 //      of level bottom - steps, zero past `candidates`; at the root the SAH costs, divided by
 //      the root area, or the leaf count of a candidate where the root box has no area).
-__kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candidates,
-                          __global const float* vertices, __global const uint* triangles,
-                          __global const uint* order, __global const SceneBounds* bounds,
-                          __global const OibvhCosts* costs_in, __global float* tris,
-                          __global float* boxes, __global OibvhCosts* costs_out) {
+__kernel void oibvh_build(OibvhShape shape, OibvhLaunch launch, __global const float* vertices,
+                          __global const uint* triangles, __global const uint* order,
+                          __global const SceneBounds* bounds, __global const OibvhCosts* costs_in,
+                          __global float* tris, __global float* boxes,
+                          __global OibvhCosts* costs_out) {
   const uint w = get_global_id(0);
-  const uint base = w << steps;  // the first position of level `bottom` this item makes
-  const uint real_bottom = oibvh_level_real(shape, bottom);
+  const uint base = w << launch.steps;  // the first position of level `bottom` this item makes
+  const uint real_bottom = oibvh_level_real(shape, launch.bottom);
   if (base >= real_bottom) return;
   const uint leaf_level = shape.leaf_level;
   const float scale = area_scale(bounds);
-  if (bottom == leaf_level && steps == OIBVH_SUBTREE_LEVELS) {
-    oibvh_build_bottom(shape, w, candidates, scale, vertices, triangles, order, tris, boxes,
+  if (launch.bottom == leaf_level && launch.steps == OIBVH_SUBTREE_LEVELS) {
+    oibvh_build_bottom(shape, w, launch.candidates, scale, vertices, triangles, order, tris, boxes,
                        costs_out);
     return;
   }
@@ -275,32 +269,33 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
   OibvhCosts cost[OIBVH_SUBTREE_SIZE];
 
   // The nodes of level `bottom`: from their triangles (leaves) or their children's boxes.
-  uint count = min(real_bottom - base, 1u << steps);  // real ones in this item's run
-  if (bottom == leaf_level) {
+  uint count = min(real_bottom - base, 1u << launch.steps);  // real ones in this item's run
+  if (launch.bottom == leaf_level) {
     oibvh_gather_leaves(shape, base, count, vertices, triangles, order, tris, lo, hi);
     for (uint j = 0; j < count; ++j) {
-      const uint i = (1u << bottom) - 1u + base + j;
-      cost[j] = oibvh_costs(leaf_level, bottom, candidates, box_area(lo[j], hi[j], scale),
-                            oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &none, &none);
+      const uint i = (1u << launch.bottom) - 1u + base + j;
+      cost[j] =
+          oibvh_costs(leaf_level, launch.bottom, launch.candidates, box_area(lo[j], hi[j], scale),
+                      oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &none, &none);
       oibvh_store_box(boxes, oibvh_mem(shape, i), lo[j], hi[j]);
     }
   } else {
     for (uint j = 0; j < count; ++j) {
       const uint p = base + j;
-      const uint i = (1u << bottom) - 1u + p;
+      const uint i = (1u << launch.bottom) - 1u + p;
       float3 l, h;
       const uint m0 = oibvh_mem(shape, oibvh_left(i));
       oibvh_load_box(boxes, m0, &l, &h);
       const OibvhCosts left = costs_in[2u * p];
       OibvhCosts right = none;
-      if (2u * p + 1u < oibvh_level_real(shape, bottom + 1u)) {
+      if (2u * p + 1u < oibvh_level_real(shape, launch.bottom + 1u)) {
         float3 rl, rh;
         oibvh_load_box(boxes, m0 + 1u, &rl, &rh);
         l = fmin(l, rl);
         h = fmax(h, rh);
         right = costs_in[2u * p + 1u];
       }
-      cost[j] = oibvh_costs(leaf_level, bottom, candidates, box_area(l, h, scale),
+      cost[j] = oibvh_costs(leaf_level, launch.bottom, launch.candidates, box_area(l, h, scale),
                             oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
       lo[j] = l;
       hi[j] = h;
@@ -310,11 +305,11 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
 
   // The levels above, in place: node j of the run at level bottom - s has children 2j and
   // 2j + 1 of the level below (the right one real iff 2j + 1 < the count below).
-  for (uint step = 1; step <= steps; ++step) {
-    const uint level = bottom - step;
+  for (uint step = 1; step <= launch.steps; ++step) {
+    const uint level = launch.bottom - step;
     const uint below = count;
-    const uint level_base = w << (steps - step);
-    count = min(oibvh_level_real(shape, level) - level_base, 1u << (steps - step));
+    const uint level_base = w << (launch.steps - step);
+    count = min(oibvh_level_real(shape, level) - level_base, 1u << (launch.steps - step));
     for (uint j = 0; j < count; ++j) {
       float3 l = lo[2u * j];
       float3 h = hi[2u * j];
@@ -326,7 +321,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
         right = cost[2u * j + 1u];
       }
       const uint i = (1u << level) - 1u + level_base + j;
-      cost[j] = oibvh_costs(leaf_level, level, candidates, box_area(l, h, scale),
+      cost[j] = oibvh_costs(leaf_level, level, launch.candidates, box_area(l, h, scale),
                             oibvh_end_prim(shape, i) - oibvh_first_prim(shape, i), &left, &right);
       lo[j] = l;
       hi[j] = h;
@@ -336,7 +331,7 @@ __kernel void oibvh_build(OibvhShape shape, uint bottom, uint steps, uint candid
 
   // The top of the subtree hands its figures to the next launch (or reports the SAH costs).
   OibvhCosts top = cost[0];
-  if (bottom == steps) {
+  if (launch.bottom == launch.steps) {
     const float root_area = box_area(lo[0], hi[0], scale);
     for (uint c = 0; c < CLBVH_OIBVH_AUTO_CANDIDATES; ++c) {
       const uint cut_leaves = oibvh_level_real(shape, oibvh_cut(leaf_level, c));

@@ -2,8 +2,8 @@
 // pass. Each pass counts digits per block into a [digit][block] table, scans the table
 // (digit-major, so the scan gives every (digit, block) its first output position), then
 // scatters every block in its input order, which keeps the sort stable. This is the classic
-// portable count / scan / scatter sort (research/algorithms.md section 1.4; Zagha & Blelloch,
-// "Radix sort for vector multiprocessors", 1991). Nothing here waits on another work-group:
+// portable count / scan / scatter sort (Zagha & Blelloch 1991, "Radix sort for vector
+// multiprocessors", Supercomputing '91). Nothing here waits on another work-group:
 // passes synchronise between kernel launches.
 //
 // Two shapes (host/radix_sort.cpp picks one):
@@ -79,107 +79,7 @@
     }                                                                                         \
   }
 
-// ---- work-group helpers (any group size) ------------------------------------------------------
-
-// Exclusive prefix sum of x over the work-group (Hillis-Steele in local memory). Every
-// work-item of the group must call it. tmp holds get_local_size(0) uints; *total receives the
-// sum over the group. Returns the sum of x over the work-items before this one.
-inline uint radix_sort_group_scan(uint x, __local uint* tmp, uint* total) {
-  const uint lid = get_local_id(0);
-  const uint size = get_local_size(0);
-  tmp[lid] = x;
-  barrier(CLK_LOCAL_MEM_FENCE);
-  for (uint offset = 1; offset < size; offset <<= 1) {
-    const uint add = lid >= offset ? tmp[lid - offset] : 0u;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    tmp[lid] += add;
-    barrier(CLK_LOCAL_MEM_FENCE);
-  }
-  const uint inclusive = tmp[lid];
-  *total = tmp[size - 1];
-  barrier(CLK_LOCAL_MEM_FENCE);  // tmp may be reused at once
-  return inclusive - x;
-}
-
-// In-place exclusive prefix sum of data[0, count) in local memory by the whole work-group:
-// each work-item scans one contiguous run of ceil(count / local size) entries. The caller puts a
-// barrier between writing data and this call; the result is visible to the group on return.
-inline void radix_sort_local_scan(__local uint* data, uint count, __local uint* tmp) {
-  const uint size = get_local_size(0);
-  const uint run = (count + size - 1) / size;
-  const uint begin = min((uint)get_local_id(0) * run, count);
-  const uint end = min(begin + run, count);
-  uint sum = 0;
-  for (uint i = begin; i < end; ++i) sum += data[i];
-  uint total;
-  uint prefix = radix_sort_group_scan(sum, tmp, &total);
-  for (uint i = begin; i < end; ++i) {
-    const uint x = data[i];
-    data[i] = prefix;
-    prefix += x;
-  }
-  barrier(CLK_LOCAL_MEM_FENCE);
-}
-
-// ---- table scans (key-independent) -----------------------------------------------------------
-
-// radix_sort_scan: exclusive prefix sum of a whole table by one work-group.
-// Index space: exactly one work-group, of any size L. Work-item i owns the contiguous run
-//   [i * run, (i + 1) * run) with run = ceil(count / L), so it is correct for any count and L.
-// Inputs: in[0, count). Outputs: out[i] = in[0] + ... + in[i - 1] (out may equal in).
-//   Local: tmp, L uints.
-__kernel void radix_sort_scan(__global const uint* in, __global uint* out, uint count,
-                              __local uint* tmp) {
-  const uint size = get_local_size(0);
-  const uint run = (count + size - 1) / size;
-  const uint begin = min((uint)get_local_id(0) * run, count);
-  const uint end = min(begin + run, count);
-  uint sum = 0;
-  for (uint i = begin; i < end; ++i) sum += in[i];
-  uint total;
-  uint prefix = radix_sort_group_scan(sum, tmp, &total);
-  for (uint i = begin; i < end; ++i) {
-    const uint x = in[i];
-    out[i] = prefix;
-    prefix += x;
-  }
-}
-
-// radix_sort_scan_reduce: the sum of each segment of a table (first step of a three-kernel
-// scan for tables too big for one work-group).
-// Index space: one work-group of L items per segment; group g owns in[g * segment, ...).
-// Inputs: in[0, count), segment. Outputs: sums[g] = sum of group g's segment.
-// Local: tmp, L uints.
-__kernel void radix_sort_scan_reduce(__global const uint* in, uint count, uint segment,
-                                     __global uint* sums, __local uint* tmp) {
-  const uint begin = get_group_id(0) * segment;
-  const uint end = min(begin + segment, count);
-  uint sum = 0;
-  for (uint i = begin + get_local_id(0); i < end; i += get_local_size(0)) sum += in[i];
-  uint total;
-  radix_sort_group_scan(sum, tmp, &total);
-  if (get_local_id(0) == 0) sums[get_group_id(0)] = total;
-}
-
-// radix_sort_scan_apply: the exclusive scan of each segment, offset by the scanned segment sums
-// (third step, after radix_sort_scan over the sums).
-// Index space: as radix_sort_scan_reduce; each group walks its segment in rounds of L entries.
-// Inputs: in[0, count), segment, bases[g] = sum of all segments before g.
-// Outputs: out[i] = in[0] + ... + in[i - 1] (out must not equal in). Local: tmp, L uints.
-__kernel void radix_sort_scan_apply(__global const uint* in, __global uint* out, uint count,
-                                    uint segment, __global const uint* bases, __local uint* tmp) {
-  const uint begin = get_group_id(0) * segment;
-  const uint end = min(begin + segment, count);
-  uint base = bases[get_group_id(0)];
-  for (uint round = begin; round < end; round += get_local_size(0)) {
-    const uint i = round + get_local_id(0);
-    const uint x = i < end ? in[i] : 0u;
-    uint total;
-    const uint prefix = radix_sort_group_scan(x, tmp, &total);
-    if (i < end) out[i] = base + prefix;
-    base += total;
-  }
-}
+#include "group_scan.h"
 
 // radix_sort_cpu_choose: keeps the split path of the cpu shape or falls back to plain passes.
 // Index space: one work-item. Inputs: offsets (the scanned [digit][block] table of the top
@@ -218,15 +118,16 @@ __kernel void radix_sort_cpu_choose(__global const uint* offsets, uint blocks, u
 //   keys [b * chunk, min((b + 1) * chunk, n)); the host makes every block non-empty.
 // Inputs: keys[0, n), the digit (key >> shift) & (2^digit_bits - 1), digit_bits in 1..8.
 // Outputs: table[d * blocks + b] = how many keys of block b have digit d. Four histograms,
-//   summed at the end, break the store-to-load chains of repeated digits (2-3x faster).
+//   summed at the end, break the store-to-load chains of repeated digits
+//   (faster; docs/DECISIONS.md).
 //
 // radix_sort_cpu_scatter<BITS>: each block writes its chunk in order at its scanned offsets.
 // Index space and blocks: as radix_sort_cpu_count.
 // Inputs: keys, values[0, n); offsets = exclusive scan of the count table.
 // Outputs: out_keys, out_values[0, n), stably sorted by the digit. Writes go through a private
 //   16-entry line per digit (software write-combining) and leave as whole aligned lines,
-//   streamed past the cache where the compiler offers it: 2x faster than scattered stores at
-//   8M keys on PoCL.
+//   streamed past the cache where the compiler offers it: faster than scattered stores on
+//   PoCL (docs/DECISIONS.md).
 //
 // radix_sort_cpu_buckets<BITS>: sorts each top-digit bucket by the bits below it (split only).
 // Index space: one work-item per bucket (2^top_bits items, any group size). Bucket t is
