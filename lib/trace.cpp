@@ -104,7 +104,6 @@ TraversalPlan plan_stack(ContextImpl& ctx, const BvhImpl& bvh, std::span<const R
   std::string defines = "-DSTACK_SIZE=" + std::to_string(stack_size);
   const char* name = nullptr;
   if (packets) {
-    defines += " -DCLBVH_PACKET=1";
     name = query.any ? "traverse_packet_any" : "traverse_packet_closest";
   } else {
     if (width == 4) defines += " -DCLBVH_STACK_WIDE=1";

@@ -30,7 +30,7 @@ struct Workspace {
 /// The workspace of a build, refit or query on `ctx`. Today one per Context, shared by every
 /// call (a Context serves one thread): this is the one place where a Context usable from
 /// several threads gives each call its own workspace, or takes the lock that the call then
-/// holds (docs/DECISIONS.md, "Stage scratch").
+/// holds (docs/DECISIONS.md, "The tree kind as a type, the stages' scratch in one Workspace").
 inline Workspace& workspace(ContextImpl& ctx) { return ctx.service<Workspace>(); }
 
 }  // namespace clbvh::detail

@@ -11,8 +11,7 @@
 // Coherent rays (camera rays, in row order) share most of their visits.
 //
 // Build-time defines (set by the host, part of the program cache key): STACK_SIZE, entries of
-// the packet's private stack (trace/stack.cl says how the host chooses it); CLBVH_PACKET, set
-// by the host for this program, selects nothing here.
+// the packet's private stack (trace/stack.cl says how the host chooses it).
 //
 // A push that would overflow the stack sets CLBVH_STATUS_STACK_OVERFLOW in the status word and
 // stops the packet (the host raises clbvh::Error). Tie rule and miss record: trace/hit.h.
