@@ -211,7 +211,9 @@ void plan_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, bool now
 }
 
 void ensure_stackless_hash(ContextImpl& ctx, Workspace& ws, const BvhImpl& bvh) {
-  if (!bvh.binary()->hash.pending) return;
+  // Only binary trees have a hash: an implicit tree's keys are its node indices.
+  const BinaryTree* binary = bvh.binary();
+  if (binary == nullptr || !binary->hash.pending) return;
   // The hash depends on the topology alone, which no query changes: building it here is a
   // cache fill, not a change to the tree (and a Context, hence its trees, serves one thread).
   auto& tree = const_cast<BvhImpl&>(bvh);
@@ -225,8 +227,11 @@ std::vector<HashLookup> stackless_lookup(ContextImpl& ctx, const BvhImpl& bvh,
   std::vector<HashLookup> found(keys.size());
   if (keys.empty()) return found;
   ensure_stackless_hash(ctx, workspace(ctx), bvh);
-  const StacklessHash& hash = bvh.binary()->hash;
-  if (hash.buckets == 0) throw Error("stackless_lookup: this BVH has no perfect hash");
+  const BinaryTree* binary = bvh.binary();
+  if (binary == nullptr || binary->hash.buckets == 0) {
+    throw Error("stackless_lookup: this BVH has no perfect hash");
+  }
+  const StacklessHash& hash = binary->hash;
   Buffer key_buffer, out;
   ctx.upload(key_buffer, keys, "lookup keys");
   ctx.ensure(out, keys.size() * sizeof(HashLookup), "lookup results");

@@ -69,7 +69,7 @@ void plan_stackless_hash(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, bool now
 
 /// Builds a hash that build() left pending (the first Stackless query on the tree): the hash
 /// is a cache of the topology, so a const tree may gain it. Updates stats.stackless and
-/// stats.bytes. Nothing when none is pending. `bvh` is a binary tree.
+/// stats.bytes. Nothing when none is pending or the tree has no hash (implicit, empty).
 void ensure_stackless_hash(ContextImpl& ctx, Workspace& ws, const BvhImpl& bvh);
 
 /// Whether Traversal::Stackless runs the stackless kernel on `bvh` (else the stack kernel);

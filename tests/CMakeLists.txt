@@ -56,4 +56,13 @@ if(Python3_Interpreter_FOUND)
             docs/bench_quick.jsonl.gz
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(Docs.ResultsPageIsGeneratedFromTheBenchmarkLines PROPERTIES LABELS unit)
+  # The quick benchmark as a user runs it: exits 0, every builder and traversal, hits agree.
+  if(TARGET clbvh_cli)
+    add_test(NAME Tool.QuickBenchmarkRunsEveryBuilderAndTraversal
+      COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/tool/bench_smoke.py
+              $<TARGET_FILE:clbvh_cli>
+      WORKING_DIRECTORY ${PROJECT_BINARY_DIR})
+    set_tests_properties(Tool.QuickBenchmarkRunsEveryBuilderAndTraversal PROPERTIES LABELS unit
+      ENVIRONMENT "${CLBVH_TEST_ENV}" TIMEOUT 600)
+  endif()
 endif()

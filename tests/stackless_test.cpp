@@ -191,6 +191,27 @@ TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   EXPECT_EQ(made.impl().binary()->hash.table_size, bvh.impl().binary()->hash.table_size);
 }
 
+// Trees without a hash (implicit: its keys are node indices; empty: no node) go through the
+// hash's entry points unchanged, as the benchmarks call them for every builder: no hash is
+// made, nothing is read from a binary tree they do not have, and a lookup is an Error.
+TEST(Stackless, TreesWithoutAHashPassThroughItsEntryPoints) {
+  Context& ctx = test::test_context();
+  const Case& c = scene_case("closed_room");
+  BuildOptions implicit;
+  implicit.builder = Builder::Implicit;
+  const Bvh trees[] = {build(ctx, c.mesh, implicit), build(ctx, Mesh{})};
+  for (const Bvh& bvh : trees) {
+    const Bvh::Stats before = bvh.stats();
+    EXPECT_EQ(bvh.impl().binary(), nullptr);
+    EXPECT_NO_THROW(detail::ensure_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()),
+                                                  bvh.impl()));
+    EXPECT_EQ(bvh.stats().bytes, before.bytes);
+    EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
+    const std::uint64_t key = 1;
+    EXPECT_THROW(detail::stackless_lookup(ctx.impl(), bvh.impl(), std::span(&key, 1)), Error);
+  }
+}
+
 // Refit keeps the topology, so the hash built by build() stays valid for the moved triangles.
 TEST(Stackless, RefitKeepsTheHash) {
   Context& ctx = test::test_context();
