@@ -203,8 +203,8 @@ TEST(Stackless, TreesWithoutAHashPassThroughItsEntryPoints) {
   for (const Bvh& bvh : trees) {
     const Bvh::Stats before = bvh.stats();
     EXPECT_EQ(bvh.impl().binary(), nullptr);
-    EXPECT_NO_THROW(detail::ensure_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()),
-                                                  bvh.impl()));
+    EXPECT_NO_THROW(
+        detail::ensure_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()), bvh.impl()));
     EXPECT_EQ(bvh.stats().bytes, before.bytes);
     EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
     const std::uint64_t key = 1;
