@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "benchmarks/embree_peer.hpp"
+#include "benchmarks/measure.hpp"
 #include "clbvh/clbvh.hpp"
 #include "host/bvh_impl.hpp"
 #include "lib/stackless.hpp"
@@ -18,11 +19,6 @@
 
 namespace clbvh::bench {
 namespace {
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0.0 : v[v.size() / 2];
-}
 
 struct BuilderRun {
   const char* name;

@@ -10,6 +10,8 @@
 #include <ostream>
 #include <thread>
 
+#include "benchmarks/measure.hpp"
+
 #if CLBVH_HAVE_EMBREE
 #include <embree3/rtcore.h>
 #endif
@@ -32,7 +34,7 @@ Spread spread_of(std::vector<double> values) {
   Spread s;
   if (values.empty()) return s;
   std::sort(values.begin(), values.end());
-  s.median = values[values.size() / 2];
+  s.median = median(values);
   s.min = values.front();
   s.max = values.back();
   s.q1 = values[(values.size() - 1) / 4];
@@ -128,12 +130,6 @@ std::string embree_version() {
 }
 
 namespace {
-
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
 
 RTCBuildQuality rtc_quality(EmbreeQuality q) {
   switch (q) {

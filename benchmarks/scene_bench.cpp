@@ -16,6 +16,7 @@
 #include <thread>
 
 #include "benchmarks/embree_peer.hpp"
+#include "benchmarks/measure.hpp"
 #include "benchmarks/progress.hpp"
 #include "benchmarks/rays.hpp"
 #include "benchmarks/tune_bench.hpp"
@@ -27,17 +28,6 @@
 
 namespace clbvh::bench {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0.0 : v[v.size() / 2];
-}
 
 struct Scene {
   std::string name;
@@ -88,15 +78,6 @@ std::vector<Scene> collect_scenes(const BenchArgs& args) {
     for (const auto& f : args.files) scenes.push_back({scene_name(f), load_obj(f), false});
   }
   return scenes;
-}
-
-std::string json_escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    out += c;
-  }
-  return out;
 }
 
 // How many sampled rays disagree with the oracle: a different prim (unless both hit at the

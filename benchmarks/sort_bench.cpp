@@ -13,6 +13,7 @@
 #include <utility>
 #include <vector>
 
+#include "benchmarks/measure.hpp"
 #include "clbvh/clbvh.hpp"
 #include "host/radix_sort.hpp"
 #include "lib/random.hpp"
@@ -25,7 +26,6 @@ using detail::ContextImpl;
 using detail::RadixSorter;
 using detail::SortConfig;
 using detail::SortVariant;
-using Clock = std::chrono::steady_clock;
 
 struct Options {
   bool quick = false;
@@ -35,32 +35,8 @@ struct Options {
   int runs = 5;
 };
 
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const std::size_t m = v.size() / 2;
-  return v.size() % 2 != 0 ? v[m] : 0.5 * (v[m - 1] + v[m]);
-}
-
-std::string json_string(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') {
-      out += '\\';
-      out += c;
-    } else if (static_cast<unsigned char>(c) < 0x20) {
-      char buf[8];
-      std::snprintf(buf, sizeof buf, "\\u%04x", c);
-      out += buf;
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
-}
+// `s` as a JSON string, quotes included.
+std::string json_string(const std::string& s) { return '"' + json_escape(s) + '"'; }
 
 // Host baselines and the reference result for one set of pairs.
 template <class Key>

@@ -10,24 +10,13 @@
 #include <string>
 #include <vector>
 
+#include "benchmarks/measure.hpp"
 #include "clbvh/clbvh.hpp"
 #include "lib/oracle.hpp"
 #include "tests/support/stability.hpp"
 
 namespace clbvh::bench {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const std::size_t m = v.size() / 2;
-  return v.size() % 2 != 0 ? v[m] : 0.5 * (v[m - 1] + v[m]);
-}
 
 const char* builder_name(Builder b) {
   switch (b) {

@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "benchmarks/embree_peer.hpp"  // Spread
+#include "benchmarks/measure.hpp"
 #include "benchmarks/progress.hpp"
 #include "benchmarks/rays.hpp"
 #include "host/context_impl.hpp"
@@ -20,8 +21,6 @@
 
 namespace clbvh::bench {
 namespace {
-
-using Clock = std::chrono::steady_clock;
 
 // What runs a kernel: a build of the tuning mesh with some options, or a query on its tree.
 enum class Work {
@@ -144,15 +143,6 @@ std::vector<std::string> prefixes(const SweepKernel& k) {
   std::string all = k.timed ? k.timed : k.key;
   std::istringstream in(all);
   for (std::string p; std::getline(in, p, ',');) out.push_back(p);
-  return out;
-}
-
-std::string json_escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    out += c;
-  }
   return out;
 }
 
