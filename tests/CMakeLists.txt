@@ -43,8 +43,14 @@ foreach(impl pocl rusticl oclgrind)
   foreach(shape cpu gpu)
     add_test(NAME Portability.${impl}.${shape}
       COMMAND ${PROJECT_SOURCE_DIR}/scripts/portability.sh ${impl} ${shape} ${PROJECT_BINARY_DIR})
+    # COST: the slowest tests start first under ctest -j (Oclgrind runs about 100x slower).
+    if(impl STREQUAL "oclgrind")
+      set(cost 300)
+    else()
+      set(cost 60)
+    endif()
     set_tests_properties(Portability.${impl}.${shape} PROPERTIES LABELS portability
-      SKIP_RETURN_CODE 77 TIMEOUT 1200)
+      SKIP_RETURN_CODE 77 TIMEOUT 1200 COST ${cost})
   endforeach()
 endforeach()
 
@@ -63,6 +69,6 @@ if(Python3_Interpreter_FOUND)
               $<TARGET_FILE:clbvh_cli>
       WORKING_DIRECTORY ${PROJECT_BINARY_DIR})
     set_tests_properties(Tool.QuickBenchmarkRunsEveryBuilderAndTraversal PROPERTIES LABELS unit
-      ENVIRONMENT "${CLBVH_TEST_ENV}" TIMEOUT 600)
+      ENVIRONMENT "${CLBVH_TEST_ENV}" TIMEOUT 600 COST 80)
   endif()
 endif()
