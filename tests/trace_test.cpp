@@ -170,7 +170,7 @@ TEST(Occluded, MatchesOracleOnDenseObjectInRoom) {
   check_scene("dense_object_in_room", false, true);
 }
 
-// --- Watertightness (research/algorithms.md section 6.4) -----------------------------------
+// --- Watertightness (Woop, Benthin & Wald 2013, "Watertight Ray/Triangle Intersection") ----
 
 // From points inside a closed mesh, rays aimed exactly at every vertex and at every edge
 // midpoint must all hit (closest and any), and agree with the oracle.

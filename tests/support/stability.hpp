@@ -208,7 +208,8 @@ inline std::vector<Ray> mixed_rays(const Mesh& mesh, glm::vec3 eye, std::uint32_
 }
 
 /// From each point inside a closed mesh, a ray aimed exactly at every vertex and every edge
-/// midpoint (the watertightness test of research/algorithms.md section 6.4).
+/// midpoint: watertightness as Woop, Benthin & Wald 2013 define it ("Watertight Ray/Triangle
+/// Intersection", JCGT 2(1)): no ray through an edge or a vertex slips between the triangles.
 inline std::vector<Ray> rays_to_vertices_and_edges(const Mesh& mesh,
                                                    const std::vector<glm::vec3>& inside) {
   std::vector<glm::vec3> targets = mesh.vertices;
