@@ -25,26 +25,26 @@ std::size_t lower_local(ContextImpl& ctx, BvhImpl& bvh, cl::Kernel& kernel, std:
 
 std::size_t default_build_local(const ContextImpl& ctx) { return ctx.cpu_shape() ? 64 : 128; }
 
-// The flags must hold CLBVH_INVALID when the build kernel starts; the kernel restores them, so
-// they are filled only when (re)allocated.
-void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
-  const std::size_t before = flags.capacity;
-  ctx.ensure(flags, count * sizeof(cl_uint), "build flags");
-  if (flags.capacity != before) {
-    ctx.fill(flags, CLBVH_INVALID, flags.capacity / sizeof(cl_uint) * sizeof(cl_uint),
-             "build flags");
+namespace {
+
+// Makes `buffer` hold `bytes` with CLBVH_INVALID in every word when a build kernel starts: the
+// kernels restore the words they change, so the buffer is filled only when (re)allocated.
+void ensure_invalid(ContextImpl& ctx, Buffer& buffer, std::size_t bytes, std::string_view what) {
+  const std::size_t before = buffer.capacity;
+  ctx.ensure(buffer, bytes, what);
+  if (buffer.capacity != before) {
+    ctx.fill(buffer, CLBVH_INVALID, buffer.capacity / sizeof(cl_uint) * sizeof(cl_uint), what);
   }
 }
 
-// The mailboxes must hold CLBVH_INVALID in every word when a build kernel starts; the kernels
-// empty them again, so they are filled only when (re)allocated.
+}  // namespace
+
+void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count) {
+  ensure_invalid(ctx, flags, count * sizeof(cl_uint), "build flags");
+}
+
 void ensure_mail(ContextImpl& ctx, Buffer& mail, std::size_t count) {
-  const std::size_t before = mail.capacity;
-  ctx.ensure(mail, 2 * count * CLBVH_MAIL_WORDS * sizeof(cl_uint), "build mailboxes");
-  if (mail.capacity != before) {
-    ctx.fill(mail, CLBVH_INVALID, mail.capacity / sizeof(cl_uint) * sizeof(cl_uint),
-             "build mailboxes");
-  }
+  ensure_invalid(ctx, mail, 2 * count * CLBVH_MAIL_WORDS * sizeof(cl_uint), "build mailboxes");
 }
 
 void ensure_hierarchy(ContextImpl& ctx, HierarchyScratch& s, std::size_t count) {

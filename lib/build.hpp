@@ -52,7 +52,7 @@ std::size_t default_build_local(const ContextImpl& ctx);
 /// kernels expect on entry and restore on exit.
 void ensure_flags(ContextImpl& ctx, Buffer& flags, std::size_t count);
 /// The same for the handshake mailboxes of `count` leaves (2 per internal node, CLBVH_MAIL_WORDS
-/// words each; kernels/common.h, mail_put): every word CLBVH_INVALID when a build starts.
+/// words each; kernels/build/handshake.h, mail_put): every word CLBVH_INVALID when a build starts.
 void ensure_mail(ContextImpl& ctx, Buffer& mail, std::size_t count);
 /// ensure_flags and ensure_mail for `count` leaves, and the build info: what apetrei_build and
 /// hlbvh_finish expect of the hierarchy scratch.

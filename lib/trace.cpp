@@ -69,6 +69,17 @@ struct TraversalPlan {
   std::string (*overflow)(std::string_view call, const BvhImpl& bvh, unsigned stack_size) = nullptr;
 };
 
+// Sets a traversal kernel's arguments `args`, then the per-ray counters where the query asks
+// for them: the last argument, which only the kernels' CLBVH_STATS build has.
+template <class... Args>
+void set_query_args(cl::Kernel& kernel, const QueryBuffers& q, const Args&... args) {
+  if (q.counters != nullptr) {
+    ContextImpl::set_args(kernel, args..., *q.counters);
+  } else {
+    ContextImpl::set_args(kernel, args...);
+  }
+}
+
 std::string with_define(std::string defines, const char* define) {
   if (!defines.empty()) defines += ' ';
   return defines += define;
@@ -80,12 +91,7 @@ std::string with_define(std::string defines, const char* define) {
 void set_stack_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
   const BinaryTree& tree = *bvh.binary();
   const TraceLaunch launch{q.count, bvh.info.root, bvh.info.root_count};
-  if (q.counters != nullptr) {
-    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, q.out, q.status,
-                          *q.counters);
-  } else {
-    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, q.out, q.status);
-  }
+  set_query_args(kernel, q, launch, q.rays, tree.nodes, bvh.tris, bvh.order, q.out, q.status);
 }
 
 std::string stack_overflow(std::string_view call, const BvhImpl& bvh, unsigned stack_size) {
@@ -131,13 +137,8 @@ void set_stackless_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffe
   const TraceLaunch launch{q.count, bvh.info.root, bvh.info.root_count};
   const cl_uint buckets = hash.buckets;
   const cl_uint bucket_seed = hash.bucket_seed;
-  if (q.counters != nullptr) {
-    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, heads, table,
-                          buckets, bucket_seed, q.out, *q.counters);
-  } else {
-    ContextImpl::set_args(kernel, launch, q.rays, tree.nodes, bvh.tris, bvh.order, heads, table,
-                          buckets, bucket_seed, q.out);
-  }
+  set_query_args(kernel, q, launch, q.rays, tree.nodes, bvh.tris, bvh.order, heads, table, buckets,
+                 bucket_seed, q.out);
 }
 
 TraversalPlan plan_stackless(ContextImpl& ctx, std::span<const Ray> rays,
@@ -168,24 +169,14 @@ ImplicitArgs implicit_args(const BvhImpl& bvh) {
 
 void set_implicit_stack_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
   const ImplicitArgs t = implicit_args(bvh);
-  if (q.counters != nullptr) {
-    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
-                          t.at, q.out, q.status, *q.counters);
-  } else {
-    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
-                          t.at, q.out, q.status);
-  }
+  set_query_args(kernel, q, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames, t.at,
+                 q.out, q.status);
 }
 
 void set_implicit_stackless_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
   const ImplicitArgs t = implicit_args(bvh);
-  if (q.counters != nullptr) {
-    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
-                          t.at, q.out, *q.counters);
-  } else {
-    ContextImpl::set_args(kernel, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames,
-                          t.at, q.out);
-  }
+  set_query_args(kernel, q, q.rays, q.count, t.boxes, bvh.tris, bvh.order, t.shape, t.frames, t.at,
+                 q.out);
 }
 
 std::string implicit_overflow(std::string_view call, const BvhImpl& bvh, unsigned) {
