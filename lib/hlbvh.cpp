@@ -502,13 +502,8 @@ HlbvhTimes build_hlbvh(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Buffer key
   const ContextImpl::Mark t1 = ctx.marker();
   if (count <= 1) {
     // One cluster: the Apetrei tree, nothing above it.
-    RadixTree& tree = bvh.tree.emplace<RadixTree>();
-    tree.keys = std::move(keys);
-    run_apetrei(ctx, ws, bvh, tree, false);
-    const ContextImpl::Mark t2 = ctx.marker();
-    ctx.read(ws.hierarchy.info, &bvh.info, sizeof(BuildInfo), "build info");
+    times.bottom_ms = build_apetrei(ctx, ws, bvh, std::move(keys));  // blocking: done
     times.top_ms = ContextImpl::elapsed_ms(t0, t1);
-    times.bottom_ms = ContextImpl::elapsed_ms(t1, t2);
     return times;
   }
 
