@@ -81,10 +81,23 @@ struct ImplicitTree {
   Buffer frames;  // quantised: uint4 per frame record (kernels/types.h, OibvhFrames)
 };
 
+/// BuildOptions::width 4 or 8: the binary tree of Apetrei or Hlbvh collapsed into wide nodes
+/// (kernels/types.h, "Wide BVHs"; build/wide.cl), its leaves' triangles lane-wise. The binary
+/// nodes and the Morton codes are not kept: refit recomputes the boxes level by level, from the
+/// deepest, over the same topology. BvhImpl::tris is empty (the sorted triangles are scratch).
+struct WideTree {
+  std::uint32_t width = 4;  // 4 or 8
+  Buffer nodes;             // 7 width 32-bit words per node, level by level from the root
+  Buffer leaf_tris;         // float[9 prim_count + CLBVH_WIDE_LEAF_PAD], leaf-major and lane-wise
+  // The first node of each level from the root, then the node count: level l holds the nodes
+  // [level_first[l], level_first[l + 1]).
+  std::vector<std::uint32_t> level_first;
+};
+
 /// A tree of no triangles (or a Bvh not built yet): no device buffer.
 struct EmptyTree {};
 
-using TreeKind = std::variant<EmptyTree, RadixTree, HlbvhTree, ImplicitTree>;
+using TreeKind = std::variant<EmptyTree, RadixTree, HlbvhTree, ImplicitTree, WideTree>;
 
 /// Visits a variant with one lambda per alternative (std::visit(Overloaded{...}, v)).
 template <class... F>
@@ -120,7 +133,7 @@ class BvhImpl {
 
   TreeKind tree;
 
-  /// The binary tree (RadixTree or HlbvhTree), or null for an implicit or empty tree.
+  /// The binary tree (RadixTree or HlbvhTree), or null for an implicit, wide or empty tree.
   BinaryTree* binary() {
     return std::visit(
         [](auto& t) -> BinaryTree* {
@@ -133,6 +146,9 @@ class BvhImpl {
         tree);
   }
   const BinaryTree* binary() const { return const_cast<BvhImpl*>(this)->binary(); }
+  /// The wide tree, or null.
+  WideTree* wide() { return std::get_if<WideTree>(&tree); }
+  const WideTree* wide() const { return std::get_if<WideTree>(&tree); }
   /// The implicit tree, or null.
   ImplicitTree* implicit() { return std::get_if<ImplicitTree>(&tree); }
   const ImplicitTree* implicit() const { return std::get_if<ImplicitTree>(&tree); }
@@ -177,6 +193,10 @@ void BvhImpl::buffers(F&& f) {
           [&](ImplicitTree& t) {
             f(t.boxes);
             f(t.frames);
+          },
+          [&](WideTree& t) {
+            f(t.nodes);
+            f(t.leaf_tris);
           }},
       tree);
   if (bin) {

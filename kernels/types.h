@@ -174,6 +174,53 @@ typedef struct BkHashParams {
 #define CLBVH_STATUS_BK_TABLE_LARGE 64u
 #define CLBVH_STATUS_BK_POOL_FULL 128u
 
+// ---- Wide BVHs (BuildOptions::width 4 and 8) -------------------------------------------
+//
+// The binary tree of an explicit builder collapsed into a tree of up to W = 4 or 8 children
+// per node (build/wide.cl): each wide node is a binary node whose descendants were opened,
+// largest surface area first, until it holds W children or none is left to open (the greedy
+// collapse of Wald, Benthin & Boulos 2008, "Getting Rid of Packets: Efficient SIMD Single-Ray
+// Traversal using Multi-branching BVHs", as Embree does). The binary builder's leaves (SAH-collapsed to at most W primitives) are the wide
+// tree's leaves. Node w is 7 W 32-bit words, lane-wise so that one node test is six vector
+// operations on floatW:
+//   words [0 W, 1 W):  lo.x of children 0 .. W - 1     [3 W, 4 W):  hi.x
+//         [1 W, 2 W):  lo.y                              [4 W, 5 W):  hi.y
+//         [2 W, 3 W):  lo.z                              [5 W, 6 W):  hi.z
+//         [6 W, 7 W):  the child words (CLBVH_WIDE_*)
+// A missing child has the box (+inf, -inf), which no ray enters, and the word CLBVH_INVALID.
+// Node 0 is the root (also when it holds one leaf). Nodes are stored level by level from the
+// root; within a level in the order their parents' slots name them.
+//
+// Leaf triangles are stored leaf-major and lane-wise, in the sorted primitive order: the leaf
+// of sorted positions [first, first + count) owns floats [9 first, 9 (first + count)), which
+// hold component k (0-8: a.x, a.y, a.z, b.x, ..., c.z) of its triangle j at 9 first + k count
+// + j. A floatW load at 9 first + k count reads the leaf's triangles in lanes 0 .. count - 1
+// (the lanes above hold the next components, masked off); the buffer has 8 floats of padding
+// so the last load stays inside it.
+
+/// Child words of a wide node: bit 31 clear: the child is internal node `word`; bit 31 set: a
+/// leaf of CLBVH_WIDE_LEAF_COUNT(word) (1-8) primitives from sorted position
+/// CLBVH_WIDE_LEAF_FIRST(word). CLBVH_INVALID: no child. So a wide tree holds at most
+/// CLBVH_WIDE_MAX_PRIMS primitives.
+#define CLBVH_WIDE_LEAF_BIT 0x80000000u
+#define CLBVH_WIDE_LEAF(first, count) \
+  (CLBVH_WIDE_LEAF_BIT | (((uint)(count)-1u) << 28) | (uint)(first))
+#define CLBVH_WIDE_LEAF_FIRST(word) ((word)&0x0FFFFFFFu)
+#define CLBVH_WIDE_LEAF_COUNT(word) ((((word) >> 28) & 7u) + 1u)
+#define CLBVH_WIDE_MAX_PRIMS 0x0FFFFFFFu
+/// Floats of padding after the leaf triangles (one floatW load past the last component).
+#define CLBVH_WIDE_LEAF_PAD 8u
+/// The widest node.
+#define CLBVH_WIDE_MAX 8u
+
+/// The scalars of one level of the wide collapse and refit (build/wide.cl), by value.
+typedef struct WideLevel {
+  uint width;       // 4 bytes: W, 4 or 8
+  uint first;       // 4 bytes: the level's first wide node
+  uint count;       // 4 bytes: nodes of the level (work-items at or past it do nothing)
+  uint next_first;  // 4 bytes: the next level's first wide node (collapse only)
+} WideLevel;
+
 // ---- Ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit
 // Trees for Fast Collision Detection", CGF 39(2), section 4) ------------------------------
 //
@@ -420,6 +467,8 @@ static_assert(offsetof(clbvh::detail::BvhChild, ref) == 12);
 static_assert(offsetof(clbvh::detail::BvhChild, count) == 28);
 static_assert(CLBVH_BK_STASH >= 2 && CLBVH_BK_STASH < CLBVH_BK_MAX_BUCKET);
 static_assert(sizeof(clbvh::detail::OibvhShape) == 24);
+static_assert(sizeof(clbvh::detail::WideLevel) == 16);
+static_assert(CLBVH_WIDE_LEAF(CLBVH_WIDE_MAX_PRIMS - 1, 8) != CLBVH_INVALID);
 static_assert(sizeof(clbvh::detail::OibvhCosts) == 4 * CLBVH_OIBVH_AUTO_CANDIDATES);
 static_assert(sizeof(clbvh::detail::OibvhFrames) == 40);
 // Slot 0 and one slot per frame level of the deepest tree (L = 31).

@@ -85,6 +85,27 @@ void check_build_options(const Mesh& mesh, const BuildOptions& options) {
           std::string("BuildOptions::") + name, text.str(), "[0, 1]");
     }
   }
+  const unsigned width = options.width;
+  if (width != 0 && width != 2 && width != 4 && width != 8) {
+    throw Error(
+        ErrorKind::InvalidArgument,
+        "build: BuildOptions::width must be 0 (Auto), 2, 4 or 8, not " + std::to_string(width),
+        "BuildOptions::width", std::to_string(width), "0, 2, 4 or 8");
+  }
+  if (width > 2 && options.builder == Builder::Implicit) {
+    throw Error(ErrorKind::InvalidArgument,
+                "build: Builder::Implicit makes binary trees (its layout is the point): "
+                "BuildOptions::width must be 0 or 2 with it, not " +
+                    std::to_string(width),
+                "BuildOptions::width", std::to_string(width), "0 or 2 with Builder::Implicit");
+  }
+  if (width > 2 && mesh.triangles.size() > CLBVH_WIDE_MAX_PRIMS) {
+    throw Error(ErrorKind::InvalidArgument,
+                "build: a wide tree (BuildOptions::width " + std::to_string(width) +
+                    ") holds at most " + std::to_string(CLBVH_WIDE_MAX_PRIMS) + " triangles, not " +
+                    std::to_string(mesh.triangles.size()) + "; build with width 2",
+                "BuildOptions::width", std::to_string(width), "2 above that size");
+  }
   if (options.hlbvh.top_bins < 2 || options.hlbvh.top_bins > kMaxTopBins) {
     throw Error(ErrorKind::InvalidArgument,
                 "build: BuildOptions::hlbvh.top_bins must lie in [2, " +
@@ -123,6 +144,7 @@ void start_tree(const ContextImpl& ctx, const Mesh& mesh, const BuildOptions& op
   bvh.stats.hlbvh.cluster_count = mesh.triangles.empty() ? 0 : 1;
   bvh.stats.morton_bits = options.morton_bits == MortonBits::Bits63 ? 63 : 30;
   bvh.info.root = CLBVH_INVALID;
+  bvh.stats.width = options.width == 4 || options.width == 8 ? options.width : 2;
 }
 
 // The sorted Morton codes on their way to the builder; keys not moved into a tree (an
@@ -204,8 +226,10 @@ Builder choose_builder(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, const Buil
       widen_codes(ctx, ws, bvh, options, codes);
     }
   }
+  // An explicit wide tree needs an explicit builder's binary tree: Auto does not take Implicit.
+  const bool binary_ok = options.width == 0 || options.width == 2;
   return options.builder != Builder::Auto ? options.builder
-         : few_rays                       ? Builder::Implicit
+         : few_rays && binary_ok          ? Builder::Implicit
          : codes.crowded                  ? Builder::Hlbvh
                                           : Builder::Apetrei;
 }
@@ -225,6 +249,21 @@ void run_builder(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Builder builder,
   } else {
     stages.build_ms = build_apetrei(ctx, ws, bvh, std::move(keys));
   }
+}
+
+// BuildOptions::width resolved for `builder`: Implicit trees are binary; Auto takes the tuning
+// file's "bvh_width" for the device, else 4 with the cpu kernel shape and 2 with the gpu one
+// (docs/DECISIONS.md), and 2 above the wide trees' size limit.
+std::uint32_t resolve_width(const ContextImpl& ctx, const BuildOptions& options, Builder builder,
+                            std::uint32_t n) {
+  if (builder == Builder::Implicit) return 2;
+  if (options.width != 0) return options.width;
+  if (n > CLBVH_WIDE_MAX_PRIMS) return 2;
+  const auto& sizes = ctx.tuning().sizes;
+  if (const auto it = sizes.find(std::string_view(kWidthTuningKey)); it != sizes.end()) {
+    return static_cast<std::uint32_t>(it->second);
+  }
+  return ctx.cpu_shape() ? 4u : 2u;
 }
 
 void finish_stats(BvhImpl& bvh) {
@@ -302,7 +341,12 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& given) {
   const Builder builder = choose_builder(ctx, ws, bvh, options, codes);
   bvh.stats.morton_bits = codes.bits;
   bvh.stats.builder = builder;
+  const std::uint32_t width = resolve_width(ctx, options, builder, n);
+  bvh.stats.width = width;
+  // The binary builder's SAH collapse makes the wide tree's leaves: at most `width` each.
+  if (width > 2) bvh.max_leaf_size = std::min(bvh.max_leaf_size, width);
   run_builder(ctx, ws, bvh, builder, std::move(codes.keys), options);
+  const double collapse_ms = width > 2 ? build_wide(ctx, ws, bvh, width) : 0.0;
 
   // After the builder's blocking read a deferred duplicate count is in too.
   bvh.stats.duplicate_codes = codes.duplicates;
@@ -311,7 +355,7 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& given) {
   stages.bounds_ms = ContextImpl::elapsed_ms(t1, t2);
   stages.codes_ms = ContextImpl::elapsed_ms(t2, t3) + codes.extra_codes_ms;
   stages.sort_ms = ContextImpl::elapsed_ms(t3, t4) + codes.extra_sort_ms;
-  stages.collapse_ms = 0.0;
+  stages.collapse_ms = collapse_ms;
   // The key -> node hash of Traversal::Stackless (an implicit tree's keys are its node indices:
   // no hash), now where Stackless is the device's Auto traversal or the caller asks, else on
   // the first Stackless query.
@@ -348,7 +392,8 @@ void refit(Context& context, Bvh& result, std::span<const glm::vec3> vertices) {
   std::visit(Overloaded{[](EmptyTree&) {},  // no triangles: returned above
                         [&](RadixTree& tree) { refit_apetrei(ctx, ws, bvh, tree); },
                         [&](HlbvhTree& tree) { refit_hlbvh(ctx, ws, bvh, tree); },
-                        [&](ImplicitTree& tree) { refit_implicit(ctx, ws, bvh, tree); }},
+                        [&](ImplicitTree& tree) { refit_implicit(ctx, ws, bvh, tree); },
+                        [&](WideTree& tree) { refit_wide(ctx, ws, bvh, tree); }},
              bvh.tree);
   finish_stats(bvh);
 }

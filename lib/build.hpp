@@ -18,6 +18,9 @@ namespace clbvh::detail {
 
 struct Workspace;
 
+/// The tuning file's key for BuildOptions::width 0 (Auto): 2, 4 or 8 (`clbvh tune` measures it).
+inline constexpr char kWidthTuningKey[] = "bvh_width";
+
 /// The largest BuildOptions::hlbvh.top_bins.
 inline constexpr unsigned kMaxTopBins = CLBVH_HLBVH_MAX_BINS;
 

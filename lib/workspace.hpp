@@ -11,6 +11,7 @@
 #include "lib/implicit.hpp"
 #include "lib/stackless.hpp"
 #include "lib/trace.hpp"
+#include "lib/wide.hpp"
 
 namespace clbvh::detail {
 
@@ -23,6 +24,7 @@ struct Workspace {
   HierarchyScratch hierarchy;  // Apetrei hierarchy (and HLBVH's bottom-up finish)
   HlbvhScratch hlbvh;          // HLBVH clusters and top levels
   ImplicitScratch implicit;    // implicit tree levels and quantisation
+  WideScratch wide;            // the wide collapse and its refit
   HashScratch hash;            // Binder-Keller hash build
   TraceScratch trace;          // traversal: rays, results, status, counters
 };

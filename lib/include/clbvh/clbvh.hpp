@@ -211,6 +211,20 @@ struct BuildOptions {
   /// that lowers the SAH cost (cT = cI = 1). 1 keeps one primitive per leaf. Apetrei and
   /// Hlbvh; Implicit uses implicit.leaf_size.
   unsigned max_leaf_size = 4;
+  /// Children per node of the finished tree: 2 (the binary tree the builder makes), 4 or 8
+  /// (that tree collapsed on the device into a wide BVH: each node a binary node with its
+  /// largest-area descendants opened until it holds `width` children, the greedy collapse of
+  /// Wald, Benthin & Boulos 2008; leaves of at most min(max_leaf_size, width) primitives by
+  /// the builder's SAH collapse). A wide node keeps its children's boxes lane by lane, so a ray
+  /// tests all of them in one vector step, and its leaves keep their triangles lane by lane, so
+  /// a ray tests a whole leaf in one vector step (the same hits, bit for bit). 0 (the default,
+  /// Auto): the width the tuning file names for the device (`clbvh tune`), else 4 with the cpu
+  /// kernel shape and 2 with the gpu one. Implicit trees are binary (0 or 2, else Error). Any
+  /// other value is an Error (InvalidArgument). Cost: one kernel pair per level of the wide
+  /// tree after the binary build (Stats::stages.collapse_ms); a wide tree holds neither the
+  /// binary nodes nor the Morton codes (it refits level by level) and no Stackless hash (see
+  /// Traversal::Stackless). Stats::width reports the width built. At most 268435455 triangles.
+  unsigned width = 0;
   /// Deprecated: implicit.leaf_size.
   [[deprecated("use BuildOptions::implicit.leaf_size")]] unsigned implicit_leaf_size = 0;
   /// Deprecated: implicit.quantize.
@@ -447,6 +461,7 @@ class Bvh {
     double build_ms = 0.0;               // wall time of build(): mesh in, finished tree out
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
     unsigned morton_bits = 0;            // 30 or 63
+    unsigned width = 0;                  // children per node: 2, 4 or 8 (BuildOptions::width)
     std::size_t duplicate_codes = 0;     // primitives whose 30-bit code repeats an earlier one
     /// Device time per stage, from OpenCL profiling events (ms); on a device whose profiling
     /// timestamps are unusable (Mesa 22.3's Rusticl) wall time instead, the queue finished at

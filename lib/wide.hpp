@@ -1,0 +1,42 @@
+// The wide-tree stage of build() and refit() (BuildOptions::width 4 and 8): the binary tree of
+// Apetrei or Hlbvh collapsed into a WideTree on the device (kernels/build/wide.cl), and its
+// refit. The format: kernels/types.h, "Wide BVHs".
+#pragma once
+
+#include <cstdint>
+
+#include "host/bvh_impl.hpp"
+#include "host/context_impl.hpp"
+
+namespace clbvh::detail {
+
+struct Workspace;
+
+/// The scratch of the collapse and the refit: the sorted triangles (a wide Bvh does not keep
+/// them), each level's binary nodes and internal-child counts and their prefix sums, the
+/// per-node SAH terms read back for Stats.
+struct WideScratch {
+  Buffer tris;      // TriVerts[prim_count]: the sorted triangles, input of the leaf layout
+  Buffer pending;   // uint per node of a level: the binary node each wide node opens
+  Buffer next;      // uint per node of the next level
+  Buffer counts;    // uint per node of a level: its internal children, then their prefix sums
+  Buffer partials;  // the prefix sums' segment sums
+  Buffer nodes;     // the wide nodes while the level count is unknown (copied out exactly)
+  Buffer costs;     // float per wide node: its SAH terms (cT area + cI area x prims of its leaves)
+};
+
+/// Collapses the binary tree in bvh.tree (a RadixTree or HlbvhTree; bvh.tris holds its sorted
+/// triangles) into a WideTree of `width` (4 or 8), which replaces it: the binary nodes and keys
+/// go back to the pool, bvh.tris moves into the scratch. Fills bvh.info as a build does (root 0,
+/// root_count 0, depth = levels, inner_nodes = wide nodes, leaves, sah_cost of the wide tree
+/// with cT = cI = 1 over the same boxes, divided by the root area). Requires every binary
+/// leaf to hold at most `width` primitives (build() builds with max_leaf_size <= width) and at
+/// most CLBVH_WIDE_MAX_PRIMS primitives. Blocks until done; returns the device time (ms).
+double build_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, std::uint32_t width);
+
+/// Refit of a wide tree after upload_mesh put the moved vertices in ws.mesh: gathers the sorted
+/// triangles, rewrites the leaf triangles and recomputes every box level by level from the
+/// deepest (same topology). Fills bvh.info's box and SAH figures. Blocks until done.
+void refit_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, WideTree& tree);
+
+}  // namespace clbvh::detail
