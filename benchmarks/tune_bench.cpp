@@ -38,7 +38,9 @@ enum class Work {
   TraceImplicit,
   OccludedImplicit,
   TraceBk,
-  OccludedBk
+  OccludedBk,
+  TraceWide,
+  OccludedWide
 };
 
 const char* work_name(Work w) {
@@ -73,6 +75,10 @@ const char* work_name(Work w) {
       return "trace_stackless";
     case Work::OccludedBk:
       return "occluded_stackless";
+    case Work::TraceWide:
+      return "trace_wide";
+    case Work::OccludedWide:
+      return "occluded_wide";
   }
   return "?";
 }
@@ -136,7 +142,13 @@ const SweepKernel kSweep[] = {
      Work::OccludedImplicit, true},
     {"traverse_bk_closest", "trace/stackless.cl", "traverse_bk_closest", Work::TraceBk, true},
     {"traverse_bk_any", "trace/stackless.cl", "traverse_bk_any", Work::OccludedBk, true},
+    {"traverse_wide_closest", "trace/wide.cl", "traverse_wide_closest", Work::TraceWide, true},
+    {"traverse_wide_any", "trace/wide.cl", "traverse_wide_any", Work::OccludedWide, true},
 };
+
+// The pseudo-key of the width step (BuildOptions::width 0): not a kernel, measured after the
+// sweep by tracing the workloads' rays through trees of each width.
+constexpr const char* kWidthKey = detail::kWidthTuningKey;
 
 std::vector<std::string> prefixes(const SweepKernel& k) {
   std::vector<std::string> out;
@@ -153,9 +165,19 @@ std::string wg_label(std::size_t local) {
 struct Workloads {
   Context& context;
   const Mesh& mesh;
-  Bvh bvh;
+  Bvh bvh;  // binary (width 2): the stack, packet and stackless kernels
   std::vector<Ray> primary, shadow;
   std::optional<Bvh> implicit;  // built on first use
+  std::optional<Bvh> wide;      // width 4, built on first use
+
+  const Bvh& wide_tree() {
+    if (!wide) {
+      BuildOptions bo;
+      bo.width = 4;
+      wide = build(context, mesh, bo);
+    }
+    return *wide;
+  }
 
   const Bvh& implicit_tree() {
     if (!implicit) {
@@ -243,11 +265,17 @@ struct Workloads {
         to.traversal = Traversal::Stackless;
         occluded(context, bvh, shadow, to);
         return;
+      case Work::TraceWide:
+        trace(context, wide_tree(), primary, to);
+        return;
+      case Work::OccludedWide:
+        occluded(context, wide_tree(), shadow, to);
+        return;
     }
   }
   std::size_t items(Work w) const {
     if (w == Work::TraceStack || w == Work::TracePacket || w == Work::TraceImplicit ||
-        w == Work::TraceBk)
+        w == Work::TraceBk || w == Work::TraceWide)
       return primary.size();
     if (is_query(w)) return shadow.size();
     return mesh.triangles.size();
@@ -329,6 +357,65 @@ std::vector<Measured> measure(detail::ContextImpl& impl, Workloads& loads, Work 
   return out;
 }
 
+// The width step: builds the tuning mesh at widths 2, 4 and 8 (the builder and traversal at
+// their defaults, the tuned work-group sizes in force) and times the camera rays' closest hits
+// plus the shadow rays' any hits, the widths taking turns; keeps the fastest in the table where
+// it beats the built-in default width as the sizes must (a median 3% lower, the interquartile
+// ranges apart). One JSON line per width, one for the choice.
+void tune_width(Context& context, Workloads& loads, detail::TuningTable& tuned,
+                const std::string& head, int reps) {
+  detail::ContextImpl& impl = context.impl();
+  impl.clear_local_sizes();
+  for (const auto& [key, size] : tuned.sizes) impl.set_local_size(key, size);
+  const unsigned widths[] = {2, 4, 8};
+  std::vector<Bvh> trees;
+  std::vector<std::vector<double>> times(std::size(widths));
+  for (const unsigned w : widths) {
+    BuildOptions bo;
+    bo.width = w;
+    trees.push_back(build(context, loads.mesh, bo));
+    trace(context, trees.back(), loads.primary);  // warm-up: kernel builds, buffers
+    occluded(context, trees.back(), loads.shadow);
+  }
+  for (int r = 0; r < reps; ++r) {
+    for (std::size_t i = 0; i < trees.size(); ++i) {
+      const auto start = Clock::now();
+      trace(context, trees[i], loads.primary);
+      occluded(context, trees[i], loads.shadow);
+      times[i].push_back(ms_since(start));
+    }
+  }
+  impl.clear_local_sizes();
+  const unsigned built_in = detail::default_width(impl);
+  std::size_t best = 0, base = 0;
+  std::vector<Spread> spreads;
+  for (std::size_t i = 0; i < trees.size(); ++i) {
+    spreads.push_back(spread_of(times[i]));
+    if (spreads[i].median < spreads[best].median) best = i;
+    if (widths[i] == built_in) base = i;
+  }
+  for (std::size_t i = 0; i < trees.size(); ++i) {
+    const Bvh::Stats& s = trees[i].stats();
+    std::cout << head << ",\"bench\":\"width_sweep\",\"width\":" << widths[i]
+              << ",\"ms\":" << spreads[i].median << ",\"ms_q1\":" << spreads[i].q1
+              << ",\"ms_q3\":" << spreads[i].q3
+              << ",\"rays\":" << loads.primary.size() + loads.shadow.size()
+              << ",\"nodes\":" << s.nodes << ",\"bytes\":" << s.bytes << ",\"sah\":" << s.sah_cost
+              << "}" << std::endl;
+  }
+  const bool keep = best != base && spreads[best].median < 0.97 * spreads[base].median &&
+                    spreads[best].q3 < spreads[base].q1;
+  if (keep) {
+    tuned.sizes[kWidthKey] = widths[best];
+  } else {
+    tuned.sizes.erase(std::string(kWidthKey));
+  }
+  std::cout << head << ",\"bench\":\"width_tuned\",\"default_width\":" << widths[base]
+            << ",\"best_width\":" << widths[best] << ",\"tuned_width\":"
+            << (keep ? std::to_string(widths[best]) : std::string("\"default\"")) << "}"
+            << std::endl;
+}
+
 Mesh tuning_mesh(const TuneArgs& args, std::string* name) {
   if (!args.scene.empty()) {
     *name = std::filesystem::path(args.scene).stem().string();
@@ -349,6 +436,7 @@ Mesh tuning_mesh(const TuneArgs& args, std::string* name) {
 std::vector<std::string> sweep_keys() {
   std::vector<std::string> out;
   for (const auto& k : kSweep) out.emplace_back(k.key);
+  out.emplace_back(kWidthKey);
   return out;
 }
 
@@ -363,7 +451,9 @@ int run_tune(const TuneArgs& args) {
   std::cerr << "tune: device " << context.device_name() << ", scene " << scene << " ("
             << mesh.triangles.size() << " triangles)\n";
 
-  Workloads loads{context, mesh, build(context, mesh), {}, {}, {}};
+  BuildOptions binary;
+  binary.width = 2;
+  Workloads loads{context, mesh, build(context, mesh, binary), {}, {}, {}, {}};
   const int side = args.quick ? 256 : 512;
   const Camera cam = framing_camera(mesh);
   loads.primary = camera_rays(cam, side, side);
@@ -551,6 +641,11 @@ int run_tune(const TuneArgs& args) {
               << ",\"tuned_max\":" << t.max
               << ",\"speedup\":" << (t.median > 0 ? d.median / t.median : 1.0)
               << ",\"tuned_entries\":" << tuned.sizes.size() << "}" << std::endl;
+  }
+
+  if (args.only.empty() ||
+      std::find(args.only.begin(), args.only.end(), kWidthKey) != args.only.end()) {
+    tune_width(context, loads, tuned, head, reps);
   }
 
   if (args.write) {

@@ -59,8 +59,8 @@ TuningTable parse_tuning(std::string_view text, const std::string& name, std::st
       if (have_device) throw file_error(where + "a second device line");
       if (rest != device) {
         throw file_error(where + "tuned for device '" + std::string(rest) +
-                    "', but this context runs on '" + std::string(device) +
-                    "'; run `clbvh tune` again or remove the file");
+                         "', but this context runs on '" + std::string(device) +
+                         "'; run `clbvh tune` again or remove the file");
       }
       table.device = std::string(rest);
       have_device = true;
@@ -78,13 +78,18 @@ TuningTable parse_tuning(std::string_view text, const std::string& name, std::st
       const auto [ptr, ec] = std::from_chars(rest.data(), rest.data() + rest.size(), size);
       if (ec != std::errc() || ptr != rest.data() + rest.size() || size == 0) {
         throw file_error(where + "size '" + std::string(rest) + "' of '" + std::string(key) +
-                    "' is not a positive integer or null");
+                         "' is not a positive integer or null");
       }
       if (size > max_work_group) {
         throw file_error(where + "size " + std::to_string(size) + " of '" + std::string(key) +
-                    "' exceeds the device's largest work-group (" + std::to_string(max_work_group) +
-                    ")");
+                         "' exceeds the device's largest work-group (" +
+                         std::to_string(max_work_group) + ")");
       }
+    }
+    // Not a work-group size: the BVH width that BuildOptions::width 0 takes (lib/build.hpp,
+    // kWidthTuningKey).
+    if (key == "bvh_width" && size != 2 && size != 4 && size != 8) {
+      throw file_error(where + "'bvh_width' must be 2, 4 or 8, not '" + std::string(rest) + "'");
     }
     if (!table.sizes.emplace(std::string(key), size).second) {
       throw file_error(where + "'" + std::string(key) + "' is given twice");

@@ -5,7 +5,8 @@
 //   device <CL_DEVICE_NAME as the context reports it>     (exactly once, before the entries)
 //   <key> <size>|null                                      (key: a kernel name, or a group
 //                                                           such as radix_sort_pass)
-// `null` lets the runtime choose (a NULL local size) where the call site allows it. Keys this
+// `null` lets the runtime choose (a NULL local size) where the call site allows it. One key is
+// not a size: `bvh_width`, 2, 4 or 8, the width BuildOptions::width 0 builds. Keys this
 // library does not use are kept and ignored, so files of other versions still load. Anything
 // else (no device line, another device's name, a malformed or zero size, a size above the
 // device's work-group limit, a key given twice, extra words) is a clbvh::Error naming the file

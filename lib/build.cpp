@@ -263,7 +263,7 @@ std::uint32_t resolve_width(const ContextImpl& ctx, const BuildOptions& options,
   if (const auto it = sizes.find(std::string_view(kWidthTuningKey)); it != sizes.end()) {
     return static_cast<std::uint32_t>(it->second);
   }
-  return ctx.cpu_shape() ? 4u : 2u;
+  return default_width(ctx);
 }
 
 void finish_stats(BvhImpl& bvh) {
@@ -347,6 +347,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& given) {
   if (width > 2) bvh.max_leaf_size = std::min(bvh.max_leaf_size, width);
   run_builder(ctx, ws, bvh, builder, std::move(codes.keys), options);
   const double collapse_ms = width > 2 ? build_wide(ctx, ws, bvh, width) : 0.0;
+  // A wide tree has no Binder-Keller hash: Stackless runs its stack kernel (trace/wide.cl).
+  bvh.stats.stackless.fallback = width > 2;
 
   // After the builder's blocking read a deferred duplicate count is in too.
   bvh.stats.duplicate_codes = codes.duplicates;

@@ -21,6 +21,10 @@ struct Workspace;
 /// The tuning file's key for BuildOptions::width 0 (Auto): 2, 4 or 8 (`clbvh tune` measures it).
 inline constexpr char kWidthTuningKey[] = "bvh_width";
 
+/// The width BuildOptions::width 0 takes where the tuning file names none: 4 with the cpu kernel
+/// shape, 2 with the gpu one (docs/DECISIONS.md).
+inline std::uint32_t default_width(const ContextImpl& ctx) { return ctx.cpu_shape() ? 4u : 2u; }
+
 /// The largest BuildOptions::hlbvh.top_bins.
 inline constexpr unsigned kMaxTopBins = CLBVH_HLBVH_MAX_BINS;
 

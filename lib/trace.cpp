@@ -205,25 +205,57 @@ TraversalPlan plan_implicit(ContextImpl& ctx, const BvhImpl& bvh, const Implicit
   return {&kernel, name, rays.size(), set_implicit_stackless_args, 0, nullptr};
 }
 
+// The traversals of a wide tree, for every Traversal (a wide tree has no Binder-Keller hash:
+// Stats::stackless.fallback): one ray per work-item (kernels/trace/wide.cl) or packets of
+// kPacketRays rays (kernels/trace/wide_packet.cl) where use_packets says so.
+void set_wide_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
+  const WideTree& tree = *bvh.wide();
+  const TraceLaunch launch{q.count, 0, 0};
+  set_query_args(kernel, q, launch, q.rays, tree.nodes, tree.leaf_tris, bvh.order, q.out, q.status);
+}
+
+TraversalPlan plan_wide(ContextImpl& ctx, const BvhImpl& bvh, const WideTree& tree,
+                        std::span<const Ray> rays, const TraceOptions& options,
+                        const Query& query) {
+  const bool packets = use_packets(ctx, bvh, rays, options);
+  const unsigned stack_size = stack_size_wide_tree(bvh.info.depth, tree.width);
+  std::string defines =
+      "-DCLBVH_WIDTH=" + std::to_string(tree.width) + " -DSTACK_SIZE=" + std::to_string(stack_size);
+  if (options.counters != nullptr) defines += " -DCLBVH_STATS=1";
+  const char* name = packets
+                         ? (query.any ? "traverse_wide_packet_any" : "traverse_wide_packet_closest")
+                         : (query.any ? "traverse_wide_any" : "traverse_wide_closest");
+  cl::Kernel& kernel =
+      ctx.kernel(packets ? "trace/wide_packet.cl" : "trace/wide.cl", name, defines);
+  return {&kernel,
+          name,
+          packets ? (rays.size() + kPacketRays - 1) / kPacketRays : rays.size(),
+          set_wide_args,
+          stack_size,
+          stack_overflow};
+}
+
 // The traversal of the query over the tree's kind: every kernel's plan.
 TraversalPlan plan_traversal(ContextImpl& ctx, Workspace& ws, const BvhImpl& bvh,
                              std::span<const Ray> rays, const TraceOptions& options,
                              const Query& query, unsigned width) {
   return std::visit(
-      Overloaded{[&](const ImplicitTree& tree) {
-                   return plan_implicit(ctx, bvh, tree, rays, options, query);
-                 },
-                 [&](const BinaryTree&) {
-                   if (resolve_traversal(ctx, options.traversal) == Traversal::Stackless) {
-                     ensure_stackless_hash(ctx, ws, bvh);
-                     if (stackless_available(bvh)) return plan_stackless(ctx, rays, options, query);
-                   }
-                   return plan_stack(ctx, bvh, rays, options, query, width);
-                 },
-                 [&](const EmptyTree&) -> TraversalPlan {
-                   throw Error(std::string(query.call) +
-                               ": an empty tree has nothing to traverse " + "(an internal error)");
-                 }},
+      Overloaded{
+          [&](const ImplicitTree& tree) {
+            return plan_implicit(ctx, bvh, tree, rays, options, query);
+          },
+          [&](const BinaryTree&) {
+            if (resolve_traversal(ctx, options.traversal) == Traversal::Stackless) {
+              ensure_stackless_hash(ctx, ws, bvh);
+              if (stackless_available(bvh)) return plan_stackless(ctx, rays, options, query);
+            }
+            return plan_stack(ctx, bvh, rays, options, query, width);
+          },
+          [&](const WideTree& tree) { return plan_wide(ctx, bvh, tree, rays, options, query); },
+          [&](const EmptyTree&) -> TraversalPlan {
+            throw Error(std::string(query.call) + ": an empty tree has nothing to traverse " +
+                        "(an internal error)");
+          }},
       bvh.tree);
 }
 
@@ -339,6 +371,11 @@ unsigned stack_size_for_depth(std::uint32_t depth) {
 
 unsigned stack_size_wide(std::uint32_t depth) {
   const std::uint64_t bound = 3 * ((std::uint64_t{depth} + 1) / 2);
+  return bound <= 64 ? 64u : static_cast<unsigned>(round_up(bound, 32));
+}
+
+unsigned stack_size_wide_tree(std::uint32_t depth, std::uint32_t width) {
+  const std::uint64_t bound = std::uint64_t{width - 1} * depth;
   return bound <= 64 ? 64u : static_cast<unsigned>(round_up(bound, 32));
 }
 

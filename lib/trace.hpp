@@ -42,6 +42,11 @@ unsigned stack_size_for_depth(std::uint32_t depth);
 /// 3 ceil(depth / 2) entries are held; 64 up to that bound, else the bound rounded up to 32.
 unsigned stack_size_wide(std::uint32_t depth);
 
+/// The STACK_SIZE of kernels/trace/wide.cl for a wide tree of `depth` levels and `width`: a
+/// visit pushes at most width - 1 entries and descends one level, so (width - 1) depth entries
+/// suffice; 64 up to that bound, else the bound rounded up to 32.
+unsigned stack_size_wide_tree(std::uint32_t depth, std::uint32_t width);
+
 /// Whether the rays are coherent enough in the order given for ray packets (Packets::Auto in
 /// clbvh.hpp): of up to 256 packets of kPacketRays consecutive rays taken at golden-ratio steps
 /// through `rays` (an even stride could keep to one image column), at least half of those with
@@ -52,7 +57,8 @@ unsigned stack_size_wide(std::uint32_t depth);
 bool coherent_rays(std::span<const Ray> rays, double diagonal);
 constexpr std::size_t kPacketRays = 8;  // PACKET in kernels/trace/packet.cl
 
-/// Whether a Stack query over the binary tree traces in packets (TraceOptions::packets).
+/// Whether a Stack query over a binary or wide tree traces in packets (TraceOptions::packets);
+/// never over implicit trees.
 bool use_packets(const ContextImpl& ctx, const BvhImpl& bvh, std::span<const Ray> rays,
                  const TraceOptions& options);
 

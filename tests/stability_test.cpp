@@ -76,6 +76,7 @@ Runs check_case(const std::string& name) {
       }
     }
     for (const test::TraversalChoice& t : test::kStabilityTraversals) {
+      if (!test::distinct_run(b, t)) continue;
       const std::string what = name + " (" + b.name + ", " + t.name + ")";
       StabilityRun run = test::run_against_oracle(ctx, p.c, p.expected, b, t);
       EXPECT_EQ(run.closest_mismatches, 0u)
@@ -85,7 +86,9 @@ Runs check_case(const std::string& name) {
       if (p.c.closed) {
         EXPECT_EQ(run.leaks, 0u) << what << ": rays escaped a closed mesh";
       }
-      EXPECT_EQ(run.stats.stackless.fallback, run.stats.depth > detail::kMaxStacklessDepth) << what;
+      EXPECT_EQ(run.stats.stackless.fallback,
+                run.stats.width > 2 || run.stats.depth > detail::kMaxStacklessDepth)
+          << what;
       std::printf("[   NOTE   ] %-46s %-8s %-9s depth %3zu SAH %9.2f  %s\n", name.c_str(), b.name,
                   t.name, run.stats.depth, run.stats.sah_cost, run.did.c_str());
       runs.emplace(std::string(b.name) + "/" + t.name, std::move(run));

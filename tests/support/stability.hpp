@@ -28,18 +28,27 @@ struct BuilderChoice {
   const char* name;
   Builder builder;
   bool quantize = false;  // Implicit: BuildOptions::implicit.quantize
+  unsigned width = 2;     // BuildOptions::width (0: Auto)
   /// `options` with this builder.
   void apply(BuildOptions& options) const {
     options.builder = builder;
     options.implicit.quantize = quantize;
+    options.width = width;
   }
+  /// A wide tree: every traversal runs the one wide kernel.
+  bool wide() const { return width == 4 || width == 8; }
 };
 
-/// The builders every stability case runs.
+/// The builders every stability case runs: the binary trees, two wide ones, and the defaults
+/// (Auto builder and width).
 inline constexpr BuilderChoice kStabilityBuilders[] = {
-    {"apetrei", Builder::Apetrei},   {"hlbvh", Builder::Hlbvh},
-    {"implicit", Builder::Implicit}, {"implicit_q", Builder::Implicit, true},
-    {"auto", Builder::Auto},
+    {"apetrei", Builder::Apetrei},
+    {"hlbvh", Builder::Hlbvh},
+    {"implicit", Builder::Implicit},
+    {"implicit_q", Builder::Implicit, true},
+    {"apetrei_w8", Builder::Apetrei, false, 8},
+    {"hlbvh_w4", Builder::Hlbvh, false, 4},
+    {"auto", Builder::Auto, false, 0},
 };
 
 struct TraversalChoice {
@@ -60,6 +69,14 @@ inline constexpr TraversalChoice kStabilityTraversals[] = {
     {"packets", Traversal::Stack, 0, Packets::On},
     {"stackless", Traversal::Stackless},
 };
+
+/// Whether builder x traversal runs a kernel of its own: on an explicitly wide tree "stack2"
+/// and "stackless" run the kernel of "stack" (trace/wide.cl), so only "stack" and "packets"
+/// (trace/wide_packet.cl) run there.
+inline bool distinct_run(const BuilderChoice& b, const TraversalChoice& t) {
+  if (!b.wide()) return true;
+  return t.traversal == Traversal::Stack && t.stack_width == 0;
+}
 
 // --- Scenes ----------------------------------------------------------------------------------
 

@@ -150,14 +150,21 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    keys: Stackless then runs the Stack kernel for it, with the same results, and
 ///    Stats::stackless.fallback says so.
 ///    The method is covered by US patent 10,706,608 (README.md); Stack avoids it.
+/// On a wide tree (BuildOptions::width 4 or 8) every value runs the wide stack kernel: one ray
+/// per work-item, the node's children's boxes and the leaf's triangles tested lane by lane, the
+/// hit children pushed nearest first (none pushed when one is hit), or ray packets where
+/// TraceOptions::packets says so; a wide tree has no Binder-Keller hash, and
+/// Stats::stackless.fallback says so.
 enum class Traversal { Auto, Stack, Stackless };
 
 /// Whether the Stack kernel traces rays in packets: PACKET (8) consecutive rays of the query
 /// per work-item, one per vector lane, a node visited when any of them needs it, each test done
 /// lane by lane with the one-ray operations (the same hits, bit for bit). Packets pay where
 /// neighbouring rays stay close together and lose where they do not. They apply to the Stack
-/// kernel over Apetrei and Hlbvh trees; implicit trees, Stackless and the statistics variant
-/// (TraceOptions::counters) trace one ray per work-item.
+/// kernel over Apetrei and Hlbvh trees, binary and wide (kernels/trace/packet.cl and
+/// wide_packet.cl: each wide node fetch serves the packet's rays, its children's boxes tested
+/// one after another on all lanes); implicit trees, Stackless over a binary tree and the
+/// statistics variant (TraceOptions::counters) trace one ray per work-item.
 ///  - Auto (the default): on CPU devices, packets when the rays are coherent in the order
 ///    given: of up to 256 packets sampled at golden-ratio steps through the query, at least half
 ///    of those with two or more valid rays have their origins in a box of diagonal at most 1/16
@@ -332,7 +339,8 @@ struct TraceOptions {
   /// distance) pairs, 12 bytes per entry, so that a pop beyond the closest hit is dropped
   /// unread; 2 tests the two children, 4 bytes per entry. 0 (the default) takes 4 with the
   /// cpu kernel shape and 2 with the gpu one. Other values are an Error (InvalidArgument).
-  /// Implicit trees have one visit, and Stackless ignores it.
+  /// Implicit trees have one visit, wide trees (BuildOptions::width 4, 8) visit their own
+  /// width (the value is still checked), and Stackless ignores it.
   unsigned stack_width = 0;
   /// Ray packets of the Stack kernel (see Packets): Auto by default.
   Packets packets = Packets::Auto;
