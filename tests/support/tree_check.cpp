@@ -1,9 +1,11 @@
 #include "tests/support/tree_check.hpp"
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstring>
 #include <sstream>
+#include <utility>
 #include <vector>
 
 #include "host/bvh_impl.hpp"
@@ -49,6 +51,136 @@ bool contains(const Box& outer, const Box& inner) {
 bool same(const Box& a, const Box& b) {
   return std::memcmp(&a.lo, &b.lo, sizeof(glm::vec3)) == 0 &&
          std::memcmp(&a.hi, &b.hi, sizeof(glm::vec3)) == 0;
+}
+
+// check_tree for a wide tree: every node reached once from node 0, children in later nodes;
+// every slot's box enclosing (or, `exact`, equal to) what it holds and an empty slot's box
+// (+inf, -inf); leaves of 1 .. width sorted positions, each position in one leaf; the figures
+// and the SAH cost (each node's own box, the union of its slots, plus each leaf's area times
+// its size, over the root area) as the build reported them.
+template <class PrimBox>
+std::string check_wide(const HostTree& tree, std::size_t n, const PrimBox& prim_box, bool exact,
+                       TreeFigures* out) {
+  std::ostringstream err;
+  const std::uint32_t w = tree.width;
+  const std::size_t count = tree.wide.size() / (7 * std::size_t{w});
+  if (count == 0 || tree.wide.size() != 7 * std::size_t{w} * count) return "no wide nodes";
+  if (tree.info.root != 0 || tree.info.root_count != 0) return "the wide root is not node 0";
+  auto word = [&](std::size_t node, std::uint32_t k, std::uint32_t c) {
+    return tree.wide[7 * w * node + k * w + c];
+  };
+  auto slot_box = [&](std::size_t node, std::uint32_t c) {
+    Box b;
+    for (int k = 0; k < 3; ++k) {
+      b.lo[k] = std::bit_cast<float>(word(node, k, c));
+      b.hi[k] = std::bit_cast<float>(word(node, 3 + k, c));
+    }
+    return b;
+  };
+  auto node_box = [&](std::size_t node) {
+    Box b;
+    for (std::uint32_t c = 0; c < w; ++c) {
+      if (word(node, 6, c) != CLBVH_INVALID) b.grow(slot_box(node, c));
+    }
+    return b;
+  };
+  TreeFigures f;
+  std::vector<int> covered(n, 0);
+  std::vector<int> visited(count, 0);
+  double cost = 0.0;
+  std::vector<std::pair<std::size_t, std::size_t>> todo{{0, 1}};  // (node, depth of its slots)
+  while (!todo.empty()) {
+    const auto [node, depth] = todo.back();
+    todo.pop_back();
+    if (visited[node]++) {
+      err << "wide node " << node << " is reached twice";
+      return err.str();
+    }
+    ++f.inner;
+    cost += node_box(node).area();
+    std::size_t children = 0;
+    for (std::uint32_t c = 0; c < w; ++c) {
+      const std::uint32_t ref = word(node, 6, c);
+      const Box stored = slot_box(node, c);
+      if (ref == CLBVH_INVALID) {
+        for (int k = 0; k < 3; ++k) {
+          if (stored.lo[k] != INFINITY || stored.hi[k] != -INFINITY) {
+            err << "wide node " << node << " slot " << c << ": an empty slot's box is not empty";
+            return err.str();
+          }
+        }
+        continue;
+      }
+      ++children;
+      Box content;
+      if ((ref & CLBVH_WIDE_LEAF_BIT) != 0) {
+        const std::uint32_t first = CLBVH_WIDE_LEAF_FIRST(ref);
+        const std::uint32_t size = CLBVH_WIDE_LEAF_COUNT(ref);
+        if (size > w || first + std::size_t{size} > n) {
+          err << "wide node " << node << " slot " << c << ": leaf [" << first << ", +" << size
+              << ") out of range";
+          return err.str();
+        }
+        for (std::uint32_t p = first; p < first + size; ++p) {
+          if (covered[p]++) {
+            err << "sorted position " << p << " is in two leaves";
+            return err.str();
+          }
+          content.grow(prim_box(p));
+        }
+        cost += stored.area() * size;
+        ++f.leaves;
+        f.max_leaf = std::max<std::size_t>(f.max_leaf, size);
+        f.depth = std::max(f.depth, depth);
+      } else {
+        if (ref <= node || ref >= count) {
+          err << "wide node " << node << " slot " << c << ": child " << ref << " out of order";
+          return err.str();
+        }
+        content = node_box(ref);
+        todo.push_back({ref, depth + 1});
+      }
+      if (!contains(stored, content) || (exact && !same(stored, content))) {
+        err << "wide node " << node << " slot " << c << " box does not "
+            << (exact ? "equal" : "enclose") << " its contents";
+        return err.str();
+      }
+    }
+    if (children == 0) {
+      err << "wide node " << node << " has no child";
+      return err.str();
+    }
+  }
+  for (std::size_t p = 0; p < n; ++p) {
+    if (!covered[p]) {
+      err << "sorted position " << p << " is in no leaf";
+      return err.str();
+    }
+  }
+  for (std::size_t node = 0; node < count; ++node) {
+    if (!visited[node]) {
+      err << "wide node " << node << " is not reachable";
+      return err.str();
+    }
+  }
+  Box root_box;
+  root_box.lo = {tree.info.root_lo[0], tree.info.root_lo[1], tree.info.root_lo[2]};
+  root_box.hi = {tree.info.root_hi[0], tree.info.root_hi[1], tree.info.root_hi[2]};
+  if (!same(root_box, node_box(0))) return "the root box is not the union of the root's slots";
+  f.sah_cost = root_box.area() > 0 ? cost / root_box.area() : static_cast<double>(f.leaves);
+  if (f.inner != tree.info.inner_nodes || f.leaves != tree.info.leaves ||
+      f.depth != tree.info.depth) {
+    err << "figures disagree: walked " << f.inner << " wide nodes / " << f.leaves
+        << " leaves / depth " << f.depth << ", build reported " << tree.info.inner_nodes << " / "
+        << tree.info.leaves << " / " << tree.info.depth;
+    return err.str();
+  }
+  if (std::abs(f.sah_cost - tree.info.sah_cost) > 1e-3 * f.sah_cost) {
+    err << "SAH cost " << tree.info.sah_cost << " reported, " << f.sah_cost << " recomputed";
+    return err.str();
+  }
+  if (out) *out = f;
+  return "";
 }
 
 }  // namespace
@@ -121,10 +253,31 @@ HostTree download(Context& context, const Bvh& bvh) {
         slot.count = leaf ? oibvh_end_prim(shape, c) - oibvh_first_prim(shape, c) : 0;
       }
     }
+  } else if (const detail::WideTree* tree = impl.wide()) {
+    const std::uint32_t w = tree->width;
+    t.width = w;
+    t.wide = ctx.download<std::uint32_t>(tree->nodes, 7 * std::size_t{w} * tree->level_first.back(),
+                                         "wide nodes");
+    const std::vector<float> leaf =
+        ctx.download<float>(tree->leaf_tris, 9 * n + CLBVH_WIDE_LEAF_PAD, "wide leaf triangles");
+    t.tris.assign(n, detail::TriVerts{{NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN}});
+    for (std::size_t i = 0; i < t.wide.size(); i += 7 * w) {
+      for (std::uint32_t c = 0; c < w; ++c) {
+        const std::uint32_t word = t.wide[i + 6 * w + c];
+        if (word == CLBVH_INVALID || (word & CLBVH_WIDE_LEAF_BIT) == 0) continue;
+        const std::uint32_t first = CLBVH_WIDE_LEAF_FIRST(word);
+        const std::uint32_t count = CLBVH_WIDE_LEAF_COUNT(word);
+        for (std::uint32_t j = 0; j < count && first + j < n; ++j) {
+          for (std::uint32_t k = 0; k < 9; ++k) {
+            t.tris[first + j].v[k] = leaf[9 * std::size_t{first} + k * count + j];
+          }
+        }
+      }
+    }
   } else {
     t.nodes = ctx.download<detail::BvhNode>(impl.binary()->nodes, n - 1, "nodes");
   }
-  t.tris = ctx.download<detail::TriVerts>(impl.tris, n, "tris");
+  if (t.width == 2) t.tris = ctx.download<detail::TriVerts>(impl.tris, n, "tris");
   t.order = ctx.download<std::uint32_t>(impl.order, n, "order");
   return t;
 }
@@ -179,6 +332,8 @@ std::string check_tree(const Mesh& mesh, const HostTree& tree, bool exact, TreeF
       }
     }
   }
+
+  if (tree.width > 2) return check_wide(tree, n, prim_box, exact, out);
 
   TreeFigures f;
   std::vector<int> covered(n, 0);

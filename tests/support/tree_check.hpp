@@ -21,6 +21,11 @@ struct HostTree {
   /// but need not enclose its children's decoded boxes, so the validator checks each against
   /// the exact union of its primitives (never `exact`).
   bool quantized = false;
+  /// A wide tree (BuildOptions::width 4, 8): `width` and its node words (kernels/types.h, "Wide
+  /// BVHs"); `nodes` is then empty and `tris` is read back from the leaf triangles' lanes
+  /// (positions no leaf holds are NaN).
+  unsigned width = 2;
+  std::vector<std::uint32_t> wide;
 };
 
 /// The boxes of an implicit tree (Builder::Implicit), 6 floats per real node (lo.xyz, hi.xyz)
@@ -30,7 +35,7 @@ std::vector<float> implicit_boxes(Context& context, const Bvh& bvh);
 
 /// The BVH as explicit nodes. An implicit tree (Builder::Implicit, boxes only) is turned into
 /// one: its internal nodes in memory order, each child from the index map of kernels/types.h,
-/// quantised boxes decoded by the frame records (types.h).
+/// quantised boxes decoded by the frame records (types.h). A wide tree keeps its node words.
 HostTree download(Context& context, const Bvh& bvh);
 
 /// What the validator measured by walking the tree from the root.
