@@ -342,11 +342,15 @@ void RadixSorter::sort_gpu(ContextImpl& ctx, Buffer*& keys, Buffer*& values, std
 }
 
 void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t local) {
+  scan_uints(ctx, counts_, offsets_, count, local, {partials_, partial_offsets_});
+}
+
+void scan_uints(ContextImpl& ctx, const Buffer& in, Buffer& out, std::size_t count,
+                std::size_t local, const ScanScratch& scratch) {
   cl::Kernel& scan = ctx.kernel(kScanFile, "radix_sort_scan");
   const std::size_t segment = local * kScanRounds;
   if (count <= segment) {  // one group scans it all
-    ContextImpl::set_args(scan, counts_, offsets_, cl_uint(count),
-                          cl::Local(local * sizeof(cl_uint)));
+    ContextImpl::set_args(scan, in, out, cl_uint(count), cl::Local(local * sizeof(cl_uint)));
     ctx.launch(scan, local, local);
     return;
   }
@@ -354,16 +358,16 @@ void RadixSorter::scan_table(ContextImpl& ctx, std::size_t count, std::size_t lo
   cl::Kernel& reduce = ctx.kernel(kScanFile, "radix_sort_scan_reduce");
   cl::Kernel& apply = ctx.kernel(kScanFile, "radix_sort_scan_apply");
   const std::size_t segments = (count + segment - 1) / segment;
-  ctx.ensure(partials_, segments * sizeof(cl_uint), "radix sort scan partials");
-  ctx.ensure(partial_offsets_, segments * sizeof(cl_uint), "radix sort scan partials");
-  ContextImpl::set_args(reduce, counts_, cl_uint(count), cl_uint(segment), partials_,
+  ctx.ensure(scratch.partials, segments * sizeof(cl_uint), "scan partials");
+  ctx.ensure(scratch.partial_offsets, segments * sizeof(cl_uint), "scan partials");
+  ContextImpl::set_args(reduce, in, cl_uint(count), cl_uint(segment), scratch.partials,
                         cl::Local(local * sizeof(cl_uint)));
   ctx.launch(reduce, segments * local, local);
-  ContextImpl::set_args(scan, partials_, partial_offsets_, cl_uint(segments),
+  ContextImpl::set_args(scan, scratch.partials, scratch.partial_offsets, cl_uint(segments),
                         cl::Local(local * sizeof(cl_uint)));
   ctx.launch(scan, local, local);
-  ContextImpl::set_args(apply, counts_, offsets_, cl_uint(count), cl_uint(segment),
-                        partial_offsets_, cl::Local(local * sizeof(cl_uint)));
+  ContextImpl::set_args(apply, in, out, cl_uint(count), cl_uint(segment), scratch.partial_offsets,
+                        cl::Local(local * sizeof(cl_uint)));
   ctx.launch(apply, segments * local, local);
 }
 

@@ -53,6 +53,21 @@ struct SortPlan {
   std::size_t small_below = 0;      // Cpu: below this n, one work-item sorts all
 };
 
+/// The scratch of scan_uints beyond its input and output: the segment sums of a table too big
+/// for one work-group, and their exclusive scan.
+struct ScanScratch {
+  Buffer& partials;
+  Buffer& partial_offsets;
+};
+
+/// Enqueues the exclusive prefix sum of the uints in[0, count) into out[0, count) (`out` may
+/// not be `in`): one work-group of `local` items (kernels/build/scan.cl, radix_sort_scan) up to
+/// 16 `local` entries, else segment sums, their scan, and each segment from its base (three
+/// kernels). `local` must fit all three kernels. Deterministic: the same sums whatever `local`.
+/// The radix sort's table scan; the wide collapse numbers each level's nodes with it.
+void scan_uints(ContextImpl& ctx, const Buffer& in, Buffer& out, std::size_t count,
+                std::size_t local, const ScanScratch& scratch);
+
 /// Sorts pairs on the device and keeps its scratch buffers between calls (they only grow), so
 /// repeated sorts of similar sizes allocate nothing. Not thread-safe, like its ContextImpl.
 class RadixSorter {

@@ -221,6 +221,10 @@ typedef struct WideLevel {
   uint next_first;  // 4 bytes: the next level's first wide node (collapse only)
 } WideLevel;
 
+/// The collapse's status word (build/wide.cl, wide_collapse_open): a binary leaf held more
+/// than W primitives (an internal error: build() asks the builder for leaves of at most W).
+#define CLBVH_WIDE_STATUS_LEAF 1u
+
 // ---- Ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit
 // Trees for Fast Collision Detection", CGF 39(2), section 4) ------------------------------
 //

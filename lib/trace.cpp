@@ -220,6 +220,9 @@ TraversalPlan plan_traversal(ContextImpl& ctx, Workspace& ws, const BvhImpl& bvh
                    }
                    return plan_stack(ctx, bvh, rays, options, query, width);
                  },
+                 [&](const WideTree&) -> TraversalPlan {
+                   throw Error("trace: wide trees are not traversable yet");
+                 },
                  [&](const EmptyTree&) -> TraversalPlan {
                    throw Error(std::string(query.call) +
                                ": an empty tree has nothing to traverse " + "(an internal error)");

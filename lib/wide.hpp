@@ -13,16 +13,21 @@ namespace clbvh::detail {
 struct Workspace;
 
 /// The scratch of the collapse and the refit: the sorted triangles (a wide Bvh does not keep
-/// them), each level's binary nodes and internal-child counts and their prefix sums, the
-/// per-node SAH terms read back for Stats.
+/// them), each level's binary nodes and internal-child counts and their prefix sums, the wide
+/// nodes while their count is unknown, the per-node SAH terms read back for Stats.
 struct WideScratch {
-  Buffer tris;      // TriVerts[prim_count]: the sorted triangles, input of the leaf layout
-  Buffer pending;   // uint per node of a level: the binary node each wide node opens
-  Buffer next;      // uint per node of the next level
-  Buffer counts;    // uint per node of a level: its internal children, then their prefix sums
-  Buffer partials;  // the prefix sums' segment sums
-  Buffer nodes;     // the wide nodes while the level count is unknown (copied out exactly)
-  Buffer costs;     // float per wide node: its SAH terms (cT area + cI area x prims of its leaves)
+  Buffer tris;             // TriVerts[prim_count]: the sorted triangles, input of the leaf layout
+  Buffer pending;          // uint per node of a level: the binary node each wide node opens
+  Buffer next;             // uint per node of the next level (at most W per node of this one)
+  Buffer counts;           // uint per node of a level: its internal children
+  Buffer offsets;          // their exclusive prefix sums
+  Buffer partials;         // the prefix sums' segment sums (a level above one work-group's)
+  Buffer partial_offsets;  // and their prefix sums
+  Buffer nodes;            // the wide nodes while the node count is unknown (copied out exactly)
+  Buffer costs;            // float per wide node: its SAH terms (kernels/build/wide.cl, wide_cost)
+  Buffer root;             // float[7]: the root's area, then its box (lo.xyz, hi.xyz)
+  Buffer total;            // uint: the next level's node count
+  Buffer status;           // uint: CLBVH_WIDE_STATUS_* of the collapse
 };
 
 /// Collapses the binary tree in bvh.tree (a RadixTree or HlbvhTree; bvh.tris holds its sorted

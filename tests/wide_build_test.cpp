@@ -1,0 +1,508 @@
+// The wide collapse (BuildOptions::width 4 and 8, kernels/build/wide.cl) against a host
+// collapse of the same binary tree, node for node and bit for bit, and a validator of the
+// wide format (kernels/types.h, "Wide BVHs") on the inputs that break builders; its
+// determinism, its refit, its figures in Stats and its option errors.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <glm/glm.hpp>
+#include <limits>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "host/bvh_impl.hpp"
+#include "host/context_impl.hpp"
+#include "lib/reference.hpp"
+#include "tests/support/test_context.hpp"
+#include "tests/support/tree_check.hpp"
+
+namespace clbvh {
+namespace {
+
+using detail::BvhNode;
+using detail::TriVerts;
+using test::test_context;
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+struct Variant {
+  Builder builder;
+  bool cluster_sah;
+  const char* name;
+};
+constexpr Variant kVariants[] = {{Builder::Apetrei, false, "Apetrei"},
+                                 {Builder::Hlbvh, false, "Hlbvh"},
+                                 {Builder::Hlbvh, true, "Hlbvh cluster_sah"}};
+
+BuildOptions options(const Variant& v, unsigned width, unsigned max_leaf = 4,
+                     std::size_t local = 0) {
+  BuildOptions o;
+  o.builder = v.builder;
+  o.hlbvh.cluster_sah = v.cluster_sah;
+  o.width = width;
+  o.max_leaf_size = max_leaf;
+  o.local_size = local;
+  return o;
+}
+
+Mesh coincident_triangles(std::size_t n) {
+  Mesh m;
+  m.vertices = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}};
+  m.triangles.assign(n, glm::uvec3(0, 1, 2));
+  return m;
+}
+
+struct NamedMesh {
+  std::string name;
+  Mesh mesh;
+};
+
+std::vector<NamedMesh> meshes() {
+  std::vector<NamedMesh> out;
+  for (std::size_t n = 1; n <= 9; ++n) {
+    out.push_back({std::to_string(n) + " random triangles",
+                   scenes::random_soup(n, static_cast<std::uint32_t>(100 + n), 0.5f)});
+  }
+  out.push_back({"64 coincident triangles", coincident_triangles(64)});
+  out.push_back({"icosphere 2", scenes::icosphere(2)});
+  out.push_back({"icosphere 4", scenes::icosphere(4)});
+  out.push_back({"soup of 3001", scenes::random_soup(3001, 5)});
+  out.push_back({"teapot in a stadium", scenes::dense_object_in_room(3)});
+  return out;
+}
+
+// A wide tree downloaded from the device.
+struct HostWide {
+  unsigned width = 0;
+  std::vector<std::uint32_t> level_first;
+  std::vector<std::uint32_t> words;  // the nodes
+  std::vector<float> leaf_tris;
+  std::vector<std::uint32_t> order;
+  detail::BuildInfo info{};
+
+  std::size_t node_count() const { return level_first.empty() ? 0 : level_first.back(); }
+  std::size_t at(std::size_t w) const { return w * 7 * width; }
+  float coord(std::size_t w, unsigned s, unsigned k) const {  // k: lo.xyz 0-2, hi.xyz 3-5
+    return std::bit_cast<float>(words[at(w) + k * width + s]);
+  }
+  std::uint32_t word(std::size_t w, unsigned s) const { return words[at(w) + 6 * width + s]; }
+};
+
+HostWide download_wide(const Bvh& bvh) {
+  auto& ctx = test_context().impl();
+  const auto& impl = bvh.impl();
+  HostWide h;
+  const detail::WideTree* tree = impl.wide();
+  if (tree == nullptr) {
+    ADD_FAILURE() << "not a wide tree";
+    return h;
+  }
+  const std::size_t n = impl.prim_count;
+  h.width = tree->width;
+  h.level_first = tree->level_first;
+  h.info = impl.info;
+  h.words = ctx.download<std::uint32_t>(tree->nodes, h.node_count() * 7 * h.width, "wide nodes");
+  h.leaf_tris = ctx.download<float>(tree->leaf_tris, 9 * n + CLBVH_WIDE_LEAF_PAD, "leaf tris");
+  h.order = ctx.download<std::uint32_t>(impl.order, n, "order");
+  return h;
+}
+
+struct Box {
+  glm::vec3 lo{kInf};
+  glm::vec3 hi{-kInf};
+  void grow(const Box& b) {
+    lo = glm::min(lo, b.lo);
+    hi = glm::max(hi, b.hi);
+  }
+  double area() const {  // unscaled, in double: the validator's own SAH
+    const glm::dvec3 e = glm::max(glm::dvec3(hi) - glm::dvec3(lo), glm::dvec3(0.0));
+    return 2.0 * (e.x * e.y + e.y * e.z + e.z * e.x);
+  }
+};
+
+bool same_bits(float a, float b) {
+  return std::bit_cast<std::uint32_t>(a) == std::bit_cast<std::uint32_t>(b);
+}
+
+// The vertices of the triangle at sorted position p.
+TriVerts sorted_triangle(const Mesh& mesh, const std::vector<std::uint32_t>& order, std::size_t p) {
+  TriVerts t;
+  const glm::uvec3 tri = mesh.triangles[order[p]];
+  for (int v = 0; v < 3; ++v) {
+    for (int k = 0; k < 3; ++k) t.v[3 * v + k] = mesh.vertices[tri[v]][k];
+  }
+  return t;
+}
+
+Box triangle_box(const TriVerts& t) {
+  const glm::vec3 a(t.v[0], t.v[1], t.v[2]), b(t.v[3], t.v[4], t.v[5]), c(t.v[6], t.v[7], t.v[8]);
+  return {glm::min(glm::min(a, b), c), glm::max(glm::max(a, b), c)};
+}
+
+struct WideFigures {
+  std::size_t nodes = 0;
+  std::size_t leaves = 0;
+  std::size_t depth = 0;
+  double sah_cost = 0.0;
+  Box root;
+};
+
+// The first broken invariant of the wide tree over `mesh`, or "": every sorted position in
+// exactly one leaf of 1..W primitives whose lane-wise triangles are the mesh's at those
+// positions; every child box the exact union of what it holds; every node but the root named
+// by exactly one slot of the level above; a node of fewer than W children only where none of
+// them could be opened; missing children as (+inf, -inf) with CLBVH_INVALID.
+std::string check_wide(const Mesh& mesh, const HostWide& h, WideFigures* out) {
+  std::ostringstream err;
+  const std::size_t n = mesh.triangles.size();
+  const unsigned width = h.width;
+  const std::size_t nodes = h.node_count();
+  if (width != 4 && width != 8) return "width " + std::to_string(width);
+  if (h.level_first.size() < 2 || h.level_first[0] != 0 || h.level_first[1] != 1) {
+    return "level 0 is not the root alone";
+  }
+  if (h.order.size() != n || h.leaf_tris.size() != 9 * n + CLBVH_WIDE_LEAF_PAD) {
+    return "wrong array sizes";
+  }
+  std::vector<int> seen(n, 0);
+  for (const std::uint32_t prim : h.order) {
+    if (prim >= n || seen[prim]++ != 0) return "order is not a permutation";
+  }
+  std::fill(seen.begin(), seen.end(), 0);
+  for (std::size_t k = 9 * n; k < h.leaf_tris.size(); ++k) {
+    if (!std::isfinite(h.leaf_tris[k])) return "padding is not finite";
+  }
+  std::vector<Box> box(nodes);
+  std::vector<int> parents(nodes, 0);
+  double cost = 0.0;
+  WideFigures f;
+  f.nodes = nodes;
+  f.depth = h.level_first.size() - 1;
+  for (std::size_t l = f.depth; l-- > 0;) {
+    const std::size_t next_begin = h.level_first[l + 1];
+    const std::size_t next_end = l + 2 < h.level_first.size() ? h.level_first[l + 2] : nodes;
+    for (std::size_t w = h.level_first[l]; w < h.level_first[l + 1]; ++w) {
+      unsigned children = 0;
+      bool any_internal = false;
+      for (unsigned s = 0; s < width; ++s) {
+        const std::uint32_t word = h.word(w, s);
+        Box slot;
+        for (unsigned k = 0; k < 3; ++k) {
+          slot.lo[k] = h.coord(w, s, k);
+          slot.hi[k] = h.coord(w, s, 3 + k);
+        }
+        err << "node " << w << " (level " << l << ") slot " << s << ": ";
+        Box want;
+        if (word == CLBVH_INVALID) {
+          for (unsigned k = 0; k < 3; ++k) {
+            if (slot.lo[k] != kInf || slot.hi[k] != -kInf)
+              return err.str() + "empty, not (+inf, -inf)";
+          }
+          continue;
+        }
+        ++children;
+        if ((word & CLBVH_WIDE_LEAF_BIT) != 0) {
+          const std::uint32_t first = CLBVH_WIDE_LEAF_FIRST(word);
+          const std::uint32_t count = CLBVH_WIDE_LEAF_COUNT(word);
+          if (count > width || first + count > n) return err.str() + "leaf out of range";
+          for (std::uint32_t j = 0; j < count; ++j) {
+            if (seen[first + j]++ != 0) return err.str() + "position in two leaves";
+            const TriVerts t = sorted_triangle(mesh, h.order, first + j);
+            for (unsigned k = 0; k < 9; ++k) {
+              if (!same_bits(h.leaf_tris[9 * std::size_t{first} + k * count + j], t.v[k])) {
+                return err.str() + "leaf triangle " + std::to_string(j) + " component " +
+                       std::to_string(k) + " differs";
+              }
+            }
+            want.grow(triangle_box(t));
+          }
+          ++f.leaves;
+          cost += want.area() * count;
+        } else {
+          any_internal = true;
+          if (word < next_begin || word >= next_end)
+            return err.str() + "child not in the next level";
+          if (parents[word]++ != 0) return err.str() + "node named twice";
+          want = box[word];
+        }
+        for (unsigned k = 0; k < 3; ++k) {
+          if (!same_bits(slot.lo[k], want.lo[k]) || !same_bits(slot.hi[k], want.hi[k])) {
+            return err.str() + "box is not the exact union of its contents";
+          }
+        }
+        box[w].grow(want);
+        err.str("");
+      }
+      err.str("");
+      if (children == 0) return "node " + std::to_string(w) + " has no child";
+      if (children < width && any_internal) {
+        return "node " + std::to_string(w) + " has free slots and an internal child";
+      }
+      cost += box[w].area();
+    }
+  }
+  for (std::size_t p = 0; p < n; ++p) {
+    if (seen[p] != 1) return "position " + std::to_string(p) + " in no leaf";
+  }
+  for (std::size_t w = 1; w < nodes; ++w) {
+    if (parents[w] != 1) return "node " + std::to_string(w) + " has no parent";
+  }
+  f.root = box[0];
+  f.sah_cost = f.root.area() > 0 ? cost / f.root.area() : static_cast<double>(f.leaves);
+  if (out) *out = f;
+  return "";
+}
+
+// Validates the wide tree of `bvh` and its figures (Stats, the build info).
+void expect_sound(const Mesh& mesh, const Bvh& bvh, unsigned width) {
+  const HostWide h = download_wide(bvh);
+  WideFigures f;
+  ASSERT_EQ(check_wide(mesh, h, &f), "");
+  const Bvh::Stats& st = bvh.stats();
+  EXPECT_EQ(st.width, width);
+  EXPECT_EQ(h.width, width);
+  EXPECT_EQ(st.nodes, f.nodes);
+  EXPECT_EQ(st.leaves, f.leaves);
+  EXPECT_EQ(st.depth, f.depth);
+  EXPECT_NEAR(st.sah_cost, f.sah_cost, 1e-4 * f.sah_cost);
+  EXPECT_EQ(h.info.root, 0u);
+  EXPECT_EQ(h.info.root_count, 0u);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_TRUE(same_bits(h.info.root_lo[k], f.root.lo[k])) << "root box";
+    EXPECT_TRUE(same_bits(h.info.root_hi[k], f.root.hi[k])) << "root box";
+  }
+  // Stats::bytes: the order, the wide nodes and the leaf triangles; no binary node, no keys,
+  // no sorted triangles.
+  const auto& impl = bvh.impl();
+  EXPECT_EQ(impl.binary(), nullptr);
+  EXPECT_EQ(impl.tris.capacity, 0u);
+  const detail::WideTree& tree = *impl.wide();
+  const std::size_t n = mesh.triangles.size();
+  EXPECT_EQ(tree.nodes.capacity, std::max<std::size_t>(16, f.nodes * 7 * width * 4));
+  EXPECT_EQ(tree.leaf_tris.capacity, (9 * n + CLBVH_WIDE_LEAF_PAD) * 4);
+  EXPECT_EQ(st.bytes, sizeof(detail::BuildInfo) + impl.order.capacity + tree.nodes.capacity +
+                          tree.leaf_tris.capacity);
+}
+
+// The area of kernels/build/shared.h (box_area, area_scale), the collapse's choice.
+float area_scale(const detail::SceneBounds& b) {
+  const float m = std::max({b.scene_hi[0] - b.scene_lo[0], b.scene_hi[1] - b.scene_lo[1],
+                            b.scene_hi[2] - b.scene_lo[2]});
+  const float s = m > 0.0f ? 1.0f / m : 1.0f;
+  return std::isinf(s) ? std::numeric_limits<float>::max() : s;
+}
+float box_area(const detail::BvhChild& c, float scale) {
+  float e[3];
+  for (int k = 0; k < 3; ++k) e[k] = std::max(c.hi[k] - c.lo[k], 0.0f) * scale;
+  return 2.0f * (e[0] * e[1] + e[1] * e[2] + e[2] * e[0]);
+}
+
+// The collapse of the binary tree `bin` on the host (its rule: build/wide.cl), as words and
+// lane-wise triangles in the device's layout.
+HostWide host_collapse(const Mesh& mesh, const test::HostTree& bin, unsigned width) {
+  using detail::BvhChild;
+  const float scale = area_scale(ref::scene_bounds(mesh));
+  const std::size_t n = mesh.triangles.size();
+  HostWide h;
+  h.width = width;
+  h.order = bin.order;
+  h.leaf_tris.assign(9 * n + CLBVH_WIDE_LEAF_PAD, 0.0f);
+  h.level_first = {0};
+  const auto missing = [](const BvhChild& c) { return c.count == 0 && c.ref == CLBVH_INVALID; };
+  std::vector<std::uint32_t> level = {bin.info.root};
+  while (!level.empty()) {
+    std::vector<std::uint32_t> next;
+    const std::uint32_t next_first =
+        h.level_first.back() + static_cast<std::uint32_t>(level.size());
+    for (std::size_t i = 0; i < level.size(); ++i) {
+      std::vector<BvhChild> slots;
+      if (h.level_first.size() == 1 && bin.info.root_count > 0) {
+        slots.push_back(BvhChild{{0, 0, 0}, bin.info.root, {0, 0, 0}, bin.info.root_count});
+      } else {
+        for (const BvhChild& c : bin.nodes[level[i]].child) {
+          if (!missing(c)) slots.push_back(c);
+        }
+        while (slots.size() < width) {
+          std::size_t best = slots.size();
+          float best_area = -1.0f;
+          for (std::size_t s = 0; s < slots.size(); ++s) {
+            const float a = box_area(slots[s], scale);
+            if (slots[s].count == 0 && a > best_area) {
+              best = s;
+              best_area = a;
+            }
+          }
+          if (best == slots.size()) break;
+          const BvhNode& opened = bin.nodes[slots[best].ref];
+          slots[best] = opened.child[0];
+          slots.push_back(opened.child[1]);
+        }
+      }
+      const std::size_t base = h.words.size();
+      h.words.resize(base + 7 * width);
+      for (unsigned s = 0; s < width; ++s) {
+        Box b;
+        std::uint32_t word = CLBVH_INVALID;
+        if (s < slots.size()) {
+          const BvhChild& c = slots[s];
+          if (c.count > 0) {
+            word = CLBVH_WIDE_LEAF(c.ref, c.count);
+            for (std::uint32_t j = 0; j < c.count; ++j) {
+              const TriVerts t = sorted_triangle(mesh, bin.order, c.ref + j);
+              for (unsigned k = 0; k < 9; ++k) {
+                h.leaf_tris[9 * std::size_t{c.ref} + k * c.count + j] = t.v[k];
+              }
+              b.grow(triangle_box(t));
+            }
+          } else {
+            word = next_first + static_cast<std::uint32_t>(next.size());
+            next.push_back(c.ref);
+            b.lo = glm::vec3(c.lo[0], c.lo[1], c.lo[2]);
+            b.hi = glm::vec3(c.hi[0], c.hi[1], c.hi[2]);
+          }
+        }
+        for (unsigned k = 0; k < 3; ++k) {
+          h.words[base + k * width + s] = std::bit_cast<std::uint32_t>(b.lo[k]);
+          h.words[base + (3 + k) * width + s] = std::bit_cast<std::uint32_t>(b.hi[k]);
+        }
+        h.words[base + 6 * width + s] = word;
+      }
+    }
+    h.level_first.push_back(next_first);
+    level = std::move(next);
+  }
+  return h;
+}
+
+// The first word, or float of the leaf triangles, where two wide trees differ, or "".
+std::string first_difference(const HostWide& a, const HostWide& b) {
+  if (a.level_first != b.level_first) return "the levels differ";
+  if (a.words.size() != b.words.size()) return "the node counts differ";
+  for (std::size_t i = 0; i < a.words.size(); ++i) {
+    if (a.words[i] != b.words[i]) {
+      return "node " + std::to_string(i / (7 * a.width)) + " word " +
+             std::to_string(i % (7 * a.width)) + ": " + std::to_string(a.words[i]) + " vs " +
+             std::to_string(b.words[i]);
+    }
+  }
+  const std::size_t tri_floats = a.leaf_tris.size() - CLBVH_WIDE_LEAF_PAD;
+  if (a.leaf_tris.size() != b.leaf_tris.size() ||
+      std::memcmp(a.leaf_tris.data(), b.leaf_tris.data(), tri_floats * sizeof(float)) != 0) {
+    return "the leaf triangles differ";
+  }
+  return "";
+}
+
+TEST(WideBuild, CollapseMatchesTheHostCollapseAndIsSound) {
+  for (const NamedMesh& m : meshes()) {
+    for (const Variant& v : kVariants) {
+      for (const unsigned width : {4u, 8u}) {
+        // Leaves of up to 4 and, at width 8, of up to 8 (the widest leaf word).
+        for (const unsigned max_leaf : {4u, width}) {
+          SCOPED_TRACE(m.name + ", " + v.name + ", width " + std::to_string(width) +
+                       ", max_leaf_size " + std::to_string(max_leaf));
+          const Bvh wide = build(test_context(), m.mesh, options(v, width, max_leaf));
+          expect_sound(m.mesh, wide, width);
+          // The same builder's binary tree of the same leaf size, collapsed on the host.
+          const Bvh binary = build(test_context(), m.mesh, options(v, 2, max_leaf));
+          const HostWide want =
+              host_collapse(m.mesh, test::download(test_context(), binary), width);
+          EXPECT_EQ(first_difference(download_wide(wide), want), "");
+          if (HasFailure()) return;
+          if (width == 4) break;  // max_leaf 4 only
+        }
+      }
+    }
+  }
+}
+
+TEST(WideBuild, BytesAreTheSameEveryRunAndEveryWorkGroupSize) {
+  const Mesh mesh = scenes::random_soup(20000, 31);
+  for (const Variant& v : kVariants) {
+    for (const unsigned width : {4u, 8u}) {
+      SCOPED_TRACE(std::string(v.name) + ", width " + std::to_string(width));
+      const HostWide a = download_wide(build(test_context(), mesh, options(v, width)));
+      const HostWide b = download_wide(build(test_context(), mesh, options(v, width)));
+      EXPECT_EQ(first_difference(a, b), "") << "two builds";
+      for (const std::size_t local : {8u, 64u}) {
+        const HostWide c = download_wide(build(test_context(), mesh, options(v, width, 4, local)));
+        EXPECT_EQ(first_difference(a, c), "") << "local size " << local;
+      }
+    }
+  }
+}
+
+TEST(WideBuild, RefitGivesTheExactBoxesOfTheSameTopologyAndRestoresTheBuild) {
+  for (const Variant& v : kVariants) {
+    for (const unsigned width : {4u, 8u}) {
+      SCOPED_TRACE(std::string(v.name) + ", width " + std::to_string(width));
+      const Mesh mesh = scenes::icosphere(4);
+      Bvh bvh = build(test_context(), mesh, options(v, width));
+      const HostWide built = download_wide(bvh);
+      const Bvh::Stats before = bvh.stats();
+      Mesh moved = mesh;
+      for (auto& p : moved.vertices) {  // stretch and twist
+        const float a = 2.0f * p.y;
+        p = {p.x * std::cos(a) - p.z * std::sin(a), 3.0f * p.y,
+             p.x * std::sin(a) + p.z * std::cos(a)};
+      }
+      refit(test_context(), bvh, moved.vertices);
+      const HostWide after = download_wide(bvh);
+      EXPECT_EQ(after.level_first, built.level_first);
+      for (std::size_t w = 0; w < built.node_count(); ++w) {
+        for (unsigned s = 0; s < width; ++s) {
+          ASSERT_EQ(after.word(w, s), built.word(w, s)) << "the topology changed at node " << w;
+        }
+      }
+      expect_sound(moved, bvh, width);
+      EXPECT_EQ(bvh.stats().nodes, before.nodes);
+      EXPECT_NE(bvh.stats().sah_cost, before.sah_cost);
+      refit(test_context(), bvh, mesh.vertices);
+      EXPECT_EQ(first_difference(download_wide(bvh), built), "") << "refit to the original";
+      EXPECT_EQ(bvh.stats().sah_cost, before.sah_cost);
+      EXPECT_EQ(bvh.stats().bytes, before.bytes);
+      for (int k = 0; k < 3; ++k) {
+        EXPECT_EQ(bvh.impl().info.root_lo[k], built.info.root_lo[k]);
+        EXPECT_EQ(bvh.impl().info.root_hi[k], built.info.root_hi[k]);
+      }
+    }
+  }
+}
+
+TEST(WideBuild, ReportsTheCollapseTime) {
+  const Mesh mesh = scenes::icosphere(3);
+  const Bvh wide = build(test_context(), mesh, options(kVariants[0], 4));
+  EXPECT_GT(wide.stats().stages.collapse_ms, 0.0);
+  const Bvh binary = build(test_context(), mesh, options(kVariants[0], 2));
+  EXPECT_EQ(binary.stats().stages.collapse_ms, 0.0);
+  EXPECT_EQ(binary.stats().width, 2u);
+}
+
+TEST(WideBuild, WidthsOtherThan2_4_8AndImplicitWideTreesAreErrors) {
+  const Mesh mesh = scenes::icosphere(1);
+  for (const unsigned width : {1u, 3u, 16u}) {
+    try {
+      build(test_context(), mesh, options(kVariants[0], width));
+      ADD_FAILURE() << "width " << width << " built";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.option, "BuildOptions::width") << e.what();
+      EXPECT_EQ(e.kind, ErrorKind::InvalidArgument);
+    }
+  }
+  BuildOptions o;
+  o.builder = Builder::Implicit;
+  o.width = 4;
+  try {
+    build(test_context(), mesh, o);
+    ADD_FAILURE() << "an implicit tree of width 4 built";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.option, "BuildOptions::width") << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace clbvh
