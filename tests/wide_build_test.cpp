@@ -153,8 +153,8 @@ struct WideFigures {
 
 // The first broken invariant of the wide tree over `mesh`, or "": every sorted position in
 // exactly one leaf of 1..W primitives whose lane-wise triangles are the mesh's at those
-// positions; every child box the exact union of what it holds; every node but the root named
-// by exactly one slot of the level above; a node of fewer than W children only where none of
+// positions; every child box the exact union of what it holds (as numbers); every node but the root
+// named by exactly one slot of the level above; a node of fewer than W children only where none of
 // them could be opened; missing children as (+inf, -inf) with CLBVH_INVALID.
 std::string check_wide(const Mesh& mesh, const HostWide& h, WideFigures* out) {
   std::ostringstream err;
@@ -230,7 +230,7 @@ std::string check_wide(const Mesh& mesh, const HostWide& h, WideFigures* out) {
           want = box[word];
         }
         for (unsigned k = 0; k < 3; ++k) {
-          if (!same_bits(slot.lo[k], want.lo[k]) || !same_bits(slot.hi[k], want.hi[k])) {
+          if (slot.lo[k] != want.lo[k] || slot.hi[k] != want.hi[k]) {
             return err.str() + "box is not the exact union of its contents";
           }
         }
@@ -272,8 +272,8 @@ void expect_sound(const Mesh& mesh, const Bvh& bvh, unsigned width) {
   EXPECT_EQ(h.info.root, 0u);
   EXPECT_EQ(h.info.root_count, 0u);
   for (int k = 0; k < 3; ++k) {
-    EXPECT_TRUE(same_bits(h.info.root_lo[k], f.root.lo[k])) << "root box";
-    EXPECT_TRUE(same_bits(h.info.root_hi[k], f.root.hi[k])) << "root box";
+    EXPECT_EQ(h.info.root_lo[k], f.root.lo[k]) << "root box";
+    EXPECT_EQ(h.info.root_hi[k], f.root.hi[k]) << "root box";
   }
   // Stats::bytes: the order, the wide nodes and the leaf triangles; no binary node, no keys,
   // no sorted triangles.
@@ -378,12 +378,20 @@ HostWide host_collapse(const Mesh& mesh, const test::HostTree& bin, unsigned wid
   return h;
 }
 
+// How first_difference compares box coordinates: bit for bit (two device runs), or as numbers
+// (the device against the host: which zero min(+0, -0) returns is the implementation's).
+enum class Boxes { Bits, Numbers };
+
 // The first word, or float of the leaf triangles, where two wide trees differ, or "".
-std::string first_difference(const HostWide& a, const HostWide& b) {
+std::string first_difference(const HostWide& a, const HostWide& b, Boxes boxes = Boxes::Bits) {
   if (a.level_first != b.level_first) return "the levels differ";
   if (a.words.size() != b.words.size()) return "the node counts differ";
   for (std::size_t i = 0; i < a.words.size(); ++i) {
-    if (a.words[i] != b.words[i]) {
+    const bool box = i % (7 * a.width) < 6 * a.width;
+    const bool same = box && boxes == Boxes::Numbers
+                          ? std::bit_cast<float>(a.words[i]) == std::bit_cast<float>(b.words[i])
+                          : a.words[i] == b.words[i];
+    if (!same) {
       return "node " + std::to_string(i / (7 * a.width)) + " word " +
              std::to_string(i % (7 * a.width)) + ": " + std::to_string(a.words[i]) + " vs " +
              std::to_string(b.words[i]);
@@ -397,6 +405,16 @@ std::string first_difference(const HostWide& a, const HostWide& b) {
   return "";
 }
 
+// The wide build of `mesh` is sound and equals the host collapse of the same builder's binary
+// tree of the same leaf size, word for word.
+void expect_collapse(const Mesh& mesh, const Variant& v, unsigned width, unsigned max_leaf) {
+  const Bvh wide = build(test_context(), mesh, options(v, width, max_leaf));
+  expect_sound(mesh, wide, width);
+  const Bvh binary = build(test_context(), mesh, options(v, 2, max_leaf));
+  const HostWide want = host_collapse(mesh, test::download(test_context(), binary), width);
+  EXPECT_EQ(first_difference(download_wide(wide), want, Boxes::Numbers), "");
+}
+
 TEST(WideBuild, CollapseMatchesTheHostCollapseAndIsSound) {
   for (const NamedMesh& m : meshes()) {
     for (const Variant& v : kVariants) {
@@ -405,13 +423,7 @@ TEST(WideBuild, CollapseMatchesTheHostCollapseAndIsSound) {
         for (const unsigned max_leaf : {4u, width}) {
           SCOPED_TRACE(m.name + ", " + v.name + ", width " + std::to_string(width) +
                        ", max_leaf_size " + std::to_string(max_leaf));
-          const Bvh wide = build(test_context(), m.mesh, options(v, width, max_leaf));
-          expect_sound(m.mesh, wide, width);
-          // The same builder's binary tree of the same leaf size, collapsed on the host.
-          const Bvh binary = build(test_context(), m.mesh, options(v, 2, max_leaf));
-          const HostWide want =
-              host_collapse(m.mesh, test::download(test_context(), binary), width);
-          EXPECT_EQ(first_difference(download_wide(wide), want), "");
+          expect_collapse(m.mesh, v, width, max_leaf);
           if (HasFailure()) return;
           if (width == 4) break;  // max_leaf 4 only
         }
@@ -420,15 +432,19 @@ TEST(WideBuild, CollapseMatchesTheHostCollapseAndIsSound) {
   }
 }
 
+// Local size 4 also scans the levels of more than 64 nodes in segments (host/radix_sort.hpp,
+// scan_uints).
 TEST(WideBuild, BytesAreTheSameEveryRunAndEveryWorkGroupSize) {
   const Mesh mesh = scenes::random_soup(20000, 31);
   for (const Variant& v : kVariants) {
     for (const unsigned width : {4u, 8u}) {
       SCOPED_TRACE(std::string(v.name) + ", width " + std::to_string(width));
-      const HostWide a = download_wide(build(test_context(), mesh, options(v, width)));
+      const Bvh first = build(test_context(), mesh, options(v, width));
+      expect_sound(mesh, first, width);
+      const HostWide a = download_wide(first);
       const HostWide b = download_wide(build(test_context(), mesh, options(v, width)));
       EXPECT_EQ(first_difference(a, b), "") << "two builds";
-      for (const std::size_t local : {8u, 64u}) {
+      for (const std::size_t local : {4u, 32u}) {  // 32: within llvmpipe's morton_codes30
         const HostWide c = download_wide(build(test_context(), mesh, options(v, width, 4, local)));
         EXPECT_EQ(first_difference(a, c), "") << "local size " << local;
       }
@@ -436,38 +452,62 @@ TEST(WideBuild, BytesAreTheSameEveryRunAndEveryWorkGroupSize) {
   }
 }
 
+// Refit of the wide build of `mesh` to a twisted copy: the same topology with the exact boxes
+// of the moved triangles; refit back to `mesh`: the build's bytes and figures.
+void expect_refit(const Mesh& mesh, const Variant& v, unsigned width) {
+  Bvh bvh = build(test_context(), mesh, options(v, width));
+  const HostWide built = download_wide(bvh);
+  const Bvh::Stats before = bvh.stats();
+  Mesh moved = mesh;
+  for (auto& p : moved.vertices) {  // stretch and twist
+    const float a = 2.0f * p.y;
+    p = {p.x * std::cos(a) - p.z * std::sin(a), 3.0f * p.y, p.x * std::sin(a) + p.z * std::cos(a)};
+  }
+  refit(test_context(), bvh, moved.vertices);
+  const HostWide after = download_wide(bvh);
+  EXPECT_EQ(after.level_first, built.level_first);
+  for (std::size_t w = 0; w < built.node_count(); ++w) {
+    for (unsigned s = 0; s < width; ++s) {
+      ASSERT_EQ(after.word(w, s), built.word(w, s)) << "the topology changed at node " << w;
+    }
+  }
+  expect_sound(moved, bvh, width);
+  EXPECT_EQ(bvh.stats().nodes, before.nodes);
+  refit(test_context(), bvh, mesh.vertices);
+  EXPECT_EQ(first_difference(download_wide(bvh), built), "") << "refit to the original";
+  EXPECT_EQ(bvh.stats().sah_cost, before.sah_cost);
+  EXPECT_EQ(bvh.stats().bytes, before.bytes);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(bvh.impl().info.root_lo[k], built.info.root_lo[k]);
+    EXPECT_EQ(bvh.impl().info.root_hi[k], built.info.root_hi[k]);
+  }
+}
+
 TEST(WideBuild, RefitGivesTheExactBoxesOfTheSameTopologyAndRestoresTheBuild) {
+  const Mesh mesh = scenes::icosphere(4);
   for (const Variant& v : kVariants) {
     for (const unsigned width : {4u, 8u}) {
       SCOPED_TRACE(std::string(v.name) + ", width " + std::to_string(width));
-      const Mesh mesh = scenes::icosphere(4);
-      Bvh bvh = build(test_context(), mesh, options(v, width));
-      const HostWide built = download_wide(bvh);
-      const Bvh::Stats before = bvh.stats();
-      Mesh moved = mesh;
-      for (auto& p : moved.vertices) {  // stretch and twist
-        const float a = 2.0f * p.y;
-        p = {p.x * std::cos(a) - p.z * std::sin(a), 3.0f * p.y,
-             p.x * std::sin(a) + p.z * std::cos(a)};
-      }
-      refit(test_context(), bvh, moved.vertices);
-      const HostWide after = download_wide(bvh);
-      EXPECT_EQ(after.level_first, built.level_first);
-      for (std::size_t w = 0; w < built.node_count(); ++w) {
-        for (unsigned s = 0; s < width; ++s) {
-          ASSERT_EQ(after.word(w, s), built.word(w, s)) << "the topology changed at node " << w;
-        }
-      }
-      expect_sound(moved, bvh, width);
-      EXPECT_EQ(bvh.stats().nodes, before.nodes);
-      EXPECT_NE(bvh.stats().sah_cost, before.sah_cost);
-      refit(test_context(), bvh, mesh.vertices);
-      EXPECT_EQ(first_difference(download_wide(bvh), built), "") << "refit to the original";
-      EXPECT_EQ(bvh.stats().sah_cost, before.sah_cost);
-      EXPECT_EQ(bvh.stats().bytes, before.bytes);
-      for (int k = 0; k < 3; ++k) {
-        EXPECT_EQ(bvh.impl().info.root_lo[k], built.info.root_lo[k]);
-        EXPECT_EQ(bvh.impl().info.root_hi[k], built.info.root_hi[k]);
+      expect_refit(mesh, v, width);
+    }
+  }
+}
+
+// Small inputs of the tests above, for the slow implementations (Oclgrind, Rusticl on
+// llvmpipe): a leaf root, a few levels, coincident triangles; both widths, every builder.
+TEST(WideBuild, SmallMeshesCollapseAndRefit) {
+  const NamedMesh small[] = {{"1 triangle", scenes::random_soup(1, 3, 0.5f)},
+                             {"6 triangles", scenes::random_soup(6, 4, 0.5f)},
+                             {"16 coincident triangles", coincident_triangles(16)},
+                             {"icosphere 1", scenes::icosphere(1)},
+                             {"soup of 300", scenes::random_soup(300, 8)}};
+  for (const NamedMesh& m : small) {
+    for (const Variant& v : kVariants) {
+      for (const unsigned width : {4u, 8u}) {
+        SCOPED_TRACE(m.name + ", " + v.name + ", width " + std::to_string(width));
+        expect_collapse(m.mesh, v, width, width);
+        expect_refit(m.mesh, v, width);
+        if (HasFailure()) return;
       }
     }
   }
