@@ -124,6 +124,9 @@ class BvhImpl {
   std::uint32_t prim_count = 0;
   std::uint32_t vertex_count = 0;
   unsigned max_leaf_size = 1;
+  // Triangles one leaf test takes at once, for the builders' SAH collapse (leaf_sah_cost in
+  // kernels/build/shared.h): 1, or the width of a wide tree.
+  unsigned leaf_lanes = 1;
   std::size_t local_size = 0;  // of the build kernel, 0: default
 
   // Device data every tree kind has, used by traversal.

@@ -82,6 +82,7 @@ typedef struct ApetreiParams {
   uint cluster_shift;  // 4 bytes: prefix = key >> cluster_shift with clusters
   uint cluster_count;  // 4 bytes: >= 2: clusters end where the prefix changes; <= 1: one tree
   uint chunk;          // 4 bytes: sorted leaves per work-item, 1 .. CLBVH_APETREI_MAX_CHUNK
+  uint leaf_lanes;     // 4 bytes: triangles a leaf test takes at once (1; a wide tree's width)
 } ApetreiParams;
 
 /// The scalars of one traversal launch over a binary BVH (trace/stack.cl, trace/packet.cl,
@@ -458,7 +459,7 @@ static_assert(offsetof(clbvh::detail::HlbvhCluster, hi) == offsetof(clbvh::detai
 static_assert(offsetof(clbvh::detail::HlbvhCluster, count) ==
               offsetof(clbvh::detail::BvhChild, count));
 static_assert(sizeof(clbvh::detail::BkHashReport) == 16);
-static_assert(sizeof(clbvh::detail::ApetreiParams) == 28);
+static_assert(sizeof(clbvh::detail::ApetreiParams) == 32);
 static_assert(offsetof(clbvh::detail::ApetreiParams, chunk) == 24);
 static_assert(sizeof(clbvh::detail::TraceLaunch) == 12);
 static_assert(sizeof(clbvh::detail::BkHashParams) == 32);

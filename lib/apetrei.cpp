@@ -79,7 +79,8 @@ void run_apetrei(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, BinaryTree& tree
   gather_triangles(ctx, ws.mesh, bvh.order, bvh.tris, bvh.local_size);
   const std::uint32_t chunk = apetrei_chunk(ctx, kernel);
   const ApetreiParams params{
-      wide ? 1u : 0u, n, bvh.max_leaf_size, refit ? 1u : 0u, clusters.shift, clusters.count, chunk};
+      wide ? 1u : 0u, n,     bvh.max_leaf_size, refit ? 1u : 0u, clusters.shift,
+      clusters.count, chunk, bvh.leaf_lanes};
   ContextImpl::set_args(kernel, params, tree.keys, bvh.tris, tree.nodes, s.flags, s.mail, s.info,
                         ws.bounds.bounds, first, records);
   const std::size_t fallback = ctx.cpu_shape() ? kApetreiCpuLocal : default_build_local(ctx);

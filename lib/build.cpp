@@ -344,7 +344,11 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& given) {
   const std::uint32_t width = resolve_width(ctx, options, builder, n);
   bvh.stats.width = width;
   // The binary builder's SAH collapse makes the wide tree's leaves: at most `width` each.
-  if (width > 2) bvh.max_leaf_size = std::min(bvh.max_leaf_size, width);
+  // Its leaves' triangles are tested `width` at a time (leaf_sah_cost, kernels/build/shared.h).
+  if (width > 2) {
+    bvh.max_leaf_size = std::min(bvh.max_leaf_size, width);
+    bvh.leaf_lanes = width;
+  }
   run_builder(ctx, ws, bvh, builder, std::move(codes.keys), options);
   const double collapse_ms = width > 2 ? build_wide(ctx, ws, bvh, width) : 0.0;
   // A wide tree has no Binder-Keller hash: Stackless runs its stack kernel (trace/wide.cl).

@@ -177,8 +177,9 @@ void run_cluster_sah(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, HlbvhTree& t
   ctx.ensure(slots, words * kSahSlotBytes, "hlbvh sah slots");
   cl::Kernel& kernel = ctx.kernel("build/hlbvh_cluster_sah.cl", "hlbvh_cluster_sah");
   ContextImpl::set_args(kernel, *units.ranges, cl_uint{units.count}, bvh.order, ws.mesh.vertices,
-                        ws.mesh.triangles, cl_uint{bvh.max_leaf_size}, ws.bounds.bounds, order_out,
-                        bvh.tris, tree.nodes, tree.clusters, cluster_nodes, boxes, list, slots);
+                        ws.mesh.triangles, cl_uint{bvh.max_leaf_size}, cl_uint{bvh.leaf_lanes},
+                        ws.bounds.bounds, order_out, bvh.tris, tree.nodes, tree.clusters,
+                        cluster_nodes, boxes, list, slots);
   // One work-item per cluster, each a serial loop: small groups spread the uneven clusters
   // over a CPU's cores; a GPU needs fuller groups.
   const std::size_t local =

@@ -172,7 +172,9 @@ TEST(WideTrace, StatisticsVariantAnswersAsThePlainKernel) {
       if (!ref::is_degenerate(c.rays[i])) {
         EXPECT_GE(counters[i].node_visits, 1u) << "width " << width << " ray " << i;
       }
-      if (counted[i].prim != kMiss) EXPECT_GE(counters[i].triangle_tests, 1u);
+      if (counted[i].prim != kMiss) {
+        EXPECT_GE(counters[i].triangle_tests, 1u);
+      }
       visits += counters[i].node_visits;
       binary_visits += binary_counters[i].node_visits;
     }

@@ -121,7 +121,7 @@ CLBVH_INLINE void mail_take_child(__global uint* box, __global const BvhChild* s
 // Written through `m` rather than returned, as make_trace_ray in trace/ray.h (Oclgrind).
 CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint l, uint r,
                                 float3 lo, float3 hi, float scale, __global const uint* keys,
-                                uint wide, uint n, uint max_leaf, uint refit,
+                                uint wide, uint n, uint max_leaf, uint leaf_lanes, uint refit,
                                 __global const BvhNode* nodes, __global const BuildInfo* info,
                                 bool clustered, uint cluster_shift,
                                 __global const uint* cluster_first, uint cluster_count,
@@ -133,7 +133,7 @@ CLBVH_INLINE void apetrei_merge(ChildAux left, ChildAux right, uint parent, uint
   const float area = box_area(lo, hi, scale);
   const uint prims = r - l + 1;
   const float inner_cost = area + (left.cost + right.cost);
-  const float leaf_cost = area * (float)prims;
+  const float leaf_cost = leaf_sah_cost(area, prims, leaf_lanes);
   bool collapse;
   if (refit) {
     // The decision of the build: the slot this node fills in its parent says it (this node
@@ -228,6 +228,7 @@ __kernel void apetrei_build(ApetreiParams params, __global const uint* keys,
   const uint wide = params.wide;
   const uint n = params.n;
   const uint max_leaf = params.max_leaf;
+  const uint leaf_lanes = params.leaf_lanes;
   const uint refit = params.refit;
   const uint cluster_shift = params.cluster_shift;
   const uint cluster_count = params.cluster_count;
@@ -324,7 +325,7 @@ __kernel void apetrei_build(ApetreiParams params, __global const uint* keys,
         right = side == 0 ? sa : cur.aux;
       }
       apetrei_merge(left, right, parent, new_l, new_r, min(cur.lo, sib_lo), max(cur.hi, sib_hi),
-                    scale, keys, wide, n, max_leaf, refit, nodes, info, clustered, cluster_shift,
+                    scale, keys, wide, n, max_leaf, leaf_lanes, refit, nodes, info, clustered, cluster_shift,
                     cluster_first, cluster_count, clusters, &cur);
     }
     if (!root) continue;

@@ -43,7 +43,7 @@ inline void store_box_child(__global BvhChild* slot, float3 lo, float3 hi, uint 
 inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* list,
                       __global const float* boxes, __global BvhNode* nodes,
                       __global uint* node_list, uint* listed, __global SahSlot* slots,
-                      uint max_leaf, float area_unit) {
+                      uint max_leaf, uint leaf_lanes, float area_unit) {
   const uint k = e - b;
   float3 blo[SAH_SMALL];
   float3 bhi[SAH_SMALL];
@@ -97,7 +97,7 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
     // dearer than the leaf by the estimate; a side of two or three primitives costed as a
     // leaf is an upper bound of its subtree's cost.
     if (node.parent != CLBVH_INVALID && m <= max_leaf &&
-        node_area * (float)m <= node_area + best_cost) {
+        leaf_sah_cost(node_area, m, leaf_lanes) <= node_area + best_cost) {
       nodes[node.parent].child[node.side].ref = b + node.begin;
       nodes[node.parent].child[node.side].count = m;
       ulong rest = mask0;
@@ -142,16 +142,17 @@ inline void sah_small(uint b, uint e, uint parent, uint up_side, __global uint* 
 // Every unit has at most SAH_SMALL primitives: the host cuts larger clusters into runs of at
 // most that many (hlbvh_chunk_clusters; kSahChunk in lib/hlbvh.cpp).
 // In:  [0] first (U + 1 unit starts), [1] U, [2] order_in (the triangle at each position),
-//      [3] vertices, [4] triangles, [5] max_leaf, [6] bounds (area unit).
-// Out: [7] order_out (the triangle at each position of the new order), [8] tris (vertices in
-//      that order), [9] nodes (the unit-internal slots), [10] clusters (one record per unit,
-//      as apetrei_build writes a cluster's), [11] node_list: from first[u], the unit's
+//      [3] vertices, [4] triangles, [5] max_leaf, [6] leaf_lanes (as ApetreiParams'), [7] bounds
+//      (area unit).
+// Out: [8] order_out (the triangle at each position of the new order), [9] tris (vertices in
+//      that order), [10] nodes (the unit-internal slots), [11] clusters (one record per unit,
+//      as apetrei_build writes a cluster's), [12] node_list: from first[u], the unit's
 //      reachable internal nodes, parents before children (what the refit walks backwards).
-// Scratch (by position): [12] boxes (6 floats each), [13] list, [14] slots (SahSlot per node
+// Scratch (by position): [13] boxes (6 floats each), [14] list, [15] slots (SahSlot per node
 //      slot).
 __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
                                 __global const uint* order_in, __global const float* vertices,
-                                __global const uint* triangles, uint max_leaf,
+                                __global const uint* triangles, uint max_leaf, uint leaf_lanes,
                                 __global const SceneBounds* bounds, __global uint* order_out,
                                 __global TriVerts* tris, __global BvhNode* nodes,
                                 __global HlbvhCluster* clusters, __global uint* node_list,
@@ -176,7 +177,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
   }
   uint listed = 0;
   sah_small(b0, e0, CLBVH_INVALID, 0, list, boxes, nodes, node_list + b0, &listed, slots, max_leaf,
-            area_unit);
+            leaf_lanes, area_unit);
 
   // The new order: the list holds every leaf's primitives at the leaf's positions.
   for (uint p = b0; p < e0; ++p) {
@@ -205,7 +206,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
       lo = min(lo, clo);
       hi = max(hi, chi);
       if (child->count > 0) {
-        cost += box_area(clo, chi, area_unit) * (float)child->count;
+        cost += leaf_sah_cost(box_area(clo, chi, area_unit), child->count, leaf_lanes);
         leaves += 1;
         continue;
       }
@@ -224,7 +225,7 @@ __kernel void hlbvh_cluster_sah(__global const uint* first, uint count,
     const float area = box_area(lo, hi, area_unit);
     const uint m = slots[s].count;
     const float inner_cost = area + cost;
-    const float leaf_cost = area * (float)m;
+    const float leaf_cost = leaf_sah_cost(area, m, leaf_lanes);
     const bool collapse = m <= max_leaf && leaf_cost <= inner_cost;
     slots[s].collapsed = collapse;
     slots[s].cost = collapse ? leaf_cost : inner_cost;

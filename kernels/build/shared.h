@@ -8,6 +8,14 @@
 // areas and the collapse decisions compare costs, so neither depends on the unit.
 // max, not fmax: the corners are finite (validate) or an empty box's +-inf, never NaN, so the
 // NaN handling of fmax would only cost time.
+// The SAH cost of a leaf of `prims` primitives and surface area `area` whose triangles are
+// tested `lanes` at a time (cI = 1 per test): area x ceil(prims / lanes). lanes = 1 for the
+// binary trees (one triangle a test), the width for a wide tree's leaves, whose triangles are
+// tested lane by lane in one vector step (Embree's leaf cost per block of triangles).
+inline float leaf_sah_cost(float area, uint prims, uint lanes) {
+  return area * (float)((prims + lanes - 1) / lanes);
+}
+
 inline float box_area(float3 lo, float3 hi, float scale) {
   const float3 e = max(hi - lo, (float3)(0.0f)) * scale;
   return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);

@@ -253,13 +253,13 @@ HostTree download(Context& context, const Bvh& bvh) {
         slot.count = leaf ? oibvh_end_prim(shape, c) - oibvh_first_prim(shape, c) : 0;
       }
     }
-  } else if (const detail::WideTree* tree = impl.wide()) {
-    const std::uint32_t w = tree->width;
+  } else if (const detail::WideTree* wide = impl.wide()) {
+    const std::uint32_t w = wide->width;
     t.width = w;
-    t.wide = ctx.download<std::uint32_t>(tree->nodes, 7 * std::size_t{w} * tree->level_first.back(),
+    t.wide = ctx.download<std::uint32_t>(wide->nodes, 7 * std::size_t{w} * wide->level_first.back(),
                                          "wide nodes");
     const std::vector<float> leaf =
-        ctx.download<float>(tree->leaf_tris, 9 * n + CLBVH_WIDE_LEAF_PAD, "wide leaf triangles");
+        ctx.download<float>(wide->leaf_tris, 9 * n + CLBVH_WIDE_LEAF_PAD, "wide leaf triangles");
     t.tris.assign(n, detail::TriVerts{{NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN}});
     for (std::size_t i = 0; i < t.wide.size(); i += 7 * w) {
       for (std::uint32_t c = 0; c < w; ++c) {
