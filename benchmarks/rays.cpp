@@ -12,8 +12,6 @@ namespace {
 
 constexpr float kInf = std::numeric_limits<float>::infinity();
 
-Ray never() { return Ray{glm::vec3(0.0f), 1.0f, glm::vec3(0.0f, 0.0f, 1.0f), 0.0f}; }
-
 glm::vec3 hit_point(const Ray& ray, const Hit& hit) { return ray.origin + hit.t * ray.dir; }
 
 }  // namespace
@@ -89,32 +87,26 @@ glm::vec3 facing_normal(const Mesh& mesh, std::uint32_t prim, glm::vec3 dir) {
   return glm::dot(n, dir) > 0.0f ? -n : n;
 }
 
-std::vector<Ray> shadow_rays(const Mesh& mesh, std::span<const Ray> primary,
-                             std::span<const Hit> hits, glm::vec3 light, float epsilon) {
-  std::vector<Ray> rays(hits.size());
+SpawnedRays shadow_rays(const Mesh& mesh, std::span<const Ray> primary, std::span<const Hit> hits,
+                        glm::vec3 light, float epsilon) {
+  SpawnedRays out;
   for (std::size_t i = 0; i < hits.size(); ++i) {
-    if (hits[i].prim == kMiss) {
-      rays[i] = never();
-      continue;
-    }
+    if (hits[i].prim == kMiss) continue;
     const glm::vec3 n = facing_normal(mesh, hits[i].prim, primary[i].dir);
     const glm::vec3 p = hit_point(primary[i], hits[i]) + epsilon * n;
-    rays[i] = {p, 0.0f, light - p, 1.0f - 1e-4f};
+    out.rays.push_back({p, 0.0f, light - p, 1.0f - 1e-4f});
+    out.source.push_back(static_cast<std::uint32_t>(i));
   }
-  return rays;
+  return out;
 }
 
-std::vector<Ray> diffuse_rays(const Mesh& mesh, std::span<const Ray> primary,
-                              std::span<const Hit> hits, float max_distance, float epsilon,
-                              std::uint32_t seed) {
+SpawnedRays diffuse_rays(const Mesh& mesh, std::span<const Ray> primary, std::span<const Hit> hits,
+                         float max_distance, float epsilon, std::uint32_t seed) {
   detail::Pcg32 rng(seed);
-  std::vector<Ray> rays(hits.size());
+  SpawnedRays out;
   for (std::size_t i = 0; i < hits.size(); ++i) {
     const float u1 = rng.next_float(), u2 = rng.next_float();
-    if (hits[i].prim == kMiss) {
-      rays[i] = never();
-      continue;
-    }
+    if (hits[i].prim == kMiss) continue;
     const glm::vec3 n = facing_normal(mesh, hits[i].prim, primary[i].dir);
     // Cosine-weighted direction in the frame of n.
     const glm::vec3 helper = std::abs(n.x) > 0.5f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
@@ -123,9 +115,10 @@ std::vector<Ray> diffuse_rays(const Mesh& mesh, std::span<const Ray> primary,
     const float r = std::sqrt(u1), phi = 6.2831853f * u2;
     const glm::vec3 dir =
         r * std::cos(phi) * t + r * std::sin(phi) * b + std::sqrt(std::max(0.0f, 1.0f - u1)) * n;
-    rays[i] = {hit_point(primary[i], hits[i]) + epsilon * n, 0.0f, dir, max_distance};
+    out.rays.push_back({hit_point(primary[i], hits[i]) + epsilon * n, 0.0f, dir, max_distance});
+    out.source.push_back(static_cast<std::uint32_t>(i));
   }
-  return rays;
+  return out;
 }
 
 }  // namespace clbvh::bench

@@ -37,16 +37,24 @@ std::vector<Ray> camera_rays(const Camera& camera, int width, int height);
 /// The geometric normal of triangle `prim`, facing against `dir`.
 glm::vec3 facing_normal(const Mesh& mesh, std::uint32_t prim, glm::vec3 dir);
 
-/// For every hit, a ray from the hit point toward `light` (tmax just short of the light);
-/// misses get a ray that misses by definition (tmin > tmax). Origins are offset along the
-/// normal by a scene-relative epsilon.
-std::vector<Ray> shadow_rays(const Mesh& mesh, std::span<const Ray> primary,
-                             std::span<const Hit> hits, glm::vec3 light, float epsilon);
+/// Secondary rays spawned from the hits of a set of primary rays: one per primary hit, none for
+/// a miss, in the order of the primary rays, each with the index of the primary ray it comes
+/// from (its pixel, for camera rays), so that a set holds real rays only.
+struct SpawnedRays {
+  std::vector<Ray> rays;
+  std::vector<std::uint32_t> source;  // source[i]: the index in `primary` of rays[i]'s hit
+};
+
+/// For every hit, a ray from the hit point toward `light` (tmax just short of the light), for
+/// an any-hit query. Origins are offset along the normal by a scene-relative epsilon.
+SpawnedRays shadow_rays(const Mesh& mesh, std::span<const Ray> primary, std::span<const Hit> hits,
+                        glm::vec3 light, float epsilon);
 
 /// For every hit, one cosine-distributed ray into the hemisphere of the facing normal, up to
 /// `max_distance` (incoherent "diffuse" rays; ambient occlusion when max_distance is short).
-std::vector<Ray> diffuse_rays(const Mesh& mesh, std::span<const Ray> primary,
-                              std::span<const Hit> hits, float max_distance, float epsilon,
-                              std::uint32_t seed);
+/// The random numbers are drawn per primary ray, hit or not, so each ray's direction depends on
+/// `seed` and its primary ray's index only.
+SpawnedRays diffuse_rays(const Mesh& mesh, std::span<const Ray> primary, std::span<const Hit> hits,
+                         float max_distance, float epsilon, std::uint32_t seed);
 
 }  // namespace clbvh::bench

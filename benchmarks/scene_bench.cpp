@@ -197,9 +197,10 @@ int run_scene_bench(const BenchArgs& args) {
   }
   for (const auto& scene : scenes) {
     const Mesh& mesh = scene.mesh;
-    // The scene's rays, the same for every builder and for Embree: camera rays, then shadow and
-    // diffuse rays from their hits on the default build (stack traversal), whose answers on
-    // all three are the reference Embree is compared with.
+    // The scene's rays, the same for every builder and for Embree: camera rays, then one shadow
+    // and one diffuse ray per primary hit on the default build (stack traversal; misses spawn
+    // nothing, so every set holds real rays only), whose answers on all three are the
+    // reference Embree is compared with.
     const Camera cam = scene.name == "demo" ? demo_camera()
                        : scene.interior     ? interior_camera(mesh)
                                             : framing_camera(mesh);
@@ -212,9 +213,12 @@ int run_scene_bench(const BenchArgs& args) {
     const std::vector<Hit> primary_hits = trace(context, reference, primary, reference_options);
     const glm::vec3 light =
         0.5f * (box.lower + box.upper) + glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
-    const std::vector<Ray> shadow = shadow_rays(mesh, primary, primary_hits, light, 1e-4f * diag);
+    const std::size_t primary_hit_count = static_cast<std::size_t>(std::count_if(
+        primary_hits.begin(), primary_hits.end(), [](const Hit& h) { return h.prim != kMiss; }));
+    const std::vector<Ray> shadow =
+        shadow_rays(mesh, primary, primary_hits, light, 1e-4f * diag).rays;
     const std::vector<Ray> diffuse =
-        diffuse_rays(mesh, primary, primary_hits, INFINITY, 1e-4f * diag, 3);
+        diffuse_rays(mesh, primary, primary_hits, INFINITY, 1e-4f * diag, 3).rays;
     const std::vector<std::uint8_t> shadow_ref =
         occluded(context, reference, shadow, reference_options);
     const std::vector<Hit> diffuse_ref = trace(context, reference, diffuse, reference_options);
@@ -224,7 +228,8 @@ int run_scene_bench(const BenchArgs& args) {
     const std::string scene_head = "\"device\":\"" + json_escape(context.device_name()) +
                                    "\",\"scene\":\"" + json_escape(scene.name) + "\",\"view\":\"" +
                                    (scene.interior ? "inside" : "outside") +
-                                   "\",\"triangles\":" + std::to_string(mesh.triangles.size());
+                                   "\",\"triangles\":" + std::to_string(mesh.triangles.size()) +
+                                   ",\"primary_hits\":" + std::to_string(primary_hit_count);
     if (embree_available()) {
       progress.draw(scene.name + (scene.interior ? " (inside)" : "") + ": Embree LOW/MEDIUM/HIGH");
     }
@@ -395,13 +400,15 @@ int run_scene_bench(const BenchArgs& args) {
                     ? any_mismatches(mesh, *kind.rays, occl[t], sample, oracle_any[ki])
                     : closest_mismatches(mesh, *kind.rays, hits[t], sample, oracle_closest[ki]);
             const double ms = median(times[t]);
+            const double mrays = ms > 0 ? static_cast<double>(kind.rays->size()) / ms / 1e3 : 0.0;
+            const double embree1 = peer.available ? peer.mrays_s[medium][ki] : 0.0;
+            std::size_t hit_count = 0;
+            for (std::size_t i = 0; i < kind.rays->size(); ++i) {
+              hit_count += kind.any ? occl[t][i] != 0 : hits[t][i].prim != kMiss;
+            }
             std::ostringstream line;
-            line << "{\"bench\":\"scene\",\"device\":\"" << json_escape(context.device_name())
-                 << "\",\"scene\":\"" << json_escape(scene.name) << "\",\"view\":\""
-                 << (scene.interior ? "inside" : "outside")
-                 << "\",\"triangles\":" << mesh.triangles.size() << ",\"builder\":\""
-                 << builder.name << "\",\"implicit_leaf_size\":" << s.implicit.leaf_size
-                 << ",\"implicit_auto\":"
+            line << "{\"bench\":\"scene\"," << scene_head << ",\"builder\":\"" << builder.name
+                 << "\",\"implicit_leaf_size\":" << s.implicit.leaf_size << ",\"implicit_auto\":"
                  << (builder.builder == Builder::Implicit && builder.implicit_leaf_size == 0
                          ? "true"
                          : "false")
@@ -409,12 +416,13 @@ int run_scene_bench(const BenchArgs& args) {
                  << ",\"traversal\":\"" << traversals[t].name
                  << "\",\"stackless_fallback\":" << (s.stackless.fallback ? "true" : "false")
                  << ",\"packets_auto\":" << (packets_auto ? "true" : "false") << ",\"ray_kind\":\""
-                 << kind.name << "\",\"rays\":" << kind.rays->size() << ",\"wg\":" << local
-                 << ",\"morton_bits\":" << s.morton_bits << ",\"build_ms\":" << median(total)
-                 << ",\"upload_ms\":" << median(upload) << ",\"bounds_ms\":" << median(bounds)
-                 << ",\"codes_ms\":" << median(codes) << ",\"sort_ms\":" << median(sort)
-                 << ",\"tree_ms\":" << median(tree) << ",\"top_ms\":" << median(top)
-                 << ",\"hash_ms\":" << median(hash) << ",\"hash_bytes\":" << s.stackless.hash_bytes
+                 << kind.name << "\",\"rays\":" << kind.rays->size() << ",\"hits\":" << hit_count
+                 << ",\"wg\":" << local << ",\"morton_bits\":" << s.morton_bits
+                 << ",\"build_ms\":" << median(total) << ",\"upload_ms\":" << median(upload)
+                 << ",\"bounds_ms\":" << median(bounds) << ",\"codes_ms\":" << median(codes)
+                 << ",\"sort_ms\":" << median(sort) << ",\"tree_ms\":" << median(tree)
+                 << ",\"top_ms\":" << median(top) << ",\"hash_ms\":" << median(hash)
+                 << ",\"hash_bytes\":" << s.stackless.hash_bytes
                  << ",\"cluster_bits\":" << s.hlbvh.cluster_bits
                  << ",\"cluster_count\":" << s.hlbvh.cluster_count
                  << ",\"top_depth\":" << s.hlbvh.top_depth << ",\"sah_cost\":" << s.sah_cost
@@ -425,8 +433,7 @@ int run_scene_bench(const BenchArgs& args) {
                  << ",\"state_bytes\":" << traversals[t].state_bytes
                  << ",\"node_visits_per_ray\":" << visits * per_ray
                  << ",\"triangle_tests_per_ray\":" << tests * per_ray << ",\"trace_ms\":" << ms
-                 << ",\"mrays_s\":" << static_cast<double>(kind.rays->size()) / ms / 1e3
-                 << ",\"vs_stack\":" << median(times[0]) / ms
+                 << ",\"mrays_s\":" << mrays << ",\"vs_stack\":" << median(times[0]) / ms
                  << ",\"sampled\":" << std::min(sample, kind.rays->size())
                  << ",\"mismatches\":" << bad
                  << ",\"tuned\":" << (context.impl().tuning_loaded() ? "true" : "false")
@@ -434,11 +441,8 @@ int run_scene_bench(const BenchArgs& args) {
                  << ",\"build_vs_embree\":" << ratio(median(total), peer.build_ms[medium].median)
                  << ",\"embree_medium_sah\":" << value(peer.sah_cost[medium])
                  << ",\"sah_vs_embree\":" << ratio(s.sah_cost, peer.sah_cost[medium])
-                 << ",\"embree_medium_mrays_s\":"
-                 << value(peer.available ? peer.mrays_s[medium][ki] : 0.0)
-                 << ",\"mrays_vs_embree\":"
-                 << ratio(static_cast<double>(kind.rays->size()) / ms / 1e3,
-                          peer.available ? peer.mrays_s[medium][ki] : 0.0)
+                 << ",\"embree_medium_mrays_s\":" << value(embree1)
+                 << ",\"mrays_vs_embree\":" << ratio(mrays, embree1)
                  << ",\"build_ms_min\":" << *std::min_element(total.begin(), total.end())
                  << ",\"build_ms_max\":" << *std::max_element(total.begin(), total.end())
                  << ",\"trace_ms_min\":" << *std::min_element(times[t].begin(), times[t].end())

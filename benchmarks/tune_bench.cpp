@@ -372,7 +372,7 @@ int run_tune(const TuneArgs& args) {
   const float diag = glm::length(box.upper - box.lower);
   const glm::vec3 light =
       0.5f * (box.lower + box.upper) + glm::vec3(0.15f, 0.45f, 0.25f) * (box.upper - box.lower);
-  loads.shadow = shadow_rays(mesh, loads.primary, hits, light, 1e-4f * diag);
+  loads.shadow = shadow_rays(mesh, loads.primary, hits, light, 1e-4f * diag).rays;
   const int reps = args.quick ? 5 : 9;
 
   // The sizes of each kernel: powers of two up to the device's limit (every other power with

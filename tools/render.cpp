@@ -1,5 +1,7 @@
 // `clbvh render [scene.obj]`: the main job. Builds the BVH, renders primary rays with one shadow
-// ray per pixel, writes the shaded image and a heat map of traversal work, and prints a report.
+// ray per primary hit, writes the shaded image and a heat map of traversal work, and prints a
+// report (MRays/s of each ray set counted on its real rays: shadow and diffuse rays exist for
+// the primary hits only).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -112,13 +114,19 @@ int run_render(const std::vector<std::string>& args) {
   std::vector<Hit> hits;
   trace(context, bvh, primary);
   const double primary_ms = median_ms(3, [&] { hits = trace(context, bvh, primary); });
-  const std::vector<Ray> shadow = bench::shadow_rays(mesh, primary, hits, light, epsilon);
-  std::vector<std::uint8_t> shadowed;
-  occluded(context, bvh, shadow);
-  const double shadow_ms = median_ms(3, [&] { shadowed = occluded(context, bvh, shadow); });
-  const std::vector<Ray> diffuse = bench::diffuse_rays(mesh, primary, hits, INFINITY, epsilon, 7);
-  trace(context, bvh, diffuse);
-  const double diffuse_ms = median_ms(3, [&] { trace(context, bvh, diffuse); });
+  // Shadow and diffuse rays from the primary hits only (misses stay sky), each with its pixel.
+  const bench::SpawnedRays shadow = bench::shadow_rays(mesh, primary, hits, light, epsilon);
+  std::vector<std::uint8_t> occluded_of_hit;
+  occluded(context, bvh, shadow.rays);
+  const double shadow_ms =
+      median_ms(3, [&] { occluded_of_hit = occluded(context, bvh, shadow.rays); });
+  std::vector<std::uint8_t> shadowed(primary.size(), 0);
+  for (std::size_t i = 0; i < shadow.rays.size(); ++i) {
+    shadowed[shadow.source[i]] = occluded_of_hit[i];
+  }
+  const bench::SpawnedRays diffuse = bench::diffuse_rays(mesh, primary, hits, INFINITY, epsilon, 7);
+  trace(context, bvh, diffuse.rays);
+  const double diffuse_ms = median_ms(3, [&] { trace(context, bvh, diffuse.rays); });
 
   // The heat map comes from the statistics variant (a separate kernel build).
   std::vector<TraversalCounters> counters;
@@ -168,7 +176,9 @@ int run_render(const std::vector<std::string>& args) {
     tests += c.triangle_tests;
   }
   const double rays = static_cast<double>(primary.size());
-  auto mrays = [](std::size_t count, double ms) { return static_cast<double>(count) / ms / 1e3; };
+  auto mrays = [](std::size_t count, double ms) {
+    return count == 0 || ms <= 0 ? 0.0 : static_cast<double>(count) / ms / 1e3;
+  };
   const auto& st = stats.stages;
   std::printf("\nclbvh render: %s\n",
               opt.scene.empty() ? "embedded demo scene" : opt.scene.c_str());
@@ -218,10 +228,10 @@ int run_render(const std::vector<std::string>& args) {
   std::printf("  primary          %.2f MRays/s (%zu rays, closest hit, %d x %d%s)\n",
               mrays(primary.size(), primary_ms), primary.size(), opt.width, opt.height,
               shape(primary));
-  std::printf("  shadow           %.2f MRays/s (any hit%s)\n", mrays(shadow.size(), shadow_ms),
-              shape(shadow));
-  std::printf("  diffuse          %.2f MRays/s (closest hit, incoherent%s)\n",
-              mrays(diffuse.size(), diffuse_ms), shape(diffuse));
+  std::printf("  shadow           %.2f MRays/s (%zu rays, one per primary hit, any hit%s)\n",
+              mrays(shadow.rays.size(), shadow_ms), shadow.rays.size(), shape(shadow.rays));
+  std::printf("  diffuse          %.2f MRays/s (%zu rays, closest hit, incoherent%s)\n",
+              mrays(diffuse.rays.size(), diffuse_ms), diffuse.rays.size(), shape(diffuse.rays));
   std::printf("  traversal work   %.1f node visits, %.1f triangle tests per primary ray (max %u)\n",
               visits / rays, tests / rays, max_visits);
   std::printf("  images           %s, %s\n\n", shaded_path.c_str(), heat_path.c_str());
