@@ -85,36 +85,58 @@ PeerFigures run_embree_peer(const std::string& head, const Mesh& mesh,
     const EmbreeBinaryBvh binary = peer.binary_bvh(q, max_leaf);
     fig.sah_cost[qi] = binary.sah_cost;
     for (const PeerRays& set : sets) {
-      std::vector<double> times;
-      std::vector<Hit> hits;
-      std::vector<std::uint8_t> occl;
+      // One ray at a time and in packets of 16, timed in alternation on the same rays.
+      constexpr EmbreePacket kPackets[] = {EmbreePacket::One, EmbreePacket::Sixteen};
+      std::vector<double> times[2];
+      std::vector<Hit> hits[2];
+      std::vector<std::uint8_t> occl[2];
       for (int r = 0; r < runs + 1; ++r) {
-        double ms = 0;
-        if (set.any) {
-          occl = peer.occluded(set.rays, &ms);
-        } else {
-          hits = peer.trace(set.rays, &ms);
+        for (int p = 0; p < 2; ++p) {
+          double ms = 0;
+          if (set.any) {
+            occl[p] = peer.occluded(set.rays, kPackets[p], &ms);
+          } else {
+            hits[p] = peer.trace(set.rays, kPackets[p], &ms);
+          }
+          if (r > 0) times[p].push_back(ms);  // the first round is the warm-up
         }
-        if (r > 0) times.push_back(ms);
       }
-      const Spread t = spread_of(times);
-      const double mrays = t.median > 0 ? static_cast<double>(set.rays.size()) / t.median / 1e3 : 0;
-      fig.mrays_s[qi].push_back(mrays);
-      const Agreement a = set.any ? EmbreePeer::compare(set.our_occluded, occl)
-                                  : EmbreePeer::compare(set.our_hits, hits);
-      out << head << ",\"embree\":\"" << embree_version() << "\",\"quality\":\"" << quality_name(q)
-          << "\",\"build_ms\":" << fig.build_ms[qi].median
-          << ",\"build_ms_min\":" << fig.build_ms[qi].min
-          << ",\"build_ms_max\":" << fig.build_ms[qi].max << ",\"sah_cost\":" << binary.sah_cost
-          << ",\"sah_max_leaf\":" << max_leaf << ",\"bvh2_inner\":" << binary.inner
-          << ",\"bvh2_leaves\":" << binary.leaves << ",\"bvh2_depth\":" << binary.depth
-          << ",\"bvh2_references\":" << binary.references
-          << ",\"bvh2_build_ms\":" << binary.build_ms << ",\"ray_kind\":\"" << set.kind
-          << "\",\"rays\":" << set.rays.size() << ",\"trace_ms\":" << t.median
-          << ",\"trace_ms_min\":" << t.min << ",\"trace_ms_max\":" << t.max
-          << ",\"mrays_s\":" << mrays << ",\"compared\":" << a.compared
-          << ",\"hit_miss\":" << a.hit_miss << ",\"t_beyond\":" << a.t_beyond
-          << ",\"prim_differs\":" << a.prim << "}" << std::endl;
+      for (int p = 0; p < 2; ++p) {
+        const Spread t = spread_of(times[p]);
+        const double mrays =
+            t.median > 0 ? static_cast<double>(set.rays.size()) / t.median / 1e3 : 0;
+        (p == 0 ? fig.mrays_s : fig.mrays16_s)[qi].push_back(mrays);
+        const Agreement a = set.any ? EmbreePeer::compare(set.our_occluded, occl[p])
+                                    : EmbreePeer::compare(set.our_hits, hits[p]);
+        std::size_t hit_count = 0;
+        for (std::size_t i = 0; i < set.rays.size(); ++i) {
+          hit_count += set.any ? occl[p][i] != 0 : hits[p][i].prim != kMiss;
+        }
+        out << head << ",\"embree\":\"" << embree_version() << "\",\"quality\":\""
+            << quality_name(q) << "\",\"packet_size\":" << static_cast<int>(kPackets[p])
+            << ",\"build_ms\":" << fig.build_ms[qi].median
+            << ",\"build_ms_min\":" << fig.build_ms[qi].min
+            << ",\"build_ms_max\":" << fig.build_ms[qi].max << ",\"sah_cost\":" << binary.sah_cost
+            << ",\"sah_max_leaf\":" << max_leaf << ",\"bvh2_inner\":" << binary.inner
+            << ",\"bvh2_leaves\":" << binary.leaves << ",\"bvh2_depth\":" << binary.depth
+            << ",\"bvh2_references\":" << binary.references
+            << ",\"bvh2_build_ms\":" << binary.build_ms << ",\"ray_kind\":\"" << set.kind
+            << "\",\"rays\":" << set.rays.size() << ",\"hits\":" << hit_count
+            << ",\"trace_ms\":" << t.median << ",\"trace_ms_min\":" << t.min
+            << ",\"trace_ms_max\":" << t.max << ",\"mrays_s\":" << mrays
+            << ",\"compared\":" << a.compared << ",\"hit_miss\":" << a.hit_miss
+            << ",\"t_beyond\":" << a.t_beyond << ",\"prim_differs\":" << a.prim;
+        if (kPackets[p] == EmbreePacket::Sixteen) {
+          // The packets against Embree's own single rays (same scene, same rays).
+          const Agreement single = set.any ? EmbreePeer::compare(occl[0], occl[p])
+                                           : EmbreePeer::compare(hits[0], hits[p]);
+          out << ",\"native_packets\":" << (peer.native_packets16() ? "true" : "false")
+              << ",\"vs_single_hit_miss\":" << single.hit_miss
+              << ",\"vs_single_t_beyond\":" << single.t_beyond
+              << ",\"vs_single_prim_differs\":" << single.prim;
+        }
+        out << "}" << std::endl;
+      }
     }
   }
   return fig;
@@ -143,23 +165,59 @@ RTCBuildQuality rtc_quality(EmbreeQuality q) {
   return RTC_BUILD_QUALITY_MEDIUM;
 }
 
-// Runs body(first, last) over [0, n) in blocks of 64 on every hardware thread.
+constexpr std::size_t kPacket = 16;  // rays per rtcIntersect16 / rtcOccluded16
+constexpr std::size_t kBlock = 64;   // rays per block of parallel_blocks
+static_assert(kBlock % kPacket == 0, "packets are groups of 16 consecutive rays from the first");
+
+// Runs body(first, last) over [0, n) in blocks of kBlock on every hardware thread. Embree keeps
+// its error code per thread: each thread reads its own after its last block, and the first
+// error found is thrown, naming `what`.
 template <class Body>
-void parallel_blocks(std::size_t n, Body body) {
+void parallel_blocks(RTCDevice device, const char* what, std::size_t n, Body body) {
   const unsigned threads = std::max(1u, std::thread::hardware_concurrency());
   std::atomic<std::size_t> next{0};
-  constexpr std::size_t kBlock = 64;
+  std::atomic<int> error{RTC_ERROR_NONE};
   auto work = [&] {
     for (;;) {
       const std::size_t first = next.fetch_add(kBlock);
-      if (first >= n) return;
+      if (first >= n) break;
       body(first, std::min(n, first + kBlock));
     }
+    const RTCError e = rtcGetDeviceError(device);
+    int none = RTC_ERROR_NONE;
+    if (e != RTC_ERROR_NONE) error.compare_exchange_strong(none, static_cast<int>(e));
   };
   std::vector<std::thread> pool;
   for (unsigned t = 1; t < threads; ++t) pool.emplace_back(work);
   work();
   for (auto& t : pool) t.join();
+  if (error != RTC_ERROR_NONE) {
+    throw Error(std::string("Embree: ") + what + " failed with error " +
+                std::to_string(error.load()));
+  }
+}
+
+// Rays [first, first + count) into the lanes of one packet, count <= 16, and its valid mask: -1
+// for those lanes; the lanes past count repeat the first ray and are masked off (0).
+void to_rtc16(std::span<const Ray> rays, std::size_t first, std::size_t count, RTCRay16& out,
+              int* valid) {
+  for (std::size_t k = 0; k < 16; ++k) {
+    const bool live = k < count;
+    const Ray& r = rays[first + (live ? k : 0)];
+    valid[k] = live ? -1 : 0;
+    out.org_x[k] = r.origin.x;
+    out.org_y[k] = r.origin.y;
+    out.org_z[k] = r.origin.z;
+    out.tnear[k] = r.tmin;
+    out.dir_x[k] = r.dir.x;
+    out.dir_y[k] = r.dir.y;
+    out.dir_z[k] = r.dir.z;
+    out.time[k] = 0.0f;
+    out.tfar[k] = r.tmax;
+    out.mask[k] = 0xFFFFFFFFu;
+    out.id[k] = 0;
+    out.flags[k] = 0;
+  }
 }
 
 RTCRay to_rtc(const Ray& r) {
@@ -361,46 +419,85 @@ Spread EmbreePeer::build(EmbreeQuality quality, int runs) {
   return spread_of(times);
 }
 
-std::vector<Hit> EmbreePeer::trace(std::span<const Ray> rays, double* ms) {
+bool EmbreePeer::native_packets16() const {
+  return rtcGetDeviceProperty(state_->device, RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED) != 0;
+}
+
+namespace {
+
+Hit to_hit(float tfar, float u, float v, unsigned geom, unsigned prim) {
+  return geom == RTC_INVALID_GEOMETRY_ID ? Hit{INFINITY, 0.0f, 0.0f, kMiss} : Hit{tfar, u, v, prim};
+}
+
+}  // namespace
+
+std::vector<Hit> EmbreePeer::trace(std::span<const Ray> rays, EmbreePacket packet, double* ms) {
   RTCScene scene = state_->scene;
   if (!scene) throw Error("EmbreePeer::trace before build");
   std::vector<Hit> hits(rays.size());
   const auto start = Clock::now();
-  parallel_blocks(rays.size(), [&](std::size_t first, std::size_t last) {
+  const bool one = packet == EmbreePacket::One;
+  auto block = [&](std::size_t first, std::size_t last) {
     RTCIntersectContext context;
     rtcInitIntersectContext(&context);
-    for (std::size_t i = first; i < last; ++i) {
-      RTCRayHit rh;
-      rh.ray = to_rtc(rays[i]);
-      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-      rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
-      rtcIntersect1(scene, &context, &rh);
-      Hit& h = hits[i];
-      if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) {
-        h = Hit{INFINITY, 0.0f, 0.0f, kMiss};
-      } else {
-        h = Hit{rh.ray.tfar, rh.hit.u, rh.hit.v, rh.hit.primID};
+    if (one) {
+      for (std::size_t i = first; i < last; ++i) {
+        RTCRayHit rh;
+        rh.ray = to_rtc(rays[i]);
+        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+        rtcIntersect1(scene, &context, &rh);
+        hits[i] = to_hit(rh.ray.tfar, rh.hit.u, rh.hit.v, rh.hit.geomID, rh.hit.primID);
+      }
+      return;
+    }
+    for (std::size_t p = first; p < last; p += kPacket) {
+      const std::size_t count = std::min(kPacket, last - p);
+      RTCRayHit16 rh;  // RTC_ALIGN(64), as rtcIntersect16 requires
+      alignas(64) int valid[kPacket];
+      to_rtc16(rays, p, count, rh.ray, valid);
+      std::fill_n(rh.hit.geomID, kPacket, RTC_INVALID_GEOMETRY_ID);
+      std::fill_n(rh.hit.primID, kPacket, RTC_INVALID_GEOMETRY_ID);
+      rtcIntersect16(valid, scene, &context, &rh);
+      for (std::size_t k = 0; k < count; ++k) {
+        hits[p + k] =
+            to_hit(rh.ray.tfar[k], rh.hit.u[k], rh.hit.v[k], rh.hit.geomID[k], rh.hit.primID[k]);
       }
     }
-  });
+  };
+  parallel_blocks(state_->device, one ? "rtcIntersect1" : "rtcIntersect16", rays.size(), block);
   if (ms) *ms = ms_since(start);
   return hits;
 }
 
-std::vector<std::uint8_t> EmbreePeer::occluded(std::span<const Ray> rays, double* ms) {
+std::vector<std::uint8_t> EmbreePeer::occluded(std::span<const Ray> rays, EmbreePacket packet,
+                                               double* ms) {
   RTCScene scene = state_->scene;
   if (!scene) throw Error("EmbreePeer::occluded before build");
   std::vector<std::uint8_t> out(rays.size());
   const auto start = Clock::now();
-  parallel_blocks(rays.size(), [&](std::size_t first, std::size_t last) {
+  const bool one = packet == EmbreePacket::One;
+  auto block = [&](std::size_t first, std::size_t last) {
     RTCIntersectContext context;
     rtcInitIntersectContext(&context);
-    for (std::size_t i = first; i < last; ++i) {
-      RTCRay ray = to_rtc(rays[i]);
-      rtcOccluded1(scene, &context, &ray);
-      out[i] = ray.tfar == -INFINITY ? 1 : 0;
+    if (one) {
+      for (std::size_t i = first; i < last; ++i) {
+        RTCRay ray = to_rtc(rays[i]);
+        rtcOccluded1(scene, &context, &ray);
+        out[i] = ray.tfar == -INFINITY ? 1 : 0;
+      }
+      return;
     }
-  });
+    for (std::size_t p = first; p < last; p += kPacket) {
+      const std::size_t count = std::min(kPacket, last - p);
+      RTCRay16 ray;
+      alignas(64) int valid[kPacket];
+      to_rtc16(rays, p, count, ray, valid);
+      rtcOccluded16(valid, scene, &context, &ray);
+      for (std::size_t k = 0; k < count; ++k) out[p + k] = ray.tfar[k] == -INFINITY ? 1 : 0;
+    }
+  };
+  parallel_blocks(state_->device, one ? "rtcOccluded1" : "rtcOccluded16", rays.size(), block);
   if (ms) *ms = ms_since(start);
   return out;
 }
@@ -487,10 +584,13 @@ struct EmbreePeer::State {};
 EmbreePeer::EmbreePeer(const Mesh&) { throw Error(embree_version()); }
 EmbreePeer::~EmbreePeer() = default;
 Spread EmbreePeer::build(EmbreeQuality, int) { throw Error(embree_version()); }
-std::vector<Hit> EmbreePeer::trace(std::span<const Ray>, double*) { throw Error(embree_version()); }
-std::vector<std::uint8_t> EmbreePeer::occluded(std::span<const Ray>, double*) {
+std::vector<Hit> EmbreePeer::trace(std::span<const Ray>, EmbreePacket, double*) {
   throw Error(embree_version());
 }
+std::vector<std::uint8_t> EmbreePeer::occluded(std::span<const Ray>, EmbreePacket, double*) {
+  throw Error(embree_version());
+}
+bool EmbreePeer::native_packets16() const { throw Error(embree_version()); }
 EmbreeBinaryBvh EmbreePeer::binary_bvh(EmbreeQuality, unsigned) { throw Error(embree_version()); }
 
 #endif

@@ -1,8 +1,9 @@
 // Embree 3 as a peer in the same process as the clbvh benchmark: the same mesh built with
 // Embree's LOW / MEDIUM / HIGH qualities, the same rays traced with rtcIntersect1 /
-// rtcOccluded1 on all cores, and the SAH cost of Embree's binary BVH (rtcBuildBVH, branching
-// factor 2) on the convention of Bvh::Stats::sah_cost. Optional at configure time: without
-// Embree (CLBVH_HAVE_EMBREE undefined) embree_available() is false and the constructor throws.
+// rtcOccluded1 and with the packets rtcIntersect16 / rtcOccluded16 on all cores, and the SAH cost
+// of Embree's binary BVH (rtcBuildBVH, branching factor 2) on the convention of
+// Bvh::Stats::sah_cost. Optional at configure time: without Embree (CLBVH_HAVE_EMBREE undefined)
+// embree_available() is false and the constructor throws.
 #pragma once
 
 #include <cstddef>
@@ -24,6 +25,11 @@ std::string embree_version();
 
 enum class EmbreeQuality { Low, Medium, High };
 const char* quality_name(EmbreeQuality quality);
+
+/// How the rays go to Embree: one at a time (rtcIntersect1 / rtcOccluded1) or in packets of 16
+/// consecutive rays (rtcIntersect16 / rtcOccluded16, RTCRayHit16 / RTCRay16 with a valid mask;
+/// the last packet masked). The value is the packet size.
+enum class EmbreePacket { One = 1, Sixteen = 16 };
 
 /// Median, minimum, maximum and quartiles of repeated timings (ms).
 struct Spread {
@@ -63,13 +69,15 @@ struct PeerRays {
 struct PeerFigures {
   bool available = false;
   Spread build_ms[3];
-  double sah_cost[3] = {0, 0, 0};  // binary rtcBuildBVH, leaves <= max_leaf
-  std::vector<double> mrays_s[3];  // per entry of the ray sets given
+  double sah_cost[3] = {0, 0, 0};    // binary rtcBuildBVH, leaves <= max_leaf
+  std::vector<double> mrays_s[3];    // rtcIntersect1 / rtcOccluded1, per entry of the ray sets
+  std::vector<double> mrays16_s[3];  // rtcIntersect16 / rtcOccluded16, per entry of the ray sets
 };
 
 /// Builds `mesh` with LOW, MEDIUM and HIGH (`runs` fresh builds each), traces every ray set
-/// `runs` times after a warm-up, computes the binary BVH's SAH cost, and writes one JSON line
-/// per quality and ray set to `out` (each `head` followed by the Embree fields; schema in
+/// `runs` times after a warm-up one ray at a time and in packets of 16 (in alternation),
+/// computes the binary BVH's SAH cost, and writes one JSON line per quality, ray set and packet
+/// size to `out` (each `head` followed by the Embree fields; schema in
 /// benchmarks/README.md). Returns the medians. Without Embree it writes nothing and returns
 /// available = false.
 PeerFigures run_embree_peer(const std::string& head, const Mesh& mesh,
@@ -88,11 +96,16 @@ class EmbreePeer {
   /// given quality; the last one is kept for tracing. Timings in ms.
   Spread build(EmbreeQuality quality, int runs);
 
-  /// The closest hit of every ray on the kept scene (rtcIntersect1, blocks of 64 rays over
-  /// all hardware threads), Hit::u/v as Embree reports them. `ms` gets the wall time.
-  std::vector<Hit> trace(std::span<const Ray> rays, double* ms);
-  /// rtcOccluded1 on the kept scene, 1 where the ray hits anything.
-  std::vector<std::uint8_t> occluded(std::span<const Ray> rays, double* ms);
+  /// The closest hit of every ray on the kept scene (rtcIntersect1 or rtcIntersect16, blocks
+  /// of 64 rays over all hardware threads), Hit::u/v as Embree reports them. `ms` gets the wall
+  /// time, the conversion to Embree's ray layout included.
+  std::vector<Hit> trace(std::span<const Ray> rays, EmbreePacket packet, double* ms);
+  /// rtcOccluded1 or rtcOccluded16 on the kept scene, 1 where the ray hits anything.
+  std::vector<std::uint8_t> occluded(std::span<const Ray> rays, EmbreePacket packet, double* ms);
+
+  /// Whether this device traces packets of 16 natively (RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED;
+  /// otherwise Embree splits them).
+  bool native_packets16() const;
 
   /// The binary BVH of rtcBuildBVH over the triangles' boxes with this quality (HIGH: spatial
   /// splits, each split clipping the triangle, up to 2x references), leaves of at most

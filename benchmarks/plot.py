@@ -7,7 +7,8 @@ Writes four charts, each as PNG and SVG, into DIR (default out/charts):
   build_vs_sah      build time against SAH cost, one point per builder and Embree quality, per
                     scene (error bars: min..max of the repeated builds)
   time_to_image     build + trace time against the number of rays traced, one curve per
-                    builder (primary rays; band: the fastest and slowest repeats) and one for
+                    builder and Embree quality (primary rays; band: the fastest and slowest
+                    repeats; Embree MEDIUM also in packets of 16, "x16") and one for
                     Builder::Auto (the curve of the builder it picked for the scene; the
                     legend gives its largest ratio to the best of Apetrei, HLBVH and
                     Implicit over the range), as in
@@ -16,7 +17,8 @@ Writes four charts, each as PNG and SVG, into DIR (default out/charts):
   wg_sweep          throughput (M rays/s or M triangles/s) against work-group size, per
                     kernel (error bars: min..max; the dashed line is the default size)
   accuracy          mismatches against the brute-force oracle per builder x traversal
-                    (must be 0), and Embree's disagreements with clbvh on the same rays
+                    (must be 0), and Embree's disagreements with clbvh on the same rays (one
+                    ray at a time and in packets of 16, "x16")
 Needs matplotlib (Debian: python3-matplotlib).
 """
 import argparse
@@ -41,7 +43,14 @@ BUILDER_STYLE = {
     "embree low": ("0.55", "v"),
     "embree medium": ("0.3", "^"),
     "embree high": ("0.0", "P"),
+    "embree medium x16": ("0.3", "^"),
 }
+
+
+def packet_size(r):
+    """Embree lines: 1 (rtcIntersect1/rtcOccluded1) or 16 (rtcIntersect16/rtcOccluded16); lines
+    written before the packets were measured lack the field and are 1."""
+    return r.get("packet_size", 1)
 
 
 def style(name):
@@ -146,8 +155,10 @@ def chart_time_to_image(rows, out, caption, wanted):
         default = "packet" if r.get("packets_auto") else "stack"
         if r.get("bench") == "scene" and r.get("traversal") == default and r.get("wg", 0) == 0:
             name = r["builder"]
-        elif r.get("bench") == "embree" and r.get("quality"):
+        elif r.get("bench") == "embree" and r.get("quality") and packet_size(r) == 1:
             name = "embree " + r["quality"]
+        elif r.get("bench") == "embree" and r.get("quality") == "medium":
+            name = f"embree medium x{packet_size(r)}"
         else:
             continue
         rays = r["rays"]
@@ -174,7 +185,8 @@ def chart_time_to_image(rows, out, caption, wanted):
             lo = [(b_lo + n * per_lo) / 1e3 for n in counts]
             hi = [(b_hi + n * per_hi) / 1e3 for n in counts]
             ax.plot(counts, total, color=color, label=name,
-                    linestyle="--" if name.startswith("embree") else "-")
+                    linestyle="-." if name.endswith("x16") else
+                    "--" if name.startswith("embree") else "-")
             ax.fill_between(counts, lo, hi, color=color, alpha=0.15, linewidth=0)
         pick = picks.get(scene)
         # The builders' defaults and plain HLBVH (hlbvh_sah is HLBVH's default, cluster_sah).
@@ -271,7 +283,8 @@ def chart_accuracy(rows, out, caption):
     peer = OrderedDict()
     for r in rows:
         if r.get("bench") == "embree" and r.get("quality"):
-            key = f"embree {r['quality']}\nvs clbvh"
+            x16 = "x16 " if packet_size(r) == 16 else ""
+            key = f"embree {r['quality']}\n{x16}vs clbvh"
             hm, tb, pd, n = peer.get(key, (0, 0, 0, 0))
             peer[key] = (hm + r["hit_miss"], tb + r["t_beyond"], pd + r["prim_differs"],
                          n + r["compared"])

@@ -402,6 +402,7 @@ int run_scene_bench(const BenchArgs& args) {
             const double ms = median(times[t]);
             const double mrays = ms > 0 ? static_cast<double>(kind.rays->size()) / ms / 1e3 : 0.0;
             const double embree1 = peer.available ? peer.mrays_s[medium][ki] : 0.0;
+            const double embree16 = peer.available ? peer.mrays16_s[medium][ki] : 0.0;
             std::size_t hit_count = 0;
             for (std::size_t i = 0; i < kind.rays->size(); ++i) {
               hit_count += kind.any ? occl[t][i] != 0 : hits[t][i].prim != kMiss;
@@ -443,6 +444,8 @@ int run_scene_bench(const BenchArgs& args) {
                  << ",\"sah_vs_embree\":" << ratio(s.sah_cost, peer.sah_cost[medium])
                  << ",\"embree_medium_mrays_s\":" << value(embree1)
                  << ",\"mrays_vs_embree\":" << ratio(mrays, embree1)
+                 << ",\"embree_medium_mrays16_s\":" << value(embree16)
+                 << ",\"mrays_vs_embree16\":" << ratio(mrays, embree16)
                  << ",\"build_ms_min\":" << *std::min_element(total.begin(), total.end())
                  << ",\"build_ms_max\":" << *std::max_element(total.begin(), total.end())
                  << ",\"trace_ms_min\":" << *std::min_element(times[t].begin(), times[t].end())
