@@ -7,7 +7,9 @@ usage: scripts/results.py [--command TEXT] [--out FILE | --check FILE] bench.jso
 "scripts/bench.sh --quick"). --out writes the page (default: stdout); --check compares the page
 with FILE and exits 1 where they differ, so a test can keep the committed page in step with
 this script. Reads the `machine`, `scene`, `embree`, `auto`, `wg_tuned` and `tune_total` lines
-(fields: benchmarks/README.md); other lines are skipped. Python 3 standard library only.
+(fields: benchmarks/README.md); other lines are skipped. Lines of older runs, without the fields
+added since (`primary_hits`, `packet_size`, the 16-wide figures), give "-" where those go.
+Python 3 standard library only.
 """
 import argparse
 import gzip
@@ -23,6 +25,15 @@ CHARTS = [
     ("bench_accuracy.png", "agreement with the oracle and with Embree"),
 ]
 KINDS = ["primary", "shadow", "diffuse"]
+QUALITIES = ["low", "medium", "high"]
+# Embree's queries per packet size (the `packet_size` of the embree lines; lines written before
+# the packets were measured lack it and are rtcIntersect1 / rtcOccluded1).
+QUERIES = {1: "rtcIntersect1/rtcOccluded1", 16: "rtcIntersect16/rtcOccluded16"}
+
+
+def embree_query(kind, size):
+    """Embree's query for a ray kind (shadow rays: any hit) with packets of `size`."""
+    return ("rtcOccluded" if kind == "shadow" else "rtcIntersect") + str(size)
 
 
 def read(paths):
@@ -58,10 +69,19 @@ def para(text):
 
 
 def builder_name(r):
+    """The configuration a scene line measures: the builder and its options. Every field that
+    tells two configurations of one builder apart belongs here (and nowhere else), so that the
+    tables keep them apart."""
     name = r["builder"]
     if r.get("implicit_leaf_size") and not r.get("implicit_auto", True):
         name += f" leaf {r['implicit_leaf_size']}"
+    if "width" in r:  # BuildOptions::width, the branching factor of the tree traced
+        name += f" width {r['width']}"
     return name
+
+
+def packet_size(r):
+    return r.get("packet_size", 1)
 
 
 def view_name(r):
@@ -98,9 +118,31 @@ def page(rows, command, sources):
         f"- peer: {start.get('embree') or 'none'}; clbvh {start.get('clbvh', '?')}",
         "",
     ]
-    # Embree's figures per view, quality and ray kind.
-    peer = {(view_name(r), r["quality"], r["ray_kind"]): r for r in embree}
+    # Embree's figures per view, quality, ray kind and packet size.
+    peer = {(view_name(r), r["quality"], r["ray_kind"], packet_size(r)): r for r in embree}
     views = list(OrderedDict.fromkeys(view_name(r) for r in scene))
+
+    out += ["## Ray sets", "",
+            para("Per view the rays of each kind, the same for every builder and for Embree: one "
+                 "camera ray per pixel, then one shadow ray (toward a point light, any hit) and "
+                 "one diffuse ray (cosine-distributed, closest hit) per primary hit on the default "
+                 "build. MRays/s below count these rays. Lines written before the sets held the "
+                 "primary hits only lack `primary_hits`; their shadow and diffuse sets held a "
+                 "placeholder ray for every miss, counted in their MRays/s."), ""]
+    set_rows = []
+    for v in views:
+        first = {}
+        for r in scene:
+            if view_name(r) == v:
+                first.setdefault(r["ray_kind"], r)
+        if not first:
+            continue
+        any_line = next(iter(first.values()))
+        set_rows.append([v, str(any_line["triangles"]),
+                         str(any_line["primary_hits"]) if "primary_hits" in any_line else "-"]
+                        + [str(first[k]["rays"]) if k in first else "-" for k in KINDS])
+    out += table(["view", "triangles", "primary hits"] + [f"{k} rays" for k in KINDS],
+                 set_rows) + [""]
 
     out += ["## Builds", "",
             para("Per view, each builder's build ms (median, min-max), SAH cost (cT = cI = 1) and "
@@ -121,8 +163,8 @@ def page(rows, command, sources):
                                num(r["sah_cost"], 4),
                                ratio(r["sah_cost"], r.get("embree_medium_sah"), False),
                                num(r["bytes_per_tri"]), str(r["depth"]), str(r["morton_bits"])])
-        for q in ["low", "medium", "high"]:
-            e = peer.get((v, q, "primary"))
+        for q in QUALITIES:
+            e = peer.get((v, q, "primary", 1))
             if e:
                 build_rows.append([v, f"Embree {q}", num(e["build_ms"]),
                                    f"{num(e['build_ms_min'])}-{num(e['build_ms_max'])}", "-",
@@ -133,13 +175,26 @@ def page(rows, command, sources):
     out += ["## Traversal", "",
             para("MRays/s per view, builder and traversal for each ray kind (primary: closest hit "
                  "of camera rays; shadow: any hit toward a light; diffuse: closest hit of one "
-                 "cosine-distributed ray per primary hit); in brackets the ratio to Embree MEDIUM "
-                 "on the same rays (above 1: faster). `*` marks the traversal the CPU "
-                 "device's defaults take for these rays (`packet` where `packets_auto` and the "
-                 "tree has packets, else `stack`; on other devices Auto takes `stackless`)."), ""]
+                 "cosine-distributed ray per primary hit), and beside each the ratio to Embree "
+                 "MEDIUM on the same rays, one ray at a time (rtcIntersect1, rtcOccluded1) and in "
+                 "packets of 16 (rtcIntersect16, rtcOccluded16), all hardware threads (above 1: "
+                 "faster). `*` marks the traversal the CPU device's defaults take for these rays "
+                 "(`packet` where `packets_auto` and the tree has packets, else `stack`; on other "
+                 "devices Auto takes `stackless`). The Embree rows give its own MRays/s per "
+                 "quality and query."), ""]
     speed = defaultdict(dict)
     for r in scene:
         speed[(view_name(r), builder_name(r), r["traversal"])][r["ray_kind"]] = r
+
+    def embree_medium(r, size):
+        """Embree MEDIUM's MRays/s on the rays of scene line r with packets of `size`: the
+        scene line's own copy, else the embree line's."""
+        field = "embree_medium_mrays_s" if size == 1 else "embree_medium_mrays16_s"
+        if r.get(field):
+            return r[field]
+        e = peer.get((view_name(r), "medium", r["ray_kind"], size))
+        return e["mrays_s"] if e else None
+
     trace_rows = []
     for v in views:
         for (view, b, t), by_kind in speed.items():
@@ -149,20 +204,27 @@ def page(rows, command, sources):
             for k in KINDS:
                 r = by_kind.get(k)
                 if r is None:
-                    cells.append("-")
+                    cells += ["-", "-", "-"]
                     continue
                 packet = r["packets_auto"] and (view, b, "packet") in speed
                 default = t == ("packet" if packet else "stack")
-                cells.append(num(r["mrays_s"]) + ratio(r["mrays_s"], r.get("embree_medium_mrays_s"))
-                             + (" *" if default else ""))
+                cells += [num(r["mrays_s"]) + (" *" if default else ""),
+                          ratio(r["mrays_s"], embree_medium(r, 1), False),
+                          ratio(r["mrays_s"], embree_medium(r, 16), False)]
             trace_rows.append([v, b, t] + cells)
-        for q in ["low", "medium", "high"]:
-            if (v, q, "primary") in peer:
-                trace_rows.append([v, f"Embree {q}", "rtcIntersect1/rtcOccluded1"]
-                                  + [num(peer[(v, q, k)]["mrays_s"]) if (v, q, k) in peer else "-"
-                                     for k in KINDS])
-    out += table(["view", "builder", "traversal"] + [f"{k} MRays/s" for k in KINDS],
-                 trace_rows) + [""]
+        for q in QUALITIES:
+            for size, query in QUERIES.items():
+                if not any((v, q, k, size) in peer for k in KINDS):
+                    continue
+                cells = []
+                for k in KINDS:
+                    e = peer.get((v, q, k, size))
+                    cells += [num(e["mrays_s"]) if e else "-", "-", "-"]
+                trace_rows.append([v, f"Embree {q}", query] + cells)
+    header = ["view", "builder", "traversal"]
+    for k in KINDS:
+        header += [f"{k} MRays/s", f"/ {embree_query(k, 1)}", f"/ {embree_query(k, 16)}"]
+    out += table(header, trace_rows) + [""]
 
     autos = [r for r in rows if r.get("bench") == "auto"]
     if autos:
@@ -177,14 +239,26 @@ def page(rows, command, sources):
 
     sampled = sum(r["sampled"] for r in scene)
     mismatches = sum(r["mismatches"] for r in scene)
-    medium = [r for r in embree if r["quality"] == "medium"]
     out += ["## Agreement", "",
             f"- against the brute-force oracle: {mismatches} mismatches in {sampled} sampled "
-            f"rays over {len(scene)} scene lines",
-            f"- Embree MEDIUM against clbvh: {sum(r['compared'] for r in medium)} results "
-            f"compared, {sum(r['hit_miss'] for r in medium)} hit/miss differences, "
-            f"{sum(r['t_beyond'] for r in medium)} with t beyond 1e-4, "
-            f"{sum(r['prim_differs'] for r in medium)} other triangles (ties at equal t)", ""]
+            f"rays over {len(scene)} scene lines"]
+    for size, query in QUERIES.items():
+        medium = [r for r in embree if r["quality"] == "medium" and packet_size(r) == size]
+        if medium:
+            out.append(f"- Embree MEDIUM ({query}) against clbvh: "
+                       f"{sum(r['compared'] for r in medium)} results compared, "
+                       f"{sum(r['hit_miss'] for r in medium)} hit/miss differences, "
+                       f"{sum(r['t_beyond'] for r in medium)} with t beyond 1e-4, "
+                       f"{sum(r['prim_differs'] for r in medium)} other triangles (ties at "
+                       "equal t)")
+    packets = [r for r in embree if packet_size(r) == 16 and "vs_single_t_beyond" in r]
+    if packets:
+        out.append(f"- Embree's packets against its single rays (every quality, "
+                   f"{QUERIES[16]} against {QUERIES[1]}): {sum(r['compared'] for r in packets)} "
+                   f"results compared, {sum(r['vs_single_hit_miss'] for r in packets)} hit/miss "
+                   f"differences, {sum(r['vs_single_t_beyond'] for r in packets)} with t beyond "
+                   f"1e-4, {sum(r['vs_single_prim_differs'] for r in packets)} other triangles")
+    out.append("")
 
     tuned = [r for r in rows if r.get("bench") == "wg_tuned"]
     totals = [r for r in rows if r.get("bench") == "tune_total"]
