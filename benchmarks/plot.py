@@ -39,6 +39,13 @@ BUILDER_STYLE = {
     "hlbvh": ("tab:orange", "s"),
     "implicit": ("tab:purple", "D"),
     "implicit_quantized": ("tab:pink", "d"),
+    "hlbvh_sah": ("tab:red", "s"),
+    "apetrei w4": ("tab:cyan", "o"),
+    "apetrei w8": ("tab:olive", "o"),
+    "hlbvh w4": ("tab:brown", "s"),
+    "hlbvh w8": ("tab:gray", "s"),
+    "hlbvh_sah w4": ("gold", "s"),
+    "hlbvh_sah w8": ("tab:green", "s"),
     "oibvh": ("tab:purple", "D"),
     "embree low": ("0.55", "v"),
     "embree medium": ("0.3", "^"),
@@ -104,6 +111,13 @@ def grid(n):
     return rows, cols
 
 
+def config_name(r):
+    """A scene line's builder with its width where the tree is wide ("apetrei w4"); the
+    binary trees keep the builder's name."""
+    w = r.get("width", 2)
+    return r["builder"] if w <= 2 else f"{r['builder']} w{w}"
+
+
 def scene_key(r):
     return r["scene"] if r.get("view", "outside") == "outside" else f"{r['scene']} (inside)"
 
@@ -113,7 +127,7 @@ def chart_build_vs_sah(rows, out, caption, wanted):
     points = defaultdict(OrderedDict)
     for r in rows:
         if r.get("bench") == "scene" and r.get("view") == "outside":
-            name = r["builder"]
+            name = config_name(r)
         elif r.get("bench") == "embree" and r.get("quality") and r.get("view") == "outside":
             name = "embree " + r["quality"]
         else:
@@ -154,7 +168,7 @@ def chart_time_to_image(rows, out, caption, wanted):
             continue
         default = "packet" if r.get("packets_auto") else "stack"
         if r.get("bench") == "scene" and r.get("traversal") == default and r.get("wg", 0) == 0:
-            name = r["builder"]
+            name = config_name(r)
         elif r.get("bench") == "embree" and r.get("quality") and packet_size(r) == 1:
             name = "embree " + r["quality"]
         elif r.get("bench") == "embree" and r.get("quality") == "medium":
@@ -189,11 +203,14 @@ def chart_time_to_image(rows, out, caption, wanted):
                     "--" if name.startswith("embree") else "-")
             ax.fill_between(counts, lo, hi, color=color, alpha=0.15, linewidth=0)
         pick = picks.get(scene)
-        # The builders' defaults and plain HLBVH (hlbvh_sah is HLBVH's default, cluster_sah).
-        three = [by_builder[n] for n in ("apetrei", "hlbvh", "hlbvh_sah", "implicit")
-                 if n in by_builder]
-        if pick and pick["picked"] in by_builder and three:
-            b, per = by_builder[pick["picked"]][0], by_builder[pick["picked"]][3]
+        # Every builder and width measured: Auto is compared with the best of them.
+        three = [c for n, c in by_builder.items() if not n.startswith("embree")]
+        picked = None
+        if pick:
+            w = pick.get("width", 2)
+            picked = pick["picked"] if w <= 2 else f"{pick['picked']} w{w}"
+        if picked in by_builder and three:
+            b, per = by_builder[picked][0], by_builder[picked][3]
             # Up to few_rays_limit rays, the pick when told the ray count (rays_per_build).
             few = pick.get("picked_few")
             limit = pick.get("few_rays_limit", 0) if few in by_builder else 0
@@ -203,13 +220,13 @@ def chart_time_to_image(rows, out, caption, wanted):
             worst = max(a / m for a, m in zip(auto_total, best))
             ax.plot(counts, [t / 1e3 for t in auto_total], color="black", linestyle=":",
                     linewidth=2.2, label=f"auto (= {few} to {limit:.0f} rays, then "
-                    f"{pick['picked']}), at most {worst:.2f}x the best builder" if limit else
-                    f"auto (= {pick['picked']}), at most {worst:.2f}x the best builder")
+                    f"{picked}), at most {worst:.2f}x the best builder" if limit else
+                    f"auto (= {picked}), at most {worst:.2f}x the best builder")
             n = scene_rays.get(scene, 0)
             here = ((fb + n * fper) if n <= limit else (b + n * per)) / min(
                 c[0] + n * c[3] for c in three)
-            print(f"time_to_image: {scene}: auto picks {pick['picked']}: {here:.2f}x the best "
-                  f"of apetrei/hlbvh/hlbvh_sah/implicit at the scene's {n} primary rays, at most "
+            print(f"time_to_image: {scene}: auto picks {picked}: {here:.2f}x the best "
+                  f"builder and width at the scene's {n} primary rays, at most "
                   f"{worst:.2f}x over 1e2-1e9 rays")
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -222,6 +239,47 @@ def chart_time_to_image(rows, out, caption, wanted):
         ax.axis("off")
     fig.suptitle("Time to image: build + primary rays (lower is better)")
     save(fig, out, "time_to_image", caption)
+
+
+def chart_speed_vs_memory(rows, out, caption, wanted):
+    # Per scene and ray kind, each builder and width with the library's default traversal (the
+    # stack kernel, in packets where Packets::Auto takes them) at the default work-group size:
+    # MRays/s against the tree's bytes per triangle (left) and its SAH cost (right); Embree
+    # MEDIUM's single-ray speed as a horizontal line.
+    kinds = ("primary", "shadow", "diffuse")
+    points = defaultdict(OrderedDict)
+    embree = {}
+    for r in rows:
+        if wanted and r.get("scene") not in wanted or r.get("ray_kind") not in kinds:
+            continue
+        key = (scene_key(r), r["ray_kind"])
+        default = "packet" if r.get("packets_auto") else "stack"
+        if r.get("bench") == "scene" and r.get("traversal") == default and r.get("wg", 0) == 0:
+            points[key].setdefault(config_name(r), (r["bytes_per_tri"], r["sah_cost"],
+                                                    r["mrays_s"]))
+        elif (r.get("bench") == "embree" and r.get("quality") == "medium"
+              and packet_size(r) == 1 and r.get("mrays_s")):
+            embree[key] = r["mrays_s"]
+    if not points:
+        return
+    keys = list(points)
+    fig, axes = plt.subplots(len(keys), 2, figsize=(9.2, 3.0 * len(keys)), squeeze=False)
+    for row, key in enumerate(keys):
+        for col, (index, label) in enumerate(((0, "bytes per triangle"), (1, "SAH cost"))):
+            ax = axes[row][col]
+            for name, p in points[key].items():
+                color, marker = style(name)
+                ax.plot([p[index]], [p[2]], marker, color=color, label=name)
+            if key in embree:
+                ax.axhline(embree[key], color="0.3", linestyle="--", label="embree medium")
+            ax.set_xlabel(label)
+            ax.set_ylabel(f"{key[1]} MRays/s")
+            ax.set_title(f"{key[0]}, {key[1]}")
+            ax.grid(True, alpha=0.3)
+            if row == 0 and col == 1:
+                ax.legend(fontsize=6)
+    fig.suptitle("Trace speed against memory and tree quality (upper left is better)")
+    save(fig, out, "speed_vs_memory", caption)
 
 
 def chart_wg_sweep(rows, out, caption):
@@ -345,6 +403,7 @@ def main():
     caption = machine_caption(rows)
     chart_build_vs_sah(rows, args.out, caption, wanted)
     chart_time_to_image(rows, args.out, caption, wanted)
+    chart_speed_vs_memory(rows, args.out, caption, wanted)
     chart_wg_sweep(rows, args.out, caption)
     chart_accuracy(rows, args.out, caption)
 

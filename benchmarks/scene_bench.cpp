@@ -173,21 +173,30 @@ int run_scene_bench(const BenchArgs& args) {
     unsigned implicit_leaf_size = 0;  // Implicit: BuildOptions::implicit.leaf_size (0: auto)
     bool cluster_sah = false;         // Hlbvh: BuildOptions::hlbvh.cluster_sah
     bool quantize = false;            // Implicit: BuildOptions::implicit.quantize
+    unsigned width = 2;               // BuildOptions::width: 2 (binary), 4 or 8
   };
+  // The binary trees of every builder, the wide trees (widths 4 and 8) of the explicit ones,
   // Implicit at every leaf size, and at the size it picks by itself with exact boxes (its
-  // default) and quantised; --quick keeps the three builders' defaults, HLBVH's cluster_sah and
-  // Implicit's quantised boxes, so that --quick finishes in a few minutes.
+  // default) and quantised; --quick keeps the three builders' binary defaults, HLBVH's
+  // cluster_sah, Implicit's quantised boxes and Apetrei's and HLBVH's wide trees, so that
+  // --quick finishes in a few minutes.
   const BuilderRun all_builders[] = {{"apetrei", Builder::Apetrei},
                                      {"hlbvh", Builder::Hlbvh},
                                      {"implicit", Builder::Implicit, 0},
                                      {"hlbvh_sah", Builder::Hlbvh, 0, true},
                                      {"implicit_quantized", Builder::Implicit, 0, false, true},
+                                     {"apetrei", Builder::Apetrei, 0, false, false, 4},
+                                     {"apetrei", Builder::Apetrei, 0, false, false, 8},
+                                     {"hlbvh", Builder::Hlbvh, 0, false, false, 4},
+                                     {"hlbvh", Builder::Hlbvh, 0, false, false, 8},
+                                     {"hlbvh_sah", Builder::Hlbvh, 0, true, false, 4},
+                                     {"hlbvh_sah", Builder::Hlbvh, 0, true, false, 8},
                                      {"implicit", Builder::Implicit, 1},
                                      {"implicit", Builder::Implicit, 2},
                                      {"implicit", Builder::Implicit, 4},
                                      {"implicit", Builder::Implicit, 8}};
   const std::span<const BuilderRun> builders(all_builders,
-                                             args.quick ? 5 : std::size(all_builders));
+                                             args.quick ? 8 : std::size(all_builders));
   Progress progress(scenes.size() * builders.size() * locals.size(), "bench ");
 
   if (!embree_available()) {
@@ -269,7 +278,8 @@ int run_scene_bench(const BenchArgs& args) {
       few.rays_per_build = std::max<std::uint64_t>(1, mesh.triangles.size() / 8);
       const Bvh::Stats told = timed(few, few_ms);
       std::cout << "{\"bench\":\"auto\"," << scene_head << ",\"picked\":\""
-                << name_of(plain.builder) << "\",\"morton_bits\":" << plain.morton_bits
+                << name_of(plain.builder) << "\",\"width\":" << plain.width
+                << ",\"morton_bits\":" << plain.morton_bits
                 << ",\"build_ms\":" << median(auto_ms)
                 << ",\"build_ms_min\":" << *std::min_element(auto_ms.begin(), auto_ms.end())
                 << ",\"build_ms_max\":" << *std::max_element(auto_ms.begin(), auto_ms.end())
@@ -284,6 +294,7 @@ int run_scene_bench(const BenchArgs& args) {
       bo.implicit.leaf_size = builder.implicit_leaf_size;
       bo.hlbvh.cluster_sah = builder.cluster_sah;
       bo.implicit.quantize = builder.quantize;
+      bo.width = builder.width;
       Bvh bvh = build(context, mesh, bo);  // warm-up: JIT and buffers
       std::vector<double> total, upload, bounds, codes, sort, tree, top, hash;
       for (int r = 0; r < runs; ++r) {
@@ -309,16 +320,24 @@ int run_scene_bench(const BenchArgs& args) {
                       (builder.builder == Builder::Implicit
                            ? " leaf " + std::to_string(builder.implicit_leaf_size)
                            : std::string()) +
+                      (builder.width > 2 ? " width " + std::to_string(builder.width)
+                                         : std::string()) +
                       ", local " + std::to_string(local));
         // The traversals, timed in alternation so that their ratios survive a noisy machine.
         // "stack" is the Stack kernel one ray per work-item with the device's default visit
         // (4-wide on CPUs), "stack2" the binary visit (TraceOptions::stack_width 2; on implicit
         // trees, which have one visit, the same kernel as "stack"), "packet" the Stack kernel
         // in packets of 8 rays (Packets::On; not on implicit trees, which have no packet
-        // kernel). The library's default (Packets::Auto) is one of "stack" and "packet".
+        // kernel). The library's default (Packets::Auto) is one of "stack" and "packet". On a
+        // wide tree "stack" and "packet" are kernels/trace/wide.cl and wide_packet.cl, and
+        // "stack2" and "stackless" would run "stack"'s kernel again: they are left out.
         const std::uint32_t depth = bvh.impl().info.depth;
         const unsigned width = detail::stack_width(context.impl(), TraceOptions{}, "bench");
         const bool explicit_tree = bvh.impl().binary() != nullptr;
+        const bool wide_tree = bvh.impl().wide() != nullptr;
+        // The wide kernels' stack: (child word, entry) pairs, trace/wide.cl.
+        const std::size_t wide_state = 8 + 8 * std::size_t{detail::stack_size_wide_tree(
+                                                   depth, std::max(4u, s.width))};
         struct TraversalRun {
           const char* name;
           Traversal traversal;
@@ -327,10 +346,11 @@ int run_scene_bench(const BenchArgs& args) {
           std::size_t state_bytes;  // per ray, beyond the ray and the closest hit
         } const traversals[] = {
             {"stack", Traversal::Stack, 0, Packets::Off,
-             detail::stack_state_bytes(depth, explicit_tree ? width : 2)},
+             wide_tree ? wide_state : detail::stack_state_bytes(depth, explicit_tree ? width : 2)},
             {"stack2", Traversal::Stack, 2, Packets::Off, detail::stack_state_bytes(depth, 2)},
             {"packet", Traversal::Stack, 0, Packets::On,
-             detail::stack_state_bytes(depth, 2) * 2 / detail::kPacketRays},
+             (wide_tree ? wide_state : detail::stack_state_bytes(depth, 2) * 2) /
+                 detail::kPacketRays},
             {"stackless", Traversal::Stackless, 0, Packets::Off,
              s.stackless.fallback ? detail::stack_state_bytes(depth, explicit_tree ? width : 2)
                                   : detail::kStacklessStateBytes}};
@@ -344,13 +364,17 @@ int run_scene_bench(const BenchArgs& args) {
           const Kind& kind = kinds[ki];
           // What Packets::Auto takes for these rays on this device (one answer per ray kind).
           const bool packets_auto =
-              explicit_tree &&
+              (explicit_tree || wide_tree) &&
               detail::use_packets(context.impl(), bvh.impl(), *kind.rays, TraceOptions{});
           constexpr int kTraversals = static_cast<int>(sizeof traversals / sizeof traversals[0]);
           std::vector<double> times[kTraversals];
           std::vector<Hit> hits[kTraversals];
           std::vector<std::uint8_t> occl[kTraversals];
           const auto skipped = [&](int t) {
+            if (wide_tree) {
+              return traversals[t].stack_width == 2 ||
+                     traversals[t].traversal == Traversal::Stackless;
+            }
             return !explicit_tree &&
                    (traversals[t].stack_width == 2 || traversals[t].packets == Packets::On);
           };
@@ -409,7 +433,7 @@ int run_scene_bench(const BenchArgs& args) {
             }
             std::ostringstream line;
             line << "{\"bench\":\"scene\"," << scene_head << ",\"builder\":\"" << builder.name
-                 << "\",\"implicit_leaf_size\":" << s.implicit.leaf_size << ",\"implicit_auto\":"
+                 << "\",\"width\":" << s.width << ",\"implicit_leaf_size\":" << s.implicit.leaf_size << ",\"implicit_auto\":"
                  << (builder.builder == Builder::Implicit && builder.implicit_leaf_size == 0
                          ? "true"
                          : "false")
