@@ -15,7 +15,8 @@
 // nearest first (equal entries keep slot order); leaves are intersected until the first
 // internal child, which is visited next, and the children behind it are pushed, the farthest
 // first. No child left: pop (entries now beyond the closest hit are dropped unread, popped
-// leaves intersected). The stack holds (child word, entry distance).
+// leaves intersected). The stack holds (child word, entry distance). Any hit takes the hit
+// children without a sort: the leaves first, then the internal ones in slot order.
 //
 // Build-time defines (set by the host, part of the program cache key):
 //   CLBVH_WIDTH  W, 4 or 8: the tree's width (default 4).
@@ -193,6 +194,46 @@ CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global con
       return true;
     }
     if (wide_leaf(ray, &s->hit, leaf_tris, order, w, any)) return false;
+  } else if (bits != 0 && any) {
+    // Any hit: the order matters only for how soon a hit ends the ray, and a hit never
+    // shortens the interval (it ends the ray), so nothing pushed is ever culled: the leaves
+    // first, then the first internal child, the others pushed, without a sort.
+    uint word[CLBVH_WIDTH];
+    float entry[CLBVH_WIDTH];
+#if CLBVH_WIDTH == 8
+    vstore8(words, 0, word);
+    vstore8(tnear, 0, entry);
+#else
+    vstore4(words, 0, word);
+    vstore4(tnear, 0, entry);
+#endif
+    uint internal = 0;
+    while (bits != 0) {
+      const uint k = 31u - clz(bits & (0u - bits));
+      bits &= bits - 1u;
+      if (!WIDE_IS_LEAF(word[k])) {
+        internal |= 1u << k;
+      } else if (wide_leaf(ray, &s->hit, leaf_tris, order, word[k], true)) {
+        return false;
+      }
+    }
+    if (internal != 0) {
+      const uint next = 31u - clz(internal & (0u - internal));
+      internal &= internal - 1u;
+      if (s->sp + popcount(internal) > STACK_SIZE) {
+        atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
+        return false;
+      }
+      while (internal != 0) {
+        const uint k = 31u - clz(internal);
+        internal &= ~(1u << k);
+        s->word[s->sp] = word[k];
+        s->entry[s->sp] = entry[k];
+        ++s->sp;
+      }
+      s->node = word[next];
+      return true;
+    }
   } else if (bits != 0) {
     uint word[CLBVH_WIDTH];
     float entry[CLBVH_WIDTH];
