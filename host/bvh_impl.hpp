@@ -87,7 +87,8 @@ struct ImplicitTree {
 /// deepest, over the same topology. BvhImpl::tris is empty (the sorted triangles are scratch).
 struct WideTree {
   std::uint32_t width = 4;  // 4 or 8
-  Buffer nodes;             // 7 width 32-bit words per node, level by level from the root
+  bool compressed = false;  // BuildOptions::wide.compress: CLBVH_WIDE_COMPRESSED_WORDS per node
+  Buffer nodes;             // 7 width 32-bit words per node (or compressed), level by level
   Buffer leaf_tris;         // float[9 prim_count + CLBVH_WIDE_LEAF_PAD], leaf-major and lane-wise
   // The first node of each level from the root, then the node count: level l holds the nodes
   // [level_first[l], level_first[l + 1]).

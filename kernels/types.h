@@ -214,6 +214,25 @@ typedef struct BkHashParams {
 /// The widest node.
 #define CLBVH_WIDE_MAX 8u
 
+/// Compressed 8-wide nodes (BuildOptions::wide.compress): 24 32-bit words (96 bytes) per node
+/// instead of 56, the children's boxes quantised to 8 bits per plane on a power-of-two grid
+/// over the node's own box (Ylitie, Karras & Laine 2017, "Efficient Incoherent Ray Traversal on
+/// GPUs Through Compressed Wide BVHs", section 3.1; the child words stay 32 bits each, so that a
+/// leaf keeps its sorted range, which the paper's 80 bytes give up for reordered triangles):
+///   words 0-2:   the origin p (float x, y, z), the lower corner of the node's box
+///   word 3:      byte a (a = 0, 1, 2): e_a + 127, the grid step 2^e_a of axis a; byte 3: 0
+///   words 4-15:  the quantised planes, 8 bytes each, byte c for child c: lo.x (words 4-5),
+///                lo.y (6-7), lo.z (8-9), hi.x (10-11), hi.y (12-13), hi.z (14-15)
+///   words 16-23: the child words, as in the full node
+/// Child c's box on axis a is lo = p_a + (float)qlo * 2^e_a, hi = p_a + (float)qhi * 2^e_a, the
+/// product exact and the sum rounded to nearest (no contraction), which is how the traversal
+/// decodes it: the builder takes for qlo (qhi) the largest (smallest) byte whose decoded value
+/// is <= (>=) the exact plane, so every decoded box contains its child's exact box and no ray
+/// misses what it hits with exact boxes (the same hits, bit for bit). A missing child has the
+/// word CLBVH_INVALID and zero bytes.
+#define CLBVH_WIDE_COMPRESSED_WORDS 24u
+#define CLBVH_WIDE_EXPONENT_BIAS 127
+
 /// The scalars of one level of the wide collapse and refit (build/wide.cl), by value.
 typedef struct WideLevel {
   uint width;       // 4 bytes: W, 4 or 8

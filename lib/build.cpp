@@ -99,6 +99,19 @@ void check_build_options(const Mesh& mesh, const BuildOptions& options) {
                     std::to_string(width),
                 "BuildOptions::width", std::to_string(width), "0 or 2 with Builder::Implicit");
   }
+  if (options.wide.compress && width != 0 && width != 8) {
+    throw Error(ErrorKind::InvalidArgument,
+                "build: BuildOptions::wide.compress stores 8-wide nodes: BuildOptions::width must "
+                "be 0 or 8 with it, not " +
+                    std::to_string(width),
+                "BuildOptions::width", std::to_string(width), "0 or 8 with wide.compress");
+  }
+  if (options.wide.compress && options.builder == Builder::Implicit) {
+    throw Error(ErrorKind::InvalidArgument,
+                "build: BuildOptions::wide.compress needs a wide tree, which Builder::Implicit "
+                "does not make",
+                "BuildOptions::wide.compress", "true", "false with Builder::Implicit");
+  }
   if (width > 2 && mesh.triangles.size() > CLBVH_WIDE_MAX_PRIMS) {
     throw Error(ErrorKind::InvalidArgument,
                 "build: a wide tree (BuildOptions::width " + std::to_string(width) +
@@ -227,7 +240,7 @@ Builder choose_builder(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, const Buil
     }
   }
   // An explicit wide tree needs an explicit builder's binary tree: Auto does not take Implicit.
-  const bool binary_ok = options.width == 0 || options.width == 2;
+  const bool binary_ok = (options.width == 0 || options.width == 2) && !options.wide.compress;
   return options.builder != Builder::Auto ? options.builder
          : few_rays && binary_ok          ? Builder::Implicit
          : codes.crowded                  ? Builder::Hlbvh
@@ -251,14 +264,15 @@ void run_builder(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, Builder builder,
   }
 }
 
-// BuildOptions::width resolved for `builder`: Implicit trees are binary; Auto takes the tuning
-// file's "bvh_width" for the device, else 4 with the cpu kernel shape and 2 with the gpu one
-// (docs/DECISIONS.md), and 2 above the wide trees' size limit.
+// BuildOptions::width resolved for `builder`: Implicit trees are binary; Auto takes 8 for
+// wide.compress, else the tuning file's "bvh_width" for the device, else default_width, and 2
+// above the wide trees' size limit.
 std::uint32_t resolve_width(const ContextImpl& ctx, const BuildOptions& options, Builder builder,
                             std::uint32_t n) {
   if (builder == Builder::Implicit) return 2;
   if (options.width != 0) return options.width;
   if (n > CLBVH_WIDE_MAX_PRIMS) return 2;
+  if (options.wide.compress) return 8;
   const auto& sizes = ctx.tuning().sizes;
   if (const auto it = sizes.find(std::string_view(kWidthTuningKey)); it != sizes.end()) {
     return static_cast<std::uint32_t>(it->second);

@@ -222,6 +222,7 @@ TraversalPlan plan_wide(ContextImpl& ctx, const BvhImpl& bvh, const WideTree& tr
   std::string defines =
       "-DCLBVH_WIDTH=" + std::to_string(tree.width) + " -DSTACK_SIZE=" + std::to_string(stack_size);
   if (options.counters != nullptr) defines += " -DCLBVH_STATS=1";
+  if (tree.compressed) defines += " -DCLBVH_WIDE_COMPRESSED=1";
   const char* name = packets
                          ? (query.any ? "traverse_wide_packet_any" : "traverse_wide_packet_closest")
                          : (query.any ? "traverse_wide_any" : "traverse_wide_closest");

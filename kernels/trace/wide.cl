@@ -24,6 +24,8 @@
 //                one level down, so (W - 1) x depth entries always suffice; the host passes
 //                that rounded up to 32, at least 64.
 //   CLBVH_STATS  1: the statistics variant, with one more argument (per-ray counters).
+//   CLBVH_WIDE_COMPRESSED  1: the nodes are compressed (width 8; kernels/types.h), each child
+//                box decoded at the fetch as the builder decoded it (wide_fetch).
 //
 // A push that would overflow sets CLBVH_STATUS_STACK_OVERFLOW in the status word and stops the
 // ray (the host raises clbvh::Error); it cannot happen with STACK_SIZE chosen as above.
@@ -62,6 +64,39 @@
 #else
 #error "CLBVH_WIDTH must be 4 or 8"
 #endif
+
+#ifndef CLBVH_WIDE_COMPRESSED
+#define CLBVH_WIDE_COMPRESSED 0
+#endif
+#if CLBVH_WIDE_COMPRESSED && CLBVH_WIDTH != 8
+#error "compressed wide nodes are 8-wide"
+#endif
+
+// The fetch of node `index`: its children's boxes lane-wise (lo[a], hi[a] on axis a) and child
+// words. Compressed: each plane p_a + (float)q * 2^e_a, the product exact and the sum rounded,
+// which is the box the builder checked to contain the child's exact one (kernels/types.h).
+CLBVH_INLINE void wide_fetch(__global const float* nodes, uint index, WF* lo, WF* hi, WU* words) {
+#if CLBVH_WIDE_COMPRESSED
+  __global const uint* node =
+      (__global const uint*)nodes + CLBVH_WIDE_COMPRESSED_WORDS * (size_t)index;
+  __global const uchar* q = (__global const uchar*)(node + 4);
+  const uint e = node[3];
+  for (uint a = 0; a < 3; ++a) {
+    const WF origin = (WF)(as_float(node[a]));
+    const WF step = (WF)(as_float(((e >> (8 * a)) & 0xFFu) << 23));  // 2^(byte - 127)
+    lo[a] = origin + convert_float8(vload8(a, q)) * step;
+    hi[a] = origin + convert_float8(vload8(3 + a, q)) * step;
+  }
+  *words = vload8(2, node);
+#else
+  __global const WF* node = (__global const WF*)nodes + 7 * (size_t)index;
+  for (uint a = 0; a < 3; ++a) {
+    lo[a] = node[a];
+    hi[a] = node[3 + a];
+  }
+  *words = AS_WU(node[6]);
+#endif
+}
 
 // The traversal state of one ray.
 typedef struct WideTraversal {
@@ -157,20 +192,22 @@ CLBVH_INLINE bool wide_leaf(const TraceRay* ray, RayHit* h, __global const float
 
 // One visit of internal node s->node (see the top of the file). Returns false when the ray is
 // done: stack empty, an any-hit found, or a stack overflow (flagged in *status).
-CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global const WF* nodes,
+CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global const float* nodes,
                              __global const float* leaf_tris, __global const uint* order, bool any,
                              __global uint* status) {
 #if CLBVH_STATS
   ++s->visits;
 #endif
-  __global const WF* node = nodes + 7 * (size_t)s->node;
+  WF lo[3], hi[3];
+  WU words;
+  wide_fetch(nodes, s->node, lo, hi, &words);
   WF tnear = (WF)(ray->box_tmin);
   WF tfar = (WF)(s->hit.box_tmax);
 #define WIDE_SLAB_AXIS(a, c)                                                                 \
   {                                                                                          \
     WF tn, tf;                                                                               \
-    WIDE_SLAB(node[c], node[3 + c], (WF)(ray->org.a), (WF)(ray->inv.a),                      \
-              (WF)(ray->inv_far.a), (WF)(ray->inv_back.a), (WI)(ray->neg.a), &tn, &tf);      \
+    WIDE_SLAB(lo[c], hi[c], (WF)(ray->org.a), (WF)(ray->inv.a), (WF)(ray->inv_far.a),        \
+              (WF)(ray->inv_back.a), (WI)(ray->neg.a), &tn, &tf);                            \
     tnear = select(tnear, tn, tn > tnear);                                                   \
     tfar = select(tfar, tf, tf < tfar);                                                      \
   }
@@ -178,7 +215,6 @@ CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global con
   WIDE_SLAB_AXIS(y, 1)
   WIDE_SLAB_AXIS(z, 2)
 #undef WIDE_SLAB_AXIS
-  const WU words = AS_WU(node[6]);
   uint bits = wide_bits((tnear <= tfar) & (words != (WU)(CLBVH_INVALID)));
   if (bits != 0 && (bits & (bits - 1u)) == 0) {
     // One child hit: no ordering, no push.
@@ -293,7 +329,7 @@ CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global con
 }
 
 // Work-item i (< ray_count) runs its ray's loop from the root, node 0, to the end.
-CLBVH_INLINE void wide_ray(uint i, __global const float8* rays, __global const WF* nodes,
+CLBVH_INLINE void wide_ray(uint i, __global const float8* rays, __global const float* nodes,
                            __global const float* leaf_tris, __global const uint* order, bool any,
                            __global uint* status, WideTraversal* s) {
   const float8 r = rays[i];
@@ -315,13 +351,13 @@ CLBVH_INLINE void wide_ray(uint i, __global const float8* rays, __global const W
 //   or past ray_count do nothing.
 // In:  [0] launch (TraceLaunch: ray_count; root and root_count unused, the root is node 0),
 //      [1] rays (float8: origin.xyz, tmin, dir.xyz, tmax; clbvh::Ray), [2] nodes (7 floatW per
-//      wide node), [3] leaf_tris (the leaf triangles, kernels/types.h), [4] order (caller
+//      wide node, or CLBVH_WIDE_COMPRESSED_WORDS words compressed), [3] leaf_tris (the leaf triangles, kernels/types.h), [4] order (caller
 //      triangle index per sorted position).
 // Out: [5] hits (float4: t, u, v, prim as uint bits; clbvh::Hit), [6] status (atomic_or of
 //      CLBVH_STATUS_STACK_OVERFLOW; the host zeroes it), [7] counters (CLBVH_STATS only: uint2
 //      node visits, triangle tests per ray).
 __kernel void traverse_wide_closest(TraceLaunch launch, __global const float8* rays,
-                                    __global const WF* nodes, __global const float* leaf_tris,
+                                    __global const float* nodes, __global const float* leaf_tris,
                                     __global const uint* order, __global float4* hits,
                                     __global uint* status STATS_ARG) {
   const uint i = get_global_id(0);
@@ -337,7 +373,7 @@ __kernel void traverse_wide_closest(TraceLaunch launch, __global const float8* r
 // within [tmin, tmax].
 // Out: [5] occluded (uchar: 1 hit, 0 none), [6] status, [7] counters as above.
 __kernel void traverse_wide_any(TraceLaunch launch, __global const float8* rays,
-                                __global const WF* nodes, __global const float* leaf_tris,
+                                __global const float* nodes, __global const float* leaf_tris,
                                 __global const uint* order, __global uchar* occluded,
                                 __global uint* status STATS_ARG) {
   const uint i = get_global_id(0);

@@ -14,6 +14,7 @@
 //
 // Build-time defines (set by the host, part of the program cache key):
 //   CLBVH_WIDTH  W, 4 or 8: the tree's width.
+//   CLBVH_WIDE_COMPRESSED  1: compressed 8-wide nodes (kernels/types.h), decoded per child.
 //   STACK_SIZE   entries of the packet's stack: a visit pushes at most W - 1 and descends one
 //                level, so the host's (W - 1) x depth bound of trace/wide.cl holds.
 // A push that would overflow sets CLBVH_STATUS_STACK_OVERFLOW and stops the packet (the host
@@ -27,6 +28,42 @@
 #if CLBVH_WIDTH != 4 && CLBVH_WIDTH != 8
 #error "CLBVH_WIDTH must be 4 or 8"
 #endif
+#ifndef CLBVH_WIDE_COMPRESSED
+#define CLBVH_WIDE_COMPRESSED 0
+#endif
+#if CLBVH_WIDE_COMPRESSED && CLBVH_WIDTH != 8
+#error "compressed wide nodes are 8-wide"
+#endif
+
+// Words per node, and the child words' offset in a node.
+#if CLBVH_WIDE_COMPRESSED
+#define WIDE_NODE_WORDS CLBVH_WIDE_COMPRESSED_WORDS
+#define WIDE_WORDS_AT 16u
+#else
+#define WIDE_NODE_WORDS (7u * CLBVH_WIDTH)
+#define WIDE_WORDS_AT (6u * CLBVH_WIDTH)
+#endif
+
+// Child c's box in node `n` (as trace/wide.cl's wide_fetch decodes a compressed one).
+CLBVH_INLINE void wide_packet_box_of(__global const float* n, uint c, float4* lo, float4* hi) {
+#if CLBVH_WIDE_COMPRESSED
+  __global const uint* node = (__global const uint*)n;
+  __global const uchar* q = (__global const uchar*)(node + 4);
+  const uint e = node[3];
+  float l[3], h[3];
+  for (uint a = 0; a < 3; ++a) {
+    const float origin = as_float(node[a]);
+    const float step = as_float(((e >> (8 * a)) & 0xFFu) << 23);
+    l[a] = origin + (float)q[8 * a + c] * step;
+    h[a] = origin + (float)q[8 * (3 + a) + c] * step;
+  }
+  *lo = (float4)(l[0], l[1], l[2], 0.0f);
+  *hi = (float4)(h[0], h[1], h[2], 0.0f);
+#else
+  *lo = (float4)(n[c], n[CLBVH_WIDTH + c], n[2 * CLBVH_WIDTH + c], 0.0f);
+  *hi = (float4)(n[3 * CLBVH_WIDTH + c], n[4 * CLBVH_WIDTH + c], n[5 * CLBVH_WIDTH + c], 0.0f);
+#endif
+}
 
 // The least of x over the lanes of m (+inf where m has none).
 inline float min_lanes8_of(float8 x, int8 m) {
@@ -51,18 +88,17 @@ CLBVH_INLINE void wide_packet_leaf(const PacketRays* p, PacketState* s,
 CLBVH_INLINE bool wide_packet_visit(const PacketRays* p, PacketState* s, uint* node,
                                     __global const float* nodes, __global const float* leaf_tris,
                                     __global const uint* order, bool any, __global uint* status) {
-  __global const float* n = nodes + 7 * CLBVH_WIDTH * (size_t)*node;
+  __global const float* n = nodes + WIDE_NODE_WORDS * (size_t)*node;
   float8 entry[CLBVH_WIDTH];
   int8 box[CLBVH_WIDTH];
   uint word[CLBVH_WIDTH];
   for (uint c = 0; c < CLBVH_WIDTH; ++c) {
-    word[c] = as_uint(n[6 * CLBVH_WIDTH + c]);
+    word[c] = as_uint(n[WIDE_WORDS_AT + c]);
     box[c] = (int8)(0);
     entry[c] = (float8)(INFINITY);
     if (word[c] == CLBVH_INVALID) continue;
-    const float4 lo = (float4)(n[c], n[CLBVH_WIDTH + c], n[2 * CLBVH_WIDTH + c], 0.0f);
-    const float4 hi =
-        (float4)(n[3 * CLBVH_WIDTH + c], n[4 * CLBVH_WIDTH + c], n[5 * CLBVH_WIDTH + c], 0.0f);
+    float4 lo, hi;
+    wide_packet_box_of(n, c, &lo, &hi);
     box[c] = packet_box(p, s->box_tmax, lo, hi, &entry[c]);
     if ((word[c] & CLBVH_WIDE_LEAF_BIT) != 0) {
       if (any_lanes8(box[c])) wide_packet_leaf(p, s, leaf_tris, order, word[c], box[c], any);

@@ -319,6 +319,18 @@ struct BuildOptions {
     /// pays it. true: by build() on every device (in build_ms). Implicit trees need no hash.
     bool hash_at_build = false;
   } stackless;
+
+  /// The knobs of the wide trees (width 4 and 8).
+  struct Wide {
+    /// Store each 8-wide node in 96 bytes instead of 224: its children's boxes quantised to 8
+    /// bits per plane on a power-of-two grid over the node's box, rounded outward, so no ray
+    /// misses what it hits with exact boxes (the same hits, bit for bit; Ylitie, Karras & Laine
+    /// 2017). For devices where memory bandwidth rules: fewer bytes per node fetch, a decode
+    /// per fetch, slightly looser boxes. Needs width 8 (Auto then takes 8; 4 or 2 is an Error).
+    /// Stats::wide.compressed says whether it happened: a node whose grid would overflow the
+    /// float range (a scene wider than about 1e36) keeps the tree uncompressed. Off by default.
+    bool compress = false;
+  } wide;
 };
 
 /// Per-ray traversal work, from the statistics variant of the traversal kernels.
@@ -506,6 +518,12 @@ class Bvh {
       /// Whether the boxes are stored quantised (BuildOptions::implicit.quantize).
       bool quantized = false;
     } implicit;
+
+    /// Figures of the wide trees (width 4 and 8).
+    struct Wide {
+      /// Whether the nodes are stored compressed (BuildOptions::wide.compress).
+      bool compressed = false;
+    } wide;
 
     /// Figures of Traversal::Stackless's perfect hash.
     struct Stackless {
