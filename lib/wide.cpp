@@ -52,19 +52,15 @@ std::size_t scan_local(ContextImpl& ctx, const BvhImpl& bvh) {
   return local;
 }
 
-// Makes `buffer` hold at least `needed` bytes keeping its first `used` bytes: a larger buffer
-// (at least twice the old) and a device copy where it is too small.
-void grow_keeping(ContextImpl& ctx, Buffer& buffer, std::size_t used, std::size_t needed,
-                  std::string_view what) {
-  if (needed <= buffer.capacity) return;
-  Buffer grown;
-  ctx.ensure(grown, std::max(needed, 2 * buffer.capacity), what);
-  if (used > 0) {
-    check(ctx.queue().enqueueCopyBuffer(buffer.mem, grown.mem, 0, 0, used), "clEnqueueCopyBuffer",
-          "growing the " + std::string(what));
-  }
-  ctx.pool()->give(buffer);
-  buffer = std::move(grown);
+// The most wide nodes a collapse of a binary tree of `inner` internal nodes (inner + 1
+// leaves) makes at width W. A node of s slots opened s - 1 binary internal nodes, each opened
+// once: the sum of s - 1 is inner. A node of fewer than W slots has only leaves, at least two,
+// so there are at most (inner + 1) / 2 of them, P; the full ones number at most
+// (inner - P) / (W - 1). Hence at most inner / (W - 1) + P (W - 2) / (W - 1) nodes in all.
+std::size_t most_wide_nodes(std::uint32_t inner, std::uint32_t width) {
+  const std::size_t i = inner;
+  const std::size_t bound = (2 * i + (i + 1) * (width - 2)) / (2 * (width - 1)) + 1;
+  return std::max<std::size_t>(1, std::min(i, bound));
 }
 
 // bvh.info of the wide tree from the per-node SAH terms and the root record the kernels left
@@ -118,12 +114,11 @@ double build_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, std::uint32_t w
   ctx.ensure(s.status, sizeof(cl_uint), "wide collapse status");
   ctx.fill(s.status, 0u, sizeof(cl_uint), "wide collapse status");
   ctx.ensure(s.pending, sizeof(cl_uint), "wide pending nodes");  // unused by the root level
-  // Every wide node opens a distinct binary internal node (a leaf root: one node); the first
-  // guess assumes full nodes, and the scratch grows (with a copy) past it.
-  const std::uint32_t most = std::max(bvh.info.inner_nodes, 1u);
-  const std::size_t guess = most / (width - 1) + 1;
-  grow_keeping(ctx, s.nodes, 0, guess * node_bytes, "wide nodes");
-  grow_keeping(ctx, s.costs, 0, guess * sizeof(float), "wide SAH terms");
+  // The nodes are collected in scratch sized for the most a tree of this size can have (the
+  // count is known only at the end), then copied out exactly.
+  const std::size_t most = most_wide_nodes(bvh.info.inner_nodes, width);
+  ctx.ensure(s.nodes, most * node_bytes, "wide nodes");
+  ctx.ensure(s.costs, most * sizeof(float), "wide SAH terms");
 
   cl::Kernel& open = ctx.kernel(kFile, "wide_collapse_open");
   cl::Kernel& link = ctx.kernel(kFile, "wide_collapse_link");
@@ -137,8 +132,6 @@ double build_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, std::uint32_t w
   std::uint32_t count = 1;
   while (true) {
     const std::size_t end = std::size_t{first} + count;
-    grow_keeping(ctx, s.nodes, first * node_bytes, end * node_bytes, "wide nodes");
-    grow_keeping(ctx, s.costs, first * sizeof(float), end * sizeof(float), "wide SAH terms");
     ctx.ensure(s.counts, count * sizeof(cl_uint), "wide level counts");
     ctx.ensure(s.offsets, count * sizeof(cl_uint), "wide level offsets");
     ctx.ensure(s.next, std::size_t{count} * width * sizeof(cl_uint), "wide pending nodes");
@@ -156,7 +149,8 @@ double build_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, std::uint32_t w
     if (total == 0) break;
     if (end + total > most) {
       throw Error("build: the wide collapse made more than " + std::to_string(most) +
-                  " nodes from a binary tree of as many (an internal error)");
+                  " nodes of width " + std::to_string(width) + " from a binary tree of " +
+                  std::to_string(bvh.info.inner_nodes) + " internal nodes (an internal error)");
     }
     first = static_cast<std::uint32_t>(end);
     count = total;

@@ -11,13 +11,14 @@
 // Boxes use min/max, not fmin/fmax: the vertices are finite (validate) and the empty box is
 // (+inf, -inf), so the NaN handling of fmin/fmax would only cost time.
 
-// One child slot of a wide node on its way to memory.
-typedef struct WideSlot {
-  float3 lo;
-  float3 hi;
-  uint ref;    // as BvhChild::ref
-  uint count;  // as BvhChild::count: 0 internal (ref = the binary node), > 0 a leaf
-} WideSlot;
+// The child slots of a wide node on their way to memory, one array per field.
+typedef struct WideSlots {
+  float3 lo[CLBVH_WIDE_MAX];
+  float3 hi[CLBVH_WIDE_MAX];
+  float area[CLBVH_WIDE_MAX];  // box_area, the greedy opening's key
+  uint ref[CLBVH_WIDE_MAX];    // as BvhChild::ref
+  uint count[CLBVH_WIDE_MAX];  // as BvhChild::count: 0 internal (ref: the binary node), > 0 leaf
+} WideSlots;
 
 // The box of the leaf of sorted positions [first, first + count) from its triangles, as the
 // binary builders compute a leaf's box, and the leaf's triangles rewritten lane-wise into
@@ -82,24 +83,26 @@ CLBVH_INLINE void wide_cost(ulong w, float3 lo, float3 hi, float leaf_terms, flo
 // (BvhChild count 0, ref CLBVH_INVALID: the builders leave none below the root) takes no slot;
 // a node with neither child (never built) leaves slot `at` empty (ref CLBVH_INVALID, count 0,
 // never opened again).
-CLBVH_INLINE uint wide_children(__global const BvhNode* bin, uint b, float scale, WideSlot* slots,
-                                float* areas, uint at, uint used) {
+CLBVH_INLINE uint wide_children(__global const BvhNode* bin, uint b, float scale, WideSlots* slots,
+                                uint at, uint used) {
   if (at < used) {
-    slots[at].ref = CLBVH_INVALID;
-    slots[at].count = 0;
-    areas[at] = -INFINITY;
+    slots->ref[at] = CLBVH_INVALID;
+    slots->count[at] = 0;
+    slots->area[at] = -INFINITY;
   }
   for (uint side = 0; side < 2; ++side) {
     __global const BvhChild* c = &bin[b].child[side];
-    if (c->count == 0 && c->ref == CLBVH_INVALID) continue;
-    WideSlot slot;
-    slot.lo = vload3(0, c->lo);
-    slot.hi = vload3(0, c->hi);
-    slot.ref = c->ref;
-    slot.count = c->count;
+    const uint ref = c->ref;
+    const uint count = c->count;
+    if (count == 0 && ref == CLBVH_INVALID) continue;
     if (at == used) ++used;  // the first child of the root, or the appended one
-    slots[at] = slot;
-    areas[at] = box_area(slot.lo, slot.hi, scale);
+    const float3 lo = vload3(0, c->lo);
+    const float3 hi = vload3(0, c->hi);
+    slots->lo[at] = lo;
+    slots->hi[at] = hi;
+    slots->ref[at] = ref;
+    slots->count[at] = count;
+    slots->area[at] = box_area(lo, hi, scale);
     at = used;
   }
   return used;
@@ -131,26 +134,25 @@ __kernel void wide_collapse_open(WideLevel level, uint root_ref, uint root_count
   const uint width = level.width;
   const ulong w = (ulong)level.first + i;
   const float scale = area_scale(bounds);
-  WideSlot slots[CLBVH_WIDE_MAX];
-  float areas[CLBVH_WIDE_MAX];
+  WideSlots slots;
   uint used = 0;
   if (w == 0 && root_count > 0) {
-    slots[0].ref = root_ref;
-    slots[0].count = root_count;
+    slots.ref[0] = root_ref;
+    slots.count[0] = root_count;
     used = 1;
   } else {
-    used = wide_children(bin, w == 0 ? root_ref : pending[i], scale, slots, areas, 0, 0);
+    used = wide_children(bin, w == 0 ? root_ref : pending[i], scale, &slots, 0, 0);
     while (used < width) {
       uint best = CLBVH_INVALID;
       float best_area = -1.0f;
       for (uint s = 0; s < used; ++s) {
-        if (slots[s].count == 0 && areas[s] > best_area) {
+        if (slots.count[s] == 0 && slots.area[s] > best_area) {
           best = s;
-          best_area = areas[s];
+          best_area = slots.area[s];
         }
       }
       if (best == CLBVH_INVALID) break;
-      used = wide_children(bin, slots[best].ref, scale, slots, areas, best, used);
+      used = wide_children(bin, slots.ref[best], scale, &slots, best, used);
     }
   }
   float3 lo = (float3)(INFINITY);
@@ -158,30 +160,30 @@ __kernel void wide_collapse_open(WideLevel level, uint root_ref, uint root_count
   float leaf_terms = 0.0f;
   uint internal = 0;
   for (uint s = 0; s < width; ++s) {
-    if (s >= used) {  // no child
+    uint ref = s < used ? slots.ref[s] : CLBVH_INVALID;
+    uint count = s < used ? slots.count[s] : 0;
+    if (count == 0 && ref == CLBVH_INVALID) {  // no child
       wide_store(nodes, w, width, s, (float3)(INFINITY), (float3)(-INFINITY), CLBVH_INVALID);
       continue;
     }
-    WideSlot c = slots[s];
-    uint word = c.ref;
-    if (c.count == 0 && c.ref == CLBVH_INVALID) {
-      wide_store(nodes, w, width, s, (float3)(INFINITY), (float3)(-INFINITY), CLBVH_INVALID);
-      continue;
-    }
-    if (c.count > 0) {
-      if (c.count > width) {
+    float3 l, h;
+    uint word = ref;
+    if (count > 0) {
+      if (count > width) {
         status[0] = CLBVH_WIDE_STATUS_LEAF;
-        c.count = width;  // keeps the writes inside the leaf's own floats
+        count = width;  // keeps the writes inside the leaf's own floats
       }
-      wide_leaf(tris, c.ref, c.count, leaf_tris, &c.lo, &c.hi);
-      word = CLBVH_WIDE_LEAF(c.ref, c.count);
-      leaf_terms += box_area(c.lo, c.hi, scale) * (float)c.count;
+      wide_leaf(tris, ref, count, leaf_tris, &l, &h);
+      word = CLBVH_WIDE_LEAF(ref, count);
+      leaf_terms += box_area(l, h, scale) * (float)count;
     } else {
+      l = slots.lo[s];
+      h = slots.hi[s];
       ++internal;
     }
-    lo = min(lo, c.lo);
-    hi = max(hi, c.hi);
-    wide_store(nodes, w, width, s, c.lo, c.hi, word);
+    lo = min(lo, l);
+    hi = max(hi, h);
+    wide_store(nodes, w, width, s, l, h, word);
   }
   counts[i] = internal;
   wide_cost(w, lo, hi, leaf_terms, scale, costs, root);
