@@ -108,6 +108,36 @@ CLBVH_INLINE uint wide_children(__global const BvhNode* bin, uint b, float scale
   return used;
 }
 
+// The CPU kernel shape's software prefetch for wide_collapse_open: a CPU device runs a group's
+// work-items one after another, and each one's binary nodes (and its leaves' triangles) lie
+// anywhere in memory, so each item waits for a chain of cache misses. Item i loads ahead for
+// the item WIDE_TOUCH_FAR places on (its binary node) and the one WIDE_TOUCH_NEAR places on (the
+// children of its node, loaded by the item WIDE_TOUCH_FAR - WIDE_TOUCH_NEAR before): their
+// misses overlap item i's work. Plain loads, not prefetch(), which an implementation may compile
+// to nothing; the caller feeds the returned word into an output under a condition that never
+// holds, so that the loads stay.
+#define WIDE_TOUCH_FAR 16u
+#define WIDE_TOUCH_NEAR 4u
+CLBVH_INLINE uint wide_touch_ahead(WideLevel level, uint i, __global const uint* pending,
+                                   __global const BvhNode* bin, __global const TriVerts* tris) {
+  uint touch = 0;
+  if (level.first == 0) return touch;  // the root level: one node, no pending list
+  if (i + WIDE_TOUCH_FAR < level.count) touch ^= bin[pending[i + WIDE_TOUCH_FAR]].child[0].ref;
+  if (i + WIDE_TOUCH_NEAR < level.count) {
+    const uint b = pending[i + WIDE_TOUCH_NEAR];
+    for (uint side = 0; side < 2; ++side) {
+      const uint ref = bin[b].child[side].ref;
+      const uint count = bin[b].child[side].count;
+      if (count > 0) {
+        touch ^= as_uint(tris[ref].v[0]);
+      } else if (ref != CLBVH_INVALID) {
+        touch ^= bin[ref].child[0].ref;
+      }
+    }
+  }
+  return touch;
+}
+
 // wide_collapse_open
 // Index space: level.count work-items (any local size), one per wide node w = level.first + i
 // of the level; level 0 is the root alone.
@@ -134,6 +164,11 @@ __kernel void wide_collapse_open(WideLevel level, uint root_ref, uint root_count
   const uint width = level.width;
   const ulong w = (ulong)level.first + i;
   const float scale = area_scale(bounds);
+#if CLBVH_GPU
+  const uint touch = 0;
+#else
+  const uint touch = wide_touch_ahead(level, i, pending, bin, tris);
+#endif
   WideSlots slots;
   uint used = 0;
   if (w == 0 && root_count > 0) {
@@ -185,7 +220,7 @@ __kernel void wide_collapse_open(WideLevel level, uint root_ref, uint root_count
     hi = max(hi, h);
     wide_store(nodes, w, width, s, l, h, word);
   }
-  counts[i] = internal;
+  counts[i] = internal + (touch == 0x9E3779B9u && width == 0 ? 1u : 0u);  // never: width 4 or 8
   wide_cost(w, lo, hi, leaf_terms, scale, costs, root);
 }
 
