@@ -473,11 +473,12 @@ class Bvh {
   /// (CHANGELOG.md), holding the same values as the new ones.
   struct Stats {
     std::size_t triangles = 0;           // primitives given
-    std::size_t nodes = 0;               // reachable internal nodes
+    std::size_t nodes = 0;               // reachable internal nodes (of `width` children)
     std::size_t leaves = 0;              // reachable leaves
     std::size_t depth = 0;               // internal nodes on the longest root-to-leaf path
     std::size_t bytes = 0;               // everything the BVH holds on the device
-    double sah_cost = 0.0;               // (sum inner areas + sum leaf area * prims) / root area
+    double sah_cost = 0.0;               // (sum inner areas + sum leaf area * prims) / root area,
+                                         // over the tree's nodes whatever its width
     double build_ms = 0.0;               // wall time of build(): mesh in, finished tree out
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
     unsigned morton_bits = 0;            // 30 or 63
