@@ -126,7 +126,7 @@ TraversalPlan plan_stack(ContextImpl& ctx, const BvhImpl& bvh, std::span<const R
 }
 
 // The stackless traversal of a binary tree with its hash (kernels/trace/stackless.cl,
-// lib/stackless.cpp).
+// lib/stackless.cpp), with the visit of TraceOptions::stack_width as the stack kernel's.
 void set_stackless_args(cl::Kernel& kernel, const BvhImpl& bvh, const QueryBuffers& q) {
   const BinaryTree& tree = *bvh.binary();
   const StacklessHash& hash = tree.hash;
@@ -145,7 +145,9 @@ TraversalPlan plan_stackless(ContextImpl& ctx, std::span<const Ray> rays,
                              const TraceOptions& options, const Query& query) {
   const bool stats = options.counters != nullptr;
   const char* name = query.any ? "traverse_bk_any" : "traverse_bk_closest";
-  cl::Kernel& kernel = ctx.kernel("trace/stackless.cl", name, stats ? "-DCLBVH_STATS=1" : "");
+  std::string defines = stats ? "-DCLBVH_STATS=1" : "";
+  if (stack_width(ctx, options, query.call) == 4) defines += " -DCLBVH_STACKLESS_WIDE=1";
+  cl::Kernel& kernel = ctx.kernel("trace/stackless.cl", name, defines);
   return {&kernel, name, rays.size(), set_stackless_args, 0, nullptr};
 }
 

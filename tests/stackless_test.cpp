@@ -103,6 +103,7 @@ TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
     TraceOptions stack = with(Traversal::Stack);
     stack.stack_width = 2;  // the binary visit: the same nodes in the same order, less culling
     TraceOptions bk = with(Traversal::Stackless);
+    bk.stack_width = 2;  // the binary stackless visit (the 4-wide one: WideVisit* below)
     stack.counters = &stack_counts;
     bk.counters = &bk_counts;
     if (any) {
@@ -306,6 +307,108 @@ TEST(Stackless, TreesUpToTheDepthLimitStayStackless) {
     }
   }
   EXPECT_TRUE(at_limit) << "no tree of exactly " << detail::kMaxStacklessDepth << " levels";
+}
+
+// --- The 4-wide visit (TraceOptions::stack_width 4, the cpu shape's default) ----------------
+
+// Stackless with the given visit width against the Stack kernel, closest and any hit, on
+// `rays`; `ctx` may be a Context whose kernels have a smaller postponed-node cache.
+void expect_width_matches_stack(Context& ctx, const Bvh& bvh, std::span<const Ray> rays,
+                                unsigned width, const std::string& what) {
+  TraceOptions bk = with(Traversal::Stackless);
+  bk.stack_width = width;
+  const TraceOptions stack = with(Traversal::Stack);
+  const std::vector<Hit> want = trace(ctx, bvh, rays, stack);
+  const std::vector<Hit> got = trace(ctx, bvh, rays, bk);
+  const std::vector<std::uint8_t> want_any = occluded(ctx, bvh, rays, stack);
+  const std::vector<std::uint8_t> got_any = occluded(ctx, bvh, rays, bk);
+  ASSERT_EQ(got.size(), rays.size()) << what;
+  std::size_t differ = 0, any_differ = 0;
+  for (std::size_t i = 0; i < rays.size(); ++i) {
+    if (!same_hit(got[i], want[i]) && ++differ <= 3) {
+      ADD_FAILURE() << what << ", width " << width << ": ray " << i << " stackless prim "
+                    << got[i].prim << " t " << got[i].t << ", stack prim " << want[i].prim << " t "
+                    << want[i].t;
+    }
+    any_differ += got_any[i] != want_any[i];
+  }
+  EXPECT_EQ(differ, 0u) << what << ", width " << width;
+  EXPECT_EQ(any_differ, 0u) << what << ", width " << width << ": any-hit answers";
+}
+
+// Both visits on every scene of the suite, both builders and leaf sizes (the Matches* tests
+// run the shape's default width only).
+TEST(Stackless, WideAndBinaryVisitsMatchTheStackOnEveryScene) {
+  Context& ctx = test::test_context();
+  for (const char* name :
+       {"icosphere", "random_soup", "closed_room", "teapot_in_stadium", "demo"}) {
+    const Case& c = scene_case(name);
+    for (const BuilderCase& b : kBuilders) {
+      for (const unsigned leaf : {1u, 4u}) {
+        BuildOptions options;
+        options.builder = b.builder;
+        options.max_leaf_size = leaf;
+        const Bvh bvh = build(ctx, c.mesh, options);
+        for (const unsigned width : {2u, 4u}) {
+          expect_width_matches_stack(
+              ctx, bvh, c.rays, width,
+              std::string(name) + " (" + b.name + ", max_leaf_size " + std::to_string(leaf) + ")");
+        }
+      }
+    }
+  }
+}
+
+// The 4-wide visit with a cache of one entry (the default is 4), so that most
+// backtracking goes through the hash and its re-test, including to opened children (which
+// then take all their internal children): the same hits.
+TEST(Stackless, WideVisitWithSmallCachesMatchesTheStack) {
+  for (const unsigned cache : {1u}) {
+    ContextOptions options;
+    options.build_options = "-DCLBVH_BK_CACHE=" + std::to_string(cache);
+    Context ctx(options);
+    for (const char* name : {"random_soup", "closed_room", "teapot_in_stadium"}) {
+      const Case& c = scene_case(name);
+      for (const unsigned leaf : {1u, 4u}) {
+        BuildOptions build_options;
+        build_options.max_leaf_size = leaf;
+        const Bvh bvh = build(ctx, c.mesh, build_options);
+        expect_width_matches_stack(ctx, bvh, c.rays, 4,
+                                   std::string(name) + ", cache " + std::to_string(cache) +
+                                       ", max_leaf_size " + std::to_string(leaf));
+      }
+    }
+  }
+}
+
+// The 4-wide visit descends two levels at a time: trees of every depth up to the limit, whose
+// leaves lie at odd and even depths and whose one-sided chains (a geometric series puts one
+// triangle per level beside the rest) give visits with one internal child, and the limit
+// itself, where a two-level descent reaches the deepest internal level (keys of 63 bits).
+TEST(Stackless, WideVisitOnDeepTreesAndChainsUpToTheDepthLimit) {
+  BuildOptions options;
+  options.morton_bits = MortonBits::Bits63;
+  Context& ctx = test::test_context();
+  std::size_t odd = 0, even = 0;
+  for (const std::uint32_t group : {1u, 2u, 3u, 4u, 8u, 16u, 32u, 64u}) {
+    for (const unsigned leaf : {1u, 2u, 4u}) {
+      options.max_leaf_size = leaf;
+      const Mesh mesh = geometric_series(group, 1);
+      const Bvh bvh = build(ctx, mesh, options);
+      const std::size_t depth = bvh.stats().depth;
+      if (depth > detail::kMaxStacklessDepth) continue;
+      (depth % 2 == 0 ? even : odd) += 1;
+      const std::vector<Ray> rays = deep_rays(mesh, 109);
+      for (const unsigned width : {2u, 4u}) {
+        expect_width_matches_stack(ctx, bvh, rays, width,
+                                   "geometric series, group " + std::to_string(group) +
+                                       ", max_leaf_size " + std::to_string(leaf) + ", depth " +
+                                       std::to_string(depth));
+      }
+    }
+  }
+  EXPECT_GT(odd, 0u) << "no tree of odd depth";
+  EXPECT_GT(even, 0u) << "no tree of even depth";
 }
 
 // --- The perfect hash ------------------------------------------------------------------------

@@ -41,8 +41,29 @@
 // monotonic, so a child box is never hit where its parent's box is missed).
 //
 // Caching the postponed node itself (not its parent) and re-testing only where a nearer hit
-// may cull is what makes this kernel faster than the stack kernel; a look-ahead lookup of the
-// next target gained nothing, so there is none (docs/DECISIONS.md).
+// may cull is what made the binary visit faster than the stack kernel's binary visit; a
+// look-ahead lookup of the next target gained nothing, so there is none (docs/DECISIONS.md).
+//
+// ---- The 4-wide visit (CLBVH_STACKLESS_WIDE; TraceOptions::stack_width 4) ----------------
+// The stack kernel's 4-wide visit (trace/stack.cl, traverse_visit4) applied to this state: the
+// node's internal children are opened and the up to four slots below them (grandchildren, or
+// a child itself where it is a leaf) tested in one vector step. Slot k = 2 i + j is child j of
+// child i, so entering an internal slot descends two levels at once: key = key << 2 | k,
+// trail = trail << 2 | (other child postponed ? 2 : 0) | (sibling slot postponed ? 1 : 0).
+// All hit leaf slots are intersected in the visit, nearest first (a leaf cannot be
+// postponed: backtracking reaches only nodes whose parent has two internal children, the
+// hashed ones). Of the hit internal slots still within the closest hit the nearest is
+// entered; its sibling slot is postponed as a node of its own, and the other child, where any
+// of its slots is an internal hit, as an "opened" child (bit in `opened`, parallel to trail):
+// revisiting it takes only its internal children, whose boxes were tested with the visit
+// (its leaves were intersected then, and its missed children stay missed, since the
+// closest hit only shrinks). The postponed nodes go into a cache of CLBVH_BK_CACHE entries
+// (the deepest postponed ones, with their mask and entry distance): a backtrack that finds
+// its node there needs no read, and culls it by comparing the entry distance with the
+// closest hit (the same answer as the box test, whose entry it is; for an opened child the
+// nearest of its hit slots). Past the cache, the hash and the box re-test as above; an
+// opened child then takes all its internal children. Hits bit-identical as above: only the
+// order of useful visits changes, and the tie rule does not depend on it.
 //
 // Depth: a node at internal level L (root 0) has a key of L + 1 bits, so 64-bit keys hold
 // trees of up to 64 internal levels; the host runs this kernel only for Stats::depth <= 63
@@ -50,13 +71,22 @@
 //
 // Lockstep: a lockstep formulation of this kernel (the group steps together, one visit per
 // step, three barriers and a local vote per step) was slower on PoCL (docs/DECISIONS.md). So
-// one formulation, as trace/stack.cl has.
+// one formulation per visit width, as trace/stack.cl has.
+//
+// Build-time defines (set by the host, part of the program cache key):
+//   CLBVH_STACKLESS_WIDE  1: the 4-wide visit (default 0: the binary visit).
+//   CLBVH_BK_CACHE        entries of the 4-wide visit's postponed-node cache (default 4).
+//   CLBVH_STATS           1: the statistics variant (see trace/hit.h).
 //
 // Tie rule and miss record: trace/hit.h (RayHit; smallest t, then smallest caller triangle index;
 // t = +inf, u = v = 0, prim = 0xFFFFFFFF).
 
 #include "bk_hash.h"
 #include "stackless.h"
+
+#ifndef CLBVH_STACKLESS_WIDE
+#define CLBVH_STACKLESS_WIDE 0
+#endif
 
 // The key -> node hash as the traversal kernels get it.
 typedef struct BkHash {
@@ -135,13 +165,211 @@ CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const f
   }
   return bk_backtrack(ray, s, nodes, hash, any);
 }
+#if CLBVH_STACKLESS_WIDE
+#include "box4.h"
+
+// Entries of the postponed-node cache, a power of two (tests set smaller ones, so that more
+// backtracking goes through the hash).
+#ifndef CLBVH_BK_CACHE
+#define CLBVH_BK_CACHE 4
+#endif
+#define BK_CACHE CLBVH_BK_CACHE
+
+// The 4-wide visit's traversal state (see the top of the file).
+typedef struct BkWide {
+  BkTraversal b;  // hit, node, key, trail (b.pending unused)
+  ulong opened;   // bit j: the postponed node of trail bit j is an opened child (see above)
+  uint mask;      // what of b.node to take: bits 0, 1 its children; bit 2: not its leaves
+  uint top;       // the cache's newest entry (a ring)
+  uint cached;    // entries in the cache
+  uint cache_node[BK_CACHE];   // the postponed nodes, the deepest at top
+  uint cache_mask[BK_CACHE];   // their masks (as `mask`)
+  float cache_entry[BK_CACHE]; // their entry distances when postponed
+} BkWide;
+
+// Postpones a node into the cache; a full cache forgets its oldest entry, which backtracking
+// then finds through the hash.
+
+inline void bk_push(BkWide* s, uint node, uint mask, float entry) {
+  s->top = (s->top + 1u) & (BK_CACHE - 1u);
+  s->cache_node[s->top] = node;
+  s->cache_mask[s->top] = mask;
+  s->cache_entry[s->top] = entry;
+  s->cached = min(s->cached + 1u, (uint)BK_CACHE);
+}
+
+// bk_backtrack for the 4-wide visit: the deepest postponed node is the cache's top while the
+// cache holds any, culled (without a read) where its entry distance is beyond the closest hit;
+// else it comes from the hash and its parent's child slot, re-tested as in bk_backtrack, and
+// an opened child takes only its internal children (its leaves were intersected when it was
+// opened). Left to the compiler to inline: one call site.
+inline bool bk_backtrack4(const TraceRay* ray, BkWide* s, __global const float4* nodes,
+                          const BkHash* hash, bool any) {
+  while (s->b.trail != 0) {
+    const uint up = (uint)clbvh_ctz64(s->b.trail);
+    s->b.trail = (s->b.trail >> up) ^ 1ul;
+    s->b.key = (s->b.key >> up) ^ 1ul;
+    const ulong opened = s->opened >> up;
+    s->opened = opened & ~1ul;
+    if (s->cached != 0) {
+      const uint t = s->top;
+      s->top = (t - 1u) & (BK_CACHE - 1u);
+      --s->cached;
+      if (!any && s->cache_entry[t] > s->b.hit.box_tmax) continue;
+      s->b.node = s->cache_node[t];
+      s->mask = s->cache_mask[t];
+      return true;
+    }
+    const uint parent = bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed,
+                                  s->b.key >> 1);
+    __global const float4* slot = nodes + 4 * (size_t)parent + 2 * (size_t)(s->b.key & 1ul);
+    const float4 lo = slot[0];
+    float entry;
+    if (any ||
+        intersect_box(ray, lo.xyz, slot[1].xyz, ray->box_tmin, s->b.hit.box_tmax, &entry)) {
+      s->b.node = as_uint(lo.w);
+      s->mask = (opened & 1ul) != 0 ? 7u : 3u;
+      return true;
+    }
+  }
+  return false;
+}
+
+// What a 4-wide visit leaves to do.
+#define BK_DONE 0       // the ray is done (an any-hit found)
+#define BK_DESCEND 1    // visit s->b.node next
+#define BK_BACKTRACK 2  // nothing entered: backtrack
+
+// One 4-wide visit of s->b.node (see the top of the file).
+CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, __global const float4* nodes,
+                            __global const float* tris, __global const uint* order, bool any,
+                            const BkHash* hash) {
+  __global const float4* node = nodes + 4 * (size_t)s->b.node;
+  float4 lo[4], hi[4];
+  uint child0, child1;
+  {
+    const float4 lo0 = node[0];
+    const float4 hi0 = node[1];
+    const float4 lo1 = node[2];
+    const float4 hi1 = node[3];
+    child0 = as_uint(lo0.w);
+    child1 = as_uint(lo1.w);
+    const uint count0 = as_uint(hi0.w);
+    const uint count1 = as_uint(hi1.w);
+    const uint mask = s->mask;
+    const bool take0 = (mask & 1u) != 0 && (count0 == 0 || (mask & 4u) == 0);
+    const bool take1 = (mask & 2u) != 0 && (count1 == 0 || (mask & 4u) == 0);
+    const bool open0 = take0 && count0 == 0 && child0 != CLBVH_INVALID;
+    const bool open1 = take1 && count1 == 0 && child1 != CLBVH_INVALID;
+    const float4 none_lo = (float4)(INFINITY, INFINITY, INFINITY, as_float(CLBVH_INVALID));
+    const float4 none_hi = (float4)(-INFINITY, -INFINITY, -INFINITY, 0.0f);
+    __global const float4* n0 = nodes + 4 * (size_t)(open0 ? child0 : 0u);
+    __global const float4* n1 = nodes + 4 * (size_t)(open1 ? child1 : 0u);
+    lo[0] = open0 ? n0[0] : take0 ? lo0 : none_lo;
+    hi[0] = open0 ? n0[1] : take0 ? hi0 : none_hi;
+    lo[1] = open0 ? n0[2] : none_lo;
+    hi[1] = open0 ? n0[3] : none_hi;
+    lo[2] = open1 ? n1[0] : take1 ? lo1 : none_lo;
+    hi[2] = open1 ? n1[1] : take1 ? hi1 : none_hi;
+    lo[3] = open1 ? n1[2] : none_lo;
+    hi[3] = open1 ? n1[3] : none_hi;
+#if CLBVH_STATS
+    s->b.visits += 1u + (open0 ? 1u : 0u) + (open1 ? 1u : 0u);
+#endif
+  }
+  const uint4 ref4 = as_uint4((float4)(lo[0].w, lo[1].w, lo[2].w, lo[3].w));
+  const uint4 count4 = as_uint4((float4)(hi[0].w, hi[1].w, hi[2].w, hi[3].w));
+  float4 entry4;
+  const int4 box = intersect_box4(
+      ray, (float4)(lo[0].x, lo[1].x, lo[2].x, lo[3].x),
+      (float4)(lo[0].y, lo[1].y, lo[2].y, lo[3].y), (float4)(lo[0].z, lo[1].z, lo[2].z, lo[3].z),
+      (float4)(hi[0].x, hi[1].x, hi[2].x, hi[3].x), (float4)(hi[0].y, hi[1].y, hi[2].y, hi[3].y),
+      (float4)(hi[0].z, hi[1].z, hi[2].z, hi[3].z), ray->box_tmin, s->b.hit.box_tmax, &entry4);
+  const int4 leaf4 = count4 != (uint4)(0u);
+  const int4 hit4 = box & (leaf4 | (ref4 != (uint4)(CLBVH_INVALID)));
+  const uint ref[4] = {ref4.s0, ref4.s1, ref4.s2, ref4.s3};
+  const uint count[4] = {count4.s0, count4.s1, count4.s2, count4.s3};
+  const float entry[4] = {entry4.s0, entry4.s1, entry4.s2, entry4.s3};
+  const uint bits = (hit4.s0 & 1u) | (hit4.s1 & 2u) | (hit4.s2 & 4u) | (hit4.s3 & 8u);
+  uint inner = bits & ~((leaf4.s0 & 1u) | (leaf4.s1 & 2u) | (leaf4.s2 & 4u) | (leaf4.s3 & 8u));
+  if (bits != 0 && (bits & (bits - 1u)) == 0) {
+    // One slot hit (the common case).
+    const uint k = 31u - clz(bits);
+    if (inner != 0) {
+      s->b.key = (s->b.key << 2) | (ulong)k;
+      s->b.trail <<= 2;
+      s->opened <<= 2;
+      s->b.node = ref[k];
+      s->mask = 3u;
+      return BK_DESCEND;
+    }
+    if (bk_intersect_leaf(ray, &s->b, tris, order, ref[k], count[k], any)) return BK_DONE;
+    return BK_BACKTRACK;
+  }
+  // All hit leaf slots, nearest first (a leaf cannot be postponed: no hash key leads to it).
+  uint leaves = bits & ~inner;
+  while (leaves != 0) {
+    // The nearest hit leaf slot left (the lowest slot on a tie).
+    uint k = clbvh_ctz32(leaves);
+    for (uint j = k + 1u; j < 4; ++j) {
+      if ((leaves & (1u << j)) != 0 && entry[j] < entry[k]) k = j;
+    }
+    leaves &= ~(1u << k);
+    if (entry[k] > s->b.hit.box_tmax) continue;
+    if (bk_intersect_leaf(ray, &s->b, tris, order, ref[k], count[k], any)) return BK_DONE;
+  }
+  // The hit internal slots still within the closest hit: enter the nearest (the lowest slot on
+  // a tie), postpone its sibling and the other child (with those of its slots).
+  for (uint j = 0; j < 4; ++j) {
+    if (entry[j] > s->b.hit.box_tmax) inner &= ~(1u << j);
+  }
+  if (inner == 0) return BK_BACKTRACK;
+  uint k = clbvh_ctz32(inner);
+  for (uint j = k + 1u; j < 4; ++j) {
+    if ((inner & (1u << j)) != 0 && entry[j] < entry[k]) k = j;
+  }
+  const uint sibling = k ^ 1u;
+  const bool postpone_sibling = (inner & (1u << sibling)) != 0;
+  const uint other = k < 2 ? inner >> 2 : inner & 3u;
+  if (other != 0) {
+    const float e0 = (other & 1u) != 0 ? entry[k < 2 ? 2 : 0] : INFINITY;
+    const float e1 = (other & 2u) != 0 ? entry[k < 2 ? 3 : 1] : INFINITY;
+    bk_push(s, k < 2 ? child1 : child0, other | 4u, min(e0, e1));
+  }
+  if (postpone_sibling) bk_push(s, ref[sibling], 3u, entry[sibling]);
+  s->b.key = (s->b.key << 2) | (ulong)k;
+  s->b.trail = (s->b.trail << 2) | (other != 0 ? 2ul : 0ul) | (postpone_sibling ? 1ul : 0ul);
+  s->opened = (s->opened << 2) | (other != 0 ? 2ul : 0ul);
+  s->b.node = ref[k];
+  s->mask = 3u;
+  return BK_DESCEND;
+}
+#endif  // CLBVH_STACKLESS_WIDE
+
 inline void bk_traverse_ray(float8 r, __global const float4* nodes, __global const float* tris,
                             __global const uint* order, uint root, uint root_count, bool any,
                             const BkHash* hash, BkTraversal* s) {
   TraceRay ray;
+#if CLBVH_STACKLESS_WIDE
+  BkWide w;
+  w.opened = 0;
+  w.mask = 3u;
+  w.top = 0;
+  w.cached = 0;
+  const bool go = bk_start(r, &ray, &w.b, tris, order, root, root_count, any);
+  if (go) {
+    for (;;) {
+      const uint step = bk_visit4(&ray, &w, nodes, tris, order, any, hash);
+      if (step == BK_DONE || (step == BK_BACKTRACK && !bk_backtrack4(&ray, &w, nodes, hash, any)))
+        break;
+    }
+  }
+  *s = w.b;
+#else
   if (!bk_start(r, &ray, s, tris, order, root, root_count, any)) return;
   while (bk_visit(&ray, s, nodes, tris, order, any, hash)) {
   }
+#endif
 }
 
 // traverse_bk_closest
