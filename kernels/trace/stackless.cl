@@ -45,25 +45,25 @@
 // look-ahead lookup of the next target gained nothing, so there is none (docs/DECISIONS.md).
 //
 // ---- The 4-wide visit (CLBVH_STACKLESS_WIDE; TraceOptions::stack_width 4) ----------------
-// The stack kernel's 4-wide visit (trace/stack.cl, traverse_visit4) applied to this state: the
+// The stack kernel's 4-wide visit (trace/stack.cl, traverse_visit4) over this state: the
 // node's internal children are opened and the up to four slots below them (grandchildren, or
 // a child itself where it is a leaf) tested in one vector step. Slot k = 2 i + j is child j of
 // child i, so entering an internal slot descends two levels at once: key = key << 2 | k,
 // trail = trail << 2 | (other child postponed ? 2 : 0) | (sibling slot postponed ? 1 : 0).
-// All hit leaf slots are intersected in the visit, nearest first (a leaf cannot be
-// postponed: backtracking reaches only nodes whose parent has two internal children, the
-// hashed ones). Of the hit internal slots still within the closest hit the nearest is
-// entered; its sibling slot is postponed as a node of its own, and the other child, where any
-// of its slots is an internal hit, as an "opened" child (bit in `opened`, parallel to trail):
-// revisiting it takes only its internal children, whose boxes were tested with the visit
-// (its leaves were intersected then, and its missed children stay missed, since the
-// closest hit only shrinks). The postponed nodes go into a cache of CLBVH_BK_CACHE entries
-// (the deepest postponed ones, with their mask and entry distance): a backtrack that finds
-// its node there needs no read, and culls it by comparing the entry distance with the
-// closest hit (the same answer as the box test, whose entry it is; for an opened child the
-// nearest of its hit slots). Past the cache, the hash and the box re-test as above; an
-// opened child then takes all its internal children. Hits bit-identical as above: only the
-// order of useful visits changes, and the tie rule does not depend on it.
+// As in the stack kernel, the hit slots are taken nearest first: leaves are intersected up to
+// the first internal slot, which is entered. Of the slots behind it (still within the closest
+// hit), the sibling slot is postponed where it is internal, and the other child's slots
+// postpone the other child, with a mask of those slots: revisiting it fetches it again and
+// takes only them (the rest were missed, and stay missed as the closest hit only shrinks, or
+// were intersected). A leaf sibling or a leaf child behind is intersected in the visit: a leaf
+// cannot be postponed, since backtracking reaches only nodes whose parent has two internal
+// children (the hashed ones). The postponed nodes go into a cache of CLBVH_BK_CACHE entries
+// (the deepest postponed ones, with mask and entry distance): a backtrack that finds its node
+// there needs no read, and culls it by comparing the entry distance with the closest hit (the
+// box test's answer, whose entry it is; for the other child, its nearest postponed slot's).
+// Past the cache, the hash and the re-test as above, and the node takes all its children (a
+// leaf tested again gives the same hit). Hits bit-identical as above: only the order of useful
+// visits changes, and the tie rule does not depend on it.
 //
 // Depth: a node at internal level L (root 0) has a key of L + 1 bits, so 64-bit keys hold
 // trees of up to 64 internal levels; the host runs this kernel only for Stats::depth <= 63
@@ -178,46 +178,48 @@ CLBVH_INLINE bool bk_visit(const TraceRay* ray, BkTraversal* s, __global const f
 // The 4-wide visit's traversal state (see the top of the file).
 typedef struct BkWide {
   BkTraversal b;  // hit, node, key, trail (b.pending unused)
-  ulong opened;   // bit j: the postponed node of trail bit j is an opened child (see above)
-  uint mask;      // what of b.node to take: bits 0, 1 its children; bit 2: not its leaves
+  uint mask;      // the children of b.node to take (bits 0, 1)
   uint top;       // the cache's newest entry (a ring)
   uint cached;    // entries in the cache
-  uint cache_node[BK_CACHE];   // the postponed nodes, the deepest at top
-  uint cache_mask[BK_CACHE];   // their masks (as `mask`)
-  float cache_entry[BK_CACHE]; // their entry distances when postponed
 } BkWide;
+
+// The postponed-node cache, apart from BkWide so that the compiler can keep BkWide's fields in
+// registers (a private array indexed at run time lives in memory, and with it the struct that
+// holds it).
+typedef struct BkCache {
+  uint node[BK_CACHE];   // the postponed nodes, the deepest at BkWide::top
+  uint mask[BK_CACHE];   // their masks (as BkWide::mask)
+  float entry[BK_CACHE]; // their entry distances when postponed
+} BkCache;
 
 // Postpones a node into the cache; a full cache forgets its oldest entry, which backtracking
 // then finds through the hash.
 
-inline void bk_push(BkWide* s, uint node, uint mask, float entry) {
+inline void bk_push(BkWide* s, BkCache* c, uint node, uint mask, float entry) {
   s->top = (s->top + 1u) & (BK_CACHE - 1u);
-  s->cache_node[s->top] = node;
-  s->cache_mask[s->top] = mask;
-  s->cache_entry[s->top] = entry;
+  c->node[s->top] = node;
+  c->mask[s->top] = mask;
+  c->entry[s->top] = entry;
   s->cached = min(s->cached + 1u, (uint)BK_CACHE);
 }
 
 // bk_backtrack for the 4-wide visit: the deepest postponed node is the cache's top while the
 // cache holds any, culled (without a read) where its entry distance is beyond the closest hit;
 // else it comes from the hash and its parent's child slot, re-tested as in bk_backtrack, and
-// an opened child takes only its internal children (its leaves were intersected when it was
-// opened). Left to the compiler to inline: one call site.
-inline bool bk_backtrack4(const TraceRay* ray, BkWide* s, __global const float4* nodes,
+// takes all its children. Left to the compiler to inline: one call site.
+inline bool bk_backtrack4(const TraceRay* ray, BkWide* s, BkCache* c, __global const float4* nodes,
                           const BkHash* hash, bool any) {
   while (s->b.trail != 0) {
     const uint up = (uint)clbvh_ctz64(s->b.trail);
     s->b.trail = (s->b.trail >> up) ^ 1ul;
     s->b.key = (s->b.key >> up) ^ 1ul;
-    const ulong opened = s->opened >> up;
-    s->opened = opened & ~1ul;
     if (s->cached != 0) {
       const uint t = s->top;
       s->top = (t - 1u) & (BK_CACHE - 1u);
       --s->cached;
-      if (!any && s->cache_entry[t] > s->b.hit.box_tmax) continue;
-      s->b.node = s->cache_node[t];
-      s->mask = s->cache_mask[t];
+      if (!any && c->entry[t] > s->b.hit.box_tmax) continue;
+      s->b.node = c->node[t];
+      s->mask = c->mask[t];
       return true;
     }
     const uint parent = bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed,
@@ -228,7 +230,7 @@ inline bool bk_backtrack4(const TraceRay* ray, BkWide* s, __global const float4*
     if (any ||
         intersect_box(ray, lo.xyz, slot[1].xyz, ray->box_tmin, s->b.hit.box_tmax, &entry)) {
       s->b.node = as_uint(lo.w);
-      s->mask = (opened & 1ul) != 0 ? 7u : 3u;
+      s->mask = 3u;
       return true;
     }
   }
@@ -241,12 +243,13 @@ inline bool bk_backtrack4(const TraceRay* ray, BkWide* s, __global const float4*
 #define BK_BACKTRACK 2  // nothing entered: backtrack
 
 // One 4-wide visit of s->b.node (see the top of the file).
-CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, __global const float4* nodes,
+CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, BkCache* c, __global const float4* nodes,
                             __global const float* tris, __global const uint* order, bool any,
                             const BkHash* hash) {
   __global const float4* node = nodes + 4 * (size_t)s->b.node;
   float4 lo[4], hi[4];
   uint child0, child1;
+  bool open0, open1;  // the children opened (internal and taken)
   {
     const float4 lo0 = node[0];
     const float4 hi0 = node[1];
@@ -257,10 +260,10 @@ CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, __global const float
     const uint count0 = as_uint(hi0.w);
     const uint count1 = as_uint(hi1.w);
     const uint mask = s->mask;
-    const bool take0 = (mask & 1u) != 0 && (count0 == 0 || (mask & 4u) == 0);
-    const bool take1 = (mask & 2u) != 0 && (count1 == 0 || (mask & 4u) == 0);
-    const bool open0 = take0 && count0 == 0 && child0 != CLBVH_INVALID;
-    const bool open1 = take1 && count1 == 0 && child1 != CLBVH_INVALID;
+    const bool take0 = (mask & 1u) != 0;
+    const bool take1 = (mask & 2u) != 0;
+    open0 = take0 && count0 == 0 && child0 != CLBVH_INVALID;
+    open1 = take1 && count1 == 0 && child1 != CLBVH_INVALID;
     const float4 none_lo = (float4)(INFINITY, INFINITY, INFINITY, as_float(CLBVH_INVALID));
     const float4 none_hi = (float4)(-INFINITY, -INFINITY, -INFINITY, 0.0f);
     __global const float4* n0 = nodes + 4 * (size_t)(open0 ? child0 : 0u);
@@ -298,7 +301,6 @@ CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, __global const float
     if (inner != 0) {
       s->b.key = (s->b.key << 2) | (ulong)k;
       s->b.trail <<= 2;
-      s->opened <<= 2;
       s->b.node = ref[k];
       s->mask = 3u;
       return BK_DESCEND;
@@ -306,40 +308,51 @@ CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, __global const float
     if (bk_intersect_leaf(ray, &s->b, tris, order, ref[k], count[k], any)) return BK_DONE;
     return BK_BACKTRACK;
   }
-  // All hit leaf slots, nearest first (a leaf cannot be postponed: no hash key leads to it).
-  uint leaves = bits & ~inner;
-  while (leaves != 0) {
-    // The nearest hit leaf slot left (the lowest slot on a tie).
-    uint k = clbvh_ctz32(leaves);
-    for (uint j = k + 1u; j < 4; ++j) {
-      if ((leaves & (1u << j)) != 0 && entry[j] < entry[k]) k = j;
+  // The hit slots by entry distance, nearest first (equal entries keep slot order).
+  uint slot[4];
+  uint m = 0;
+  for (uint k = 0; k < 4; ++k) {
+    if ((bits & (1u << k)) == 0) continue;
+    uint j = m++;
+    while (j > 0 && entry[slot[j - 1]] > entry[k]) {
+      slot[j] = slot[j - 1];
+      --j;
     }
-    leaves &= ~(1u << k);
-    if (entry[k] > s->b.hit.box_tmax) continue;
-    if (bk_intersect_leaf(ray, &s->b, tris, order, ref[k], count[k], any)) return BK_DONE;
+    slot[j] = k;
   }
-  // The hit internal slots still within the closest hit: enter the nearest (the lowest slot on
-  // a tie), postpone its sibling and the other child (with those of its slots).
-  for (uint j = 0; j < 4; ++j) {
-    if (entry[j] > s->b.hit.box_tmax) inner &= ~(1u << j);
+  // Leaves are intersected up to the first internal slot, which is entered.
+  uint j = 0;
+  for (; j < m; ++j) {
+    const uint q = slot[j];
+    if (entry[q] > s->b.hit.box_tmax) return BK_BACKTRACK;  // culled, and so is the rest
+    if (count[q] == 0) break;
+    if (bk_intersect_leaf(ray, &s->b, tris, order, ref[q], count[q], any)) return BK_DONE;
   }
-  if (inner == 0) return BK_BACKTRACK;
-  uint k = clbvh_ctz32(inner);
-  for (uint j = k + 1u; j < 4; ++j) {
-    if ((inner & (1u << j)) != 0 && entry[j] < entry[k]) k = j;
+  if (j == m) return BK_BACKTRACK;
+  const uint k = slot[j];
+  // The slots behind it: its sibling slot is postponed where internal, the other child's slots
+  // postpone the other child (those slots its mask), a leaf sibling or leaf child is
+  // intersected (a leaf cannot be postponed: no hash key leads to it).
+  bool postpone_sibling = false;
+  uint other = 0;
+  float other_entry = INFINITY;
+  for (++j; j < m; ++j) {
+    const uint q = slot[j];
+    if (entry[q] > s->b.hit.box_tmax) break;
+    if ((q >> 1) != (k >> 1) && (k < 2 ? open1 : open0)) {
+      if (other == 0) other_entry = entry[q];
+      other |= 1u << (q & 1u);
+    } else if (count[q] == 0) {
+      postpone_sibling = true;
+    } else if (bk_intersect_leaf(ray, &s->b, tris, order, ref[q], count[q], any)) {
+      return BK_DONE;
+    }
   }
   const uint sibling = k ^ 1u;
-  const bool postpone_sibling = (inner & (1u << sibling)) != 0;
-  const uint other = k < 2 ? inner >> 2 : inner & 3u;
-  if (other != 0) {
-    const float e0 = (other & 1u) != 0 ? entry[k < 2 ? 2 : 0] : INFINITY;
-    const float e1 = (other & 2u) != 0 ? entry[k < 2 ? 3 : 1] : INFINITY;
-    bk_push(s, k < 2 ? child1 : child0, other | 4u, min(e0, e1));
-  }
-  if (postpone_sibling) bk_push(s, ref[sibling], 3u, entry[sibling]);
+  if (other != 0) bk_push(s, c, k < 2 ? child1 : child0, other, other_entry);
+  if (postpone_sibling) bk_push(s, c, ref[sibling], 3u, entry[sibling]);
   s->b.key = (s->b.key << 2) | (ulong)k;
   s->b.trail = (s->b.trail << 2) | (other != 0 ? 2ul : 0ul) | (postpone_sibling ? 1ul : 0ul);
-  s->opened = (s->opened << 2) | (other != 0 ? 2ul : 0ul);
   s->b.node = ref[k];
   s->mask = 3u;
   return BK_DESCEND;
@@ -352,15 +365,15 @@ inline void bk_traverse_ray(float8 r, __global const float4* nodes, __global con
   TraceRay ray;
 #if CLBVH_STACKLESS_WIDE
   BkWide w;
-  w.opened = 0;
+  BkCache cache;
   w.mask = 3u;
   w.top = 0;
   w.cached = 0;
   const bool go = bk_start(r, &ray, &w.b, tris, order, root, root_count, any);
   if (go) {
     for (;;) {
-      const uint step = bk_visit4(&ray, &w, nodes, tris, order, any, hash);
-      if (step == BK_DONE || (step == BK_BACKTRACK && !bk_backtrack4(&ray, &w, nodes, hash, any)))
+      const uint step = bk_visit4(&ray, &w, &cache, nodes, tris, order, any, hash);
+      if (step == BK_DONE || (step == BK_BACKTRACK && !bk_backtrack4(&ray, &w, &cache, nodes, hash, any)))
         break;
     }
   }
