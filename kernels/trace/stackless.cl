@@ -206,8 +206,8 @@ inline void bk_push(BkWide* s, BkCache* c, uint node, uint mask, float entry) {
 // bk_backtrack for the 4-wide visit: the deepest postponed node is the cache's top while the
 // cache holds any, culled (without a read) where its entry distance is beyond the closest hit;
 // else it comes from the hash and its parent's child slot, re-tested as in bk_backtrack, and
-// takes all its children. Left to the compiler to inline: one call site.
-inline bool bk_backtrack4(const TraceRay* ray, BkWide* s, BkCache* c, __global const float4* nodes,
+// takes all its children. Forced inline (one call site; docs/DECISIONS.md).
+CLBVH_INLINE bool bk_backtrack4(const TraceRay* ray, BkWide* s, BkCache* c, __global const float4* nodes,
                           const BkHash* hash, bool any) {
   while (s->b.trail != 0) {
     const uint up = (uint)clbvh_ctz64(s->b.trail);
