@@ -64,6 +64,31 @@ struct BuilderCase {
 };
 constexpr BuilderCase kBuilders[] = {{"apetrei", Builder::Apetrei}, {"hlbvh", Builder::Hlbvh}};
 
+// Stackless with the given visit width against the Stack kernel, closest and any hit, on
+// `rays`; `ctx` may be a Context whose kernels have a smaller postponed-node cache.
+void expect_width_matches_stack(Context& ctx, const Bvh& bvh, std::span<const Ray> rays,
+                                unsigned width, const std::string& what) {
+  TraceOptions bk = with(Traversal::Stackless);
+  bk.stack_width = width;
+  const TraceOptions stack = with(Traversal::Stack);
+  const std::vector<Hit> want = trace(ctx, bvh, rays, stack);
+  const std::vector<Hit> got = trace(ctx, bvh, rays, bk);
+  const std::vector<std::uint8_t> want_any = occluded(ctx, bvh, rays, stack);
+  const std::vector<std::uint8_t> got_any = occluded(ctx, bvh, rays, bk);
+  ASSERT_EQ(got.size(), rays.size()) << what;
+  std::size_t differ = 0, any_differ = 0;
+  for (std::size_t i = 0; i < rays.size(); ++i) {
+    if (!same_hit(got[i], want[i]) && ++differ <= 3) {
+      ADD_FAILURE() << what << ", width " << width << ": ray " << i << " stackless prim "
+                    << got[i].prim << " t " << got[i].t << ", stack prim " << want[i].prim << " t "
+                    << want[i].t;
+    }
+    any_differ += got_any[i] != want_any[i];
+  }
+  EXPECT_EQ(differ, 0u) << what << ", width " << width;
+  EXPECT_EQ(any_differ, 0u) << what << ", width " << width << ": any-hit answers";
+}
+
 void check_scene(const std::string& name) {
   const Case& c = scene_case(name);
   std::size_t hits = 0;
@@ -80,6 +105,10 @@ void check_scene(const std::string& name) {
       const std::string what = name + " (" + b.name + ", max_leaf_size " + std::to_string(leaf) +
                                ", depth " + std::to_string(bvh.stats().depth) + ")";
       expect_stackless_matches_stack(ctx, bvh, c.mesh, c.rays, c.expected, what);
+      // Both visits (the line above runs the kernel shape's default width only).
+      for (const unsigned width : {2u, 4u}) {
+        expect_width_matches_stack(ctx, bvh, c.rays, width, what);
+      }
     }
   }
 }
@@ -311,57 +340,9 @@ TEST(Stackless, TreesUpToTheDepthLimitStayStackless) {
 
 // --- The 4-wide visit (TraceOptions::stack_width 4, the cpu shape's default) ----------------
 
-// Stackless with the given visit width against the Stack kernel, closest and any hit, on
-// `rays`; `ctx` may be a Context whose kernels have a smaller postponed-node cache.
-void expect_width_matches_stack(Context& ctx, const Bvh& bvh, std::span<const Ray> rays,
-                                unsigned width, const std::string& what) {
-  TraceOptions bk = with(Traversal::Stackless);
-  bk.stack_width = width;
-  const TraceOptions stack = with(Traversal::Stack);
-  const std::vector<Hit> want = trace(ctx, bvh, rays, stack);
-  const std::vector<Hit> got = trace(ctx, bvh, rays, bk);
-  const std::vector<std::uint8_t> want_any = occluded(ctx, bvh, rays, stack);
-  const std::vector<std::uint8_t> got_any = occluded(ctx, bvh, rays, bk);
-  ASSERT_EQ(got.size(), rays.size()) << what;
-  std::size_t differ = 0, any_differ = 0;
-  for (std::size_t i = 0; i < rays.size(); ++i) {
-    if (!same_hit(got[i], want[i]) && ++differ <= 3) {
-      ADD_FAILURE() << what << ", width " << width << ": ray " << i << " stackless prim "
-                    << got[i].prim << " t " << got[i].t << ", stack prim " << want[i].prim << " t "
-                    << want[i].t;
-    }
-    any_differ += got_any[i] != want_any[i];
-  }
-  EXPECT_EQ(differ, 0u) << what << ", width " << width;
-  EXPECT_EQ(any_differ, 0u) << what << ", width " << width << ": any-hit answers";
-}
-
-// Both visits on every scene of the suite, both builders and leaf sizes (the Matches* tests
-// run the shape's default width only).
-TEST(Stackless, WideAndBinaryVisitsMatchTheStackOnEveryScene) {
-  Context& ctx = test::test_context();
-  for (const char* name :
-       {"icosphere", "random_soup", "closed_room", "teapot_in_stadium", "demo"}) {
-    const Case& c = scene_case(name);
-    for (const BuilderCase& b : kBuilders) {
-      for (const unsigned leaf : {1u, 4u}) {
-        BuildOptions options;
-        options.builder = b.builder;
-        options.max_leaf_size = leaf;
-        const Bvh bvh = build(ctx, c.mesh, options);
-        for (const unsigned width : {2u, 4u}) {
-          expect_width_matches_stack(
-              ctx, bvh, c.rays, width,
-              std::string(name) + " (" + b.name + ", max_leaf_size " + std::to_string(leaf) + ")");
-        }
-      }
-    }
-  }
-}
-
-// The 4-wide visit with a cache of one entry (the default is 4), so that most
-// backtracking goes through the hash and its re-test, including to opened children (which
-// then take all their internal children): the same hits.
+// The 4-wide visit with a cache of one entry (the default is 4), so that most backtracking
+// goes through the hash and its re-test, including to a postponed other child (which then
+// takes all its children, a leaf intersected before included): the same hits.
 TEST(Stackless, WideVisitWithSmallCachesMatchesTheStack) {
   for (const unsigned cache : {1u}) {
     ContextOptions options;

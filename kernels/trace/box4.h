@@ -1,5 +1,6 @@
-// The robust slab test of four boxes at once, one box per lane, for the 4-wide visits of the
-// binary trees (trace/stackless.cl; trace/stack.cl has the same function).
+// The robust slab test of four boxes at once, one box per lane, and the order of the hit
+// lanes, for the 4-wide visits of the binary trees (trace/stackless.cl; trace/stack.cl has the
+// same code).
 #ifndef CLBVH_TRACE_BOX4_H
 #define CLBVH_TRACE_BOX4_H
 
@@ -25,6 +26,22 @@ CLBVH_INLINE int4 intersect_box4(const TraceRay* ray, float4 lox, float4 loy, fl
 #undef CLBVH_SLAB4
   *entry = tnear;
   return tnear <= tfar;
+}
+
+// The lanes set in `bits` (of four) by entry distance, nearest first, into slot[0 .. m - 1]
+// (equal entries keep lane order, an insertion sort); returns m.
+CLBVH_INLINE uint sort_slots4(uint bits, const float* entry, uint* slot) {
+  uint m = 0;
+  for (uint k = 0; k < 4; ++k) {
+    if ((bits & (1u << k)) == 0) continue;
+    uint j = m++;
+    while (j > 0 && entry[slot[j - 1]] > entry[k]) {
+      slot[j] = slot[j - 1];
+      --j;
+    }
+    slot[j] = k;
+  }
+  return m;
 }
 
 #endif  // CLBVH_TRACE_BOX4_H

@@ -310,16 +310,7 @@ CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, BkCache* c, __global
   }
   // The hit slots by entry distance, nearest first (equal entries keep slot order).
   uint slot[4];
-  uint m = 0;
-  for (uint k = 0; k < 4; ++k) {
-    if ((bits & (1u << k)) == 0) continue;
-    uint j = m++;
-    while (j > 0 && entry[slot[j - 1]] > entry[k]) {
-      slot[j] = slot[j - 1];
-      --j;
-    }
-    slot[j] = k;
-  }
+  const uint m = sort_slots4(bits, entry, slot);
   // Leaves are intersected up to the first internal slot, which is entered.
   uint j = 0;
   for (; j < m; ++j) {
