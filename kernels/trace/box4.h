@@ -28,6 +28,16 @@ CLBVH_INLINE int4 intersect_box4(const TraceRay* ray, float4 lox, float4 loy, fl
   return tnear <= tfar;
 }
 
+// intersect_box4 of four boxes given as (lo[k].xyz, hi[k].xyz), one per lane.
+CLBVH_INLINE int4 intersect_slots4(const TraceRay* ray, const float4* lo, const float4* hi,
+                                   float tmin, float tmax, float4* entry) {
+  return intersect_box4(
+      ray, (float4)(lo[0].x, lo[1].x, lo[2].x, lo[3].x),
+      (float4)(lo[0].y, lo[1].y, lo[2].y, lo[3].y), (float4)(lo[0].z, lo[1].z, lo[2].z, lo[3].z),
+      (float4)(hi[0].x, hi[1].x, hi[2].x, hi[3].x), (float4)(hi[0].y, hi[1].y, hi[2].y, hi[3].y),
+      (float4)(hi[0].z, hi[1].z, hi[2].z, hi[3].z), tmin, tmax, entry);
+}
+
 // The lanes set in `bits` (of four) by entry distance, nearest first, into slot[0 .. m - 1]
 // (equal entries keep lane order, an insertion sort); returns m.
 CLBVH_INLINE uint sort_slots4(uint bits, const float* entry, uint* slot) {

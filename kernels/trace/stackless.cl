@@ -283,11 +283,7 @@ CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, BkCache* c, __global
   const uint4 ref4 = as_uint4((float4)(lo[0].w, lo[1].w, lo[2].w, lo[3].w));
   const uint4 count4 = as_uint4((float4)(hi[0].w, hi[1].w, hi[2].w, hi[3].w));
   float4 entry4;
-  const int4 box = intersect_box4(
-      ray, (float4)(lo[0].x, lo[1].x, lo[2].x, lo[3].x),
-      (float4)(lo[0].y, lo[1].y, lo[2].y, lo[3].y), (float4)(lo[0].z, lo[1].z, lo[2].z, lo[3].z),
-      (float4)(hi[0].x, hi[1].x, hi[2].x, hi[3].x), (float4)(hi[0].y, hi[1].y, hi[2].y, hi[3].y),
-      (float4)(hi[0].z, hi[1].z, hi[2].z, hi[3].z), ray->box_tmin, s->b.hit.box_tmax, &entry4);
+  const int4 box = intersect_slots4(ray, lo, hi, ray->box_tmin, s->b.hit.box_tmax, &entry4);
   const int4 leaf4 = count4 != (uint4)(0u);
   const int4 hit4 = box & (leaf4 | (ref4 != (uint4)(CLBVH_INVALID)));
   const uint ref[4] = {ref4.s0, ref4.s1, ref4.s2, ref4.s3};
