@@ -15,7 +15,8 @@
 //            when it is postponed, dropped when a leaf shortens the closest hit (its widened
 //            bound, box_tmax) or when backtracking enters it.
 // 24 bytes beyond the ray and the closest hit (the stack kernel: 8 + 4 * STACK_SIZE, 264 for
-// trees below 64 levels).
+// trees below 64 levels); the 4-wide visit below: 36 + 12 * CLBVH_BK_CACHE, 84 by default
+// (the 4-wide stack kernel: 8 + 12 * STACK_SIZE).
 //
 // A visit is the stack kernel's visit (trace/stack.cl), operation for operation: test both
 // children's boxes against [tmin, closest hit so far] (widened, box_widen_up in trace/ray.h);

@@ -143,10 +143,14 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    (TraceOptions::stack_width 4) or its two children (2). On CPU devices coherent rays go in
 ///    packets of 8 with one stack (TraceOptions::packets).
 ///  - Stackless: Binder & Keller 2016, "Efficient Stackless Hierarchy Traversal on GPUs with
-///    Backtracking in Constant Time" (HPG 2016): 24 bytes of state per ray (node, 64-bit key,
-///    64-bit trail, one cached postponed node), backtracking through a perfect hash of the
-///    internal nodes (Stats::stackless.hash_ms; made as BuildOptions::stackless.hash_at_build
-///    says). A tree deeper than 63 internal levels (Stats::depth > 63) does not fit 64-bit
+///    Backtracking in Constant Time" (HPG 2016): a constant state per ray (node, 64-bit key,
+///    64-bit trail, a cache of postponed nodes), backtracking through a perfect hash of the
+///    internal nodes where the cache holds no answer. Its visit follows
+///    TraceOptions::stack_width as Stack's does: 4 tests the up to four grandchildren in one
+///    vector step and descends two levels at a time, with the 4 nodes postponed last cached
+///    (84 bytes of state); 2 tests the two children, with the one postponed last cached (24
+///    bytes). The hash (Stats::stackless.hash_ms) is made as
+///    BuildOptions::stackless.hash_at_build says. A tree deeper than 63 internal levels (Stats::depth > 63) does not fit 64-bit
 ///    keys: Stackless then runs the Stack kernel for it, with the same results, and
 ///    Stats::stackless.fallback says so.
 ///    The method is covered by US patent 10,706,608 (README.md); Stack avoids it.
