@@ -188,14 +188,13 @@ typedef struct BkWide {
 // registers (a private array indexed at run time lives in memory, and with it the struct that
 // holds it).
 typedef struct BkCache {
-  uint node[BK_CACHE];   // the postponed nodes, the deepest at BkWide::top
-  uint mask[BK_CACHE];   // their masks (as BkWide::mask)
-  float entry[BK_CACHE]; // their entry distances when postponed
+  uint node[BK_CACHE];    // the postponed nodes, the deepest at BkWide::top
+  uint mask[BK_CACHE];    // their masks (as BkWide::mask)
+  float entry[BK_CACHE];  // their entry distances when postponed
 } BkCache;
 
 // Postpones a node into the cache; a full cache forgets its oldest entry, which backtracking
 // then finds through the hash.
-
 inline void bk_push(BkWide* s, BkCache* c, uint node, uint mask, float entry) {
   s->top = (s->top + 1u) & (BK_CACHE - 1u);
   c->node[s->top] = node;
@@ -208,8 +207,8 @@ inline void bk_push(BkWide* s, BkCache* c, uint node, uint mask, float entry) {
 // cache holds any, culled (without a read) where its entry distance is beyond the closest hit;
 // else it comes from the hash and its parent's child slot, re-tested as in bk_backtrack, and
 // takes all its children. Forced inline (one call site; docs/DECISIONS.md).
-CLBVH_INLINE bool bk_backtrack4(const TraceRay* ray, BkWide* s, BkCache* c, __global const float4* nodes,
-                          const BkHash* hash, bool any) {
+CLBVH_INLINE bool bk_backtrack4(const TraceRay* ray, BkWide* s, BkCache* c,
+                                __global const float4* nodes, const BkHash* hash, bool any) {
   while (s->b.trail != 0) {
     const uint up = (uint)clbvh_ctz64(s->b.trail);
     s->b.trail = (s->b.trail >> up) ^ 1ul;
@@ -223,13 +222,12 @@ CLBVH_INLINE bool bk_backtrack4(const TraceRay* ray, BkWide* s, BkCache* c, __gl
       s->mask = c->mask[t];
       return true;
     }
-    const uint parent = bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed,
-                                  s->b.key >> 1);
+    const uint parent =
+        bk_lookup(hash->heads, hash->table, hash->buckets, hash->bucket_seed, s->b.key >> 1);
     __global const float4* slot = nodes + 4 * (size_t)parent + 2 * (size_t)(s->b.key & 1ul);
     const float4 lo = slot[0];
     float entry;
-    if (any ||
-        intersect_box(ray, lo.xyz, slot[1].xyz, ray->box_tmin, s->b.hit.box_tmax, &entry)) {
+    if (any || intersect_box(ray, lo.xyz, slot[1].xyz, ray->box_tmin, s->b.hit.box_tmax, &entry)) {
       s->b.node = as_uint(lo.w);
       s->mask = 3u;
       return true;
@@ -244,9 +242,9 @@ CLBVH_INLINE bool bk_backtrack4(const TraceRay* ray, BkWide* s, BkCache* c, __gl
 #define BK_BACKTRACK 2  // nothing entered: backtrack
 
 // One 4-wide visit of s->b.node (see the top of the file).
-CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, BkCache* c, __global const float4* nodes,
-                            __global const float* tris, __global const uint* order, bool any,
-                            const BkHash* hash) {
+CLBVH_INLINE uint bk_visit4(const TraceRay* ray, BkWide* s, BkCache* c,
+                            __global const float4* nodes, __global const float* tris,
+                            __global const uint* order, bool any) {
   __global const float4* node = nodes + 4 * (size_t)s->b.node;
   float4 lo[4], hi[4];
   uint child0, child1;
@@ -360,8 +358,9 @@ inline void bk_traverse_ray(float8 r, __global const float4* nodes, __global con
   const bool go = bk_start(r, &ray, &w.b, tris, order, root, root_count, any);
   if (go) {
     for (;;) {
-      const uint step = bk_visit4(&ray, &w, &cache, nodes, tris, order, any, hash);
-      if (step == BK_DONE || (step == BK_BACKTRACK && !bk_backtrack4(&ray, &w, &cache, nodes, hash, any)))
+      const uint step = bk_visit4(&ray, &w, &cache, nodes, tris, order, any);
+      if (step == BK_DONE ||
+          (step == BK_BACKTRACK && !bk_backtrack4(&ray, &w, &cache, nodes, hash, any)))
         break;
     }
   }
