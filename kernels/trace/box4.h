@@ -1,6 +1,5 @@
 // The robust slab test of four boxes at once, one box per lane, and the order of the hit
-// lanes, for the 4-wide visits of the binary trees (trace/stackless.cl; trace/stack.cl has the
-// same code).
+// lanes, for the 4-wide visits of the binary trees (trace/stack.cl, trace/stackless.cl).
 #ifndef CLBVH_TRACE_BOX4_H
 #define CLBVH_TRACE_BOX4_H
 

@@ -44,6 +44,7 @@
 // Tie rule of the closest hit and miss record: trace/hit.h (RayHit), as ref::trace_brute.
 
 #include "stack.h"
+#include "box4.h"
 
 #ifndef CLBVH_STACK_WIDE
 #define CLBVH_STACK_WIDE 0
@@ -90,30 +91,6 @@ CLBVH_INLINE bool traverse_visit(const TraceRay* ray, Traversal* s, __global con
 }
 
 #if CLBVH_STACK_WIDE
-// The robust slab test (intersect_box in trace/ray.h) of four boxes at once, one box per lane
-// (lo_a / hi_a: the boxes' lower / upper coordinate on axis a): the same operations per lane
-// in the same order, so each lane's hit and entry equal intersect_box's for its box.
-CLBVH_INLINE int4 intersect_box4(const TraceRay* ray, float4 lox, float4 loy, float4 loz,
-                                 float4 hix, float4 hiy, float4 hiz, float tmin, float tmax,
-                                 float4* entry) {
-  float4 tnear = (float4)(tmin);
-  float4 tfar = (float4)(tmax);
-#define CLBVH_SLAB4(lo, hi, a)                                                                    \
-  {                                                                                               \
-    float4 tn, tf;                                                                                \
-    slab_distances4(lo, hi, (float4)(ray->org.a), (float4)(ray->inv.a), (float4)(ray->inv_far.a), \
-                    (float4)(ray->inv_back.a), (int4)(ray->neg.a), &tn, &tf);                     \
-    tnear = select(tnear, tn, tn > tnear);                                                        \
-    tfar = select(tfar, tf, tf < tfar);                                                           \
-  }
-  CLBVH_SLAB4(lox, hix, x)
-  CLBVH_SLAB4(loy, hiy, y)
-  CLBVH_SLAB4(loz, hiz, z)
-#undef CLBVH_SLAB4
-  *entry = tnear;
-  return tnear <= tfar;
-}
-
 // The 4-wide traversal's stack: per entry the slot's child words (ref, count: count > 0 is a
 // leaf) and its entry distance, so that a pop skips what the closest hit has since culled.
 typedef struct Stack4 {
@@ -163,11 +140,7 @@ CLBVH_INLINE bool traverse_visit4(const TraceRay* ray, Traversal* s, Stack4* st,
   const uint4 ref4 = as_uint4((float4)(lo[0].w, lo[1].w, lo[2].w, lo[3].w));
   const uint4 count4 = as_uint4((float4)(hi[0].w, hi[1].w, hi[2].w, hi[3].w));
   float4 entry4;
-  const int4 box = intersect_box4(
-      ray, (float4)(lo[0].x, lo[1].x, lo[2].x, lo[3].x),
-      (float4)(lo[0].y, lo[1].y, lo[2].y, lo[3].y), (float4)(lo[0].z, lo[1].z, lo[2].z, lo[3].z),
-      (float4)(hi[0].x, hi[1].x, hi[2].x, hi[3].x), (float4)(hi[0].y, hi[1].y, hi[2].y, hi[3].y),
-      (float4)(hi[0].z, hi[1].z, hi[2].z, hi[3].z), ray->box_tmin, s->hit.box_tmax, &entry4);
+  const int4 box = intersect_slots4(ray, lo, hi, ray->box_tmin, s->hit.box_tmax, &entry4);
   const int4 hit4 = box & ((count4 != (uint4)(0u)) | (ref4 != (uint4)(CLBVH_INVALID)));
   const uint ref[4] = {ref4.s0, ref4.s1, ref4.s2, ref4.s3};
   const uint count[4] = {count4.s0, count4.s1, count4.s2, count4.s3};
@@ -184,16 +157,7 @@ CLBVH_INLINE bool traverse_visit4(const TraceRay* ray, Traversal* s, Stack4* st,
   } else if (bits != 0) {
     // The hit slots by entry distance, nearest first (equal entries keep slot order).
     uint slot[4];
-    uint m = 0;
-    for (uint k = 0; k < 4; ++k) {
-      if ((bits & (1u << k)) == 0) continue;
-      uint j = m++;
-      while (j > 0 && entry[slot[j - 1]] > entry[k]) {
-        slot[j] = slot[j - 1];
-        --j;
-      }
-      slot[j] = k;
-    }
+    const uint m = sort_slots4(bits, entry, slot);
     for (uint j = 0; j < m; ++j) {
       const uint k = slot[j];
       if (entry[k] > s->hit.box_tmax) break;  // culled by a hit found in this visit: so is the rest

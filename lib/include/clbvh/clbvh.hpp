@@ -355,8 +355,9 @@ struct TraceOptions {
   /// distance) pairs, 12 bytes per entry, so that a pop beyond the closest hit is dropped
   /// unread; 2 tests the two children, 4 bytes per entry. 0 (the default) takes 4 with the
   /// cpu kernel shape and 2 with the gpu one. Other values are an Error (InvalidArgument).
-  /// Implicit trees have one visit, wide trees (BuildOptions::width 4, 8) visit their own
-  /// width (the value is still checked), and Stackless ignores it.
+  /// Stackless over a binary tree follows it too (4: its 4-wide visit, 2: the binary one).
+  /// Implicit trees have one visit, and wide trees (BuildOptions::width 4, 8) visit their own
+  /// width (the value is still checked).
   unsigned stack_width = 0;
   /// Ray packets of the Stack kernel (see Packets): Auto by default.
   Packets packets = Packets::Auto;
