@@ -31,6 +31,7 @@ enum class Work {
   HlbvhLevels,
   StacklessHash,
   Implicit,
+  WideCompress,
   TraceStack,
   OccludedStack,
   TracePacket,
@@ -59,6 +60,8 @@ const char* work_name(Work w) {
       return "build_stackless_hash";
     case Work::Implicit:
       return "build_implicit";
+    case Work::WideCompress:
+      return "build_wide8_compress_refit";
     case Work::TraceStack:
       return "trace_stack";
     case Work::OccludedStack:
@@ -125,6 +128,11 @@ const SweepKernel kSweep[] = {
     {"hlbvh_top_subtrees", "build/hlbvh_top.cl", "hlbvh_top_subtrees", Work::Hlbvh, false},
     {"hlbvh_finish", "build/hlbvh_finish.cl", "hlbvh_finish", Work::Hlbvh, true},
     {"oibvh_build", "build/oibvh.cl", "oibvh_build", Work::Implicit, false},
+    {"wide_collapse_open", "build/wide.cl", "wide_collapse_open", Work::WideCompress, false},
+    {"wide_collapse_link", "build/wide.cl", "wide_collapse_link", Work::WideCompress, false},
+    {"wide_compress", "build/wide.cl", "wide_compress", Work::WideCompress, false},
+    {"wide_unpack_words", "build/wide.cl", "wide_unpack_words", Work::WideCompress, false},
+    {"wide_refit", "build/wide.cl", "wide_refit", Work::WideCompress, false},
     {"traverse_bk_keys", "build/bk_hash.cl", "traverse_bk_keys", Work::StacklessHash, true},
     {"traverse_bk_scan_reduce", "build/bk_hash.cl", "traverse_bk_scan_reduce", Work::StacklessHash,
      true},
@@ -237,6 +245,15 @@ struct Workloads {
         bo.builder = Builder::Implicit;
         build(context, mesh, bo);
         return;
+      case Work::WideCompress: {
+        // Every kernel of the wide stage: the collapse, the compression, and a refit of the
+        // compressed tree (unpack, refit, compress again).
+        bo.width = 8;
+        bo.wide.compress = true;
+        Bvh wide = build(context, mesh, bo);
+        refit(context, wide, mesh.vertices);
+        return;
+      }
       case Work::TraceStack:
       case Work::TracePacket:
         to.traversal = Traversal::Stack;

@@ -244,6 +244,9 @@ typedef struct WideLevel {
 /// The collapse's status word (build/wide.cl, wide_collapse_open): a binary leaf held more
 /// than W primitives (an internal error: build() asks the builder for leaves of at most W).
 #define CLBVH_WIDE_STATUS_LEAF 1u
+/// wide_compress: some axis of some node has no grid that reaches its box within the float
+/// range (an extent that overflows, a box near FLT_MAX): the tree keeps its full nodes.
+#define CLBVH_WIDE_STATUS_UNCOMPRESSED 2u
 
 // ---- Ostensibly-implicit tree (Chitalu, Dubach, Komura 2020, "Binary Ostensibly-Implicit
 // Trees for Fast Collision Detection", CGF 39(2), section 4) ------------------------------

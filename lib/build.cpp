@@ -285,6 +285,8 @@ void finish_stats(BvhImpl& bvh) {
   bvh.stats.leaves = bvh.info.leaves;
   bvh.stats.depth = bvh.info.depth;
   bvh.stats.sah_cost = bvh.info.sah_cost;
+  const WideTree* wide = bvh.wide();
+  bvh.stats.wide.compressed = wide != nullptr && wide->compressed;
   bvh.stats.bytes = bvh.device_bytes();
   mirror_deprecated(bvh.stats);
 }
@@ -364,7 +366,8 @@ Bvh build(Context& context, const Mesh& mesh, const BuildOptions& given) {
     bvh.leaf_lanes = width;
   }
   run_builder(ctx, ws, bvh, builder, std::move(codes.keys), options);
-  const double collapse_ms = width > 2 ? build_wide(ctx, ws, bvh, width) : 0.0;
+  const double collapse_ms =
+      width > 2 ? build_wide(ctx, ws, bvh, width, options.wide.compress) : 0.0;
   // A wide tree has no Binder-Keller hash: Stackless runs its stack kernel (trace/wide.cl).
   bvh.stats.stackless.fallback = width > 2;
 

@@ -22,6 +22,9 @@ const char* const kFile = "build/wide.cl";
 
 // 32-bit words per child slot of a wide node: six box coordinates and the child word.
 constexpr std::size_t kSlotWords = 7;
+// Bytes of a full node of width W and of a compressed (8-wide) node.
+std::size_t full_node_bytes(std::uint32_t width) { return kSlotWords * width * sizeof(cl_uint); }
+constexpr std::size_t kCompressedNodeBytes = CLBVH_WIDE_COMPRESSED_WORDS * sizeof(cl_uint);
 
 // The work-group size of a kernel of this stage: BuildOptions::local_size, checked against
 // the kernel as asked (a small level launches only a narrower group), else the tuned size or
@@ -66,12 +69,15 @@ std::size_t most_wide_nodes(std::uint32_t inner, std::uint32_t width) {
 // bvh.info of the wide tree from the per-node SAH terms and the root record the kernels left
 // in the scratch (blocking): the terms summed in node order in double, so the cost is the same
 // every run; divided by the root's area (a flat root: the leaf count, as the binary builders).
+// A compressed tree's terms are those of its decoded boxes (wide_compress); the root box is
+// the exact one either way.
 void finish_info(ContextImpl& ctx, WideScratch& s, BvhImpl& bvh, const WideTree& tree,
                  std::uint32_t leaves) {
   const std::uint32_t nodes = tree.level_first.back();
   float root[7];
   ctx.read(s.root, root, sizeof root, "wide root box");
-  const std::vector<float> terms = ctx.download<float>(s.costs, nodes, "wide SAH terms");
+  const std::vector<float> terms =
+      ctx.download<float>(tree.compressed ? s.compressed_costs : s.costs, nodes, "wide SAH terms");
   double sum = 0.0;
   for (const float t : terms) sum += t;
   BuildInfo& info = bvh.info;
@@ -88,21 +94,56 @@ void finish_info(ContextImpl& ctx, WideScratch& s, BvhImpl& bvh, const WideTree&
   info.sah_cost = root[0] > 0.0f ? static_cast<float>(sum / root[0]) : static_cast<float>(leaves);
 }
 
+// tree.nodes from the full nodes in s.nodes (exact boxes, `nodes` of them): compressed by
+// wide_compress where `compress` asks and every node encodes, else the full nodes copied.
+// Sets tree.compressed; tree.nodes ends at the exact size either way (the full nodes are
+// scratch). A tree whose nodes stop encoding (a refit far out) stays full from then on.
+void store_nodes(ContextImpl& ctx, WideScratch& s, const BoundsScratch& bounds, const BvhImpl& bvh,
+                 WideTree& tree, bool compress) {
+  const std::uint32_t nodes = tree.level_first.back();
+  if (compress) {
+    if (tree.nodes.capacity != std::max<std::size_t>(nodes * kCompressedNodeBytes, 16)) {
+      ctx.pool()->give(tree.nodes);
+    }
+    ctx.ensure(tree.nodes, nodes * kCompressedNodeBytes, "compressed wide nodes");
+    ctx.ensure(s.compressed_costs, nodes * sizeof(float), "compressed wide SAH terms");
+    ctx.fill(s.status, 0u, sizeof(cl_uint), "wide compression status");
+    cl::Kernel& kernel = ctx.kernel(kFile, "wide_compress");
+    const WideLevel all{tree.width, 0, nodes, 0};
+    ContextImpl::set_args(kernel, all, s.nodes, bounds.bounds, tree.nodes, s.compressed_costs,
+                          s.status);
+    launch_level(ctx, kernel, nodes, stage_local(ctx, bvh, kernel, "wide_compress"));
+    cl_uint status = 0;
+    ctx.read(s.status, &status, sizeof status, "wide compression status");
+    tree.compressed = (status & CLBVH_WIDE_STATUS_UNCOMPRESSED) == 0;
+    if (tree.compressed) return;
+  }
+  tree.compressed = false;
+  const std::size_t bytes = nodes * full_node_bytes(tree.width);
+  if (tree.nodes.capacity != std::max<std::size_t>(bytes, 16)) ctx.pool()->give(tree.nodes);
+  ctx.ensure(tree.nodes, bytes, "wide nodes");
+  check(ctx.queue().enqueueCopyBuffer(s.nodes.mem, tree.nodes.mem, 0, 0, bytes),
+        "clEnqueueCopyBuffer", "copying the wide nodes");
+}
+
 }  // namespace
 
-double build_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, std::uint32_t width) {
+double build_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, std::uint32_t width,
+                  bool compress) {
   const BinaryTree* bin = bvh.binary();
   const std::uint32_t n = bvh.prim_count;
   if (bin == nullptr || (width != 4 && width != 8) || bvh.max_leaf_size > width ||
-      n > CLBVH_WIDE_MAX_PRIMS || n == 0) {
+      n > CLBVH_WIDE_MAX_PRIMS || n == 0 || (compress && width != CLBVH_WIDE_MAX)) {
     throw Error("build: the wide collapse of width " + std::to_string(width) +
+                (compress ? ", compressed," : "") +
                 " needs a binary tree of leaves of at most that many of at most " +
-                std::to_string(CLBVH_WIDE_MAX_PRIMS) + " triangles (an internal error)");
+                std::to_string(CLBVH_WIDE_MAX_PRIMS) + " triangles" +
+                (compress ? " and width 8" : "") + " (an internal error)");
   }
   WideScratch& s = ws.wide;
   WideTree tree;
   tree.width = width;
-  const std::size_t node_bytes = kSlotWords * width * sizeof(cl_uint);
+  const std::size_t node_bytes = full_node_bytes(width);
   const std::size_t tri_floats = 9 * std::size_t{n};
   ctx.ensure(tree.leaf_tris, (tri_floats + CLBVH_WIDE_LEAF_PAD) * sizeof(float),
              "wide leaf triangles");
@@ -156,17 +197,14 @@ double build_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, std::uint32_t w
     count = total;
     std::swap(s.pending, s.next);
   }
-  const std::uint32_t nodes = tree.level_first.back();
-  ctx.ensure(tree.nodes, nodes * node_bytes, "wide nodes");
-  check(ctx.queue().enqueueCopyBuffer(s.nodes.mem, tree.nodes.mem, 0, 0, nodes * node_bytes),
-        "clEnqueueCopyBuffer", "copying the wide nodes");
-  const ContextImpl::Mark t1 = ctx.marker();
   cl_uint status = 0;
   ctx.read(s.status, &status, sizeof status, "wide collapse status");
   if ((status & CLBVH_WIDE_STATUS_LEAF) != 0) {
     throw Error("build: a leaf of the binary tree holds more than " + std::to_string(width) +
                 " triangles, the width of the wide tree (an internal error)");
   }
+  store_nodes(ctx, s, ws.bounds, bvh, tree, compress);
+  const ContextImpl::Mark t1 = ctx.marker();
   finish_info(ctx, s, bvh, tree, leaves);
 
   // The wide tree replaces the binary one: its buffers go back to the pool (not the order,
@@ -187,16 +225,29 @@ void refit_wide(ContextImpl& ctx, Workspace& ws, BvhImpl& bvh, WideTree& tree) {
   const std::uint32_t nodes = tree.level_first.back();
   ctx.ensure(s.costs, nodes * sizeof(float), "wide SAH terms");
   ctx.ensure(s.root, 7 * sizeof(float), "wide root box");
+  // A compressed tree is refit on full nodes in the scratch (its child words, empty boxes),
+  // whose exact boxes are then compressed again: never a box from decoded ones.
+  const bool compressed = tree.compressed;
+  Buffer& full = compressed ? s.nodes : tree.nodes;
+  if (compressed) {
+    ctx.ensure(s.status, sizeof(cl_uint), "wide compression status");
+    ctx.ensure(s.nodes, nodes * full_node_bytes(tree.width), "wide nodes");
+    cl::Kernel& unpack = ctx.kernel(kFile, "wide_unpack_words");
+    const WideLevel all{tree.width, 0, nodes, 0};
+    ContextImpl::set_args(unpack, all, tree.nodes, s.nodes);
+    launch_level(ctx, unpack, nodes, stage_local(ctx, bvh, unpack, "wide_unpack_words"));
+  }
   cl::Kernel& kernel = ctx.kernel(kFile, "wide_refit");
   const std::size_t local = stage_local(ctx, bvh, kernel, "wide_refit");
   for (std::size_t l = tree.level_first.size() - 1; l-- > 0;) {
     const std::uint32_t first = tree.level_first[l];
     const std::uint32_t count = tree.level_first[l + 1] - first;
     const WideLevel level{tree.width, first, count, 0};
-    ContextImpl::set_args(kernel, level, s.tris, ws.bounds.bounds, tree.nodes, tree.leaf_tris,
-                          s.costs, s.root);
+    ContextImpl::set_args(kernel, level, s.tris, ws.bounds.bounds, full, tree.leaf_tris, s.costs,
+                          s.root);
     launch_level(ctx, kernel, count, local);
   }
+  if (compressed) store_nodes(ctx, s, ws.bounds, bvh, tree, true);
   finish_info(ctx, s, bvh, tree, bvh.info.leaves);
 }
 

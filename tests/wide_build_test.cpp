@@ -1,12 +1,16 @@
 // The wide collapse (BuildOptions::width 4 and 8, kernels/build/wide.cl) against a host
 // collapse of the same binary tree, node for node and bit for bit, and a validator of the
 // wide format (kernels/types.h, "Wide BVHs") on the inputs that break builders; its
-// determinism, its refit, its figures in Stats and its option errors.
+// determinism, its refit, its figures in Stats and its option errors. The compressed 8-wide
+// nodes (BuildOptions::wide.compress) decoded on the host as the traversal decodes them, against
+// the full tree of the same topology: every decoded box contains the exact one, by the
+// format's rounding rule; their bytes, determinism, refit, fallback and option errors.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <glm/glm.hpp>
 #include <limits>
@@ -541,6 +545,369 @@ TEST(WideBuild, WidthsOtherThan2_4_8AndImplicitWideTreesAreErrors) {
     ADD_FAILURE() << "an implicit tree of width 4 built";
   } catch (const Error& e) {
     EXPECT_EQ(e.option, "BuildOptions::width") << e.what();
+  }
+}
+
+// ---- Compressed 8-wide nodes (kernels/types.h, "Compressed 8-wide nodes") -----------------
+
+// A compressed tree downloaded from the device; planes decoded as trace/wide.cl's wide_fetch
+// does: p_a + (float)q * 2^e_a, the product exact (8-bit q, a power of two), so whether the
+// host compiler fuses it does not matter while the product is finite (checked below).
+struct HostCompressed {
+  std::vector<std::uint32_t> level_first;
+  std::vector<std::uint32_t> words;
+  std::vector<float> leaf_tris;
+
+  std::size_t node_count() const { return level_first.empty() ? 0 : level_first.back(); }
+  const std::uint32_t* node(std::size_t w) const {
+    return words.data() + w * CLBVH_WIDE_COMPRESSED_WORDS;
+  }
+  float origin(std::size_t w, unsigned a) const { return std::bit_cast<float>(node(w)[a]); }
+  std::uint32_t biased(std::size_t w, unsigned a) const { return (node(w)[3] >> (8 * a)) & 0xFF; }
+  std::uint8_t q(std::size_t w, unsigned k, unsigned c) const {  // k: lo.xyz 0-2, hi.xyz 3-5
+    std::uint8_t b;
+    std::memcpy(&b, reinterpret_cast<const std::uint8_t*>(node(w) + 4) + 8 * k + c, 1);
+    return b;
+  }
+  float plane(std::size_t w, unsigned k, unsigned c) const {
+    return decode(origin(w, k % 3), biased(w, k % 3), q(w, k, c));
+  }
+  std::uint32_t word(std::size_t w, unsigned c) const { return node(w)[16 + c]; }
+  static float decode(float p, std::uint32_t biased, unsigned q) {
+    return p + static_cast<float>(q) * std::bit_cast<float>(biased << 23);
+  }
+};
+
+HostCompressed download_compressed(const Bvh& bvh) {
+  auto& ctx = test_context().impl();
+  const auto& impl = bvh.impl();
+  HostCompressed h;
+  const detail::WideTree* tree = impl.wide();
+  if (tree == nullptr || !tree->compressed || tree->width != 8) {
+    ADD_FAILURE() << "not a compressed 8-wide tree";
+    return h;
+  }
+  h.level_first = tree->level_first;
+  h.words = ctx.download<std::uint32_t>(tree->nodes, h.node_count() * CLBVH_WIDE_COMPRESSED_WORDS,
+                                        "compressed wide nodes");
+  h.leaf_tris = ctx.download<float>(
+      tree->leaf_tris, 9 * std::size_t{impl.prim_count} + CLBVH_WIDE_LEAF_PAD, "leaf tris");
+  return h;
+}
+
+// The first broken rule of compressed tree `c` against the full tree `full` of the same
+// topology and exact boxes, or "": the same levels, child words and leaf triangles; each node's
+// origin the lower corner of the union of its exact child boxes, each exponent byte in
+// [1, 247] (2^e normal, 255 * 2^e finite) and the least from ilogb(extent) - 8 up whose plane
+// 255 reaches the union's upper corner; each child's lo byte the largest whose plane is <= the
+// exact lo, its hi byte the smallest whose plane is >= the exact hi (so the decoded box
+// contains the exact one), the planes finite; missing children zero bytes. `sah` gets the SAH
+// of the decoded boxes (cT = cI = 1, the root's exact box, over its area), in double.
+std::string check_compressed(const HostCompressed& c, const HostWide& full, double* sah) {
+  if (full.width != 8) return "the full tree is not 8-wide";
+  if (c.level_first != full.level_first) return "the levels differ";
+  if (c.words.size() != c.node_count() * CLBVH_WIDE_COMPRESSED_WORDS) return "wrong node words";
+  if (c.leaf_tris.size() != full.leaf_tris.size() ||
+      std::memcmp(c.leaf_tris.data(), full.leaf_tris.data(),
+                  (c.leaf_tris.size() - CLBVH_WIDE_LEAF_PAD) * sizeof(float)) != 0) {
+    return "the leaf triangles differ";
+  }
+  double cost = 0.0;
+  Box root;
+  for (std::size_t w = 0; w < c.node_count(); ++w) {
+    const std::string at = "node " + std::to_string(w);
+    Box u;
+    for (unsigned s = 0; s < 8; ++s) {
+      if (c.word(w, s) != full.word(w, s)) return at + " slot " + std::to_string(s) + ": word";
+      if (full.word(w, s) == CLBVH_INVALID) continue;
+      Box b;
+      for (unsigned k = 0; k < 3; ++k) {
+        b.lo[k] = full.coord(w, s, k);
+        b.hi[k] = full.coord(w, s, 3 + k);
+      }
+      u.grow(b);
+    }
+    if (w == 0) root = u;
+    if ((c.node(w)[3] >> 24) != 0) return at + ": byte 3 of word 3 is not 0";
+    for (unsigned a = 0; a < 3; ++a) {
+      const std::string axis = at + " axis " + std::to_string(a) + ": ";
+      if (c.origin(w, a) != u.lo[a]) return axis + "the origin is not the box's lower corner";
+      const std::uint32_t e = c.biased(w, a);
+      if (e < 1 || e > 127 + 120) return axis + "exponent byte " + std::to_string(e);
+      if (HostCompressed::decode(u.lo[a], e, 255) < u.hi[a]) return axis + "the grid is short";
+      const float extent = u.hi[a] - u.lo[a];
+      const int start = std::max(extent > 0 ? std::ilogb(extent) - 8 : -126, -126);
+      const int ex = static_cast<int>(e) - 127;
+      if (ex > start && HostCompressed::decode(u.lo[a], e - 1, 255) >= u.hi[a]) {
+        return axis + "a smaller exponent reaches the box";
+      }
+    }
+    for (unsigned s = 0; s < 8; ++s) {
+      const std::string slot = at + " slot " + std::to_string(s) + ": ";
+      const std::uint32_t word = c.word(w, s);
+      if (word == CLBVH_INVALID) {
+        for (unsigned k = 0; k < 6; ++k) {
+          if (c.q(w, k, s) != 0) return slot + "a missing child's byte is not 0";
+        }
+        continue;
+      }
+      Box d;
+      for (unsigned k = 0; k < 6; ++k) {
+        const unsigned a = k % 3;
+        const float exact = full.coord(w, s, k);
+        const unsigned q = c.q(w, k, s);
+        const float p = c.origin(w, a);
+        const std::uint32_t e = c.biased(w, a);
+        const float plane = c.plane(w, k, s);
+        if (!std::isfinite(plane)) return slot + "a plane is not finite";
+        if (k < 3) {
+          if (plane > exact) return slot + "lo plane above the exact box";
+          if (q < 255 && HostCompressed::decode(p, e, q + 1) <= exact) {
+            return slot + "lo byte not the largest";
+          }
+          d.lo[a] = plane;
+        } else {
+          if (plane < exact) return slot + "hi plane below the exact box";
+          if (q > 0 && HostCompressed::decode(p, e, q - 1) >= exact) {
+            return slot + "hi byte not the smallest";
+          }
+          d.hi[a] = plane;
+        }
+      }
+      cost += d.area() * ((word & CLBVH_WIDE_LEAF_BIT) != 0 ? CLBVH_WIDE_LEAF_COUNT(word) : 1);
+    }
+  }
+  cost += root.area();
+  if (sah) {
+    *sah = root.area() > 0 ? cost / root.area() : static_cast<double>(full.info.leaves);
+  }
+  return "";
+}
+
+BuildOptions compressed(const Variant& v, unsigned max_leaf = 4, std::size_t local = 0) {
+  BuildOptions o = options(v, 8, max_leaf, local);
+  o.wide.compress = true;
+  return o;
+}
+
+// `comp` (compressed) against `full` (the same build uncompressed, or the same refit): the
+// rules of check_compressed, the same figures but the SAH, which is that of the decoded boxes
+// (at least the exact one's), and the bytes: 96 per node instead of 224, nothing else changed.
+void expect_compressed(const Mesh& mesh, const Bvh& comp, const Bvh& full) {
+  const HostWide f = download_wide(full);
+  WideFigures figures;
+  ASSERT_EQ(check_wide(mesh, f, &figures), "");
+  double sah = 0.0;
+  ASSERT_EQ(check_compressed(download_compressed(comp), f, &sah), "");
+  const Bvh::Stats& st = comp.stats();
+  const Bvh::Stats& fs = full.stats();
+  EXPECT_TRUE(st.wide.compressed);
+  EXPECT_FALSE(fs.wide.compressed);
+  EXPECT_EQ(st.width, 8u);
+  EXPECT_EQ(st.nodes, fs.nodes);
+  EXPECT_EQ(st.leaves, fs.leaves);
+  EXPECT_EQ(st.depth, fs.depth);
+  EXPECT_NEAR(st.sah_cost, sah, 1e-4 * sah);
+  EXPECT_GE(st.sah_cost, fs.sah_cost * (1.0 - 1e-5));
+  const auto& impl = comp.impl();
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(impl.info.root_lo[k], f.info.root_lo[k]) << "root box";
+    EXPECT_EQ(impl.info.root_hi[k], f.info.root_hi[k]) << "root box";
+  }
+  const detail::WideTree& tree = *impl.wide();
+  EXPECT_EQ(tree.nodes.capacity,
+            std::max<std::size_t>(16, figures.nodes * CLBVH_WIDE_COMPRESSED_WORDS * 4));
+  EXPECT_EQ(st.bytes, sizeof(detail::BuildInfo) + impl.order.capacity + tree.nodes.capacity +
+                          tree.leaf_tris.capacity);
+  EXPECT_EQ(fs.bytes - st.bytes, figures.nodes * (224 - 96));
+}
+
+TEST(WideCompress, DecodedBoxesContainTheExactOnesByTheRoundingRule) {
+  for (const NamedMesh& m : meshes()) {
+    for (const Variant& v : kVariants) {
+      for (const unsigned max_leaf : {4u, 8u}) {
+        SCOPED_TRACE(m.name + ", " + v.name + ", max_leaf_size " + std::to_string(max_leaf));
+        const Bvh comp = build(test_context(), m.mesh, compressed(v, max_leaf));
+        const Bvh full = build(test_context(), m.mesh, options(v, 8, max_leaf));
+        expect_compressed(m.mesh, comp, full);
+        if (HasFailure()) return;
+      }
+    }
+  }
+}
+
+// Bytes per node and per triangle on two meshes, compressed and not (the figures go to the
+// log), and the width Auto takes with compress.
+TEST(WideCompress, AutoWidthIsEightAndTheNodesShrink) {
+  for (const NamedMesh& m : {NamedMesh{"icosphere 4", scenes::icosphere(4)},
+                             NamedMesh{"teapot in a stadium", scenes::dense_object_in_room(3)}}) {
+    BuildOptions o;
+    o.wide.compress = true;
+    const Bvh comp = build(test_context(), m.mesh, o);
+    EXPECT_EQ(comp.stats().width, 8u);
+    EXPECT_TRUE(comp.stats().wide.compressed);
+    BuildOptions f;
+    f.builder = comp.stats().builder;
+    f.width = 8;
+    const Bvh full = build(test_context(), m.mesh, f);
+    expect_compressed(m.mesh, comp, full);
+    const double n = static_cast<double>(m.mesh.triangles.size());
+    const auto per = [&](const Bvh& b) {
+      return static_cast<double>(b.impl().wide()->nodes.capacity) /
+             static_cast<double>(b.stats().nodes);
+    };
+    std::printf(
+        "[   NOTE   ] %-20s %6zu nodes: %5.1f B/node %5.1f B/tri compressed, %5.1f B/node"
+        " %5.1f B/tri full; SAH %.2f vs %.2f\n",
+        m.name.c_str(), comp.stats().nodes, per(comp), static_cast<double>(comp.stats().bytes) / n,
+        per(full), static_cast<double>(full.stats().bytes) / n, comp.stats().sah_cost,
+        full.stats().sah_cost);
+    EXPECT_EQ(per(comp), 96.0);
+    EXPECT_EQ(per(full), 224.0);
+  }
+}
+
+TEST(WideCompress, BytesAreTheSameEveryRunAndEveryWorkGroupSize) {
+  const Mesh mesh = scenes::random_soup(20000, 31);
+  for (const Variant& v : kVariants) {
+    SCOPED_TRACE(v.name);
+    const HostCompressed a = download_compressed(build(test_context(), mesh, compressed(v)));
+    const HostCompressed b = download_compressed(build(test_context(), mesh, compressed(v)));
+    EXPECT_EQ(a.level_first, b.level_first);
+    EXPECT_TRUE(a.words == b.words) << "two builds";
+    for (const std::size_t local : {4u, 32u}) {
+      const HostCompressed c =
+          download_compressed(build(test_context(), mesh, compressed(v, 4, local)));
+      EXPECT_TRUE(a.words == c.words) << "local size " << local;
+      EXPECT_TRUE(a.leaf_tris == c.leaf_tris) << "local size " << local;
+    }
+  }
+}
+
+// The twisted copy of expect_refit.
+Mesh twisted(const Mesh& mesh) {
+  Mesh moved = mesh;
+  for (auto& p : moved.vertices) {
+    const float a = 2.0f * p.y;
+    p = {p.x * std::cos(a) - p.z * std::sin(a), 3.0f * p.y, p.x * std::sin(a) + p.z * std::cos(a)};
+  }
+  return moved;
+}
+
+// Refit of a compressed tree: the compression of the exact boxes of the moved triangles (those
+// of the full tree refit alike), the same topology; refit back: the build's bytes and figures.
+void expect_compressed_refit(const Mesh& mesh, const Variant& v, std::size_t local = 0) {
+  Bvh comp = build(test_context(), mesh, compressed(v, 4, local));
+  Bvh full = build(test_context(), mesh, options(v, 8, 4, local));
+  const HostCompressed built = download_compressed(comp);
+  const Bvh::Stats before = comp.stats();
+  const Mesh moved = twisted(mesh);
+  refit(test_context(), comp, moved.vertices);
+  refit(test_context(), full, moved.vertices);
+  expect_compressed(moved, comp, full);
+  refit(test_context(), comp, mesh.vertices);
+  const HostCompressed back = download_compressed(comp);
+  EXPECT_TRUE(back.words == built.words) << "refit to the original";
+  EXPECT_TRUE(back.leaf_tris == built.leaf_tris) << "refit to the original";
+  EXPECT_EQ(comp.stats().sah_cost, before.sah_cost);
+  EXPECT_EQ(comp.stats().bytes, before.bytes);
+  EXPECT_TRUE(comp.stats().wide.compressed);
+}
+
+TEST(WideCompress, RefitCompressesTheExactBoxesOfTheMovedTriangles) {
+  const Mesh mesh = scenes::icosphere(4);
+  for (const Variant& v : kVariants) {
+    SCOPED_TRACE(v.name);
+    expect_compressed_refit(mesh, v);
+  }
+}
+
+// An icosphere and two small triangles at x = -/+1.7e38 (finite, validate() accepts them): the
+// root's x extent needs 2^121 steps, beyond the grid (255 * 2^120 < FLT_MAX).
+Mesh sphere_with_far_triangles(bool far) {
+  Mesh mesh = scenes::icosphere(2);
+  for (const float x : {-1.7e38f, 1.7e38f}) {
+    const float at = far ? x : (x > 0 ? 3.0f : -3.0f);
+    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
+    mesh.vertices.push_back({at, 0.0f, 0.0f});
+    mesh.vertices.push_back({at * 0.99f, 1.0f, 0.0f});
+    mesh.vertices.push_back({at * 0.99f, 0.0f, 1.0f});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+  }
+  return mesh;
+}
+
+// Where a node has no grid, the tree keeps its full nodes: Stats says so, the bytes are the
+// full tree's (the traversal: tests/wide_trace_test.cpp); a compressed tree refit out there
+// becomes full, and stays full when refit back.
+TEST(WideCompress, NodesBeyondTheGridKeepTheTreeFull) {
+  const Mesh far = sphere_with_far_triangles(true);
+  const Mesh near = sphere_with_far_triangles(false);
+  for (const Variant& v : kVariants) {
+    SCOPED_TRACE(v.name);
+    const Bvh comp = build(test_context(), far, compressed(v));
+    const Bvh full = build(test_context(), far, options(v, 8));
+    EXPECT_FALSE(comp.stats().wide.compressed);
+    EXPECT_FALSE(comp.impl().wide()->compressed);
+    expect_sound(far, comp, 8);
+    EXPECT_EQ(first_difference(download_wide(comp), download_wide(full)), "");
+    EXPECT_EQ(comp.stats().bytes, full.stats().bytes);
+    EXPECT_EQ(comp.stats().sah_cost, full.stats().sah_cost);
+
+    Bvh moving = build(test_context(), near, compressed(v));
+    Bvh moving_full = build(test_context(), near, options(v, 8));
+    expect_compressed(near, moving, moving_full);
+    refit(test_context(), moving, far.vertices);
+    EXPECT_FALSE(moving.stats().wide.compressed);
+    expect_sound(far, moving, 8);
+    EXPECT_EQ(moving.stats().bytes, moving_full.stats().bytes);
+    refit(test_context(), moving, near.vertices);
+    EXPECT_FALSE(moving.stats().wide.compressed) << "a tree that fell back stays full";
+    expect_sound(near, moving, 8);
+  }
+}
+
+TEST(WideCompress, WidthOtherThan8AndImplicitAreErrors) {
+  const Mesh mesh = scenes::icosphere(1);
+  for (const unsigned width : {2u, 4u}) {
+    BuildOptions o = compressed(kVariants[0]);
+    o.width = width;
+    try {
+      build(test_context(), mesh, o);
+      ADD_FAILURE() << "wide.compress with width " << width << " built";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.option, "BuildOptions::width") << e.what();
+      EXPECT_EQ(e.kind, ErrorKind::InvalidArgument);
+    }
+  }
+  BuildOptions o;
+  o.builder = Builder::Implicit;
+  o.wide.compress = true;
+  try {
+    build(test_context(), mesh, o);
+    ADD_FAILURE() << "wide.compress with Builder::Implicit built";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.option, "BuildOptions::wide.compress") << e.what();
+    EXPECT_EQ(e.kind, ErrorKind::InvalidArgument);
+  }
+}
+
+// Small inputs of the tests above, for the slow implementations (Oclgrind, Rusticl on
+// llvmpipe): a leaf root, a few levels, flat and coincident boxes; every builder.
+TEST(WideCompress, SmallMeshesCompressAndRefit) {
+  const NamedMesh small[] = {{"1 triangle", scenes::random_soup(1, 3, 0.5f)},
+                             {"6 triangles", scenes::random_soup(6, 4, 0.5f)},
+                             {"16 coincident triangles", coincident_triangles(16)},
+                             {"icosphere 1", scenes::icosphere(1)},
+                             {"soup of 300", scenes::random_soup(300, 8)}};
+  for (const NamedMesh& m : small) {
+    for (const Variant& v : kVariants) {
+      SCOPED_TRACE(m.name + ", " + v.name);
+      expect_compressed(m.mesh, build(test_context(), m.mesh, compressed(v, 8)),
+                        build(test_context(), m.mesh, options(v, 8, 8)));
+      expect_compressed_refit(m.mesh, v, 4);
+      if (HasFailure()) return;
+    }
   }
 }
 

@@ -319,5 +319,122 @@ TEST(WideTrace, EmptyMeshAndEmptyQuery) {
   EXPECT_EQ(occluded(ctx, bvh, one)[0], 1);
 }
 
+// ---- Compressed 8-wide nodes (BuildOptions::wide.compress) ---------------------------------
+
+// Both kernels (one ray per work-item, packets) and both queries on `comp` answer as on `full`
+// (the same tree uncompressed) bit for bit, and the closest hits agree with the oracle's.
+void expect_compressed_matches(Context& ctx, const Bvh& comp, const Bvh& full, const Mesh& mesh,
+                               const std::vector<Ray>& rays, const std::vector<Hit>& expected,
+                               const std::string& what) {
+  for (const Packets packets : {Packets::Off, Packets::On}) {
+    TraceOptions t = stack_options();
+    t.packets = packets;
+    const std::string how = what + (packets == Packets::On ? ", packets" : ", one ray per item");
+    const std::vector<Hit> hits = trace(ctx, comp, rays, t);
+    const std::vector<Hit> want = trace(ctx, full, rays, t);
+    const std::vector<std::uint8_t> any = occluded(ctx, comp, rays, t);
+    const std::vector<std::uint8_t> want_any = occluded(ctx, full, rays, t);
+    std::size_t differ = 0, oracle = 0;
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+      const bool same = same_hit(hits[i], want[i]) && any[i] == want_any[i];
+      const bool agrees = ref::agrees_with_oracle(mesh, rays[i], hits[i], expected[i]);
+      if ((!same || !agrees) && differ + oracle < 3) {
+        ADD_FAILURE() << how << ": ray " << i << " " << test::describe(rays[i]) << "\n  compressed "
+                      << test::describe(hits[i]) << " occluded " << int{any[i]} << "\n  full       "
+                      << test::describe(want[i]) << " occluded " << int{want_any[i]}
+                      << "\n  oracle     " << test::describe(expected[i]);
+      }
+      differ += !same;
+      oracle += !agrees;
+    }
+    EXPECT_EQ(differ, 0u) << how << ": answers differ from the uncompressed tree's";
+    EXPECT_EQ(oracle, 0u) << how << ": closest hits disagree with the oracle";
+  }
+}
+
+BuildOptions compressed_for(const WideBuilder& b) {
+  BuildOptions options = options_for(b, 8);
+  options.wide.compress = true;
+  return options;
+}
+
+void check_compressed_scene(const std::string& name) {
+  const test::TraversalCase& c = test::traversal_case(name, 201);
+  Context& ctx = test::test_context();
+  for (const WideBuilder& b : kBuilders) {
+    const Bvh comp = build(ctx, c.mesh, compressed_for(b));
+    ASSERT_TRUE(comp.stats().wide.compressed) << name << " " << b.name;
+    const Bvh full = build(ctx, c.mesh, options_for(b, 8));
+    std::printf(
+        "[   NOTE   ] %-30s compressed: SAH %8.2f (full %8.2f) %5.1f B/tri (full %5.1f)\n",
+        (name + " (" + b.name + ")").c_str(), comp.stats().sah_cost, full.stats().sah_cost,
+        static_cast<double>(comp.stats().bytes) / static_cast<double>(c.mesh.triangles.size()),
+        static_cast<double>(full.stats().bytes) / static_cast<double>(c.mesh.triangles.size()));
+    expect_compressed_matches(ctx, comp, full, c.mesh, c.rays, c.expected,
+                              name + " (" + b.name + ")");
+  }
+}
+
+TEST(WideTrace, CompressedMatchesFullAndOracleOnIcosphere) { check_compressed_scene("icosphere"); }
+TEST(WideTrace, CompressedMatchesFullAndOracleOnRandomSoup) {
+  check_compressed_scene("random_soup");
+}
+TEST(WideTrace, CompressedMatchesFullAndOracleOnClosedRoom) {
+  check_compressed_scene("closed_room");
+}
+TEST(WideTrace, CompressedMatchesFullAndOracleOnTeapotInStadium) {
+  check_compressed_scene("teapot_in_stadium");
+}
+TEST(WideTrace, CompressedMatchesFullAndOracleOnDemoRoom) { check_compressed_scene("demo"); }
+
+// After refit with moved vertices the compressed tree answers as the full tree refit alike and
+// as the oracle for the moved mesh.
+TEST(WideTrace, CompressedRefitAnswersForTheMovedMesh) {
+  Context& ctx = test::test_context();
+  const Mesh mesh = scenes::icosphere(3);
+  const std::vector<Ray> rays = ray_mix(mesh, {0.2f, 0.3f, 3.0f}, 211);
+  Mesh moved = mesh;
+  for (std::size_t i = 0; i < moved.vertices.size(); ++i) {
+    moved.vertices[i] *= 1.0f + 0.3f * static_cast<float>(i % 7) / 7.0f;
+  }
+  const std::vector<Hit> expected = ref::trace_brute(moved, rays);
+  for (const WideBuilder& b : kBuilders) {
+    Bvh comp = build(ctx, mesh, compressed_for(b));
+    Bvh full = build(ctx, mesh, options_for(b, 8));
+    refit(ctx, comp, moved.vertices);
+    refit(ctx, full, moved.vertices);
+    EXPECT_TRUE(comp.stats().wide.compressed) << b.name;
+    expect_compressed_matches(ctx, comp, full, moved, rays, expected,
+                              std::string("refit (") + b.name + ")");
+  }
+}
+
+// A scene beyond the grid (two triangles at x = -/+1.7e38) keeps the full nodes and traces as
+// the oracle, with the uncompressed kernels.
+TEST(WideTrace, CompressedFallbackAnswersAsTheOracle) {
+  Context& ctx = test::test_context();
+  Mesh mesh = scenes::icosphere(2);
+  for (const float x : {-1.7e38f, 1.7e38f}) {
+    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
+    mesh.vertices.push_back({x, 0.0f, 0.0f});
+    mesh.vertices.push_back({x * 0.99f, 1.0f, 0.0f});
+    mesh.vertices.push_back({x * 0.99f, 0.0f, 1.0f});
+    mesh.triangles.push_back({base, base + 1, base + 2});
+  }
+  std::vector<Ray> rays = ray_mix(scenes::icosphere(2), {0.2f, 0.3f, 3.0f}, 212);
+  for (const float x : {-1.7e38f, 1.7e38f}) {  // and rays at the far triangles
+    rays.push_back({{x * 0.995f, 0.2f, 5.0f}, 0.0f, {0, 0, -1}, kInf});
+    rays.push_back({{x * 0.995f, 0.2f, 0.2f}, 0.0f, {x > 0 ? -1.0f : 1.0f, 0, 0}, kInf});
+  }
+  const std::vector<Hit> expected = ref::trace_brute(mesh, rays);
+  for (const WideBuilder& b : kBuilders) {
+    const Bvh comp = build(ctx, mesh, compressed_for(b));
+    EXPECT_FALSE(comp.stats().wide.compressed) << b.name;
+    const Bvh full = build(ctx, mesh, options_for(b, 8));
+    expect_compressed_matches(ctx, comp, full, mesh, rays, expected,
+                              std::string("beyond the grid (") + b.name + ")");
+  }
+}
+
 }  // namespace
 }  // namespace clbvh

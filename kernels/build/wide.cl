@@ -1,8 +1,12 @@
 // The wide BVH (BuildOptions::width 4 and 8; the format: kernels/types.h, "Wide BVHs"): the
 // binary tree of Apetrei or HLBVH collapsed top-down, one launch pair per wide level
 // (wide_collapse_open, then wide_collapse_link after the host's scan of the internal-child
-// counts), and its refit bottom-up, one launch per level (wide_refit). No atomics: the layout
-// follows from the prefix sums, so every run and every work-group size writes the same bytes.
+// counts), and its refit bottom-up, one launch per level (wide_refit). No atomics but a status
+// bit: the layout follows from the prefix sums, so every run and every work-group size writes
+// the same bytes. BuildOptions::wide.compress: wide_compress quantises the full 8-wide nodes,
+// all in one launch, after the collapse and after each refit (which runs on full nodes that
+// wide_unpack_words lays out again from the compressed ones), so that the exact boxes always
+// come from the triangles and never from decoded ones.
 // Each wide node is a binary node whose descendants are opened greedily, the largest surface
 // area first (Wald, Benthin & Boulos 2008, "Getting Rid of Packets").
 
@@ -293,4 +297,145 @@ __kernel void wide_refit(WideLevel level, __global const TriVerts* tris,
     wide_store(nodes, w, width, s, l, h, word);
   }
   wide_cost(w, lo, hi, leaf_terms, scale, costs, root);
+}
+
+// ---- Compressed 8-wide nodes (kernels/types.h; Ylitie, Karras & Laine 2017, "Efficient
+// Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs", section 3.1) -----------------
+
+// The grid exponents used: 2^e normal (e >= -126), and 255 * 2^120 < FLT_MAX, so that every
+// product q 2^e is a finite float, exact (q has 8 bits), and p + q 2^e is the same float whether
+// an implementation fuses it or not. (The format allows the biased bytes 1 .. 254.)
+#define WIDE_MIN_EXPONENT (-126)
+#define WIDE_MAX_EXPONENT 120
+
+// Plane q of the grid of `origin` and biased exponent `biased`: kernels/types.h's decode, the
+// expression of trace/wide.cl's wide_fetch.
+CLBVH_INLINE float wide_plane(float origin, uint biased, uint q) {
+  return oibvh_dequantize(origin, biased, q);
+}
+
+// The biased grid exponent of the axis [lo, hi] of a node's box (finite, lo <= hi): the least
+// e from ilogb(hi - lo) - 8 up (255 2^e is below the extent there) whose top plane
+// lo + 255 2^e, as decoded, is >= hi; 0 where the extent overflows or that plane would not be
+// finite. Only exact operations and one rounded sum per step: the same e on every device.
+CLBVH_INLINE uint wide_grid(float lo, float hi) {
+  const float extent = hi - lo;
+  if (!isfinite(extent)) return 0u;
+  // ilogb(extent) for a normal extent; -127 for 0 and subnormals (then the least exponent).
+  const int log2_extent = (int)((as_uint(extent) >> 23) & 0xFFu) - 127;
+  for (int e = max(log2_extent - 8, WIDE_MIN_EXPONENT); e <= WIDE_MAX_EXPONENT; ++e) {
+    const uint biased = (uint)(e + CLBVH_WIDE_EXPONENT_BIAS);
+    const float top = wide_plane(lo, biased, 255u);
+    if (!isfinite(top)) return 0u;  // a larger e only goes further
+    if (top >= hi) return biased;
+  }
+  return 0u;
+}
+
+// The largest q whose plane is <= x (x >= origin, so q = 0 qualifies), by the decode itself:
+// from the estimate (x - origin) / 2^e, stepped while the next plane still qualifies, then back
+// while this one does not (the planes grow with q, so this ends at the largest).
+CLBVH_INLINE uint wide_quantize_lo(float origin, uint biased, float x) {
+  const float inv_step = as_float((254u - biased) << 23);  // 2^-e, exact
+  uint q = (uint)clamp(floor((x - origin) * inv_step), 0.0f, 255.0f);
+  while (q < 255u && wide_plane(origin, biased, q + 1u) <= x) ++q;
+  while (q > 0u && wide_plane(origin, biased, q) > x) --q;
+  return q;
+}
+
+// The smallest q whose plane is >= x (x <= the node's hi, which plane 255 reaches: wide_grid).
+CLBVH_INLINE uint wide_quantize_hi(float origin, uint biased, float x) {
+  const float inv_step = as_float((254u - biased) << 23);
+  uint q = (uint)clamp(ceil((x - origin) * inv_step), 0.0f, 255.0f);
+  while (q > 0u && wide_plane(origin, biased, q - 1u) >= x) --q;
+  while (q < 255u && wide_plane(origin, biased, q) < x) ++q;
+  return q;
+}
+
+// wide_compress
+// Index space: level.count work-items (any local size), one per node w = level.first + i (the
+// host launches the whole tree at once); level.width is 8.
+// In:  [0] level, [1] full: the nodes of 7 W words with exact boxes (the collapse's or the
+//      refit's), [2] bounds: the scene box (the unit of the areas).
+// Out: [3] nodes: node w in CLBVH_WIDE_COMPRESSED_WORDS words (kernels/types.h): the origin p
+//      the lower corner of the union of its slots, per axis the least grid reaching the upper
+//      corner (wide_grid), each plane quantised outward by the decode (wide_quantize_lo, _hi),
+//      so every decoded child box contains the exact one; [4] costs[w]: its SAH terms over the
+//      decoded boxes, which rays see (cT = cI = 1, not yet divided by the root area): each
+//      internal slot's area, each leaf slot's area x primitives, and at node 0 the area of its
+//      own exact box; [5] status: CLBVH_WIDE_STATUS_UNCOMPRESSED (atomic_or) where an axis has
+//      no grid; the node is then left unwritten (the host keeps `full`).
+__kernel void wide_compress(WideLevel level, __global const uint* full,
+                            __global const SceneBounds* bounds, __global uint* nodes,
+                            __global float* costs, __global uint* status) {
+  const uint i = get_global_id(0);
+  if (i >= level.count) return;
+  const uint width = level.width;
+  const ulong w = (ulong)level.first + i;
+  const float scale = area_scale(bounds);
+  __global const uint* words = full + w * 7 * width + 6 * width;
+  float3 lo = (float3)(INFINITY);
+  float3 hi = (float3)(-INFINITY);
+  for (uint s = 0; s < width; ++s) {
+    if (words[s] == CLBVH_INVALID) continue;
+    float3 l, h;
+    wide_load_box(full, w, width, s, &l, &h);
+    lo = min(lo, l);
+    hi = max(hi, h);
+  }
+  const float origin[3] = {lo.x, lo.y, lo.z};
+  const uint biased[3] = {wide_grid(lo.x, hi.x), wide_grid(lo.y, hi.y), wide_grid(lo.z, hi.z)};
+  if (biased[0] == 0u || biased[1] == 0u || biased[2] == 0u) {
+    atomic_or(status, CLBVH_WIDE_STATUS_UNCOMPRESSED);
+    return;
+  }
+  uchar q[6 * CLBVH_WIDE_MAX];  // plane k (lo.xyz, hi.xyz) of child c at 8 k + c
+  float terms = w == 0 ? box_area(lo, hi, scale) : 0.0f;
+  for (uint s = 0; s < CLBVH_WIDE_MAX; ++s) {
+    const uint word = words[s];
+    if (word == CLBVH_INVALID) {
+      for (uint k = 0; k < 6; ++k) q[CLBVH_WIDE_MAX * k + s] = 0;
+      continue;
+    }
+    float3 l, h;
+    wide_load_box(full, w, width, s, &l, &h);
+    const float exact_lo[3] = {l.x, l.y, l.z};
+    const float exact_hi[3] = {h.x, h.y, h.z};
+    float decoded_lo[3], decoded_hi[3];
+    for (uint a = 0; a < 3; ++a) {
+      const uint ql = wide_quantize_lo(origin[a], biased[a], exact_lo[a]);
+      const uint qh = wide_quantize_hi(origin[a], biased[a], exact_hi[a]);
+      q[CLBVH_WIDE_MAX * a + s] = (uchar)ql;
+      q[CLBVH_WIDE_MAX * (3 + a) + s] = (uchar)qh;
+      decoded_lo[a] = wide_plane(origin[a], biased[a], ql);
+      decoded_hi[a] = wide_plane(origin[a], biased[a], qh);
+    }
+    const float area = box_area(vload3(0, decoded_lo), vload3(0, decoded_hi), scale);
+    const bool leaf = (word & CLBVH_WIDE_LEAF_BIT) != 0;
+    terms += leaf ? area * (float)CLBVH_WIDE_LEAF_COUNT(word) : area;
+  }
+  __global uint* out = nodes + w * CLBVH_WIDE_COMPRESSED_WORDS;
+  for (uint a = 0; a < 3; ++a) out[a] = as_uint(origin[a]);
+  out[3] = biased[0] | (biased[1] << 8) | (biased[2] << 16);
+  __global uchar* bytes = (__global uchar*)(out + 4);
+  for (uint k = 0; k < 6; ++k) vstore8(vload8(k, q), k, bytes);
+  for (uint s = 0; s < CLBVH_WIDE_MAX; ++s) out[16 + s] = words[s];
+  costs[w] = terms;
+}
+
+// wide_unpack_words
+// Index space: level.count work-items (any local size), one per node w = level.first + i (the
+// whole tree at once, before a refit of a compressed tree).
+// In:  [0] level (width 8), [1] nodes: the compressed nodes.
+// Out: [2] full: node w in 7 W words, its child words and every box empty (+inf, -inf), which
+//      wide_refit fills from the triangles up (a missing child's box stays empty).
+__kernel void wide_unpack_words(WideLevel level, __global const uint* nodes, __global uint* full) {
+  const uint i = get_global_id(0);
+  if (i >= level.count) return;
+  const uint width = level.width;
+  const ulong w = (ulong)level.first + i;
+  __global const uint* words = nodes + w * CLBVH_WIDE_COMPRESSED_WORDS + 16;
+  for (uint s = 0; s < width; ++s) {
+    wide_store(full, w, width, s, (float3)(INFINITY), (float3)(-INFINITY), words[s]);
+  }
 }

@@ -328,7 +328,9 @@ struct BuildOptions {
     /// 2017). For devices where memory bandwidth rules: fewer bytes per node fetch, a decode
     /// per fetch, slightly looser boxes. Needs width 8 (Auto then takes 8; 4 or 2 is an Error).
     /// Stats::wide.compressed says whether it happened: a node whose grid would overflow the
-    /// float range (a scene wider than about 1e36) keeps the tree uncompressed. Off by default.
+    /// float range (an axis wider than 255 * 2^120, about 3.39e38, or a box whose grid passes
+    /// FLT_MAX) keeps the tree uncompressed. Refit compresses the exact boxes again. Off by
+    /// default.
     bool compress = false;
   } wide;
 };
@@ -521,7 +523,11 @@ class Bvh {
 
     /// Figures of the wide trees (width 4 and 8).
     struct Wide {
-      /// Whether the nodes are stored compressed (BuildOptions::wide.compress).
+      /// Whether the nodes are stored compressed (BuildOptions::wide.compress): false where
+      /// some node's box has no grid within the float range, and from a refit on that moved a
+      /// node there (the tree then keeps its full nodes). For a compressed tree, sah_cost is
+      /// that of the decoded boxes, which rays see (at least the full tree's); the root box
+      /// and the other figures are the exact ones.
       bool compressed = false;
     } wide;
 
