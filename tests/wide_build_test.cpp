@@ -21,6 +21,7 @@
 #include "host/bvh_impl.hpp"
 #include "host/context_impl.hpp"
 #include "lib/reference.hpp"
+#include "tests/support/far_triangles.hpp"
 #include "tests/support/test_context.hpp"
 #include "tests/support/tree_check.hpp"
 
@@ -526,26 +527,28 @@ TEST(WideBuild, ReportsTheCollapseTime) {
   EXPECT_EQ(binary.stats().width, 2u);
 }
 
+// build() of `o` throws an InvalidArgument Error naming `option`.
+void expect_option_error(const Mesh& mesh, const BuildOptions& o, const std::string& option,
+                         const std::string& what) {
+  try {
+    build(test_context(), mesh, o);
+    ADD_FAILURE() << what << " built";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.option, option) << e.what();
+    EXPECT_EQ(e.kind, ErrorKind::InvalidArgument) << e.what();
+  }
+}
+
 TEST(WideBuild, WidthsOtherThan2_4_8AndImplicitWideTreesAreErrors) {
   const Mesh mesh = scenes::icosphere(1);
   for (const unsigned width : {1u, 3u, 16u}) {
-    try {
-      build(test_context(), mesh, options(kVariants[0], width));
-      ADD_FAILURE() << "width " << width << " built";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.option, "BuildOptions::width") << e.what();
-      EXPECT_EQ(e.kind, ErrorKind::InvalidArgument);
-    }
+    expect_option_error(mesh, options(kVariants[0], width), "BuildOptions::width",
+                        "width " + std::to_string(width));
   }
   BuildOptions o;
   o.builder = Builder::Implicit;
   o.width = 4;
-  try {
-    build(test_context(), mesh, o);
-    ADD_FAILURE() << "an implicit tree of width 4 built";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.option, "BuildOptions::width") << e.what();
-  }
+  expect_option_error(mesh, o, "BuildOptions::width", "an implicit tree of width 4");
 }
 
 // ---- Compressed 8-wide nodes (kernels/types.h, "Compressed 8-wide nodes") -----------------
@@ -822,27 +825,14 @@ TEST(WideCompress, RefitCompressesTheExactBoxesOfTheMovedTriangles) {
   }
 }
 
-// An icosphere and two small triangles at x = -/+1.7e38 (finite, validate() accepts them): the
-// root's x extent needs 2^121 steps, beyond the grid (255 * 2^120 < FLT_MAX).
-Mesh sphere_with_far_triangles(bool far) {
-  Mesh mesh = scenes::icosphere(2);
-  for (const float x : {-1.7e38f, 1.7e38f}) {
-    const float at = far ? x : (x > 0 ? 3.0f : -3.0f);
-    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
-    mesh.vertices.push_back({at, 0.0f, 0.0f});
-    mesh.vertices.push_back({at * 0.99f, 1.0f, 0.0f});
-    mesh.vertices.push_back({at * 0.99f, 0.0f, 1.0f});
-    mesh.triangles.push_back({base, base + 1, base + 2});
-  }
-  return mesh;
-}
-
 // Where a node has no grid, the tree keeps its full nodes: Stats says so, the bytes are the
 // full tree's (the traversal: tests/wide_trace_test.cpp); a compressed tree refit out there
 // becomes full, and stays full when refit back.
 TEST(WideCompress, NodesBeyondTheGridKeepTheTreeFull) {
-  const Mesh far = sphere_with_far_triangles(true);
-  const Mesh near = sphere_with_far_triangles(false);
+  // Two small triangles at x = -/+1.7e38: the root's x extent needs steps of 2^121, beyond the
+  // grid (255 * 2^120 < FLT_MAX); at -/+3 they fit.
+  const Mesh far = test::sphere_with_far_triangles(1.7e38f);
+  const Mesh near = test::sphere_with_far_triangles(3.0f);
   for (const Variant& v : kVariants) {
     SCOPED_TRACE(v.name);
     const Bvh comp = build(test_context(), far, compressed(v));
@@ -872,24 +862,13 @@ TEST(WideCompress, WidthOtherThan8AndImplicitAreErrors) {
   for (const unsigned width : {2u, 4u}) {
     BuildOptions o = compressed(kVariants[0]);
     o.width = width;
-    try {
-      build(test_context(), mesh, o);
-      ADD_FAILURE() << "wide.compress with width " << width << " built";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.option, "BuildOptions::width") << e.what();
-      EXPECT_EQ(e.kind, ErrorKind::InvalidArgument);
-    }
+    expect_option_error(mesh, o, "BuildOptions::width",
+                        "wide.compress with width " + std::to_string(width));
   }
   BuildOptions o;
   o.builder = Builder::Implicit;
   o.wide.compress = true;
-  try {
-    build(test_context(), mesh, o);
-    ADD_FAILURE() << "wide.compress with Builder::Implicit built";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.option, "BuildOptions::wide.compress") << e.what();
-    EXPECT_EQ(e.kind, ErrorKind::InvalidArgument);
-  }
+  expect_option_error(mesh, o, "BuildOptions::wide.compress", "wide.compress with Implicit");
 }
 
 // Small inputs of the tests above, for the slow implementations (Oclgrind, Rusticl on

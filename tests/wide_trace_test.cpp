@@ -17,6 +17,7 @@
 #include "host/bvh_impl.hpp"
 #include "lib/oracle.hpp"
 #include "lib/trace.hpp"
+#include "tests/support/far_triangles.hpp"
 #include "tests/support/rays.hpp"
 #include "tests/support/stability.hpp"
 #include "tests/support/test_context.hpp"
@@ -413,14 +414,7 @@ TEST(WideTrace, CompressedRefitAnswersForTheMovedMesh) {
 // the oracle, with the uncompressed kernels.
 TEST(WideTrace, CompressedFallbackAnswersAsTheOracle) {
   Context& ctx = test::test_context();
-  Mesh mesh = scenes::icosphere(2);
-  for (const float x : {-1.7e38f, 1.7e38f}) {
-    const auto base = static_cast<std::uint32_t>(mesh.vertices.size());
-    mesh.vertices.push_back({x, 0.0f, 0.0f});
-    mesh.vertices.push_back({x * 0.99f, 1.0f, 0.0f});
-    mesh.vertices.push_back({x * 0.99f, 0.0f, 1.0f});
-    mesh.triangles.push_back({base, base + 1, base + 2});
-  }
+  const Mesh mesh = test::sphere_with_far_triangles(1.7e38f);
   std::vector<Ray> rays = ray_mix(scenes::icosphere(2), {0.2f, 0.3f, 3.0f}, 212);
   for (const float x : {-1.7e38f, 1.7e38f}) {  // and rays at the far triangles
     rays.push_back({{x * 0.995f, 0.2f, 5.0f}, 0.0f, {0, 0, -1}, kInf});
