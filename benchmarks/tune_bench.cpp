@@ -250,8 +250,8 @@ struct Workloads {
         // compressed tree (unpack, refit, compress again).
         bo.width = 8;
         bo.wide.compress = true;
-        Bvh wide = build(context, mesh, bo);
-        refit(context, wide, mesh.vertices);
+        Bvh compressed = build(context, mesh, bo);
+        refit(context, compressed, mesh.vertices);
         return;
       }
       case Work::TraceStack:
