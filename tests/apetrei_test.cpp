@@ -18,9 +18,11 @@ namespace {
 
 using test::test_context;
 
+// The binary Apetrei tree (width 2): these tests check its topology and nodes; the wide collapse
+// of it is tested in wide_build_test.cpp.
 BuildOptions apetrei(unsigned max_leaf = 1, MortonBits bits = MortonBits::Auto,
                      std::size_t local = 0) {
-  BuildOptions o;
+  BuildOptions o = test::binary();
   o.builder = Builder::Apetrei;
   o.max_leaf_size = max_leaf;
   o.morton_bits = bits;
@@ -186,7 +188,7 @@ TEST(Apetrei, EveryChunkGivesTheSameTree) {
     Mesh mesh;
     BuildOptions options;
   };
-  BuildOptions hlbvh;
+  BuildOptions hlbvh = test::binary();
   hlbvh.builder = Builder::Hlbvh;
   hlbvh.max_leaf_size = 4;
   std::vector<Case> cases = {

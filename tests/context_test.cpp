@@ -139,15 +139,16 @@ TEST(Context, BuffersOfADestroyedBvhServeTheNextBuildOfTheSameSize) {
   cl_mem nodes = nullptr;
   std::size_t bytes = 0;
   {
-    const Bvh first = build(context, mesh);
+    // The binary tree (test::binary()): its node buffer is the one followed.
+    const Bvh first = build(context, mesh, test::binary());
     nodes = first.impl().binary()->nodes.mem();
     bytes = first.stats().bytes;
   }
   EXPECT_GT(context.impl().pool()->bytes(), 0u);
-  const Bvh second = build(context, mesh);
+  const Bvh second = build(context, mesh, test::binary());
   EXPECT_EQ(second.impl().binary()->nodes.mem(), nodes);
   EXPECT_EQ(second.stats().bytes, bytes);  // only exact sizes are reused
-  const Bvh third = build(context, scenes::random_soup(2999, 7));
+  const Bvh third = build(context, scenes::random_soup(2999, 7), test::binary());
   EXPECT_NE(third.impl().binary()->nodes.mem(), nodes);
   EXPECT_LT(third.stats().bytes, bytes);
 }

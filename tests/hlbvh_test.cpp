@@ -23,9 +23,11 @@ namespace {
 
 using test::test_context;
 
+// The binary trees (width 2): these tests check the HLBVH clusters and top tree, and the figures
+// of the binary tree; the wide collapse of it is tested in wide_build_test.cpp.
 BuildOptions hlbvh(unsigned cluster_bits = 15, unsigned max_leaf = 4,
                    MortonBits bits = MortonBits::Auto, std::size_t local = 0) {
-  BuildOptions o;
+  BuildOptions o = test::binary();
   o.builder = Builder::Hlbvh;
   o.hlbvh.cluster_bits = cluster_bits;
   o.max_leaf_size = max_leaf;
@@ -44,7 +46,7 @@ BuildOptions hlbvh_sah(unsigned cluster_bits = 15, unsigned max_leaf = 4,
 }
 
 BuildOptions apetrei(unsigned max_leaf = 4, MortonBits bits = MortonBits::Auto) {
-  BuildOptions o;
+  BuildOptions o = test::binary();
   o.builder = Builder::Apetrei;
   o.max_leaf_size = max_leaf;
   o.morton_bits = bits;

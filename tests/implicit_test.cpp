@@ -789,7 +789,7 @@ TEST(Implicit, QuantizedTreeTakesAtMostHalfOfApetreisBytes) {
   Context& ctx = test::test_context();
   for (const char* name : {"icosphere", "random_soup", "closed_room", "demo"}) {
     const Mesh& mesh = scene_case(name).mesh;
-    BuildOptions apetrei;
+    BuildOptions apetrei = test::binary();  // the target is against the binary tree's bytes
     apetrei.builder = Builder::Apetrei;
     const double n = static_cast<double>(mesh.triangles.size());
     const double ape = static_cast<double>(build(ctx, mesh, apetrei).stats().bytes) / n;

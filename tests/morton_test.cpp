@@ -298,7 +298,7 @@ TEST(Morton, AutoWidthBuildsTheTreeOfForced63BitCodes) {
   auto& ctx = test::test_context();
   for (const Mesh& mesh : meshes) {
     SCOPED_TRACE(std::to_string(mesh.triangles.size()) + " triangles");
-    BuildOptions options;
+    BuildOptions options = test::binary();  // a wide tree keeps no Morton codes to compare
     options.builder = Builder::Apetrei;
     options.wide_codes_threshold = 0.01;  // the widening itself is tested, on every mesh
     const Bvh widened = build(ctx, mesh, options);

@@ -452,12 +452,14 @@ class Child {
           traversal = "stack";
         } else {
           bo.builder = Builder::Apetrei;
+          bo.width = 2;  // the binary tree's kernels (a wide tree runs trace/wide.cl)
         }
       } else if (workload == "hlbvh_levels") {
         impl.service<detail::HlbvhLaunch>().top_group_max = 0;  // one launch per top level
         bo.builder = Builder::Hlbvh;
       } else if (workload == "stackless_hash") {
         bo.builder = Builder::Apetrei;
+        bo.width = 2;  // only binary trees have the hash
         bo.stackless.hash_at_build = true;
       } else {
         for (const Preset& p : builder_presets()) {

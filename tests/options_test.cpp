@@ -105,8 +105,9 @@ TEST(Options, OldNamesBuildTheTreeOfTheNewOnes) {
   BuildOptions old_im{
       .builder = Builder::Implicit, .implicit_leaf_size = 4, .implicit_quantize = true};
   BuildOptions new_im{.builder = Builder::Implicit, .implicit = {.leaf_size = 4, .quantize = true}};
-  BuildOptions old_bk{.stackless_hash = true};
-  BuildOptions new_bk{.stackless = {.hash_at_build = true}};
+  // The hash is a binary tree's (a wide tree has none): width 2.
+  BuildOptions old_bk{.width = 2, .stackless_hash = true};
+  BuildOptions new_bk{.width = 2, .stackless = {.hash_at_build = true}};
   const struct {
     const char* name;
     BuildOptions old_names, new_names;
@@ -118,7 +119,8 @@ TEST(Options, OldNamesBuildTheTreeOfTheNewOnes) {
     SCOPED_TRACE(c.name);
     const Bvh a = build(ctx, mesh, c.old_names);
     const Bvh b = build(ctx, mesh, c.new_names);
-    const Bvh plain = build(ctx, mesh, BuildOptions{.builder = c.new_names.builder});
+    const Bvh plain =
+        build(ctx, mesh, BuildOptions{.builder = c.new_names.builder, .width = c.new_names.width});
     const Bvh::Stats& s = a.stats();
     const Bvh::Stats& t = b.stats();
     // The same tree, bit for bit, and the same figures.
@@ -149,7 +151,7 @@ TEST(Options, OldNamesBuildTheTreeOfTheNewOnes) {
     EXPECT_EQ(s.stackless_fallback, s.stackless.fallback);
   }
   // A hash that build() left to the first Stackless query: the old names follow it.
-  const Bvh lazy = build(ctx, mesh, BuildOptions{.builder = Builder::Apetrei});
+  const Bvh lazy = build(ctx, mesh, BuildOptions{.builder = Builder::Apetrei, .width = 2});
   trace(ctx, lazy, rays, TraceOptions{.traversal = Traversal::Stackless});
   EXPECT_GT(lazy.stats().stackless.hash_bytes, 0u);
   EXPECT_EQ(lazy.stats().hash_bytes, lazy.stats().stackless.hash_bytes);

@@ -153,12 +153,18 @@ TEST(Stability, MortonCollapseTeapotInAStadium) {
   const StabilityRun& automatic = run_of(runs, "auto/stack");
   EXPECT_EQ(apetrei.stats.morton_bits, 63u) << apetrei.stats.duplicate_codes << " duplicates";
   EXPECT_EQ(automatic.stats.builder, Builder::Hlbvh);
-  EXPECT_DOUBLE_EQ(automatic.stats.sah_cost, hlbvh.stats.sah_cost);
+  // Auto's tree is HLBVH's at Auto's width (wide with the cpu kernel shape): the same SAH cost.
+  BuildOptions same_width;
+  same_width.builder = Builder::Hlbvh;
+  same_width.width = automatic.stats.width;
+  const Prepared& teapot = prepared("morton: teapot in a stadium");
+  EXPECT_DOUBLE_EQ(automatic.stats.sah_cost,
+                   build(test::test_context(), teapot.c.mesh, same_width).stats().sah_cost);
   EXPECT_LT(hlbvh.stats.sah_cost, apetrei.stats.sah_cost) << "HLBVH recovers quality";
 
   // The collapse itself: Apetrei over 30-bit codes (what Auto avoids).
   const Prepared& p = prepared("morton: teapot in a stadium");
-  BuildOptions narrow;
+  BuildOptions narrow = test::binary();  // against the binary HLBVH tree
   narrow.builder = Builder::Apetrei;
   narrow.morton_bits = MortonBits::Bits30;
   const Bvh collapsed = build(test::test_context(), p.c.mesh, narrow);
@@ -361,7 +367,9 @@ TEST(Stability, DegeneratePrimitivesMixedWithNormalOnes) {
 TEST(Stability, DegenerateSingleTriangle) {
   const Runs runs = check_case("degenerate: single triangle");
   for (const auto& [key, run] : runs) {
-    EXPECT_EQ(run.stats.depth, 0u) << key << ": a single triangle is a leaf root";
+    // A binary tree's root is the leaf; a wide tree's root is a node holding the one leaf.
+    EXPECT_EQ(run.stats.depth, run.stats.width > 2 ? 1u : 0u)
+        << key << ": a single triangle is a leaf root, or a wide tree's one node";
     EXPECT_EQ(run.stats.leaves, 1u) << key;
   }
 }
@@ -571,7 +579,7 @@ TEST(Stability, KernelBuildFailureNamesTheKernelAndTheContextStaysUsable) {
     EXPECT_NE(msg.find("CL_BUILD_PROGRAM_FAILURE"), std::string::npos) << msg;
     EXPECT_NE(msg.find("build log"), std::string::npos) << msg;
   }
-  BuildOptions apetrei;
+  BuildOptions apetrei = test::binary();  // a binary tree: trace/stack.cl's kernels
   apetrei.builder = Builder::Apetrei;
   const Bvh bvh = build(broken, mesh, apetrei);
   TraceOptions stack;

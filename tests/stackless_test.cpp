@@ -37,6 +37,9 @@
 namespace clbvh {
 namespace {
 
+// Every tree here is binary (BuildOptions::width 2, test::binary()): a wide tree has no
+// Binder-Keller hash and runs the wide stack kernel for Traversal::Stackless.
+
 // The ray helpers, hit comparison and deep-tree scenes are shared with the other traversal
 // tests (tests/support/rays.hpp, tests/support/stability.hpp).
 using test::deep_rays;
@@ -72,7 +75,7 @@ void check_scene(const std::string& name) {
   Context& ctx = test::test_context();
   for (const BuilderCase& b : kBuilders) {
     for (const unsigned leaf : {1u, 4u}) {
-      BuildOptions options;
+      BuildOptions options = test::binary();
       options.builder = b.builder;
       options.max_leaf_size = leaf;
       const Bvh bvh = build(ctx, c.mesh, options);
@@ -97,7 +100,7 @@ TEST(Stackless, MatchesStackAndOracleOnDemoRoom) { check_scene("demo"); }
 TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
   const Case& c = scene_case("closed_room");
   Context& ctx = test::test_context();
-  const Bvh bvh = build(ctx, c.mesh);
+  const Bvh bvh = build(ctx, c.mesh, test::binary());
   for (const bool any : {false, true}) {
     std::vector<TraversalCounters> stack_counts, bk_counts;
     TraceOptions stack = with(Traversal::Stack);
@@ -139,7 +142,7 @@ TEST(Stackless, StatisticsVariantCountsNoMoreThanTheStack) {
 TEST(Stackless, LocalSizesAgree) {
   const Case& c = scene_case("random_soup");
   Context& ctx = test::test_context();
-  const Bvh bvh = build(ctx, c.mesh);
+  const Bvh bvh = build(ctx, c.mesh, test::binary());
   const std::span<const Ray> rays = std::span<const Ray>(c.rays).first(c.rays.size() - 5);
   const std::vector<Hit> reference = trace(ctx, bvh, rays, with(Traversal::Stack));
   for (const std::size_t local : {1u, 16u, 128u}) {
@@ -161,7 +164,7 @@ TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   Context& ctx = test::test_context();
   if (ctx.kernel_shape() != KernelShape::Cpu) GTEST_SKIP() << "the cpu kernel shape's default";
   const Case& c = scene_case("closed_room");
-  const Bvh bvh = build(ctx, c.mesh);
+  const Bvh bvh = build(ctx, c.mesh, test::binary());
   EXPECT_TRUE(bvh.impl().binary()->hash.pending);
   EXPECT_EQ(bvh.stats().stackless.hash_bytes, 0u);
   EXPECT_EQ(bvh.stats().stackless.hash_ms, 0.0);
@@ -182,7 +185,7 @@ TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   EXPECT_EQ(differ, 0u);
   EXPECT_EQ(any, occluded(ctx, bvh, c.rays, with(Traversal::Stack)));
 
-  BuildOptions eager;
+  BuildOptions eager = test::binary();
   eager.stackless.hash_at_build = true;
   const Bvh made = build(ctx, c.mesh, eager);
   EXPECT_FALSE(made.impl().binary()->hash.pending);
@@ -191,15 +194,18 @@ TEST(Stackless, HashIsMadeByTheFirstStacklessQueryOnCpus) {
   EXPECT_EQ(made.impl().binary()->hash.table_size, bvh.impl().binary()->hash.table_size);
 }
 
-// Trees without a hash (implicit: its keys are node indices; empty: no node) go through the
-// hash's entry points unchanged, as the benchmarks call them for every builder: no hash is
-// made, nothing is read from a binary tree they do not have, and a lookup is an Error.
+// Trees without a hash (implicit: its keys are node indices; wide: no Binder-Keller keys;
+// empty: no node) go through the hash's entry points unchanged, as the benchmarks call them for
+// every builder: no hash is made, nothing is read from a binary tree they do not have, and a
+// lookup is an Error.
 TEST(Stackless, TreesWithoutAHashPassThroughItsEntryPoints) {
   Context& ctx = test::test_context();
   const Case& c = scene_case("closed_room");
   BuildOptions implicit;
   implicit.builder = Builder::Implicit;
-  const Bvh trees[] = {build(ctx, c.mesh, implicit), build(ctx, Mesh{})};
+  BuildOptions wide;
+  wide.width = 4;
+  const Bvh trees[] = {build(ctx, c.mesh, implicit), build(ctx, c.mesh, wide), build(ctx, Mesh{})};
   for (const Bvh& bvh : trees) {
     const Bvh::Stats before = bvh.stats();
     EXPECT_EQ(bvh.impl().binary(), nullptr);
@@ -217,7 +223,7 @@ TEST(Stackless, RefitKeepsTheHash) {
   Context& ctx = test::test_context();
   Mesh mesh = scenes::icosphere(3);
   for (const BuilderCase& b : kBuilders) {
-    BuildOptions options;
+    BuildOptions options = test::binary();
     options.builder = b.builder;
     options.stackless.hash_at_build = true;
     Bvh bvh = build(ctx, mesh, options);
@@ -244,7 +250,7 @@ TEST(Stackless, TinyMeshes) {
     const Mesh mesh = scenes::random_soup(n, 40 + static_cast<std::uint32_t>(n), 0.5f);
     const std::vector<Ray> rays = ray_mix(mesh, {0.5f, 0.5f, 3.0f}, 107);
     for (const unsigned leaf : {1u, 4u}) {
-      BuildOptions options;
+      BuildOptions options = test::binary();
       options.max_leaf_size = leaf;
       const Bvh bvh = build(ctx, mesh, options);
       if (bvh.impl().info.root_count > 0) {
@@ -280,7 +286,7 @@ void check_deep(const Mesh& mesh, const BuildOptions& options, const std::string
 // Deeper than 63 levels: Stats reports the fallback to the stack kernel, and every ray is
 // still right.
 TEST(Stackless, TreeDeeperThan63LevelsFallsBackToTheStack) {
-  BuildOptions options;
+  BuildOptions options = test::binary();
   options.morton_bits = MortonBits::Bits63;
   options.max_leaf_size = 1;
   check_deep(geometric_series(1024, 2), options, "geometric series, 1024 at the corner", true);
@@ -288,7 +294,7 @@ TEST(Stackless, TreeDeeperThan63LevelsFallsBackToTheStack) {
 
 // Just within the limit: 57 to 63 levels run the stackless kernel, keys up to 63 bits.
 TEST(Stackless, TreesUpToTheDepthLimitStayStackless) {
-  BuildOptions options;
+  BuildOptions options = test::binary();
   options.morton_bits = MortonBits::Bits63;
   Context& ctx = test::test_context();
   bool at_limit = false;
@@ -399,7 +405,7 @@ TEST(PerfectHash, EveryKeyFindsItsNodeOnEveryTreeOfTheSuite) {
     const Case& c = scene_case(name);
     for (const BuilderCase& b : kBuilders) {
       for (const unsigned leaf : {1u, 4u}) {
-        BuildOptions options;
+        BuildOptions options = test::binary();
         options.builder = b.builder;
         options.max_leaf_size = leaf;
         expect_hash_finds_every_node(
@@ -411,14 +417,14 @@ TEST(PerfectHash, EveryKeyFindsItsNodeOnEveryTreeOfTheSuite) {
   for (const std::size_t n : {2u, 3u, 17u, 255u, 256u, 257u, 1000u, 4097u}) {
     const Mesh mesh = scenes::random_soup(n, static_cast<std::uint32_t>(n), 0.2f);
     for (const BuilderCase& b : kBuilders) {
-      BuildOptions options;
+      BuildOptions options = test::binary();
       options.builder = b.builder;
       options.max_leaf_size = 1;
       expect_hash_finds_every_node(ctx, build(ctx, mesh, options), mesh,
                                    "soup " + std::to_string(n) + " " + b.name);
     }
   }
-  BuildOptions deep;
+  BuildOptions deep = test::binary();
   deep.morton_bits = MortonBits::Bits63;
   deep.max_leaf_size = 1;
   const Mesh chain = geometric_series(4, 1);  // 62 levels
@@ -432,7 +438,7 @@ TEST(PerfectHash, FailedAttemptsRetryThenFallBack) {
   Context& ctx = test::test_context();
   const Case& c = scene_case("closed_room");
   for (const std::uint32_t failures : {1u, 3u, 8u}) {
-    Bvh bvh = build(ctx, c.mesh);
+    Bvh bvh = build(ctx, c.mesh, test::binary());
     detail::build_stackless_hash(ctx.impl(), detail::workspace(ctx.impl()), bvh.impl(),
                                  {.failed_attempts = failures});
     const std::string what = std::to_string(failures) + " failed attempts";
@@ -472,7 +478,7 @@ std::vector<std::uint32_t> per_bucket_seed(Context& ctx, Bvh& bvh, Figure figure
 TEST(PerfectHash, TableAboveTheScratchCapacityRetriesThenFallsBack) {
   Context& ctx = test::test_context();
   const Case& c = scene_case("closed_room");
-  Bvh bvh = build(ctx, c.mesh);
+  Bvh bvh = build(ctx, c.mesh, test::binary());
   const std::vector<std::uint32_t> table_of_seed =
       per_bucket_seed(ctx, bvh, [&] { return bvh.impl().binary()->hash.table_size; });
   ASSERT_FALSE(testing::Test::HasFailure());
@@ -529,7 +535,7 @@ std::uint32_t pool_need(Context& ctx, const Bvh& bvh) {
 TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
   Context& ctx = test::test_context();
   const Case& c = scene_case("closed_room");
-  Bvh bvh = build(ctx, c.mesh);
+  Bvh bvh = build(ctx, c.mesh, test::binary());
   const std::vector<std::uint32_t> need_of_seed =
       per_bucket_seed(ctx, bvh, [&] { return pool_need(ctx, bvh); });
   ASSERT_FALSE(testing::Test::HasFailure());
@@ -558,7 +564,7 @@ TEST(PerfectHash, FullPoolRetriesThenFallsBack) {
 TEST(PerfectHash, IsDeterministic) {
   Context& ctx = test::test_context();
   const Mesh mesh = scenes::random_soup(20000, 3);
-  BuildOptions eager;
+  BuildOptions eager = test::binary();
   eager.stackless.hash_at_build = true;
   const Bvh a = build(ctx, mesh, eager);
   const Bvh b = build(ctx, mesh, eager);
@@ -579,9 +585,9 @@ TEST(PerfectHash, IsDeterministic) {
 TEST(PerfectHash, CostIsReported) {
   Context& ctx = test::test_context();
   const Mesh mesh = scenes::random_soup(200000, 5, 0.02f);
-  build(ctx, mesh);  // warm-up: kernel JIT
+  build(ctx, mesh, test::binary());  // warm-up: kernel JIT
   for (const BuilderCase& b : kBuilders) {
-    BuildOptions options;
+    BuildOptions options = test::binary();
     options.builder = b.builder;
     options.stackless.hash_at_build = true;
     const Bvh bvh = build(ctx, mesh, options);

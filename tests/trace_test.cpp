@@ -309,8 +309,16 @@ TEST(Trace, OneTriangle) {
   const Mesh mesh = triangles({{glm::vec3(0, 0, 0), glm::vec3(1, 0, 0), glm::vec3(0, 1, 0)}});
   const std::vector<Ray> rays = rays_towards(mesh, 11, 2000);
   check_builds(mesh, rays, ref::trace_brute(mesh, rays), "one triangle");
-  const Bvh bvh = build(test::test_context(), mesh);
-  EXPECT_GT(bvh.impl().info.root_count, 0u) << "a single triangle is a leaf root";
+  const Bvh bvh = build(test::test_context(), mesh, test::binary());
+  EXPECT_GT(bvh.impl().info.root_count, 0u) << "a single triangle is a binary tree's leaf root";
+  // A wide tree's root is a node: one node holding the one leaf.
+  BuildOptions wide;
+  wide.width = 4;
+  const Bvh w = build(test::test_context(), mesh, wide);
+  EXPECT_EQ(w.stats().width, 4u);
+  EXPECT_EQ(w.stats().nodes, 1u);
+  EXPECT_EQ(w.stats().leaves, 1u);
+  EXPECT_EQ(w.stats().depth, 1u);
 }
 
 TEST(Trace, TwoTriangles) {
@@ -541,7 +549,8 @@ Mesh deep_chain(std::uint32_t group, int copies = 1) {
 
 TEST(Trace, DeepTreeGetsALargerStack) {
   const Mesh mesh = deep_chain(256);
-  BuildOptions options;
+  // Binary trees: more than 64 levels (deep wide trees: WideTrace.DeepTrees).
+  BuildOptions options = test::binary();
   options.morton_bits = MortonBits::Bits63;
   Context& ctx = test::test_context();
   {
@@ -574,7 +583,7 @@ TEST(Trace, StackOverflowIsFlagged) {
   // Chain elements of two triangles each: every level along the x chain has two internal
   // children, and a ray going +x enters the rest of the chain first and pushes the pair.
   const Mesh mesh = deep_chain(16, 2);
-  BuildOptions options;
+  BuildOptions options = test::binary();  // the binary stack kernel (trace/stack.cl)
   options.morton_bits = MortonBits::Bits63;
   options.max_leaf_size = 1;
   Context& context = test::test_context();

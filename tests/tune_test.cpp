@@ -162,6 +162,7 @@ TEST(Tuning, TunedSizesReachTheLaunchesAndExplicitSizesWin) {
   BuildOptions bo;
   bo.builder = Builder::Apetrei;
   bo.morton_bits = MortonBits::Bits30;
+  bo.width = 2;  // the binary tree: its traversal kernels are the tuned ones looked up below
   impl.record_kernel_times(true);
   impl.kernel_times();
   Bvh bvh = build(c, mesh, bo);

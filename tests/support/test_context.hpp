@@ -12,6 +12,14 @@ namespace clbvh::test {
 /// Prints the chosen device to stderr on first use.
 Context& test_context();
 
+/// `options` with BuildOptions::width 2: the binary tree. Tests of binary-tree internals (the
+/// builders' topology, the Stackless hash, the binary stack and packet kernels) ask for it,
+/// since the default width (Auto) is wide with the cpu kernel shape.
+inline BuildOptions binary(BuildOptions options = {}) {
+  options.width = 2;
+  return options;
+}
+
 /// The message of the clbvh::Error that `f` throws, or "(no clbvh::Error)".
 std::string message_of(const std::function<void()>& f);
 
