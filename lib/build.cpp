@@ -145,6 +145,8 @@ void start_tree(const ContextImpl& ctx, const Mesh& mesh, const BuildOptions& op
   bvh.stats.morton_bits = options.morton_bits == MortonBits::Bits63 ? 63 : 30;
   bvh.info.root = CLBVH_INVALID;
   bvh.stats.width = options.width == 4 || options.width == 8 ? options.width : 2;
+  // A wide tree has no Binder-Keller hash, an empty one too (build() returns before the hash).
+  bvh.stats.stackless.fallback = bvh.stats.width > 2;
 }
 
 // The sorted Morton codes on their way to the builder; keys not moved into a tree (an
