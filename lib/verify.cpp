@@ -207,18 +207,23 @@ struct BuildCase {
   BuildOptions options;
 };
 
+// The explicit builders' binary trees (width 2) with leaves of up to 1 and 4, and their wide
+// trees: 4-wide with leaves of up to 4, 8-wide with leaves of up to 8 (BuildOptions::width).
 std::vector<BuildCase> build_cases() {
   std::vector<BuildCase> cases;
-  for (const unsigned leaf : {1u, 4u}) {
-    const std::string leaves = ", leaves of up to " + std::to_string(leaf);
+  const struct { unsigned width, leaf; } shapes[] = {{2, 1}, {2, 4}, {4, 4}, {8, 8}};
+  for (const auto [width, leaf] : shapes) {
+    const std::string shape = (width == 2 ? "" : " " + std::to_string(width) + "-wide") +
+                              ", leaves of up to " + std::to_string(leaf);
     BuildOptions o;
+    o.width = width;
     o.max_leaf_size = leaf;
     o.builder = Builder::Apetrei;
-    cases.push_back({"Apetrei" + leaves, o});
+    cases.push_back({"Apetrei" + shape, o});
     o.builder = Builder::Hlbvh;
-    cases.push_back({"HLBVH" + leaves, o});
+    cases.push_back({"HLBVH" + shape, o});
     o.hlbvh.cluster_sah = true;
-    cases.push_back({"HLBVH cluster_sah" + leaves, o});
+    cases.push_back({"HLBVH cluster_sah" + shape, o});
   }
   BuildOptions implicit;
   implicit.builder = Builder::Implicit;
@@ -231,13 +236,19 @@ struct TraceCase {
   TraceOptions options;
 };
 
-std::vector<TraceCase> trace_cases(bool implicit) {
+// The traversals of a tree: implicit trees have one stack kernel; wide trees one kernel per ray
+// and one of packets (TraceOptions::stack_width does not apply), Stackless running the former.
+std::vector<TraceCase> trace_cases(bool implicit, bool wide) {
   std::vector<TraceCase> cases;
   TraceOptions o;
   o.traversal = Traversal::Stack;
   o.packets = Packets::Off;
   if (implicit) {
     cases.push_back({"stack", o});
+  } else if (wide) {
+    cases.push_back({"stack", o});
+    o.packets = Packets::On;
+    cases.push_back({"stack, packets", o});
   } else {
     o.stack_width = 2;
     cases.push_back({"stack, 2-wide visit", o});
@@ -301,7 +312,8 @@ void verify_traces(Context& context, VerifyScale scale,
     } catch (const Error& e) {
       build_error = e.what();
     }
-    for (const TraceCase& t : trace_cases(b.options.builder == Builder::Implicit)) {
+    for (const TraceCase& t :
+         trace_cases(b.options.builder == Builder::Implicit, b.options.width > 2)) {
       VerifyResult r;
       r.group = "trace";
       r.name = b.name + " / " + t.name;

@@ -17,6 +17,8 @@
 #include "host/bvh_impl.hpp"
 #include "host/context_impl.hpp"
 #include "lib/reference.hpp"
+#include "lib/wide.hpp"
+#include "lib/workspace.hpp"
 #include "tests/support/test_context.hpp"
 #include "tests/support/tree_check.hpp"
 
@@ -405,14 +407,19 @@ std::string first_difference(const HostWide& a, const HostWide& b, Boxes boxes =
   return "";
 }
 
-// The wide build of `mesh` is sound and equals the host collapse of the same builder's binary
-// tree of the same leaf size, word for word.
+// The wide build of `mesh` is sound, and the collapse stage (detail::build_wide) of the same
+// builder's binary tree of the same leaf size equals the host collapse of that tree, word for
+// word. build() does not keep the binary tree it collapses, and makes its leaves by the SAH of
+// vector leaf tests (leaf_sah_cost with lanes = width), which no width-2 build reproduces: the
+// stage runs here on a width-2 build.
 void expect_collapse(const Mesh& mesh, const Variant& v, unsigned width, unsigned max_leaf) {
   const Bvh wide = build(test_context(), mesh, options(v, width, max_leaf));
   expect_sound(mesh, wide, width);
-  const Bvh binary = build(test_context(), mesh, options(v, 2, max_leaf));
+  Bvh binary = build(test_context(), mesh, options(v, 2, std::min(max_leaf, width)));
   const HostWide want = host_collapse(mesh, test::download(test_context(), binary), width);
-  EXPECT_EQ(first_difference(download_wide(wide), want, Boxes::Numbers), "");
+  auto& ctx = test_context().impl();
+  detail::build_wide(ctx, detail::workspace(ctx), binary.impl(), width);
+  EXPECT_EQ(first_difference(download_wide(binary), want, Boxes::Numbers), "");
 }
 
 TEST(WideBuild, CollapseMatchesTheHostCollapseAndIsSound) {
