@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "lib/build.hpp"
+#include "lib/trace.hpp"
 #include "tests/support/test_context.hpp"
 #include "tests/support/tree_check.hpp"
 
@@ -134,9 +135,15 @@ TEST(Options, OldNamesBuildTheTreeOfTheNewOnes) {
     EXPECT_EQ(s.bytes, t.bytes);
     EXPECT_EQ(s.sah_cost, t.sah_cost);
     EXPECT_EQ(s.stackless.hash_bytes, t.stackless.hash_bytes);
-    // The options did something: the defaults give another tree (or no hash yet on CPUs).
-    EXPECT_TRUE(plain.stats().sah_cost != t.sah_cost || plain.stats().bytes != t.bytes ||
-                plain.stats().stackless.hash_bytes != t.stackless.hash_bytes);
+    // The options did something: the defaults give another tree, or no hash yet where build()
+    // leaves it to the first Stackless query (where Stackless is the Auto traversal, the gpu
+    // kernel shape, build() makes it anyway and hash_at_build changes nothing to see).
+    const bool eager =
+        detail::resolve_traversal(ctx.impl(), Traversal::Auto) == Traversal::Stackless;
+    if (!(eager && c.new_names.stackless.hash_at_build)) {
+      EXPECT_TRUE(plain.stats().sah_cost != t.sah_cost || plain.stats().bytes != t.bytes ||
+                  plain.stats().stackless.hash_bytes != t.stackless.hash_bytes);
+    }
     const std::vector<Hit> ha = trace(ctx, a, rays);
     const std::vector<Hit> hb = trace(ctx, b, rays);
     ASSERT_EQ(ha.size(), hb.size());
