@@ -21,6 +21,7 @@ from collections import OrderedDict, defaultdict
 CHARTS = [
     ("bench_build_vs_sah.png", "build time against SAH cost"),
     ("bench_time_to_image.png", "build + trace time against rays traced"),
+    ("bench_speed_vs_memory.png", "MRays/s against bytes per triangle and SAH cost, every width"),
     ("bench_wg_sweep.png", "throughput against work-group size"),
     ("bench_accuracy.png", "agreement with the oracle and with Embree"),
 ]
