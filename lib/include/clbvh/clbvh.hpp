@@ -143,21 +143,32 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    (TraceOptions::stack_width 4) or its two children (2). On CPU devices coherent rays go in
 ///    packets of 8 with one stack (TraceOptions::packets).
 ///  - Stackless: Binder & Keller 2016, "Efficient Stackless Hierarchy Traversal on GPUs with
-///    Backtracking in Constant Time" (HPG 2016): 24 bytes of state per ray (node, 64-bit key,
-///    64-bit trail, one cached postponed node), backtracking through a perfect hash of the
-///    internal nodes (Stats::stackless.hash_ms; made as BuildOptions::stackless.hash_at_build
-///    says). A tree deeper than 63 internal levels (Stats::depth > 63) does not fit 64-bit
+///    Backtracking in Constant Time" (HPG 2016): a constant state per ray (node, 64-bit key,
+///    64-bit trail, a cache of postponed nodes), backtracking through a perfect hash of the
+///    internal nodes where the cache holds no answer. Its visit follows
+///    TraceOptions::stack_width as Stack's does: 4 tests the up to four grandchildren in one
+///    vector step and descends two levels at a time, with the 4 nodes postponed last cached
+///    (84 bytes of state); 2 tests the two children, with the one postponed last cached (24
+///    bytes). The hash (Stats::stackless.hash_ms) is made as
+///    BuildOptions::stackless.hash_at_build says. A tree deeper than 63 internal levels (Stats::depth > 63) does not fit 64-bit
 ///    keys: Stackless then runs the Stack kernel for it, with the same results, and
 ///    Stats::stackless.fallback says so.
 ///    The method is covered by US patent 10,706,608 (README.md); Stack avoids it.
+/// On a wide tree (BuildOptions::width 4 or 8) every value runs the wide stack kernel: one ray
+/// per work-item, the node's children's boxes and the leaf's triangles tested lane by lane, the
+/// hit children pushed nearest first (none pushed when one is hit), or ray packets where
+/// TraceOptions::packets says so; a wide tree has no Binder-Keller hash, and
+/// Stats::stackless.fallback says so.
 enum class Traversal { Auto, Stack, Stackless };
 
 /// Whether the Stack kernel traces rays in packets: PACKET (8) consecutive rays of the query
 /// per work-item, one per vector lane, a node visited when any of them needs it, each test done
 /// lane by lane with the one-ray operations (the same hits, bit for bit). Packets pay where
 /// neighbouring rays stay close together and lose where they do not. They apply to the Stack
-/// kernel over Apetrei and Hlbvh trees; implicit trees, Stackless and the statistics variant
-/// (TraceOptions::counters) trace one ray per work-item.
+/// kernel over Apetrei and Hlbvh trees, binary and wide (kernels/trace/packet.cl and
+/// wide_packet.cl: each wide node fetch serves the packet's rays, its children's boxes tested
+/// one after another on all lanes); implicit trees, Stackless over a binary tree and the
+/// statistics variant (TraceOptions::counters) trace one ray per work-item.
 ///  - Auto (the default): on CPU devices, packets when the rays are coherent in the order
 ///    given: of up to 256 packets sampled at golden-ratio steps through the query, at least half
 ///    of those with two or more valid rays have their origins in a box of diagonal at most 1/16
@@ -211,6 +222,20 @@ struct BuildOptions {
   /// that lowers the SAH cost (cT = cI = 1). 1 keeps one primitive per leaf. Apetrei and
   /// Hlbvh; Implicit uses implicit.leaf_size.
   unsigned max_leaf_size = 4;
+  /// Children per node of the finished tree: 2 (the binary tree the builder makes), 4 or 8
+  /// (that tree collapsed on the device into a wide BVH: each node a binary node with its
+  /// largest-area descendants opened until it holds `width` children, the greedy collapse of
+  /// Wald, Benthin & Boulos 2008; leaves of at most min(max_leaf_size, width) primitives by
+  /// the builder's SAH collapse). A wide node keeps its children's boxes lane by lane, so a ray
+  /// tests all of them in one vector step, and its leaves keep their triangles lane by lane, so
+  /// a ray tests a whole leaf in one vector step (the same hits, bit for bit). 0 (the default,
+  /// Auto): the width the tuning file names for the device (`clbvh tune`), else 4 with the cpu
+  /// kernel shape and 2 with the gpu one. Implicit trees are binary (0 or 2, else Error). Any
+  /// other value is an Error (InvalidArgument). Cost: one kernel pair per level of the wide
+  /// tree after the binary build (Stats::stages.collapse_ms); a wide tree holds neither the
+  /// binary nodes nor the Morton codes (it refits level by level) and no Stackless hash (see
+  /// Traversal::Stackless). Stats::width reports the width built. At most 268435455 triangles.
+  unsigned width = 0;
   /// Deprecated: implicit.leaf_size.
   [[deprecated("use BuildOptions::implicit.leaf_size")]] unsigned implicit_leaf_size = 0;
   /// Deprecated: implicit.quantize.
@@ -298,6 +323,20 @@ struct BuildOptions {
     /// pays it. true: by build() on every device (in build_ms). Implicit trees need no hash.
     bool hash_at_build = false;
   } stackless;
+
+  /// The knobs of the wide trees (width 4 and 8).
+  struct Wide {
+    /// Store each 8-wide node in 96 bytes instead of 224: its children's boxes quantised to 8
+    /// bits per plane on a power-of-two grid over the node's box, rounded outward, so no ray
+    /// misses what it hits with exact boxes (the same hits, bit for bit; Ylitie, Karras & Laine
+    /// 2017). For devices where memory bandwidth rules: fewer bytes per node fetch, a decode
+    /// per fetch, slightly looser boxes. Needs width 8 (Auto then takes 8; 4 or 2 is an Error).
+    /// Stats::wide.compressed says whether it happened: a node whose grid would overflow the
+    /// float range (an axis wider than 255 * 2^120, about 3.39e38, or a box whose grid passes
+    /// FLT_MAX) keeps the tree uncompressed. Refit compresses the exact boxes again. Off by
+    /// default.
+    bool compress = false;
+  } wide;
 };
 
 /// Per-ray traversal work, from the statistics variant of the traversal kernels.
@@ -318,7 +357,9 @@ struct TraceOptions {
   /// distance) pairs, 12 bytes per entry, so that a pop beyond the closest hit is dropped
   /// unread; 2 tests the two children, 4 bytes per entry. 0 (the default) takes 4 with the
   /// cpu kernel shape and 2 with the gpu one. Other values are an Error (InvalidArgument).
-  /// Implicit trees have one visit, and Stackless ignores it.
+  /// Stackless over a binary tree follows it too (4: its 4-wide visit, 2: the binary one).
+  /// Implicit trees have one visit, and wide trees (BuildOptions::width 4, 8) visit their own
+  /// width (the value is still checked).
   unsigned stack_width = 0;
   /// Ray packets of the Stack kernel (see Packets): Auto by default.
   Packets packets = Packets::Auto;
@@ -439,14 +480,16 @@ class Bvh {
   /// (CHANGELOG.md), holding the same values as the new ones.
   struct Stats {
     std::size_t triangles = 0;           // primitives given
-    std::size_t nodes = 0;               // reachable internal nodes
+    std::size_t nodes = 0;               // reachable internal nodes (of `width` children)
     std::size_t leaves = 0;              // reachable leaves
     std::size_t depth = 0;               // internal nodes on the longest root-to-leaf path
     std::size_t bytes = 0;               // everything the BVH holds on the device
-    double sah_cost = 0.0;               // (sum inner areas + sum leaf area * prims) / root area
+    double sah_cost = 0.0;               // (sum inner areas + sum leaf area * prims) / root area,
+                                         // over the tree's nodes whatever its width
     double build_ms = 0.0;               // wall time of build(): mesh in, finished tree out
     Builder builder = Builder::Apetrei;  // the builder that ran (Auto resolved)
     unsigned morton_bits = 0;            // 30 or 63
+    unsigned width = 0;                  // children per node: 2, 4 or 8 (BuildOptions::width)
     std::size_t duplicate_codes = 0;     // primitives whose 30-bit code repeats an earlier one
     /// Device time per stage, from OpenCL profiling events (ms); on a device whose profiling
     /// timestamps are unusable (Mesa 22.3's Rusticl) wall time instead, the queue finished at
@@ -483,6 +526,16 @@ class Bvh {
       /// Whether the boxes are stored quantised (BuildOptions::implicit.quantize).
       bool quantized = false;
     } implicit;
+
+    /// Figures of the wide trees (width 4 and 8).
+    struct Wide {
+      /// Whether the nodes are stored compressed (BuildOptions::wide.compress): false where
+      /// some node's box has no grid within the float range, and from a refit on that moved a
+      /// node there (the tree then keeps its full nodes). For a compressed tree, sah_cost is
+      /// that of the decoded boxes, which rays see (at least the full tree's); the root box
+      /// and the other figures are the exact ones.
+      bool compressed = false;
+    } wide;
 
     /// Figures of Traversal::Stackless's perfect hash.
     struct Stackless {
