@@ -48,6 +48,7 @@
 #define AS_WU(x) as_uint8(x)
 #define WIDE_LANES ((WI)(0, 1, 2, 3, 4, 5, 6, 7))
 #define WIDE_LOAD(p) vload8(0, (p))
+#define WIDE_STORE(x, p) vstore8((x), 0, (p))
 #define WIDE_SLAB slab_distances8
 #define WIDE_TRIANGLES watertight_hit8
 #define WIDE_ANY any_lanes8
@@ -58,6 +59,7 @@
 #define AS_WU(x) as_uint4(x)
 #define WIDE_LANES ((WI)(0, 1, 2, 3))
 #define WIDE_LOAD(p) vload4(0, (p))
+#define WIDE_STORE(x, p) vstore4((x), 0, (p))
 #define WIDE_SLAB slab_distances4
 #define WIDE_TRIANGLES watertight_hit4
 #define WIDE_ANY any_lanes4
@@ -161,15 +163,9 @@ CLBVH_INLINE bool wide_leaf(const TraceRay* ray, RayHit* h, __global const float
     return true;
   }
   float ts[CLBVH_WIDTH], us[CLBVH_WIDTH], vs[CLBVH_WIDTH];
-#if CLBVH_WIDTH == 8
-  vstore8(t, 0, ts);
-  vstore8(u, 0, us);
-  vstore8(v, 0, vs);
-#else
-  vstore4(t, 0, ts);
-  vstore4(u, 0, us);
-  vstore4(v, 0, vs);
-#endif
+  WIDE_STORE(t, ts);
+  WIDE_STORE(u, us);
+  WIDE_STORE(v, vs);
   while (bits != 0) {
     const uint j = 31u - clz(bits & (0u - bits));
     bits &= bits - 1u;
@@ -219,11 +215,7 @@ CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global con
   if (bits != 0 && (bits & (bits - 1u)) == 0) {
     // One child hit: no ordering, no push.
     uint word[CLBVH_WIDTH];
-#if CLBVH_WIDTH == 8
-    vstore8(words, 0, word);
-#else
-    vstore4(words, 0, word);
-#endif
+    WIDE_STORE(words, word);
     const uint w = word[31u - clz(bits)];
     if (!WIDE_IS_LEAF(w)) {
       s->node = w;
@@ -236,13 +228,8 @@ CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global con
     // first, then the first internal child, the others pushed, without a sort.
     uint word[CLBVH_WIDTH];
     float entry[CLBVH_WIDTH];
-#if CLBVH_WIDTH == 8
-    vstore8(words, 0, word);
-    vstore8(tnear, 0, entry);
-#else
-    vstore4(words, 0, word);
-    vstore4(tnear, 0, entry);
-#endif
+    WIDE_STORE(words, word);
+    WIDE_STORE(tnear, entry);
     uint internal = 0;
     while (bits != 0) {
       const uint k = 31u - clz(bits & (0u - bits));
@@ -273,13 +260,8 @@ CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global con
   } else if (bits != 0) {
     uint word[CLBVH_WIDTH];
     float entry[CLBVH_WIDTH];
-#if CLBVH_WIDTH == 8
-    vstore8(words, 0, word);
-    vstore8(tnear, 0, entry);
-#else
-    vstore4(words, 0, word);
-    vstore4(tnear, 0, entry);
-#endif
+    WIDE_STORE(words, word);
+    WIDE_STORE(tnear, entry);
     // The hit children by entry distance, nearest first (insertion; equal entries keep slot
     // order).
     uint slot[CLBVH_WIDTH];
