@@ -192,9 +192,13 @@ int run_render(const std::vector<std::string>& args) {
               build_options.max_leaf_size);
   const Traversal traversal = detail::resolve_traversal(context.impl(), TraceOptions{}.traversal);
   const bool implicit = stats.builder == Builder::Implicit;
+  const bool wide = stats.width > 2;
+  std::printf("  tree width       %u (Auto's choice)%s\n", stats.width,
+              stats.wide.compressed ? ", compressed nodes" : "");
   std::printf("  traversal        %s (Auto's choice)\n",
-              traversal == Traversal::Stackless ? "stackless (Binder-Keller)"
-              : implicit                        ? "stack"
+              wide ? "the wide kernels: packets of 8 coherent rays, else one ray per work-item"
+              : traversal == Traversal::Stackless ? "stackless (Binder-Keller)"
+              : implicit                          ? "stack"
               : detail::stack_width(context.impl(), TraceOptions{}, "render") == 4
                   ? "stack: packets of 8 coherent rays, else one ray with the 4-wide visit"
                   : "stack, binary visit");
@@ -207,12 +211,15 @@ int run_render(const std::vector<std::string>& args) {
   std::printf("  SAH cost         %.2f\n", stats.sah_cost);
   std::printf(
       "  build ms         %.2f total (median of 5 warm builds); device stages: upload %.2f, "
-      "bounds %.2f, codes %.2f, sort %.2f, build+collapse %.2f, top levels %.2f",
-      stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms, st.top_ms);
+      "bounds %.2f, codes %.2f, sort %.2f, tree %.2f, top levels %.2f, wide collapse %.2f",
+      stats.build_ms, st.upload_ms, st.bounds_ms, st.codes_ms, st.sort_ms, st.build_ms, st.top_ms,
+      st.collapse_ms);
   // An implicit tree needs no stackless hash; the others make it in build() only where
   // Stackless is the traversal that Auto takes (else the first Stackless query makes it).
   if (implicit) {
     std::printf("\n");
+  } else if (wide) {
+    std::printf(" (no stackless hash: a wide tree has none)\n");
   } else if (traversal == Traversal::Stackless || stats.stackless.hash_ms > 0) {
     std::printf(", stackless hash %.2f\n", stats.stackless.hash_ms);
   } else {

@@ -493,8 +493,9 @@ class Bvh {
     std::size_t duplicate_codes = 0;     // primitives whose 30-bit code repeats an earlier one
     /// Device time per stage, from OpenCL profiling events (ms); on a device whose profiling
     /// timestamps are unusable (Mesa 22.3's Rusticl) wall time instead, the queue finished at
-    /// each stage boundary (`clbvh info`: "stage times"). collapse_ms is 0 for
-    /// Apetrei, whose SAH collapse runs inside the build kernel (its time is in build_ms).
+    /// each stage boundary (`clbvh info`: "stage times"). The builders' SAH leaf collapse runs
+    /// inside their kernels (its time is in build_ms); collapse_ms is the wide collapse
+    /// (BuildOptions::width 4, 8, with its compression), 0 for binary trees.
     /// For Hlbvh, build_ms is the Apetrei kernel over the clusters and top_ms the rest.
     struct Stages {
       double upload_ms = 0, bounds_ms = 0, codes_ms = 0, sort_ms = 0, build_ms = 0, collapse_ms = 0;
