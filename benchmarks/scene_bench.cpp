@@ -279,8 +279,7 @@ int run_scene_bench(const BenchArgs& args) {
       const Bvh::Stats told = timed(few, few_ms);
       std::cout << "{\"bench\":\"auto\"," << scene_head << ",\"picked\":\""
                 << name_of(plain.builder) << "\",\"width\":" << plain.width
-                << ",\"morton_bits\":" << plain.morton_bits
-                << ",\"build_ms\":" << median(auto_ms)
+                << ",\"morton_bits\":" << plain.morton_bits << ",\"build_ms\":" << median(auto_ms)
                 << ",\"build_ms_min\":" << *std::min_element(auto_ms.begin(), auto_ms.end())
                 << ",\"build_ms_max\":" << *std::max_element(auto_ms.begin(), auto_ms.end())
                 << ",\"few_rays_limit\":" << few.rays_per_build << ",\"picked_few\":\""
@@ -316,13 +315,13 @@ int run_scene_bench(const BenchArgs& args) {
       const auto& s = bvh.stats();
 
       for (std::size_t local : locals) {
-        progress.step(scene.name + (scene.interior ? " (inside)" : "") + ", " + builder.name +
-                      (builder.builder == Builder::Implicit
-                           ? " leaf " + std::to_string(builder.implicit_leaf_size)
-                           : std::string()) +
-                      (builder.width > 2 ? " width " + std::to_string(builder.width)
-                                         : std::string()) +
-                      ", local " + std::to_string(local));
+        progress.step(
+            scene.name + (scene.interior ? " (inside)" : "") + ", " + builder.name +
+            (builder.builder == Builder::Implicit
+                 ? " leaf " + std::to_string(builder.implicit_leaf_size)
+                 : std::string()) +
+            (builder.width > 2 ? " width " + std::to_string(builder.width) : std::string()) +
+            ", local " + std::to_string(local));
         // The traversals, timed in alternation so that their ratios survive a noisy machine.
         // "stack" is the Stack kernel one ray per work-item with the device's default visit
         // (4-wide on CPUs), "stack2" the binary visit (TraceOptions::stack_width 2; on implicit
@@ -336,8 +335,8 @@ int run_scene_bench(const BenchArgs& args) {
         const bool explicit_tree = bvh.impl().binary() != nullptr;
         const bool wide_tree = bvh.impl().wide() != nullptr;
         // The wide kernels' stack: (child word, entry) pairs, trace/wide.cl.
-        const std::size_t wide_state = 8 + 8 * std::size_t{detail::stack_size_wide_tree(
-                                                   depth, std::max(4u, s.width))};
+        const std::size_t wide_state =
+            8 + 8 * std::size_t{detail::stack_size_wide_tree(depth, std::max(4u, s.width))};
         struct TraversalRun {
           const char* name;
           Traversal traversal;
@@ -433,7 +432,8 @@ int run_scene_bench(const BenchArgs& args) {
             }
             std::ostringstream line;
             line << "{\"bench\":\"scene\"," << scene_head << ",\"builder\":\"" << builder.name
-                 << "\",\"width\":" << s.width << ",\"implicit_leaf_size\":" << s.implicit.leaf_size << ",\"implicit_auto\":"
+                 << "\",\"width\":" << s.width << ",\"implicit_leaf_size\":" << s.implicit.leaf_size
+                 << ",\"implicit_auto\":"
                  << (builder.builder == Builder::Implicit && builder.implicit_leaf_size == 0
                          ? "true"
                          : "false")

@@ -150,9 +150,9 @@ enum class Builder { Auto, Apetrei, Hlbvh, Implicit };
 ///    vector step and descends two levels at a time, with the 4 nodes postponed last cached
 ///    (84 bytes of state); 2 tests the two children, with the one postponed last cached (24
 ///    bytes). The hash (Stats::stackless.hash_ms) is made as
-///    BuildOptions::stackless.hash_at_build says. A tree deeper than 63 internal levels (Stats::depth > 63) does not fit 64-bit
-///    keys: Stackless then runs the Stack kernel for it, with the same results, and
-///    Stats::stackless.fallback says so.
+///    BuildOptions::stackless.hash_at_build says. A tree deeper than 63 internal levels
+///    (Stats::depth > 63) does not fit 64-bit keys: Stackless then runs the Stack kernel for
+///    it, with the same results, and Stats::stackless.fallback says so.
 ///    The method is covered by US patent 10,706,608 (README.md); Stack avoids it.
 /// On a wide tree (BuildOptions::width 4 or 8) every value runs the wide stack kernel: one ray
 /// per work-item, the node's children's boxes and the leaf's triangles tested lane by lane, the
