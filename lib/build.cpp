@@ -275,6 +275,9 @@ std::uint32_t resolve_width(const ContextImpl& ctx, const BuildOptions& options,
   if (options.width != 0) return options.width;
   if (n > CLBVH_WIDE_MAX_PRIMS) return 2;
   if (options.wide.compress) return 8;
+  // Mesa's llvmpipe (a loop limit; built for small scenes only) runs the collapse's many
+  // launches and the wide kernels' compiles slowly: its default stays binary.
+  if (ctx.loop_limit() != SIZE_MAX) return 2;
   const auto& sizes = ctx.tuning().sizes;
   if (const auto it = sizes.find(std::string_view(kWidthTuningKey)); it != sizes.end()) {
     return static_cast<std::uint32_t>(it->second);

@@ -209,7 +209,9 @@ struct BuildCase {
 
 // The explicit builders' binary trees (width 2) with leaves of up to 1 and 4, and their wide
 // trees: 4-wide with leaves of up to 4, 8-wide with leaves of up to 8 (BuildOptions::width).
-std::vector<BuildCase> build_cases() {
+// On a device that cuts loops short (Mesa llvmpipe, slow: every wide kernel variant compiles
+// and runs there for minutes) the wide trees of Apetrei only.
+std::vector<BuildCase> build_cases(bool slow_device) {
   std::vector<BuildCase> cases;
   const struct { unsigned width, leaf; } shapes[] = {{2, 1}, {2, 4}, {4, 4}, {8, 8}};
   for (const auto [width, leaf] : shapes) {
@@ -220,6 +222,7 @@ std::vector<BuildCase> build_cases() {
     o.max_leaf_size = leaf;
     o.builder = Builder::Apetrei;
     cases.push_back({"Apetrei" + shape, o});
+    if (slow_device && width > 2) continue;
     o.builder = Builder::Hlbvh;
     cases.push_back({"HLBVH" + shape, o});
     o.hlbvh.cluster_sah = true;
@@ -303,7 +306,7 @@ void check_scene(Context& context, const Bvh& bvh, const Scene& s, const TraceOp
 void verify_traces(Context& context, VerifyScale scale,
                    const std::function<void(VerifyResult&&)>& add) {
   const std::vector<Scene> scenes = make_scenes(scale);
-  for (const BuildCase& b : build_cases()) {
+  for (const BuildCase& b : build_cases(context.impl().loop_limit() != SIZE_MAX)) {
     // One build per scene, kept for every traversal.
     std::vector<Bvh> bvhs;
     std::string build_error;

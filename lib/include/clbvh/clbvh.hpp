@@ -230,7 +230,8 @@ struct BuildOptions {
   /// tests all of them in one vector step, and its leaves keep their triangles lane by lane, so
   /// a ray tests a whole leaf in one vector step (the same hits, bit for bit). 0 (the default,
   /// Auto): the width the tuning file names for the device (`clbvh tune`), else 4 with the cpu
-  /// kernel shape and 2 with the gpu one. Implicit trees are binary (0 or 2, else Error). Any
+  /// kernel shape and 2 with the gpu one (and on Mesa's llvmpipe, where the wide kernels run
+  /// slowly). Implicit trees are binary (0 or 2, else Error). Any
   /// other value is an Error (InvalidArgument). Cost: one kernel pair per level of the wide
   /// tree after the binary build (Stats::stages.collapse_ms); a wide tree holds neither the
   /// binary nodes nor the Morton codes (it refits level by level) and no Stackless hash (see
