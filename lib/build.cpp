@@ -275,6 +275,8 @@ std::uint32_t resolve_width(const ContextImpl& ctx, const BuildOptions& options,
   if (options.width != 0) return options.width;
   if (n > CLBVH_WIDE_MAX_PRIMS) return 2;
   if (options.wide.compress) return 8;
+  // A caller who asks for the Binder-Keller hash at build will trace Stackless: binary.
+  if (options.stackless.hash_at_build) return 2;
   // Mesa's llvmpipe (a loop limit; built for small scenes only) runs the collapse's many
   // launches and the wide kernels' compiles slowly: its default stays binary.
   if (ctx.loop_limit() != SIZE_MAX) return 2;

@@ -558,6 +558,22 @@ TEST(WideBuild, WidthsOtherThan2_4_8AndImplicitWideTreesAreErrors) {
   expect_option_error(mesh, o, "BuildOptions::width", "an implicit tree of width 4");
 }
 
+// A caller who asks for the Stackless hash at build gets the binary tree it needs when the
+// width is Auto, and an explicit wide tree without a hash (the wide kernel runs Stackless).
+TEST(WideBuild, HashAtBuildKeepsAutoBinaryAndAnExplicitWidthWide) {
+  const Mesh mesh = scenes::icosphere(2);
+  BuildOptions o;
+  o.stackless.hash_at_build = true;
+  const Bvh auto_width = build(test_context(), mesh, o);
+  EXPECT_EQ(auto_width.stats().width, 2u);
+  EXPECT_FALSE(auto_width.stats().stackless.fallback);
+  EXPECT_GT(auto_width.stats().stackless.hash_bytes, 0u);
+  o.width = 4;
+  const Bvh wide = build(test_context(), mesh, o);
+  EXPECT_EQ(wide.stats().width, 4u);
+  EXPECT_TRUE(wide.stats().stackless.fallback);
+}
+
 // ---- Compressed 8-wide nodes (kernels/types.h, "Compressed 8-wide nodes") -----------------
 
 // A compressed tree downloaded from the device; planes decoded as trace/wide.cl's wide_fetch

@@ -231,7 +231,8 @@ struct BuildOptions {
   /// a ray tests a whole leaf in one vector step (the same hits, bit for bit). 0 (the default,
   /// Auto): the width the tuning file names for the device (`clbvh tune`), else 4 with the cpu
   /// kernel shape and 2 with the gpu one (and on Mesa's llvmpipe, where the wide kernels run
-  /// slowly). Implicit trees are binary (0 or 2, else Error). Any
+  /// slowly, and where stackless.hash_at_build asks for Stackless's binary tree; 8 where
+  /// wide.compress asks for it). Implicit trees are binary (0 or 2, else Error). Any
   /// other value is an Error (InvalidArgument). Cost: one kernel pair per level of the wide
   /// tree after the binary build (Stats::stages.collapse_ms); a wide tree holds neither the
   /// binary nodes nor the Morton codes (it refits level by level) and no Stackless hash (see
@@ -321,7 +322,9 @@ struct BuildOptions {
     /// false: by build() only where Traversal::Auto means Stackless (non-CPU devices),
     /// elsewhere by the first Stackless query on the tree, which then pays hash_ms once and
     /// updates Stats::stackless and bytes; a CPU caller who traces with Auto or Stack never
-    /// pays it. true: by build() on every device (in build_ms). Implicit trees need no hash.
+    /// pays it. true: by build() on every device (in build_ms), and width 0 then builds a
+    /// binary tree; an explicit width 4 or 8 has no hash (Stats::stackless.fallback).
+    /// Implicit trees need no hash.
     bool hash_at_build = false;
   } stackless;
 
@@ -553,8 +556,9 @@ class Bvh {
       /// Device bytes of that hash, also counted in `bytes`: 8 per bucket and 4 per slot,
       /// about 6 per reachable internal node.
       std::size_t hash_bytes = 0;
-      /// True when Traversal::Stackless runs the Stack kernel for this tree: depth > 63
-      /// (64-bit keys hold 63 levels), or, never expected, no perfect hash was found. The
+      /// True when Traversal::Stackless runs the Stack kernel for this tree: a wide tree
+      /// (BuildOptions::width 4, 8), depth > 63 (64-bit keys hold 63 levels), or, never
+      /// expected, no perfect hash was found. The
       /// answers are the same either way; only the traversal state per ray differs.
       bool fallback = false;
     } stackless;
