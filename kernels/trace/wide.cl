@@ -18,14 +18,12 @@
 // leaves intersected). The stack holds (child word, entry distance). Any hit takes the hit
 // children without a sort: the leaves first, then the internal ones in slot order.
 //
-// Build-time defines (set by the host, part of the program cache key):
-//   CLBVH_WIDTH  W, 4 or 8: the tree's width (default 4).
+// Build-time defines (set by the host, part of the program cache key): CLBVH_WIDTH and
+// CLBVH_WIDE_COMPRESSED as trace/wide.h says, and
 //   STACK_SIZE   entries of the private stack: a visit pushes at most W - 1 entries and goes
 //                one level down, so (W - 1) x depth entries always suffice; the host passes
 //                that rounded up to 32, at least 64.
 //   CLBVH_STATS  1: the statistics variant, with one more argument (per-ray counters).
-//   CLBVH_WIDE_COMPRESSED  1: the nodes are compressed (width 8; kernels/types.h), each child
-//                box decoded at the fetch as the builder decoded it (wide_fetch).
 //
 // A push that would overflow sets CLBVH_STATUS_STACK_OVERFLOW in the status word and stops the
 // ray (the host raises clbvh::Error); it cannot happen with STACK_SIZE chosen as above.
@@ -33,10 +31,8 @@
 // Tie rule of the closest hit and miss record: trace/hit.h (RayHit), as ref::trace_brute.
 
 #include "hit.h"
+#include "wide.h"
 
-#ifndef CLBVH_WIDTH
-#define CLBVH_WIDTH 4
-#endif
 #ifndef STACK_SIZE
 #define STACK_SIZE 64
 #endif
@@ -63,29 +59,17 @@
 #define WIDE_SLAB slab_distances4
 #define WIDE_TRIANGLES watertight_hit4
 #define WIDE_ANY any_lanes4
-#else
-#error "CLBVH_WIDTH must be 4 or 8"
-#endif
-
-#ifndef CLBVH_WIDE_COMPRESSED
-#define CLBVH_WIDE_COMPRESSED 0
-#endif
-#if CLBVH_WIDE_COMPRESSED && CLBVH_WIDTH != 8
-#error "compressed wide nodes are 8-wide"
 #endif
 
 // The fetch of node `index`: its children's boxes lane-wise (lo[a], hi[a] on axis a) and child
-// words. Compressed: each plane p_a + (float)q * 2^e_a, the product exact and the sum rounded,
-// which is the box the builder checked to contain the child's exact one (kernels/types.h).
+// words; compressed planes decoded as trace/wide.h says.
 CLBVH_INLINE void wide_fetch(__global const float* nodes, uint index, WF* lo, WF* hi, WU* words) {
 #if CLBVH_WIDE_COMPRESSED
-  __global const uint* node =
-      (__global const uint*)nodes + CLBVH_WIDE_COMPRESSED_WORDS * (size_t)index;
-  __global const uchar* q = (__global const uchar*)(node + 4);
-  const uint e = node[3];
+  __global const uint* node = (__global const uint*)nodes + WIDE_NODE_WORDS * (size_t)index;
+  __global const uchar* q = wide_planes(node);
   for (uint a = 0; a < 3; ++a) {
-    const WF origin = (WF)(as_float(node[a]));
-    const WF step = (WF)(as_float(((e >> (8 * a)) & 0xFFu) << 23));  // 2^(byte - 127)
+    const WF origin = (WF)(wide_origin(node, a));
+    const WF step = (WF)(wide_step(node, a));
     lo[a] = origin + convert_float8(vload8(a, q)) * step;
     hi[a] = origin + convert_float8(vload8(3 + a, q)) * step;
   }

@@ -12,48 +12,24 @@
 // the others are pushed, the farthest first, with that least entry, so that a pop beyond every
 // lane's closest hit is dropped unread. Leaves take no stack entry.
 //
-// Build-time defines (set by the host, part of the program cache key):
-//   CLBVH_WIDTH  W, 4 or 8: the tree's width.
-//   CLBVH_WIDE_COMPRESSED  1: compressed 8-wide nodes (kernels/types.h), decoded per child.
+// Build-time defines (set by the host, part of the program cache key): CLBVH_WIDTH and
+// CLBVH_WIDE_COMPRESSED as trace/wide.h says, and
 //   STACK_SIZE   entries of the packet's stack: a visit pushes at most W - 1 and descends one
 //                level, so the host's (W - 1) x depth bound of trace/wide.cl holds.
 // A push that would overflow sets CLBVH_STATUS_STACK_OVERFLOW and stops the packet (the host
 // raises clbvh::Error). Tie rule and miss record: trace/hit.h.
 
 #include "packet.h"
-
-#ifndef CLBVH_WIDTH
-#define CLBVH_WIDTH 4
-#endif
-#if CLBVH_WIDTH != 4 && CLBVH_WIDTH != 8
-#error "CLBVH_WIDTH must be 4 or 8"
-#endif
-#ifndef CLBVH_WIDE_COMPRESSED
-#define CLBVH_WIDE_COMPRESSED 0
-#endif
-#if CLBVH_WIDE_COMPRESSED && CLBVH_WIDTH != 8
-#error "compressed wide nodes are 8-wide"
-#endif
-
-// Words per node, and the child words' offset in a node.
-#if CLBVH_WIDE_COMPRESSED
-#define WIDE_NODE_WORDS CLBVH_WIDE_COMPRESSED_WORDS
-#define WIDE_WORDS_AT 16u
-#else
-#define WIDE_NODE_WORDS (7u * CLBVH_WIDTH)
-#define WIDE_WORDS_AT (6u * CLBVH_WIDTH)
-#endif
+#include "wide.h"
 
 // Child c's box in node `n` (as trace/wide.cl's wide_fetch decodes a compressed one).
 CLBVH_INLINE void wide_packet_box_of(__global const float* n, uint c, float4* lo, float4* hi) {
 #if CLBVH_WIDE_COMPRESSED
   __global const uint* node = (__global const uint*)n;
-  __global const uchar* q = (__global const uchar*)(node + 4);
-  const uint e = node[3];
+  __global const uchar* q = wide_planes(node);
   float l[3], h[3];
   for (uint a = 0; a < 3; ++a) {
-    const float origin = as_float(node[a]);
-    const float step = as_float(((e >> (8 * a)) & 0xFFu) << 23);
+    const float origin = wide_origin(node, a), step = wide_step(node, a);
     l[a] = origin + (float)q[8 * a + c] * step;
     h[a] = origin + (float)q[8 * (3 + a) + c] * step;
   }
