@@ -12,11 +12,11 @@
 // The order of a visit, as the 4-wide visit of trace/stack.cl: test the children's boxes
 // against [tmin, closest hit so far] (widened by a few ulps, box_widen_up in trace/ray.h). One
 // child hit (the common case): go there, push nothing. Several: sorted by entry distance,
-// nearest first (equal entries keep slot order); leaves are intersected until the first
-// internal child, which is visited next, and the children behind it are pushed, the farthest
-// first. No child left: pop (entries now beyond the closest hit are dropped unread, popped
-// leaves intersected). The stack holds (child word, entry distance). Any hit takes the hit
-// children without a sort: the leaves first, then the internal ones in slot order.
+// nearest first (equal entries keep slot order); the nearest is visited next (intersected if a
+// leaf) and the others are pushed, the farthest first. No child left: pop (entries now beyond
+// the closest hit are dropped unread). The stack holds (child word, entry distance). Any hit
+// takes the hit children without a sort: the leaves first, then the internal ones, each in
+// slot order.
 //
 // Build-time defines (set by the host, part of the program cache key): CLBVH_WIDTH and
 // CLBVH_WIDE_COMPRESSED as trace/wide.h says, and
@@ -137,9 +137,9 @@ CLBVH_INLINE bool wide_leaf(const TraceRay* ray, RayHit* h, __global const float
 #endif
   const WI active = WIDE_LANES < (WI)((int)count);
   WF t, u, v;
-  const WI hit = WIDE_TRIANGLES((WF)(ray->shear.x), (WF)(ray->shear.y), (WF)(ray->shear.z), pax,
-                                pay, paz, pbx, pby, pbz, pcx, pcy, pcz, (WF)(ray->tmin),
-                                (WF)(h->t), active, &t, &u, &v);
+  const WI hit =
+      WIDE_TRIANGLES((WF)(ray->shear.x), (WF)(ray->shear.y), (WF)(ray->shear.z), pax, pay, paz, pbx,
+                     pby, pbz, pcx, pcy, pcz, (WF)(ray->tmin), (WF)(h->t), active, &t, &u, &v);
   uint bits = wide_bits(hit);
   if (bits == 0) return false;
   if (any) {
@@ -170,126 +170,118 @@ CLBVH_INLINE bool wide_leaf(const TraceRay* ray, RayHit* h, __global const float
 // Whether a child word names a leaf.
 #define WIDE_IS_LEAF(word) (((word)&CLBVH_WIDE_LEAF_BIT) != 0)
 
-// One visit of internal node s->node (see the top of the file). Returns false when the ray is
-// done: stack empty, an any-hit found, or a stack overflow (flagged in *status).
-CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global const float* nodes,
-                             __global const float* leaf_tris, __global const uint* order, bool any,
-                             __global uint* status) {
-#if CLBVH_STATS
-  ++s->visits;
-#endif
+// The hit children of internal node s->node, as bits (slot k: bit k), with their words and
+// entry distances.
+CLBVH_INLINE uint wide_hit_children(const TraceRay* ray, const WideTraversal* s,
+                                    __global const float* nodes, uint* word, float* entry) {
   WF lo[3], hi[3];
   WU words;
   wide_fetch(nodes, s->node, lo, hi, &words);
   WF tnear = (WF)(ray->box_tmin);
   WF tfar = (WF)(s->hit.box_tmax);
-#define WIDE_SLAB_AXIS(a, c)                                                                 \
-  {                                                                                          \
-    WF tn, tf;                                                                               \
-    WIDE_SLAB(lo[c], hi[c], (WF)(ray->org.a), (WF)(ray->inv.a), (WF)(ray->inv_far.a),        \
-              (WF)(ray->inv_back.a), (WI)(ray->neg.a), &tn, &tf);                            \
-    tnear = select(tnear, tn, tn > tnear);                                                   \
-    tfar = select(tfar, tf, tf < tfar);                                                      \
+#define WIDE_SLAB_AXIS(a, c)                                                          \
+  {                                                                                   \
+    WF tn, tf;                                                                        \
+    WIDE_SLAB(lo[c], hi[c], (WF)(ray->org.a), (WF)(ray->inv.a), (WF)(ray->inv_far.a), \
+              (WF)(ray->inv_back.a), (WI)(ray->neg.a), &tn, &tf);                     \
+    tnear = select(tnear, tn, tn > tnear);                                            \
+    tfar = select(tfar, tf, tf < tfar);                                               \
   }
   WIDE_SLAB_AXIS(x, 0)
   WIDE_SLAB_AXIS(y, 1)
   WIDE_SLAB_AXIS(z, 2)
 #undef WIDE_SLAB_AXIS
-  uint bits = wide_bits((tnear <= tfar) & (words != (WU)(CLBVH_INVALID)));
-  if (bits != 0 && (bits & (bits - 1u)) == 0) {
-    // One child hit: no ordering, no push.
-    uint word[CLBVH_WIDTH];
-    WIDE_STORE(words, word);
-    const uint w = word[31u - clz(bits)];
-    if (!WIDE_IS_LEAF(w)) {
-      s->node = w;
-      return true;
-    }
-    if (wide_leaf(ray, &s->hit, leaf_tris, order, w, any)) return false;
-  } else if (bits != 0 && any) {
-    // Any hit: the order matters only for how soon a hit ends the ray, and a hit never
-    // shortens the interval (it ends the ray), so nothing pushed is ever culled: the leaves
-    // first, then the first internal child, the others pushed, without a sort.
+  WIDE_STORE(words, word);
+  WIDE_STORE(tnear, entry);
+  return wide_bits((tnear <= tfar) & (words != (WU)(CLBVH_INVALID)));
+}
+
+// Pushes child word `word` with its entry distance; false (and the overflow flagged) when the
+// stack is full, which STACK_SIZE rules out (see the top of the file).
+CLBVH_INLINE bool wide_push(WideTraversal* s, uint word, float entry, __global uint* status) {
+  if (s->sp == STACK_SIZE) {
+    atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
+    return false;
+  }
+  s->word[s->sp] = word;
+  s->entry[s->sp] = entry;
+  ++s->sp;
+  return true;
+}
+
+// One step of the ray at child word s->node (see the top of the file): a leaf is intersected,
+// an internal node's hit children ordered, the next one taken and the others pushed (a leaf
+// is pushed like an internal child and intersected when its turn comes, so the kernel holds
+// one leaf test, not one per branch: Mesa's compiler inlines every call). Returns false when
+// the ray is done: stack empty, an any-hit found, or a stack overflow (flagged in *status).
+CLBVH_INLINE bool wide_visit(const TraceRay* ray, WideTraversal* s, __global const float* nodes,
+                             __global const float* leaf_tris, __global const uint* order, bool any,
+                             __global uint* status) {
+  if (WIDE_IS_LEAF(s->node)) {
+    if (wide_leaf(ray, &s->hit, leaf_tris, order, s->node, any)) return false;
+  } else {
+#if CLBVH_STATS
+    ++s->visits;
+#endif
     uint word[CLBVH_WIDTH];
     float entry[CLBVH_WIDTH];
-    WIDE_STORE(words, word);
-    WIDE_STORE(tnear, entry);
-    uint internal = 0;
-    while (bits != 0) {
-      const uint k = 31u - clz(bits & (0u - bits));
-      bits &= bits - 1u;
-      if (!WIDE_IS_LEAF(word[k])) {
-        internal |= 1u << k;
-      } else if (wide_leaf(ray, &s->hit, leaf_tris, order, word[k], true)) {
-        return false;
-      }
+    uint bits = wide_hit_children(ray, s, nodes, word, entry);
+    if (bits != 0 && (bits & (bits - 1u)) == 0) {
+      // One child hit: no ordering, no push.
+      s->node = word[31u - clz(bits)];
+      return true;
     }
-    if (internal != 0) {
-      const uint next = 31u - clz(internal & (0u - internal));
-      internal &= internal - 1u;
-      if (s->sp + popcount(internal) > STACK_SIZE) {
-        atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
-        return false;
+    if (bits != 0 && any) {
+      // Any hit: the order matters only for how soon a hit ends the ray, and a hit never
+      // shortens the interval (it ends the ray), so nothing pushed is ever culled: the leaves
+      // first, then the internal children, each in slot order, without a sort.
+      uint leaves = 0;
+      for (uint b = bits; b != 0; b &= b - 1u) {
+        const uint k = 31u - clz(b & (0u - b));
+        leaves |= (uint)WIDE_IS_LEAF(word[k]) << k;
       }
-      while (internal != 0) {
-        const uint k = 31u - clz(internal);
-        internal &= ~(1u << k);
-        s->word[s->sp] = word[k];
-        s->entry[s->sp] = entry[k];
-        ++s->sp;
+      const uint first = leaves != 0 ? leaves : bits;
+      const uint next = 31u - clz(first & (0u - first));
+      bits &= ~(1u << next);
+      // Pushed so that they pop in that order: the internal ones deepest, highest slot first.
+      const uint internal = bits & ~leaves, rest = bits & leaves;
+      for (uint b = internal; b != 0; b &= ~(1u << (31u - clz(b)))) {
+        if (!wide_push(s, word[31u - clz(b)], entry[31u - clz(b)], status)) return false;
+      }
+      for (uint b = rest; b != 0; b &= ~(1u << (31u - clz(b)))) {
+        if (!wide_push(s, word[31u - clz(b)], entry[31u - clz(b)], status)) return false;
       }
       s->node = word[next];
       return true;
     }
-  } else if (bits != 0) {
-    uint word[CLBVH_WIDTH];
-    float entry[CLBVH_WIDTH];
-    WIDE_STORE(words, word);
-    WIDE_STORE(tnear, entry);
-    // The hit children by entry distance, nearest first (insertion; equal entries keep slot
-    // order).
-    uint slot[CLBVH_WIDTH];
-    uint m = 0;
-    while (bits != 0) {
-      const uint k = 31u - clz(bits & (0u - bits));
-      bits &= bits - 1u;
-      uint j = m++;
-      while (j > 0 && entry[slot[j - 1]] > entry[k]) {
-        slot[j] = slot[j - 1];
-        --j;
+    if (bits != 0) {
+      // The hit children by entry distance, nearest first (insertion; equal entries keep slot
+      // order); the nearest visited next, the others pushed, the farthest first.
+      uint slot[CLBVH_WIDTH];
+      uint m = 0;
+      while (bits != 0) {
+        const uint k = 31u - clz(bits & (0u - bits));
+        bits &= bits - 1u;
+        uint j = m++;
+        while (j > 0 && entry[slot[j - 1]] > entry[k]) {
+          slot[j] = slot[j - 1];
+          --j;
+        }
+        slot[j] = k;
       }
-      slot[j] = k;
-    }
-    for (uint j = 0; j < m; ++j) {
-      const uint k = slot[j];
-      if (entry[k] > s->hit.box_tmax) break;  // culled by a hit of this visit: so is the rest
-      if (WIDE_IS_LEAF(word[k])) {
-        if (wide_leaf(ray, &s->hit, leaf_tris, order, word[k], any)) return false;
-        continue;
+      for (uint j = m - 1; j > 0; --j) {
+        if (!wide_push(s, word[slot[j]], entry[slot[j]], status)) return false;
       }
-      // The first internal child: visited next; those behind it pushed, farthest first.
-      if (s->sp + (m - 1 - j) > STACK_SIZE) {
-        atomic_or(status, CLBVH_STATUS_STACK_OVERFLOW);
-        return false;
-      }
-      for (uint i = m - 1; i > j; --i) {
-        s->word[s->sp] = word[slot[i]];
-        s->entry[s->sp] = entry[slot[i]];
-        ++s->sp;
-      }
-      s->node = word[k];
+      s->node = word[slot[0]];
       return true;
     }
   }
+  // Pop, dropping entries beyond the closest hit.
   while (s->sp > 0) {
     --s->sp;
     if (s->entry[s->sp] > s->hit.box_tmax) continue;
-    const uint w = s->word[s->sp];
-    if (!WIDE_IS_LEAF(w)) {
-      s->node = w;
-      return true;
-    }
-    if (wide_leaf(ray, &s->hit, leaf_tris, order, w, any)) return false;
+    s->node = s->word[s->sp];
+    return true;
   }
   return false;
 }
@@ -317,8 +309,8 @@ CLBVH_INLINE void wide_ray(uint i, __global const float8* rays, __global const f
 //   or past ray_count do nothing.
 // In:  [0] launch (TraceLaunch: ray_count; root and root_count unused, the root is node 0),
 //      [1] rays (float8: origin.xyz, tmin, dir.xyz, tmax; clbvh::Ray), [2] nodes (7 floatW per
-//      wide node, or CLBVH_WIDE_COMPRESSED_WORDS words compressed), [3] leaf_tris (the leaf triangles, kernels/types.h), [4] order (caller
-//      triangle index per sorted position).
+//      wide node, or CLBVH_WIDE_COMPRESSED_WORDS words compressed), [3] leaf_tris (the leaf
+//      triangles, kernels/types.h), [4] order (caller triangle index per sorted position).
 // Out: [5] hits (float4: t, u, v, prim as uint bits; clbvh::Hit), [6] status (atomic_or of
 //      CLBVH_STATUS_STACK_OVERFLOW; the host zeroes it), [7] counters (CLBVH_STATS only: uint2
 //      node visits, triangle tests per ray).
