@@ -119,6 +119,13 @@ void check_build_options(const Mesh& mesh, const BuildOptions& options) {
                     std::to_string(mesh.triangles.size()) + "; build with width 2",
                 "BuildOptions::width", std::to_string(width), "2 above that size");
   }
+  if (options.wide.compress && mesh.triangles.size() > CLBVH_WIDE_MAX_PRIMS) {
+    throw Error(ErrorKind::InvalidArgument,
+                "build: BuildOptions::wide.compress needs an 8-wide tree, which holds at most " +
+                    std::to_string(CLBVH_WIDE_MAX_PRIMS) + " triangles, not " +
+                    std::to_string(mesh.triangles.size()),
+                "BuildOptions::wide.compress", "true", "false above that size");
+  }
   if (options.hlbvh.top_bins < 2 || options.hlbvh.top_bins > kMaxTopBins) {
     throw Error(ErrorKind::InvalidArgument,
                 "build: BuildOptions::hlbvh.top_bins must lie in [2, " +

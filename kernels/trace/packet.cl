@@ -48,8 +48,15 @@ CLBVH_INLINE bool packet_visit(const PacketRays* p, PacketState* s, uint* node,
   float8 entry0, entry1;
   const int8 box0 = packet_box(p, s->box_tmax, lo0, hi0, &entry0);
   const int8 box1 = packet_box(p, s->box_tmax, lo1, hi1, &entry1);
-  if (count0 != 0 && any_lanes8(box0)) packet_leaf(p, s, tris, order, ref0, count0, box0, any);
-  if (count1 != 0 && any_lanes8(box1)) packet_leaf(p, s, tris, order, ref1, count1, box1, any);
+  // The hit leaves, child 0 first, in a loop of unknown trip count: one leaf test in the
+  // kernel (Mesa's compiler inlines every call and unrolls every loop of constant trip count).
+  const uint leaves =
+      (uint)(count0 != 0 && any_lanes8(box0)) | ((uint)(count1 != 0 && any_lanes8(box1)) << 1);
+  for (uint b = leaves; b != 0; b &= b - 1u) {
+    const bool second = (b & 1u) == 0;
+    packet_leaf(p, s, tris, order, second ? ref1 : ref0, second ? count1 : count0,
+                second ? box1 : box0, any);
+  }
 
   // Internal children, re-checked against closest hits the leaves may just have shortened.
   const int8 go0 =
