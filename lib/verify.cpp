@@ -211,10 +211,11 @@ struct BuildCase {
 // trees: 4-wide with leaves of up to 4, 8-wide with leaves of up to 8 (BuildOptions::width).
 // On a device that cuts loops short (Mesa llvmpipe, slow: every wide kernel variant compiles
 // and runs there for minutes) the wide trees of Apetrei only.
-std::vector<BuildCase> build_cases(bool slow_device) {
+std::vector<BuildCase> build_cases(bool slow_device, VerifyKernels kernels) {
   std::vector<BuildCase> cases;
   const struct { unsigned width, leaf; } shapes[] = {{2, 1}, {2, 4}, {4, 4}, {8, 8}};
   for (const auto [width, leaf] : shapes) {
+    if (kernels == VerifyKernels::Auto && width == 8) continue;
     const std::string shape = (width == 2 ? "" : " " + std::to_string(width) + "-wide") +
                               ", leaves of up to " + std::to_string(leaf);
     BuildOptions o;
@@ -241,9 +242,14 @@ struct TraceCase {
 
 // The traversals of a tree: implicit trees have one stack kernel; wide trees one kernel per ray
 // and one of packets (TraceOptions::stack_width does not apply), Stackless running the former.
-std::vector<TraceCase> trace_cases(bool implicit, bool wide) {
+std::vector<TraceCase> trace_cases(bool implicit, bool wide, VerifyKernels kernels) {
   std::vector<TraceCase> cases;
   TraceOptions o;
+  if (kernels == VerifyKernels::Auto) {
+    o.packets = Packets::Off;  // one kernel pair per tree kind, whatever the rays
+    cases.push_back({"auto traversal", o});
+    return cases;
+  }
   o.traversal = Traversal::Stack;
   o.packets = Packets::Off;
   if (implicit) {
@@ -303,10 +309,10 @@ void check_scene(Context& context, const Bvh& bvh, const Scene& s, const TraceOp
   }
 }
 
-void verify_traces(Context& context, VerifyScale scale,
+void verify_traces(Context& context, VerifyScale scale, VerifyKernels kernels,
                    const std::function<void(VerifyResult&&)>& add) {
   const std::vector<Scene> scenes = make_scenes(scale);
-  for (const BuildCase& b : build_cases(context.impl().loop_limit() != SIZE_MAX)) {
+  for (const BuildCase& b : build_cases(context.impl().loop_limit() != SIZE_MAX, kernels)) {
     // One build per scene, kept for every traversal.
     std::vector<Bvh> bvhs;
     std::string build_error;
@@ -316,7 +322,7 @@ void verify_traces(Context& context, VerifyScale scale,
       build_error = e.what();
     }
     for (const TraceCase& t :
-         trace_cases(b.options.builder == Builder::Implicit, b.options.width > 2)) {
+         trace_cases(b.options.builder == Builder::Implicit, b.options.width > 2, kernels)) {
       VerifyResult r;
       r.group = "trace";
       r.name = b.name + " / " + t.name;
@@ -464,7 +470,8 @@ void verify_morton(Context& context, VerifyScale scale,
 }  // namespace
 
 std::vector<VerifyResult> verify(Context& context, VerifyScale scale,
-                                 const std::function<void(const VerifyResult&)>& each) {
+                                 const std::function<void(const VerifyResult&)>& each,
+                                 VerifyKernels kernels) {
   std::vector<VerifyResult> results;
   auto add = [&](VerifyResult&& r) {
     results.push_back(std::move(r));
@@ -472,7 +479,7 @@ std::vector<VerifyResult> verify(Context& context, VerifyScale scale,
   };
   verify_morton(context, scale, add);
   verify_sorts(context, scale, add);
-  verify_traces(context, scale, add);
+  verify_traces(context, scale, kernels, add);
   return results;
 }
 

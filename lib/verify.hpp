@@ -16,6 +16,12 @@ namespace clbvh::detail {
 /// Sizes of the set: Small (about 4,000 rays over 10 scenes, sorts up to 20,011 keys) for
 /// real implementations; Tiny (about a tenth) for simulators such as Oclgrind.
 enum class VerifyScale { Small, Tiny };
+/// Which traversal kernels trace the builds: Every (every traversal, packet mode, stack width
+/// and tree width: the full set) or Auto (each build traced by the device's Auto traversal
+/// only, and of the wide trees Apetrei's 4-wide: every build kernel still runs, few traversal
+/// kernels do). Auto is for implementations where creating a kernel is what costs, such as
+/// Mesa's llvmpipe from a cold shader cache (tens of seconds per traversal kernel).
+enum class VerifyKernels { Every, Auto };
 
 /// One line of the report: one builder with one traversal over every scene, or one sort
 /// variant, or the Morton codes.
@@ -34,6 +40,7 @@ struct VerifyResult {
 /// in it; other exceptions propagate. Cost: Small takes a few seconds on PoCL, about a minute
 /// on Mesa llvmpipe.
 std::vector<VerifyResult> verify(Context& context, VerifyScale scale,
-                                 const std::function<void(const VerifyResult&)>& each = {});
+                                 const std::function<void(const VerifyResult&)>& each = {},
+                                 VerifyKernels kernels = VerifyKernels::Every);
 
 }  // namespace clbvh::detail

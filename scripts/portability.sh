@@ -2,7 +2,11 @@
 # The portability label's runner (tests/CMakeLists.txt): the Portability.* tests on one OpenCL
 # implementation with one kernel shape. Writes <build>/portability/<impl>-<shape>.json, one
 # JSON object that scripts/verification_table.py turns into the README's table.
-# usage: scripts/portability.sh <pocl|rusticl|oclgrind> <cpu|gpu> <build dir>
+# usage: scripts/portability.sh <pocl|rusticl|rusticl-every|oclgrind> <cpu|gpu> <build dir>
+# rusticl (the label's run) traces the builds with the Auto traversal only: llvmpipe creates
+# each traversal kernel in tens of seconds from a cold shader cache, which CI starts with, and
+# every traversal kernel would take the label past CI's budget. rusticl-every (by hand, before
+# a kernel change lands; about 18 minutes a shape cold, 1 warm) runs every traversal kernel.
 # Exit codes: 0 passed, 1 failed, 77 the implementation is not installed (ctest: skipped).
 set -uo pipefail
 impl=$1 shape=$2 build=$3
@@ -10,15 +14,16 @@ tests="$build/tests/clbvh_tests"
 out="$build/portability"
 mkdir -p "$out"
 export CLBVH_KERNEL_SHAPE="$shape" POCL_CACHE_DIR="$build/pocl-cache"
-unset CLBVH_TEST_SCALE CLBVH_DEVICE RUSTICL_ENABLE
+unset CLBVH_TEST_SCALE CLBVH_DEVICE RUSTICL_ENABLE CLBVH_VERIFY_KERNELS
 runner=()
 case "$impl" in
   pocl)
     export CLBVH_DEVICE=pthread  # PoCL's CPU device is named pthread-<cpu>
     ;;
-  rusticl)
+  rusticl | rusticl-every)
     export RUSTICL_ENABLE=llvmpipe CLBVH_DEVICE=llvmpipe
     export CLBVH_TEST_SCALE=small  # llvmpipe is slow: every 5th ray of the stability cases
+    [[ $impl == rusticl ]] && export CLBVH_VERIFY_KERNELS=auto
     ;;
   oclgrind)
     command -v oclgrind >/dev/null || { echo "oclgrind is not installed"; exit 77; }

@@ -12,7 +12,7 @@ import sys
 
 BEGIN = "<!-- verification-table:begin -->"
 END = "<!-- verification-table:end -->"
-ORDER = {"pocl": 0, "rusticl": 1, "oclgrind": 2}
+ORDER = {"pocl": 0, "rusticl": 1, "rusticl-every": 2, "oclgrind": 3}
 
 
 def rows(build):

@@ -35,8 +35,13 @@ detail::VerifyScale scale() {
 void expect_group_passes(const std::string& group) {
   std::size_t lines = 0;
   // The whole set runs once per process; each test asserts its group's lines.
+  // CLBVH_VERIFY_KERNELS=auto (scripts/portability.sh on Mesa llvmpipe): the builds traced
+  // by the Auto traversal only (detail::VerifyKernels).
+  const char* kernels = std::getenv("CLBVH_VERIFY_KERNELS");
+  const bool auto_only = kernels != nullptr && std::string(kernels) == "auto";
   static const std::vector<detail::VerifyResult> results =
-      detail::verify(test::test_context(), scale());
+      detail::verify(test::test_context(), scale(), {},
+                     auto_only ? detail::VerifyKernels::Auto : detail::VerifyKernels::Every);
   for (const detail::VerifyResult& r : results) {
     if (r.group != group) continue;
     ++lines;
@@ -50,6 +55,32 @@ void expect_group_passes(const std::string& group) {
 TEST(Portability, MortonCodesMatchTheReference) { expect_group_passes("morton"); }
 TEST(Portability, EverySortVariantMatchesStableSort) { expect_group_passes("sort"); }
 TEST(Portability, EveryBuilderAndTraversalAgreesWithTheOracle) { expect_group_passes("trace"); }
+
+// The Auto kernel set (detail::VerifyKernels::Auto, Rusticl's run) still builds with every
+// builder, and traces each build once, by the Auto traversal.
+TEST(Portability, AutoKernelSetBuildsEveryBuilderAndTracesEachOnce) {
+  if (scale_name() != "") GTEST_SKIP() << "the label's runs have their own set";
+  const std::vector<detail::VerifyResult> results = detail::verify(
+      test::test_context(), detail::VerifyScale::Tiny, {}, detail::VerifyKernels::Auto);
+  std::size_t traces = 0;
+  for (const std::string builder : {"Apetrei", "HLBVH", "HLBVH cluster_sah", "Implicit"}) {
+    std::size_t lines = 0;
+    for (const detail::VerifyResult& r : results) {
+      const bool named =
+          r.name.rfind(builder + ",", 0) == 0 || r.name.rfind(builder + " /", 0) == 0;
+      lines += r.group == "trace" && named;
+    }
+    EXPECT_GT(lines, 0u) << builder;
+  }
+  for (const detail::VerifyResult& r : results) {
+    EXPECT_TRUE(r.passed()) << r.name << ": " << r.wrong << " wrong " << r.error;
+    if (r.group != "trace") continue;
+    ++traces;
+    EXPECT_NE(r.name.find("/ auto traversal"), std::string::npos) << r.name;
+    EXPECT_EQ(r.name.find("8-wide"), std::string::npos) << r.name;
+  }
+  EXPECT_GT(traces, 0u);
+}
 
 // The stability cases (tests/support/stability.hpp) with every builder and the default
 // traversal; every 50th ray and Apetrei alone at the tiny scale, every 5th ray at the small one.
