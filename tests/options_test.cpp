@@ -118,15 +118,18 @@ TEST(Options, OldNamesBuildTheTreeOfTheNewOnes) {
                {"stackless hash", old_bk, new_bk}};
   for (const auto& c : cases) {
     SCOPED_TRACE(c.name);
-    const Bvh a = build(ctx, mesh, c.old_names);
-    const Bvh b = build(ctx, mesh, c.new_names);
-    const Bvh plain =
-        build(ctx, mesh, BuildOptions{.builder = c.new_names.builder, .width = c.new_names.width});
+    // Binary trees, whose nodes test::download compares bit for bit (a wide tree keeps none).
+    BuildOptions old_names = c.old_names, new_names = c.new_names;
+    old_names.width = new_names.width = 2;
+    const Bvh a = build(ctx, mesh, old_names);
+    const Bvh b = build(ctx, mesh, new_names);
+    const Bvh plain = build(ctx, mesh, BuildOptions{.builder = new_names.builder, .width = 2});
     const Bvh::Stats& s = a.stats();
     const Bvh::Stats& t = b.stats();
     // The same tree, bit for bit, and the same figures.
     const test::HostTree ta = test::download(ctx, a);
     const test::HostTree tb = test::download(ctx, b);
+    ASSERT_GT(ta.nodes.size(), 0u);
     ASSERT_EQ(ta.nodes.size(), tb.nodes.size());
     EXPECT_EQ(std::memcmp(ta.nodes.data(), tb.nodes.data(), ta.nodes.size() * sizeof ta.nodes[0]),
               0);
@@ -140,7 +143,7 @@ TEST(Options, OldNamesBuildTheTreeOfTheNewOnes) {
     // kernel shape, build() makes it anyway and hash_at_build changes nothing to see).
     const bool eager =
         detail::resolve_traversal(ctx.impl(), Traversal::Auto) == Traversal::Stackless;
-    if (!(eager && c.new_names.stackless.hash_at_build)) {
+    if (!(eager && new_names.stackless.hash_at_build)) {
       EXPECT_TRUE(plain.stats().sah_cost != t.sah_cost || plain.stats().bytes != t.bytes ||
                   plain.stats().stackless.hash_bytes != t.stackless.hash_bytes);
     }
