@@ -32,16 +32,19 @@ detail::VerifyScale scale() {
   return tiny() ? detail::VerifyScale::Tiny : detail::VerifyScale::Small;
 }
 
+// CLBVH_VERIFY_KERNELS=auto (scripts/portability.sh on Mesa llvmpipe): the builds traced by
+// the Auto traversal only; unset: every traversal kernel.
+detail::VerifyKernels verify_kernels() {
+  const char* kernels = std::getenv("CLBVH_VERIFY_KERNELS");
+  return kernels != nullptr && std::string(kernels) == "auto" ? detail::VerifyKernels::Auto
+                                                              : detail::VerifyKernels::Every;
+}
+
 void expect_group_passes(const std::string& group) {
   std::size_t lines = 0;
   // The whole set runs once per process; each test asserts its group's lines.
-  // CLBVH_VERIFY_KERNELS=auto (scripts/portability.sh on Mesa llvmpipe): the builds traced
-  // by the Auto traversal only (detail::VerifyKernels).
-  const char* kernels = std::getenv("CLBVH_VERIFY_KERNELS");
-  const bool auto_only = kernels != nullptr && std::string(kernels) == "auto";
   static const std::vector<detail::VerifyResult> results =
-      detail::verify(test::test_context(), scale(), {},
-                     auto_only ? detail::VerifyKernels::Auto : detail::VerifyKernels::Every);
+      detail::verify(test::test_context(), scale(), {}, verify_kernels());
   for (const detail::VerifyResult& r : results) {
     if (r.group != group) continue;
     ++lines;
